@@ -1,0 +1,164 @@
+"""Finite elements of one link: cubic Euler-Bernoulli beams with lumped masses.
+
+Each link is a cantilever clamped at its root and discretised by ``n`` cubic
+(Hermite) elements. The nodal rotations carry no inertia (the masses are
+lumped at the nodes), so they are removed by static condensation. Link 1 keeps
+its tip slope ``s`` because the joint-2 reaction moment acts on it (the
+paper's eqs. 27-30).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .parameters import ArmParameters
+
+__all__ = [
+    "element_stiffness",
+    "cantilever_stiffness",
+    "condensed_stiffness",
+    "tip_moment_stiffness",
+    "cantilever_flexibility",
+    "node_positions",
+    "lumped_masses",
+]
+
+
+def element_stiffness(ei: float, length: float) -> np.ndarray:
+    """Stiffness of one cubic beam element, DOFs (w1, theta1, w2, theta2).
+
+    Parameters
+    ----------
+    ei : float
+        Flexural rigidity in N m^2.
+    length : float
+        Element length in m.
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        In N/m, N, N m consistent with displacements in m and rotations in rad.
+    """
+    L = length
+    return (ei / L**3) * np.array(
+        [
+            [12.0, 6 * L, -12.0, 6 * L],
+            [6 * L, 4 * L**2, -6 * L, 2 * L**2],
+            [-12.0, -6 * L, 12.0, -6 * L],
+            [6 * L, 2 * L**2, -6 * L, 4 * L**2],
+        ]
+    )
+
+
+def cantilever_stiffness(ei: float, length: float, n: int) -> np.ndarray:
+    """Assembled stiffness of a cantilever of ``n`` equal elements, root clamped.
+
+    Returns
+    -------
+    ndarray, shape (2n, 2n)
+        DOFs ordered (w1, theta1, w2, theta2, ..., wn, thetan) for nodes 1..n.
+    """
+    ke = element_stiffness(ei, length / n)
+    full = np.zeros((2 * (n + 1), 2 * (n + 1)))
+    for e in range(n):  # assembly runs once per model, not in the hot path
+        sl = slice(2 * e, 2 * e + 4)
+        full[sl, sl] += ke
+    return full[2:, 2:]
+
+
+def _condense(k: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Static condensation onto the DOFs ``keep``: K_kk - K_kd K_dd^-1 K_dk."""
+    drop = np.setdiff1d(np.arange(k.shape[0]), keep)
+    kkk = k[np.ix_(keep, keep)]
+    if drop.size == 0:
+        return kkk
+    kkd = k[np.ix_(keep, drop)]
+    kdd = k[np.ix_(drop, drop)]
+    return kkk - kkd @ np.linalg.solve(kdd, kkd.T)
+
+
+def condensed_stiffness(ei: float, length: float, n: int) -> np.ndarray:
+    """Nodal-translation stiffness of a cantilever loaded by nodal forces only.
+
+    Equals the inverse of :func:`cantilever_flexibility` at the nodes.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        In N/m.
+    """
+    k = _condense(cantilever_stiffness(ei, length, n), np.arange(0, 2 * n, 2))
+    return 0.5 * (k + k.T)
+
+
+def tip_moment_stiffness(ei: float, length: float, n: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Stiffness keeping the tip slope: the paper's eq. (27).
+
+    Returns
+    -------
+    Kp : ndarray, shape (n, n)
+        K' in N/m.
+    K : ndarray, shape (n,)
+        Coupling of the translations with the tip slope, in N/rad.
+    k : float
+        Tip-slope stiffness in N m/rad.
+
+    Notes
+    -----
+    ``[[Kp, K], [K^T, k]] @ [U; s] = [f; T]``; eliminating ``s`` gives
+    ``K'' = Kp - K K^T / k``, equal to :func:`condensed_stiffness`.
+    """
+    keep = np.append(np.arange(0, 2 * n, 2), 2 * n - 1)
+    kk = _condense(cantilever_stiffness(ei, length, n), keep)
+    kk = 0.5 * (kk + kk.T)
+    return kk[:n, :n], kk[:n, n].copy(), float(kk[n, n])
+
+
+def cantilever_flexibility(ei: float, x: np.ndarray) -> np.ndarray:
+    """Closed-form flexibility of a cantilever at the points ``x``.
+
+    ``F_ij = x_i^2 (3 x_j - x_i) / (6 EI)`` for ``x_i <= x_j`` (symmetric):
+    the deflection at ``x_j`` under a unit force at ``x_i``.
+
+    Parameters
+    ----------
+    ei : float
+        Flexural rigidity in N m^2.
+    x : array_like, shape (k,)
+        Distances from the clamped root in m.
+
+    Returns
+    -------
+    ndarray, shape (k, k)
+        In m/N.
+    """
+    x = np.asarray(x, dtype=float)
+    a = np.minimum.outer(x, x)
+    b = np.maximum.outer(x, x)
+    return a**2 * (3 * b - a) / (6 * ei)
+
+
+def node_positions(length: float, n: int) -> np.ndarray:
+    """Undeformed positions ``X_i = i l / n`` of nodes 1..n in m, shape (n,)."""
+    return length * np.arange(1, n + 1) / n
+
+
+def lumped_masses(p: ArmParameters) -> tuple[np.ndarray, np.ndarray]:
+    """Lumped nodal masses of both links in kg.
+
+    Interior nodes get ``rho l / n``, end nodes half of that. Node n of link 1
+    (joint 2) also carries half an element of link 2 and the joint-2 mass;
+    node m of link 2 carries the payload. The root nodes sit on the joint
+    axes and move with no translation, so they are left out.
+
+    Returns
+    -------
+    M1 : ndarray, shape (n,)
+    M2 : ndarray, shape (m,)
+    """
+    (l1, l2), (r1, r2), (n, m) = p.length, p.mass_per_length, p.n_elements
+    m1 = np.full(n, r1 * l1 / n)
+    m1[-1] = r1 * l1 / (2 * n) + r2 * l2 / (2 * m) + p.joint2_mass
+    m2 = np.full(m, r2 * l2 / m)
+    m2[-1] = r2 * l2 / (2 * m) + p.payload_mass
+    return m1, m2
