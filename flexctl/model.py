@@ -404,3 +404,18 @@ class FlexibleArm:
         See :meth:`modes`.
         """
         return self.modes(phi, beta, joints)[0]
+
+    # ------------------------------------------------- linear and IO systems
+    # Thin forwarding methods so that ``arm.linearize(...)`` reads naturally;
+    # the work lives in flexctl.linearize, which depends on this module.
+    def linearize(self, phi: float = 0.0, beta: float = 0.0, **kwargs):
+        """Linear model about a pose; see :func:`flexctl.linearize.linearize`."""
+        from .linearize import linearize
+
+        return linearize(self, phi, beta, **kwargs)
+
+    def to_iosystem(self, **kwargs):
+        """python-control nonlinear system; see :func:`flexctl.linearize.to_iosystem`."""
+        from .linearize import to_iosystem
+
+        return to_iosystem(self, **kwargs)
