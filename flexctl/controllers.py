@@ -140,6 +140,63 @@ class PD(Controller):
         dth = x[[arm.n_q + arm.i_phi, arm.n_q + arm.i_beta]]
         return np.asarray(self.kp) * (ref[0] - th) + np.asarray(self.kd) * (ref[1] - dth)
 
+    @classmethod
+    def from_rigid_spec(
+        cls,
+        arm: FlexibleArm,
+        omega_n: float,
+        zeta: float = 0.7,
+        *,
+        pose: tuple[float, float] = (0.0, 0.0),
+        sample_time: float | None = None,
+    ) -> PD:
+        """PD gains from a rigid-body specification, joint by joint.
+
+        Each joint is treated as a rigid inertia ``I_k`` (the diagonal entry of
+        the mass matrix at ``pose`` with zero deflection), so
+        ``kp = I_k omega_n^2`` and ``kd = 2 zeta omega_n I_k``.
+
+        Parameters
+        ----------
+        arm : FlexibleArm
+        omega_n : float or (float, float)
+            Closed-loop natural frequency of each joint in rad/s.
+        zeta : float or (float, float)
+            Damping ratio of each joint.
+        pose : (float, float)
+            (phi, beta) in rad at which the inertias are taken.
+        sample_time : float, optional
+            Sample time in s of a digital PD.
+        """
+        w = as_pair("omega_n", omega_n)
+        z = as_pair("zeta", zeta)
+        if np.any(w <= 0):
+            raise ParameterError(f"omega_n must be > 0; got {omega_n!r}")
+        M0 = arm.mass_matrix(arm.pose_state(*pose)[: arm.n_q])
+        inertia = np.array([M0[arm.i_phi, arm.i_phi], M0[arm.i_beta, arm.i_beta]])
+        return cls(kp=tuple(inertia * w**2), kd=tuple(2 * z * w * inertia),
+                   sample_time=sample_time)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description: kind, gains in N m/rad and N m s/rad, sample time in s."""
+        return {"kind": self.kind, "kp": list(self.kp), "kd": list(self.kd),
+                "sample_time": self.sample_time}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PD:
+        """Inverse of :meth:`to_dict`; missing or unknown keys raise ParameterError."""
+        if not isinstance(data, dict):
+            raise ParameterError(f"PD description must be a mapping; got {type(data).__name__}")
+        if data.get("kind", "pd") != "pd":
+            raise ParameterError(f"PD description has kind {data.get('kind')!r}, expected 'pd'")
+        missing = {"kp", "kd"} - set(data)
+        if missing:
+            raise ParameterError(f"PD description lacks {', '.join(sorted(missing))}")
+        unknown = set(data) - {"kind", "kp", "kd", "sample_time"}
+        if unknown:
+            raise ParameterError(f"PD description has unknown key(s) {', '.join(sorted(unknown))}")
+        return cls(kp=data["kp"], kd=data["kd"], sample_time=data.get("sample_time"))
+
     def state_feedback(self, arm):
         K = np.zeros((2, arm.n_x))
         F = np.zeros((2, 4))
