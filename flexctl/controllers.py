@@ -131,8 +131,8 @@ class PD(Controller):
     kind = "pd"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "kp", tuple(as_pair("kp", self.kp)))
-        object.__setattr__(self, "kd", tuple(as_pair("kd", self.kd)))
+        object.__setattr__(self, "kp", tuple(map(float, as_pair("kp", self.kp))))
+        object.__setattr__(self, "kd", tuple(map(float, as_pair("kd", self.kd))))
         object.__setattr__(self, "sample_time", check_sample_time(self.sample_time))
 
     def output(self, arm, t, xc, x, ref):
