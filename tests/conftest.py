@@ -1,0 +1,5 @@
+"""Shared test settings: a headless matplotlib backend and small arms."""
+
+import matplotlib
+
+matplotlib.use("Agg")
