@@ -172,7 +172,9 @@ def simulate(
     if not isinstance(arm, FlexibleArm):
         raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
     if not isinstance(controller, Controller):
-        raise ParameterError(f"controller must be a flexctl Controller; got {type(controller).__name__}")
+        raise ParameterError(
+            f"controller must be a flexctl Controller; got {type(controller).__name__}"
+        )
     if not isinstance(maneuver, Maneuver):
         raise ParameterError(f"maneuver must be a Maneuver; got {type(maneuver).__name__}")
     t_final = check_positive("t_final", t_final)

@@ -94,7 +94,8 @@ def test_velocity_terms_equal_lagrange_form(nm):
 @pytest.mark.parametrize(
     "params",
     [ArmParameters(n_elements=(2, 3)),
-     ArmParameters(n_elements=(3, 2), joint_damping=(0.01, 0.002), structural_damping=(1e-3, 2e-3))],
+     ArmParameters(n_elements=(3, 2), joint_damping=(0.01, 0.002),
+                   structural_damping=(1e-3, 2e-3))],
 )
 def test_instantaneous_power_balance(params):
     """dE/dt = tau1 dphi + tau2 dgamma - dq' D dq at any state (tau held fixed)."""
