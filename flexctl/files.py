@@ -1,0 +1,74 @@
+"""Reading arm parameter files (JSON or TOML) and writing files atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from .errors import ParameterError
+from .parameters import ArmParameters
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["load_arm_parameters", "atomic_write_text"]
+
+
+def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
+    """Read :class:`ArmParameters` from a JSON (``.json``) or TOML (``.toml``) file.
+
+    The file holds the fields of :meth:`ArmParameters.to_dict` (any subset;
+    the rest keep the paper's defaults), at the top level or under an ``arm``
+    table/key (so a gains file is accepted too).
+
+    Raises
+    ------
+    ParameterError
+        If the file cannot be read or parsed, or a field is invalid; the
+        message names the file and the problem.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ParameterError(f"cannot read arm file {path}: {exc.strerror or exc}") from exc
+    try:
+        if path.suffix.lower() == ".toml":
+            data: Any = tomllib.loads(raw.decode("utf-8"))
+        else:
+            data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
+        raise ParameterError(f"arm file {path} is not valid {kind}: {exc}") from exc
+    if isinstance(data, dict) and isinstance(data.get("arm"), dict):
+        data = data["arm"]
+    try:
+        return ArmParameters.from_dict(data)
+    except (ParameterError, TypeError) as exc:
+        raise ParameterError(f"arm file {path}: {exc}") from exc
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and an atomic rename.
+
+    On any error the temporary file is removed and an existing ``path`` is
+    left untouched, so no half-written file is ever seen.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
