@@ -401,7 +401,7 @@ def _interp(y_old, h, Q, x, out):
         out[i] = y_old[i] + h * (Q[i, 0] * x + Q[i, 1] * x**2 + Q[i, 2] * x**3 + Q[i, 3] * x**4)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, y0, t_out, Ts, rtol, atol, max_step, Kf, Ff, man, lim,
          A, B, C, E, PD, Y, TAU):
     """Whole closed loop on the grid t_out; returns (nfev, status, t_fail)."""
