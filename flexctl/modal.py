@@ -303,26 +303,44 @@ def frequency_map(
 
 
 # ------------------------------------------------------------------ zeros
-def transmission_zeros(sys: ct.StateSpace, output: str, input: str) -> np.ndarray:
-    """Finite zeros of one channel ``input -> output`` in rad/s, sorted by real part."""
+def transmission_zeros(
+    sys: ct.StateSpace, output: str, input: str, *, max_magnitude: float | None = None
+) -> np.ndarray:
+    """Finite zeros of one channel ``input -> output`` in rad/s, sorted by real part.
+
+    The states are scaled first (``scipy.linalg.matrix_balance``: positions and
+    rates of a stiff arm differ by orders of magnitude). Zeros larger than
+    ``max_magnitude`` (default ten times the fastest pole) are left out: they
+    lie beyond the model's bandwidth, and the pencil computes them badly (the
+    numerically infinite zeros land there).
+    """
     for label, names, kind in ((output, sys.output_labels, "output"),
                                (input, sys.input_labels, "input")):
         if label not in names:
             raise ParameterError(f"unknown {kind} {label!r}; valid: {', '.join(names)}")
-    z = ct.ss(sys[output, input]).zeros()
-    z = z[np.abs(z) < 1e12]  # drop numerically infinite zeros
+    siso = ct.ss(sys[output, input])
+    A = np.asarray(siso.A, dtype=float)
+    _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    # similarity x = T xb with T = diag(scale): A_b = T^-1 A T, B_b = T^-1 B, C_b = C T
+    bal = ct.ss(A * scale[None, :] / scale[:, None], siso.B / scale[:, None],
+                siso.C * scale[None, :], siso.D)
+    z = bal.zeros()
+    if max_magnitude is None:
+        max_magnitude = 10 * np.abs(np.linalg.eigvals(A)).max()
+    z = z[np.abs(z) <= max_magnitude]
     return z[np.argsort(z.real)]
 
 
 def nonminimum_phase_zeros(
-    sys: ct.StateSpace, output: str, input: str, *, tol: float = 1e-6
+    sys: ct.StateSpace, output: str, input: str, *, tol: float = 1e-6,
+    max_magnitude: float | None = None,
 ) -> np.ndarray:
     """Zeros of ``input -> output`` in the right half plane (``Re z > tol |z|``), rad/s.
 
     These limit what feedback from ``output`` can do: a non-collocated output
     such as the tip position has them, the collocated hub angle does not.
     """
-    z = transmission_zeros(sys, output, input)
+    z = transmission_zeros(sys, output, input, max_magnitude=max_magnitude)
     # zeros within RIGID_TOL of the origin are round-off of the rigid poles' cancellation
     return z[(z.real > tol * np.abs(z)) & (np.abs(z) >= RIGID_TOL)]
 

@@ -89,6 +89,20 @@ def test_closed_loop_modes(arm):
         modal_analysis(arm, joints="clamped")
 
 
+def test_joint_pd_on_beta_destabilises_the_top_mode_of_the_undamped_arm():
+    """beta is link 2's root angle, not the motor angle: the PD is not collocated with tau2.
+
+    With the paper's 4 + 4 elements and no structural damping, the highest mode of the
+    closed loop is slightly unstable; a little structural damping makes it stable.
+    """
+    pd = flexctl.PD(kp=(1.754, 0.1908), kd=(0.1954, 0.02125))
+    res = modal_analysis(make_arm((4, 4)), 0.0, 0.0, closed_loop=pd)
+    worst = np.argmin(res.damping_ratios)
+    assert res.damping_ratios[worst] < 0 and res.frequencies[worst] > 300.0
+    damped = modal_analysis(make_arm((4, 4), structural_damping=1e-5), closed_loop=pd)
+    assert np.all(damped.damping_ratios > 0)
+
+
 def test_frequency_map_across_the_workspace(arm):
     th = np.array([-1.0, 0.0, 1.0, 2.0])
     fmap = frequency_map(arm, th, phi=0.4)
