@@ -15,7 +15,23 @@ from .errors import (
     ParameterError,
     SimulationError,
 )
+from .linearize import (
+    OperatingPoint,
+    linearize,
+    linearize_numeric,
+    operating_point,
+    output_function,
+    output_matrices,
+    to_iosystem,
+)
 from .maneuver import Maneuver
+from .modal import (
+    balanced_reduction,
+    frequency_map,
+    modal_analysis,
+    modal_truncation,
+    system_modes,
+)
 from .model import FlexibleArm
 from .parameters import ArmParameters
 from .simulation import SimulationResult, simulate
@@ -26,6 +42,18 @@ __all__ = [
     "ArmParameters",
     "FlexibleArm",
     "Maneuver",
+    "OperatingPoint",
+    "linearize",
+    "linearize_numeric",
+    "operating_point",
+    "output_function",
+    "output_matrices",
+    "to_iosystem",
+    "modal_analysis",
+    "system_modes",
+    "frequency_map",
+    "modal_truncation",
+    "balanced_reduction",
     "Controller",
     "PD",
     "simulate",
