@@ -143,7 +143,7 @@ class LQRWeights:
     joint_rate: float | None = 1.0
     deflection_rate: float | None = None
     torque: float = 0.05
-    integral: float = 0.05
+    integral: float = 0.01
     Q: np.ndarray | None = None
     R: np.ndarray | None = None
     N: np.ndarray | None = None
@@ -294,11 +294,16 @@ class LQRDesign:
         return self.K if self.Ki is None else np.hstack((self.K, self.Ki))
 
     def closed_loop(self) -> ct.StateSpace:
-        """Closed loop ``A - B K`` of the design model, outputs the design states."""
+        """Closed loop ``A - B K`` of the design model.
+
+        Inputs are torque disturbances ``tau1_dist``, ``tau2_dist`` (N m) added
+        to the feedback; outputs are the design states.
+        """
         A, B = np.asarray(self.model.A), np.asarray(self.model.B)
         states = list(self.model.state_labels)
-        return ct.ss(A - B @ self.K_full, np.zeros((len(states), 0)), np.eye(len(states)), 0,
-                     dt=self.model.dt, states=states, outputs=states, name="lqr_closed_loop")
+        return ct.ss(A - B @ self.K_full, B, np.eye(len(states)), 0, dt=self.model.dt,
+                     states=states, inputs=["tau1_dist", "tau2_dist"], outputs=states,
+                     name="lqr_closed_loop")
 
     def controller(self, *, feedforward: str = "none",
                    target: tuple[float, float] | None = None) -> LQRController:
