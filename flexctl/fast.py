@@ -448,6 +448,24 @@ def _run(kind, P, dims, y0, t_out, Ts, rtol, atol, max_step, Kf, Ff, man, lim,
     return nfev, 0, t_final
 
 
+@njit(cache=True)
+def _expand(Y, T):
+    """Full states from reduced ones, X = Y blockdiag(T, T)' (as ReducedArm.expand).
+
+    Plain loops: a threaded BLAS call here can stall when other processes load the cores.
+    """
+    nq, r = T.shape
+    X = np.zeros((Y.shape[0], 2 * nq))
+    for k in range(Y.shape[0]):
+        for i in range(nq):
+            a, b = 0.0, 0.0
+            for j in range(r):
+                a += T[i, j] * Y[k, j]
+                b += T[i, j] * Y[k, r + j]
+            X[k, i], X[k, nq + i] = a, b
+    return X
+
+
 # ----------------------------------------------------------------- public API
 def supports(controller: Controller, arm: FlexibleArm | None = None) -> bool:
     """True if ``controller`` is a static state-feedback law the compiled path can run."""
@@ -574,7 +592,7 @@ def simulate_fast(
     if status < 0:
         raise SimulationError(f"RK45 (compiled) failed at t = {t_fail:.6g} s: "
                               "Required step size is less than spacing between numbers.")
-    X = Y if red is None else red.expand(Y)
+    X = Y if red is None else _expand(Y, red.T)
     message = ("The solver successfully reached the end of the integration interval."
                if Ts <= 0 else "sampled simulation reached t_final")
     return SimulationResult(

@@ -131,3 +131,23 @@ def test_failure_is_reported():
     with pytest.raises(flexctl.SimulationError, match="failed"):
         fast.simulate_fast(arm, huge, flexctl.Maneuver(profile="step"), 0.05, atol=1e-300,
                            rtol=1e-16)
+
+
+def test_benchmark_baseline_is_the_same_model():
+    """The benchmarks' yardstick (node Jacobians, dense solve) equals the model."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from baseline import BaselineArm
+
+    rng = np.random.default_rng(11)
+    arm = _arm((3, 2), True)
+    base = BaselineArm(arm)
+    q, dq = _state(arm, rng)
+    tau = rng.normal(size=2)
+    M, h = base.mass_and_velocity_terms(q, dq)
+    assert _rel(M, arm.mass_matrix(q)) < 1e-12
+    assert _rel(h, arm.velocity_terms(q, dq)) < 1e-12
+    x = np.concatenate((q, dq))
+    assert _rel(base.dynamics(0.0, x, tau), arm.dynamics(0.0, x, tau)) < 1e-10

@@ -1,0 +1,207 @@
+"""Performance benchmarks: prints the table of the README's performance section.
+
+Usage::
+
+    python benchmarks/run.py            # medians of 5 runs (several minutes)
+    python benchmarks/run.py --quick    # fewer repeats and a smaller batch
+
+Wall times are medians of repeated runs in this process; ratios are against
+the baseline (``benchmarks/baseline.py``: dense NumPy model through
+``solve_ivp`` RK45) run in the same process, so machine load cancels out
+as far as possible. Errors are the largest tip-position difference from a
+converged solution of the same discretisation, relative to that solution's
+peak tip deflection.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Small matrices: one BLAS thread is fastest, and threaded BLAS stalls when other
+# processes load the cores (set these variables yourself to override).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from concurrent.futures import ThreadPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from baseline import simulate_baseline  # noqa: E402
+
+import flexctl  # noqa: E402
+from flexctl import fast  # noqa: E402
+from flexctl.batch import Case, run_case, simulate_many  # noqa: E402
+
+TOL = dict(rtol=1e-6, atol=1e-9)
+TIGHT = dict(rtol=1e-11, atol=1e-14)
+MODES = 3
+
+
+def timed(fn, repeat):
+    """Median wall time in s of ``repeat`` calls and the last result."""
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def tip_error(arm, X, ref):
+    """Max tip-position error over peak tip deflection of ``ref`` (a SimulationResult)."""
+    tip = arm.tip_position(X[:, : arm.n_q])
+    return np.linalg.norm(tip - ref.tip, axis=1).max() / np.abs(ref.tip_deflection).max()
+
+
+def arm_of(n, **kw):
+    return flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=n, **kw))
+
+
+def paper_step(rows, repeat, base_repeat):
+    """Target 1: the paper's step maneuver, joint PD, 4 elements, undamped."""
+    arm, pd, man = arm_of(4), flexctl.PD(), flexctl.Maneuver(profile="step")
+    ref = fast.simulate_fast(arm, pd, man, 1.5, **TIGHT)
+    tb, (_, Xb, nb) = timed(lambda: simulate_baseline(arm, pd.kp, pd.kd, man, 1.5, **TOL),
+                            base_repeat)
+    rows.append(("paper step", 4, "baseline: dense numpy + RK45", tb, 1.0, nb,
+                 tip_error(arm, Xb, ref)))
+    ts, rs = timed(lambda: flexctl.simulate(arm, pd, man, 1.5, **TOL), 1)
+    rows.append(("paper step", 4, "flexctl.simulate (numpy, arrow solve)", ts, tb / ts, rs.nfev,
+                 tip_error(arm, rs.x, ref)))
+    tc, rc = timed(lambda: fast.simulate_fast(arm, pd, man, 1.5, **TOL), repeat)
+    rows.append(("paper step", 4, "compiled RK45", tc, tb / tc, rc.nfev, tip_error(arm, rc.x, ref)))
+    tm, rm = timed(lambda: fast.simulate_fast(arm, pd, man, 1.5, modes=MODES, **TOL), repeat)
+    rows.append(("paper step", 4, f"compiled RK45, {MODES} modes/link", tm, tb / tm, rm.nfev,
+                 tip_error(arm, rm.x, ref)))
+    agree = np.abs(rc.x - Xb).max(axis=0) / (np.abs(Xb).max(axis=0) + 1e-12)
+    return tb, f"compiled vs baseline, largest state difference / state peak: {agree.max():.1e}"
+
+
+def scaling(rows, repeat, elements):
+    """Target 2: quintic rest-to-rest (1.0 s, simulated 1.5 s) at growing element counts."""
+    pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
+    arm4 = arm_of(4)
+    tb, (_, Xb, nb) = timed(lambda: simulate_baseline(arm4, pd.kp, pd.kd, man, 1.5, **TOL), 1)
+    ref4 = fast.simulate_fast(arm4, pd, man, 1.5, **TIGHT)
+    rows.append(("quintic", 4, "baseline: dense numpy + RK45", tb, 1.0, nb,
+                 tip_error(arm4, Xb, ref4)))
+    times = {"full": [], "modes": []}
+    for n in elements:
+        arm = arm_of(n)
+        ref = ref4 if n == 4 else fast.simulate_fast(arm, pd, man, 1.5, **TIGHT)
+        reps = 1 if n >= 32 else repeat
+        tf, rf = timed(lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5, **TOL), reps)
+        tm, rm = timed(lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5, modes=MODES, **TOL),
+                       repeat)
+        times["full"].append(tf)
+        times["modes"].append(tm)
+        rows.append(("quintic", n, "compiled RK45, full model", tf, tb / tf, rf.nfev,
+                     tip_error(arm, rf.x, ref)))
+        rows.append(("quintic", n, f"compiled RK45, {MODES} modes/link", tm, tb / tm, rm.nfev,
+                     tip_error(arm, rm.x, ref)))
+    notes = []
+    for key, label in (("full", "full model"), ("modes", f"{MODES} modes/link")):
+        t = np.array(times[key])
+        slope = np.polyfit(np.log(elements), np.log(t), 1)[0]
+        notes.append(f"{label}: wall time {elements[0]} -> {elements[-1]} elements grows "
+                     f"x{t[-1] / t[0]:.2f}, exponent {slope:.2f} (t ~ n^p)")
+    return notes
+
+
+def _cpu() -> float:
+    """CPU time in s of this process (all threads) and of its reaped children."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def batch(rows, repeat, n_cases, tb):
+    """Target 3: payload sweep of the paper step maneuver through simulate_many."""
+    pd, man = flexctl.PD(), flexctl.Maneuver(profile="step")
+    cases = [Case(flexctl.ArmParameters(payload_mass=m), pd, man, 1.5, options=TOL)
+             for m in np.linspace(0.0, 0.02, n_cases)]
+    c0 = _cpu()
+    t1, r1 = timed(lambda: run_case(cases[0]), repeat)
+    cpu1 = (_cpu() - c0) / repeat
+    workers = os.cpu_count() or 1
+
+    def threads():
+        with ThreadPoolExecutor(workers) as ex:
+            return simulate_many(cases, executor=ex)
+
+    notes = []
+    for label, make in (("process pool", lambda: simulate_many(cases)), ("thread pool", threads)):
+        reps = max(1, repeat // 2)
+        c0 = _cpu()
+        tw, _ = timed(make, reps)
+        cpu = (_cpu() - c0) / reps / n_cases
+        rows.append((f"batch x{n_cases}", 4, f"simulate_many, {label}, {workers} workers", tw,
+                     tb * n_cases / tw, r1.nfev * n_cases, float("nan")))
+        notes.append(
+            f"{label}: wall per run {tw / n_cases * 1e3:.1f} ms = {tw / n_cases / t1:.2f} x a "
+            f"single run ({t1 * 1e3:.1f} ms); CPU per run {cpu / cpu1:.2f} x a single run's; "
+            f"wall x workers / N = {tw * workers / n_cases / t1:.2f} x a single run"
+        )
+    return notes
+
+
+def design(rows, repeat):
+    """Target 4: linearise and design an LQR at 16 elements per link."""
+    from flexctl.linearize import linearize
+    from flexctl.lqr import design_lqr
+
+    arm = arm_of(16)
+    tl, sys_ = timed(lambda: linearize(arm, 0.3, 0.2), repeat)
+    td, des = timed(lambda: design_lqr(arm, pose=(0.3, 0.2)), repeat)
+    nan = float("nan")
+    rows.append(("linearise", 16, f"linearize ({sys_.nstates} states)", tl, nan, 0, nan))
+    rows.append(("LQR design", 16, "design_lqr (linearise + Riccati)", td, nan, 0, nan))
+    return [f"LQR closed-loop poles: slowest real part {des.poles.real.max():.3g} rad/s"]
+
+
+def print_table(rows):
+    head = ("case", "elements", "method", "wall [s]", "x baseline", "RHS calls",
+            "tip error / peak")
+    print("| " + " | ".join(head) + " |")
+    print("|" + "|".join("---" for _ in head) + "|")
+    for case, n, method, wall, ratio, nfev, err in rows:
+        r = "" if np.isnan(ratio) else f"{ratio:.1f}"
+        e = "" if np.isnan(err) else f"{err:.1e}"
+        w = f"{wall * 1e3:.2f} ms" if wall < 0.1 else f"{wall:.3f} s"
+        print(f"| {case} | {n} | {method} | {w} | {r} | {nfev or ''} | {e} |")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer repeats, smaller batch")
+    args = p.parse_args(argv)
+    repeat, base_repeat, n_cases = (3, 1, 24) if args.quick else (5, 3, 64)
+    fast.simulate_fast(arm_of(1), flexctl.PD(), flexctl.Maneuver(), 0.01)  # load kernels
+    fast.simulate_fast(arm_of(1), flexctl.PD(), flexctl.Maneuver(), 0.01, modes=1)
+    rows, notes = [], []
+    tb, agree = paper_step(rows, repeat, base_repeat)
+    notes.append(agree)
+    notes += scaling(rows, repeat, [4, 8, 16, 32])
+    notes += batch(rows, repeat, n_cases, tb)
+    notes += design(rows, 2 * repeat)
+    print(f"flexctl benchmarks, {os.cpu_count()} cores, rtol {TOL['rtol']:g}, atol {TOL['atol']:g};"
+          f" converged reference: compiled RK45 at rtol {TIGHT['rtol']:g}")
+    print()
+    print_table(rows)
+    print()
+    for line in notes:
+        print("- " + line)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
