@@ -127,7 +127,7 @@ def _pd_decode(doc: dict[str, Any]) -> PD:
 
 KINDS["pd"] = _Codec(_pd_encode, _pd_decode)
 register_kind("lqr", "flexctl.lqr:LQRController")
-register_kind("lqg", "flexctl.estimation:LQGController")
+register_kind("lqg", "flexctl.lqg:LQGController")
 
 
 # ------------------------------------------------------------------ helpers

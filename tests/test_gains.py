@@ -82,6 +82,25 @@ def test_weights_with_full_matrices_round_trip(tmp_path, arm):
     assert np.array_equal(g.weights.Q, w.Q) and np.array_equal(g.weights.R, w.R)
 
 
+@pytest.mark.parametrize("sample_time", [None, 0.002])
+def test_lqg_round_trip_is_exact(tmp_path, arm, sample_time):
+    from flexctl.linearize import linearize
+    from flexctl.lqg import design_lqg
+
+    d = design_lqr(arm, sample_time=sample_time)
+    c = design_lqg(linearize(arm), d.K, method="luenberger", sample_time=sample_time)
+    p = save_gains(tmp_path / "lqg.json", c, arm=arm, operating_point=d.operating_point,
+                   weights=d.weights)
+    g = load_gains(p)
+    assert g.kind == "lqg" and g.sample_time == sample_time
+    assert g.controller.to_dict() == c.to_dict()
+    assert np.array_equal(g.controller.observer.L, c.observer.L)
+    assert g.labels["K"] == (("tau1", "tau2"), arm.state_names)
+    _edit(p, lambda doc: doc["estimator"]["L"]["data"].pop())
+    with pytest.raises(GainsFileError, match="estimator.L must be"):
+        load_gains(p)
+
+
 class _Toy(Controller):
     """A controller of a kind registered in one line."""
 
