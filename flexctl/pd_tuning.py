@@ -314,7 +314,15 @@ def tune_pd(
     Raises
     ------
     DesignError
-        If no stable PD is found in the search box.
+        If no PD in the search box damps every pole below ``f_max``.
+
+    Notes
+    -----
+    Joint 2 is not collocated (the PD reads beta, the motor turns gamma), so
+    on an undamped arm a few high FEM modes above ``f_max`` can be very
+    slightly unstable under any joint PD (e.g. damping ratio -5e-4 at 325 Hz
+    with 4 elements per link). ``analysis.stable`` reports it; a little
+    structural damping (``ArmParameters.structural_damping``) removes it.
     """
     w_lock = 2 * np.pi * float(arm.natural_frequencies(*pose, joints="locked")[0])
     lo = 0.1 * w_lock if omega_min is None else check_positive("omega_min", omega_min)
@@ -343,9 +351,9 @@ def tune_pd(
     omega_n, zeta = float(np.exp(res.x[0])), float(res.x[1])
     pd = rigid_pd(arm, omega_n, zeta, pose=pose, sample_time=sample_time)
     analysis = analyze_pd(arm, pd, pose=pose, f_max=f_max)
-    if not analysis.stable:
-        raise DesignError(f"no stable PD found for omega_n in [{lo:.3g}, {hi:.3g}] rad/s, "
-                          f"zeta in [{z_lo}, {z_hi}]")
+    if analysis.min_damping <= 0.0:
+        raise DesignError(f"no PD with damped poles below {f_max:.3g} Hz found for omega_n in "
+                          f"[{lo:.3g}, {hi:.3g}] rad/s, zeta in [{z_lo}, {z_hi}]")
     return PDTuning(pd=pd, omega_n=omega_n, zeta=zeta, min_damping=-float(res.fun),
                     analysis=analysis, success=bool(res.success))
 

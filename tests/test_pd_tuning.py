@@ -112,3 +112,16 @@ def test_bad_arguments(arm, pd):
         analyze_pd(arm, "pd")
     with pytest.raises(ParameterError, match="search box"):
         tune_pd(arm, omega_min=10.0, omega_max=5.0)
+
+
+def test_undamped_four_element_arm_has_a_marginal_mode_above_the_band():
+    # joint 2 is not collocated: a high FEM mode is very slightly unstable without damping
+    for damping, stable in ((0.0, False), (1e-5, True)):
+        arm = FlexibleArm(ArmParameters(structural_damping=(damping, damping)))
+        a = analyze_pd(arm, rigid_pd(arm, 2 * np.pi * 2.0, 0.7))
+        assert a.stable is stable
+        assert a.min_damping > 0.3
+        assert np.all(a.damping[a.frequency_hz <= a.f_max] > 0)
+    arm = FlexibleArm()
+    tuned = tune_pd(arm, omega_min=2 * np.pi * 2.0)
+    assert tuned.min_damping > 0.4 and not tuned.analysis.stable
