@@ -96,3 +96,25 @@ def test_bad_arguments(arm):
         compare(arm, {}, man, 2.0)
     with pytest.raises(ParameterError, match="Controller"):
         compare(arm, {"x": "pd"}, man, 2.0)
+
+
+def test_every_controller_kind_runs_through_one_path(arm, comparison):
+    from flexctl.linearize import linearize
+    from flexctl.lqg import design_lqg
+
+    Ts = 0.002
+    dd = design_lqr(arm, sample_time=Ts)
+    lqg = design_lqg(linearize(arm), dd.K, method="luenberger", sample_time=Ts)
+    c = compare(arm, [dd.controller(feedforward="rigid"), lqg], comparison.maneuver, 2.0, 5e-4)
+    tab = c.table
+    assert list(tab.index) == ["lqr", "lqg"]
+    for name in tab.index:
+        r = c.results[name]
+        assert r.controller.sample_time == Ts
+        assert abs(r.phi[-1] - PAPER_END[0]) < 5e-3 and abs(r.beta[-1] - PAPER_END[1]) < 5e-3
+        # zero-order hold: four outputs per sample share one torque, the next sample changes it
+        k = int(np.argmin(np.abs(r.t - 0.5)))
+        assert np.all(r.tau[k : k + 4] == r.tau[k]) and np.any(r.tau[k + 4] != r.tau[k])
+    # the estimator sees only the hub encoders and still beats the PD's residual vibration
+    assert tab.loc["lqg", "residual_tip_vibration_m"] < comparison.table.loc[
+        "pd", "residual_tip_vibration_m"]
