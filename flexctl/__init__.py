@@ -7,6 +7,7 @@ comparison, plots, gains files -> CLI.
 
 from __future__ import annotations
 
+from .batch import Case, simulate_many
 from .controllers import PD, Controller
 from .errors import (
     DesignError,
@@ -34,6 +35,7 @@ from .modal import (
 )
 from .model import FlexibleArm
 from .parameters import ArmParameters
+from .reduction import ReducedArm
 from .simulation import SimulationResult, simulate
 
 __version__ = "0.1.0"
@@ -58,6 +60,9 @@ __all__ = [
     "PD",
     "simulate",
     "SimulationResult",
+    "Case",
+    "simulate_many",
+    "ReducedArm",
     "FlexctlError",
     "ParameterError",
     "SimulationError",

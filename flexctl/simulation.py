@@ -133,6 +133,8 @@ def simulate(
     atol: float = 1e-9,
     max_step: float = np.inf,
     torque_limit: float | tuple[float, float] | None = None,
+    backend: str = "auto",
+    modes: int | tuple[int, int] | None = None,
 ) -> SimulationResult:
     """Simulate the nonlinear arm in closed loop with ``controller``.
 
@@ -159,6 +161,18 @@ def simulate(
         Largest solver step in s.
     torque_limit : float or (float, float), optional
         Actuator limits |tau_k| <= limit_k in N m.
+    backend : {"auto", "scipy", "compiled"}
+        ``"compiled"`` runs the whole closed loop in compiled code
+        (:func:`flexctl.fast.simulate_fast`: the same RK45 step control as
+        scipy, same results to round-off), for static state-feedback laws
+        (PD, LQR without integral action or feedforward). ``"auto"`` takes it
+        whenever it applies with ``method="RK45"``; ``"scipy"`` never does.
+    modes : int or (int, int), optional
+        Reduce each link's deflections to this many of its lowest clamped
+        modes (compiled path). This changes the physics: the higher modes are
+        removed (on the paper's maneuver the tip moves by about 4e-5 of its
+        peak deflection with 3 modes per link), and the cost stops growing
+        with the element count.
 
     Returns
     -------
@@ -190,6 +204,20 @@ def simulate(
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
         raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
+
+    if backend not in ("auto", "scipy", "compiled"):
+        raise ParameterError(f"backend must be 'auto', 'scipy' or 'compiled'; got {backend!r}")
+    if backend == "compiled" or modes is not None or (
+        backend == "auto" and method == "RK45" and controller.state_feedback(arm) is not None
+    ):
+        if method != "RK45":
+            raise ParameterError("the compiled backend (and modes=) integrates with RK45 only; "
+                                 f"got method={method!r}")
+        from . import fast
+
+        return fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
+                                  rtol=rtol, atol=atol, max_step=max_step,
+                                  torque_limit=torque_limit, modes=modes)
 
     n_out = int(np.floor(t_final / dt_out + 1e-9)) + 1
     t_out = np.arange(n_out) * dt_out

@@ -58,7 +58,8 @@ def test_modes_and_scipy_backend():
         red, ref = simulate_many(cases, executor=ex)
     assert red.info["modes"] == (2, 2)
     assert ref.info.get("backend") != "compiled"
-    np.testing.assert_allclose(ref.x, flexctl.simulate(arm, flexctl.PD(), MAN, 0.06, 3e-3).x,
+    np.testing.assert_allclose(ref.x, flexctl.simulate(arm, flexctl.PD(), MAN, 0.06, 3e-3,
+                                                       backend="scipy").x,
                                atol=1e-12)
 
 

@@ -62,7 +62,8 @@ def _pd_like(arm, rng):
 
 
 def _compare(arm, ctrl, man, t_final, **kw):
-    ref = flexctl.simulate(arm, ctrl, man, t_final, 2e-3, **kw)
+    ref = flexctl.simulate(arm, ctrl, man, t_final, 2e-3, backend="scipy", **kw)
+    assert ref.info.get("backend") != "compiled"
     out = fast.simulate_fast(arm, ctrl, man, t_final, 2e-3, **kw)
     assert out.x.shape == ref.x.shape and out.tau.shape == ref.tau.shape
     np.testing.assert_allclose(out.t, ref.t)

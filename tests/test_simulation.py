@@ -156,3 +156,16 @@ def test_pd_validation():
         PD(sample_time=0.0)
     with pytest.raises(ParameterError, match="kd must be a number or a pair"):
         PD(kd=(1.0, 2.0, 3.0))
+
+
+def test_backends_agree_and_compiled_is_chosen_for_static_laws(small_arm):
+    ref = Maneuver(end=(0.5, 0.2), duration=0.3, profile="quintic")
+    auto = simulate(small_arm, PD(), ref, 0.4, dt_out=0.01)
+    plain = simulate(small_arm, PD(), ref, 0.4, dt_out=0.01, backend="scipy")
+    assert auto.info.get("backend") == "compiled" and plain.info.get("backend") is None
+    np.testing.assert_allclose(auto.x, plain.x, rtol=0, atol=1e-7 * np.abs(plain.x).max())
+    assert auto.nfev == plain.nfev
+    with pytest.raises(ParameterError, match="backend must be"):
+        simulate(small_arm, PD(), ref, 0.1, backend="gpu")
+    with pytest.raises(ParameterError, match="RK45 only"):
+        simulate(small_arm, PD(), ref, 0.1, backend="compiled", method="Radau")
