@@ -1,0 +1,261 @@
+"""Estimation from the hub encoders: observability, observers, Kalman filters."""
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg
+
+from flexctl import PD, ArmParameters, FlexibleArm, Maneuver, simulate
+from flexctl.errors import DesignError, ParameterError
+from flexctl.estimation import (
+    ENCODERS,
+    Sensors,
+    check_observability,
+    estimate,
+    kalman_gain,
+    linear_kalman_filter,
+    luenberger_gain,
+    nonlinear_filter,
+    select_outputs,
+    van_loan,
+)
+from flexctl.linearize import linearize
+from flexctl.lqg import design_observer
+
+TS = 2e-3  # sample time of the sampled estimators (and of the PD that moves the arm), s
+QN = 1e-3  # Kalman process noise: white acceleration on every coordinate, (SI/s^2)^2 s
+ALL_OUTPUTS = ("phi", "gamma", "dphi", "dgamma", "beta", "U1_2", "tip_deflection")
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return FlexibleArm(ArmParameters(n_elements=(2, 2)))
+
+
+@pytest.fixture(scope="module")
+def sys(arm):
+    """Linear model in the middle of the maneuver below."""
+    return linearize(arm, 0.1, 0.05, outputs=ALL_OUTPUTS)
+
+
+@pytest.fixture(scope="module")
+def run(arm):
+    """The nonlinear arm under a digital joint PD through a small maneuver: the true trajectory.
+
+    The PD is sampled at TS so that the torque is held between the estimator's
+    samples, as the ZOH models assume.
+    """
+    man = Maneuver(start=(0.0, 0.0), end=(0.2, 0.1), duration=0.3)
+    res = simulate(arm, PD.from_rigid_spec(arm, 8.0, 0.5, sample_time=TS), man, 0.4, 1e-3)
+    assert np.abs(res.tip_deflection).max() > 5e-3  # the arm really bends
+    return res
+
+
+@pytest.fixture(scope="module")
+def wrong(arm):
+    """A wrong initial estimate: angles off by 30 and 20 mrad, link 1 bent by 2 mm."""
+    x = arm.pose_state(0.03, -0.02)
+    x[: arm.n] = 2e-3
+    return x
+
+
+SENSORS = Sensors(noise_std=1e-4, seed=3)
+
+
+# ------------------------------------------------------------------ sensors
+def test_sensors_noise_is_reproducible_and_quantised(arm):
+    s = Sensors(noise_std=1e-3, quantization=1e-3, rates=True, rate_noise_std=0.01, seed=7)
+    assert s.outputs == ("phi", "gamma", "dphi", "dgamma")
+    x = arm.pose_state(0.3, 0.1, 0.5, -0.2)
+    y1 = s.measure(arm, x, np.zeros(2), 0.01, interval=TS)
+    y2 = s.measure(arm, x, np.zeros(2), 0.01 + 0.5 * TS, interval=TS)  # same sample
+    y3 = s.measure(arm, x, np.zeros(2), 0.01 + TS, interval=TS)
+    np.testing.assert_array_equal(y1, y2)
+    assert not np.array_equal(y1, y3)
+    np.testing.assert_allclose(y1[:2] / 1e-3, np.round(y1[:2] / 1e-3), atol=1e-9)
+    np.testing.assert_allclose(y1, [0.3, -0.2, 0.5, -0.7], atol=0.05)
+    np.testing.assert_allclose(np.diag(s.covariance), [1e-6 + 1e-6 / 12] * 2 + [1e-4] * 2)
+
+
+def test_gamma_reads_the_tip_slope_and_tau2(arm):
+    s = Sensors()
+    q = np.zeros(arm.n_q)
+    q[: arm.n] = [1e-3, 3e-3]
+    x = np.concatenate((q, np.zeros(arm.n_q)))
+    y = s.measure(arm, x, np.array([0.0, 0.01]))
+    assert y[1] == pytest.approx(float(arm.gamma(q, 0.01)))
+    assert y[1] != pytest.approx(float(arm.gamma(q, 0.0)))
+
+
+@pytest.mark.parametrize("kw", [dict(encoders=("phi", "beta")), dict(encoders=()),
+                                dict(noise_std=-1.0), dict(seed=-2), dict(quantization=np.nan)])
+def test_sensors_validation(kw):
+    with pytest.raises(ParameterError):
+        Sensors(**kw)
+
+
+def test_sensors_dict_round_trip():
+    s = Sensors(encoders=("gamma",), rates=True, noise_std=1e-4, quantization=2 * np.pi / 4096)
+    assert Sensors.from_dict(s.to_dict()) == s
+
+
+# ------------------------------------------------------------ observability
+def test_hub_encoders_observe_every_state(sys):
+    info = check_observability(sys, ("phi", "gamma"))
+    assert info.observable and info.rank == sys.nstates
+
+
+@pytest.mark.parametrize("outputs, deficit, names", [
+    (("gamma",), 2, {"phi", "beta"}),        # turning the whole arm is invisible to gamma
+    (("gamma", "dgamma"), 2, {"phi", "beta"}),
+    (("phi",), 2, {"beta", "dbeta"}),        # link 2 may rest at any angle
+    (("dphi", "dgamma"), 2, {"phi", "beta"}),  # rates cannot see absolute angles
+    (("U1_2",), 4, {"phi", "beta"}),         # a strain gauge alone sees no rigid motion
+])
+def test_unobservable_choices_are_refused(sys, outputs, deficit, names):
+    info = check_observability(sys, outputs, raise_error=False)
+    assert info.rank == sys.nstates - deficit
+    assert all(n in info.unobservable[0] for n in names)
+    with pytest.raises(DesignError, match="not enough") as err:
+        check_observability(sys, outputs)
+    assert repr(outputs) in str(err.value) and "beta" in str(err.value)
+    with pytest.raises(DesignError):
+        design_observer(sys, outputs=outputs, method="luenberger")
+
+
+@pytest.mark.parametrize("outputs", [("phi", "gamma"), ("phi",), ("gamma",), ("beta",),
+                                     ("dphi", "dgamma"), ("phi", "dgamma")])
+def test_rank_matches_obsv_on_a_well_scaled_small_model(outputs):
+    """One element per link: with time and rates scaled, control.obsv's rank is reliable."""
+    arm1 = FlexibleArm(ArmParameters(n_elements=(1, 1)))
+    s1 = linearize(arm1, 0.2, 0.5, outputs=ALL_OUTPUTS[:5])
+    w = 200.0  # both flexible modes are near 200 rad/s
+    T = np.diag([1.0] * arm1.n_q + [1.0 / w] * arm1.n_q)  # scaled rates
+    rows = [s1.output_labels.index(o) for o in outputs]
+    As = T @ s1.A @ np.linalg.inv(T) / w
+    Cs = s1.C[rows] @ np.linalg.inv(T)
+    expected = np.linalg.matrix_rank(ct.obsv(As, Cs), tol=1e-8)
+    assert check_observability(s1, outputs, raise_error=False).rank == expected
+
+
+# ------------------------------------------------------------------- gains
+def test_van_loan_matches_quadrature(sys):
+    A, G = sys.A, sys.B
+    Qc = np.array([[2.0, 0.3], [0.3, 1.0]])
+    Phi, Qd = van_loan(A, G, Qc, TS)
+    s = np.linspace(0.0, TS, 1001)
+    step, E, vals = scipy.linalg.expm(A * s[1]), np.eye(A.shape[0]), []
+    for _ in s:  # integrand e^{As} G Qc G' e^{A's} on a fine grid
+        vals.append(E @ G @ Qc @ G.T @ E.T)
+        E = step @ E
+    ref = scipy.integrate.simpson(np.array(vals), x=s, axis=0)
+    np.testing.assert_allclose(Phi, scipy.linalg.expm(A * TS), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Qd, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
+
+
+def test_kalman_gains_solve_their_riccati_equations(sys):
+    sub = select_outputs(sys, ENCODERS)
+    C, R = np.asarray(sub.C), SENSORS.covariance
+    kc = kalman_gain(sub, QN, R * TS)
+    np.testing.assert_allclose(kc.L, kc.P @ C.T @ np.linalg.inv(R * TS), rtol=1e-8)
+    assert np.all(kc.poles.real < 0)
+    kd = kalman_gain(sub, QN, R, sample_time=TS)
+    Ad, P = kd.Ad, kd.P
+    # a-priori DARE: P = Ad (P - P C' (C P C' + R)^-1 C P) Ad' + Qd
+    rhs = Ad @ (P - P @ C.T @ np.linalg.solve(C @ P @ C.T + R, C @ P)) @ Ad.T + kd.Qd
+    np.testing.assert_allclose(rhs, P, rtol=1e-6, atol=1e-9 * np.abs(P).max())
+    np.testing.assert_allclose(kd.L, Ad @ kd.M, rtol=1e-8, atol=1e-10 * np.abs(kd.L).max())
+    assert not np.allclose(kd.L, kd.M)  # predictor and filter gains differ
+    assert np.all(np.abs(kd.poles) < 1)
+
+
+def test_luenberger_places_the_poles(sys):
+    sub = select_outputs(sys, ENCODERS)
+    poles = -np.linspace(50.0, 600.0, sub.nstates)
+    L = luenberger_gain(sub, poles)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(sub.A - L @ sub.C).real), poles[::-1],
+                               rtol=1e-6)
+    Ld = luenberger_gain(ct.c2d(sub, TS))  # default poles, mapped to the z-plane
+    assert np.all(np.abs(np.linalg.eigvals(ct.c2d(sub, TS).A - Ld @ sub.C)) < 0.95)
+    with pytest.raises(ParameterError, match="poles must have"):
+        luenberger_gain(sub, poles[:3])
+
+
+# ------------------------------------------------- convergence on the plant
+def _errors(arm, x_hat, x):
+    """Largest errors of the angles (rad) and of the deflections (m), per sample."""
+    e = np.atleast_2d(x_hat - x)
+    return (np.abs(e[:, [arm.i_phi, arm.i_beta]]).max(axis=1),
+            np.abs(e[:, : arm.n + arm.m]).max(axis=1))
+
+
+def _assert_converged(arm, est, x_hat0, x0):
+    """Errors after 0.2 s are a small fraction of the initial ones and of the deflection."""
+    angle0, deflection0 = _errors(arm, x_hat0, x0)
+    tip0 = abs(arm.tip_deflection(x_hat0[: arm.n_q]) - arm.tip_deflection(x0[: arm.n_q]))
+    angle, deflection = _errors(arm, est.x_hat, est.x)
+    late = est.t >= 0.2
+    assert est.rms_tip_error(0.2) < 0.05 * tip0
+    assert est.rms_tip_error(0.2) < 0.02 * np.abs(est.tip_deflection).max()
+    assert angle[late].max() < 0.1 * angle0[0]
+    assert deflection[late].max() < 0.1 * deflection0[0]
+
+
+@pytest.mark.parametrize("method, sample_time", [
+    ("luenberger", None), ("luenberger", TS), ("kalman", None), ("kalman", TS)])
+def test_observers_converge_from_a_wrong_state(arm, sys, run, wrong, method, sample_time):
+    kw = {} if method == "luenberger" else dict(
+        Qn=QN, Rn=SENSORS.covariance * (1.0 if sample_time else TS))
+    obs = design_observer(sys, outputs=SENSORS.outputs, method=method,
+                          sample_time=sample_time, **kw)
+    # a continuous observer runs on every output sample (1 ms), a sampled one at TS
+    est = estimate(run, obs, SENSORS, x_hat0=wrong)
+    _assert_converged(arm, est, wrong, run.x[0])
+
+
+def test_filterpy_kalman_filter_reaches_the_dlqe_gain(arm, sys, run, wrong):
+    sub = select_outputs(sys, ENCODERS)
+    R = SENSORS.covariance
+    kd = kalman_gain(sub, QN, R, sample_time=TS)
+    P0 = np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
+    kf = linear_kalman_filter(sub, QN, R, TS, x_hat0=wrong, P0=P0)
+    kf.update(np.zeros(2))
+    assert not np.allclose(kf.K, kd.M, rtol=1e-2)  # far from steady state at first
+    kf = linear_kalman_filter(sub, QN, R, TS, x_hat0=wrong, P0=P0)
+    est = estimate(run, kf, SENSORS, sample_time=TS, model=sub)
+    for _ in range(2000):  # the gain does not depend on the data: keep cycling
+        kf.predict(u=np.zeros(2))
+        kf.update(np.zeros(2))
+    # after many predict/update cycles the gain is the steady-state filter gain
+    np.testing.assert_allclose(kf.K, kd.M, rtol=1e-7, atol=1e-9 * np.abs(kd.M).max())
+    np.testing.assert_allclose(kf.F @ kf.K, kd.L, rtol=1e-7, atol=1e-9 * np.abs(kd.L).max())
+    np.testing.assert_allclose(kf.P_prior, kd.P, rtol=1e-6, atol=1e-9 * np.abs(kd.P).max())
+    # and its estimates agree with the steady-state observer's once the gains have converged
+    obs = design_observer(sys, outputs=SENSORS.outputs, sample_time=TS, Qn=QN, Rn=R)
+    est_ss = estimate(run, obs, SENSORS, x_hat0=wrong)
+    late = est.t >= 0.3
+    gap = np.abs(est.tip_deflection_hat - est_ss.tip_deflection_hat)[late].max()
+    assert gap < 1e-3 * np.abs(est.tip_deflection).max()
+    _assert_converged(arm, est, wrong, run.x[0])
+
+
+def test_unscented_filter_tracks_tip_deflection(arm, sys, run, wrong):
+    _, Qd = van_loan(sys.A, np.vstack((np.zeros((arm.n_q, arm.n_q)), np.eye(arm.n_q))),
+                     QN * np.eye(arm.n_q), TS)
+    P0 = np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
+    ukf = nonlinear_filter(arm, SENSORS, TS, Q=Qd + 1e-12 * np.eye(arm.n_x), x_hat0=wrong,
+                           P0=P0)
+    est = estimate(run, ukf, SENSORS)
+    assert est.t[1] == pytest.approx(TS)
+    _assert_converged(arm, est, wrong, run.x[0])
+
+
+def test_estimate_validates_its_inputs(sys, run):
+    obs = design_observer(sys, outputs=("phi", "gamma"), method="luenberger", sample_time=TS)
+    continuous = design_observer(sys, outputs=("phi", "gamma"), method="luenberger")
+    with pytest.raises(ParameterError, match="multiple"):
+        estimate(run, continuous, SENSORS, sample_time=1.5e-3)
+    with pytest.raises(ParameterError, match="sensors measure"):
+        estimate(run, obs, Sensors(rates=True))
+    with pytest.raises(ParameterError, match="needs Qn and Rn"):
+        design_observer(sys, outputs=("phi", "gamma"))
