@@ -8,6 +8,7 @@ comparison, plots, gains files -> CLI.
 from __future__ import annotations
 
 from .batch import Case, simulate_many
+from .compare import Comparison, compare
 from .controllers import PD, Controller
 from .errors import (
     DesignError,
@@ -16,6 +17,7 @@ from .errors import (
     ParameterError,
     SimulationError,
 )
+from .gains import GainsFile, load_gains, save_gains
 from .linearize import (
     OperatingPoint,
     linearize,
@@ -25,6 +27,7 @@ from .linearize import (
     output_matrices,
     to_iosystem,
 )
+from .lqr import LQRController, LQRDesign, LQRWeights, design_lqr
 from .maneuver import Maneuver
 from .modal import (
     balanced_reduction,
@@ -35,6 +38,7 @@ from .modal import (
 )
 from .model import FlexibleArm
 from .parameters import ArmParameters
+from .pd_tuning import analyze_pd, root_locus, stability_margins, tune_pd
 from .reduction import ReducedArm
 from .simulation import SimulationResult, simulate
 
@@ -60,6 +64,19 @@ __all__ = [
     "PD",
     "simulate",
     "SimulationResult",
+    "compare",
+    "Comparison",
+    "analyze_pd",
+    "tune_pd",
+    "root_locus",
+    "stability_margins",
+    "LQRWeights",
+    "LQRDesign",
+    "LQRController",
+    "design_lqr",
+    "save_gains",
+    "load_gains",
+    "GainsFile",
     "Case",
     "simulate_many",
     "ReducedArm",
