@@ -17,6 +17,7 @@ from .errors import (
     ParameterError,
     SimulationError,
 )
+from .estimation import Sensors, check_observability, estimate
 from .gains import GainsFile, load_gains, save_gains
 from .linearize import (
     OperatingPoint,
@@ -27,6 +28,7 @@ from .linearize import (
     output_matrices,
     to_iosystem,
 )
+from .lqg import LinearObserver, LQGController, design_lqg, design_observer
 from .lqr import LQRController, LQRDesign, LQRWeights, design_lqr
 from .maneuver import Maneuver
 from .modal import (
@@ -74,6 +76,13 @@ __all__ = [
     "LQRDesign",
     "LQRController",
     "design_lqr",
+    "Sensors",
+    "check_observability",
+    "estimate",
+    "LinearObserver",
+    "LQGController",
+    "design_lqg",
+    "design_observer",
     "save_gains",
     "load_gains",
     "GainsFile",

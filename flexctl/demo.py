@@ -1,0 +1,147 @@
+"""The main job: the paper's maneuver with a tuned PD, then PD vs LQR vs LQG.
+
+:func:`reference_designs` builds the three controllers the project uses as a
+baseline comparison, and :func:`run_demo` runs everything the ``flexctl demo``
+command promises, writing figures, the table and the gains into a folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .compare import Comparison, compare
+from .controllers import Controller
+from .estimation import Sensors
+from .files import atomic_write_text
+from .gains import save_gains
+from .linearize import linearize
+from .lqg import design_lqg
+from .lqr import DESIGN_OUTPUTS, design_lqr
+from .model import FlexibleArm
+from .paper import PAPER_END, paper_maneuver, paper_pd, run_paper_maneuver, summarize
+
+__all__ = ["reference_designs", "run_demo", "DemoResult", "DEMO_SENSORS", "DEMO_SAMPLE_TIME"]
+
+#: Hub encoders of the demo's LQG: 14-bit encoders with 1e-4 rad of noise.
+DEMO_SENSORS = Sensors(noise_std=1e-4, quantization=2 * np.pi / 2**14, seed=1)
+#: Sample time of the demo's digital LQG, in s (500 Hz).
+DEMO_SAMPLE_TIME = 2e-3
+
+
+def reference_designs(
+    arm: FlexibleArm,
+    *,
+    pose: tuple[float, float] = PAPER_END,
+    sample_time: float = DEMO_SAMPLE_TIME,
+    sensors: Sensors = DEMO_SENSORS,
+) -> dict[str, Controller]:
+    """The baseline trio: the paper's PD, an LQR and an LQG from the hub encoders.
+
+    * ``PD``: :func:`flexctl.paper.paper_pd` (2 Hz, damping ratio 0.7 per rigid joint).
+    * ``LQR``: :func:`flexctl.design_lqr` with its default weights on the linear model
+      at ``pose``, full state feedback, rigid-body computed-torque feedforward.
+    * ``LQG``: the discrete LQR at ``sample_time`` with a steady-state Kalman
+      estimator reading only the encoders ``phi`` and ``gamma`` (``sensors``).
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    pose : (float, float)
+        Design pose (phi, beta) in rad; the paper's target by default.
+    sample_time : float
+        Sample time of the LQG in s.
+    sensors : Sensors
+        Encoder noise and quantisation of the LQG.
+    """
+    sys = linearize(arm, *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
+    lqr = design_lqr(sys).controller(feedforward="rigid")
+    dlqr = design_lqr(sys, sample_time=sample_time)
+    lqg = design_lqg(sys, dlqr.K, sensors=sensors, sample_time=sample_time, Qn=1e-3)
+    return {"PD": paper_pd(arm), "LQR": lqr, "LQG": lqg}
+
+
+@dataclass(frozen=True, eq=False)
+class DemoResult:
+    """What :func:`run_demo` made: the comparison and the files it wrote."""
+
+    comparison: Comparison
+    paper_summary: Any
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def run_demo(
+    out: str | os.PathLike = "flexctl-out",
+    *,
+    arm: FlexibleArm | None = None,
+    t_final: float = 2.0,
+    progress: Callable[[str], None] | None = None,
+) -> DemoResult:
+    """Run the demo on the paper's arm and write its outputs into ``out``.
+
+    1. The paper's maneuver (step references, 1.5 s) with the reference PD:
+       Figures 3 and 4 of the paper and the deformed arm.
+    2. :func:`reference_designs` at the paper's target pose.
+    3. PD, LQR and LQG on the nonlinear plant, on the paper's maneuver as a
+       1 s quintic rest-to-rest motion simulated for ``t_final`` s.
+
+    Files: ``fig3_tip_vibrations.png``, ``fig4_joint_angles.png``,
+    ``arm_shapes.png``, ``comparison.png``, ``comparison.csv``,
+    ``gains_pd.json``, ``gains_lqr.json``, ``gains_lqg.json``, ``summary.json``.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (created if missing).
+    arm : FlexibleArm, optional
+        The Table I arm (4 elements per link) by default.
+    t_final : float
+        Length of the comparison runs in s.
+    progress : callable, optional
+        Called with a short message before each step.
+    """
+    from . import plots
+
+    say = progress or (lambda msg: None)
+    arm = FlexibleArm() if arm is None else arm
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+
+    say("simulating the paper's maneuver with the reference PD")
+    res = run_paper_maneuver(arm)
+    summary = summarize(res)
+    for name, fig in (
+        ("fig3_tip_vibrations", plots.plot_deflections(res)),
+        ("fig4_joint_angles", plots.plot_joint_angles(res)),
+        ("arm_shapes", plots.plot_arm_shapes(res, [0.0, 0.05, 0.15, 0.3, 0.6, res.t[-1]],
+                                             exaggeration=2.0)),
+    ):
+        files[name] = out / f"{name}.png"
+        plots.save_figure(fig, files[name])
+
+    say("designing LQR and LQG at the target pose")
+    designs = reference_designs(arm)
+    say("comparing PD, LQR and LQG on the nonlinear plant")
+    cmp = compare(arm, designs, paper_maneuver("quintic", duration=1.0), t_final)
+    files["comparison"] = out / "comparison.png"
+    plots.save_figure(cmp.figure(), files["comparison"])
+    files["table"] = out / "comparison.csv"
+    atomic_write_text(files["table"], cmp.table.to_csv())
+    for name, ctrl in designs.items():
+        files[f"gains_{name.lower()}"] = out / f"gains_{name.lower()}.json"
+        save_gains(files[f"gains_{name.lower()}"], ctrl, arm=arm)
+    files["summary"] = out / "summary.json"
+    doc = {
+        "paper_maneuver": {k: getattr(summary, k) for k in summary.__dataclass_fields__},
+        "comparison": json.loads(cmp.table.to_json(orient="index")),
+        "files": {k: str(v) for k, v in files.items() if k != "summary"},
+    }
+    atomic_write_text(files["summary"], json.dumps(doc, indent=2) + "\n")
+    return DemoResult(comparison=cmp, paper_summary=summary, files=files)
