@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .errors import FlexctlError
-from .files import load_arm_parameters
+from .controllers import PD, Controller
+from .errors import FlexctlError, ParameterError
+from .files import atomic_write_text, load_arm_parameters
 from .maneuver import PROFILES, Maneuver
 from .model import FlexibleArm
 from .parameters import ArmParameters
@@ -78,6 +79,12 @@ def _maneuver_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dt-out", type=float, default=1e-3, help="output spacing in s (default 1e-3)")
 
 
+def _sim_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--torque-limit", type=_pair, metavar="T1,T2", help="torque limits in N m")
+    p.add_argument("--modes", type=int, metavar="K",
+                   help="keep K clamped modes per link (faster; removes higher modes)")
+
+
 def _json_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print machine-readable JSON on stdout instead of text")
@@ -114,6 +121,200 @@ def _jsonable(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------ commands
+def _load_controller(path: Path, arm: FlexibleArm) -> Controller:
+    from .gains import load_gains
+
+    gf = load_gains(path)
+    if gf.params is not None and gf.params.n_elements != arm.params.n_elements:
+        raise ParameterError(
+            f"gains file {path} is for an arm with {gf.params.n_elements} elements per link; "
+            f"the simulated arm has {arm.params.n_elements} (give --arm or --elements)"
+        )
+    return gf.controller
+
+
+def _controller_from(args: argparse.Namespace, arm: FlexibleArm) -> Controller:
+    if args.gains is not None:
+        return _load_controller(args.gains, arm)
+    from .paper import paper_pd
+
+    pd = paper_pd(arm, sample_time=args.sample_time)
+    if args.kp is not None or args.kd is not None:
+        pd = PD(kp=args.kp or pd.kp, kd=args.kd or pd.kd, sample_time=args.sample_time)
+    return pd
+
+
+def _result_summary(res) -> dict[str, Any]:
+    from .compare import metrics
+
+    return {"controller": res.controller.kind, "n_elements": list(res.arm.params.n_elements),
+            "t_final": float(res.t[-1]), "final_phi": float(res.phi[-1]),
+            "final_beta": float(res.beta[-1]), "nfev": res.nfev, **metrics(res)}
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    arm = load_arm(args)
+    ctrl = _controller_from(args, arm)
+    res = _simulate(args, arm, ctrl, maneuver_from(args))
+    data = _result_summary(res)
+    if args.csv is not None:
+        atomic_write_text(args.csv, res.to_pandas().to_csv())
+        data["csv"] = str(args.csv)
+    if args.plot is not None:
+        _save_overview(res, args.plot)
+        data["plot"] = str(args.plot)
+    text = "\n".join(f"{k:>26}: {v}" for k, v in data.items())
+    _emit(args, data, text)
+    return EXIT_OK
+
+
+def _simulate(args, arm, ctrl, maneuver):
+    from .simulation import simulate
+
+    return simulate(arm, ctrl, maneuver, args.t_final, args.dt_out,
+                    torque_limit=args.torque_limit, modes=args.modes)
+
+
+def _save_overview(res, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import plots
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 9), layout="constrained", sharex=True)
+    plots.plot_joint_angles(res, axes[0])
+    plots.plot_deflections(res, axes[1])
+    plots.plot_torques(res, axes[2])
+    plots.save_figure(fig, path)
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    arm = load_arm(args)
+    pose = tuple(args.pose)
+    data: dict[str, Any] = {"kind": args.kind, "pose": list(pose),
+                            "n_elements": list(arm.params.n_elements),
+                            "sample_time": args.sample_time}
+    weights = None
+    if args.kind == "pd":
+        from .pd_tuning import analyze_pd, tune_pd
+
+        if args.tune:
+            tuning = tune_pd(arm, pose=pose, sample_time=args.sample_time)
+            ctrl = tuning.pd
+            data.update(omega_n_hz=tuning.omega_n / (2 * np.pi), zeta=tuning.zeta)
+        else:
+            ctrl = PD.from_rigid_spec(arm, 2 * np.pi * args.omega_hz, args.zeta, pose=pose,
+                                      sample_time=args.sample_time)
+            data.update(omega_n_hz=args.omega_hz, zeta=args.zeta)
+        analysis = analyze_pd(arm, ctrl, pose=pose)
+        data.update(kp=list(ctrl.kp), kd=list(ctrl.kd), stable=bool(analysis.stable),
+                    min_damping=float(analysis.min_damping))
+        poles = analysis.poles
+    else:
+        from .linearize import linearize
+        from .lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
+
+        weights = LQRWeights(tip_error=args.tip_error, joint_angle=args.joint_angle,
+                             deflection=args.deflection, joint_rate=args.joint_rate,
+                             torque=args.torque)
+        sys = linearize(arm, *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
+        if args.kind == "lqr":
+            design = design_lqr(sys, weights, sample_time=args.sample_time,
+                                integral=args.integral)
+            ctrl = design.controller(feedforward=args.feedforward)
+            poles = design.poles
+        else:
+            from .estimation import Sensors
+            from .lqg import design_lqg
+
+            if args.sample_time is None:
+                raise ParameterError("design lqg needs --sample-time (a digital estimator)")
+            design = design_lqr(sys, weights, sample_time=args.sample_time)
+            sensors = Sensors(noise_std=args.noise_std,
+                              quantization=2 * np.pi / 2**args.encoder_bits, seed=args.seed)
+            ctrl = design_lqg(sys, design.K, sensors=sensors, sample_time=args.sample_time,
+                              Qn=args.process_noise)
+            poles = np.concatenate((design.poles, ctrl.observer.poles))
+        data["K"] = design.K
+    data["poles"] = [[float(p.real), float(p.imag)] for p in np.asarray(poles)]
+    if args.out is not None:
+        from .gains import save_gains
+
+        save_gains(args.out, ctrl, arm=arm, weights=weights)
+        data["gains_file"] = str(args.out)
+    if args.kind == "pd":
+        text = (f"PD at pose {pose}: kp = {ctrl.kp[0]:.4g}, {ctrl.kp[1]:.4g} N m/rad, "
+                f"kd = {ctrl.kd[0]:.4g}, {ctrl.kd[1]:.4g} N m s/rad; closed loop "
+                f"{'stable' if data['stable'] else 'NOT stable'}, smallest damping ratio "
+                f"{data['min_damping']:.3g}")
+    else:
+        text = (f"{args.kind.upper()} at pose {pose}: K is {np.shape(data['K'])}, "
+                f"{len(data['poles'])} closed-loop poles")
+    if args.out is not None:
+        text += f"\ngains written to {args.out}"
+    _emit(args, data, text)
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare
+
+    arm = load_arm(args)
+    if args.gains:
+        designs = {}
+        for path in args.gains:
+            name = path.stem
+            while name in designs:
+                name += "_"
+            designs[name] = _load_controller(path, arm)
+    else:
+        from .demo import reference_designs
+
+        designs = reference_designs(arm)
+    maneuver = maneuver_from(args)
+    t_final = max(args.t_final, maneuver.t_end + 0.5)
+    cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit)
+    data: dict[str, Any] = {"table": json.loads(cmp.table.to_json(orient="index"))}
+    if args.out is not None:
+        from . import plots
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(args.out / "comparison.csv", cmp.table.to_csv())
+        plots.save_figure(cmp.figure(), args.out / "comparison.png")
+        data["files"] = [str(args.out / "comparison.csv"), str(args.out / "comparison.png")]
+    _emit(args, data, _table_text(cmp.table))
+    return EXIT_OK
+
+
+def _table_text(table) -> str:
+    import pandas as pd
+
+    with pd.option_context("display.width", 120, "display.max_columns", 20,
+                           "display.float_format", "{:.4g}".format):
+        return table.T.to_string()
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    arm = load_arm(args)
+    res = run_demo(args.out, arm=arm, progress=None if args.quiet else (
+        lambda msg: print(f"[flexctl demo] {msg} ...", file=sys.stderr, flush=True)))
+    if args.json:
+        print(json.dumps({"files": {k: str(v) for k, v in res.files.items()},
+                          "table": json.loads(res.comparison.table.to_json(orient="index"))},
+                         indent=2))
+        return EXIT_OK
+    print(f"The paper's maneuver with the reference PD: {res.paper_summary}\n")
+    print("PD vs LQR vs LQG on the nonlinear plant (quintic maneuver, 1 s):")
+    print(_table_text(res.comparison.table))
+    print(f"\nwritten to {Path(args.out).resolve()}:")
+    for path in res.files.values():
+        print(f"  {path.name}")
+    return EXIT_OK
+
 def cmd_modes(args: argparse.Namespace) -> int:
     arm = load_arm(args)
     phi, beta = args.pose
@@ -154,6 +355,76 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"flexctl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("demo", help="the main job: paper maneuver, PD vs LQR vs LQG, files",
+                       description="Simulate the paper's maneuver with the reference PD, design "
+                       "an LQR and an LQG (hub encoders only), compare them on the nonlinear "
+                       "plant and write figures (PNG), the table (CSV) and gains (JSON).")
+    _arm_args(p)
+    p.add_argument("--out", type=Path, default=Path("flexctl-out"),
+                   help="output folder (default ./flexctl-out)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    _json_arg(p)
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("simulate", help="closed-loop simulation on the nonlinear arm",
+                       description="Simulate a maneuver with the reference PD, your PD gains "
+                       "or a controller from a gains file.")
+    _arm_args(p)
+    _maneuver_args(p)
+    p.add_argument("--gains", type=Path, metavar="FILE", help="controller from a gains file")
+    p.add_argument("--kp", type=_pair, metavar="KP1,KP2", help="PD gains in N m/rad")
+    p.add_argument("--kd", type=_pair, metavar="KD1,KD2", help="PD gains in N m s/rad")
+    p.add_argument("--sample-time", type=float, help="digital PD sample time in s")
+    _sim_args(p)
+    p.add_argument("--csv", type=Path, metavar="FILE", help="write the time history as CSV")
+    p.add_argument("--plot", type=Path, metavar="FILE", help="write an overview figure (PNG)")
+    _json_arg(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("design", help="design a PD, LQR or LQG and write its gains",
+                       description="Design a controller on the linear model at a pose.")
+    p.add_argument("kind", choices=("pd", "lqr", "lqg"), help="controller kind")
+    _arm_args(p)
+    p.add_argument("--pose", type=_pair, default=(0.768, 0.384), metavar="PHI,BETA",
+                   help="design pose in rad (default: the paper's target)")
+    p.add_argument("--sample-time", type=float, help="digital design sample time in s")
+    p.add_argument("--out", type=Path, metavar="FILE", help="write the gains as JSON")
+    g = p.add_argument_group("pd")
+    g.add_argument("--omega-hz", type=float, default=2.0,
+                   help="rigid-spec natural frequency in Hz (default 2)")
+    g.add_argument("--zeta", type=float, default=0.7, help="rigid-spec damping (default 0.7)")
+    g.add_argument("--tune", action="store_true",
+                   help="maximise the smallest closed-loop damping ratio instead")
+    g = p.add_argument_group("lqr / lqg weights (Bryson: acceptable sizes)")
+    g.add_argument("--tip-error", type=float, default=0.01, help="tip position error in m")
+    g.add_argument("--joint-angle", type=float, default=0.1, help="joint angle error in rad")
+    g.add_argument("--deflection", type=float, default=0.01, help="link deflection in m")
+    g.add_argument("--joint-rate", type=float, default=1.0, help="joint rate in rad/s")
+    g.add_argument("--torque", type=float, default=0.05, help="torque in N m")
+    g.add_argument("--integral", action="store_true", help="integral action on the joints")
+    g.add_argument("--feedforward", choices=("none", "rigid"), default="rigid",
+                   help="reference feedforward of the LQR (default rigid)")
+    g = p.add_argument_group("lqg sensors")
+    g.add_argument("--noise-std", type=float, default=1e-4, help="encoder noise in rad")
+    g.add_argument("--encoder-bits", type=int, default=14, help="encoder resolution in bits")
+    g.add_argument("--process-noise", type=float, default=1e-3, help="Kalman process noise")
+    g.add_argument("--seed", type=int, default=1, help="seed of the encoder noise")
+    _json_arg(p)
+    p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser("compare", help="compare controllers on the same maneuver",
+                       description="Run controllers from gains files (default: the reference "
+                       "PD, LQR and LQG) on one maneuver and tabulate the metrics.")
+    _arm_args(p)
+    _maneuver_args(p)
+    p.set_defaults(profile="quintic", t_final=2.0)
+    p.add_argument("--gains", type=Path, nargs="+", metavar="FILE",
+                   help="gains files, one per controller")
+    p.add_argument("--torque-limit", type=_pair, metavar="T1,T2", help="torque limits in N m")
+    p.add_argument("--out", type=Path, metavar="DIR", help="write comparison.csv and .png")
+    _json_arg(p)
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("modes", help="natural frequencies at a pose (and across the workspace)",
                        description="Natural frequencies with the joints free and locked.")

@@ -1,0 +1,118 @@
+"""The command line, through ``main(argv)``: every command, and the bad-input paths."""
+
+import json
+
+import pytest
+
+from flexctl import ArmParameters, FlexibleArm, load_gains
+from flexctl.cli import main
+from flexctl.paper import paper_pd
+
+DEMO_FILES = {
+    "fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png", "comparison.png",
+    "comparison.csv", "gains_pd.json", "gains_lqr.json", "gains_lqg.json", "summary.json",
+}
+
+
+def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
+    """The README's first Quick start line, `flexctl demo`, as Python (install is CI's job)."""
+    out = tmp_path / "flexctl-out"
+    assert main(["demo", "--out", str(out)]) == 0
+    assert {p.name for p in out.iterdir()} == DEMO_FILES
+    printed = capsys.readouterr()
+    assert "residual_tip_vibration_m" in printed.out and str(out.resolve()) in printed.out
+    assert "[flexctl demo]" in printed.err  # progress feedback
+    summary = json.loads((out / "summary.json").read_text())
+    table = summary["comparison"]
+    assert set(table) == {"PD", "LQR", "LQG"}
+    assert table["LQR"]["residual_tip_vibration_m"] < table["PD"]["residual_tip_vibration_m"]
+    for kind in ("pd", "lqr", "lqg"):
+        assert load_gains(out / f"gains_{kind}.json").kind == kind
+
+
+def test_demo_json_on_a_small_arm(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--elements", "2", "--json", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert set(doc["table"]) == {"PD", "LQR", "LQG"} and captured.err == ""
+
+
+@pytest.mark.parametrize("command", ["demo", "simulate", "design", "compare", "modes", None])
+def test_help_everywhere(command, capsys):
+    argv = ([command] if command else []) + ["--help"]
+    assert main(argv) == 0
+    assert "usage: flexctl" in capsys.readouterr().out
+
+
+def test_simulate_with_files(tmp_path, capsys):
+    arm_file = tmp_path / "arm.toml"
+    arm_file.write_text("n_elements = [2, 2]\npayload_mass = 0.005\n")
+    csv, png = tmp_path / "run.csv", tmp_path / "run.png"
+    argv = ["simulate", "--arm", str(arm_file), "--profile", "quintic", "--t-final", "1.2",
+            "--csv", str(csv), "--plot", str(png), "--json"]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["n_elements"] == [2, 2] and doc["final_phi"] == pytest.approx(0.768, abs=0.02)
+    assert csv.read_text().startswith("t,") and png.stat().st_size > 10_000
+
+
+def test_design_then_simulate_and_compare_the_gains(tmp_path, capsys):
+    pd_file, lqr_file = tmp_path / "pd.json", tmp_path / "lqr.json"
+    assert main(["design", "pd", "--elements", "2", "--out", str(pd_file), "--json"]) == 0
+    pd_doc = json.loads(capsys.readouterr().out)
+    reference = paper_pd(FlexibleArm(ArmParameters(n_elements=(2, 2))))
+    assert pd_doc["kp"] == pytest.approx(reference.kp, rel=1e-12)
+    assert pd_doc["kd"] == pytest.approx(reference.kd, rel=1e-12)
+    assert main(["design", "lqr", "--elements", "2", "--out", str(lqr_file), "--integral"]) == 0
+    assert "gains written to" in capsys.readouterr().out
+    assert load_gains(lqr_file).controller.Ki is not None
+    assert main(["simulate", "--elements", "2", "--gains", str(lqr_file), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["controller"] == "lqr"
+    assert main(["compare", "--elements", "2", "--gains", str(pd_file), str(lqr_file),
+                 "--out", str(tmp_path / "cmp"), "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)["table"]
+    assert set(table) == {"pd", "lqr"}
+    assert (tmp_path / "cmp" / "comparison.csv").exists()
+
+
+def test_modes_json_and_sweep_progress(capsys):
+    assert main(["modes", "--elements", "2", "--sweep", "5", "--json"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert len(doc["free_hz"]) == 4 and len(doc["sweep"]["hz"]) == 5
+    assert "sweep: 5/5" in captured.err
+
+
+def _one_line_error(capsys, argv, code, needle):
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err and "Traceback" not in err
+
+
+def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, capsys):
+    _one_line_error(capsys, ["frobnicate"], 2, "invalid choice")
+    _one_line_error(capsys, ["simulate", "--bogus"], 2, "unrecognized arguments")
+    _one_line_error(capsys, ["modes", "--pose", "1"], 2, "expected two numbers")
+    _one_line_error(capsys, ["simulate", "--arm", str(tmp_path / "none.json")], 1,
+                    "cannot read arm file")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"length": [0.3, -0.1]}')
+    _one_line_error(capsys, ["modes", "--arm", str(bad)], 1, "length[link 2] must be > 0")
+    bad.write_text('{"hub_inertia": 0}')
+    _one_line_error(capsys, ["modes", "--arm", str(bad)], 1, "hub_inertia (J1) must be > 0")
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--t-final", "-1"], 1,
+                    "t_final must be > 0")
+    _one_line_error(capsys, ["simulate", "--elements", "0"], 1, "n_elements[link 1]")
+    trunc = tmp_path / "trunc.json"
+    trunc.write_text('{"schema_version": 1, "kind": "pd", "gai')
+    _one_line_error(capsys, ["simulate", "--gains", str(trunc)], 1, "trunc.json")
+    _one_line_error(capsys, ["design", "lqg", "--elements", "2"], 1, "--sample-time")
+
+
+def test_gains_for_another_arm_are_refused(tmp_path, capsys):
+    path = tmp_path / "pd.json"
+    assert main(["design", "lqr", "--elements", "2", "--out", str(path)]) == 0
+    capsys.readouterr()
+    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(path)], 1,
+                    "elements per link")
+    assert ArmParameters(n_elements=(2, 2)) == load_gains(path).params
