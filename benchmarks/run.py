@@ -73,7 +73,7 @@ def paper_step(rows, repeat, base_repeat):
                             base_repeat)
     rows.append(("paper step", 4, "baseline: dense numpy + RK45", tb, 1.0, nb,
                  tip_error(arm, Xb, ref)))
-    ts, rs = timed(lambda: flexctl.simulate(arm, pd, man, 1.5, **TOL), 1)
+    ts, rs = timed(lambda: flexctl.simulate(arm, pd, man, 1.5, backend="scipy", **TOL), 1)
     rows.append(("paper step", 4, "flexctl.simulate (numpy, arrow solve)", ts, tb / ts, rs.nfev,
                  tip_error(arm, rs.x, ref)))
     tc, rc = timed(lambda: fast.simulate_fast(arm, pd, man, 1.5, **TOL), repeat)
