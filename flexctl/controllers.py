@@ -111,9 +111,22 @@ class Controller(ABC):
 
 @dataclass(frozen=True)
 class PD(Controller):
-    """Joint PD controller on theta = (phi, beta), as in the paper.
+    r"""Joint PD controller, as in the paper.
 
-    .. math:: \\tau = K_p (\\theta_{ref} - \\theta) + K_d (\\dot\\theta_{ref} - \\dot\\theta)
+    .. math:: \tau = K_p (\theta_{ref} - \theta) + K_d (\dot\theta_{ref} - \dot\theta)
+
+    Joint 1 always feeds back the hub angle phi. Joint 2 feeds back either
+
+    * ``joint2="beta"`` (the paper's form, default): the angle of link 2's root
+      tangent, ``theta = (phi, beta)``. It differs from the motor angle by the
+      slope of link 1's tip, so sensor and actuator are not collocated: on the
+      undamped arm a high link mode can be left marginally unstable;
+    * ``joint2="motor"``: the joint-2 motor angle ``gamma = beta - phi - s``
+      (what its encoder reads) against ``beta_ref - phi_ref``. This is collocated
+      with tau2: the loop acts as a spring and a damper on the motor coordinates
+      and cannot destabilise any link mode. ``gamma`` depends on tau2 through the
+      slope ``s = -(tau2 + K . U1) / k``; the law is solved for that feedthrough
+      exactly, and the rate term uses the motor rate at constant torque.
 
     Parameters
     ----------
@@ -123,22 +136,26 @@ class PD(Controller):
         Derivative gains in N m s/rad (>= 0).
     sample_time : float or None
         Sample time in s for a digital PD (zero-order hold), ``None`` for continuous.
+    joint2 : {"beta", "motor"}
+        What joint 2 feeds back (see above).
     """
 
     kp: tuple[float, float] = (1.754, 0.1908)
     kd: tuple[float, float] = (0.1954, 0.02125)
     sample_time: float | None = None
+    joint2: str = "beta"
     kind = "pd"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", tuple(map(float, as_pair("kp", self.kp))))
         object.__setattr__(self, "kd", tuple(map(float, as_pair("kd", self.kd))))
         object.__setattr__(self, "sample_time", check_sample_time(self.sample_time))
+        if self.joint2 not in ("beta", "motor"):
+            raise ParameterError(f"joint2 must be 'beta' or 'motor'; got {self.joint2!r}")
 
     def output(self, arm, t, xc, x, ref):
-        th = x[[arm.i_phi, arm.i_beta]]
-        dth = x[[arm.n_q + arm.i_phi, arm.n_q + arm.i_beta]]
-        return np.asarray(self.kp) * (ref[0] - th) + np.asarray(self.kd) * (ref[1] - dth)
+        K, F = self.state_feedback(arm)
+        return F @ np.concatenate((ref[0], ref[1])) - K @ x
 
     @classmethod
     def from_rigid_spec(
@@ -149,6 +166,7 @@ class PD(Controller):
         *,
         pose: tuple[float, float] = (0.0, 0.0),
         sample_time: float | None = None,
+        joint2: str = "beta",
     ) -> PD:
         """PD gains from a rigid-body specification, joint by joint.
 
@@ -167,6 +185,8 @@ class PD(Controller):
             (phi, beta) in rad at which the inertias are taken.
         sample_time : float, optional
             Sample time in s of a digital PD.
+        joint2 : {"beta", "motor"}
+            What joint 2 feeds back (see :class:`PD`).
         """
         w = as_pair("omega_n", omega_n)
         z = as_pair("zeta", zeta)
@@ -175,12 +195,12 @@ class PD(Controller):
         M0 = arm.mass_matrix(arm.pose_state(*pose)[: arm.n_q])
         inertia = np.array([M0[arm.i_phi, arm.i_phi], M0[arm.i_beta, arm.i_beta]])
         return cls(kp=tuple(inertia * w**2), kd=tuple(2 * z * w * inertia),
-                   sample_time=sample_time)
+                   sample_time=sample_time, joint2=joint2)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: kind, gains in N m/rad and N m s/rad, sample time in s."""
         return {"kind": self.kind, "kp": list(self.kp), "kd": list(self.kd),
-                "sample_time": self.sample_time}
+                "sample_time": self.sample_time, "joint2": self.joint2}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PD:
@@ -192,15 +212,26 @@ class PD(Controller):
         missing = {"kp", "kd"} - set(data)
         if missing:
             raise ParameterError(f"PD description lacks {', '.join(sorted(missing))}")
-        unknown = set(data) - {"kind", "kp", "kd", "sample_time"}
+        unknown = set(data) - {"kind", "kp", "kd", "sample_time", "joint2"}
         if unknown:
             raise ParameterError(f"PD description has unknown key(s) {', '.join(sorted(unknown))}")
-        return cls(kp=data["kp"], kd=data["kd"], sample_time=data.get("sample_time"))
+        return cls(kp=data["kp"], kd=data["kd"], sample_time=data.get("sample_time"),
+                   joint2=data.get("joint2", "beta"))
 
     def state_feedback(self, arm):
+        kp, kd = self.kp, self.kd
         K = np.zeros((2, arm.n_x))
         F = np.zeros((2, 4))
-        for j, (i, kp, kd) in enumerate(zip((arm.i_phi, arm.i_beta), self.kp, self.kd)):
-            K[j, i], K[j, arm.n_q + i] = kp, kd
-            F[j, j], F[j, 2 + j] = kp, kd
+        K[0, arm.i_phi], K[0, arm.n_q + arm.i_phi] = kp[0], kd[0]
+        F[0, 0], F[0, 2] = kp[0], kd[0]
+        if self.joint2 == "beta":
+            K[1, arm.i_beta], K[1, arm.n_q + arm.i_beta] = kp[1], kd[1]
+            F[1, 1], F[1, 3] = kp[1], kd[1]
+        else:
+            # gamma = b . q + tau2 / k with b the tau2 column of the input map, so
+            # tau2 = kp (gamma_ref - b.q - tau2/k) + kd (dgamma_ref - b.dq), solved for tau2
+            b = arm.input_matrix[:, 1]
+            c = 1.0 + kp[1] / arm.k_slope
+            K[1, : arm.n_q], K[1, arm.n_q :] = kp[1] * b / c, kd[1] * b / c
+            F[1] = np.array([-kp[1], kp[1], -kd[1], kd[1]]) / c  # gamma_ref = beta_ref - phi_ref
         return K, F

@@ -105,24 +105,35 @@ def register_kind(kind: str, target: str | type) -> None:
     KINDS[kind] = _Codec(encode, decode)
 
 
+#: Joint-2 signal of a PD (``PD.joint2``) -> the signals its gains act on.
+_PD_SIGNALS = {"beta": (("phi", "beta"), ("dphi", "dbeta")),
+               "motor": (("phi", "gamma"), ("dphi", "dgamma"))}
+
+
 def _pd_encode(c: PD) -> dict[str, Any]:
+    angles, rates = _PD_SIGNALS[c.joint2]
     return {"sample_time": c.sample_time, "estimator": None, "settings": {}, "gains": {
-        "Kp": named_matrix(np.diag(c.kp), ("tau1", "tau2"), ("phi", "beta")),
-        "Kd": named_matrix(np.diag(c.kd), ("tau1", "tau2"), ("dphi", "dbeta"))}}
+        "Kp": named_matrix(np.diag(c.kp), ("tau1", "tau2"), angles),
+        "Kd": named_matrix(np.diag(c.kd), ("tau1", "tau2"), rates)}}
 
 
 def _pd_decode(doc: dict[str, Any]) -> PD:
     gains, out = doc["gains"], {}
     if set(gains) != {"Kp", "Kd"} or doc["settings"]:
         raise ParameterError("a pd file has exactly the gains Kp and Kd and no settings")
-    for name, cols in (("Kp", ("phi", "beta")), ("Kd", ("dphi", "dbeta"))):
+    cols_kp = read_named_matrix("gains.Kp", gains["Kp"])[2]
+    joint2 = next((j for j, (a, _) in _PD_SIGNALS.items() if a == cols_kp), None)
+    if joint2 is None:
+        raise ParameterError(f"gains.Kp must map ('phi', 'beta') or ('phi', 'gamma') to "
+                             f"('tau1', 'tau2'); got columns {cols_kp}")
+    for name, cols in zip(("Kp", "Kd"), _PD_SIGNALS[joint2]):
         M, rows, c = read_named_matrix(f"gains.{name}", gains[name])
         if rows != ("tau1", "tau2") or c != cols:
             raise ParameterError(f"gains.{name} must map {cols} to ('tau1', 'tau2')")
         if M[0, 1] != 0.0 or M[1, 0] != 0.0:
             raise ParameterError(f"gains.{name} of a joint PD must be diagonal")
         out[name] = (M[0, 0], M[1, 1])
-    return PD(kp=out["Kp"], kd=out["Kd"], sample_time=doc["sample_time"])
+    return PD(kp=out["Kp"], kd=out["Kd"], sample_time=doc["sample_time"], joint2=joint2)
 
 
 KINDS["pd"] = _Codec(_pd_encode, _pd_decode)
