@@ -154,7 +154,7 @@ class PD(Controller):
             raise ParameterError(f"joint2 must be 'beta' or 'motor'; got {self.joint2!r}")
 
     def output(self, arm, t, xc, x, ref):
-        K, F = self.state_feedback(arm)
+        K, F = self._law(arm)
         return F @ np.concatenate((ref[0], ref[1])) - K @ x
 
     @classmethod
@@ -219,6 +219,10 @@ class PD(Controller):
                    joint2=data.get("joint2", "beta"))
 
     def state_feedback(self, arm):
+        return self._law(arm)
+
+    def _law(self, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
+        """(K, F) of ``tau = F @ (theta_ref, dtheta_ref) - K @ x``."""
         kp, kd = self.kp, self.kd
         K = np.zeros((2, arm.n_x))
         F = np.zeros((2, 4))

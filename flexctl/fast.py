@@ -29,11 +29,10 @@ import numpy as np
 import scipy.integrate
 from numba import njit
 
-from .controllers import Controller, as_pair
+from .controllers import Controller
 from .errors import ParameterError, SimulationError
 from .maneuver import PROFILES, Maneuver
 from .model import FlexibleArm
-from .parameters import check_positive
 from .reduction import ReducedArm, _accel_reduced
 
 __all__ = [
@@ -539,16 +538,11 @@ def simulate_fast(
     SimulationError
         If the step size becomes too small.
     """
-    from .simulation import SimulationResult  # simulation dispatches here; avoid a cycle
+    # simulation dispatches here, so import it late to avoid a cycle
+    from .simulation import SimulationResult, check_run
 
-    if not isinstance(arm, FlexibleArm):
-        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
-    if not isinstance(controller, Controller):
-        raise ParameterError(
-            f"controller must be a flexctl Controller; got {type(controller).__name__}"
-        )
-    if not isinstance(maneuver, Maneuver):
-        raise ParameterError(f"maneuver must be a Maneuver; got {type(maneuver).__name__}")
+    run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
+                    max_step=max_step, torque_limit=torque_limit, x0=x0)
     fb = controller.state_feedback(arm)
     if fb is None:
         raise ParameterError(
@@ -559,20 +553,9 @@ def simulate_fast(
     if Kf.shape != (2, arm.n_x) or Ff.shape != (2, 4):
         raise ParameterError(f"state_feedback must give K (2, {arm.n_x}) and F (2, 4); "
                              f"got {Kf.shape} and {Ff.shape}")
-    t_final = check_positive("t_final", t_final)
-    dt_out = check_positive("dt_out", dt_out)
-    rtol, atol = check_positive("rtol", rtol), check_positive("atol", atol)
-    max_step = check_positive("max_step", max_step) if np.isfinite(max_step) else np.inf
-    lim = np.full(2, np.inf)
-    if torque_limit is not None:
-        lim = as_pair("torque_limit", torque_limit)
-        if np.any(lim <= 0):
-            raise ParameterError(f"torque_limit must be > 0; got {torque_limit!r}")
-    if x0 is None:
-        x0 = arm.pose_state(*maneuver.start)
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
-        raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
+    rtol, atol, max_step, x0, t_out = run.rtol, run.atol, run.max_step, run.x0, run.t_out
+    n_out = t_out.size
+    lim = np.full(2, np.inf) if run.limit is None else run.limit
 
     if modes is None:
         red, (P, dims), y0, Ky = None, pack_arm(arm), x0, Kf
@@ -581,8 +564,6 @@ def simulate_fast(
         P, dims = red.pack()
         y0 = red.reduce(x0)
         Ky = np.hstack((Kf[:, : arm.n_q] @ red.T, Kf[:, arm.n_q :] @ red.T))  # K x = K T y
-    n_out = int(np.floor(t_final / dt_out + 1e-9)) + 1
-    t_out = np.arange(n_out) * dt_out
     Y, tau = np.zeros((n_out, y0.size)), np.zeros((n_out, 2))
     Ts = -1.0 if controller.sample_time is None else float(controller.sample_time)
     nfev, status, t_fail = _run(

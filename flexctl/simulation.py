@@ -17,7 +17,7 @@ from .parameters import check_positive
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["simulate", "SimulationResult", "METHODS"]
+__all__ = ["simulate", "SimulationResult", "METHODS", "check_run", "RunArguments"]
 
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
@@ -116,6 +116,56 @@ class SimulationResult:
         return pd.DataFrame(cols).set_index("t")
 
 
+@dataclass(frozen=True, eq=False)
+class RunArguments:
+    """Validated arguments of a closed-loop run (see :func:`check_run`)."""
+
+    t_out: np.ndarray  #: output grid in s, shape (N,)
+    x0: np.ndarray  #: initial plant state, shape (n_x,)
+    limit: np.ndarray | None  #: torque limits in N m, shape (2,), or None
+    rtol: float
+    atol: float
+    max_step: float  #: s
+
+
+def check_run(
+    arm: FlexibleArm,
+    controller: Controller,
+    maneuver: Maneuver,
+    t_final: float,
+    dt_out: float,
+    *,
+    rtol: float,
+    atol: float,
+    max_step: float = np.inf,
+    torque_limit: float | tuple[float, float] | None = None,
+    x0: np.ndarray | None = None,
+) -> RunArguments:
+    """Validate the arguments shared by every simulation path; errors name the argument."""
+    if not isinstance(arm, FlexibleArm):
+        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
+    if not isinstance(controller, Controller):
+        raise ParameterError(
+            f"controller must be a flexctl Controller; got {type(controller).__name__}"
+        )
+    if not isinstance(maneuver, Maneuver):
+        raise ParameterError(f"maneuver must be a Maneuver; got {type(maneuver).__name__}")
+    t_final = check_positive("t_final", t_final)
+    dt_out = check_positive("dt_out", dt_out)
+    rtol, atol = check_positive("rtol", rtol), check_positive("atol", atol)
+    if not (isinstance(max_step, (int, float)) and max_step == np.inf):
+        max_step = check_positive("max_step", max_step)
+    limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
+    if limit is not None and np.any(limit <= 0):
+        raise ParameterError(f"torque_limit must be > 0; got {torque_limit!r}")
+    x0 = arm.pose_state(*maneuver.start) if x0 is None else np.asarray(x0, dtype=float)
+    if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
+        raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
+    n_out = int(np.floor(t_final / dt_out + 1e-9)) + 1
+    return RunArguments(t_out=np.arange(n_out) * dt_out, x0=x0, limit=limit, rtol=rtol,
+                        atol=atol, max_step=float(max_step))
+
+
 def _saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
     return tau if limit is None else np.clip(tau, -limit, limit)
 
@@ -183,28 +233,10 @@ def simulate(
     SimulationError
         If the solver fails; its message is included.
     """
-    if not isinstance(arm, FlexibleArm):
-        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
-    if not isinstance(controller, Controller):
-        raise ParameterError(
-            f"controller must be a flexctl Controller; got {type(controller).__name__}"
-        )
-    if not isinstance(maneuver, Maneuver):
-        raise ParameterError(f"maneuver must be a Maneuver; got {type(maneuver).__name__}")
-    t_final = check_positive("t_final", t_final)
-    dt_out = check_positive("dt_out", dt_out)
-    rtol, atol = check_positive("rtol", rtol), check_positive("atol", atol)
     if method not in METHODS:
         raise ParameterError(f"method must be one of {METHODS}; got {method!r}")
-    limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
-    if limit is not None and np.any(limit <= 0):
-        raise ParameterError(f"torque_limit must be > 0; got {torque_limit!r}")
-    if x0 is None:
-        x0 = arm.pose_state(*maneuver.start)
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
-        raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
-
+    run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
+                    max_step=max_step, torque_limit=torque_limit, x0=x0)
     if backend not in ("auto", "scipy", "compiled"):
         raise ParameterError(f"backend must be 'auto', 'scipy' or 'compiled'; got {backend!r}")
     if backend == "compiled" or modes is not None or (
@@ -219,11 +251,10 @@ def simulate(
                                   rtol=rtol, atol=atol, max_step=max_step,
                                   torque_limit=torque_limit, modes=modes)
 
-    n_out = int(np.floor(t_final / dt_out + 1e-9)) + 1
-    t_out = np.arange(n_out) * dt_out
+    t_out, x0, limit = run.t_out, run.x0, run.limit
     xc0 = np.asarray(controller.initial_state(arm, x0), dtype=float)
     nx = arm.n_x
-    solver_opts = dict(method=method, rtol=rtol, atol=atol, max_step=max_step)
+    solver_opts = dict(method=method, rtol=run.rtol, atol=run.atol, max_step=run.max_step)
 
     if controller.sample_time is None:
         def rhs(t, z):
