@@ -169,3 +169,20 @@ def test_backends_agree_and_compiled_is_chosen_for_static_laws(small_arm):
         simulate(small_arm, PD(), ref, 0.1, backend="gpu")
     with pytest.raises(ParameterError, match="RK45 only"):
         simulate(small_arm, PD(), ref, 0.1, backend="compiled", method="Radau")
+
+
+def test_issue_api_at_sixteen_elements():
+    """The public API exactly as the core issue writes it (16 elements per link)."""
+    p = flexctl.ArmParameters(n_elements=(16, 16))
+    arm = flexctl.FlexibleArm(p)
+    free = arm.natural_frequencies(phi=0.0, beta=0.0, joints="free")
+    locked = arm.natural_frequencies(phi=0.0, beta=0.0, joints="locked")
+    assert free.shape == locked.shape == (32,) and np.all(np.diff(free) >= 0)
+    assert locked[0] == pytest.approx(3.01, abs=0.02)
+    ref = flexctl.Maneuver(start=(0.0, 0.0), end=(0.768, 0.384), duration=1.0,
+                           profile="quintic")
+    pd = flexctl.PD(kp=(1.754, 0.1908), kd=(0.1954, 0.02125))
+    res = flexctl.simulate(arm, pd, ref, t_final=1.5, dt_out=1e-3)
+    assert res.t.shape == res.phi.shape == res.beta.shape == (1501,)
+    assert res.tip.shape == (1501, 2)
+    np.testing.assert_allclose(res.tip[-1], arm.rigid_tip_position(0.768, 0.384), atol=5e-3)
