@@ -11,7 +11,8 @@ from :func:`flexctl.linearize.linearize`, named signals, operating point in
 ``sys.operating_point``):
 
 - :func:`check_observability` checks that the chosen outputs see every state;
-- :func:`luenberger_gain` places the observer poles (``control.place``);
+- :func:`luenberger_gain` places the observer poles of the modes below a
+  cutoff frequency (``control.place`` on an ordered Schur block);
 - :func:`kalman_gain` gives the steady-state Kalman gain (``control.lqe`` or
   ``control.dlqe``), with the process noise discretised by :func:`van_loan`;
 - :func:`flexctl.lqg.design_observer` packs a model and a gain into a
@@ -52,6 +53,7 @@ __all__ = [
     "Observability",
     "check_observability",
     "select_outputs",
+    "CUTOFF_FACTOR",
     "luenberger_gain",
     "KalmanGain",
     "kalman_gain",
@@ -356,15 +358,57 @@ def _is_discrete(sys: ct.StateSpace) -> bool:
     return ct.isdtime(sys, strict=True)
 
 
-def _default_poles(sys: ct.StateSpace, speed: float, damping: float,
+#: Default band of :func:`luenberger_gain`: modes below this multiple of the
+#: first free flexible frequency get new poles, the ones above are left alone.
+CUTOFF_FACTOR = 2.5
+
+
+def _continuous_eigs(eigs: np.ndarray, dt: float | None) -> np.ndarray:
+    """s-plane equivalents ``s = log(z) / dt`` of z-plane eigenvalues (same if ``dt`` is None)."""
+    eigs = np.asarray(eigs, dtype=complex)
+    return eigs if dt is None else np.log(eigs) / dt
+
+
+def _is_rigid(s: np.ndarray) -> np.ndarray:
+    """Zero-frequency (rigid-body) eigenvalues among the s-plane ones."""
+    w = np.abs(s)
+    return w < 1e-6 * max(1.0, float(w.max(initial=0.0)))
+
+
+def _modal_band(
+    A: np.ndarray, dt: float | None, cutoff: float | None
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Orthonormal basis ``Z1`` (n, k) and block ``T11`` (k, k) of the modes below ``cutoff``.
+
+    An ordered real Schur form ``A = Z T Z'`` puts the eigenvalues with
+    ``|s| < cutoff`` (rad/s, ``s = log(z) / dt`` for a discrete model) first:
+    ``A Z1 = Z1 T11``. ``cutoff=None`` is :data:`CUTOFF_FACTOR` times the lowest
+    nonzero frequency. Returns ``(Z1, T11, cutoff)``.
+    """
+    s = _continuous_eigs(np.linalg.eigvals(A), dt)
+    if cutoff is None:
+        flexible = np.abs(s[~_is_rigid(s)])
+        cutoff = CUTOFF_FACTOR * float(flexible.min()) if flexible.size else np.inf
+    if not np.isfinite(cutoff):
+        return np.eye(A.shape[0]), A.copy(), float(cutoff)
+
+    def pick(re, im):
+        return abs(_continuous_eigs(re + 1j * im, dt)) < cutoff
+
+    try:
+        T, Z, k = scipy.linalg.schur(A, output="real", sort=pick)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise DesignError(f"cannot separate the modes below cutoff_frequency {cutoff:.4g} "
+                          f"rad/s: {exc}") from exc
+    return Z[:, :k], T[:k, :k], float(cutoff)
+
+
+def _default_poles(s: np.ndarray, speed: float, damping: float,
                    rigid_frequency: float | None) -> np.ndarray:
-    """Observer poles in the s-plane from the open-loop modes (see luenberger_gain)."""
-    eigs = np.linalg.eigvals(np.asarray(sys.A, float))
-    if _is_discrete(sys):
-        eigs = np.log(eigs.astype(complex)) / sys.dt
-    w = np.abs(eigs)
-    rigid = w < 1e-6 * max(1.0, w.max())
-    flexible = w[~rigid & (eigs.imag > 0)]
+    """s-plane observer poles for the s-plane eigenvalues ``s`` (see luenberger_gain)."""
+    w = np.abs(s)
+    rigid = _is_rigid(s)
+    flexible = w[~rigid & (s.imag > 0)]
     w_r = rigid_frequency or (0.5 * flexible.min() if flexible.size else 1.0)
     wd = np.sqrt(1 - damping**2)
     pair = np.array([-damping + 1j * wd, -damping - 1j * wd])
@@ -375,12 +419,33 @@ def _default_poles(sys: ct.StateSpace, speed: float, damping: float,
         poles.extend(speed * w_r * (1 + 0.25 * k) * pair)
     if rigid.sum() % 2:
         poles.append(-speed * w_r)
-    poles.extend(-speed * w[~rigid & (eigs.imag == 0)])  # real (overdamped) modes
+    poles.extend(-speed * w[~rigid & (s.imag == 0)])  # real (overdamped) modes
     p = np.array(poles)
     for k in range(p.size):  # place() accepts each pole at most rank(C) times: keep them distinct
         while np.any(np.abs(p[:k] - p[k]) < 1e-9 * max(1.0, abs(p[k]))):
             p[k] *= 1.001
-    return np.exp(p * sys.dt) if _is_discrete(sys) else p
+    return p
+
+
+def _check_placement(M: np.ndarray, poles: np.ndarray) -> None:
+    """Raise DesignError unless every requested pole is an eigenvalue of ``M``.
+
+    An eigenvalue of condition number ``kappa`` (``1 / |w' v|``, unit left and
+    right eigenvectors) is computed to within about ``eps kappa |M|``, so each
+    pole ``p`` is accepted within ``1e-6 |p| + 1e3 eps kappa |M|``: a tight
+    check for well-conditioned poles, an honest one for ill-conditioned ones.
+    """
+    got, vl, vr = scipy.linalg.eig(M, left=True, right=True)
+    kappa = 1.0 / np.maximum(np.abs(np.sum(vl.conj() * vr, axis=0)), np.finfo(float).tiny)
+    norm = np.linalg.norm(M, 2)
+    for pk in poles:
+        j = int(np.argmin(np.abs(got - pk)))
+        tol = 1e-6 * max(1.0, abs(pk)) + 1e3 * np.finfo(float).eps * kappa[j] * norm
+        if abs(got[j] - pk) > tol:
+            raise DesignError(
+                f"observer pole placement missed the pole {pk:.6g} by {abs(got[j] - pk):.3g} "
+                f"(tolerance {tol:.3g}, eigenvalue condition number {kappa[j]:.3g})"
+            )
 
 
 def luenberger_gain(
@@ -390,24 +455,50 @@ def luenberger_gain(
     speed: float = 1.0,
     damping: float = 0.5,
     rigid_frequency: float | None = None,
+    cutoff_frequency: float | None = None,
 ) -> np.ndarray:
-    """Observer gain by pole placement (``control.place`` on ``(A^T, C^T)``).
+    r"""Observer gain by pole placement on the modes of a frequency band.
+
+    Placing all ``n_x`` poles of a finely meshed arm from two encoders is
+    hopelessly ill-conditioned (gains of 1e8 at 4 + 4 elements). So only the
+    modes below ``cutoff_frequency`` are moved: with the ordered real Schur
+    form ``A Z = Z T``, ``T = [[T11, T12], [0, T22]]``, the band's basis ``Z1``
+    and ``C1 = C Z1``,
+
+    .. math::
+
+        L = Z_1 L_1, \qquad
+        Z^T (A - L C) Z = \begin{bmatrix} T_{11} - L_1 C_1 & T_{12} - L_1 C_2 \\
+                                          0 & T_{22} \end{bmatrix},
+
+    so the band gets the poles of ``T11 - L1 C1`` (``control.place`` on
+    ``(T11', C1')``) and the modes above the band keep their open-loop
+    eigenvalues (lightly damped or undamped, yet not destabilised: little can
+    be done with them from the hub encoders).
 
     Parameters
     ----------
     sys : control.StateSpace
         Linear model, continuous or discrete, with the measured outputs only.
-    poles : array_like, shape (n_x,), optional
-        Poles of ``A - L C`` (z-plane ones for a discrete ``sys``).
+    poles : array_like, optional
+        Poles to place (z-plane ones for a discrete ``sys``): shape (n_x,) for
+        every mode when ``cutoff_frequency`` is not given, else one per
+        eigenvalue below it. By default, see ``speed``.
     speed : float
-        Without ``poles``: each flexible mode of frequency ``w`` gets a pole
-        pair of frequency ``speed * w`` and damping ratio ``damping``.
+        Without ``poles``: each flexible mode of the band, of frequency ``w``,
+        gets a pole pair of frequency ``speed * w`` and damping ratio
+        ``damping``; the rigid modes get pairs at ``speed * rigid_frequency``
+        (times 1, 1.25).
     damping : float
         Damping ratio of the default poles, in (0, 1).
     rigid_frequency : float, optional
         Frequency in rad/s given to the rigid (zero-frequency) modes; half the
-        lowest flexible frequency by default. A discrete model gets
-        ``z = exp(p dt)``.
+        lowest flexible frequency by default.
+    cutoff_frequency : float, optional
+        Upper end of the band in rad/s (``|s|``, with ``s = log(z) / dt`` for a
+        discrete model). By default :data:`CUTOFF_FACTOR` (2.5) times the first
+        free flexible frequency; ``numpy.inf`` places every pole. A discrete
+        model gets the default poles as ``z = exp(p dt)``.
 
     Returns
     -------
@@ -419,28 +510,44 @@ def luenberger_gain(
     Raises
     ------
     DesignError
-        If placement fails (unobservable model, poles repeated too often).
+        If placement fails (unobservable band, poles repeated too often, poles
+        not reached within the accuracy their conditioning allows).
     """
     check_positive("speed", speed)
     if not 0.0 < float(damping) < 1.0:
         raise ParameterError(f"damping must be in (0, 1); got {damping!r}")
+    if rigid_frequency is not None:
+        rigid_frequency = check_positive("rigid_frequency", rigid_frequency)
+    if cutoff_frequency is not None and not (np.isreal(cutoff_frequency)
+                                             and float(cutoff_frequency) == np.inf):
+        cutoff_frequency = check_positive("cutoff_frequency", cutoff_frequency)  # or inf
     n = sys.nstates
-    if poles is None:
-        poles = _default_poles(sys, float(speed), float(damping), rigid_frequency)
-    poles = np.asarray(poles, dtype=complex).ravel()
-    if poles.shape != (n,):
-        raise ParameterError(f"poles must have {n} entries; got {poles.shape[0]}")
+    dt = float(sys.dt) if _is_discrete(sys) else None
     A, C = np.asarray(sys.A, float), np.asarray(sys.C, float)
+    if poles is not None and cutoff_frequency is None:
+        Z1, T11 = np.eye(n), A  # explicit poles for every mode
+    else:
+        Z1, T11, cutoff_frequency = _modal_band(A, dt, cutoff_frequency)
+    k = T11.shape[0]
+    if k == 0:
+        raise DesignError(f"no mode below cutoff_frequency {cutoff_frequency:.4g} rad/s")
+    if poles is None:
+        s = _default_poles(_continuous_eigs(np.linalg.eigvals(T11), dt), float(speed),
+                           float(damping), rigid_frequency)
+        poles = s if dt is None else np.exp(s * dt)  # z = exp(s dt)
+    poles = np.asarray(poles, dtype=complex).ravel()
+    if poles.shape != (k,):
+        what = "" if k == n else f" (the modes below cutoff_frequency {cutoff_frequency:.4g} rad/s)"
+        raise ParameterError(f"poles must have {k} entries{what}; got {poles.shape[0]}")
+    C1 = C @ Z1  # the band seen by the outputs
     try:
         with warnings.catch_warnings():  # YT's conditioning iteration may stop early: the
             warnings.filterwarnings("ignore", "Convergence was not reached")  # poles are checked
-            L = np.asarray(ct.place(A.T, C.T, poles)).T  # eig(A' - C'L') = eig(A - L C)
+            L1 = np.asarray(ct.place(T11.T, C1.T, poles)).T  # eig(T11' - C1'L1') = eig(T11 - L1 C1)
     except ValueError as exc:
         raise DesignError(f"observer pole placement failed for poles {poles}: {exc}") from exc
-    got = np.linalg.eigvals(A - L @ C)
-    miss = max(np.min(np.abs(got - pk)) / max(1.0, abs(pk)) for pk in poles)
-    if miss > 1e-6:
-        raise DesignError(f"observer pole placement missed the poles by {miss:.3g} (relative)")
+    L = Z1 @ L1  # L = Z1 L1: no injection into the modes above the band
+    _check_placement(A - L @ C, poles)
     return L
 
 

@@ -213,6 +213,8 @@ def design_observer(
     poles: np.ndarray | None = None,
     speed: float = 1.0,
     damping: float = 0.5,
+    rigid_frequency: float | None = None,
+    cutoff_frequency: float | None = None,
 ) -> LinearObserver:
     """Design a :class:`LinearObserver` from the hub outputs of a linear model.
 
@@ -233,8 +235,9 @@ def design_observer(
         Sampled observer on the ZOH model, in s.
     Qn, Rn, G : ndarray
         Noise model of :func:`kalman_gain`.
-    poles, speed, damping
-        See :func:`luenberger_gain`.
+    poles, speed, damping, rigid_frequency, cutoff_frequency
+        See :func:`flexctl.estimation.luenberger_gain`: by default only the
+        modes below 2.5 times the first flexible frequency get new poles.
 
     Returns
     -------
@@ -261,7 +264,8 @@ def design_observer(
         L, M = kg.L, kg.M
         Qn, Rn = np.atleast_2d(Qn), np.atleast_2d(Rn)
     elif method == "luenberger":
-        L = luenberger_gain(model, poles, speed=speed, damping=damping)
+        L = luenberger_gain(model, poles, speed=speed, damping=damping,
+                            rigid_frequency=rigid_frequency, cutoff_frequency=cutoff_frequency)
         M = None if sample_time is None else np.linalg.solve(A, L)  # L = Ad M
     else:
         raise ParameterError(f"method must be 'kalman' or 'luenberger'; got {method!r}")
@@ -451,7 +455,8 @@ def design_lqg(
     x_hat0 : ndarray, optional
         Initial estimate (see :class:`LQGController`).
     **observer_options
-        ``G``, ``poles``, ``speed``, ``damping`` of :func:`design_observer`.
+        ``G``, ``poles``, ``speed``, ``damping``, ``rigid_frequency``,
+        ``cutoff_frequency`` of :func:`design_observer`.
     """
     sensors = Sensors() if sensors is None else sensors
     if method == "kalman" and Rn is None:

@@ -8,6 +8,7 @@ import scipy.linalg
 from flexctl import PD, ArmParameters, FlexibleArm, Maneuver, simulate
 from flexctl.errors import DesignError, ParameterError
 from flexctl.estimation import (
+    CUTOFF_FACTOR,
     ENCODERS,
     Sensors,
     check_observability,
@@ -175,10 +176,46 @@ def test_luenberger_places_the_poles(sys):
     L = luenberger_gain(sub, poles)
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(sub.A - L @ sub.C).real), poles[::-1],
                                rtol=1e-6)
-    Ld = luenberger_gain(ct.c2d(sub, TS))  # default poles, mapped to the z-plane
-    assert np.all(np.abs(np.linalg.eigvals(ct.c2d(sub, TS).A - Ld @ sub.C)) < 0.95)
+    sysd = ct.c2d(sub, TS)
+    z_open = np.linalg.eigvals(sysd.A)
+    s_open = np.abs(np.log(z_open.astype(complex))) / TS
+    high = s_open > CUTOFF_FACTOR * s_open[s_open > 1.0].min()  # above the default band
+    assert 0 < high.sum() < sub.nstates
+    Ld = luenberger_gain(sysd)  # default poles for the band, mapped to the z-plane
+    z = np.linalg.eigvals(sysd.A - Ld @ sub.C)
+    kept = [np.min(np.abs(z - zk)) < 1e-8 for zk in z_open[high]]
+    assert all(kept)  # the modes above the band keep their open-loop eigenvalues
+    assert np.sum(np.abs(z) < 0.95) == sub.nstates - high.sum()  # the band is damped
+    Lall = luenberger_gain(sysd, cutoff_frequency=np.inf)  # every mode
+    assert np.all(np.abs(np.linalg.eigvals(sysd.A - Lall @ sub.C)) < 0.95)
     with pytest.raises(ParameterError, match="poles must have"):
         luenberger_gain(sub, poles[:3])
+    with pytest.raises(ParameterError, match="poles must have 8 entries"):
+        luenberger_gain(sub, poles, cutoff_frequency=300.0)  # rigid + first two modes
+    with pytest.raises(ParameterError, match="cutoff_frequency"):
+        luenberger_gain(sub, cutoff_frequency=-1.0)
+
+
+@pytest.fixture(scope="module")
+def arm44():
+    """The default mesh, four elements per link (20 states), undamped."""
+    return FlexibleArm(ArmParameters(n_elements=(4, 4)))
+
+
+@pytest.mark.parametrize("sample_time", [None, 5e-4, TS])
+@pytest.mark.parametrize("speed, damping", [(1.0, 0.5), (2.0, 0.7), (0.5, 0.5), (1.5, 0.3)])
+def test_default_luenberger_is_well_conditioned_at_four_elements(arm44, sample_time, speed,
+                                                                  damping):
+    sub = linearize(arm44, 0.1, 0.05, outputs=ENCODERS)
+    model = sub if sample_time is None else ct.c2d(sub, sample_time)
+    L = luenberger_gain(model, speed=speed, damping=damping)
+    # placing all 20 poles needs gains of 1e8 (continuous); the band needs a few 1e4 to 1e5
+    assert np.abs(L).max() < 4e5 * (sample_time or 1.0)
+    eig = np.linalg.eigvals(np.asarray(model.A) - L @ np.asarray(model.C))
+    if sample_time is None:
+        assert np.all(eig.real < 1e-6)
+    else:
+        assert np.all(np.abs(eig) < 1 + 1e-9)
 
 
 # ------------------------------------------------- convergence on the plant
@@ -204,13 +241,39 @@ def _assert_converged(arm, est, x_hat0, x0):
 @pytest.mark.parametrize("method, sample_time", [
     ("luenberger", None), ("luenberger", TS), ("kalman", None), ("kalman", TS)])
 def test_observers_converge_from_a_wrong_state(arm, sys, run, wrong, method, sample_time):
-    kw = {} if method == "luenberger" else dict(
+    # two elements per link: every mode can be placed with moderate gains (the default
+    # band, below 2.5 times the first flexible mode, would leave the two upper modes undamped)
+    kw = dict(cutoff_frequency=np.inf) if method == "luenberger" else dict(
         Qn=QN, Rn=SENSORS.covariance * (1.0 if sample_time else TS))
     obs = design_observer(sys, outputs=SENSORS.outputs, method=method,
                           sample_time=sample_time, **kw)
     # a continuous observer runs on every output sample (1 ms), a sampled one at TS
     est = estimate(run, obs, SENSORS, x_hat0=wrong)
     _assert_converged(arm, est, wrong, run.x[0])
+
+
+@pytest.mark.parametrize("sample_time", [None, 5e-4])
+def test_default_luenberger_converges_at_four_elements(arm44, sample_time):
+    """Four elements per link, undamped: hub encoders only, a wrong initial state.
+
+    The arm moves under a joint PD sampled at 0.5 ms through a small maneuver;
+    0.3 s of it. Placing every pole instead (``cutoff_frequency=inf``) gives a
+    continuous gain of 1.5e8 and a tip error of 9 mm.
+    """
+    ts = 5e-4
+    man = Maneuver(start=(0.0, 0.0), end=(0.1, 0.05), duration=0.2)
+    res = simulate(arm44, PD.from_rigid_spec(arm44, 8.0, 0.5, sample_time=ts), man, 0.3, ts)
+    sys44 = linearize(arm44, 0.05, 0.025, outputs=ENCODERS)
+    obs = design_observer(sys44, method="luenberger", sample_time=sample_time)
+    assert np.abs(obs.L).max() < 1e5 * (sample_time or 1.0)  # moderate gain
+    wrong44 = arm44.pose_state(0.03, -0.02)
+    est = estimate(res, obs, Sensors(), x_hat0=wrong44)
+    angle0 = _errors(arm44, wrong44, res.x[0])[0][0]  # 30 mrad
+    angle, deflection = _errors(arm44, est.x_hat, est.x)
+    late = est.t >= 0.2
+    assert angle[late].max() < 0.01 * angle0
+    assert deflection[late].max() < 2e-3 * np.abs(est.tip_deflection).max()  # m
+    assert est.rms_tip_error(0.2) < 1e-3 * np.abs(est.tip_deflection).max()
 
 
 def test_filterpy_kalman_filter_reaches_the_dlqe_gain(arm, sys, run, wrong):
