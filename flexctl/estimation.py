@@ -20,8 +20,8 @@ from :func:`flexctl.linearize.linearize`, named signals, operating point in
 
 filterpy filters run on sampled measurements: :func:`linear_kalman_filter`
 (``KalmanFilter`` on the ZOH-discretised model) and :func:`nonlinear_filter`
-(``UnscentedKalmanFilter`` on the nonlinear arm). :func:`estimate` runs any of
-them over a simulated trajectory and reports the tip-deflection error.
+(``UnscentedKalmanFilter`` or ``ExtendedKalmanFilter`` on the nonlinear arm).
+:func:`estimate` runs any of them over a simulated trajectory and reports the tip-deflection error.
 
 Linear models work in deviations from the operating point ``(x0, u0)``;
 every function here takes and returns absolute states, inputs and outputs.
@@ -37,10 +37,15 @@ from typing import TYPE_CHECKING, Any
 import control as ct
 import numpy as np
 import scipy.linalg
-from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import (
+    ExtendedKalmanFilter,
+    KalmanFilter,
+    MerweScaledSigmaPoints,
+    UnscentedKalmanFilter,
+)
 
 from .errors import DesignError, ParameterError
-from .linearize import operating_point, output_function
+from .linearize import linearize_numeric, operating_point, output_function, output_matrices
 from .parameters import check_nonnegative, check_positive
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -59,6 +64,8 @@ __all__ = [
     "kalman_gain",
     "van_loan",
     "linear_kalman_filter",
+    "NONLINEAR_KINDS",
+    "ArmExtendedKalmanFilter",
     "nonlinear_filter",
     "EstimationResult",
     "estimate",
@@ -777,26 +784,113 @@ def _rk4(arm: FlexibleArm, x: np.ndarray, tau: np.ndarray, dt: float, steps: int
     return x
 
 
+#: Kinds of :func:`nonlinear_filter`.
+NONLINEAR_KINDS = ("ukf", "ekf")
+
+
+class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
+    r"""filterpy's ``ExtendedKalmanFilter`` on the nonlinear arm.
+
+    Built by :func:`nonlinear_filter` with ``kind="ekf"``; call
+    ``predict(tau=tau)`` and ``update(z, tau=tau)`` as with the UKF. The
+    state is absolute. Each prediction linearises the continuous dynamics
+    about the current estimate and held torque by central differences
+    (:func:`flexctl.linearize.linearize_numeric`), ``A = df/dx``, and takes
+    the exact discrete Jacobian of that linear model over the sample,
+
+    .. math:: F = e^{A T}, \qquad
+              Q = \int_0^T e^{A s} G Q_n G^T e^{A^T s}\, ds \ \text{(Van Loan)}
+
+    (``Q`` fixed instead when the filter was given a per-sample ``Q``), while
+    the state itself is integrated on the nonlinear model (RK4). The encoder
+    outputs are linear in the state, so the measurement Jacobian ``H`` is
+    :func:`flexctl.linearize.output_matrices`' ``C`` (``gamma``'s ``tau2``
+    term enters the predicted measurement only).
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    outputs : tuple of str
+        Measured outputs (``Sensors.outputs``).
+    sample_time : float
+        In s.
+    substeps : int
+        RK4 steps per sample.
+    Q : ndarray, shape (n_x, n_x), or None
+        Fixed per-sample process-noise covariance.
+    Qn : ndarray, shape (w, w), or None
+        Spectral density of the process noise, discretised at every step.
+    G : ndarray, shape (n_x, w)
+        Process-noise input matrix.
+    """
+
+    def __init__(self, arm: FlexibleArm, outputs: tuple[str, ...], sample_time: float,
+                 substeps: int, Q: np.ndarray | None, Qn: np.ndarray | None,
+                 G: np.ndarray) -> None:
+        super().__init__(dim_x=arm.n_x, dim_z=len(outputs), dim_u=2)
+        self.arm, self.outputs, self.sample_time = arm, tuple(outputs), float(sample_time)
+        self.substeps, self.Qn, self.G = int(substeps), Qn, G
+        if Q is not None:
+            self.Q = Q
+        self._hx = _output_fn(arm, self.outputs)
+
+    def predict_x(self, u: np.ndarray = (0.0, 0.0)) -> None:
+        """Jacobian ``F`` (and ``Q``) about the estimate, then ``x = f(x, tau)`` over a sample."""
+        tau = np.asarray(u, dtype=float)
+        lin = linearize_numeric(self.arm, self.x, tau, outputs=("phi",))
+        A, T = np.asarray(lin.A, float), self.sample_time
+        if self.Qn is None:
+            self.F = scipy.linalg.expm(A * T)  # F = e^{A T}
+        else:
+            # F = e^{A T},  Q = int_0^T e^{As} G Qn G' e^{A's} ds
+            self.F, self.Q = van_loan(A, self.G, self.Qn, T)
+        self.x = _rk4(self.arm, self.x, tau, T, self.substeps)  # x[k+1|k] = x[k|k] + int f dt
+
+    def predict(self, tau: np.ndarray = (0.0, 0.0)) -> None:  # type: ignore[override]
+        """Time update with the torque ``tau`` (N m, shape (2,)) held over the sample."""
+        super().predict(u=tau)  # P[k+1|k] = F P[k|k] F' + Q
+        self.P = 0.5 * (self.P + self.P.T)
+        self.P_prior = self.P.copy()
+
+    def update(self, z: np.ndarray, tau: np.ndarray = (0.0, 0.0)) -> None:  # type: ignore[override]
+        """Measurement update with the encoder readings ``z`` (shape (p,)) taken under ``tau``."""
+        tau = np.asarray(tau, dtype=float)
+        x = self.x
+        H = output_matrices(self.arm, x[self.arm.i_phi], x[self.arm.i_beta], self.outputs)[0]
+        # K = P H' (H P H' + R)^-1;  x = x + K (z - h(x, tau));  P = (I-KH)P(I-KH)' + KRK'
+        super().update(np.asarray(z, dtype=float), HJacobian=lambda _x: H,
+                       Hx=lambda xs: np.asarray(self._hx(xs, tau), dtype=float))
+
+
 def nonlinear_filter(
     arm: FlexibleArm,
     sensors: Sensors,
     sample_time: float,
     *,
-    Q: np.ndarray,
     x_hat0: np.ndarray,
     P0: np.ndarray,
+    Q: np.ndarray | None = None,
+    Qn: np.ndarray | float | None = None,
+    G: np.ndarray | None = None,
     R: np.ndarray | None = None,
+    kind: str = "ukf",
     substeps: int | None = None,
     alpha: float = 0.1,
     beta: float = 2.0,
     kappa: float = 0.0,
-) -> UnscentedKalmanFilter:
-    """A filterpy ``UnscentedKalmanFilter`` on the nonlinear arm.
+) -> UnscentedKalmanFilter | ArmExtendedKalmanFilter:
+    """A filterpy unscented or extended Kalman filter on the nonlinear arm.
 
     The transition integrates ``arm.dynamics`` over one sample with the torque
     held (RK4, ``substeps`` steps), the measurement is the encoder output
     function. Call ``predict(tau=tau)`` and ``update(z, tau=tau)``; the state
     is absolute.
+
+    - ``kind="ukf"``: filterpy's ``UnscentedKalmanFilter`` with
+      ``MerweScaledSigmaPoints`` (``2 n_x + 1`` integrations per sample).
+    - ``kind="ekf"``: :class:`ArmExtendedKalmanFilter` (filterpy's
+      ``ExtendedKalmanFilter``): one integration and one central-difference
+      Jacobian per sample, ``F = expm(A T)``.
 
     Parameters
     ----------
@@ -805,20 +899,35 @@ def nonlinear_filter(
         Measured outputs; ``R`` defaults to ``sensors.covariance``.
     sample_time : float
         In s.
-    Q : ndarray, shape (n_x, n_x)
-        Process-noise covariance per sample (e.g. ``van_loan(...)[1]``).
     x_hat0 : ndarray, shape (n_x,)
         Initial estimate.
     P0 : ndarray, shape (n_x, n_x)
         Initial covariance.
+    Q : ndarray, shape (n_x, n_x), optional
+        Process-noise covariance per sample (e.g. ``van_loan(...)[1]``).
+    Qn : float or ndarray, shape (w, w), optional
+        Instead of ``Q``: spectral density of the process noise ``w`` entering
+        as ``G w`` (:func:`kalman_gain` conventions). The EKF discretises it
+        with :func:`van_loan` about the estimate at every step; the UKF once,
+        about ``x_hat0``.
+    G : ndarray, shape (n_x, w), optional
+        With ``Qn``: process-noise input matrix, ``[0; I]`` by default.
     R : ndarray, shape (p, p), optional
         Measurement covariance.
+    kind : {"ukf", "ekf"}
+        Unscented or extended filter.
     substeps : int, optional
         RK4 steps per sample; by default so that the highest natural frequency
         times the step is at most 0.5.
     alpha, beta, kappa : float
-        ``MerweScaledSigmaPoints`` parameters.
+        ``MerweScaledSigmaPoints`` parameters (UKF only).
+
+    Returns
+    -------
+    UnscentedKalmanFilter or ArmExtendedKalmanFilter
     """
+    if kind not in NONLINEAR_KINDS:
+        raise ParameterError(f"kind must be one of {NONLINEAR_KINDS}; got {kind!r}")
     dt = check_positive("sample_time", sample_time)
     n, p = arm.n_x, len(sensors.outputs)
     if substeps is None:
@@ -826,21 +935,37 @@ def nonlinear_filter(
         substeps = max(1, int(np.ceil(dt * w_max / 0.5)))
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ParameterError(f"substeps must be an integer >= 1; got {substeps!r}")
-    hx_fn = _output_fn(arm, sensors.outputs)
+    if (Q is None) == (Qn is None):
+        raise ParameterError("give exactly one of Q (per sample) and Qn (spectral density)")
+    x_hat0 = _vector("x_hat0", x_hat0, n)
+    if Qn is not None:
+        G = _acceleration_noise(n) if G is None else np.asarray(G, dtype=float)
+        if G.ndim != 2 or G.shape[0] != n:
+            raise ParameterError(f"G must be ({n}, w); got {G.shape}")
+        Qn = _square("Qn", np.eye(G.shape[1]) * Qn if np.ndim(Qn) == 0 else Qn, G.shape[1])
+    else:
+        Q = _square("Q", Q, n)
+    if kind == "ekf":
+        filt = ArmExtendedKalmanFilter(arm, sensors.outputs, dt, int(substeps), Q, Qn, G)
+    else:
+        hx_fn = _output_fn(arm, sensors.outputs)
 
-    def fx(x, dt, tau=(0.0, 0.0)):
-        return _rk4(arm, x, np.asarray(tau, float), dt, int(substeps))
+        def fx(x, dt, tau=(0.0, 0.0)):
+            return _rk4(arm, x, np.asarray(tau, float), dt, int(substeps))
 
-    def hx(x, tau=(0.0, 0.0)):
-        return np.asarray(hx_fn(x, np.asarray(tau, float)), dtype=float)
+        def hx(x, tau=(0.0, 0.0)):
+            return np.asarray(hx_fn(x, np.asarray(tau, float)), dtype=float)
 
-    points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
-    ukf = UnscentedKalmanFilter(dim_x=n, dim_z=p, dt=dt, hx=hx, fx=fx, points=points)
-    ukf.x = _vector("x_hat0", x_hat0, n).copy()
-    ukf.P = _square("P0", P0, n)
-    ukf.Q = _square("Q", Q, n)
-    ukf.R = sensors.covariance if R is None else _square("R", R, p)
-    return ukf
+        points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
+        filt = UnscentedKalmanFilter(dim_x=n, dim_z=p, dt=dt, hx=hx, fx=fx, points=points)
+        if Q is None:
+            A = np.asarray(linearize_numeric(arm, x_hat0, outputs=("phi",)).A, float)
+            Q = van_loan(A, G, Qn, dt)[1]  # Q = int e^{As} G Qn G' e^{A's} ds
+        filt.Q = Q
+    filt.x = x_hat0.copy()
+    filt.P = _square("P0", P0, n)
+    filt.R = sensors.covariance if R is None else _square("R", R, p)
+    return filt
 
 
 # -------------------------------------------------------------------- runner
@@ -906,7 +1031,7 @@ def estimate(
     ----------
     result : SimulationResult
         The true trajectory (``flexctl.simulate``).
-    estimator : LinearObserver, filterpy KalmanFilter or UnscentedKalmanFilter
+    estimator : LinearObserver, KalmanFilter, UnscentedKalmanFilter or ArmExtendedKalmanFilter
         A :class:`flexctl.lqg.LinearObserver` (continuous ones are discretised
         exactly over the sample, measurement held); filterpy filters are used
         as configured (their current ``x`` and ``P`` are the initial ones).
@@ -914,7 +1039,7 @@ def estimate(
         Must match the estimator's outputs.
     sample_time : float, optional
         Estimation interval in s, a multiple of the output spacing of
-        ``result``. Defaults: the observer's or the UKF's own, else the
+        ``result``. Defaults: the observer's or the UKF's/EKF's own, else the
         output spacing. Required for a ``KalmanFilter``.
     x_hat0 : ndarray, shape (n_x,), optional
         Initial estimate for a LinearObserver; the operating point by default.
@@ -930,6 +1055,8 @@ def estimate(
     linear = all(hasattr(estimator, a) for a in ("correct", "predict", "innovation", "L"))
     if isinstance(estimator, UnscentedKalmanFilter):
         Ts = estimator._dt
+    elif isinstance(estimator, ArmExtendedKalmanFilter):
+        Ts = estimator.sample_time
     elif isinstance(estimator, KalmanFilter):
         if model is None or sample_time is None:
             raise ParameterError("a KalmanFilter needs model and sample_time")
@@ -967,7 +1094,7 @@ def estimate(
             for k, (y, u) in enumerate(zip(Y, TAU)):
                 XH[k] = obs.correct(xh, y, u)  # x[k|k] = x[k|k-1] + M e
                 xh = obs.predict(XH[k], u)  # x[k+1|k] = Ad x[k|k] + Bd u
-    elif isinstance(estimator, UnscentedKalmanFilter):
+    elif isinstance(estimator, (UnscentedKalmanFilter, ArmExtendedKalmanFilter)):
         for k, (y, u) in enumerate(zip(Y, TAU)):
             estimator.update(y, tau=u)
             XH[k] = estimator.x

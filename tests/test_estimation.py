@@ -10,6 +10,7 @@ from flexctl.errors import DesignError, ParameterError
 from flexctl.estimation import (
     CUTOFF_FACTOR,
     ENCODERS,
+    ArmExtendedKalmanFilter,
     Sensors,
     check_observability,
     estimate,
@@ -302,15 +303,59 @@ def test_filterpy_kalman_filter_reaches_the_dlqe_gain(arm, sys, run, wrong):
     _assert_converged(arm, est, wrong, run.x[0])
 
 
-def test_unscented_filter_tracks_tip_deflection(arm, sys, run, wrong):
+def _p0(arm):
+    """Initial covariance: (3 mrad or mm)^2 per coordinate, (0.1 /s)^2 per rate."""
+    return np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
+
+
+@pytest.fixture(scope="module")
+def ukf_estimate(arm, sys, run, wrong):
     _, Qd = van_loan(sys.A, np.vstack((np.zeros((arm.n_q, arm.n_q)), np.eye(arm.n_q))),
                      QN * np.eye(arm.n_q), TS)
-    P0 = np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
     ukf = nonlinear_filter(arm, SENSORS, TS, Q=Qd + 1e-12 * np.eye(arm.n_x), x_hat0=wrong,
-                           P0=P0)
-    est = estimate(run, ukf, SENSORS)
+                           P0=_p0(arm))
+    return estimate(run, ukf, SENSORS)
+
+
+def test_unscented_filter_tracks_tip_deflection(arm, run, wrong, ukf_estimate):
+    assert ukf_estimate.t[1] == pytest.approx(TS)
+    _assert_converged(arm, ukf_estimate, wrong, run.x[0])
+
+
+def test_extended_filter_tracks_tip_deflection_like_the_others(arm, sys, run, wrong,
+                                                               ukf_estimate):
+    """The EKF (Jacobian about the estimate, Van Loan Q at every step) vs the UKF and the KF."""
+    ekf = nonlinear_filter(arm, SENSORS, TS, Qn=QN, x_hat0=wrong, P0=_p0(arm), kind="ekf")
+    assert isinstance(ekf, ArmExtendedKalmanFilter)
+    est = estimate(run, ekf, SENSORS)
     assert est.t[1] == pytest.approx(TS)
     _assert_converged(arm, est, wrong, run.x[0])
+    sub = select_outputs(sys, ENCODERS)
+    kf = linear_kalman_filter(sub, QN, SENSORS.covariance, TS, x_hat0=wrong, P0=_p0(arm))
+    est_kf = estimate(run, kf, SENSORS, sample_time=TS, model=sub)
+    e_ekf, e_ukf, e_kf = (r.rms_tip_error(0.2) for r in (est, ukf_estimate, est_kf))
+    assert e_ekf < 2.0 * min(e_ukf, e_kf)  # comparable to both
+    # F is the Jacobian of one sample's flow about the estimate: check it against the flow
+    x, tau = run.x[50], run.tau[50]
+    ekf.x = x.copy()
+    ekf.predict(tau=tau)
+    dx = 1e-7 * np.eye(arm.n_x)[arm.n_q]  # a small rate of U1_1
+    flow = (nonlinear_filter(arm, SENSORS, TS, Qn=QN, x_hat0=x + dx, P0=_p0(arm), kind="ekf"),
+            nonlinear_filter(arm, SENSORS, TS, Qn=QN, x_hat0=x - dx, P0=_p0(arm), kind="ekf"))
+    for f in flow:
+        f.predict(tau=tau)
+    column = (flow[0].x - flow[1].x) / 2e-7
+    np.testing.assert_allclose(ekf.F[:, arm.n_q], column, rtol=1e-3,
+                               atol=1e-4 * np.abs(column).max())
+
+
+def test_nonlinear_filter_validates_its_inputs(arm, wrong):
+    with pytest.raises(ParameterError, match="kind"):
+        nonlinear_filter(arm, SENSORS, TS, Qn=QN, x_hat0=wrong, P0=_p0(arm), kind="pf")
+    with pytest.raises(ParameterError, match="exactly one of Q"):
+        nonlinear_filter(arm, SENSORS, TS, x_hat0=wrong, P0=_p0(arm), kind="ekf")
+    with pytest.raises(ParameterError, match="x_hat0"):
+        nonlinear_filter(arm, SENSORS, TS, Qn=QN, x_hat0=wrong[:3], P0=_p0(arm), kind="ekf")
 
 
 def test_estimate_validates_its_inputs(sys, run):
