@@ -135,7 +135,8 @@ def run_case(case: Case, backend: Literal["auto", "compiled", "scipy"] = "auto")
     arm = case.arm if isinstance(case.arm, FlexibleArm) else FlexibleArm(case.arm)
     opts = dict(case.options)
     compiled = backend == "compiled" or (
-        backend == "auto" and case.controller.state_feedback(arm) is not None
+        backend == "auto" and opts.get("method", "RK45") == "RK45"
+        and case.controller.state_feedback(arm) is not None
     )
     if compiled:
         if opts.pop("method", "RK45") != "RK45":

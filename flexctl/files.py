@@ -6,6 +6,7 @@ import json
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["load_arm_parameters", "atomic_write_text"]
+__all__ = ["load_arm_parameters", "atomic_write", "atomic_write_text"]
 
 
 def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
@@ -54,21 +55,47 @@ def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
         raise ParameterError(f"arm file {path}: {exc}") from exc
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and an atomic rename.
+def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
+    """Create ``path`` through ``write(temporary_path)`` and an atomic rename.
 
-    On any error the temporary file is removed and an existing ``path`` is
-    left untouched, so no half-written file is ever seen.
+    The temporary file sits in the destination folder and gets the permissions
+    a new file would (the umask's), so the result looks like any other file.
+    On any error it is removed and an existing ``path`` is left untouched: no
+    half-written file is ever seen.
+
+    Raises
+    ------
+    ParameterError
+        If the destination folder does not exist.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}-", suffix=".tmp")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise ParameterError(f"cannot write {path}: folder {folder} does not exist")
+    fd, name = tempfile.mkstemp(dir=folder, prefix=f".{path.name}-", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual mode
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`atomic_write`."""
+    if not isinstance(text, str):
+        raise TypeError(f"text must be a str; got {type(text).__name__}")
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write)

@@ -22,7 +22,11 @@ __all__ = ["ArmParameters", "check_positive", "check_nonnegative"]
 def _check_real(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, Real):
         raise ParameterError(f"{name} must be a real number; got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ParameterError(f"{name} must be finite; got a number too large for a float") \
+            from None
     if not math.isfinite(value):
         raise ParameterError(f"{name} must be finite; got {value!r}")
     return value

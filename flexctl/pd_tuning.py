@@ -104,11 +104,18 @@ def closed_loop(arm: FlexibleArm, pd: PD, *, pose: tuple[float, float] = (0.0, 0
                  outputs=list(plant.output_labels), name="pd_closed_loop")
 
 
-def _loop(plant: ct.StateSpace, K: np.ndarray, joint: int) -> ct.StateSpace:
+def _loop(plant: ct.StateSpace, arm: FlexibleArm, pd: PD, joint: int) -> ct.StateSpace:
     A, B = np.asarray(plant.A), np.asarray(plant.B)
+    K = pd.state_feedback(arm)[0]
     k, o = joint - 1, 2 - joint
-    # L_k = K_k (sI - (A - B_o K_o))^-1 B_k: joint k's loop with the other closed
-    return ct.ss(A - np.outer(B[:, o], K[o]), B[:, [k]], K[[k]], 0, dt=plant.dt,
+    Kk, Dk = K[[k]], 0.0
+    if joint == 2 and pd.joint2 == "motor":
+        # the motor PD reads gamma = b.q + tau2/k: its loop has the feedthrough kp2/k, and
+        # K[1] is the gain after solving for it (divided by 1 + kp2/k)
+        Dk = pd.kp[1] / arm.k_slope
+        Kk = K[[k]] * (1.0 + Dk)
+    # L_k = K_k (sI - (A - B_o K_o))^-1 B_k + D_k: joint k's loop with the other closed
+    return ct.ss(A - np.outer(B[:, o], K[o]), B[:, [k]], Kk, Dk, dt=plant.dt,
                  name=f"loop_joint{joint}")
 
 
@@ -123,7 +130,7 @@ def loop_transfer(arm: FlexibleArm, pd: PD, joint: int = 1, *,
     """SISO loop transfer of joint ``joint`` (1 or 2), broken at its torque, other loop closed."""
     _check_pd(pd)
     plant = _plant(arm, pose, pd.sample_time)
-    return _loop(plant, pd.state_feedback(arm)[0], _check_joint(joint))
+    return _loop(plant, arm, pd, _check_joint(joint))
 
 
 @dataclass(frozen=True)
@@ -158,10 +165,9 @@ def stability_margins(arm: FlexibleArm, pd: PD, *, pose: tuple[float, float] = (
     """Margins of both joint loops by :func:`control.stability_margins`."""
     _check_pd(pd)
     plant = _plant(arm, pose, pd.sample_time)
-    K = pd.state_feedback(arm)[0]
     out = []
     for j in (1, 2):
-        gm, pm, sm, wpc, wgc, _ = ct.stability_margins(_loop(plant, K, j))
+        gm, pm, sm, wpc, wgc, _ = ct.stability_margins(_loop(plant, arm, pd, j))
         out.append(LoopMargins(j, float(gm), float(pm), float(sm), float(wpc), float(wgc)))
     return out[0], out[1]
 

@@ -120,20 +120,12 @@ def plot_arm_shapes(
 
 def save_figure(fig: Figure, path, *, dpi: int = 120) -> None:
     """Save ``fig`` to ``path`` atomically (temporary file, then rename) and close it."""
-    import os
-    import tempfile
-    from pathlib import Path
-
     import matplotlib.pyplot as plt
 
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
-    os.close(fd)
+    from .files import atomic_write
+
+    fmt = str(path).rsplit(".", 1)[-1] if "." in str(path) else "png"
     try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt))
     finally:
         plt.close(fig)

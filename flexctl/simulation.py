@@ -161,9 +161,14 @@ def check_run(
     x0 = arm.pose_state(*maneuver.start) if x0 is None else np.asarray(x0, dtype=float)
     if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
         raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
+    if dt_out > t_final:
+        raise ParameterError(f"dt_out must be <= t_final ({t_final:g} s); got {dt_out:g}")
     n_out = int(np.floor(t_final / dt_out + 1e-9)) + 1
-    return RunArguments(t_out=np.arange(n_out) * dt_out, x0=x0, limit=limit, rtol=rtol,
-                        atol=atol, max_step=float(max_step))
+    t_out = np.arange(n_out) * dt_out
+    if t_final - t_out[-1] > 1e-9 * t_final:  # the grid always ends at t_final itself
+        t_out = np.append(t_out, t_final)
+    return RunArguments(t_out=t_out, x0=x0, limit=limit, rtol=rtol, atol=atol,
+                        max_step=float(max_step))
 
 
 def _saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
@@ -200,7 +205,8 @@ def simulate(
     t_final : float
         End time in s.
     dt_out : float
-        Output spacing in s.
+        Output spacing in s (<= ``t_final``); the output grid always ends at
+        ``t_final``, even when it is not a multiple of ``dt_out``.
     x0 : ndarray, shape (n_x,), optional
         Initial plant state; by default at rest, undeformed, at ``maneuver.start``.
     method : str

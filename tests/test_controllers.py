@@ -74,3 +74,23 @@ def test_motor_pd_round_trips_through_gains_files(tmp_path, arm):
     assert PD.from_dict(pd.to_dict()) == pd
     with pytest.raises(ParameterError, match="joint2 must be"):
         PD(joint2="link")
+
+
+def test_motor_pd_loop_closes_to_its_closed_loop():
+    """Closing the joint-2 loop of the motor PD (with its gamma feedthrough) gives closed_loop."""
+    import control as ct
+
+    from flexctl.pd_tuning import loop_transfer
+
+    arm = FlexibleArm(ArmParameters(n_elements=(2, 2)))
+    pd = PD(kp=(1.0, 20.0), kd=(0.1, 0.5), joint2="motor")  # kp2/k large: a visible feedthrough
+    L = loop_transfer(arm, pd, joint=2, pose=(0.3, 0.9))
+    assert float(np.asarray(L.D)[0, 0]) == pytest.approx(20.0 / arm.k_slope)
+    closed = ct.feedback(L, 1)  # unity negative feedback around the broken loop
+    expected = np.sort_complex(np.linalg.eigvals(closed_loop(arm, pd, pose=(0.3, 0.9)).A))
+    np.testing.assert_allclose(np.sort_complex(ct.poles(closed)), expected, rtol=1e-7)
+    # the loop is linear in the joint-2 gains, as a loop broken at the torque must be
+    pd3 = PD(kp=(1.0, 60.0), kd=(0.1, 1.5), joint2="motor")
+    L3 = loop_transfer(arm, pd3, joint=2, pose=(0.3, 0.9))
+    w = np.array([1.0, 30.0, 300.0])
+    np.testing.assert_allclose(L3(1j * w), 3 * L(1j * w), rtol=1e-9)
