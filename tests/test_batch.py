@@ -90,3 +90,10 @@ def test_argument_checks():
     with pytest.raises(flexctl.ParameterError, match="controller"):
         Case(flexctl.ArmParameters(), "pd", MAN, 1.0)
     assert simulate_many([]) == []
+
+
+def test_auto_backend_falls_back_to_scipy_for_other_methods():
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    case = Case(arm, flexctl.PD(), MAN, 0.05, 5e-3, options={"method": "LSODA"})
+    (res,) = simulate_many([case], executor=ThreadPoolExecutor(max_workers=1))
+    assert res.info.get("backend") != "compiled" and res.success

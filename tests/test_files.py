@@ -48,3 +48,16 @@ def test_atomic_write_leaves_old_file_on_error(tmp_path):
         atomic_write_text(target, 12345)  # not text: fails inside the write
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+def test_written_files_get_the_usual_mode_and_missing_folders_are_named(tmp_path):
+    import os
+
+    umask = os.umask(0o022)
+    try:
+        path = atomic_write_text(tmp_path / "a.json", "{}")
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o644
+    with pytest.raises(ParameterError, match="folder .*nope does not exist"):
+        atomic_write_text(tmp_path / "nope" / "a.json", "{}")

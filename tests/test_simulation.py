@@ -186,3 +186,11 @@ def test_issue_api_at_sixteen_elements():
     assert res.t.shape == res.phi.shape == res.beta.shape == (1501,)
     assert res.tip.shape == (1501, 2)
     np.testing.assert_allclose(res.tip[-1], arm.rigid_tip_position(0.768, 0.384), atol=5e-3)
+
+
+@pytest.mark.parametrize("backend", ["scipy", "compiled"])
+def test_output_grid_ends_at_t_final(small_arm, backend):
+    res = simulate(small_arm, PD(), Maneuver(), 0.25, dt_out=0.1, backend=backend)
+    np.testing.assert_allclose(res.t, [0.0, 0.1, 0.2, 0.25])
+    with pytest.raises(ParameterError, match=r"dt_out must be <= t_final"):
+        simulate(small_arm, PD(), Maneuver(), 0.5, dt_out=1.0, backend=backend)
