@@ -17,7 +17,7 @@ from .errors import (
     ParameterError,
     SimulationError,
 )
-from .estimation import Sensors, check_observability, estimate
+from .estimation import estimate
 from .gains import GainsFile, load_gains, save_gains
 from .linearize import (
     OperatingPoint,
@@ -39,6 +39,7 @@ from .modal import (
     system_modes,
 )
 from .model import FlexibleArm
+from .observers import Sensors, check_observability
 from .parameters import ArmParameters
 from .pd_tuning import analyze_pd, root_locus, stability_margins, tune_pd
 from .reduction import ReducedArm

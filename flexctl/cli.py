@@ -226,8 +226,8 @@ def cmd_design(args: argparse.Namespace) -> int:
             ctrl = design.controller(feedforward=args.feedforward)
             poles = design.poles
         else:
-            from .estimation import Sensors
             from .lqg import design_lqg
+            from .observers import Sensors
 
             if args.sample_time is None:
                 raise ParameterError("design lqg needs --sample-time (a digital estimator)")

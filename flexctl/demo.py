@@ -18,13 +18,13 @@ import numpy as np
 
 from .compare import Comparison, compare
 from .controllers import Controller
-from .estimation import Sensors
 from .files import atomic_write_text
 from .gains import save_gains
 from .linearize import linearize
 from .lqg import design_lqg
 from .lqr import DESIGN_OUTPUTS, design_lqr
 from .model import FlexibleArm
+from .observers import Sensors
 from .paper import PAPER_END, paper_maneuver, paper_pd, run_paper_maneuver, summarize
 
 __all__ = ["reference_designs", "run_demo", "DemoResult", "DEMO_SENSORS", "DEMO_SAMPLE_TIME"]

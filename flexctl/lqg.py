@@ -1,6 +1,6 @@
 r"""Linear observers and the LQG controller: LQR state feedback on estimated states.
 
-The estimate comes from the hub encoders only (:class:`~flexctl.estimation.Sensors`),
+The estimate comes from the hub encoders only (:class:`~flexctl.observers.Sensors`),
 read from the true plant state inside the closed loop, with noise and
 quantisation when configured. The control law tracks the maneuver in the
 same form as the LQR,
@@ -25,7 +25,8 @@ import numpy as np
 
 from .controllers import Controller, Reference
 from .errors import ParameterError
-from .estimation import (
+from .lqr import named_matrix, read_named_matrix
+from .observers import (
     ENCODERS,
     Sensors,
     _operating_point,
@@ -34,7 +35,6 @@ from .estimation import (
     luenberger_gain,
     select_outputs,
 )
-from .lqr import named_matrix, read_named_matrix
 from .parameters import check_positive
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -236,7 +236,7 @@ def design_observer(
     Qn, Rn, G : ndarray
         Noise model of :func:`kalman_gain`.
     poles, speed, damping, rigid_frequency, cutoff_frequency
-        See :func:`flexctl.estimation.luenberger_gain`: by default only the
+        See :func:`flexctl.observers.luenberger_gain`: by default only the
         modes below 2.5 times the first flexible frequency get new poles.
 
     Returns
@@ -446,7 +446,7 @@ def design_lqg(
     sample_time : float, optional
         Sampled controller (ZOH), in s.
     Qn : float or ndarray
-        Kalman process noise (see :func:`flexctl.estimation.kalman_gain`).
+        Kalman process noise (see :func:`flexctl.observers.kalman_gain`).
     Rn : ndarray, optional
         Kalman measurement noise; by default ``sensors.covariance`` (sampled)
         or ``sensors.covariance * sensors.noise_interval`` (continuous).

@@ -8,21 +8,23 @@ import scipy.linalg
 from flexctl import PD, ArmParameters, FlexibleArm, Maneuver, simulate
 from flexctl.errors import DesignError, ParameterError
 from flexctl.estimation import (
-    CUTOFF_FACTOR,
-    ENCODERS,
     ArmExtendedKalmanFilter,
-    Sensors,
-    check_observability,
     estimate,
-    kalman_gain,
     linear_kalman_filter,
-    luenberger_gain,
     nonlinear_filter,
-    select_outputs,
-    van_loan,
 )
 from flexctl.linearize import linearize
 from flexctl.lqg import design_observer
+from flexctl.observers import (
+    CUTOFF_FACTOR,
+    ENCODERS,
+    Sensors,
+    check_observability,
+    kalman_gain,
+    luenberger_gain,
+    select_outputs,
+    van_loan,
+)
 
 TS = 2e-3  # sample time of the sampled estimators (and of the PD that moves the arm), s
 QN = 1e-3  # Kalman process noise: white acceleration on every coordinate, (SI/s^2)^2 s

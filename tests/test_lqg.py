@@ -8,9 +8,9 @@ import pytest
 
 from flexctl import ArmParameters, FlexibleArm, Maneuver, simulate
 from flexctl.errors import ParameterError
-from flexctl.estimation import ENCODERS, Sensors
 from flexctl.linearize import linearize
 from flexctl.lqg import LinearObserver, LQGController, design_lqg
+from flexctl.observers import ENCODERS, Sensors
 
 TARGET = (0.2, 0.1)
 TS = 2e-3
