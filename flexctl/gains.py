@@ -206,6 +206,12 @@ def _read_operating_point(d: Any, params: ArmParameters | None):
     u0 = _vector("operating_point.u0", d["u0"], 2)
     y0 = None if d["y0"] is None else _vector("operating_point.y0", d["y0"])
     dx0 = None if d["dx0"] is None else _vector("operating_point.dx0", d["dx0"], x0.size)
+    if params is not None:
+        arm = FlexibleArm(params)
+        angles = (x0[arm.i_phi], x0[arm.i_beta])
+        if not np.allclose(angles, pose, rtol=0.0, atol=1e-12):
+            raise GainsFileError(f"operating_point.pose {tuple(pose)} contradicts x0, whose "
+                                 f"(phi, beta) are {angles}")
     from .linearize import OperatingPoint
 
     return OperatingPoint(x0=x0, u0=u0, pose=(float(pose[0]), float(pose[1])), y0=y0, dx0=dx0)
@@ -265,6 +271,9 @@ def _check_labels(where: str, labels: tuple[str, ...], arm: FlexibleArm | None) 
     theirs = [s for s in arm.state_names if _STATE_LABEL.match(s)]
     if mine != theirs:
         n_file = len(mine) + sum(s in ("phi", "beta", "dphi", "dbeta") for s in labels)
+        if sorted(mine) == sorted(theirs):
+            raise GainsFileError(f"{where} names the arm's states in another order than "
+                                 f"arm.state_names ({', '.join(theirs[:3])}, ...)")
         raise GainsFileError(f"{where} has {n_file} state signals ({', '.join(labels[:3])}, ...) "
                              f"but the arm has {arm.n_x} states ({arm.n} + {arm.m} elements)")
 
@@ -445,4 +454,12 @@ def load_gains(path: str | os.PathLike) -> GainsFile:
                                  f"{exc.lineno} column {exc.colno})") from exc
         raise GainsFileError(f"{where}: not valid JSON at line {exc.lineno} column "
                              f"{exc.colno}: {exc.msg}") from exc
-    return _parse(doc, where)
+    try:
+        return _parse(doc, where)
+    except GainsFileError as exc:
+        if str(exc).startswith(where):
+            raise
+        raise GainsFileError(f"{where}: {exc}") from exc
+    except (ParameterError, TypeError, ValueError, ArithmeticError) as exc:
+        # anything a validator below let through still names the file
+        raise GainsFileError(f"{where}: {exc}") from exc

@@ -87,16 +87,26 @@ def read_named_matrix(name: str, d: Any) -> tuple[np.ndarray, tuple[str, ...], t
 def _opt_positive(name: str, v: Any) -> float | None:
     if v is None:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (
-            np.isfinite(v) and v > 0):
-        raise ParameterError(f"{name} must be a positive number or None; got {v!r}")
-    return float(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)):
+        raise ParameterError(f"{name} must be a positive number or None; got {v!r:.60}")
+    try:
+        v = float(v)
+        weight = 1.0 / v**2  # Bryson's weight must be a usable float too
+    except (OverflowError, ZeroDivisionError):
+        weight = 0.0
+    if not (np.isfinite(v) and v > 0 and np.isfinite(weight) and weight > 0):
+        raise ParameterError(f"{name} must be a positive number whose 1/{name}^2 is a finite "
+                             f"float (about 1e-150 to 1e150) or None; got {v!r}")
+    return v
 
 
 def _opt_matrix(name: str, v: Any, square: bool = True) -> np.ndarray | None:
     if v is None:
         return None
-    M = np.array(v, dtype=float)
+    try:
+        M = np.array(v, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ParameterError(f"{name} must be a matrix of numbers; got {v!r:.60}") from exc
     if M.ndim != 2 or (square and M.shape[0] != M.shape[1]):
         raise ParameterError(f"{name} must be a {'square ' if square else ''}matrix; got {M.shape}")
     if not np.all(np.isfinite(M)):

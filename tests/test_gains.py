@@ -181,10 +181,15 @@ def test_malformed_json_is_refused(tmp_path):
     (lambda d: d["operating_point"].update(x0=[0.0] * 3), "operating_point.x0 must have 14"),
     (lambda d: d["settings"].update(feedforward="magic"), "invalid lqr controller.*feedforward"),
     (lambda d: d["weights"].update(torque=-1), "invalid weights.*torque"),
+    (lambda d: d["weights"].update(Q="abc"), "lqr.json: .*Q"),
+    (lambda d: d["operating_point"].update(pose=[1.0, 2.0]), "pose .* contradicts x0"),
+    (lambda d: d["gains"]["K"].update(cols=d["gains"]["K"]["cols"][::-1]), "another order"),
+    (lambda d: d["gains"]["K"]["data"][0].__setitem__(0, 10**400), "lqr.json: "),
 ])
 def test_mismatched_or_mistyped_files_are_refused(lqr_file, change, message):
-    with pytest.raises(GainsFileError, match=message):
+    with pytest.raises(GainsFileError, match=message) as info:
         load_gains(_edit(lqr_file, change))
+    assert str(info.value).startswith(str(lqr_file))
 
 
 @pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity", "1e999"])
