@@ -43,7 +43,8 @@ from .observers import Sensors, check_observability
 from .parameters import ArmParameters
 from .pd_tuning import analyze_pd, root_locus, stability_margins, tune_pd
 from .reduction import ReducedArm
-from .simulation import SimulationResult, simulate
+from .results import SimulationResult
+from .simulation import simulate
 
 __version__ = "0.1.0"
 

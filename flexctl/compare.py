@@ -38,7 +38,8 @@ from .errors import ParameterError
 from .maneuver import Maneuver
 from .model import FlexibleArm
 from .parameters import check_positive
-from .simulation import SimulationResult, simulate
+from .results import SimulationResult
+from .simulation import simulate
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd

@@ -45,7 +45,7 @@ from .parameters import check_positive
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import FlexibleArm
-    from .simulation import SimulationResult
+    from .results import SimulationResult
 
 __all__ = [
     "linear_kalman_filter",

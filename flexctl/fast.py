@@ -34,6 +34,7 @@ from .errors import ParameterError, SimulationError
 from .maneuver import PROFILES, Maneuver
 from .model import FlexibleArm
 from .reduction import ReducedArm, _accel_reduced
+from .results import SimulationResult, check_run
 
 __all__ = [
     "pack_arm",
@@ -538,9 +539,6 @@ def simulate_fast(
     SimulationError
         If the step size becomes too small.
     """
-    # simulation dispatches here, so import it late to avoid a cycle
-    from .simulation import SimulationResult, check_run
-
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
                     max_step=max_step, torque_limit=torque_limit, x0=x0)
     fb = controller.state_feedback(arm)

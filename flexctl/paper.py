@@ -22,7 +22,8 @@ import numpy as np
 from .controllers import PD
 from .maneuver import Maneuver
 from .model import FlexibleArm
-from .simulation import SimulationResult, simulate
+from .results import SimulationResult
+from .simulation import simulate
 
 __all__ = [
     "PAPER_START",

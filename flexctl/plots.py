@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .simulation import SimulationResult
+from .results import SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes

@@ -66,7 +66,7 @@ def test_table_columns_and_metric_values(comparison):
 
 def test_energy_is_the_motor_work(arm):
     # a pure hub rotation at constant rate against a constant torque: work = tau * angle
-    from flexctl.simulation import SimulationResult
+    from flexctl.results import SimulationResult
 
     t = np.linspace(0.0, 1.0, 101)
     x = np.zeros((t.size, arm.n_x))
