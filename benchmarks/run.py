@@ -156,7 +156,7 @@ def batch(rows, repeat, n_cases, tb):
 
 def design(rows, repeat):
     """Target 4: linearise and design an LQR at 16 elements per link."""
-    from flexctl.linearize import linearize
+    from flexctl.linearization import linearize
     from flexctl.lqr import design_lqr
 
     arm = arm_of(16)

@@ -8,7 +8,7 @@ comparison, plots, gains files -> CLI.
 from __future__ import annotations
 
 from .batch import Case, simulate_many
-from .compare import Comparison, compare
+from .comparison import Comparison, compare
 from .controllers import PD, Controller
 from .errors import (
     DesignError,
@@ -19,7 +19,7 @@ from .errors import (
 )
 from .estimation import estimate
 from .gains import GainsFile, load_gains, save_gains
-from .linearize import (
+from .linearization import (
     OperatingPoint,
     linearize,
     linearize_numeric,

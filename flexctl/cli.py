@@ -145,7 +145,7 @@ def _controller_from(args: argparse.Namespace, arm: FlexibleArm) -> Controller:
 
 
 def _result_summary(res) -> dict[str, Any]:
-    from .compare import metrics
+    from .comparison import metrics
 
     return {"controller": res.controller.kind, "n_elements": list(res.arm.params.n_elements),
             "t_final": float(res.t[-1]), "final_phi": float(res.phi[-1]),
@@ -213,7 +213,7 @@ def cmd_design(args: argparse.Namespace) -> int:
                     min_damping=float(analysis.min_damping))
         poles = analysis.poles
     else:
-        from .linearize import linearize
+        from .linearization import linearize
         from .lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
 
         weights = LQRWeights(tip_error=args.tip_error, joint_angle=args.joint_angle,
@@ -259,7 +259,7 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .compare import compare
+    from .comparison import compare
 
     arm = load_arm(args)
     if args.gains:

@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from .compare import Comparison, compare
+from .comparison import Comparison, compare
 from .controllers import Controller
 from .files import atomic_write_text
 from .gains import save_gains
-from .linearize import linearize
+from .linearization import linearize
 from .lqg import design_lqg
 from .lqr import DESIGN_OUTPUTS, design_lqr
 from .model import FlexibleArm

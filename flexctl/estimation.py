@@ -29,7 +29,7 @@ from filterpy.kalman import (
 )
 
 from .errors import ParameterError
-from .linearize import linearize_numeric, output_matrices
+from .linearization import linearize_numeric, output_matrices
 from .observers import (
     Sensors,
     _acceleration_noise,
@@ -125,7 +125,7 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
     ``predict(tau=tau)`` and ``update(z, tau=tau)`` as with the UKF. The
     state is absolute. Each prediction linearises the continuous dynamics
     about the current estimate and held torque by central differences
-    (:func:`flexctl.linearize.linearize_numeric`), ``A = df/dx``, and takes
+    (:func:`flexctl.linearization.linearize_numeric`), ``A = df/dx``, and takes
     the exact discrete Jacobian of that linear model over the sample,
 
     .. math:: F = e^{A T}, \qquad
@@ -134,7 +134,7 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
     (``Q`` fixed instead when the filter was given a per-sample ``Q``), while
     the state itself is integrated on the nonlinear model (RK4). The encoder
     outputs are linear in the state, so the measurement Jacobian ``H`` is
-    :func:`flexctl.linearize.output_matrices`' ``C`` (``gamma``'s ``tau2``
+    :func:`flexctl.linearization.output_matrices`' ``C`` (``gamma``'s ``tau2``
     term enters the predicted measurement only).
 
     Parameters

@@ -212,7 +212,7 @@ def _read_operating_point(d: Any, params: ArmParameters | None):
         if not np.allclose(angles, pose, rtol=0.0, atol=1e-12):
             raise GainsFileError(f"operating_point.pose {tuple(pose)} contradicts x0, whose "
                                  f"(phi, beta) are {angles}")
-    from .linearize import OperatingPoint
+    from .linearization import OperatingPoint
 
     return OperatingPoint(x0=x0, u0=u0, pose=(float(pose[0]), float(pose[1])), y0=y0, dx0=dx0)
 

@@ -221,7 +221,7 @@ def design_observer(
     Parameters
     ----------
     sys : control.StateSpace
-        Continuous linear model (:func:`flexctl.linearize.linearize`) with at
+        Continuous linear model (:func:`flexctl.linearization.linearize`) with at
         least ``outputs``; its ``operating_point`` gives ``x0``, ``u0``, ``y0``.
     outputs : tuple of str
         Measured outputs (e.g. :attr:`Sensors.outputs`); observability is
@@ -435,7 +435,7 @@ def design_lqg(
     Parameters
     ----------
     sys : control.StateSpace
-        Continuous linear model (:func:`flexctl.linearize.linearize`) with the
+        Continuous linear model (:func:`flexctl.linearization.linearize`) with the
         sensors' outputs among its outputs.
     K : ndarray, shape (2, n_x)
         LQR gain (continuous, or for the ZOH model at ``sample_time``).

@@ -33,7 +33,7 @@ from .errors import DesignError, ParameterError
 from .model import FlexibleArm
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .linearize import OperatingPoint
+    from .linearization import OperatingPoint
 
 __all__ = [
     "LQRWeights",
@@ -338,7 +338,7 @@ def design_lqr(
     ----------
     model : FlexibleArm or control.StateSpace
         An arm (linearised at ``pose`` with outputs :data:`DESIGN_OUTPUTS`) or
-        a continuous named linear model from :func:`flexctl.linearize.linearize`.
+        a continuous named linear model from :func:`flexctl.linearization.linearize`.
     weights : LQRWeights, optional
         Weights; the presets of :class:`LQRWeights` by default.
     pose : (float, float)
@@ -365,7 +365,7 @@ def design_lqr(
         raise ParameterError(f"weights must be LQRWeights; got {type(weights).__name__}")
     dt = check_sample_time(sample_time)
     if isinstance(model, FlexibleArm):
-        from .linearize import linearize
+        from .linearization import linearize
 
         sys = linearize(model, *pose, outputs=DESIGN_OUTPUTS)
     elif isinstance(model, ct.StateSpace):

@@ -25,7 +25,7 @@ import scipy.linalg
 
 from .controllers import Controller
 from .errors import DesignError, ParameterError
-from .linearize import DEFAULT_OUTPUTS, linearize
+from .linearization import DEFAULT_OUTPUTS, linearize
 from .model import FlexibleArm
 
 __all__ = [
@@ -158,7 +158,7 @@ def closed_loop_system(
     -------
     control.StateSpace
         Inputs ``tau1, tau2`` are torques added to the feedback (disturbances);
-        states and outputs named as in :func:`flexctl.linearize.linearize`.
+        states and outputs named as in :func:`flexctl.linearization.linearize`.
     """
     sys = linearize(arm, phi, beta, outputs=outputs)
     K = _feedback_gain(arm, closed_loop)
@@ -443,7 +443,7 @@ def modal_truncation(
     Parameters
     ----------
     sys : control.StateSpace
-        A linear model, e.g. from :func:`flexctl.linearize.linearize` (open or closed loop).
+        A linear model, e.g. from :func:`flexctl.linearization.linearize` (open or closed loop).
     k : int
         Modes to keep beyond the rigid ones (a complex pair or a real pole each), >= 0.
     method : {"truncate", "matchdc"}

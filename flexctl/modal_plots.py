@@ -13,7 +13,7 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError
-from .linearize import linearize
+from .linearization import linearize
 from .modal import (
     FrequencyMap,
     frequency_map,

@@ -407,15 +407,15 @@ class FlexibleArm:
 
     # ------------------------------------------------- linear and IO systems
     # Thin forwarding methods so that ``arm.linearize(...)`` reads naturally;
-    # the work lives in flexctl.linearize, which depends on this module.
+    # the work lives in flexctl.linearization, which depends on this module.
     def linearize(self, phi: float = 0.0, beta: float = 0.0, **kwargs):
-        """Linear model about a pose; see :func:`flexctl.linearize.linearize`."""
-        from .linearize import linearize
+        """Linear model about a pose; see :func:`flexctl.linearization.linearize`."""
+        from .linearization import linearize
 
         return linearize(self, phi, beta, **kwargs)
 
     def to_iosystem(self, **kwargs):
-        """python-control nonlinear system; see :func:`flexctl.linearize.to_iosystem`."""
-        from .linearize import to_iosystem
+        """python-control nonlinear system; see :func:`flexctl.linearization.to_iosystem`."""
+        from .linearization import to_iosystem
 
         return to_iosystem(self, **kwargs)

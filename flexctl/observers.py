@@ -7,7 +7,7 @@ feedthrough ``D``), optionally with their rates. The deflections are never
 measured; they are estimated.
 
 Design code works on a linear model ``sys`` (a :class:`control.StateSpace`
-from :func:`flexctl.linearize.linearize`, named signals, operating point in
+from :func:`flexctl.linearization.linearize`, named signals, operating point in
 ``sys.operating_point``):
 
 - :class:`Sensors` describes what is measured, its noise and quantisation;
@@ -37,7 +37,7 @@ import numpy as np
 import scipy.linalg
 
 from .errors import DesignError, ParameterError
-from .linearize import operating_point, output_function
+from .linearization import operating_point, output_function
 from .parameters import check_nonnegative, check_positive
 
 if TYPE_CHECKING:  # pragma: no cover

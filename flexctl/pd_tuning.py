@@ -3,7 +3,7 @@ r"""Joint PD tuning against the arm's flexibility.
 A PD from a rigid-body specification (:func:`rigid_pd`) treats each joint as
 a rigid inertia; on the flexible arm its closed loop mixes the joint motion
 with the link modes. This module looks at that closed loop on the linear
-model at a pose (:func:`flexctl.linearize.linearize`):
+model at a pose (:func:`flexctl.linearization.linearize`):
 
 * :func:`analyze_pd`: closed-loop poles with their frequencies and damping
   ratios, and the stability margins of each joint loop;
@@ -70,7 +70,7 @@ def rigid_pd(arm: FlexibleArm, omega_n: float, zeta: float = 0.7, *,
 
 
 def _plant(arm: FlexibleArm, pose, sample_time) -> ct.StateSpace:
-    from .linearize import linearize
+    from .linearization import linearize
 
     if not isinstance(arm, FlexibleArm):
         raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")

@@ -13,7 +13,7 @@ from flexctl.estimation import (
     linear_kalman_filter,
     nonlinear_filter,
 )
-from flexctl.linearize import linearize
+from flexctl.linearization import linearize
 from flexctl.lqg import design_observer
 from flexctl.observers import (
     CUTOFF_FACTOR,

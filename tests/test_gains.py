@@ -84,7 +84,7 @@ def test_weights_with_full_matrices_round_trip(tmp_path, arm):
 
 @pytest.mark.parametrize("sample_time", [None, 0.002])
 def test_lqg_round_trip_is_exact(tmp_path, arm, sample_time):
-    from flexctl.linearize import linearize
+    from flexctl.linearization import linearize
     from flexctl.lqg import design_lqg
 
     d = design_lqr(arm, sample_time=sample_time)

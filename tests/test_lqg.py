@@ -8,7 +8,7 @@ import pytest
 
 from flexctl import ArmParameters, FlexibleArm, Maneuver, simulate
 from flexctl.errors import ParameterError
-from flexctl.linearize import linearize
+from flexctl.linearization import linearize
 from flexctl.lqg import LinearObserver, LQGController, design_lqg
 from flexctl.observers import ENCODERS, Sensors
 

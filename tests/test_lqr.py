@@ -6,7 +6,7 @@ import pytest
 import scipy.linalg
 
 from flexctl import ArmParameters, DesignError, FlexibleArm, Maneuver, ParameterError, simulate
-from flexctl.linearize import linearize
+from flexctl.linearization import linearize
 from flexctl.lqr import DESIGN_OUTPUTS, LQRController, LQRWeights, design_lqr
 
 

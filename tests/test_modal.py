@@ -9,7 +9,7 @@ import pytest
 
 import flexctl
 from flexctl.errors import DesignError, ParameterError
-from flexctl.linearize import linearize, operating_point
+from flexctl.linearization import linearize, operating_point
 from flexctl.modal import (
     RIGID_TOL,
     balanced_reduction,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flexctl import PD, ArmParameters, FlexibleArm, Maneuver, ParameterError, simulate
-from flexctl.linearize import linearize
+from flexctl.linearization import linearize
 from flexctl.pd_tuning import (
     analyze_pd,
     closed_loop,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flexctl import PD, ArmParameters, FlexibleArm, Maneuver, ParameterError
-from flexctl.compare import METRICS, compare, metrics
+from flexctl.comparison import METRICS, compare, metrics
 from flexctl.lqr import LQRWeights, design_lqr
 
 PAPER_END = (0.768, 0.384)
@@ -99,7 +99,7 @@ def test_bad_arguments(arm):
 
 
 def test_every_controller_kind_runs_through_one_path(arm, comparison):
-    from flexctl.linearize import linearize
+    from flexctl.linearization import linearize
     from flexctl.lqg import design_lqg
 
     Ts = 0.002

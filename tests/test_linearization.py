@@ -8,7 +8,7 @@ import pytest
 
 import flexctl
 from flexctl.errors import ParameterError
-from flexctl.linearize import (
+from flexctl.linearization import (
     DEFAULT_OUTPUTS,
     INPUT_NAMES,
     OperatingPoint,

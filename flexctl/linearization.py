@@ -143,7 +143,7 @@ def operating_point(sys: ct.StateSpace) -> OperatingPoint:
     if not isinstance(op, OperatingPoint):
         raise ParameterError(
             f"system {getattr(sys, 'name', sys)!r} has no operating point; build it with "
-            "flexctl.linearize.linearize or linearize_numeric"
+            "flexctl.linearization.linearize or linearize_numeric"
         )
     return op
 
