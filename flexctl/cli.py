@@ -90,9 +90,12 @@ def _json_arg(p: argparse.ArgumentParser) -> None:
                    help="print machine-readable JSON on stdout instead of text")
 
 
-def load_arm(args: argparse.Namespace) -> FlexibleArm:
-    """The arm of ``--arm`` / ``--elements`` (the paper's arm by default)."""
-    params = load_arm_parameters(args.arm) if args.arm is not None else ArmParameters()
+def load_arm(args: argparse.Namespace, default: ArmParameters | None = None) -> FlexibleArm:
+    """The arm of ``--arm`` / ``--elements``; else ``default`` (else the paper's arm)."""
+    if args.arm is not None:
+        params = load_arm_parameters(args.arm)
+    else:
+        params = default if default is not None else ArmParameters()
     if getattr(args, "elements", None) is not None:
         params = params.replace(n_elements=args.elements)
     return FlexibleArm(params)
@@ -121,27 +124,42 @@ def _jsonable(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------ commands
-def _load_controller(path: Path, arm: FlexibleArm) -> Controller:
+def _load_gains(paths: Sequence[Path], args: argparse.Namespace):
+    """The arm and the controllers of gains files.
+
+    Without ``--arm`` / ``--elements`` the arm is the one the files were designed
+    for; every file must be for the same arm.
+    """
     from .gains import load_gains
 
-    gf = load_gains(path)
-    if gf.params is not None and gf.params.n_elements != arm.params.n_elements:
-        raise ParameterError(
-            f"gains file {path} is for an arm with {gf.params.n_elements} elements per link; "
-            f"the simulated arm has {arm.params.n_elements} (give --arm or --elements)"
-        )
-    return gf.controller
+    files = [(path, load_gains(path)) for path in paths]
+    stored = [gf.params for _, gf in files if gf.params is not None]
+    arm = load_arm(args, default=stored[0] if stored else None)
+    for path, gf in files:
+        if gf.params is not None and gf.params != arm.params:
+            mine, theirs = arm.params.to_dict(), gf.params.to_dict()
+            diff = ", ".join(f"{k} {theirs[k]} (arm: {mine[k]})" for k in mine
+                             if mine[k] != theirs[k])
+            raise ParameterError(f"gains file {path} is for another arm: {diff}")
+    return arm, [gf.controller for _, gf in files]
 
 
-def _controller_from(args: argparse.Namespace, arm: FlexibleArm) -> Controller:
+def _controller_from(args: argparse.Namespace) -> tuple[FlexibleArm, Controller]:
     if args.gains is not None:
-        return _load_controller(args.gains, arm)
+        given = [f"--{k.replace('_', '-')}" for k in ("kp", "kd", "sample_time")
+                 if getattr(args, k) is not None]
+        if given:
+            raise ParameterError(f"--gains takes the controller from the file; drop "
+                                 f"{', '.join(given)}")
+        arm, (ctrl,) = _load_gains([args.gains], args)
+        return arm, ctrl
     from .paper import paper_pd
 
+    arm = load_arm(args)
     pd = paper_pd(arm, sample_time=args.sample_time)
     if args.kp is not None or args.kd is not None:
         pd = PD(kp=args.kp or pd.kp, kd=args.kd or pd.kd, sample_time=args.sample_time)
-    return pd
+    return arm, pd
 
 
 def _result_summary(res) -> dict[str, Any]:
@@ -153,8 +171,7 @@ def _result_summary(res) -> dict[str, Any]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    arm = load_arm(args)
-    ctrl = _controller_from(args, arm)
+    arm, ctrl = _controller_from(args)
     res = _simulate(args, arm, ctrl, maneuver_from(args))
     data = _result_summary(res)
     if args.csv is not None:
@@ -196,7 +213,7 @@ def cmd_design(args: argparse.Namespace) -> int:
     data: dict[str, Any] = {"kind": args.kind, "pose": list(pose),
                             "n_elements": list(arm.params.n_elements),
                             "sample_time": args.sample_time}
-    weights = None
+    weights = operating_point = None
     if args.kind == "pd":
         from .pd_tuning import analyze_pd, tune_pd
 
@@ -224,6 +241,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             design = design_lqr(sys, weights, sample_time=args.sample_time,
                                 integral=args.integral)
             ctrl = design.controller(feedforward=args.feedforward)
+            operating_point = design.operating_point
             poles = design.poles
         else:
             from .lqg import design_lqg
@@ -231,18 +249,22 @@ def cmd_design(args: argparse.Namespace) -> int:
 
             if args.sample_time is None:
                 raise ParameterError("design lqg needs --sample-time (a digital estimator)")
+            if not 1 <= args.encoder_bits <= 32:
+                raise ParameterError(f"--encoder-bits must be from 1 to 32; got "
+                                     f"{args.encoder_bits}")
             design = design_lqr(sys, weights, sample_time=args.sample_time)
             sensors = Sensors(noise_std=args.noise_std,
                               quantization=2 * np.pi / 2**args.encoder_bits, seed=args.seed)
             ctrl = design_lqg(sys, design.K, sensors=sensors, sample_time=args.sample_time,
                               Qn=args.process_noise)
             poles = np.concatenate((design.poles, ctrl.observer.poles))
+            operating_point = sys.operating_point
         data["K"] = design.K
     data["poles"] = [[float(p.real), float(p.imag)] for p in np.asarray(poles)]
     if args.out is not None:
         from .gains import save_gains
 
-        save_gains(args.out, ctrl, arm=arm, weights=weights)
+        save_gains(args.out, ctrl, arm=arm, weights=weights, operating_point=operating_point)
         data["gains_file"] = str(args.out)
     if args.kind == "pd":
         text = (f"PD at pose {pose}: kp = {ctrl.kp[0]:.4g}, {ctrl.kp[1]:.4g} N m/rad, "
@@ -261,17 +283,18 @@ def cmd_design(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from .comparison import compare
 
-    arm = load_arm(args)
     if args.gains:
+        arm, controllers = _load_gains(args.gains, args)
         designs = {}
-        for path in args.gains:
+        for path, ctrl in zip(args.gains, controllers):
             name = path.stem
             while name in designs:
                 name += "_"
-            designs[name] = _load_controller(path, arm)
+            designs[name] = ctrl
     else:
         from .demo import reference_designs
 
+        arm = load_arm(args)
         designs = reference_designs(arm)
     maneuver = maneuver_from(args)
     t_final = max(args.t_final, maneuver.t_end + 0.5)
@@ -316,6 +339,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 def cmd_modes(args: argparse.Namespace) -> int:
+    if args.count < 1:
+        raise ParameterError(f"--count must be >= 1; got {args.count}")
+    if args.sweep < 0:
+        raise ParameterError(f"--sweep must be >= 0; got {args.sweep}")
     arm = load_arm(args)
     phi, beta = args.pose
     free = arm.natural_frequencies(phi, beta, joints="free")
@@ -451,7 +478,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
-    except (FlexctlError, OSError, ValueError) as exc:
+    except (FlexctlError, OSError, ValueError, ArithmeticError) as exc:
         print(f"flexctl {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

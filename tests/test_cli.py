@@ -65,7 +65,9 @@ def test_design_then_simulate_and_compare_the_gains(tmp_path, capsys):
     assert pd_doc["kd"] == pytest.approx(reference.kd, rel=1e-12)
     assert main(["design", "lqr", "--elements", "2", "--out", str(lqr_file), "--integral"]) == 0
     assert "gains written to" in capsys.readouterr().out
-    assert load_gains(lqr_file).controller.Ki is not None
+    saved = load_gains(lqr_file)
+    assert saved.controller.Ki is not None and saved.controller.feedforward == "rigid"
+    assert saved.operating_point.pose == (0.768, 0.384) and saved.weights is not None
     assert main(["simulate", "--elements", "2", "--gains", str(lqr_file), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["controller"] == "lqr"
     assert main(["compare", "--elements", "2", "--gains", str(pd_file), str(lqr_file),
@@ -109,10 +111,32 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, capsys):
     _one_line_error(capsys, ["design", "lqg", "--elements", "2"], 1, "--sample-time")
 
 
-def test_gains_for_another_arm_are_refused(tmp_path, capsys):
-    path = tmp_path / "pd.json"
+def test_gains_files_bring_their_arm_and_another_arm_is_refused(tmp_path, capsys):
+    path = tmp_path / "lqr.json"
     assert main(["design", "lqr", "--elements", "2", "--out", str(path)]) == 0
     capsys.readouterr()
-    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(path)], 1,
-                    "elements per link")
     assert ArmParameters(n_elements=(2, 2)) == load_gains(path).params
+    assert main(["simulate", "--gains", str(path), "--json"]) == 0  # the file's arm: 2 + 2
+    assert json.loads(capsys.readouterr().out)["n_elements"] == [2, 2]
+    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(path)], 1,
+                    "n_elements [2, 2] (arm: [3, 3])")
+    _one_line_error(capsys, ["simulate", "--gains", str(path), "--kp", "1,1"], 1,
+                    "drop --kp")
+
+
+def test_numeric_edge_cases_are_one_line_errors(tmp_path, capsys):
+    _one_line_error(capsys, ["design", "lqr", "--elements", "2", "--joint-angle", "1e-300"], 1,
+                    "joint_angle must be a positive number")
+    _one_line_error(capsys, ["design", "lqg", "--elements", "2", "--sample-time", "2e-3",
+                             "--encoder-bits", "2000"], 1, "--encoder-bits must be from 1 to 32")
+    _one_line_error(capsys, ["modes", "--count", "0"], 1, "--count must be >= 1")
+    _one_line_error(capsys, ["modes", "--sweep", "-1"], 1, "--sweep must be >= 0")
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--t-final", "0.5", "--dt-out", "1"],
+                    1, "dt_out must be <= t_final")
+    huge = tmp_path / "huge.json"
+    huge.write_text('{"payload_mass": 1' + "0" * 400 + "}")
+    _one_line_error(capsys, ["modes", "--arm", str(huge)], 1, "payload_mass must be finite")
+    blocker = tmp_path / "taken"
+    blocker.write_text("a file, not a folder")
+    _one_line_error(capsys, ["demo", "--out", str(blocker), "--elements", "2", "--quiet"], 1,
+                    "taken")
