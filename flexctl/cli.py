@@ -331,7 +331,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                          indent=2))
         return EXIT_OK
     print(f"The paper's maneuver with the reference PD: {res.paper_summary}\n")
-    print("PD vs LQR vs LQG on the nonlinear plant (quintic maneuver, 1 s):")
+    print("PD, tuned PD, LQR and LQG on the nonlinear plant (quintic maneuver, 1 s):")
     print(_table_text(res.comparison.table))
     print(f"\nwritten to {Path(args.out).resolve()}:")
     for path in res.files.values():
@@ -384,9 +384,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("demo", help="the main job: paper maneuver, PD vs LQR vs LQG, files",
-                       description="Simulate the paper's maneuver with the reference PD, design "
-                       "an LQR and an LQG (hub encoders only), compare them on the nonlinear "
-                       "plant and write figures (PNG), the table (CSV) and gains (JSON).")
+                       description="Simulate the paper's maneuver with the reference PD, tune "
+                       "a PD against the flexibility, design an LQR and an LQG (hub encoders "
+                       "only), compare them on the nonlinear plant and write figures (PNG), "
+                       "the table (CSV) and gains (JSON).")
     _arm_args(p)
     p.add_argument("--out", type=Path, default=Path("flexctl-out"),
                    help="output folder (default ./flexctl-out)")

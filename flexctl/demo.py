@@ -1,4 +1,4 @@
-"""The main job: the paper's maneuver with a tuned PD, then PD vs LQR vs LQG.
+"""The main job: the paper's maneuver with its PD, then PD, tuned PD, LQR and LQG compared.
 
 :func:`reference_designs` builds the three controllers the project uses as a
 baseline comparison, and :func:`run_demo` runs everything the ``flexctl demo``
@@ -25,7 +25,15 @@ from .lqg import design_lqg
 from .lqr import DESIGN_OUTPUTS, design_lqr
 from .model import FlexibleArm
 from .observers import Sensors
-from .paper import PAPER_END, paper_maneuver, paper_pd, run_paper_maneuver, summarize
+from .paper import (
+    PAPER_END,
+    PAPER_PD_OMEGA_HZ,
+    paper_maneuver,
+    paper_pd,
+    run_paper_maneuver,
+    summarize,
+)
+from .pd_tuning import tune_pd
 
 __all__ = ["reference_designs", "run_demo", "DemoResult", "DEMO_SENSORS", "DEMO_SAMPLE_TIME"]
 
@@ -42,9 +50,12 @@ def reference_designs(
     sample_time: float = DEMO_SAMPLE_TIME,
     sensors: Sensors = DEMO_SENSORS,
 ) -> dict[str, Controller]:
-    """The baseline trio: the paper's PD, an LQR and an LQG from the hub encoders.
+    """The baseline designs: the paper's PD, a tuned PD, an LQR and an LQG.
 
     * ``PD``: :func:`flexctl.paper.paper_pd` (2 Hz, damping ratio 0.7 per rigid joint).
+    * ``PD tuned``: :func:`flexctl.tune_pd` at ``pose`` with the same 2 Hz bandwidth as a
+      floor: the rigid spec that maximises the smallest closed-loop damping ratio of the
+      flexible linear model (the damping ratio comes out near 1).
     * ``LQR``: :func:`flexctl.design_lqr` with its default weights on the linear model
       at ``pose``, full state feedback, rigid-body computed-torque feedforward.
     * ``LQG``: the discrete LQR at ``sample_time`` with a steady-state Kalman
@@ -64,7 +75,9 @@ def reference_designs(
     lqr = design_lqr(sys).controller(feedforward="rigid")
     dlqr = design_lqr(sys, sample_time=sample_time)
     lqg = design_lqg(sys, dlqr.K, sensors=sensors, sample_time=sample_time, Qn=1e-3)
-    return {"PD": paper_pd(arm), "LQR": lqr, "LQG": lqg}
+    pd = paper_pd(arm)
+    tuned = tune_pd(arm, pose=pose, omega_min=2 * np.pi * PAPER_PD_OMEGA_HZ).pd
+    return {"PD": pd, "PD tuned": tuned, "LQR": lqr, "LQG": lqg}
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,12 +101,13 @@ def run_demo(
     1. The paper's maneuver (step references, 1.5 s) with the reference PD:
        Figures 3 and 4 of the paper and the deformed arm.
     2. :func:`reference_designs` at the paper's target pose.
-    3. PD, LQR and LQG on the nonlinear plant, on the paper's maneuver as a
-       1 s quintic rest-to-rest motion simulated for ``t_final`` s.
+    3. PD, tuned PD, LQR and LQG on the nonlinear plant, on the paper's maneuver
+       as a 1 s quintic rest-to-rest motion simulated for ``t_final`` s.
 
     Files: ``fig3_tip_vibrations.png``, ``fig4_joint_angles.png``,
     ``arm_shapes.png``, ``comparison.png``, ``comparison.csv``,
-    ``gains_pd.json``, ``gains_lqr.json``, ``gains_lqg.json``, ``summary.json``.
+    ``gains_pd.json``, ``gains_pd_tuned.json``, ``gains_lqr.json``, ``gains_lqg.json``,
+    ``summary.json``.
 
     Parameters
     ----------
@@ -135,8 +149,9 @@ def run_demo(
     files["table"] = out / "comparison.csv"
     atomic_write_text(files["table"], cmp.table.to_csv())
     for name, ctrl in designs.items():
-        files[f"gains_{name.lower()}"] = out / f"gains_{name.lower()}.json"
-        save_gains(files[f"gains_{name.lower()}"], ctrl, arm=arm)
+        key = "gains_" + name.lower().replace(" ", "_")
+        files[key] = out / f"{key}.json"
+        save_gains(files[key], ctrl, arm=arm)
     files["summary"] = out / "summary.json"
     doc = {
         "paper_maneuver": {k: getattr(summary, k) for k in summary.__dataclass_fields__},

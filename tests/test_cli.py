@@ -10,7 +10,8 @@ from flexctl.paper import paper_pd
 
 DEMO_FILES = {
     "fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png", "comparison.png",
-    "comparison.csv", "gains_pd.json", "gains_lqr.json", "gains_lqg.json", "summary.json",
+    "comparison.csv", "gains_pd.json", "gains_pd_tuned.json", "gains_lqr.json", "gains_lqg.json",
+    "summary.json",
 }
 
 
@@ -24,8 +25,9 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert "[flexctl demo]" in printed.err  # progress feedback
     summary = json.loads((out / "summary.json").read_text())
     table = summary["comparison"]
-    assert set(table) == {"PD", "LQR", "LQG"}
-    assert table["LQR"]["residual_tip_vibration_m"] < table["PD"]["residual_tip_vibration_m"]
+    assert set(table) == {"PD", "PD tuned", "LQR", "LQG"}
+    residual = {k: v["residual_tip_vibration_m"] for k, v in table.items()}
+    assert residual["LQR"] < residual["PD tuned"] < residual["PD"]
     for kind in ("pd", "lqr", "lqg"):
         assert load_gains(out / f"gains_{kind}.json").kind == kind
 
@@ -34,7 +36,7 @@ def test_demo_json_on_a_small_arm(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--elements", "2", "--json", "--quiet"]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
-    assert set(doc["table"]) == {"PD", "LQR", "LQG"} and captured.err == ""
+    assert set(doc["table"]) == {"PD", "PD tuned", "LQR", "LQG"} and captured.err == ""
 
 
 @pytest.mark.parametrize("command", ["demo", "simulate", "design", "compare", "modes", None])
