@@ -220,6 +220,8 @@ def compare(
         if not isinstance(name, str) or not isinstance(c, Controller):
             raise ParameterError(f"controllers[{name!r}] must be a flexctl Controller named by a "
                                  f"str; got {type(c).__name__}")
+    if not isinstance(maneuver, Maneuver):
+        raise ParameterError(f"maneuver must be a Maneuver; got {type(maneuver).__name__}")
     t_final = check_positive("t_final", t_final)
     if t_final <= maneuver.t_end:
         raise ParameterError(f"t_final must exceed the maneuver's end {maneuver.t_end} s to "

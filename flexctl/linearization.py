@@ -51,6 +51,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .model import FlexibleArm
+from .parameters import check_real
 
 __all__ = [
     "DEFAULT_OUTPUTS",
@@ -319,6 +320,7 @@ def linearize(
     if not isinstance(arm, FlexibleArm):
         raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
     outputs = _check_outputs(arm, outputs)
+    phi, beta = check_real("phi", phi), check_real("beta", beta)
     x0 = arm.pose_state(phi, beta)
     nq = arm.n_q
     # M0 at the pose; h (quadratic in dq) and dM/dq * (B tau - K q) vanish there

@@ -628,7 +628,10 @@ def _square(name: str, value: Any, n: int) -> np.ndarray:
         raise ParameterError(f"{name} must be ({n}, {n}); got {arr.shape}")
     if not np.all(np.isfinite(arr)) or not np.allclose(arr, arr.T, atol=0.0, rtol=1e-12):
         raise ParameterError(f"{name} must be finite and symmetric")
-    return 0.5 * (arr + arr.T)
+    arr = 0.5 * (arr + arr.T)
+    if np.linalg.eigvalsh(arr).min() < -1e-12 * max(1.0, np.abs(arr).max()):
+        raise ParameterError(f"{name} must be positive semidefinite (a covariance)")
+    return arr
 
 
 def _acceleration_noise(n: int) -> np.ndarray:

@@ -16,10 +16,11 @@ from typing import Any
 
 from .errors import ParameterError
 
-__all__ = ["ArmParameters", "check_positive", "check_nonnegative"]
+__all__ = ["ArmParameters", "check_real", "check_positive", "check_nonnegative"]
 
 
-def _check_real(name: str, value: Any) -> float:
+def check_real(name: str, value: Any) -> float:
+    """Return ``value`` as a float; :class:`ParameterError` unless a finite real number."""
     if isinstance(value, bool) or not isinstance(value, Real):
         raise ParameterError(f"{name} must be a real number; got {value!r}")
     try:
@@ -34,7 +35,7 @@ def _check_real(name: str, value: Any) -> float:
 
 def check_positive(name: str, value: Any) -> float:
     """Return ``value`` as a float, or raise :class:`ParameterError` unless it is > 0."""
-    value = _check_real(name, value)
+    value = check_real(name, value)
     if value <= 0.0:
         raise ParameterError(f"{name} must be > 0; got {value!r}")
     return value
@@ -42,7 +43,7 @@ def check_positive(name: str, value: Any) -> float:
 
 def check_nonnegative(name: str, value: Any) -> float:
     """Return ``value`` as a float, or raise :class:`ParameterError` unless it is >= 0."""
-    value = _check_real(name, value)
+    value = check_real(name, value)
     if value < 0.0:
         raise ParameterError(f"{name} must be >= 0; got {value!r}")
     return value
@@ -150,7 +151,7 @@ class ArmParameters:
         for name in ("joint2_mass", "joint1_mass", "payload_mass"):
             set_(self, name, check_nonnegative(name, getattr(self, name)))
         for name, sym in (("hub_inertia", "J1"), ("rotor_inertia", "J2")):
-            value = _check_real(name, getattr(self, name))
+            value = check_real(name, getattr(self, name))
             if value <= 0.0:
                 raise ParameterError(
                     f"{name} ({sym}) must be > 0; got {value!r}. With point masses only the "

@@ -118,3 +118,8 @@ def test_every_controller_kind_runs_through_one_path(arm, comparison):
     # the estimator sees only the hub encoders and still beats the PD's residual vibration
     assert tab.loc["lqg", "residual_tip_vibration_m"] < comparison.table.loc[
         "pd", "residual_tip_vibration_m"]
+
+
+def test_compare_refuses_what_is_not_a_maneuver(arm):
+    with pytest.raises(ParameterError, match="maneuver must be a Maneuver"):
+        compare(arm, [PD()], "paper", 2.0)

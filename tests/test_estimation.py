@@ -369,3 +369,13 @@ def test_estimate_validates_its_inputs(sys, run):
         estimate(run, obs, Sensors(rates=True))
     with pytest.raises(ParameterError, match="needs Qn and Rn"):
         design_observer(sys, outputs=("phi", "gamma"))
+
+
+def test_noise_covariances_must_be_covariances():
+    import flexctl
+    from flexctl.observers import kalman_gain
+
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(1, 1)))
+    sys = flexctl.linearize(arm, outputs=("phi", "gamma"))
+    with pytest.raises(flexctl.ParameterError, match="Qn must be positive semidefinite"):
+        kalman_gain(sys, -1.0, np.eye(2) * 1e-8)

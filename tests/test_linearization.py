@@ -272,3 +272,11 @@ def test_interconnect_pd_matches_simulate(arm):
     s = flexctl.simulate(arm, pd, man, 0.2, dt_out=1e-3, rtol=1e-9, atol=1e-12)
     for k, y in enumerate((s.phi, s.beta, s.tip_deflection, s.tau[:, 0])):
         assert np.abs(r.outputs[k] - y).max() < 1e-5 * np.abs(y).max(), k
+
+
+def test_pose_must_be_numbers():
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(1, 1)))
+    with pytest.raises(flexctl.ParameterError, match="phi must be a real number"):
+        flexctl.linearize(arm, "a", 0.0)
+    with pytest.raises(flexctl.ParameterError, match="beta must be finite"):
+        flexctl.linearize(arm, 0.0, float("nan"))

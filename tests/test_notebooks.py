@@ -4,7 +4,6 @@ Each notebook ends with assertions on what it showed, so a run that completes
 is a run that checked its claims.
 """
 
-import os
 from pathlib import Path
 
 import nbformat
@@ -26,6 +25,9 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     nb = nbformat.read(path, as_version=4)
     assert any("parameters" in c.metadata.get("tags", []) for c in nb.cells), \
         "each notebook has a parameters cell near the top"
-    NotebookClient(nb, timeout=600, kernel_name="python3", resources={
-        "metadata": {"path": str(tmp_path)}}).execute()
-    assert os.listdir(tmp_path) is not None
+    client = NotebookClient(nb, timeout=600, kernel_name="python3",
+                            resources={"metadata": {"path": str(tmp_path)}})
+    client.execute()  # raises CellExecutionError if any cell, the final assertions too, fails
+    last = [c for c in nb.cells if c.cell_type == "code"][-1]
+    assert "assert" in last.source, "the last code cell asserts what the notebook showed"
+    assert not any(o.get("output_type") == "error" for c in nb.cells for o in c.get("outputs", []))
