@@ -39,11 +39,12 @@ from .modal import (
     system_modes,
 )
 from .model import FlexibleArm
-from .observers import Sensors, check_observability
+from .observers import check_observability
 from .parameters import ArmParameters
 from .pd_tuning import analyze_pd, root_locus, stability_margins, tune_pd
 from .reduction import ReducedArm
 from .results import SimulationResult
+from .sensors import Sensors
 from .simulation import simulate
 
 __version__ = "0.1.0"

@@ -245,7 +245,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             poles = design.poles
         else:
             from .lqg import design_lqg
-            from .observers import Sensors
+            from .sensors import Sensors
 
             if args.sample_time is None:
                 raise ParameterError("design lqg needs --sample-time (a digital estimator)")

@@ -24,7 +24,6 @@ from .linearization import linearize
 from .lqg import design_lqg
 from .lqr import DESIGN_OUTPUTS, design_lqr
 from .model import FlexibleArm
-from .observers import Sensors
 from .paper import (
     PAPER_END,
     PAPER_PD_OMEGA_HZ,
@@ -34,6 +33,7 @@ from .paper import (
     summarize,
 )
 from .pd_tuning import tune_pd
+from .sensors import Sensors
 
 __all__ = ["reference_designs", "run_demo", "DemoResult", "DEMO_SENSORS", "DEMO_SAMPLE_TIME"]
 

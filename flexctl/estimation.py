@@ -31,10 +31,8 @@ from filterpy.kalman import (
 from .errors import ParameterError
 from .linearization import linearize_numeric, output_matrices
 from .observers import (
-    Sensors,
     _acceleration_noise,
     _operating_point,
-    _output_fn,
     _square,
     _vector,
     kalman_gain,
@@ -42,6 +40,7 @@ from .observers import (
     van_loan,
 )
 from .parameters import check_positive
+from .sensors import Sensors, measurement_function
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import FlexibleArm
@@ -162,7 +161,7 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
         self.substeps, self.Qn, self.G = int(substeps), Qn, G
         if Q is not None:
             self.Q = Q
-        self._hx = _output_fn(arm, self.outputs)
+        self._hx = measurement_function(arm, self.outputs)
 
     def predict_x(self, u: np.ndarray = (0.0, 0.0)) -> None:
         """Jacobian ``F`` (and ``Q``) about the estimate, then ``x = f(x, tau)`` over a sample."""
@@ -278,7 +277,7 @@ def nonlinear_filter(
     if kind == "ekf":
         filt = ArmExtendedKalmanFilter(arm, sensors.outputs, dt, int(substeps), Q, Qn, G)
     else:
-        hx_fn = _output_fn(arm, sensors.outputs)
+        hx_fn = measurement_function(arm, sensors.outputs)
 
         def fx(x, dt, tau=(0.0, 0.0)):
             return _rk4(arm, x, np.asarray(tau, float), dt, int(substeps))

@@ -27,8 +27,6 @@ from .controllers import Controller, Reference
 from .errors import ParameterError
 from .lqr import named_matrix, read_named_matrix
 from .observers import (
-    ENCODERS,
-    Sensors,
     _operating_point,
     check_observability,
     kalman_gain,
@@ -36,6 +34,7 @@ from .observers import (
     select_outputs,
 )
 from .parameters import check_positive
+from .sensors import ENCODERS, Sensors
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import FlexibleArm

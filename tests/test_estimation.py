@@ -17,14 +17,13 @@ from flexctl.linearization import linearize
 from flexctl.lqg import design_observer
 from flexctl.observers import (
     CUTOFF_FACTOR,
-    ENCODERS,
-    Sensors,
     check_observability,
     kalman_gain,
     luenberger_gain,
     select_outputs,
     van_loan,
 )
+from flexctl.sensors import ENCODERS, Sensors
 
 TS = 2e-3  # sample time of the sampled estimators (and of the PD that moves the arm), s
 QN = 1e-3  # Kalman process noise: white acceleration on every coordinate, (SI/s^2)^2 s

@@ -10,7 +10,7 @@ from flexctl import ArmParameters, FlexibleArm, Maneuver, simulate
 from flexctl.errors import ParameterError
 from flexctl.linearization import linearize
 from flexctl.lqg import LinearObserver, LQGController, design_lqg
-from flexctl.observers import ENCODERS, Sensors
+from flexctl.sensors import ENCODERS, Sensors
 
 TARGET = (0.2, 0.1)
 TS = 2e-3
