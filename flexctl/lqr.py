@@ -346,6 +346,9 @@ def design_lqr(
     sample_time : float, optional
         Sample time in s: discrete design (:func:`control.dlqr`) on the
         zero-order-hold discretisation of the model.
+        The weights are used per sample as they are (not integrated over
+        the sample interval), so the discrete gain approaches the continuous
+        one only as O(T): at T = 1e-4 s they differ by some 10 %.
     integral : bool
         Add integral action on the joint angles (phi, beta).
 
