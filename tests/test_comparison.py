@@ -70,13 +70,13 @@ def test_energy_is_the_motor_work(arm):
 
     t = np.linspace(0.0, 1.0, 101)
     x = np.zeros((t.size, arm.n_x))
-    x[:, arm.i_phi] = x[:, arm.i_beta] = 0.5 * t
-    x[:, arm.n_q + arm.i_phi] = x[:, arm.n_q + arm.i_beta] = 0.5
-    tau = np.tile([0.2, 0.0], (t.size, 1))
+    x[:, arm.i_phi], x[:, arm.i_beta] = 0.5 * t, 0.8 * t
+    x[:, arm.n_q + arm.i_phi], x[:, arm.n_q + arm.i_beta] = 0.5, 0.8
+    tau = np.tile([0.2, 0.05], (t.size, 1))  # motor 2 turns at dgamma = 0.8 - 0.5 rad/s
     r = SimulationResult(t=t, x=x, tau=tau, theta_ref=x[:, [arm.i_phi, arm.i_beta]],
                          xc=np.zeros((t.size, 0)), arm=arm, controller=PD(),
-                         maneuver=Maneuver(end=(0.5, 0.5), duration=0.5))
-    assert metrics(r)["control_energy_J"] == pytest.approx(0.2 * 0.5)
+                         maneuver=Maneuver(end=(0.5, 0.8), duration=0.5))
+    assert metrics(r)["control_energy_J"] == pytest.approx(0.2 * 0.5 + 0.05 * 0.3)
 
 
 def test_figure_overlays_every_controller(comparison):
