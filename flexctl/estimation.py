@@ -355,6 +355,9 @@ def estimate(
 
     The measurements are generated from the true states with ``sensors``
     (noise, quantisation); the torque is taken as held between samples.
+    ``x_hat[k]`` is the filtered estimate x[k|k] (measurement ``k`` included)
+    for sampled observers and filterpy filters, and the continuous observer's
+    state at ``t[k]`` (measurements held up to ``t[k-1]``) for a continuous one.
 
     Parameters
     ----------
