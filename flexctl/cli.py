@@ -298,7 +298,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         designs = reference_designs(arm)
     maneuver = maneuver_from(args)
     t_final = max(args.t_final, maneuver.t_end + 0.5)
-    cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit)
+    cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit,
+                  progress=None if args.quiet else _say("compare"))
     data: dict[str, Any] = {"table": json.loads(cmp.table.to_json(orient="index"))}
     if args.out is not None:
         from . import plots
@@ -323,8 +324,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
     arm = load_arm(args)
-    res = run_demo(args.out, arm=arm, progress=None if args.quiet else (
-        lambda msg: print(f"[flexctl demo] {msg} ...", file=sys.stderr, flush=True)))
+    res = run_demo(args.out, arm=arm, progress=None if args.quiet else _say("demo"))
     if args.json:
         print(json.dumps({"files": {k: str(v) for k, v in res.files.items()},
                           "table": json.loads(res.comparison.table.to_json(orient="index"))},
@@ -365,6 +365,11 @@ def cmd_modes(args: argparse.Namespace) -> int:
                      f"{np.min(rows, axis=0)[0]:.3f} .. {np.max(rows, axis=0)[0]:.3f} Hz")
     _emit(args, data, "\n".join(lines))
     return EXIT_OK
+
+
+def _say(command: str):
+    """Progress messages of ``command`` on stderr, so stdout stays machine readable."""
+    return lambda msg: print(f"[flexctl {command}] {msg} ...", file=sys.stderr, flush=True)
 
 
 def _progress(args: argparse.Namespace, i: int, n: int, what: str) -> None:
@@ -451,6 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gains files, one per controller")
     p.add_argument("--torque-limit", type=_pair, metavar="T1,T2", help="torque limits in N m")
     p.add_argument("--out", type=Path, metavar="DIR", help="write comparison.csv and .png")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
     _json_arg(p)
     p.set_defaults(func=cmd_compare)
 

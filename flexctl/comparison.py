@@ -27,7 +27,7 @@ metrics (columns of :attr:`Comparison.table`):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -172,6 +172,7 @@ def compare(
     *,
     torque_limit: float | tuple[float, float] | None = None,
     settle_tol: float = 0.02,
+    progress: Callable[[str], None] | None = None,
     **sim_options: Any,
 ) -> Comparison:
     """Simulate each controller on the same maneuver and tabulate the metrics.
@@ -192,6 +193,8 @@ def compare(
         Actuator limits in N m, the same for every controller.
     settle_tol : float
         Settling band as a fraction of the tip travel.
+    progress : callable, optional
+        Called with a short message before each simulation (for long comparisons).
     **sim_options
         Passed to :func:`flexctl.simulate` (``method``, ``rtol``, ``atol``, ``max_step``).
 
@@ -226,8 +229,12 @@ def compare(
     if t_final <= maneuver.t_end:
         raise ParameterError(f"t_final must exceed the maneuver's end {maneuver.t_end} s to "
                              f"measure residual vibration; got {t_final}")
-    results = {name: simulate(arm, c, maneuver, t_final, dt_out, torque_limit=torque_limit,
-                              **sim_options) for name, c in named.items()}
+    results = {}
+    for k, (name, c) in enumerate(named.items()):
+        if progress is not None:
+            progress(f"simulating {name} ({k + 1}/{len(named)})")
+        results[name] = simulate(arm, c, maneuver, t_final, dt_out, torque_limit=torque_limit,
+                                 **sim_options)
     rows = {name: metrics(r, settle_tol=settle_tol) for name, r in results.items()}
     table = pd.DataFrame.from_dict(rows, orient="index", columns=list(METRICS))
     table.index.name = "controller"

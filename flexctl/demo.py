@@ -143,7 +143,8 @@ def run_demo(
     say("designing LQR and LQG at the target pose")
     designs = reference_designs(arm)
     say("comparing PD, LQR and LQG on the nonlinear plant")
-    cmp = compare(arm, designs, paper_maneuver("quintic", duration=1.0), t_final)
+    cmp = compare(arm, designs, paper_maneuver("quintic", duration=1.0), t_final,
+                  progress=lambda msg: say(f"  {msg}"))
     files["comparison"] = out / "comparison.png"
     plots.save_figure(cmp.figure(), files["comparison"])
     files["table"] = out / "comparison.csv"

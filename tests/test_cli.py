@@ -74,8 +74,10 @@ def test_design_then_simulate_and_compare_the_gains(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["controller"] == "lqr"
     assert main(["compare", "--elements", "2", "--gains", str(pd_file), str(lqr_file),
                  "--out", str(tmp_path / "cmp"), "--json"]) == 0
-    table = json.loads(capsys.readouterr().out)["table"]
+    captured = capsys.readouterr()
+    table = json.loads(captured.out)["table"]
     assert set(table) == {"pd", "lqr"}
+    assert "[flexctl compare] simulating lqr (2/2)" in captured.err
     assert (tmp_path / "cmp" / "comparison.csv").exists()
 
 
