@@ -1,7 +1,7 @@
 r"""Joint PD tuning against the arm's flexibility.
 
-A PD from a rigid-body specification (:func:`rigid_pd`) treats each joint as
-a rigid inertia; on the flexible arm its closed loop mixes the joint motion
+A PD from a rigid-body specification (:meth:`flexctl.PD.from_rigid_spec`)
+treats each joint as a rigid inertia; on the flexible arm its closed loop mixes the joint motion
 with the link modes. This module looks at that closed loop on the linear
 model at a pose (:func:`flexctl.linearization.linearize`):
 
@@ -35,7 +35,6 @@ from .model import FlexibleArm
 from .parameters import check_positive
 
 __all__ = [
-    "rigid_pd",
     "closed_loop",
     "loop_transfer",
     "LoopMargins",
@@ -48,25 +47,6 @@ __all__ = [
     "root_locus",
     "plot_root_locus",
 ]
-
-
-def rigid_pd(arm: FlexibleArm, omega_n: float, zeta: float = 0.7, *,
-             pose: tuple[float, float] = (0.0, 0.0), sample_time: float | None = None) -> PD:
-    """PD from a rigid-body specification; see :meth:`flexctl.PD.from_rigid_spec`.
-
-    Parameters
-    ----------
-    arm : FlexibleArm
-    omega_n : float or (float, float)
-        Closed-loop natural frequency of each joint in rad/s.
-    zeta : float or (float, float)
-        Damping ratio of each joint.
-    pose : (float, float)
-        (phi, beta) in rad.
-    sample_time : float, optional
-        Sample time in s of a digital PD.
-    """
-    return PD.from_rigid_spec(arm, omega_n, zeta, pose=pose, sample_time=sample_time)
 
 
 def _plant(arm: FlexibleArm, pose, sample_time) -> ct.StateSpace:
@@ -345,7 +325,8 @@ def tune_pd(
     A, B = np.asarray(plant.A), np.asarray(plant.B)
 
     def cost(p: np.ndarray) -> float:
-        pd = rigid_pd(arm, float(np.exp(p[0])), float(p[1]), pose=pose, sample_time=sample_time)
+        pd = PD.from_rigid_spec(arm, float(np.exp(p[0])), float(p[1]), pose=pose,
+                                sample_time=sample_time)
         return -_min_damping(A - B @ pd.state_feedback(arm)[0], plant.dt, f_max)
 
     bounds = [(np.log(lo), np.log(hi)), (z_lo, z_hi)]
@@ -355,7 +336,7 @@ def tune_pd(
     res = scipy.optimize.minimize(cost, np.array([a0, b0]), method="Nelder-Mead", bounds=bounds,
                                   options={"xatol": 1e-4, "fatol": 1e-6})
     omega_n, zeta = float(np.exp(res.x[0])), float(res.x[1])
-    pd = rigid_pd(arm, omega_n, zeta, pose=pose, sample_time=sample_time)
+    pd = PD.from_rigid_spec(arm, omega_n, zeta, pose=pose, sample_time=sample_time)
     analysis = analyze_pd(arm, pd, pose=pose, f_max=f_max)
     if analysis.min_damping <= 0.0:
         raise DesignError(f"no PD with damped poles below {f_max:.3g} Hz found for omega_n in "

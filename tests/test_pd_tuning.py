@@ -10,7 +10,6 @@ from flexctl.pd_tuning import (
     closed_loop,
     loop_transfer,
     plot_root_locus,
-    rigid_pd,
     root_locus,
     stability_margins,
     tune_pd,
@@ -24,7 +23,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def pd(arm):
-    return rigid_pd(arm, 2 * np.pi * 2.0, 0.7)
+    return PD.from_rigid_spec(arm, 2 * np.pi * 2.0, 0.7)
 
 
 def _match(a, b, rtol=1e-8):
@@ -33,7 +32,7 @@ def _match(a, b, rtol=1e-8):
 
 
 def test_rigid_spec_gives_the_reference_gains():
-    pd = rigid_pd(FlexibleArm(), 2 * np.pi * 2.0, 0.7)
+    pd = PD.from_rigid_spec(FlexibleArm(), 2 * np.pi * 2.0, 0.7)
     np.testing.assert_allclose(pd.kp, (1.754, 0.1908), rtol=2e-3)
     np.testing.assert_allclose(pd.kd, (0.1954, 0.02125), rtol=2e-3)
 
@@ -81,7 +80,7 @@ def test_tuner_raises_the_smallest_damping(arm, pd):
     for f in (0.9, 1.1):
         for dz in (-0.05, 0.05):
             w = max(tuned.omega_n * f, 2 * np.pi * 2.0)
-            other = analyze_pd(arm, rigid_pd(arm, w, tuned.zeta + dz)).min_damping
+            other = analyze_pd(arm, PD.from_rigid_spec(arm, w, tuned.zeta + dz)).min_damping
             assert other <= tuned.min_damping + 1e-3
 
 
@@ -118,7 +117,7 @@ def test_undamped_four_element_arm_has_a_marginal_mode_above_the_band():
     # joint 2 is not collocated: a high FEM mode is very slightly unstable without damping
     for damping, stable in ((0.0, False), (1e-5, True)):
         arm = FlexibleArm(ArmParameters(structural_damping=(damping, damping)))
-        a = analyze_pd(arm, rigid_pd(arm, 2 * np.pi * 2.0, 0.7))
+        a = analyze_pd(arm, PD.from_rigid_spec(arm, 2 * np.pi * 2.0, 0.7))
         assert a.stable is stable
         assert a.min_damping > 0.3
         assert np.all(a.damping[a.frequency_hz <= a.f_max] > 0)
