@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from .errors import FlexctlError, ParameterError
 from .files import atomic_write_text, load_arm_parameters
 from .maneuver import PROFILES, Maneuver
 from .model import FlexibleArm
-from .parameters import ArmParameters
+from .parameters import ArmParameters, check_positive
 
 __all__ = ["main", "build_parser"]
 
@@ -37,13 +38,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _pair(text: str) -> tuple[float, float]:
+    """Two numbers 'A,B' (a leading minus needs the form --option=-1,2)."""
     parts = text.replace(",", " ").split()
     if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected two numbers 'PHI,BETA'; got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected two numbers 'A,B'; got {text!r}")
     try:
         return float(parts[0]), float(parts[1])
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected two numbers; got {text!r}") from exc
+        raise argparse.ArgumentTypeError(f"expected two numbers 'A,B'; got {text!r}") from exc
 
 
 def _elements(text: str) -> tuple[int, int]:
@@ -73,8 +75,8 @@ def _maneuver_args(p: argparse.ArgumentParser) -> None:
                    help="target pose in rad (default: the paper's 0.768,0.384)")
     p.add_argument("--profile", choices=PROFILES, default="step",
                    help="reference profile (default: step, as in the paper)")
-    p.add_argument("--duration", type=float, default=1.0,
-                   help="duration of a smooth profile in s (default 1.0)")
+    p.add_argument("--duration", type=float,
+                   help="duration of a cubic or quintic profile in s (default 1.0)")
     p.add_argument("--t-final", type=float, default=1.5, help="simulated time in s (default 1.5)")
     p.add_argument("--dt-out", type=float, default=1e-3, help="output spacing in s (default 1e-3)")
 
@@ -102,7 +104,13 @@ def load_arm(args: argparse.Namespace, default: ArmParameters | None = None) -> 
 
 
 def maneuver_from(args: argparse.Namespace) -> Maneuver:
-    duration = 0.0 if args.profile == "step" else args.duration
+    if args.profile == "step":
+        if args.duration is not None:
+            raise ParameterError("--duration applies to the cubic and quintic profiles, not to "
+                                 "a step")
+        duration = 0.0
+    else:
+        duration = 1.0 if args.duration is None else args.duration
     return Maneuver(start=args.start, end=args.end, duration=duration, profile=args.profile)
 
 
@@ -170,7 +178,21 @@ def _result_summary(res) -> dict[str, Any]:
             "final_beta": float(res.beta[-1]), "nfev": res.nfev, **metrics(res)}
 
 
+def _check_output(path: Path | None, suffixes: tuple[str, ...]) -> None:
+    """Refuse an output path before any work is done, so nothing is half written."""
+    if path is None:
+        return
+    if path.suffix.lower() not in suffixes:
+        raise ParameterError(f"{path}: the file name must end in one of {', '.join(suffixes)}")
+    if not path.parent.is_dir():
+        raise ParameterError(f"cannot write {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise ParameterError(f"cannot write {path}: it is a folder")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
+    _check_output(args.csv, (".csv",))
+    _check_output(args.plot, (".png", ".pdf", ".svg"))
     arm, ctrl = _controller_from(args)
     res = _simulate(args, arm, ctrl, maneuver_from(args))
     data = _result_summary(res)
@@ -208,6 +230,7 @@ def _save_overview(res, path: Path) -> None:
 
 
 def cmd_design(args: argparse.Namespace) -> int:
+    _check_output(args.out, (".json",))
     arm = load_arm(args)
     pose = tuple(args.pose)
     data: dict[str, Any] = {"kind": args.kind, "pose": list(pose),
@@ -217,17 +240,20 @@ def cmd_design(args: argparse.Namespace) -> int:
     if args.kind == "pd":
         from .pd_tuning import analyze_pd, tune_pd
 
-        if args.tune:
-            tuning = tune_pd(arm, pose=pose, sample_time=args.sample_time)
+        omega = 2 * np.pi * check_positive("--omega-hz", args.omega_hz)
+        if args.tune:  # --omega-hz is the bandwidth floor of the tuning
+            tuning = tune_pd(arm, pose=pose, sample_time=args.sample_time, omega_min=omega,
+                             joint2=args.joint2)
             ctrl = tuning.pd
             data.update(omega_n_hz=tuning.omega_n / (2 * np.pi), zeta=tuning.zeta)
         else:
-            ctrl = PD.from_rigid_spec(arm, 2 * np.pi * args.omega_hz, args.zeta, pose=pose,
-                                      sample_time=args.sample_time)
+            ctrl = PD.from_rigid_spec(arm, omega, args.zeta, pose=pose,
+                                      sample_time=args.sample_time, joint2=args.joint2)
             data.update(omega_n_hz=args.omega_hz, zeta=args.zeta)
         analysis = analyze_pd(arm, ctrl, pose=pose)
-        data.update(kp=list(ctrl.kp), kd=list(ctrl.kd), stable=bool(analysis.stable),
-                    min_damping=float(analysis.min_damping))
+        data.update(kp=list(ctrl.kp), kd=list(ctrl.kd), joint2=ctrl.joint2,
+                    stable=bool(analysis.stable), min_damping=float(analysis.min_damping),
+                    band_hz=float(analysis.f_max))
         poles = analysis.poles
     else:
         from .linearization import linearize
@@ -247,8 +273,10 @@ def cmd_design(args: argparse.Namespace) -> int:
             from .lqg import design_lqg
             from .sensors import Sensors
 
-            if args.sample_time is None:
-                raise ParameterError("design lqg needs --sample-time (a digital estimator)")
+            if args.sample_time is None:  # a digital estimator: the demo's 500 Hz by default
+                from .demo import DEMO_SAMPLE_TIME
+
+                args.sample_time = data["sample_time"] = DEMO_SAMPLE_TIME
             if not 1 <= args.encoder_bits <= 32:
                 raise ParameterError(f"--encoder-bits must be from 1 to 32; got "
                                      f"{args.encoder_bits}")
@@ -268,9 +296,13 @@ def cmd_design(args: argparse.Namespace) -> int:
         data["gains_file"] = str(args.out)
     if args.kind == "pd":
         text = (f"PD at pose {pose}: kp = {ctrl.kp[0]:.4g}, {ctrl.kp[1]:.4g} N m/rad, "
-                f"kd = {ctrl.kd[0]:.4g}, {ctrl.kd[1]:.4g} N m s/rad; closed loop "
-                f"{'stable' if data['stable'] else 'NOT stable'}, smallest damping ratio "
-                f"{data['min_damping']:.3g}")
+                f"kd = {ctrl.kd[0]:.4g}, {ctrl.kd[1]:.4g} N m s/rad; smallest damping ratio "
+                f"below {data['band_hz']:.1f} Hz {data['min_damping']:.3g}")
+        if not data["stable"]:
+            worst = _least_stable(np.asarray(poles), args.sample_time)
+            text += (f"\nwarning: the linear closed loop is NOT stable: a mode at "
+                     f"{worst[0]:.1f} Hz grows at {worst[1]:.3g} 1/s (add structural damping to "
+                     f"the arm, or feed joint 2 back on the motor angle: --joint2 motor)")
     else:
         text = (f"{args.kind.upper()} at pose {pose}: K is {np.shape(data['K'])}, "
                 f"{len(data['poles'])} closed-loop poles")
@@ -278,6 +310,13 @@ def cmd_design(args: argparse.Namespace) -> int:
         text += f"\ngains written to {args.out}"
     _emit(args, data, text)
     return EXIT_OK
+
+
+def _least_stable(poles: np.ndarray, sample_time: float | None) -> tuple[float, float]:
+    """(frequency in Hz, growth rate in 1/s) of the least stable pole (s- or z-plane)."""
+    s = poles if sample_time is None else np.log(poles.astype(complex)) / sample_time
+    k = int(np.argmax(s.real))
+    return abs(s[k].imag) / (2 * np.pi), float(s[k].real)
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -297,7 +336,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         arm = load_arm(args)
         designs = reference_designs(arm)
     maneuver = maneuver_from(args)
-    t_final = max(args.t_final, maneuver.t_end + 0.5)
+    t_final = check_positive("--t-final", args.t_final)
+    if t_final <= maneuver.t_end:
+        raise ParameterError(f"--t-final must exceed the maneuver's end ({maneuver.t_end:g} s) "
+                             f"to measure the residual vibration; got {t_final:g}")
     cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit,
                   progress=None if args.quiet else _say("compare"))
     data: dict[str, Any] = {"table": json.loads(cmp.table.to_json(orient="index"))}
@@ -428,7 +470,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rigid-spec natural frequency in Hz (default 2)")
     g.add_argument("--zeta", type=float, default=0.7, help="rigid-spec damping (default 0.7)")
     g.add_argument("--tune", action="store_true",
-                   help="maximise the smallest closed-loop damping ratio instead")
+                   help="maximise the smallest closed-loop damping ratio, with --omega-hz as "
+                   "the bandwidth floor")
+    g.add_argument("--joint2", choices=("beta", "motor"), default="beta",
+                   help="joint 2 feeds back beta (the paper) or the motor angle gamma")
     g = p.add_argument_group("lqr / lqg weights (Bryson: acceptable sizes)")
     g.add_argument("--tip-error", type=float, default=0.01, help="tip position error in m")
     g.add_argument("--joint-angle", type=float, default=0.1, help="joint angle error in rad")
@@ -484,13 +529,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse already printed usage or help
         return int(exc.code or 0)
     try:
-        return int(args.func(args))
+        # numerical warnings of extreme inputs would break the one-line contract; the
+        # results they concern are checked (stability, solver status) and reported instead
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            return int(args.func(args))
     except (FlexctlError, OSError, ValueError, ArithmeticError) as exc:
         print(f"flexctl {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("flexctl: interrupted", file=sys.stderr)
         return 130
+    except (Exception, MemoryError) as exc:  # a failure deeper down: still one line
+        print(f"flexctl {args.command}: error: {type(exc).__name__}: {exc}".splitlines()[0],
+              file=sys.stderr)
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":  # pragma: no cover

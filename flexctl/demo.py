@@ -18,6 +18,7 @@ import numpy as np
 
 from .comparison import Comparison, compare
 from .controllers import Controller
+from .errors import ParameterError
 from .files import atomic_write_text
 from .gains import save_gains
 from .linearization import linearize
@@ -125,28 +126,31 @@ def run_demo(
     say = progress or (lambda msg: None)
     arm = FlexibleArm() if arm is None else arm
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"cannot write into {out}: it is a file, not a folder")
     files: dict[str, Path] = {}
 
+    # compute everything first: a failing design leaves no partial set of files behind
     say("simulating the paper's maneuver with the reference PD")
     res = run_paper_maneuver(arm)
     summary = summarize(res)
-    for name, fig in (
-        ("fig3_tip_vibrations", plots.plot_deflections(res)),
-        ("fig4_joint_angles", plots.plot_joint_angles(res)),
-        ("arm_shapes", plots.plot_arm_shapes(res, [0.0, 0.05, 0.15, 0.3, 0.6, res.t[-1]],
-                                             exaggeration=2.0)),
-    ):
-        files[name] = out / f"{name}.png"
-        plots.save_figure(fig, files[name])
-
-    say("designing LQR and LQG at the target pose")
+    say("tuning a PD and designing LQR and LQG at the target pose")
     designs = reference_designs(arm)
-    say("comparing PD, LQR and LQG on the nonlinear plant")
+    say("comparing them on the nonlinear plant")
     cmp = compare(arm, designs, paper_maneuver("quintic", duration=1.0), t_final,
                   progress=lambda msg: say(f"  {msg}"))
-    files["comparison"] = out / "comparison.png"
-    plots.save_figure(cmp.figure(), files["comparison"])
+
+    say(f"writing into {out}")
+    out.mkdir(parents=True, exist_ok=True)
+    for name, make in (
+        ("fig3_tip_vibrations", lambda: plots.plot_deflections(res)),
+        ("fig4_joint_angles", lambda: plots.plot_joint_angles(res)),
+        ("arm_shapes", lambda: plots.plot_arm_shapes(
+            res, [0.0, 0.05, 0.15, 0.3, 0.6, res.t[-1]], exaggeration=2.0)),
+        ("comparison", cmp.figure),
+    ):
+        files[name] = out / f"{name}.png"
+        plots.save_figure(make(), files[name])
     files["table"] = out / "comparison.csv"
     atomic_write_text(files["table"], cmp.table.to_csv())
     for name, ctrl in designs.items():

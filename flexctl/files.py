@@ -72,6 +72,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise ParameterError(f"cannot write {path}: folder {folder} does not exist")
+    if path.is_dir():
+        raise ParameterError(f"cannot write {path}: it is a folder")
     fd, name = tempfile.mkstemp(dir=folder, prefix=f".{path.name}-", suffix=".tmp")
     os.close(fd)
     tmp = Path(name)

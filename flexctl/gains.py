@@ -448,12 +448,16 @@ def load_gains(path: str | os.PathLike) -> GainsFile:
         doc = json.loads(text, parse_constant=_refuse_constant)
     except GainsFileError as exc:
         raise GainsFileError(f"{where}: {exc}") from exc
+    except RecursionError as exc:
+        raise GainsFileError(f"{where}: JSON nested too deeply to be a gains file") from exc
     except json.JSONDecodeError as exc:
         if exc.pos >= len(text.rstrip()) or exc.msg.startswith("Unterminated string"):
             raise GainsFileError(f"{where}: file is truncated (JSON ends unexpectedly at line "
                                  f"{exc.lineno} column {exc.colno})") from exc
         raise GainsFileError(f"{where}: not valid JSON at line {exc.lineno} column "
                              f"{exc.colno}: {exc.msg}") from exc
+    except ValueError as exc:  # e.g. an integer literal too long to convert
+        raise GainsFileError(f"{where}: not a valid gains file: {exc}") from exc
     try:
         return _parse(doc, where)
     except GainsFileError as exc:

@@ -384,6 +384,12 @@ class LQGController(Controller):
             x_next = obs.predict(xp, tau) + obs.L @ obs.innovation(xp, y, u_prev)
         return np.concatenate((x_next, tau))
 
+    def __eq__(self, other: object) -> bool:
+        """Equal when the descriptions (gains, observer, sensors, settings) are."""
+        return isinstance(other, LQGController) and self.to_dict() == other.to_dict()
+
+    __hash__ = None  # type: ignore[assignment]
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: gain K, estimator, sensors, form, initial estimate."""
         obs = self.observer

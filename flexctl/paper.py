@@ -102,7 +102,7 @@ class PaperSummary:
 
     peak_tip_deflection: float  #: m
     peak_joint2_deflection: float  #: m
-    residual_tip_vibration: float  #: m, peak |tip deflection| in the second half of the run
+    residual_tip_peak: float  #: m, peak |tip deflection| in the second half of the run
     residual_frequency_hz: float  #: Hz, dominant tip vibration frequency in the second half
     final_phi: float  #: rad
     final_beta: float  #: rad
@@ -112,7 +112,7 @@ class PaperSummary:
         return (
             f"peak tip deflection {1e3 * self.peak_tip_deflection:.2f} mm, "
             f"peak joint-2 deflection {1e3 * self.peak_joint2_deflection:.2f} mm, "
-            f"residual tip vibration {1e3 * self.residual_tip_vibration:.2f} mm at "
+            f"residual tip vibration (peak, second half) {1e3 * self.residual_tip_peak:.2f} mm at "
             f"{self.residual_frequency_hz:.1f} Hz; final phi {self.final_phi:.4f} rad, "
             f"beta {self.final_beta:.4f} rad; peak torque {self.peak_torque[0]:.3f}, "
             f"{self.peak_torque[1]:.4f} N m"
@@ -126,7 +126,7 @@ def summarize(res: SimulationResult) -> PaperSummary:
     return PaperSummary(
         peak_tip_deflection=float(np.abs(tip).max()),
         peak_joint2_deflection=float(np.abs(res.joint2_deflection).max()),
-        residual_tip_vibration=float(np.abs(tip[late]).max()),
+        residual_tip_peak=float(np.abs(tip[late]).max()),
         residual_frequency_hz=dominant_frequency(res.t[late], tip[late]),
         final_phi=float(res.phi[-1]),
         final_beta=float(res.beta[-1]),

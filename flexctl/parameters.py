@@ -61,6 +61,10 @@ def _pair(name: str, value: Any) -> tuple[Any, Any]:
     return items[0], items[1]
 
 
+#: Most elements per link: the explicit path's cost grows with n^3, and modes converge long
+#: before (0.18 % first-mode error at 16 elements).
+MAX_ELEMENTS = 1000
+
 _PAIRS = (
     "length",
     "flexural_rigidity",
@@ -89,7 +93,7 @@ class ArmParameters:
     mass_per_length : (float, float)
         Linear density rho of each link in kg/m. Table I: 0.1 kg/m.
     n_elements : (int, int)
-        Beam elements per link (n, m), each >= 1. Table I: 4.
+        Beam elements per link (n, m), each from 1 to 1000. Table I: 4.
     joint2_mass : float
         Point mass of joint 2 (motor), carried by link 1's tip, in kg. Table I: 0.08 kg.
     joint1_mass : float
@@ -138,8 +142,9 @@ class ArmParameters:
                         raise ParameterError(
                             f"n_elements[link {k}] must be an integer >= 1; got {v!r}"
                         )
-                    if v < 1:
-                        raise ParameterError(f"n_elements[link {k}] must be >= 1; got {v!r}")
+                    if not 1 <= v <= MAX_ELEMENTS:
+                        raise ParameterError(f"n_elements[link {k}] must be from 1 to "
+                                             f"{MAX_ELEMENTS}; got {v!r}")
                     vals.append(int(v))
                 set_(self, name, tuple(vals))
                 continue

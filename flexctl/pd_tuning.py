@@ -271,6 +271,7 @@ def tune_pd(
     n_modes: int = 2,
     sample_time: float | None = None,
     grid: int = 9,
+    joint2: str = "beta",
 ) -> PDTuning:
     """Rigid spec (omega_n, zeta) that maximises the smallest closed-loop damping ratio.
 
@@ -296,6 +297,13 @@ def tune_pd(
         Tune a digital PD (zero-order hold) with this sample time in s.
     grid : int
         Grid points per parameter (>= 2).
+    joint2 : {"beta", "motor"}
+        What joint 2 of the PD feeds back (see :class:`flexctl.PD`).
+
+    Returns
+    -------
+    PDTuning
+        The tuned PD, its (omega_n, zeta), smallest damping ratio and analysis.
 
     Raises
     ------
@@ -326,7 +334,7 @@ def tune_pd(
 
     def cost(p: np.ndarray) -> float:
         pd = PD.from_rigid_spec(arm, float(np.exp(p[0])), float(p[1]), pose=pose,
-                                sample_time=sample_time)
+                                sample_time=sample_time, joint2=joint2)
         return -_min_damping(A - B @ pd.state_feedback(arm)[0], plant.dt, f_max)
 
     bounds = [(np.log(lo), np.log(hi)), (z_lo, z_hi)]
@@ -336,7 +344,8 @@ def tune_pd(
     res = scipy.optimize.minimize(cost, np.array([a0, b0]), method="Nelder-Mead", bounds=bounds,
                                   options={"xatol": 1e-4, "fatol": 1e-6})
     omega_n, zeta = float(np.exp(res.x[0])), float(res.x[1])
-    pd = PD.from_rigid_spec(arm, omega_n, zeta, pose=pose, sample_time=sample_time)
+    pd = PD.from_rigid_spec(arm, omega_n, zeta, pose=pose, sample_time=sample_time,
+                            joint2=joint2)
     analysis = analyze_pd(arm, pd, pose=pose, f_max=f_max)
     if analysis.min_damping <= 0.0:
         raise DesignError(f"no PD with damped poles below {f_max:.3g} Hz found for omega_n in "

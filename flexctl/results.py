@@ -21,7 +21,12 @@ from .parameters import check_positive
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["SimulationResult", "RunArguments", "check_run"]
+__all__ = ["SimulationResult", "RunArguments", "check_run", "MAX_OUTPUT_POINTS", "MAX_SAMPLES"]
+
+#: Largest output grid a run returns (t_final / dt_out).
+MAX_OUTPUT_POINTS = 10_000_000
+#: Largest number of controller samples a sampled run simulates (t_final / sample_time).
+MAX_SAMPLES = 10_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,6 +170,13 @@ def check_run(
         raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
     if dt_out > t_final:
         raise ParameterError(f"dt_out must be <= t_final ({t_final:g} s); got {dt_out:g}")
+    if t_final / dt_out > MAX_OUTPUT_POINTS:
+        raise ParameterError(f"t_final / dt_out must be at most {MAX_OUTPUT_POINTS:.0e} output "
+                             f"points; got {t_final / dt_out:.3g} (raise dt_out)")
+    ts = controller.sample_time
+    if ts is not None and t_final / ts > MAX_SAMPLES:
+        raise ParameterError(f"sample_time {ts:g} s gives {t_final / ts:.3g} samples over "
+                             f"t_final; at most {MAX_SAMPLES:.0e} are simulated")
     n_out = int(np.floor(t_final / dt_out + 1e-9)) + 1
     t_out = np.arange(n_out) * dt_out
     if t_final - t_out[-1] > 1e-9 * t_final:  # the grid always ends at t_final itself

@@ -112,7 +112,6 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, capsys):
     trunc = tmp_path / "trunc.json"
     trunc.write_text('{"schema_version": 1, "kind": "pd", "gai')
     _one_line_error(capsys, ["simulate", "--gains", str(trunc)], 1, "trunc.json")
-    _one_line_error(capsys, ["design", "lqg", "--elements", "2"], 1, "--sample-time")
 
 
 def test_gains_files_bring_their_arm_and_another_arm_is_refused(tmp_path, capsys):
@@ -144,3 +143,41 @@ def test_numeric_edge_cases_are_one_line_errors(tmp_path, capsys):
     blocker.write_text("a file, not a folder")
     _one_line_error(capsys, ["demo", "--out", str(blocker), "--elements", "2", "--quiet"], 1,
                     "taken")
+
+
+def test_more_bad_input_is_one_line(tmp_path, capsys):
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--sample-time", "1e-300"], 1,
+                    "at most 1e+07 are simulated")
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--duration", "2"], 1,
+                    "--duration applies to the cubic and quintic profiles")
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--profile", "quintic",
+                             "--duration", "nan"], 1, "duration must be finite")
+    _one_line_error(capsys, ["compare", "--elements", "2", "--t-final", "-1"], 1,
+                    "--t-final must be > 0")
+    _one_line_error(capsys, ["modes", "--elements", "200000"], 1, "must be from 1 to 1000")
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000)
+    _one_line_error(capsys, ["simulate", "--gains", str(deep)], 1, "deep.json")
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--csv", str(tmp_path / "a.csv"),
+                             "--plot", str(tmp_path / "missing" / "x.png")], 1,
+                    "does not exist")
+    assert not (tmp_path / "a.csv").exists()  # refused before anything was written
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--csv", str(tmp_path)], 1,
+                    "must end in")
+    _one_line_error(capsys, ["design", "pd", "--elements", "2", "--out", str(tmp_path / "a.txt")],
+                    1, "must end in one of .json")
+    code = main(["design", "pd", "--elements", "2", "--sample-time", "1e9"])
+    captured = capsys.readouterr()
+    assert code in (0, 1) and captured.err.count("\n") <= 1 and "Traceback" not in captured.err
+
+
+def test_design_pd_reports_instability_and_tunes_with_a_floor(capsys):
+    assert main(["design", "pd"]) == 0  # the paper's PD on the undamped 4 + 4 arm
+    out = capsys.readouterr().out
+    assert "NOT stable: a mode at 324.9 Hz" in out and "--joint2 motor" in out
+    assert main(["design", "pd", "--joint2", "motor", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["stable"] is True
+    assert main(["design", "pd", "--tune", "--elements", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["omega_n_hz"] >= 2.0 - 1e-9
+    assert main(["design", "lqg", "--elements", "2", "--json"]) == 0  # 2 ms by default
+    assert json.loads(capsys.readouterr().out)["sample_time"] == 2e-3

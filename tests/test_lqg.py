@@ -169,3 +169,11 @@ def test_lqg_checks_its_parts(arm, sys, sampled):
     other = FlexibleArm(ArmParameters(n_elements=(3, 2)))
     with pytest.raises(ParameterError, match="states"):
         sampled.initial_state(other, other.pose_state())
+
+
+def test_lqg_equality_follows_its_description(sampled):
+    from flexctl.lqg import LQGController
+
+    again = LQGController.from_dict(sampled.to_dict())
+    assert again == sampled and again is not sampled
+    assert LQGController.from_dict({**sampled.to_dict(), "form": "predictor"}) != sampled

@@ -36,7 +36,7 @@ def test_paper_maneuver_runs_and_shows_flexibility(paper_run):
     assert s.final_beta == pytest.approx(0.384, abs=0.01)
     # the step excites the links: centimetres of deflection that decay under the PD
     assert 0.01 < s.peak_tip_deflection < 0.2
-    assert s.residual_tip_vibration < 0.3 * s.peak_tip_deflection
+    assert s.residual_tip_peak < 0.3 * s.peak_tip_deflection
     assert 0.1 < s.residual_frequency_hz < 50
     assert "peak tip deflection" in str(s)
     assert paper_maneuver().profile == "step"
