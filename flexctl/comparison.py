@@ -119,6 +119,8 @@ class Comparison:
         The simulations, by controller name.
     maneuver : Maneuver
     torque_limit : float or (float, float) or None
+    options : dict
+        The run settings: ``t_final``, ``dt_out`` (s), ``settle_tol`` and solver options.
     """
 
     table: pd.DataFrame

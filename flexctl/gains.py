@@ -428,6 +428,18 @@ def _refuse_constant(name: str) -> float:
 def load_gains(path: str | os.PathLike) -> GainsFile:
     """Read a gains file written by :func:`save_gains`.
 
+    Parameters
+    ----------
+    path : path-like
+        The JSON file.
+
+    Returns
+    -------
+    GainsFile
+        The controller (equal to the one saved), its kind, sample time in s,
+        gain matrices with their signal names, estimator, arm parameters,
+        operating point, weights, metadata and the writer's versions.
+
     Raises
     ------
     GainsFileError

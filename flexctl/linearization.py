@@ -135,6 +135,16 @@ class OperatingPoint:
 def operating_point(sys: ct.StateSpace) -> OperatingPoint:
     """The :class:`OperatingPoint` attached to a linear model by :func:`linearize`.
 
+    Parameters
+    ----------
+    sys : control.StateSpace
+        A model from :func:`linearize` or :func:`linearize_numeric`.
+
+    Returns
+    -------
+    OperatingPoint
+        ``x0`` (n_x,), ``u0`` (2,) in N m, ``pose`` (phi, beta) in rad.
+
     Raises
     ------
     ParameterError

@@ -462,6 +462,11 @@ def design_lqg(
     **observer_options
         ``G``, ``poles``, ``speed``, ``damping``, ``rigid_frequency``,
         ``cutoff_frequency`` of :func:`design_observer`.
+
+    Returns
+    -------
+    LQGController
+        ``tau = u0 - K (xhat - x_ref)`` with the observer's estimate ``xhat``.
     """
     sensors = Sensors() if sensors is None else sensors
     if method == "kalman" and Rn is None:

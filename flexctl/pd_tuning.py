@@ -142,7 +142,24 @@ class LoopMargins:
 
 def stability_margins(arm: FlexibleArm, pd: PD, *, pose: tuple[float, float] = (0.0, 0.0)
                       ) -> tuple[LoopMargins, LoopMargins]:
-    """Margins of both joint loops by :func:`control.stability_margins`."""
+    """Margins of both joint loops by :func:`control.stability_margins`.
+
+    Each loop is broken at its joint torque with the other loop closed (see
+    :func:`loop_transfer`); a sampled PD is analysed on the ZOH model.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    pd : PD
+    pose : (float, float)
+        (phi, beta) in rad of the linear model.
+
+    Returns
+    -------
+    (LoopMargins, LoopMargins)
+        Joint 1, joint 2. Gain margins are factors, phase margins degrees,
+        crossover frequencies rad/s.
+    """
     _check_pd(pd)
     plant = _plant(arm, pose, pd.sample_time)
     out = []
@@ -218,6 +235,12 @@ def analyze_pd(arm: FlexibleArm, pd: PD, *, pose: tuple[float, float] = (0.0, 0.
         ``n_modes``-th joints-free natural frequency.
     n_modes : int
         Flexible modes inside the default band.
+
+    Returns
+    -------
+    PDAnalysis
+        Poles sorted by frequency with frequency in Hz and damping ratio, the
+        smallest damping ratio below ``f_max``, stability and both loops' margins.
     """
     _check_pd(pd)
     f_max = _default_f_max(arm, pose, n_modes) if f_max is None else check_positive("f_max", f_max)
@@ -392,6 +415,11 @@ def root_locus(arm: FlexibleArm, pd: PD, *, joint: int = 1, gains: np.ndarray | 
         Scale factors (>= 0); default 100 values log-spaced from 0.01 to 10, and 1.
     pose : (float, float)
         (phi, beta) in rad.
+
+    Returns
+    -------
+    RootLocus
+        Gain scales and the closed-loop poles at each (rad/s, or z-plane when sampled).
     """
     L = loop_transfer(arm, pd, _check_joint(joint), pose=pose)
     g = np.union1d(np.logspace(-2, 1, 100), [1.0]) if gains is None else np.asarray(

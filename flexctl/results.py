@@ -49,6 +49,9 @@ class SimulationResult:
         What was simulated.
     success, status, message, nfev
         The solver's report (``nfev`` summed over sample intervals).
+    info : dict
+        How the run was made: ``backend`` ("compiled" for the compiled path)
+        and ``modes`` (modes kept per link, or None).
     """
 
     t: np.ndarray
