@@ -129,9 +129,13 @@ def batch(rows, repeat, n_cases, tb):
     pd, man = flexctl.PD(), flexctl.Maneuver(profile="step")
     cases = [Case(flexctl.ArmParameters(payload_mass=m), pd, man, 1.5, options=TOL)
              for m in np.linspace(0.0, 0.02, n_cases)]
-    c0 = _cpu()
-    t1, r1 = timed(lambda: run_case(cases[0]), repeat)
-    cpu1 = (_cpu() - c0) / repeat
+    run_case(cases[0])  # load the compiled kernels before timing
+    # a single run's cost: the same cases one after the other in this process (the
+    # payload changes the step count, so one case alone would bias the ratio)
+    c0, w0 = _cpu(), time.perf_counter()
+    serial = [run_case(c) for c in cases]
+    t1 = (time.perf_counter() - w0) / n_cases
+    cpu1 = (_cpu() - c0) / n_cases
     workers = os.cpu_count() or 1
 
     def threads():
@@ -145,11 +149,12 @@ def batch(rows, repeat, n_cases, tb):
         tw, _ = timed(make, reps)
         cpu = (_cpu() - c0) / reps / n_cases
         rows.append((f"batch x{n_cases}", 4, f"simulate_many, {label}, {workers} workers", tw,
-                     tb * n_cases / tw, r1.nfev * n_cases, float("nan")))
+                     tb * n_cases / tw, sum(r.nfev for r in serial), float("nan")))
         notes.append(
             f"{label}: wall per run {tw / n_cases * 1e3:.1f} ms = {tw / n_cases / t1:.2f} x a "
-            f"single run ({t1 * 1e3:.1f} ms); CPU per run {cpu / cpu1:.2f} x a single run's; "
-            f"wall x workers / N = {tw * workers / n_cases / t1:.2f} x a single run"
+            f"single run ({t1 * 1e3:.1f} ms, mean of the cases run one by one); CPU per run "
+            f"{cpu / cpu1:.2f} x a single run's; wall x workers / N = "
+            f"{tw * workers / n_cases / t1:.2f} x a single run"
         )
     return notes
 
