@@ -493,7 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="compare controllers on the same maneuver",
                        description="Run controllers from gains files (default: the reference "
-                       "PD, LQR and LQG) on one maneuver and tabulate the metrics.")
+                       "PD, the tuned PD, LQR and LQG) on one maneuver and tabulate the "
+                       "metrics.")
     _arm_args(p)
     _maneuver_args(p)
     p.set_defaults(profile="quintic", t_final=2.0)

@@ -264,9 +264,9 @@ def output_matrices(
     index = {name: k for k, name in enumerate(arm.state_names)}
     C = np.zeros((len(outputs), nx))
     D = np.zeros((len(outputs), 2))
-    # slope coupling: gamma = beta - phi + (tau2 + K . U1) / k
-    g = np.zeros(nq)
-    g[ib], g[ip], g[: arm.n] = 1.0, -1.0, arm.K_slope / arm.k_slope
+    # gamma = beta - phi + (tau2 + K . U1) / k = b2 . q + tau2 / k, b2 the tau2 column of the
+    # input map (virtual work of tau2 on the motor angle)
+    g = arm.input_matrix[:, 1]
     sp, cp, sb, cb = np.sin(phi), np.cos(phi), np.sin(beta), np.cos(beta)
     for r, name in enumerate(outputs):
         if name in index:

@@ -30,6 +30,7 @@ import numpy as np
 
 from .controllers import Controller, Reference, check_sample_time
 from .errors import DesignError, ParameterError
+from .linearization import INPUT_NAMES
 from .model import FlexibleArm
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -50,7 +51,6 @@ __all__ = [
 FEEDFORWARDS = ("none", "rigid")
 #: Outputs of the linear model built by :func:`design_lqr` from an arm.
 DESIGN_OUTPUTS = ("phi", "beta", "tip_x", "tip_y", "tip_deflection")
-INPUTS = ("tau1", "tau2")
 INTEGRAL_STATES = ("int_phi", "int_beta")
 
 
@@ -533,9 +533,9 @@ class LQRController(Controller):
     # ------------------------------------------------------------------- data
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: gains as named matrices, settings, sample time in s."""
-        gains = {"K": named_matrix(self.K, INPUTS, self.state_labels)}
+        gains = {"K": named_matrix(self.K, INPUT_NAMES, self.state_labels)}
         if self.Ki is not None:
-            gains["Ki"] = named_matrix(self.Ki, INPUTS, INTEGRAL_STATES)
+            gains["Ki"] = named_matrix(self.Ki, INPUT_NAMES, INTEGRAL_STATES)
         return {"kind": self.kind, "sample_time": self.sample_time, "gains": gains,
                 "feedforward": self.feedforward,
                 "target": None if self.target is None else list(self.target),
@@ -559,13 +559,13 @@ class LQRController(Controller):
         if extra:
             raise ParameterError(f"LQR gains have unknown matrices {extra}")
         K, rows, cols = read_named_matrix("gains.K", gains["K"])
-        if rows != INPUTS:
-            raise ParameterError(f"gains.K rows must be {INPUTS}; got {rows}")
+        if rows != INPUT_NAMES:
+            raise ParameterError(f"gains.K rows must be {INPUT_NAMES}; got {rows}")
         Ki = None
         if "Ki" in gains:
             Ki, r2, c2 = read_named_matrix("gains.Ki", gains["Ki"])
-            if r2 != INPUTS or c2 != INTEGRAL_STATES:
-                raise ParameterError(f"gains.Ki must map {INTEGRAL_STATES} to {INPUTS}")
+            if r2 != INPUT_NAMES or c2 != INTEGRAL_STATES:
+                raise ParameterError(f"gains.Ki must map {INTEGRAL_STATES} to {INPUT_NAMES}")
         return cls(K=K, Ki=Ki, state_labels=cols, sample_time=data.get("sample_time"),
                    feedforward=data.get("feedforward", "none"), target=data.get("target"),
                    u0=data.get("u0", [0.0, 0.0]))
