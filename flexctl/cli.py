@@ -720,7 +720,7 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .design.calibration import calibrate
-    from .io.experiments import load_experiment
+    from .io.experiments import load_any_experiment
     from .io.files import save_arm_parameters
 
     _check_output(args.out, (".toml", ".json"))
@@ -733,9 +733,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         controller = load_gains(args.gains).controller
     outputs = None if args.outputs is None else [o.strip() for o in args.outputs.split(",")
                                                  if o.strip()]
-    exps = [load_experiment(path, outputs=outputs, controller=controller,
-                            sample_time=args.sample_time,
-                            pose=None if args.pose is None else tuple(args.pose))
+    exps = [load_any_experiment(path, outputs=outputs, controller=controller,
+                                sample_time=args.sample_time,
+                                pose=None if args.pose is None else tuple(args.pose))
             for path in args.data]
     res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev)
     data = res.to_dict()
@@ -963,20 +963,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="fit arm parameters to measured experiments",
                        description="Fit parameters of the arm file to experiment CSV files "
-                       "(columns t, tau1, tau2, optional phi_ref, beta_ref, and measured "
-                       "outputs named as in the output catalogue) and write the calibrated arm "
-                       "(every field). Closed-loop records need the controller that ran them "
+                       "and write the calibrated arm (every field). A time series has columns "
+                       "t, tau1, tau2, optional phi_ref, beta_ref, and measured outputs named "
+                       "as in the output catalogue; a frequency response has a column f (Hz) "
+                       "and OUTPUT_INPUT_re/_im or _mag/_phase (degrees) per channel, e.g. "
+                       "tip_acceleration_tau1_mag, with a '# pose = phi, beta' line before the "
+                       "header. Closed-loop records need the controller that ran them "
                        "(--gains).")
     _arm_args(p)
     p.add_argument("--data", type=Path, action="append", required=True, metavar="CSV",
-                   help="experiment CSV file (repeat for several experiments)")
+                   help="experiment CSV file, time series or frequency response (repeat for "
+                   "several experiments)")
     p.add_argument("--fit", required=True, metavar="NAMES",
                    help="comma-separated parameters, e.g. flexural_rigidity,hub_inertia "
                    "(field[1] or field[2] for one link)")
     p.add_argument("--gains", type=Path, metavar="FILE",
                    help="gains file of the controller that ran the experiments (closed loop)")
     p.add_argument("--outputs", metavar="NAMES",
-                   help="comma-separated measured columns to fit (default: all in the file)")
+                   help="comma-separated measured columns of time series to fit (default: all "
+                   "in the file)")
     p.add_argument("--pose", type=_pair, metavar="PHI,BETA",
                    help="pose in rad at the first sample (default: read from the data)")
     p.add_argument("--sample-time", type=float, help="sample time in s (checked against t)")

@@ -68,3 +68,25 @@ def test_calibrate_json_and_one_line_errors(lab, capsys):
     assert main(["calibrate", "--data", str(folder / "step.csv"), "--fit", "mass",
                  "--gains", str(folder / "pd.json")]) == 1
     assert "cannot fit 'mass'" in capsys.readouterr().err
+
+
+def test_calibrate_fits_a_frequency_response_file(tmp_path, capsys):
+    """A swept sine's plant FRF (torque 1 to a tip accelerometer and the hub encoder)."""
+    from flexctl.design.frf import FrequencyExperiment, model_frequency_response
+    from flexctl.io.experiments import save_frequency_experiment
+
+    start = fc.ArmParameters(n_elements=(2, 2))
+    true = start.replace(hub_inertia=2.5e-4)
+    f = np.geomspace(3.0, 150.0, 60)
+    keys = [("phi", "tau1"), ("tip_acceleration", "tau1")]
+    probe = FrequencyExperiment(f, {k: np.ones(f.size) for k in keys}, (0.2, 0.6))
+    G = model_frequency_response(true, probe)
+    save_frequency_experiment(tmp_path / "frf.csv", FrequencyExperiment(
+        f, {k: G[:, j] for j, k in enumerate(keys)}, (0.2, 0.6)))
+    save_arm_parameters(tmp_path / "start.toml", start)
+    out = tmp_path / "fitted.toml"
+    assert main(["calibrate", "--arm", str(tmp_path / "start.toml"), "--data",
+                 str(tmp_path / "frf.csv"), "--fit", "hub_inertia", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert load_arm_parameters(out).hub_inertia == pytest.approx(2.5e-4, rel=1e-4)
+    assert "frf.csv: RMS log-ratio residual" in text and "tip_acceleration/tau1" in text

@@ -18,6 +18,12 @@ wrong parameter), so the fit here re-simulates the experiment the way it was run
   large residuals and correlated, unidentifiable estimates. Start such a fit from the modes of
   :func:`flexctl.measured_modes`, or record in closed loop.
 
+A **measured frequency response** (:class:`~flexctl.design.frf.FrequencyExperiment`, from a
+swept sine or :func:`flexctl.design.identification.frequency_experiment`) is compared with the
+linearisation's response at its pose by the logarithm of their ratio (log-magnitude and
+phase, :func:`flexctl.design.frf.frf_residual`); its channels are plant responses (torque
+inputs) or, under a recorded controller, the loop's. It mixes freely with time series.
+
 With ``model="nonlinear"`` (the default ``"auto"`` takes it whenever it applies) a closed-loop
 experiment whose reference is a :class:`~flexctl.Maneuver` or a tabulated set-point step is
 re-simulated on the nonlinear arm by :func:`flexctl.simulate` (the compiled path for PD and
@@ -35,7 +41,8 @@ Jacobian at the solution with each channel weighted by its residual variance:
 
 which assumes white residuals (quantisation and model error make the standard errors somewhat
 optimistic). Parameters with no effect on the data, or pairs whose estimates are correlated
-beyond :data:`CORRELATION_LIMIT`, are reported as not (separately) identifiable.
+beyond :data:`CORRELATION_LIMIT` with either standard error above :data:`SEPARATION_LIMIT`, are
+reported as not (separately) identifiable.
 """
 
 from __future__ import annotations
@@ -57,6 +64,7 @@ from ..model.parameters import ArmParameters, check_positive
 from ..sim.controllers import Controller, OpenLoop
 from ..sim.fast import supports
 from ..sim.maneuver import Maneuver
+from .frf import FrequencyExperiment, frf_residual, model_frequency_response
 
 __all__ = [
     "Experiment",
@@ -74,11 +82,16 @@ __all__ = [
 CORRELATION_LIMIT = 0.98
 #: Relative standard error (of the log-parameter) above which a parameter is not identifiable.
 UNCERTAINTY_LIMIT = 0.5
+#: Relative standard error below which two correlated estimates still count as separated.
+SEPARATION_LIMIT = 0.01
 #: Reference columns an experiment may carry: (phi_ref, beta_ref) in rad, their rates in rad/s.
 REFERENCE_COLUMNS = ("phi_ref", "beta_ref", "dphi_ref", "dbeta_ref")
 #: Start of a fitted field that is 0 in the start parameters (the fit works on logarithms).
 ZERO_START = {"structural_damping": 1e-6, "joint_damping": 1e-6, "payload_mass": 1e-6,
               "joint2_mass": 1e-6, "joint1_mass": 1e-6}
+#: Fields that damp or resist motion without moving the natural frequencies (left out of a
+#: modal start).
+_NO_FREQUENCY = ("structural_damping", "joint_damping", "coulomb_friction", "friction_velocity")
 #: Fields that cannot be fitted (integers).
 _NOT_FITTABLE = ("n_elements",)
 _FIELDS = tuple(f.name for f in dataclasses.fields(ArmParameters))
@@ -380,12 +393,21 @@ def _value(p: _Param, params: ArmParameters) -> float:
 
 
 # ---------------------------------------------------------------- prediction
-def _channels(exp: Experiment) -> tuple[str, ...]:
+def _channels(exp: Experiment | FrequencyExperiment) -> tuple[str, ...]:
+    if isinstance(exp, FrequencyExperiment):
+        return exp.labels
     return exp.outputs + (("tau1", "tau2") if exp.closed_loop else ())
 
 
-def _data(exp: Experiment) -> np.ndarray:
+def _data(exp: Experiment | FrequencyExperiment) -> np.ndarray:
+    if isinstance(exp, FrequencyExperiment):
+        return exp.G
     return np.hstack((exp.y, exp.tau)) if exp.closed_loop else exp.y
+
+
+def _rows(exp: Experiment | FrequencyExperiment) -> int:
+    """Residual rows per channel: samples, or log-magnitude and phase per frequency."""
+    return 2 * exp.n_frequencies if isinstance(exp, FrequencyExperiment) else exp.n_samples
 
 
 def _law(exp: Experiment, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
@@ -396,15 +418,17 @@ def _law(exp: Experiment, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(fb[0], dtype=float), np.asarray(fb[1], dtype=float)
 
 
-def predict(params: ArmParameters, experiment: Experiment, *, model: str = "linear"
-            ) -> np.ndarray:
+def predict(params: ArmParameters, experiment: Experiment | FrequencyExperiment, *,
+            model: str = "linear") -> np.ndarray:
     """What the model predicts for each channel of ``experiment``.
 
     Parameters
     ----------
     params : ArmParameters
         The arm to simulate.
-    experiment : Experiment
+    experiment : Experiment or FrequencyExperiment
+        A frequency response is predicted by the linearisation at its pose
+        (:func:`flexctl.design.frf.model_frequency_response`; ``model`` is ignored).
     model : {"auto", "linear", "nonlinear"}
         ``"linear"``: the linearised plant at the experiment's pose (see the module
         docstring). ``"nonlinear"``: :func:`flexctl.simulate` of the nonlinear arm in closed
@@ -415,8 +439,10 @@ def predict(params: ArmParameters, experiment: Experiment, *, model: str = "line
     -------
     ndarray, shape (N, p) or (N, p + 2)
         The measured outputs (absolute, SI units), then for a closed-loop experiment the
-        torques (tau1, tau2) in N m.
+        torques (tau1, tau2) in N m. For a frequency response: shape (k, channels), complex.
     """
+    if isinstance(experiment, FrequencyExperiment):
+        return model_frequency_response(params, experiment)
     arm = FlexibleArm(params)
     experiment.check_outputs(arm)
     if model == "auto":
@@ -500,7 +526,9 @@ def closed_loop_matrix(arm: FlexibleArm, experiment: Experiment) -> np.ndarray:
     return Ad - Bd @ K
 
 
-def _auto_model(exp: Experiment) -> str:
+def _auto_model(exp: Experiment | FrequencyExperiment) -> str:
+    if isinstance(exp, FrequencyExperiment):
+        return "frequency"
     static = exp.closed_loop and supports(exp.controller)  # type: ignore[arg-type]
     return "nonlinear" if static and exp.maneuver() is not None else "linear"
 
@@ -567,12 +595,14 @@ class CalibrationResult:
         Plain sentences on what the data do not determine; empty if everything is identified.
     experiments : tuple of Experiment
     channels : tuple of tuple of str
-        Channels fitted per experiment (measured outputs, then tau1, tau2 in closed loop).
+        Channels fitted per experiment (measured outputs, then tau1, tau2 in closed loop;
+        ``output/input`` for a frequency response).
     before, after : tuple of ndarray
         Model predictions per experiment with the start and the fitted parameters, each
-        shape (N, len(channels)).
+        shape (N, len(channels)) (complex, (k, len(channels)) for a frequency response).
     rms_before, rms_after : tuple of ndarray
-        RMS residual per channel per experiment, in the channel's units.
+        RMS residual per channel per experiment, in the channel's units (for a frequency
+        response: of the weighted log-ratio, magnitude in nepers and phase in rad).
     cost : float
         Final least-squares cost (half the sum of scaled squared residuals).
     nfev : int
@@ -580,7 +610,8 @@ class CalibrationResult:
     message : str
         The optimiser's report.
     models : tuple of str
-        How each experiment was re-simulated: ``"linear"`` or ``"nonlinear"``.
+        How each experiment was re-simulated: ``"linear"``, ``"nonlinear"``, or
+        ``"frequency"`` (the linearisation's frequency response).
     """
 
     params: ArmParameters
@@ -633,7 +664,9 @@ class CalibrationResult:
                 f"{a} / {b} {c:+.3f}" for a, b, c in pairs))
         for exp, ch, rb, ra in zip(self.experiments, self.channels, self.rms_before,
                                    self.rms_after):
-            lines.append(f"{exp.source}: RMS residual " + ", ".join(
+            kind = ("RMS log-ratio residual (nepers and rad)"
+                    if isinstance(exp, FrequencyExperiment) else "RMS residual")
+            lines.append(f"{exp.source}: {kind} " + ", ".join(
                 f"{c} {b:.3g} -> {a:.3g}" for c, b, a in zip(ch, rb, ra)))
         lines += list(self.statements) or ["every fitted parameter is identified by the data"]
         return "\n".join(lines)
@@ -685,6 +718,18 @@ def _bounds(spec: list[_Param], params: ArmParameters, bounds: Mapping[str, tupl
     return lo, hi
 
 
+def _raw_residual(y: np.ndarray, exp, d: np.ndarray) -> np.ndarray:
+    """Model minus data per channel: (N, c) in the channel's units for a time record, (2 k, c)
+    weighted log-ratio (log-magnitude, then phase) for a frequency response."""
+    if isinstance(exp, FrequencyExperiment):
+        return frf_residual(y, exp)
+    return y - d
+
+
+def _rms(y: np.ndarray, exp, d: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(_raw_residual(y, exp, d) ** 2, axis=0))
+
+
 def _residuals(exps, channels_scale, data, models, params, spec):
     def fun(z):
         try:
@@ -696,9 +741,9 @@ def _residuals(exps, channels_scale, data, models, params, spec):
             try:
                 with np.errstate(all="ignore"):
                     y = predict(cand, exp, model=model)
+                    r = _raw_residual(y, exp, d) / scale
             except SimulationError:
                 return None
-            r = (y - d) / scale
             if not np.all(np.isfinite(r)) or np.max(np.abs(r)) > 1e6:
                 return None  # an unstable or diverging candidate loop
             out.append(r.ravel())
@@ -716,6 +761,7 @@ def calibrate(
     span: float = 100.0,
     max_nfev: int = 50,
     reweight: bool = True,
+    init: str = "auto",
 ) -> CalibrationResult:
     """Fit arm parameters to measured experiments by least squares on log-parameters.
 
@@ -724,8 +770,10 @@ def calibrate(
     params : ArmParameters
         Start parameters (e.g. the paper's defaults); every field not fitted stays as it is,
         and the mesh (``n_elements``) is the model's.
-    experiments : Experiment or sequence of Experiment
-        One or several experiments, at the same or different poses.
+    experiments : Experiment, FrequencyExperiment, or a sequence of them
+        One or several experiments, at the same or different poses: time series and
+        measured frequency responses (:class:`~flexctl.design.frf.FrequencyExperiment`,
+        compared by log-magnitude and phase with the linearisation at its pose) mixed freely.
     fit : sequence of str or comma-separated str
         Parameters to fit, from :func:`fit_names`: any float field of
         :class:`~flexctl.ArmParameters`; a pair field fits both links by one factor,
@@ -745,6 +793,16 @@ def calibrate(
     reweight : bool
         Refit once with each channel weighted by its residual from the first fit (an estimate
         of its noise), so a noisy sensor does not outweigh a precise one.
+    init : {"auto", "start", "modes"}
+        Where the fit starts. ``"start"``: at ``params``. ``"modes"``: first match the
+        model's natural frequencies to the resonance peaks of the frequency responses and
+        open-loop records (:func:`flexctl.design.identification.modal_start`; damping and
+        friction stay at their start), then fit everything from there. Far from the arm a
+        response fit can stop in a wrong minimum (a model resonance locked onto the wrong
+        measured one); the frequencies alone have a wide basin. ``result.info["modes"]`` holds
+        the peaks matched. ``"auto"``: ``"modes"`` if a frequency response or an open-loop
+        record shows resonance peaks, else ``"start"`` (closed-loop time records hold the
+        rigid modes and are fitted well from far away).
 
     Returns
     -------
@@ -760,14 +818,17 @@ def calibrate(
     """
     if not isinstance(params, ArmParameters):
         raise ParameterError(f"params must be ArmParameters; got {type(params).__name__}")
-    exps = (experiments,) if isinstance(experiments, Experiment) else tuple(experiments)
-    if not exps or not all(isinstance(e, Experiment) for e in exps):
-        raise ParameterError("experiments must be one or more Experiment records")
+    kinds = (Experiment, FrequencyExperiment)
+    exps = (experiments,) if isinstance(experiments, kinds) else tuple(experiments)
+    if not exps or not all(isinstance(e, kinds) for e in exps):
+        raise ParameterError("experiments must be one or more Experiment or "
+                             "FrequencyExperiment records")
     if model not in ("auto", "linear", "nonlinear"):
         raise ParameterError(f"model must be 'auto', 'linear' or 'nonlinear'; got {model!r}")
-    models = tuple(_auto_model(e) if model == "auto" else model for e in exps)
+    models = tuple(_auto_model(e) if model == "auto" or isinstance(e, FrequencyExperiment)
+                   else model for e in exps)
     for e in exps:
-        if e.reference is not None and e.controller is None:
+        if isinstance(e, Experiment) and e.reference is not None and e.controller is None:
             raise ParameterError(f"{e.source}: the record has a reference (phi_ref, beta_ref) "
                                  "but no controller; a closed-loop record is fitted with the "
                                  "controller that ran it")
@@ -780,24 +841,44 @@ def calibrate(
     start_params = _apply(params, spec, np.zeros(len(spec)))
     data = [_data(e) for e in exps]
     channels = tuple(_channels(e) for e in exps)
-    # scale each channel by the spread of its measurement (a flat channel by its level or 1)
+    # scale each channel by the spread of its measurement (a flat channel by its level or 1);
+    # a frequency response's log-ratio residual is dimensionless already
     scales = []
-    for d in data:
+    for e, d in zip(exps, data):
+        if isinstance(e, FrequencyExperiment):
+            scales.append(np.ones(d.shape[1]))
+            continue
         s = d.std(axis=0)
         scales.append(np.where(s > 0, s, np.maximum(np.abs(d).max(axis=0), 1.0)))
     before = []
-    for e, m in zip(exps, models):
+    for e, m, d in zip(exps, models, data):
         y = predict(start_params, e, model=m)
-        if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > 1e6 * max(np.max(np.abs(_data(e))),
+        if isinstance(e, FrequencyExperiment):
+            before.append(y)
+            continue
+        if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > 1e6 * max(np.max(np.abs(d)),
                                                                        1e-12):
             raise DesignError(f"{e.source}: the experiment's controller does not stabilise the "
                               "start model; start closer to the arm (e.g. a larger hub_inertia) "
                               "or fit from another experiment first")
         before.append(y)
-    n_res = sum(d.size for d in data)
+    rows = [_rows(e) for e in exps]
+    n_res = sum(r * d.shape[1] for r, d in zip(rows, data))
     penalty = np.full(n_res, 1e3)
     lo, hi = _bounds(spec, params, bounds, span)
     z, nfev = np.zeros(len(spec)), 0
+    if init not in ("auto", "start", "modes"):
+        raise ParameterError(f"init must be 'auto', 'start' or 'modes'; got {init!r}")
+    modes_info = None
+    if init != "start":
+        from .identification import modal_start
+
+        free = [k for k, p in enumerate(spec) if p.field not in _NO_FREQUENCY]
+        try:
+            z, modes_info = modal_start(exps, lambda zz: _apply(params, spec, zz), free, lo, hi)
+        except ParameterError:
+            if init == "modes":
+                raise
     # Pass 1 weighs each channel by its signal's spread; pass 2 by its residual (its noise,
     # estimated), so a noisy sensor cannot outweigh a clean one: maximum likelihood for white
     # noise of unknown level per channel.
@@ -816,15 +897,15 @@ def calibrate(
         z, nfev = sol.x, nfev + int(sol.nfev)
         fitted = _apply(params, spec, z)
         after = [predict(fitted, e, model=m) for e, m in zip(exps, models)]
-        rms_a = tuple(np.sqrt(np.mean((a - d) ** 2, axis=0)) for a, d in zip(after, data))
+        rms_a = tuple(_rms(a, e, d) for a, e, d in zip(after, exps, data))
         if k == 0 and reweight:
             scales = [np.maximum(ra, 1e-9 * s) for ra, s in zip(rms_a, scales)]
-    rms_b = tuple(np.sqrt(np.mean((b - d) ** 2, axis=0)) for b, d in zip(before, data))
+    rms_b = tuple(_rms(b, e, d) for b, e, d in zip(before, exps, data))
 
     # covariance with each channel weighted by its own residual variance (scaled units)
     J = np.asarray(sol.jac, dtype=float)
-    w = np.concatenate([np.tile(1.0 / np.maximum(ra / s, 1e-300), e.n_samples)
-                        for ra, s, e in zip(rms_a, scales, exps)])
+    w = np.concatenate([np.tile(1.0 / np.maximum(ra / s, 1e-300), r)
+                        for ra, s, r in zip(rms_a, scales, rows)])
     Jw = J * w[:, None]
     parameters, corr, statements = _uncertainty(spec, params, fitted, Jw, sol.x, lo, hi)
     return CalibrationResult(
@@ -832,7 +913,8 @@ def calibrate(
         statements=statements, experiments=exps, channels=channels, before=tuple(before),
         after=tuple(after), rms_before=rms_b, rms_after=rms_a, cost=float(sol.cost),
         nfev=nfev, success=bool(sol.success), message=str(sol.message),
-        models=models, info={"scales": tuple(scales), "x": sol.x.copy(), "bounds": (lo, hi)},
+        models=models, info={"scales": tuple(scales), "x": sol.x.copy(), "bounds": (lo, hi),
+                             "modes": modes_info},
     )
 
 
@@ -856,7 +938,11 @@ def _uncertainty(spec, params, fitted, Jw, z, lo, hi):
                               "measured responses")
     for i in range(k):
         for j in range(i + 1, k):
-            if effect[i] and effect[j] and abs(corr[i, j]) > CORRELATION_LIMIT:
+            # strongly correlated estimates that are each still precise (one experiment pins
+            # a combination, another the rest) are identified; the pair is not separable
+            # when the correlation leaves either one uncertain
+            if (effect[i] and effect[j] and abs(corr[i, j]) > CORRELATION_LIMIT
+                    and max(sd[i], sd[j]) > SEPARATION_LIMIT):
                 ident[i] = ident[j] = False
                 statements.append(f"{spec[i].name} and {spec[j].name} are not separately "
                                   f"identifiable from these experiments (correlation "

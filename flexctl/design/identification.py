@@ -5,6 +5,11 @@ Non-parametric tools that need no model, to check data before :func:`flexctl.cal
 * :func:`frequency_response`: the frequency response from a torque to a measured signal,
   estimated from time data by Welch's averaged (cross) spectra (:func:`scipy.signal.csd`):
   :math:`\hat G = \hat S_{u y} / \hat S_{u u}` (the H1 estimator) with its coherence.
+  :func:`frequency_experiment` makes such estimates a
+  :class:`~flexctl.design.frf.FrequencyExperiment` that :func:`flexctl.calibrate` fits: from
+  a torque in an open-loop record, or from the reference of a closed-loop record (the loop's
+  response: the reference is noise-free and uncorrelated with the sensor noise, so the H1
+  estimate is unbiased).
 * :func:`measured_modes`: natural frequencies and damping ratios from the data, by the
   eigensystem realisation algorithm (python-control's :func:`~control.markov` and
   :func:`~control.eigensys_realization`) or by peak picking with half-power bandwidths on the
@@ -24,6 +29,7 @@ modes are robust to it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,14 +45,19 @@ from ..model.parameters import ArmParameters, check_positive
 from ..sim.controllers import OpenLoop
 from ..sim.maneuver import Maneuver
 from .calibration import Experiment, _dlsim, _f64, _zoh, closed_loop_matrix
+from .frf import FrequencyExperiment
 
 __all__ = [
     "FrequencyResponseEstimate",
     "ModalEstimate",
     "Excitation",
     "frequency_response",
+    "frequency_experiment",
     "measured_modes",
     "mode_table",
+    "peak_frequencies",
+    "model_peak_frequencies",
+    "modal_start",
     "design_excitation",
     "SMALL_DEFLECTION",
 ]
@@ -161,6 +172,112 @@ def frequency_response(
     coh = np.abs(Puy[keep]) ** 2 / (Puu[keep] * np.maximum(Pyy[keep], 1e-300))
     return FrequencyResponseEstimate(frequency=f[keep], response=G, coherence=np.clip(coh, 0, 1),
                                      input=input, output=output, source=experiment.source)
+
+
+def frequency_experiment(
+    experiment: Experiment,
+    outputs: tuple[str, ...] | str | None = None,
+    *,
+    input: str | None = None,
+    band: tuple[float, float] = (1.0, 100.0),
+    segments: int = 8,
+    min_coherence: float = 0.0,
+) -> FrequencyExperiment:
+    """Welch/CSD estimates of a time record's frequency responses, as calibration data.
+
+    Parameters
+    ----------
+    experiment : Experiment
+        An open-loop record (torque excitation), or a closed-loop record whose reference
+        was the excitation (a random or multisine set-point sequence).
+    outputs : str or tuple of str, optional
+        Measured signals; all by default.
+    input : {"tau1", "tau2", "phi_ref", "beta_ref"}, optional
+        The excitation: by default the torque that varies most (open loop) or the reference
+        that varies most (closed loop). A closed-loop record's responses are those of the
+        loop from the reference; the torques are then outputs too.
+    band : (float, float)
+        Frequencies in Hz to keep (see :func:`frequency_response` for what the record must
+        resolve).
+    segments : int
+        Number of half-overlapping averaged segments.
+    min_coherence : float
+        Drop frequencies where any channel's coherence is below this (0 .. 1).
+
+    Returns
+    -------
+    FrequencyExperiment
+        Of the sampled system (``sample_time`` of the record), at the record's pose, with
+        the coherence per channel (it weights the fit).
+
+    Raises
+    ------
+    ParameterError
+        For a torque input of a closed-loop record: in closed loop both torques follow the
+        sensor noise through the controller, so a torque-to-output ratio is neither the
+        plant's response nor unbiased. Excite the reference (or add a torque excitation to
+        the controller's command and fit the ``d1``/``d2`` response).
+    """
+    src = experiment.source
+    outs = experiment.outputs if outputs is None else (
+        (outputs,) if isinstance(outputs, str) else tuple(outputs))
+    for o in outs:
+        if o not in experiment.measurements:
+            raise ParameterError(f"{src}: no measured column {o!r}; it has "
+                                 f"{', '.join(experiment.outputs)}")
+    if isinstance(segments, bool) or not isinstance(segments, int) or segments < 1:
+        raise ParameterError(f"segments must be an integer >= 1; got {segments!r}")
+    if not 0.0 <= float(min_coherence) < 1.0:
+        raise ParameterError(f"min_coherence must be within 0 .. 1; got {min_coherence!r}")
+    closed = experiment.closed_loop
+    if closed:
+        ref = experiment.reference_samples()[:, :2]
+        inputs = {"phi_ref": ref[:, 0], "beta_ref": ref[:, 1]}
+        signals = dict(experiment.measurements)
+        signals.update(tau1=experiment.tau[:, 0], tau2=experiment.tau[:, 1])
+        outs = outs + ("tau1", "tau2")
+    else:
+        inputs = {"tau1": experiment.tau[:, 0], "tau2": experiment.tau[:, 1]}
+        signals = dict(experiment.measurements)
+    if input is None:
+        input = max(inputs, key=lambda k: float(np.std(inputs[k])))
+    if input not in inputs:
+        if closed and input in ("tau1", "tau2"):
+            raise ParameterError(
+                f"{src}: a closed-loop record gives the loop's response from its reference "
+                "(input phi_ref or beta_ref), not a torque-to-output response: in closed loop "
+                "the torques follow the sensor noise through the controller, and both move")
+        raise ParameterError(f"input must be one of {', '.join(inputs)} for this record; got "
+                             f"{input!r}")
+    u = inputs[input]
+    if not np.any(u - u.mean()):
+        raise ParameterError(f"{src}: column {input!r} is constant; it excites nothing")
+    fs = 1.0 / float(experiment.sample_time)
+    f_lo, f_hi, nperseg = _band(src, band, fs, experiment.n_samples, segments)
+    _, Puu = scipy.signal.welch(u, fs=fs, nperseg=nperseg, detrend="linear")
+    resp, coh = {}, {}
+    for o in outs:
+        y = signals[o]
+        f, Puy = scipy.signal.csd(u, y, fs=fs, nperseg=nperseg, detrend="linear")
+        _, Pyy = scipy.signal.welch(y, fs=fs, nperseg=nperseg, detrend="linear")
+        keep = (f >= f_lo) & (f <= f_hi) & (Puu > 0)
+        resp[(o, input)] = Puy[keep] / Puu[keep]                      # H1 = S_uy / S_uu
+        coh[(o, input)] = np.clip(np.abs(Puy[keep]) ** 2 / (
+            Puu[keep] * np.maximum(Pyy[keep], 1e-300)), 0.0, 1.0)
+    freq = f[keep]
+    good = np.ones(freq.size, dtype=bool)
+    for key in resp:
+        good &= (coh[key] >= min_coherence) & (resp[key] != 0)
+    if good.sum() < 3:
+        raise ParameterError(f"{src}: fewer than 3 frequencies in {f_lo:g}-{f_hi:g} Hz have a "
+                             f"coherence of {min_coherence:g} or more")
+    rates = closed and bool(np.any(experiment.reference_samples()[:, 2:] != 0.0))
+    return FrequencyExperiment(
+        frequency=freq[good], responses={k: v[good] for k, v in resp.items()},
+        coherence={k: v[good] for k, v in coh.items()}, pose=experiment.pose,
+        sample_time=float(experiment.sample_time),
+        controller=experiment.controller if closed else None, reference_rates=rates,
+        source=src)
 
 
 # ------------------------------------------------------------------ modes
@@ -349,6 +466,152 @@ def mode_table(estimate: ModalEstimate, params: ArmParameters):
                      "model_damping": zeta[k], "error_percent": 100.0 * (freq[k] / f - 1.0)})
     return pd.DataFrame(rows, columns=["measured_hz", "measured_damping", "model_hz",
                                        "model_damping", "error_percent"])
+
+
+# ------------------------------------------------ modal start of a calibration
+def peak_frequencies(frf: FrequencyExperiment, *, prominence: float = 1.0) -> np.ndarray:
+    r"""Frequencies in Hz of the resonance peaks a frequency response shows, ascending.
+
+    The peaks of the mode indicator :math:`\sum_c |G_c|^2 / \operatorname{median}|G_c|^2`
+    over the channels (each mode shows in it if it shows in any channel), with a prominence
+    of at least ``prominence`` in its natural logarithm, located by a parabola through the
+    three highest points in log-frequency.
+    """
+    G = frf.G
+    mag2 = np.abs(G) ** 2
+    mif = np.log(np.sum(mag2 / np.median(mag2, axis=0), axis=1))
+    idx, _ = scipy.signal.find_peaks(mif, prominence=prominence)
+    lf = np.log(frf.frequency)
+    out = []
+    for i in idx:
+        if 0 < i < lf.size - 1:  # vertex of the parabola through (i-1, i, i+1)
+            x, y = lf[i - 1:i + 2], mif[i - 1:i + 2]
+            a = np.polyfit(x, y, 2)
+            out.append(math.exp(-a[1] / (2 * a[0])) if a[0] < 0 else frf.frequency[i])
+        else:
+            out.append(frf.frequency[i])
+    return np.array(out)
+
+
+def model_peak_frequencies(params: ArmParameters, frf: FrequencyExperiment, *,
+                           max_damping: float = 0.3) -> np.ndarray:
+    """The model's natural frequencies in Hz that show as peaks in ``frf``, ascending.
+
+    The flexible modes of the free arm at the pose for a plant response (torque inputs), or
+    the modes of the loop with the record's controller (damping ratio below
+    ``max_damping``) for a closed-loop one.
+    """
+    arm = FlexibleArm(params)
+    if not frf.closed_loop:
+        modes = system_modes(linearize(arm, *frf.pose, outputs=("phi",)), drop_rigid=True)
+        return np.sort(modes.frequencies)
+    sys = linearize(arm, *frf.pose, outputs=("phi",))
+    A, B = np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float)
+    fb = frf.controller.state_feedback(arm)  # type: ignore[union-attr]
+    if fb is None:
+        raise ParameterError(f"{frf.source}: the loop's modes need a static state-feedback "
+                             "law (PD, LQR)")
+    K = np.asarray(fb[0], dtype=float)
+    if frf.controller.sample_time is None:  # type: ignore[union-attr]
+        s = np.linalg.eigvals(A - B @ K)
+    else:
+        ts = float(frf.sample_time)
+        Ad, Bd = _zoh(A, B, ts)
+        s = np.log(np.linalg.eigvals(Ad - Bd @ K).astype(complex)) / ts
+    s = s[s.imag > 0]
+    wn = np.abs(s)
+    keep = -s.real / wn < max_damping
+    return np.sort(wn[keep]) / (2 * np.pi)
+
+
+def _frequency_records(experiments) -> list[FrequencyExperiment]:
+    """The frequency responses a modal start can read: FRF records as they are, open-loop
+    time records through a Welch estimate over what the record resolves."""
+    out = []
+    for e in experiments:
+        if isinstance(e, FrequencyExperiment):
+            out.append(e)
+        elif not e.closed_loop:
+            fs = 1.0 / float(e.sample_time)
+            k = int(np.argmax(np.std(e.tau, axis=0)))
+            nperseg = 2 * e.n_samples // 5                  # 4 half-overlapping segments
+            f, Puu = scipy.signal.welch(e.tau[:, k], fs=fs, nperseg=nperseg)
+            excited = f[(Puu > 1e-2 * Puu.max()) & (f > 0)]  # the excitation's band
+            if excited.size < 3:
+                continue
+            band = (max(excited[0], 2.0 * fs / nperseg), min(excited[-1], 0.4 * fs))
+            try:
+                out.append(frequency_experiment(e, band=band, segments=4,
+                                                input=("tau1", "tau2")[k]))
+            except ParameterError:
+                continue  # too short for the band: it gives no modes
+    return out
+
+
+def modal_start(experiments, apply, free: Sequence[int], lo: np.ndarray, hi: np.ndarray
+                ) -> tuple[np.ndarray, dict[str, Any]]:
+    """Log-factors that put the model's resonances on the measured ones (``calibrate``'s
+    ``init="modes"``).
+
+    For each frequency response (or open-loop time record, through Welch) the measured
+    peaks (:func:`peak_frequencies`) are matched in order with the model's lowest modes that
+    show in it (:func:`model_peak_frequencies`), and the parameters ``free`` (indices into
+    the fit; damping and friction do not move frequencies) are fitted by least squares on the
+    log-frequency ratios, within the bounds ``lo .. hi``. Matching in order assumes the peaks
+    found are the lowest modes, as in a collocated response (a torque to its own joint's
+    encoder), which shows every mode.
+
+    Parameters
+    ----------
+    experiments : sequence of Experiment or FrequencyExperiment
+    apply : callable
+        ``apply(z) -> ArmParameters`` for log-factors ``z`` of every fitted parameter.
+    free : sequence of int
+        Which entries of ``z`` move.
+    lo, hi : ndarray
+        Bounds on ``z``.
+
+    Returns
+    -------
+    z : ndarray
+        Start log-factors (zero except the free entries).
+    info : dict
+        ``measured``, ``start``, ``matched``: per frequency record the measured peaks and the
+        model's modes before and after, in Hz.
+    """
+    from scipy.optimize import least_squares
+
+    records = _frequency_records(experiments)
+    measured = [peak_frequencies(r) for r in records]
+    if not any(m.size for m in measured):
+        raise ParameterError("init='modes' needs a frequency response or an open-loop record "
+                             "that shows at least one resonance peak")
+    free = list(free)
+    z0 = np.zeros(lo.size)
+
+    def full(zs):
+        z = z0.copy()
+        z[free] = zs
+        return z
+
+    def model(z):
+        return [model_peak_frequencies(apply(z), r) for r in records]
+
+    def fun(zs):
+        res = []
+        for m, mod in zip(measured, model(full(zs))):
+            k = min(m.size, mod.size)
+            res.append(np.log(mod[:k] / m[:k]))
+            res.append(np.full(m.size - k, 10.0))  # peaks beyond the model's modes
+        return np.concatenate(res)
+
+    start = model(z0)
+    if not free:
+        return z0, {"measured": measured, "start": start, "matched": start}
+    sol = least_squares(fun, z0[free], bounds=(lo[free], hi[free]), method="trf",
+                        diff_step=1e-3, max_nfev=50)
+    z = full(sol.x)
+    return z, {"measured": measured, "start": start, "matched": model(z)}
 
 
 # -------------------------------------------------------------- excitation

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..design.calibration import CalibrationResult
+from ..design.frf import FrequencyExperiment
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -15,7 +16,11 @@ __all__ = ["plot_calibration", "channel_unit"]
 
 
 def channel_unit(name: str) -> str:
-    """SI unit of a fitted channel (output catalogue name or tau1 / tau2)."""
+    """SI unit of a fitted channel (output catalogue name, tau1 / tau2, or ``output/input``
+    of a frequency response)."""
+    if "/" in name:
+        out, inp = name.split("/", 1)
+        return f"{channel_unit(out)} / {'rad' if inp.endswith('_ref') else 'N m'}"
     if name in ("tau1", "tau2"):
         return "N m"
     if name == "tip_acceleration":
@@ -29,12 +34,19 @@ def channel_unit(name: str) -> str:
     return "rad/s" if name.startswith("d") else "rad"
 
 
+def _panels(result: CalibrationResult, i: int) -> int:
+    n = len(result.channels[i])
+    return 2 * n if isinstance(result.experiments[i], FrequencyExperiment) else n
+
+
 def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] | None = None,
                      figsize: tuple[float, float] | None = None) -> Figure:
     """Measured vs model responses with the start and the fitted parameters.
 
-    One row per fitted channel (measured outputs, then the torques of a closed-loop record),
-    one column per experiment.
+    One column per experiment: for a time series one row per fitted channel (measured
+    outputs, then the torques of a closed-loop record) over time; for a frequency response
+    two rows per channel, magnitude in dB and phase in degrees over a logarithmic frequency
+    axis.
 
     Parameters
     ----------
@@ -52,28 +64,45 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
 
     idx = list(range(len(result.experiments))) if experiments is None else (
         [experiments] if isinstance(experiments, int) else list(experiments))
-    rows = max(len(result.channels[i]) for i in idx)
-    fig, axes = plt.subplots(rows, len(idx), squeeze=False, sharex="col", layout="constrained",
+    rows = max(_panels(result, i) for i in idx)
+    fig, axes = plt.subplots(rows, len(idx), squeeze=False, layout="constrained",
                              figsize=figsize or (5.0 * len(idx) + 1.5, 1.9 * rows + 0.6))
+    styles = (dict(color="0.6", lw=1.6, label="measured"),
+              dict(ls="--", color="tab:orange", lw=1.0, label="model, start"),
+              dict(color="tab:blue", lw=1.0, label="model, fitted"))
     for c, i in enumerate(idx):
         exp = result.experiments[i]
-        data = np.hstack((exp.y, exp.tau)) if exp.closed_loop else exp.y
-        t = exp.t - exp.t[0]
-        for r in range(rows):
-            ax = axes[r, c]
-            if r >= len(result.channels[i]):
-                ax.set_visible(False)
-                continue
-            name = result.channels[i][r]
-            ax.plot(t, data[:, r], color="0.6", lw=1.6, label="measured")
-            ax.plot(t, result.before[i][:, r], "--", color="tab:orange", lw=1.0,
-                    label="model, start")
-            ax.plot(t, result.after[i][:, r], color="tab:blue", lw=1.0, label="model, fitted")
-            ax.set_ylabel(f"{name} [{channel_unit(name)}]")
-            ax.grid(alpha=0.3)
-            if r == 0:
-                ax.set_title(exp.source, fontsize="medium")
-        axes[min(rows, len(result.channels[i])) - 1, c].set_xlabel("time [s]")
+        n_used = _panels(result, i)
+        for r in range(n_used, rows):
+            axes[r, c].set_visible(False)
+        if isinstance(exp, FrequencyExperiment):
+            f = exp.frequency
+            for k, name in enumerate(result.channels[i]):
+                ax_m, ax_p = axes[2 * k, c], axes[2 * k + 1, c]
+                curves = (exp.G[:, k], result.before[i][:, k], result.after[i][:, k])
+                for G, style in zip(curves, styles):
+                    ax_m.semilogx(f, 20 * np.log10(np.abs(G)), **style)
+                    ax_p.semilogx(f, np.rad2deg(np.unwrap(np.angle(G))), **style)
+                ax_m.set_ylabel(f"|{name}| [dB re 1 {channel_unit(name)}]")
+                ax_p.set_ylabel(f"phase {name} [deg]")
+                ax_p.sharex(ax_m)
+                for ax in (ax_m, ax_p):
+                    ax.grid(alpha=0.3, which="both")
+            axes[n_used - 1, c].set_xlabel("frequency [Hz]")
+        else:
+            data = np.hstack((exp.y, exp.tau)) if exp.closed_loop else exp.y
+            t = exp.t - exp.t[0]
+            for r, name in enumerate(result.channels[i]):
+                ax = axes[r, c]
+                curves = (data[:, r], result.before[i][:, r], result.after[i][:, r])
+                for y, style in zip(curves, styles):
+                    ax.plot(t, y, **style)
+                ax.set_ylabel(f"{name} [{channel_unit(name)}]")
+                ax.grid(alpha=0.3)
+                if r:
+                    ax.sharex(axes[0, c])
+            axes[n_used - 1, c].set_xlabel("time [s]")
+        axes[0, c].set_title(exp.source, fontsize="medium")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=3, frameon=False)
     return fig

@@ -5,8 +5,15 @@ import pytest
 
 import flexctl as fc
 from flexctl.design.calibration import Experiment
+from flexctl.design.frf import FrequencyExperiment
 from flexctl.errors import ParameterError
-from flexctl.io.experiments import load_experiment, save_experiment
+from flexctl.io.experiments import (
+    load_any_experiment,
+    load_experiment,
+    load_frequency_experiment,
+    save_experiment,
+    save_frequency_experiment,
+)
 from flexctl.io.files import load_arm_parameters, save_arm_parameters
 
 
@@ -91,3 +98,45 @@ def test_arm_files_round_trip_every_field(tmp_path, suffix):
     assert all(name in text for name in params.to_dict())
     with pytest.raises(ParameterError, match="ends in .toml or .json"):
         save_arm_parameters(tmp_path / "arm.yaml", params)
+
+
+def test_frequency_response_round_trip_and_magnitude_phase_columns(tmp_path):
+    pd = fc.PD(sample_time=1e-3)
+    f = np.array([2.0, 5.0, 10.0, 20.0])
+    G = np.array([1 + 1j, -2.0, 0.5j, 3 - 1j])
+    exp = FrequencyExperiment(f, {("tip_acceleration", "tau1"): G, ("phi", "phi_ref"): 2 * G},
+                              (0.3, 0.5), controller=pd, coherence={("phi", "phi_ref"):
+                                                                   np.full(4, 0.9)})
+    path = save_frequency_experiment(tmp_path / "frf.csv", exp)
+    assert path.read_text().startswith("# pose = 0.3, 0.5\n# sample_time = 0.001\nf,")
+    back = load_any_experiment(path, controller=pd)
+    assert isinstance(back, FrequencyExperiment) and back.channels == exp.channels
+    np.testing.assert_array_equal(back.G, exp.G)
+    assert back.pose == (0.3, 0.5) and back.sample_time == 1e-3
+    np.testing.assert_array_equal(back.coherence[("phi", "phi_ref")], 0.9)
+    mag = _write(tmp_path, "# pose = 0, 1.2\nf,gamma_tau2_mag,gamma_tau2_phase\n1,2,90\n"
+                           "2,1,180\n3,0.5,-90\n")
+    G = load_frequency_experiment(mag).responses[("gamma", "tau2")]
+    np.testing.assert_allclose(G, [2j, -1, -0.5j], atol=1e-15)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("f,phi_tau1_re,phi_tau1_im\n1,1,0\n2,1,0\n3,1,0\n", r"lab\.csv: no pose"),
+    ("# pose = 0, 0\nf,phi_tau1_re\n1,1\n2,1\n3,1\n",
+     r"lab\.csv: channel 'phi_tau1' needs columns phi_tau1_re and phi_tau1_im"),
+    ("# pose = 0, 0\nf,phi_tau3_re,phi_tau3_im\n1,1,0\n2,1,0\n3,1,0\n",
+     r"lab\.csv: unknown column 'phi_tau3_re'"),
+    ("# pose = 0, 0\nf,phi_tau1_mag,phi_tau1_phase\n1,1,0\n2,,0\n3,1,0\n",
+     r"lab\.csv: column 'phi_tau1_mag' has 1 missing.*data row 2"),
+    ("# pose = 0, 0\nf,phi_tau1_mag,phi_tau1_phase\n1,1,0\n2,0,0\n3,1,0\n",
+     r"lab\.csv: column 'phi_tau1_mag' is a zero response at data row 2"),
+    ("# pose = 0, 0\nf,phi_tau1_re,phi_tau1_im\n1,1,0\n3,1,0\n2,1,0\n",
+     r"lab\.csv: column 'f' must be positive and increasing \(Hz\); data row 3"),
+    ("# pose = 0, 0\n# sample_time = 0.01\nf,phi_tau1_re,phi_tau1_im\n1,1,0\n2,1,0\n60,1,0\n",
+     r"lab\.csv: column 'f' reaches 60 Hz, at or above the Nyquist frequency 50 Hz"),
+    ("# pose = 0, 0\nf,phi_d1_re,phi_d1_im\n1,1,0\n2,1,0\n3,1,0\n",
+     r"lab\.csv: channel 'phi/d1' is a closed-loop response; give the controller"),
+])
+def test_bad_frequency_files_name_the_file_and_column(tmp_path, text, message):
+    with pytest.raises(ParameterError, match=message):
+        load_any_experiment(_write(tmp_path, text))
