@@ -5,9 +5,14 @@ discretisation and the sensor model come from :mod:`flexctl.observers`:
 
 - :func:`linear_kalman_filter`: ``KalmanFilter`` on the ZOH-discretised
   linear model, in deviations from the operating point;
-- :func:`nonlinear_filter`: ``UnscentedKalmanFilter`` (``kind="ukf"``) or
-  :class:`ArmExtendedKalmanFilter` (filterpy's ``ExtendedKalmanFilter``,
-  ``kind="ekf"``) on the nonlinear arm, absolute states;
+- :func:`nonlinear_filter`: :class:`ArmUnscentedKalmanFilter` (filterpy's
+  ``UnscentedKalmanFilter``, ``kind="ukf"``) or :class:`ArmExtendedKalmanFilter`
+  (filterpy's ``ExtendedKalmanFilter``, ``kind="ekf"``) on the nonlinear arm,
+  absolute states. By default (``backend="compiled"``) the sigma points, the
+  estimate and the EKF's Jacobian move in compiled code
+  (:class:`flexctl.sim.propagation.ArmFlow`) while filterpy does the filter's
+  algebra; ``backend="python"`` is the NumPy reference, one call of
+  ``arm.dynamics`` at a time, equal to rounding;
 - :func:`estimate` runs any of them, or a :class:`flexctl.design.lqg.LinearObserver`,
   over a simulated trajectory and reports the tip-deflection error
   (:class:`EstimationResult`).
@@ -52,7 +57,9 @@ __all__ = [
     "UKF_KAPPA",
     "linear_kalman_filter",
     "NONLINEAR_KINDS",
+    "FILTER_BACKENDS",
     "ArmExtendedKalmanFilter",
+    "ArmUnscentedKalmanFilter",
     "nonlinear_filter",
     "EstimationResult",
     "estimate",
@@ -133,6 +140,20 @@ def _rk4(arm: FlexibleArm, x: np.ndarray, tau: np.ndarray, dt: float, steps: int
 
 #: Kinds of :func:`nonlinear_filter`.
 NONLINEAR_KINDS = ("ukf", "ekf")
+#: Backends of :func:`nonlinear_filter`: compiled propagation (the default) or the NumPy
+#: reference, one call of ``arm.dynamics`` at a time.
+FILTER_BACKENDS = ("compiled", "python")
+# Outputs whose Jacobian does not depend on the state (indices, or the constant b2 . q of gamma)
+_STATE_FREE_OUTPUTS = frozenset({"gamma", "dgamma", "theta2", "dtheta2", "joint2_deflection"})
+
+
+def _flow(arm: FlexibleArm, sample_time: float, substeps: int, backend: str):
+    """The compiled one-sample flow, or None for the NumPy reference."""
+    if backend == "python":
+        return None
+    from ..sim.propagation import ArmFlow  # numba only when the compiled path is used
+
+    return ArmFlow(arm, sample_time, substeps)
 
 
 class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
@@ -142,8 +163,8 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
     ``predict(tau=tau)`` and ``update(z, tau=tau)`` as with the UKF. The
     state is absolute. Each prediction linearises the continuous dynamics
     about the current estimate and held torque by central differences
-    (:func:`flexctl.model.linearization.linearize_numeric`), ``A = df/dx``, and takes
-    the exact discrete Jacobian of that linear model over the sample,
+    (those of :func:`flexctl.model.linearization.linearize_numeric`), ``A = df/dx``,
+    and takes the exact discrete Jacobian of that linear model over the sample,
 
     .. math:: F = e^{A T}, \qquad
               Q = \int_0^T e^{A s} G Q_n G^T e^{A^T s}\, ds \ \text{(Van Loan)}
@@ -169,29 +190,46 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
         Spectral density of the process noise, discretised at every step.
     G : ndarray, shape (n_x, w)
         Process-noise input matrix.
+    backend : {"compiled", "python"}
+        ``"compiled"``: the Jacobian and the RK4 step in compiled code
+        (:class:`flexctl.sim.propagation.ArmFlow`), ``H`` built once when it does
+        not depend on the state; ``"python"``: the NumPy reference
+        (``linearize_numeric`` and ``arm.dynamics``), equal to rounding.
     """
 
     def __init__(self, arm: FlexibleArm, outputs: tuple[str, ...], sample_time: float,
                  substeps: int, Q: np.ndarray | None, Qn: np.ndarray | None,
-                 G: np.ndarray) -> None:
+                 G: np.ndarray, backend: str = "compiled") -> None:
         super().__init__(dim_x=arm.n_x, dim_z=len(outputs), dim_u=2)
         self.arm, self.outputs, self.sample_time = arm, tuple(outputs), float(sample_time)
-        self.substeps, self.Qn, self.G = int(substeps), Qn, G
+        self.substeps, self.Qn, self.G, self.backend = int(substeps), Qn, G, backend
         if Q is not None:
             self.Q = Q
         self._hx = measurement_function(arm, self.outputs)
+        self._flow = _flow(arm, self.sample_time, self.substeps, backend)
+        self._H = None
+        if self._flow is not None and all(o in arm.state_names or o in _STATE_FREE_OUTPUTS
+                                          for o in self.outputs):
+            self._H = output_matrices(arm, 0.0, 0.0, self.outputs)[0]
 
     def predict_x(self, u: np.ndarray = (0.0, 0.0)) -> None:
         """Jacobian ``F`` (and ``Q``) about the estimate, then ``x = f(x, tau)`` over a sample."""
         tau = np.asarray(u, dtype=float)
-        lin = linearize_numeric(self.arm, self.x, tau, outputs=("phi",))
-        A, T = np.asarray(lin.A, float), self.sample_time
+        T = self.sample_time
+        if self._flow is None:
+            A = np.asarray(linearize_numeric(self.arm, self.x, tau, outputs=("phi",)).A, float)
+        else:
+            A = self._flow.jacobian(self.x, tau)  # A = df/dx, the same central differences
         if self.Qn is None:
             self.F = scipy.linalg.expm(A * T)  # F = e^{A T}
         else:
             # F = e^{A T},  Q = int_0^T e^{As} G Qn G' e^{A's} ds
             self.F, self.Q = van_loan(A, self.G, self.Qn, T)
-        self.x = _rk4(self.arm, self.x, tau, T, self.substeps)  # x[k+1|k] = x[k|k] + int f dt
+        # x[k+1|k] = x[k|k] + int f dt
+        if self._flow is None:
+            self.x = _rk4(self.arm, self.x, tau, T, self.substeps)
+        else:
+            self.x = self._flow.propagate(self.x, tau)
 
     def predict(self, tau: np.ndarray = (0.0, 0.0)) -> None:  # type: ignore[override]
         """Time update with the torque ``tau`` (N m, shape (2,)) held over the sample."""
@@ -203,10 +241,108 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
         """Measurement update with the encoder readings ``z`` (shape (p,)) taken under ``tau``."""
         tau = np.asarray(tau, dtype=float)
         x = self.x
-        H = output_matrices(self.arm, x[self.arm.i_phi], x[self.arm.i_beta], self.outputs)[0]
+        H = self._H
+        if H is None:
+            H = output_matrices(self.arm, x[self.arm.i_phi], x[self.arm.i_beta], self.outputs)[0]
         # K = P H' (H P H' + R)^-1;  x = x + K (z - h(x, tau));  P = (I-KH)P(I-KH)' + KRK'
         super().update(np.asarray(z, dtype=float), HJacobian=lambda _x: H,
                        Hx=lambda xs: np.asarray(self._hx(xs, tau), dtype=float))
+
+
+class _SigmaPoints(MerweScaledSigmaPoints):
+    """filterpy's scaled sigma points, drawn with two array operations instead of a loop.
+
+    ``chi_0 = x``, ``chi_i = x + U_i``, ``chi_{n+i} = x - U_i`` with ``U' U = (lambda + n) P``
+    (filterpy's upper Cholesky factor, rows ``U_i``): the same numbers as filterpy's loop.
+    """
+
+    def sigma_points(self, x, P):
+        if np.size(x) != self.n or np.isscalar(P):
+            return super().sigma_points(x, P)
+        n = self.n
+        lambda_ = self.alpha**2 * (n + self.kappa) - n
+        U = self.sqrt((lambda_ + n) * np.asarray(P))
+        sigmas = np.empty((2 * n + 1, n))
+        sigmas[0] = x
+        sigmas[1 : n + 1] = x + U  # filterpy: subtract(x, -U[k])
+        sigmas[n + 1 :] = x - U
+        return sigmas
+
+
+class ArmUnscentedKalmanFilter(UnscentedKalmanFilter):
+    """filterpy's ``UnscentedKalmanFilter`` on the nonlinear arm.
+
+    Built by :func:`nonlinear_filter` with ``kind="ukf"``; call
+    ``predict(tau=tau)`` and ``update(z, tau=tau)``. ``fx`` integrates one
+    sigma point over a sample (RK4, torque held) and ``hx`` is the encoder
+    output function, as filterpy expects; filterpy draws the sigma points and
+    does the unscented transforms, the gain and the covariances.
+
+    With ``backend="compiled"`` the ``2 n_x + 1`` sigma points move in one compiled
+    call (:meth:`flexctl.sim.propagation.ArmFlow.propagate`), the measurement
+    function maps them in one vectorised call, and the cross covariance
+    ``Pxz = sum_i Wc_i (X_i - x)(Z_i - z)'`` is one product instead of a loop;
+    ``backend="python"`` is filterpy's own loop over the Python ``fx`` and
+    ``hx``, the reference (equal to rounding). Passing ``fx=`` or ``hx=`` to
+    ``predict``/``update`` uses them as filterpy does.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    outputs : tuple of str
+        Measured outputs (``Sensors.outputs``).
+    sample_time : float
+        In s.
+    substeps : int
+        RK4 steps per sample.
+    points : filterpy.kalman.MerweScaledSigmaPoints
+        Sigma points of dimension ``arm.n_x``.
+    backend : {"compiled", "python"}
+    """
+
+    def __init__(self, arm: FlexibleArm, outputs: tuple[str, ...], sample_time: float,
+                 substeps: int, points: MerweScaledSigmaPoints,
+                 backend: str = "compiled") -> None:
+        hx_fn = measurement_function(arm, tuple(outputs))
+
+        def fx(x, dt, tau=(0.0, 0.0)):
+            return _rk4(arm, x, np.asarray(tau, float), dt, int(substeps))
+
+        def hx(x, tau=(0.0, 0.0)):
+            return np.asarray(hx_fn(x, np.asarray(tau, float)), dtype=float)
+
+        super().__init__(dim_x=arm.n_x, dim_z=len(outputs), dt=sample_time, hx=hx, fx=fx,
+                         points=points)
+        self.arm, self.outputs, self.substeps, self.backend = (arm, tuple(outputs),
+                                                               int(substeps), backend)
+        self._hx_batch = hx_fn
+        self._flow = _flow(arm, float(sample_time), int(substeps), backend)
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args) -> None:
+        """Sigma points of ``(x, P)`` moved over ``dt`` into ``sigmas_f``: one compiled call."""
+        if self._flow is None or fx is not None:
+            return super().compute_process_sigmas(dt, fx, **fx_args)
+        tau = np.asarray(fx_args.get("tau", (0.0, 0.0)), dtype=float)
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self._flow.propagate(sigmas, tau, dt)  # X_i = f(chi_i, tau)
+        return None
+
+    def update(self, z, R=None, UT=None, hx=None, **hx_args) -> None:
+        """Measurement update with ``z`` (shape (p,)) taken under ``tau`` (``hx_args``)."""
+        if self._flow is None or hx is not None or z is None:
+            return super().update(z, R=R, UT=UT, hx=hx, **hx_args)
+        tau = np.asarray(hx_args.get("tau", (0.0, 0.0)), dtype=float)
+        # Z_i = h(X_i, tau) for all sigma points in one call; filterpy asks for them one
+        # by one, in order, and gets the rows
+        rows = iter(np.asarray(self._hx_batch(self.sigmas_f, tau), dtype=float))
+        return super().update(z, R=R, UT=UT, hx=lambda _s: next(rows))
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h) -> np.ndarray:
+        """``Pxz = sum_i Wc_i (X_i - x)(Z_i - z)'``, shape (n_x, p)."""
+        if self._flow is None or self.residual_x is not np.subtract or (
+                self.residual_z is not np.subtract):
+            return super().cross_variance(x, z, sigmas_f, sigmas_h)
+        return (self.Wc[:, None] * (sigmas_f - x)).T @ (sigmas_h - z)
 
 
 def nonlinear_filter(
@@ -225,16 +361,18 @@ def nonlinear_filter(
     alpha: float = UKF_ALPHA,
     beta: float = UKF_BETA,
     kappa: float = UKF_KAPPA,
-) -> UnscentedKalmanFilter | ArmExtendedKalmanFilter:
+    backend: str = "compiled",
+) -> ArmUnscentedKalmanFilter | ArmExtendedKalmanFilter:
     """A filterpy unscented or extended Kalman filter on the nonlinear arm.
 
-    The transition integrates ``arm.dynamics`` over one sample with the torque
+    The transition integrates the arm's dynamics over one sample with the torque
     held (RK4, ``substeps`` steps), the measurement is the encoder output
     function. Call ``predict(tau=tau)`` and ``update(z, tau=tau)``; the state
     is absolute.
 
-    - ``kind="ukf"``: filterpy's ``UnscentedKalmanFilter`` with
-      ``MerweScaledSigmaPoints`` (``2 n_x + 1`` integrations per sample).
+    - ``kind="ukf"``: :class:`ArmUnscentedKalmanFilter` (filterpy's
+      ``UnscentedKalmanFilter``) with ``MerweScaledSigmaPoints`` (``2 n_x + 1``
+      integrations per sample).
     - ``kind="ekf"``: :class:`ArmExtendedKalmanFilter` (filterpy's
       ``ExtendedKalmanFilter``): one integration and one central-difference
       Jacobian per sample, ``F = expm(A T)``.
@@ -270,13 +408,21 @@ def nonlinear_filter(
         ``MerweScaledSigmaPoints`` parameters (UKF only); the defaults
         :data:`UKF_ALPHA`, :data:`UKF_BETA`, :data:`UKF_KAPPA` keep every weight
         non-negative at any state dimension (see there).
+    backend : {"compiled", "python"}
+        ``"compiled"`` (default): states, sigma points and the EKF's Jacobian move
+        in compiled code (:class:`flexctl.sim.propagation.ArmFlow`), faster than
+        real time at 4 + 4 elements and 0.5 ms sampling; ``"python"``: the NumPy
+        reference, one call of ``arm.dynamics`` at a time. The estimates agree to
+        rounding.
 
     Returns
     -------
-    UnscentedKalmanFilter or ArmExtendedKalmanFilter
+    ArmUnscentedKalmanFilter or ArmExtendedKalmanFilter
     """
     if kind not in NONLINEAR_KINDS:
         raise ParameterError(f"kind must be one of {NONLINEAR_KINDS}; got {kind!r}")
+    if backend not in FILTER_BACKENDS:
+        raise ParameterError(f"backend must be one of {FILTER_BACKENDS}; got {backend!r}")
     dt = check_positive("sample_time", sample_time)
     n, p = arm.n_x, len(sensors.outputs)
     if substeps is None:
@@ -295,18 +441,13 @@ def nonlinear_filter(
     else:
         Q = _square("Q", Q, n)
     if kind == "ekf":
-        filt = ArmExtendedKalmanFilter(arm, sensors.outputs, dt, int(substeps), Q, Qn, G)
+        filt = ArmExtendedKalmanFilter(arm, sensors.outputs, dt, int(substeps), Q, Qn, G,
+                                       backend)
     else:
-        hx_fn = measurement_function(arm, sensors.outputs)
-
-        def fx(x, dt, tau=(0.0, 0.0)):
-            return _rk4(arm, x, np.asarray(tau, float), dt, int(substeps))
-
-        def hx(x, tau=(0.0, 0.0)):
-            return np.asarray(hx_fn(x, np.asarray(tau, float)), dtype=float)
-
-        points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
-        filt = UnscentedKalmanFilter(dim_x=n, dim_z=p, dt=dt, hx=hx, fx=fx, points=points)
+        points = (MerweScaledSigmaPoints if backend == "python" else _SigmaPoints)(
+            n, alpha=alpha, beta=beta, kappa=kappa)
+        filt = ArmUnscentedKalmanFilter(arm, sensors.outputs, dt, int(substeps), points,
+                                        backend)
         if Q is None:
             A = np.asarray(linearize_numeric(arm, x_hat0, outputs=("phi",)).A, float)
             Q = van_loan(A, G, Qn, dt)[1]  # Q = int e^{As} G Qn G' e^{A's} ds
