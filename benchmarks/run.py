@@ -126,38 +126,77 @@ def _cpu() -> float:
     return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
+def _batched(run, reps):
+    """Median wall time of ``run()`` and its CPU time per call (this process and children)."""
+    c0 = _cpu()
+    tw, _ = timed(run, reps)
+    return tw, (_cpu() - c0) / reps
+
+
+def _one_by_one(fn, items):
+    """Wall and CPU time per item of ``fn`` on each item, one after the other here."""
+    c0, w0 = _cpu(), time.perf_counter()
+    for item in items:
+        fn(item)
+    return (time.perf_counter() - w0) / len(items), (_cpu() - c0) / len(items)
+
+
+def _ratio_note(label, n, workers, wall, cpu, single, cpu_single):
+    return (f"{label}: per run, wall x workers / runs = {wall * workers / n / single:.2f} x a "
+            f"single run ({single * 1e3:.1f} ms); CPU {cpu / n / cpu_single:.2f} x a single "
+            f"run's; wall {wall / n / single:.2f} x")
+
+
 def batch(rows, repeat, n_cases, tb):
-    """Target 3: payload sweep of the paper step maneuver through simulate_many."""
+    """Target 3: per-run cost of a sweep across workers against a single run, in the same run.
+
+    A single run's cost is the mean of the same cases run one by one in this process, before
+    and after the batches (a change of machine load shows in both); a batch of N runs on
+    ``w`` workers costs ``wall x w / N`` per run, 1.0 being perfect scaling.
+    """
+    from flexctl.demo import reference_designs
+    from flexctl.design.robustness import _point
+
     pd, man = flexctl.PD(), flexctl.Maneuver(profile="step")
     cases = [Case(flexctl.ArmParameters(payload_mass=m), pd, man, 1.5, options=TOL)
              for m in np.linspace(0.0, 0.02, n_cases)]
     run_case(cases[0])  # load the compiled kernels before timing
-    # a single run's cost: the same cases one after the other in this process (the
-    # payload changes the step count, so one case alone would bias the ratio)
-    c0, w0 = _cpu(), time.perf_counter()
-    serial = [run_case(c) for c in cases]
-    t1 = (time.perf_counter() - w0) / n_cases
-    cpu1 = (_cpu() - c0) / n_cases
     workers = os.cpu_count() or 1
+    reps = max(1, repeat // 2)
+    notes = [f"batch section: {workers} cores, load average {os.getloadavg()[0]:.2f} at start"]
 
     def threads():
         with ThreadPoolExecutor(workers) as ex:
             return simulate_many(cases, executor=ex)
 
-    notes = []
-    for label, make in (("process pool", lambda: simulate_many(cases)), ("thread pool", threads)):
-        reps = max(1, repeat // 2)
-        c0 = _cpu()
-        tw, _ = timed(make, reps)
-        cpu = (_cpu() - c0) / reps / n_cases
-        rows.append((f"batch x{n_cases}", 4, f"simulate_many, {label}, {workers} workers", tw,
-                     tb * n_cases / tw, sum(r.nfev for r in serial), float("nan")))
-        notes.append(
-            f"{label}: wall per run {tw / n_cases * 1e3:.1f} ms = {tw / n_cases / t1:.2f} x a "
-            f"single run ({t1 * 1e3:.1f} ms, mean of the cases run one by one); CPU per run "
-            f"{cpu / cpu1:.2f} x a single run's; wall x workers / N = "
-            f"{tw * workers / n_cases / t1:.2f} x a single run"
-        )
+    nfev = sum(run_case(c).nfev for c in cases[:1]) * n_cases
+    before = _one_by_one(run_case, cases)
+    runs = [(label, _batched(make, reps)) for label, make in (
+        ("process pool", lambda: simulate_many(cases)), ("thread pool", threads))]
+    after = _one_by_one(run_case, cases)
+    t1, cpu1 = (before[0] + after[0]) / 2, (before[1] + after[1]) / 2
+    for label, (wall, cpu) in runs:
+        rows.append((f"batch x{n_cases}", 4, f"simulate_many, {label}, {workers} workers", wall,
+                     tb * n_cases / wall, nfev, float("nan")))
+        notes.append(_ratio_note(f"payload sweep x{n_cases}, {label}", n_cases, workers, wall,
+                                 cpu, t1, cpu1))
+
+    arm = arm_of(4)
+    lqg = reference_designs(arm)["LQG"]
+    masses = [0.0, 0.001, 0.002, 0.003, 0.005, 0.007, 0.01, 0.02]
+    poses = [(0.768, 0.384), (0.0, 0.0), (0.0, 1.5), (0.3, 0.2)]
+    tasks = [(arm.params.replace(payload_mass=m), lqg, p) for m in masses for p in poses]
+    _point(tasks[0])  # load python-control's and the analysis's caches
+    before = _one_by_one(_point, tasks)
+    wall, cpu = _batched(lambda: flexctl.robustness_map(arm, lqg, payload_mass=masses,
+                                                        poses=poses), reps)
+    after = _one_by_one(_point, tasks)
+    rows.append(("robustness map", 4, f"{len(masses)} payloads x {len(poses)} poses, LQG, "
+                 f"process pool, {workers} workers", wall, float("nan"), 0, float("nan")))
+    notes.append(_ratio_note(f"robustness map {len(masses)} x {len(poses)}, LQG, process pool",
+                             len(tasks), workers, wall, cpu, (before[0] + after[0]) / 2,
+                             (before[1] + after[1]) / 2))
+    notes.append(f"load average at the end of the batch section: {os.getloadavg()[0]:.2f}")
     return notes
 
 

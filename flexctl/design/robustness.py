@@ -20,9 +20,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
-from ..sim.batch import CaseFailure, map_tasks
+from ..sim.batch import DEFAULT_TIME_LIMIT, CaseFailure, map_tasks
 from ..sim.controllers import Controller
-from ..sim.progress import progress_bar
 from .analysis import analyze
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -123,6 +122,7 @@ def robustness_map(
     executor: Executor | None = None,
     max_workers: int | None = None,
     progress: bool = False,
+    time_limit: float | None = DEFAULT_TIME_LIMIT,
     **fields: Any,
 ) -> RobustnessMap:
     """Analyse ``controller`` over a grid of arms and poses (see :class:`RobustnessMap`).
@@ -143,7 +143,11 @@ def robustness_map(
     max_workers : int, optional
         Workers of the default pool.
     progress : bool
-        Show a progress bar (tqdm if installed, a widget in Jupyter; plain text otherwise).
+        Show a progress bar (tqdm if installed, a widget in Jupyter; plain text otherwise),
+        with the count of failed grid points.
+    time_limit : float or None
+        Most wall time in s of one grid point (600 s by default, ``None``: no limit), as in
+        :func:`flexctl.simulate_many`; a point past it fails with ``TimeoutError``.
     **fields
         Any other :class:`~flexctl.ArmParameters` field and its values, swept the same way
         (e.g. ``structural_damping=[0.0, 2e-4]``).
@@ -178,26 +182,21 @@ def robustness_map(
         raise ParameterError("poses needs at least one pose")
     names = sorted(fields)
     swept = [_values(n, fields[n]) for n in names]
-    points, tasks = [], []
+    points, tasks, labels = [], [], []
     for m, combo, pose in itertools.product(masses, itertools.product(*swept), pose_list):
         params = base.replace(payload_mass=float(m), **dict(zip(names, combo)))
         row = {"payload_mass_kg": float(m), **dict(zip(names, combo)),
                "phi_rad": pose[0], "beta_rad": pose[1]}
         points.append(row)
         tasks.append((params, controller, pose))
+        labels.append(", ".join([f"payload {m:g} kg", *(f"{n} {v:g}" if isinstance(v, float)
+                                                         else f"{n} {v}" for n, v in
+                                                         zip(names, combo)),
+                                 f"pose ({pose[0]:g}, {pose[1]:g}) rad"]))
 
-    bar = progress_bar(len(tasks), "robustness map", enabled=bool(progress), notebook=True)
-    done_before = [0]
-
-    def tick(done: int) -> None:
-        bar.update(done - done_before[0])
-        done_before[0] = done
-
-    try:
-        out = map_tasks(_point, tasks, executor=executor, max_workers=max_workers,
-                        progress=tick)
-    finally:
-        bar.close()
+    out = map_tasks(_point, tasks, executor=executor, max_workers=max_workers,
+                    progress=bool(progress), desc="robustness map", time_limit=time_limit,
+                    labels=labels)
     rows = []
     for row, res in zip(points, out):
         if isinstance(res, CaseFailure):
@@ -206,5 +205,10 @@ def robustness_map(
         else:
             rows.append({**row, **res, "error": ""})
     table = pd.DataFrame(rows)
-    return RobustnessMap(table=table, verdict=_verdict(table, masses), payload_masses=masses,
+    verdict = _verdict(table, masses)
+    failed = [f for f in out if isinstance(f, CaseFailure)]
+    if failed:  # counted as unstable above; say so rather than hide it
+        verdict += (f" ({len(failed)} of {len(out)} grid points failed and count as not "
+                    f"stable, e.g. {failed[0].label}: {failed[0].error_type}; see table.error)")
+    return RobustnessMap(table=table, verdict=verdict, payload_masses=masses,
                          poses=tuple(pose_list))

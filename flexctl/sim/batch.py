@@ -1,30 +1,30 @@
 """Many closed-loop simulations in one call, on every core or on a cluster.
 
 :func:`simulate_many` runs a list of :class:`Case` (a payload sweep, a gain
-sweep, a Monte-Carlo robustness study) through a
-:class:`concurrent.futures.Executor`. By default it starts a process pool
-with one worker per core; any other executor works unchanged, for example a
-Dask cluster::
+sweep, a Monte-Carlo robustness study) on worker processes of its own (one per
+core), in this process (``max_workers=1``), or on any
+:class:`concurrent.futures.Executor`, for example a Dask cluster::
 
     from dask.distributed import Client
 
-    client = Client("scheduler-address:8786")   # or Client() for a local cluster
+    client = Client("tcp://scheduler-host:8786")   # or Client() for a local cluster
     results = simulate_many(cases, executor=client.get_executor())
 
-Results come back in the order of ``cases``. Static state-feedback laws (PD,
-LQR) run on the compiled path (:func:`flexctl.sim.fast.simulate_fast`), others on
+Results come back in the order of ``cases``. Each case runs under a time limit
+(``time_limit``, :data:`~flexctl.sim.workers.DEFAULT_TIME_LIMIT` s by default):
+a case that hangs is stopped and reported as failed, and the others' results are
+kept (:mod:`flexctl.sim.workers` says how, and where that has limits). Static
+state-feedback laws and every controller with a checked compiled form run on the
+compiled path (:func:`flexctl.sim.fast.simulate_fast`), others on
 :func:`flexctl.simulate`.
 """
 
 from __future__ import annotations
 
-import math
-import multiprocessing
+import functools
 import os
-import sys
-import traceback
-from collections.abc import Iterable, Mapping
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -33,8 +33,18 @@ from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
 from .controllers import Controller
 from .maneuver import Maneuver
+from .progress import progress_bar
+from .workers import (
+    DEFAULT_TIME_LIMIT,
+    CaseFailure,
+    ProcessPool,
+    check_time_limit,
+    run_on_executor,
+    run_serial,
+)
 
-__all__ = ["Case", "CaseFailure", "run_case", "simulate_many", "map_tasks", "BACKENDS"]
+__all__ = ["Case", "CaseFailure", "run_case", "simulate_many", "map_tasks", "BACKENDS",
+           "DEFAULT_TIME_LIMIT"]
 
 BACKENDS = ("auto", "compiled", "scipy")
 _OPTIONS = ("x0", "rtol", "atol", "max_step", "torque_limit", "modes", "method")
@@ -93,30 +103,6 @@ class Case:
             )
 
 
-@dataclass(frozen=True)
-class CaseFailure:
-    """A case that raised, returned in its place when ``errors="return"``.
-
-    Attributes
-    ----------
-    index : int
-        Position of the case in the batch.
-    label : str
-    error_type, message, traceback : str
-        The exception raised by the worker.
-    """
-
-    index: int
-    label: str
-    error_type: str
-    message: str
-    traceback: str = ""
-
-    def __str__(self) -> str:
-        name = f" ({self.label})" if self.label else ""
-        return f"case {self.index}{name}: {self.error_type}: {self.message}"
-
-
 def _check_backend(backend: str) -> None:
     if backend not in BACKENDS:
         raise ParameterError(f"backend must be one of {BACKENDS}; got {backend!r}")
@@ -149,31 +135,65 @@ def run_case(case: Case, backend: Literal["auto", "compiled", "scipy"] = "auto")
     return simulate(arm, case.controller, case.maneuver, case.t_final, case.dt_out, **opts)
 
 
-def _run_chunk(chunk: list[tuple[int, Case]], backend: str) -> list[tuple[int, Any]]:
-    """Worker task: run each case, turning exceptions into CaseFailure records."""
-    out = []
-    for index, case in chunk:
-        try:
-            out.append((index, run_case(case, backend)))
-        except Exception as exc:  # reported per case; the batch goes on
-            out.append((index, CaseFailure(index, case.label, type(exc).__name__, str(exc),
-                                           traceback.format_exc())))
-    return out
+
+def _check_count(name: str, value: Any) -> None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise ParameterError(f"{name} must be an integer >= 1; got {value!r}")
 
 
-def _chunked(items, own: bool, max_workers, chunksize):
-    """Indexed items in chunks (about four per worker of our own pool) and the worker count."""
-    workers = max_workers or os.cpu_count() or 1
-    if chunksize is None:
-        chunksize = max(1, math.ceil(len(items) / (4 * workers))) if own else 1
-    indexed = list(enumerate(items))
-    return [indexed[i : i + chunksize] for i in range(0, len(indexed), chunksize)], workers
+def _check_executor(executor: Any) -> None:
+    if executor is None or isinstance(executor, Executor):
+        return
+    hint = "; for a Dask Client pass client.get_executor()" if hasattr(
+        executor, "get_executor") else ""
+    raise ParameterError(f"executor must be a concurrent.futures.Executor; "
+                         f"got {type(executor).__name__}{hint}")
 
 
-def _default_pool(max_workers: int) -> ProcessPoolExecutor:
-    # fork shares the already loaded compiled kernels with the workers on Linux
-    ctx = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else None
-    return ProcessPoolExecutor(max_workers=max_workers, mp_context=ctx)
+class _Collector:
+    """Results in batch order as they arrive, and the progress display."""
+
+    def __init__(self, n: int, progress: bool | Callable[[int], None], desc: str) -> None:
+        self.results: list[Any] = [None] * n
+        self.count = self.failed = 0
+        self.callback = progress if callable(progress) else None
+        self.bar = progress_bar(n, desc, enabled=bool(progress) and not callable(progress),
+                                notebook=True)
+
+    def done(self, index: int, value: Any) -> None:
+        self.results[index] = value
+        self.count += 1
+        if isinstance(value, CaseFailure):
+            self.failed += 1
+            self.bar.set_postfix_str(f"{self.failed} failed")
+        self.bar.update(1)
+        if self.callback is not None:
+            self.callback(self.count)
+
+    def __enter__(self) -> _Collector:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.bar.close()
+
+
+def _dispatch(fn: Callable[[Any], Any], items: Sequence[Any], labels: Sequence[str], *,
+              executor: Executor | None, max_workers: int | None, chunksize: int | None,
+              time_limit: float | None, on_done: Callable[[int, Any], None],
+              warm_up: Callable[[], None] | None = None) -> None:
+    """Run ``fn`` on every item where the caller asked, each under ``time_limit``."""
+    tasks = [(k, label, item) for k, (label, item) in enumerate(zip(labels, items))]
+    if warm_up is not None:
+        # here, before workers fork (ours, a process pool's) or share it (threads); a fresh
+        # worker elsewhere warms up before its first case: not counted in the time limit
+        warm_up()
+    if executor is not None:
+        run_on_executor(executor, fn, tasks, chunksize or 1, time_limit, on_done, warm_up)
+    elif max_workers == 1:
+        run_serial(fn, tasks, time_limit, on_done)
+    else:
+        workers = min(max_workers or os.cpu_count() or 1, len(tasks))
+        ProcessPool(workers, chunksize or 1).run(fn, tasks, time_limit, on_done, warm_up)
 
 
 def simulate_many(
@@ -184,6 +204,8 @@ def simulate_many(
     backend: Literal["auto", "compiled", "scipy"] = "auto",
     chunksize: int | None = None,
     errors: Literal["raise", "return"] = "raise",
+    time_limit: float | None = DEFAULT_TIME_LIMIT,
+    progress: bool = False,
 ) -> list:
     """Run many closed-loop simulations in parallel; results in the order of ``cases``.
 
@@ -191,23 +213,34 @@ def simulate_many(
     ----------
     cases : iterable of Case
     executor : concurrent.futures.Executor, optional
-        Where to run. ``None`` starts (and shuts down) a process pool of
-        ``max_workers`` workers. Any executor is accepted: a
-        ``ThreadPoolExecutor`` (the compiled kernels release the GIL), a
-        ``ProcessPoolExecutor``, or a Dask ``distributed`` client's
-        ``client.get_executor()`` to spread the batch over a cluster.
+        Where to run. ``None`` starts (and stops) worker processes of this call, one per
+        core or ``max_workers``. Any executor is accepted: a ``ThreadPoolExecutor`` (the
+        compiled kernels release the GIL), a ``ProcessPoolExecutor``, or a Dask
+        ``distributed`` client's ``client.get_executor()`` to spread the batch over a
+        cluster (``pip install 'flexctl[dask]'``).
     max_workers : int, optional
-        Workers of the default pool; all cores (``os.cpu_count()``) by default.
-        Ignored when ``executor`` is given.
+        Worker processes when ``executor`` is None; all cores (``os.cpu_count()``) by
+        default. ``1`` runs the cases one after the other in this process. Ignored when
+        ``executor`` is given.
     backend : {"auto", "compiled", "scipy"}
         See :func:`run_case`.
     chunksize : int, optional
-        Cases per task. By default about four tasks per worker for the default
-        pool (fewer round trips), one case per task for a given executor.
+        Cases per task sent to a worker; 1 by default (a worker has one more queued, so it
+        does not wait for the next).
     errors : {"raise", "return"}
-        ``"raise"``: after every case has run, raise :class:`SimulationError`
-        listing the failed cases. ``"return"``: put a :class:`CaseFailure` in
-        place of each failed case's result.
+        ``"raise"``: after every case has run, raise :class:`SimulationError` naming the
+        failed cases. ``"return"``: put a :class:`CaseFailure` in place of each failed
+        case's result.
+    time_limit : float or None
+        Most wall time in s one case may take (:data:`DEFAULT_TIME_LIMIT` = 600 s by
+        default; ``None``: no limit). A case past it is stopped where it runs and fails
+        with ``TimeoutError``; the other cases go on. A compiled run stops at its next step
+        and Python code at its next bytecode; code stuck inside one call into a C library
+        stops only when that call returns, so the default worker processes are then
+        terminated (2 s + 10 % of the limit later) and, on other executors, the batch stops
+        waiting for it after a whole time limit without any result.
+    progress : bool
+        Show a progress bar (tqdm; a widget in Jupyter), with the count of failed cases.
 
     Returns
     -------
@@ -218,7 +251,7 @@ def simulate_many(
     ParameterError
         For an invalid argument or a case that is not a :class:`Case`.
     SimulationError
-        With ``errors="raise"``, if any case failed; the message names each.
+        With ``errors="raise"``, if any case failed; the message names each (up to three).
     """
     cases = list(cases)
     for k, c in enumerate(cases):
@@ -227,65 +260,39 @@ def simulate_many(
     _check_backend(backend)
     if errors not in ("raise", "return"):
         raise ParameterError(f"errors must be 'raise' or 'return'; got {errors!r}")
-    if executor is not None and not isinstance(executor, Executor):
-        raise ParameterError(
-            f"executor must be a concurrent.futures.Executor; got {type(executor).__name__}"
-        )
-    if max_workers is not None and (isinstance(max_workers, bool) or not isinstance(
-            max_workers, int) or max_workers < 1):
-        raise ParameterError(f"max_workers must be an integer >= 1; got {max_workers!r}")
-    if chunksize is not None and (isinstance(chunksize, bool) or not isinstance(
-            chunksize, int) or chunksize < 1):
-        raise ParameterError(f"chunksize must be an integer >= 1; got {chunksize!r}")
+    _check_executor(executor)
+    _check_count("max_workers", max_workers)
+    _check_count("chunksize", chunksize)
+    time_limit = check_time_limit(time_limit)
     if not cases:
         return []
 
-    own = executor is None
-    chunks, workers = _chunked(cases, own, max_workers, chunksize)
-    if own:
-        _warm_up(backend)
-        executor = _default_pool(min(workers, len(chunks)))
-    try:
-        futures = [executor.submit(_run_chunk, chunk, backend) for chunk in chunks]
-        results: list[Any] = [None] * len(cases)
-        for fut, chunk in zip(futures, chunks):
-            try:
-                for index, value in fut.result():
-                    results[index] = value
-            except Exception as exc:  # the task itself was lost (worker died, unpicklable)
-                for index, case in chunk:
-                    results[index] = CaseFailure(index, case.label, type(exc).__name__, str(exc))
-    finally:
-        if own:
-            executor.shutdown()
-    failed = [r for r in results if isinstance(r, CaseFailure)]
-    if failed and errors == "raise":
-        lines = "\n".join(str(f) for f in failed[:10])
-        more = f"\n... and {len(failed) - 10} more" if len(failed) > 10 else ""
-        raise SimulationError(f"{len(failed)} of {len(cases)} cases failed:\n{lines}{more}")
+    with _Collector(len(cases), progress, "simulate_many") as out:
+        _dispatch(functools.partial(run_case, backend=backend), cases,
+                  [c.label for c in cases], executor=executor, max_workers=max_workers,
+                  chunksize=chunksize, time_limit=time_limit, on_done=out.done,
+                  warm_up=functools.partial(_warm_up, backend))
+    results = out.results
+    failures = [r for r in results if isinstance(r, CaseFailure)]
+    if failures and errors == "raise":
+        more = (f"; and {len(failures) - 3} more (errors='return' gives each)"
+                if len(failures) > 3 else "")
+        raise SimulationError(f"{len(failures)} of {len(cases)} cases failed: "
+                              + "; ".join(str(f) for f in failures[:3]) + more)
     return results
 
 
-def _run_tasks(fn, chunk: list[tuple[int, Any]]) -> list[tuple[int, Any]]:
-    """Worker task of :func:`map_tasks`: ``fn(item)`` for each, exceptions as CaseFailure."""
-    out = []
-    for index, item in chunk:
-        try:
-            out.append((index, fn(item)))
-        except Exception as exc:  # reported per item; the batch goes on
-            out.append((index, CaseFailure(index, str(index), type(exc).__name__, str(exc),
-                                           traceback.format_exc())))
-    return out
-
-
 def map_tasks(
-    fn,
+    fn: Callable[[Any], Any],
     items: Iterable[Any],
     *,
     executor: Executor | None = None,
     max_workers: int | None = None,
     chunksize: int | None = None,
-    progress=None,
+    progress: bool | Callable[[int], None] = False,
+    time_limit: float | None = DEFAULT_TIME_LIMIT,
+    labels: Sequence[str] | None = None,
+    desc: str = "tasks",
 ) -> list:
     """``[fn(item) for item in items]`` on the executor machinery of :func:`simulate_many`.
 
@@ -294,50 +301,45 @@ def map_tasks(
     fn : callable
         A picklable (module-level) function of one item.
     items : iterable
-    executor, max_workers, chunksize
-        As in :func:`simulate_many`: ``None`` starts (and shuts down) a process pool.
-    progress : callable, optional
-        Called with the number of items done after each finished task.
+    executor, max_workers, chunksize, time_limit
+        As in :func:`simulate_many`.
+    progress : bool or callable
+        ``True`` shows a progress bar labelled ``desc`` (as in :func:`simulate_many`); a
+        callable is called with the number of items done as each finishes.
+    labels : sequence of str, optional
+        A name per item for failure messages.
+    desc : str
+        Label of the progress bar.
 
     Returns
     -------
     list
-        In the order of ``items``; an item whose call raised gets a :class:`CaseFailure`.
+        In the order of ``items``; an item whose call raised or timed out gets a
+        :class:`CaseFailure`.
     """
     items = list(items)
-    if executor is not None and not isinstance(executor, Executor):
-        raise ParameterError(
-            f"executor must be a concurrent.futures.Executor; got {type(executor).__name__}")
+    _check_executor(executor)
+    _check_count("max_workers", max_workers)
+    _check_count("chunksize", chunksize)
+    time_limit = check_time_limit(time_limit)
+    labels = [""] * len(items) if labels is None else [str(x) for x in labels]
+    if len(labels) != len(items):
+        raise ParameterError(f"labels must have one entry per item ({len(items)}); "
+                             f"got {len(labels)}")
     if not items:
         return []
-    own = executor is None
-    chunks, workers = _chunked(items, own, max_workers, chunksize)
-    if own:
-        executor = _default_pool(min(workers, len(chunks)))
-    results: list[Any] = [None] * len(items)
-    try:
-        futures = {executor.submit(_run_tasks, fn, chunk): chunk for chunk in chunks}
-        done = 0
-        for fut in as_completed(futures):
-            chunk = futures[fut]
-            try:
-                for index, value in fut.result():
-                    results[index] = value
-            except Exception as exc:  # the task itself was lost (worker died, unpicklable)
-                for index, _ in chunk:
-                    results[index] = CaseFailure(index, str(index), type(exc).__name__, str(exc))
-            done += len(chunk)
-            if progress is not None:
-                progress(done)
-    finally:
-        if own:
-            executor.shutdown()
-    return results
+    with _Collector(len(items), progress, desc) as out:
+        _dispatch(fn, items, labels, executor=executor, max_workers=max_workers,
+                  chunksize=chunksize, time_limit=time_limit, on_done=out.done)
+    return out.results
+
+
+_WARM: set[str] = set()
 
 
 def _warm_up(backend: str) -> None:
-    """Load the compiled kernels once in this process, before the workers fork."""
-    if backend == "scipy":
+    """Load the compiled kernels once in this process (before workers fork)."""
+    if backend == "scipy" or "compiled" in _WARM:
         return
     from . import fast
     from .controllers import PD
@@ -345,3 +347,4 @@ def _warm_up(backend: str) -> None:
     arm = FlexibleArm(ArmParameters(n_elements=1))
     fast.simulate_fast(arm, PD(), Maneuver(), 1e-3, 1e-3)
     fast.simulate_fast(arm, PD(), Maneuver(), 1e-3, 1e-3, modes=1)
+    _WARM.add("compiled")

@@ -41,6 +41,7 @@ from .controllers import Controller
 from .linear import CompiledLaw, check_law
 from .maneuver import PROFILES, Maneuver
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
+from .workers import watch_kernel
 
 __all__ = [
     "pack_arm",
@@ -77,8 +78,10 @@ def _interruptible(kernel, *args):
     """Run a nogil kernel in a thread so that Ctrl-C reaches the main thread.
 
     The kernel polls ``args[-1][0]`` (the guard) at every step; on KeyboardInterrupt
-    it is set, the kernel returns within one step, and the interrupt is re-raised.
+    it is set, the kernel returns within one step, and the interrupt is re-raised. A
+    per-case time limit of a batch (:mod:`flexctl.sim.workers`) sets it the same way.
     """
+    watch_kernel(args[-1])
     if threading.current_thread() is not threading.main_thread():
         return kernel(*args)  # signals reach only the main thread: no need to poll
     out: list = []
