@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import ParameterError, StabilityWarning
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
-from ..sim.linear import N_REF, CompiledLaw
+from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
 from .lqr import DELAY_STATES, LQRDesign, named_matrix, read_named_matrix
 from .observers import (
     _operating_point,
@@ -452,15 +452,17 @@ class LQGController(Controller):
         return np.concatenate((x_next, tau, u))
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: the observer and ``tau = u0 - K (xhat - x_ref)`` as a linear law."""
+        """Compiled form: the observer and ``tau = u0 - K (xhat - x_ref)`` as a linear law.
+
+        Under gravity ``x_ref`` and ``u0`` are the reference pose's equilibrium, linear
+        in the gravity features g(r); with ``Kw`` the pending torque is one more state.
+        """
         if tuple(arm.state_names) != self.observer.states:
-            return None
-        if getattr(self, "Kw", None) is not None:  # computation delay: the scipy path
             return None
         obs, sen, K = self.observer, self.sensors, self.K
         n, p = arm.n_x, len(obs.outputs)
         A, B, C, D, x0, u0, y0 = obs.A, obs.B, obs.C, obs.D, obs.x0, obs.u0, obs.y0
-        Pr = np.zeros((n, N_REF))  # x_ref = Pr r
+        Pr = np.zeros((n, N_REF))  # x_ref = Pr r (+ X_g g(r) under gravity)
         Pr[arm.i_phi, 0] = Pr[arm.i_beta, 1] = 1.0
         Pr[arm.n_q + arm.i_phi, 2] = Pr[arm.n_q + arm.i_beta, 3] = 1.0
         Cy, Dt = _measurement_matrices(arm, sen.outputs)
@@ -475,16 +477,23 @@ class LQGController(Controller):
 
             def noise(t, sen=sen, interval=interval):
                 return sen.noise(t, interval=interval)
-        common = dict(n_x=n, sample_time=Ts, Dr=K @ Pr, noise=noise, **quant,
+        KXg = K @ gravity_state(arm)
+        hold = np.hstack((np.eye(2), np.zeros((2, 2))))  # u_eq(r) = (I 0) g(r)
+        gravity = arm.g != 0.0
+        Dg = hold + KXg if gravity else None
+        u_out = np.zeros(2) if gravity else u0  # the output's torque at the reference
+        common = dict(n_x=n, sample_time=Ts, Dr=K @ Pr, noise=noise, **quant, Dg=Dg,
                       noise_interval=sen.noise_interval if Ts is None else Ts)
         e0 = -y0 + C @ x0 + D @ u0  # innovation e = y - C xhat - D u + e0
         if Ts is None:  # xhat' = A (xhat - x0) + B (u - u0) + L e
             L = obs.L
-            return CompiledLaw(n_c=n, Cc=-K, d0=u0, Ac=A - L @ C, By=L, Bu=B - L @ D,
-                             b0=-A @ x0 - B @ u0 + L @ e0, Cy=Cy, Dyt=Dt, **common)
-        # x_c = (xhat[k|k-1], u[k-1]); y[k] = Cy x + Dt u[k-1]
+            return CompiledLaw(n_c=n, Cc=-K, d0=u_out, Ac=A - L @ C, By=L, Bu=B - L @ D,
+                               b0=-A @ x0 - B @ u0 + L @ e0, Cy=Cy, Dyt=Dt, **common)
+        # x_c = (xhat[k|k-1], u[k-1]) (, w); y[k] = Cy x + Dt u[k-1]
         Z = np.zeros
-        Dyc = np.hstack((Z((p, n)), Dt))
+        nw = 0 if self.Kw is None else 2
+        nc = n + 2 + nw
+        Dyc = np.hstack((Z((p, n)), Dt, Z((p, nw))))
         if self.form == "current":  # xhat[k|k] = Xc x_c + M y + m0
             M = obs.M
             Xc, Xy, m0 = np.hstack((np.eye(n) - M @ C, -M @ D)), M, M @ e0
@@ -495,12 +504,24 @@ class LQGController(Controller):
             Xc, Xy, m0 = np.hstack((np.eye(n), Z((n, 2)))), Z((n, p)), Z(n)
             top_c, top_y = np.hstack((A - L @ C, -L @ D)), L
             top_0 = x0 - A @ x0 - B @ u0 + L @ e0
-        Ac = np.vstack((top_c, Z((2, n + 2))))
-        By = np.vstack((top_y, Z((2, p))))
-        Bu = np.vstack((B, np.eye(2)))
-        b0 = np.concatenate((top_0, Z(2)))
-        return CompiledLaw(n_c=n + 2, Cc=-K @ Xc, Dy=-K @ Xy, d0=u0 - K @ m0, Ac=Ac, By=By,
-                         Bu=Bu, b0=b0, Cy=Cy, Dyc=Dyc, **common)
+        Ac = Z((nc, nc))
+        Ac[:n, : n + 2] = top_c
+        By, Bu, b0 = Z((nc, p)), Z((nc, 2)), Z(nc)
+        By[:n], Bu[:n], Bu[n : n + 2], b0[:n] = top_y, B, np.eye(2), top_0
+        if self.Kw is None:
+            return CompiledLaw(n_c=nc, Cc=-K @ Xc, Dy=-K @ Xy, d0=u_out - K @ m0, Ac=Ac, By=By,
+                               Bu=Bu, b0=b0, Cy=Cy, Dyc=Dyc, **common)
+        # w+ = u0 - K (xhat[k|k] - x_ref) - Kw (tau - u0); the output is w
+        Ac[n + 2 :, : n + 2] = -K @ Xc
+        By[n + 2 :], Bu[n + 2 :] = -K @ Xy, -self.Kw
+        b0[n + 2 :] = u0 - K @ m0 + self.Kw @ u0
+        Br, Bg = Z((nc, N_REF)), Z((nc, N_GRAVITY))
+        Br[n + 2 :], Bg[n + 2 :] = K @ Pr, KXg
+        Cc = Z((2, nc))
+        Cc[:, n + 2 :] = np.eye(2)
+        common.update(Dr=None, Dg=None)
+        return CompiledLaw(n_c=nc, Cc=Cc, Ac=Ac, By=By, Bu=Bu, b0=b0, Br=Br, Bg=Bg, Cy=Cy,
+                           Dyc=Dyc, **common)
 
     def __eq__(self, other: object) -> bool:
         """Equal when the descriptions (gains, observer, sensors, settings) are."""

@@ -35,7 +35,7 @@ from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
-from ..sim.linear import N_REF, CompiledLaw
+from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.linearization import OperatingPoint
@@ -856,15 +856,16 @@ class LQRController(Controller):
         return np.array(self.K), np.array(self.K) @ P
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: ``tau = u0 + tau_ff - K (x - P r) - Ki z`` and the integral ``z``."""
+        """Compiled form: ``tau = u0 + tau_ff - K (x - x_ref) - Ki z`` with its states.
+
+        ``z`` the integral (with back-calculation from the applied torque) and, with
+        ``Kw``, the pending torque ``w``. Under gravity ``x_ref`` and ``u0`` are the
+        reference pose's equilibrium, linear in the gravity features g(r).
+        """
         if tuple(arm.state_names) != self.state_labels:
             return None
-        if getattr(self, "Kw", None) is not None:  # computation delay: the scipy path
-            return None
-        if self.Ki is not None and self.antiwindup:
-            # back-calculation needs the torque actually applied, which the compiled loop
-            # does not hand to the law: the scipy path runs it
-            return None
+        if arm.g != 0.0 and self.feedforward == "rigid" and self.target is None:
+            return None  # the feedforward reads the mass matrix at the sagging reference
         n = arm.n_x
         sel = np.zeros((2, n))  # (phi, beta) of the plant state
         sel[0, arm.i_phi] = sel[1, arm.i_beta] = 1.0
@@ -872,22 +873,50 @@ class LQRController(Controller):
         P[arm.i_phi, 0] = P[arm.i_beta, 1] = 1.0
         P[arm.n_q + arm.i_phi, 2] = P[arm.n_q + arm.i_beta, 3] = 1.0
         K = np.asarray(self.K)
-        if self.target is None:
-            Dr, d0, theta_r, theta_0 = K @ P, self.u0, P[[arm.i_phi, arm.i_beta]], np.zeros(2)
+        Lg = np.zeros((2, N_GRAVITY))
+        if self.target is None:  # the law L = l0 + Lr r + Lg g(r) - K x (+ tau_ff) - Ki z
+            Lr, l0, theta_r, theta_0 = K @ P, self.u0, P[[arm.i_phi, arm.i_beta]], np.zeros(2)
+            if arm.g != 0.0:
+                Lg = np.hstack((np.eye(2), np.zeros((2, 2)))) + K @ gravity_state(arm)
+                l0 = np.zeros(2)
         else:
-            xt = arm.pose_state(*self.target)
-            Dr, d0 = np.zeros((2, N_REF)), self.u0 + K @ xt
+            xt, ut = self._reference(arm, (None, None, None))[::2]
+            Lr, l0 = np.zeros((2, N_REF)), ut + K @ xt
             theta_r, theta_0 = np.zeros((2, N_REF)), np.asarray(self.target)
-        feedforward = self.feedforward == "rigid" and self.target is None
-        if self.Ki is None:
-            return CompiledLaw(n_x=n, sample_time=self.sample_time, Dx=-K, Dr=Dr, d0=d0,
-                             feedforward=feedforward)
-        # z' = (phi, beta) - theta_ref, or z+ = z + Ts ((phi, beta) - theta_ref)
-        Ts = self.sample_time
+        ff = self.feedforward == "rigid" and self.target is None
+        Ts, nz = self.sample_time, 0 if self.Ki is None else 2
+        nc = nz + (0 if self.Kw is None else 2)
+        Z = np.zeros
+        Lc = Z((2, nc))
+        Lc[:, :nz] = -self.Ki if nz else Z((2, 0))
+        if nc == 0:
+            return CompiledLaw(n_x=n, sample_time=Ts, Dx=-K, Dr=Lr, d0=l0, Dg=Lg,
+                               feedforward=ff)
         g = 1.0 if Ts is None else Ts
-        return CompiledLaw(n_x=n, n_c=2, sample_time=Ts, Cc=-self.Ki, Dx=-K, Dr=Dr, d0=d0,
-                         Ac=np.zeros((2, 2)) if Ts is None else np.eye(2), Bx=g * sel,
-                         Br=-g * theta_r, b0=-g * theta_0, feedforward=feedforward)
+        # z' (or (z+ - z) / Ts) = (phi, beta) - theta_ref + aw (tau_cmd - tau_applied)
+        aw = (self._Ki_pinv / self.effective_tracking_time if nz and self.antiwindup
+              else Z((2, 2)))
+        Ac, Bx, Br, Bu, Bv = Z((nc, nc)), Z((nc, n)), Z((nc, N_REF)), Z((nc, 2)), Z((nc, 2))
+        b0, Bf, Bg = Z(nc), Z((nc, 2)), Z((nc, N_GRAVITY))
+        if nz:
+            Ac[:2, :2] = Z((2, 2)) if Ts is None else np.eye(2)
+            Bx[:2], Br[:2], b0[:2], Bu[:2] = g * sel, -g * theta_r, -g * theta_0, -g * aw
+        if self.Kw is None:  # the command is the output v
+            if nz:
+                Bv[:2] = g * aw
+            return CompiledLaw(n_x=n, n_c=nc, sample_time=Ts, Cc=Lc, Dx=-K, Dr=Lr, d0=l0,
+                               Dg=Lg, Ac=Ac, Bx=Bx, Br=Br, Bu=Bu, Bv=Bv, b0=b0, feedforward=ff)
+        # the command is the pending torque w (applied now); w+ = L - Kw (tau - u0)
+        Ac[:nz, nz:] = g * aw
+        Ac[nz:] = Lc
+        Bx[nz:], Br[nz:], b0[nz:], Bu[nz:] = -K, Lr, l0 + self.Kw @ self.u0, -self.Kw
+        Bg[nz:] = Lg
+        if ff:
+            Bf[nz:] = np.eye(2)
+        Cc = Z((2, nc))
+        Cc[:, nz:] = np.eye(2)
+        return CompiledLaw(n_x=n, n_c=nc, sample_time=Ts, Cc=Cc, Ac=Ac, Bx=Bx, Br=Br, Bu=Bu,
+                           b0=b0, Bf=Bf, Bg=Bg)
 
     # ------------------------------------------------------------------- data
     def to_dict(self) -> dict[str, Any]:

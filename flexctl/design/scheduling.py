@@ -42,6 +42,7 @@ from ..errors import DesignError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES
 from ..sim.controllers import Controller, check_sample_time
+from ..sim.linear import N_REF, CompiledLaw
 from .lqr import (
     FEEDFORWARDS,
     LQRController,
@@ -259,8 +260,8 @@ class ScheduledLQRController(Controller):
     ``x_ref`` has the reference angles and rates and zero deflection.
 
     The law is not a static state feedback (``state_feedback`` returns
-    ``None``), so :func:`flexctl.simulate` runs it on the scipy path; the
-    compiled path takes static laws only.
+    ``None``); its compiled form (:meth:`compiled_law`) carries the grid of gains,
+    so :func:`flexctl.simulate` runs it on the compiled path.
 
     Parameters
     ----------
@@ -341,6 +342,25 @@ class ScheduledLQRController(Controller):
         if self.feedforward == "rigid":
             tau = tau + rigid_feedforward(arm, xr, ref[2])
         return tau
+
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form: ``tau = tau_ff - K(beta - phi) (x - P r)``, the gains on a grid.
+
+        ``K_s`` at each grid point is ``(-K_j, K_j P)`` on ``(x, r)`` (``P`` puts the
+        reference angles and rates in place), interpolated on ``sigma = beta - phi``.
+        """
+        if tuple(arm.state_names) != self.state_labels or arm.g != 0.0:
+            return None
+        n = arm.n_x
+        P = np.zeros((n, N_REF))
+        P[arm.i_phi, 0] = P[arm.i_beta, 1] = 1.0
+        P[arm.n_q + arm.i_phi, 2] = P[arm.n_q + arm.i_beta, 3] = 1.0
+        sel = np.zeros(n)
+        sel[arm.i_beta], sel[arm.i_phi] = 1.0, -1.0
+        gains = np.concatenate((-self.gains, self.gains @ P), axis=2)
+        return CompiledLaw(n_x=n, sample_time=self.sample_time, schedule_points=self.points,
+                           schedule_selector=sel, schedule_gains=gains,
+                           feedforward=self.feedforward == "rigid")
 
     def law_description(self) -> dict[str, Any]:
         """The law in execution order, as data (the ``law`` section of a gains file)."""

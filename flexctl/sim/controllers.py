@@ -7,6 +7,7 @@ through one closed-loop path and comparisons are fair.
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -309,6 +310,21 @@ class PD(Controller):
     def state_feedback(self, arm):
         return self._law(arm)
 
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form: ``tau = F r - K x``, under gravity plus ``u_eq(r) + K x_eq(r)``."""
+        from .linear import CompiledLaw, gravity_state
+
+        fb = self.state_feedback(arm)
+        if fb is None:
+            return None
+        K, F = fb
+        law = CompiledLaw.state_feedback(K, F, sample_time=self.sample_time)
+        if arm.g == 0.0:
+            return law
+        # u_eq(r) + K x_eq(r) = (I 0) g(r) + K X_g g(r): linear in the gravity features
+        Dg = np.hstack((np.eye(2), np.zeros((2, 2)))) + K @ gravity_state(arm)
+        return dataclasses.replace(law, Dg=Dg)
+
     def _law(self, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
         """(K, F) of ``tau = F @ (theta_ref, dtheta_ref) - K @ x``."""
         kp, kd = self.kp, self.kd
@@ -390,6 +406,25 @@ class OpenLoop(Controller):
             return np.asarray(self.torque(t), dtype=float).reshape(2)
         k = int(np.floor(t / self.sample_time + 1e-9))  # samples are taken at k * Ts
         return self.torque[k].copy() if 0 <= k < self.torque.shape[0] else np.zeros(2)
+
+    def _held(self, t: float) -> np.ndarray:
+        """The torque of the sample that holds at ``t`` (the compiled form's "reading")."""
+        return self.output(None, t, None, None, None)
+
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form when sampled: the torque of each sample read as a known input.
+
+        The law has no measurement of the plant (``Cy = 0``): its "reading" is the
+        torque of the sample, tabulated once per sample before the run, and it is
+        fed through (``Dy = I``). A continuous callable is evaluated at every solver
+        step and runs on the scipy path.
+        """
+        if self.sample_time is None:
+            return None
+        from .linear import CompiledLaw
+
+        return CompiledLaw(n_x=arm.n_x, sample_time=self.sample_time, Cy=np.zeros((2, arm.n_x)),
+                           Dy=np.eye(2), noise=self._held, noise_interval=self.sample_time)
 
     def __repr__(self) -> str:
         src = (getattr(self.torque, "__name__", type(self.torque).__name__)
@@ -480,6 +515,46 @@ class Delayed(Controller):
         inner = self.controller.update(arm, t, inner, x, ref, tau)  # tau: applied torque
         pending = np.vstack((computed[None, :], pending[:-1]))
         return np.concatenate((inner, pending.reshape(-1)))
+
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form: the wrapped law's, with the pending torques as more states.
+
+        ``x_c = (x_i, w_1, ..., w_d)``: the output is ``w_d``; ``w_1`` takes the
+        torque the wrapped law computes (its output map becomes a state map), the
+        others shift by one, and the wrapped law's own state map sees the applied
+        torque. Needs a wrapped form without its own output limit, anti-windup on
+        its command or a scheduled gain (those are not linear in the state).
+        """
+        inner = self.controller.compiled_law(arm)
+        if (inner is None or np.any(np.isfinite(inner.limit)) or np.any(inner.Bv)
+                or inner.schedule_points.size):
+            return None
+        from .linear import CompiledLaw
+
+        ni, d = inner.n_c, self.delay
+        nc = ni + 2 * d
+        Z = np.zeros
+
+        def stack(a_inner, a_w1):  # inner rows, w_1 rows, then the shifted torques
+            return np.vstack((a_inner, a_w1, Z((2 * (d - 1), a_inner.shape[1]))))
+
+        Ac = Z((nc, nc))
+        Ac[:ni, :ni] = inner.Ac
+        Ac[ni : ni + 2, :ni] = inner.Cc
+        for k in range(1, d):  # w_{k+1} <- w_k
+            Ac[ni + 2 * k : ni + 2 * k + 2, ni + 2 * (k - 1) : ni + 2 * k] = np.eye(2)
+        Cc = Z((2, nc))
+        Cc[:, nc - 2 :] = np.eye(2)
+        Df = np.eye(2) if inner.feedforward else Z((2, 2))
+        return CompiledLaw(
+            n_x=inner.n_x, n_c=nc, sample_time=inner.sample_time, Cc=Cc, Ac=Ac,
+            Bx=stack(inner.Bx, inner.Dx), By=stack(inner.By, inner.Dy),
+            Br=stack(inner.Br, inner.Dr), Bu=stack(inner.Bu, Z((2, 2))),
+            Bf=stack(inner.Bf, Df), Bg=stack(inner.Bg, inner.Dg),
+            b0=np.concatenate((inner.b0, inner.d0, Z(2 * (d - 1)))),
+            Cy=inner.Cy, Dyc=np.hstack((inner.Dyc, Z((inner.n_y, 2 * d)))),
+            quantization=inner.quantization, n_quantized=inner.n_quantized, noise=inner.noise,
+            noise_interval=inner.noise_interval)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: the delay in samples and the wrapped controller's own."""

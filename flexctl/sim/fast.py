@@ -8,10 +8,11 @@ accelerations of
 
 :func:`simulate_fast` integrates the whole closed loop in compiled code for
 every controller with a linear form (:meth:`flexctl.Controller.compiled_law`,
-:class:`flexctl.sim.linear.CompiledLaw`): PD, LQR with feedforward and integral
-action, LQG with its observer and encoders (noise and quantisation), continuous or
-sampled with a zero-order hold, with torque limits and the maneuver evaluated
-inside the kernel. A law runs only after it has been checked against the
+:class:`flexctl.sim.linear.CompiledLaw`): PD, LQR with feedforward, integral
+action and anti-windup, computation delays, scheduled gains, LQG with its observer
+and encoders (noise and quantisation), sampled open-loop torques, continuous or
+sampled with a zero-order hold, with torque limits, gravity and the (shaped)
+maneuver evaluated inside the kernel. A law runs only after it has been checked against the
 controller's own methods (:func:`checked_law`); other controllers run on the
 scipy path.
 The integrator is the Dormand-Prince 5(4) pair with the step-size control and
@@ -38,7 +39,7 @@ from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.reduction import ReducedArm, _accel_reduced
 from .controllers import Controller
-from .linear import CompiledLaw, check_law
+from .linear import CompiledLaw, check_law, gravity_constants
 from .maneuver import PROFILES, Maneuver
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 from .workers import watch_kernel
@@ -439,17 +440,39 @@ def _measure(t, x, xc, tau, LW, LS, y):
 
 
 @njit(cache=True)
+def _gravity_features(GC, r, out):
+    """g(r) (4,) into ``out``, as flexctl.sim.linear.gravity_features (GC its constants)."""
+    g, sx1, a1, b1, sx2, a2 = GC[0], GC[1], GC[2], GC[3], GC[4], GC[5]
+    cp, sp, cb, sb = math.cos(r[0]), math.sin(r[0]), math.cos(r[1]), math.sin(r[1])
+    tau2 = g * cb * (sx2 + g * sb * a2)
+    out[0] = tau2 + g * (cp * sx1 - sp * (-g * cp * a1 + tau2 * b1))
+    out[1] = tau2
+    out[2] = g * cp
+    out[3] = g * cb
+
+
+@njit(cache=True)
 def _law_torque(t, x, xc, man, LW, LS, w, v, u):
-    """w = (x, y, r(t), tau_ff); v = Cc xc + Dw w + d0 (y part of w already set); u limited."""
+    """w = (x, y, r(t), tau_ff, g(r)); v = Cc xc + Dw w + d0 + K_s(sigma) (x, r); u limited.
+
+    The y part of w is already set.
+    """
     Cc, Dw, d0, lim_c = LW[0], LW[1], LW[2], LW[10]
+    SP, SC, SG = LW[11], LW[12], LW[13]
     nx, nw = x.size, w.size
     for i in range(nx):
         w[i] = x[i]
-    _reference(man, t, w[nw - 8 : nw - 2])
+    ir = nw - 12  # r at w[ir : ir + 6], tau_ff at w[ir + 6 : ir + 8], g(r) at w[ir + 8 :]
+    _reference(man, t, w[ir : ir + 6])
     if LS[3] != 0.0:
-        _rigid_ff(LS[4:8], w[nw - 8 : nw - 2], w[nw - 2 :])
+        _rigid_ff(LS[4:8], w[ir : ir + 6], w[ir + 6 : ir + 8])
     else:
-        w[nw - 2], w[nw - 1] = 0.0, 0.0
+        w[ir + 6], w[ir + 7] = 0.0, 0.0
+    if LS[8] != 0.0:
+        _gravity_features(LS[9:15], w[ir : ir + 6], w[ir + 8 :])
+    else:
+        for i in range(4):
+            w[ir + 8 + i] = 0.0
     for j in range(2):
         acc = d0[j]
         for i in range(xc.size):
@@ -457,7 +480,28 @@ def _law_torque(t, x, xc, man, LW, LS, w, v, u):
         for i in range(nw):
             acc += Dw[j, i] * w[i]
         v[j] = acc
-        u[j] = min(max(acc, -lim_c[j]), lim_c[j])
+    G = SP.size
+    if G > 0:  # K_s = (1 - s) K_j + s K_j+1 at sigma = c . x, clamped to the end gains
+        sigma = 0.0
+        for i in range(nx):
+            sigma += SC[i] * x[i]
+        j0, j1, s = 0, 0, 0.0
+        if sigma >= SP[G - 1]:
+            j0 = j1 = G - 1
+        elif sigma > SP[0]:
+            while SP[j0 + 1] <= sigma:
+                j0 += 1
+            j1 = j0 + 1
+            s = (sigma - SP[j0]) / (SP[j1] - SP[j0])
+        for j in range(2):
+            acc = 0.0
+            for i in range(nx):
+                acc += ((1.0 - s) * SG[j0, j, i] + s * SG[j1, j, i]) * x[i]
+            for i in range(6):
+                acc += ((1.0 - s) * SG[j0, j, nx + i] + s * SG[j1, j, nx + i]) * w[ir + i]
+            v[j] += acc
+    for j in range(2):
+        u[j] = min(max(v[j], -lim_c[j]), lim_c[j])
 
 
 @njit(cache=True)
@@ -490,7 +534,7 @@ def _rhs(kind, P, dims, t, z, nx, LW, LS, man, lim, hold, tau, S, W, dz):
     """dz/dt of z = (x, x_c); with ``hold`` the torque ``tau`` is held (sampled law)."""
     nq = nx // 2
     if not hold:
-        nw = nx + LW[8].shape[0] + 8
+        nw = nx + LW[8].shape[0] + 12
         _continuous_law(t, z[:nx], z[nx:], man, LW, LS, lim, S[:nw], S[nw : nw + 2], tau,
                         dz[nx:])
     for i in range(nq):
@@ -520,7 +564,7 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ``guard[2]`` the smallest step in s.
     """
     ny = y.size
-    S, W = np.empty(nx + LW[8].shape[0] + 10), np.empty(ny + ny * ny // 4 + 16)
+    S, W = np.empty(nx + LW[8].shape[0] + 14), np.empty(ny + ny * ny // 4 + 16)
     K = np.empty((7, ny))
     ynew, ytmp, scale, Q = np.empty(ny), np.empty(ny), np.empty(ny), np.empty((ny, 4))
     f = np.empty(ny)
@@ -645,7 +689,7 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     torque held and update x_c once per sample.
     """
     nx, nc, ny = x0.size, xc0.size, LW[8].shape[0]
-    nw = nx + ny + 8
+    nw = nx + ny + 12
     tau, w, v = np.zeros(2), np.zeros(nw), np.zeros(2)
     N = t_out.size
     t_final = t_out[N - 1]
@@ -772,8 +816,9 @@ def supports(controller: Controller, arm: FlexibleArm | None = None) -> bool:
 def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndarray):
     """The tuple of arrays and the scalars the kernels read for ``law``."""
     p = law.n_y
-    Dw = np.hstack((law.Dx, law.Dy, law.Dr, np.eye(2)))  # w = (x, y, r, tau_ff)
-    Bw = np.hstack((law.Bx, law.By, law.Br, np.zeros((law.n_c, 2))))
+    Df = np.eye(2) if law.feedforward else np.zeros((2, 2))
+    Dw = np.hstack((law.Dx, law.Dy, law.Dr, Df, law.Dg))  # w = (x, y, r, tau_ff, g(r))
+    Bw = np.hstack((law.Bx, law.By, law.Br, law.Bf, law.Bg))
     Cm = np.hstack((law.Cy, law.Dyc, law.Dyt))
     if law.noise is None:
         NT, interval = np.zeros((1, p)), 1.0
@@ -782,9 +827,10 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
         n = int(math.floor(t_final / interval + 1e-6)) + 2
         NT = np.array([law.noise(k * interval) for k in range(n)], dtype=float).reshape(n, p)
     LW = tuple(_f64(a) for a in (law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm,
-                                  NT, law.limit))
-    LS = _f64([interval, law.quantization, law.n_quantized, float(law.feedforward),
-               *_ff_constants(arm)])
+                                  NT, law.limit, law.schedule_points, law.schedule_selector,
+                                  law.schedule_gains))
+    LS = _f64([interval, law.quantization, law.n_quantized, float(law.uses_feedforward),
+               *_ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm)])
     return LW, LS
 
 
@@ -822,8 +868,8 @@ def simulate_fast(
     ----------
     arm : FlexibleArm
     controller : Controller
-        A static state-feedback law (``controller.state_feedback(arm)`` not
-        ``None``: PD, LQR), continuous or sampled (zero-order hold).
+        Any controller whose :meth:`~flexctl.Controller.compiled_law` passes
+        :func:`checked_law`, continuous or sampled (zero-order hold).
     maneuver : Maneuver
     t_final : float
         End time in s.
@@ -855,17 +901,16 @@ def simulate_fast(
     Raises
     ------
     ParameterError
-        For invalid arguments or a controller that is not static state feedback.
+        For invalid arguments or a controller without a checked compiled form.
     SimulationError
         If the step size becomes too small, the state derivative is not finite, or
         ``max_nfev`` is exhausted; the message names the time reached.
     """
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
                     max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
-    if arm.g != 0.0:
-        raise ParameterError(
-            "the compiled path runs the laws without gravity; under gravity the laws add "
-            "the holding torque of the reference pose, so use flexctl.simulate(backend='scipy')")
+    if arm.g != 0.0 and modes is not None:
+        raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
+                             "simulate the full model (modes=None)")
     law, why = checked_law(controller, arm, run.t_out[-1])
     if law is None:
         raise ParameterError(f"the compiled path cannot run {type(controller).__name__} (neither "

@@ -12,17 +12,28 @@ the law is
 
 .. math::
 
-    v &= C_c x_c + D_x x + D_y y + D_r r + d_0 + \tau_{ff}(r), \qquad
+    v &= C_c x_c + D_x x + D_y y + D_r r + d_0 + \tau_{ff}(r) + D_g g(r)
+         + K_s(\sigma) (x, r), \qquad
     u = \mathrm{clip}(v, \pm u_{max}), \qquad \tau = \mathrm{clip}(u, \pm\tau_{max}),
 
-    \dot x_c \text{ or } x_c^+ &= A_c x_c + B_x x + B_y y + B_r r + B_u \tau + B_v v + b_0,
+    \dot x_c \text{ or } x_c^+ &= A_c x_c + B_x x + B_y y + B_r r + B_u \tau + B_v v
+         + B_f \tau_{ff}(r) + B_g g(r) + b_0,
 
 continuous (``sample_time is None``) or updated once per sample with the torque
 held in between. ``tau_max`` is the simulation's actuator limit, ``u_max`` the
 controller's own; ``B_u`` and ``B_v`` see the applied and the unlimited torque,
 which is what anti-windup needs. ``tau_ff`` is the rigid arm's computed torque
 along the reference (:func:`flexctl.design.lqr.rigid_feedforward`) when
-``feedforward`` is set. A continuous law must not feed ``y`` through to ``v`` (no
+``feedforward`` is set (a law may also store it, ``B_f``: a computation delay).
+Under gravity ``g(r) = (u_1, u_2, g \cos\varphi_r, g \cos\beta_r)`` are the
+holding torques of the reference pose and the two gravity loads its static
+deflection is linear in (:func:`gravity_features`, closed form as in
+:mod:`flexctl.model.statics`), so a law that regulates to the reference pose's
+equilibrium is linear in them. A scheduled gain ``K_s(sigma)`` (2, n_x + 6) is
+interpolated linearly between ``G`` grid gains at ``sigma = c . x`` (clamped to
+the end gains), as :mod:`flexctl.design.scheduling` does.
+
+A continuous law must not feed ``y`` through to ``v`` (no
 algebraic loop), and a sampled one reads ``y`` before the new torque is known, so
 its ``D_yt`` is zero (the torque still applied is part of ``x_c`` if needed).
 
@@ -45,10 +56,54 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
     from .controllers import Controller
 
-__all__ = ["CompiledLaw", "check_law", "reference_vector", "N_REF"]
+__all__ = ["CompiledLaw", "check_law", "reference_vector", "gravity_features",
+           "gravity_constants", "gravity_state", "N_REF", "N_GRAVITY"]
 
 #: Length of the reference vector r: angles, rates and accelerations of (phi, beta).
 N_REF = 6
+#: Length of the gravity features g(r): holding torques and the loads g cos(phi), g cos(beta).
+N_GRAVITY = 4
+
+
+def gravity_constants(arm: FlexibleArm) -> np.ndarray:
+    """``(g, M1_total.X1, M1_total.w1, M1_total.v1, M2.X2, M2.w2)``: what g(r) needs (6,)."""
+    from ..model.statics import _basis
+
+    if arm.g == 0.0:
+        return np.zeros(6)
+    return np.array([arm.g, *_basis(arm)[3]], dtype=float)
+
+
+def gravity_features(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:
+    """g(r) (4,): the holding torques (N m) and ``g cos(phi_r), g cos(beta_r)`` (m/s^2).
+
+    Zero in the horizontal plane. The torques are those of
+    :func:`flexctl.model.statics.equilibrium` at the pose ``(r[0], r[1])``.
+    """
+    g, sx1, a1, b1, sx2, a2 = gravity_constants(arm)
+    if g == 0.0:
+        return np.zeros(N_GRAVITY)
+    cp, sp, cb, sb = np.cos(r[0]), np.sin(r[0]), np.cos(r[1]), np.sin(r[1])
+    tau2 = g * cb * (sx2 + g * sb * a2)
+    tau1 = tau2 + g * (cp * sx1 - sp * (-g * cp * a1 + tau2 * b1))
+    return np.array([tau1, tau2, g * cp, g * cb])
+
+
+def gravity_state(arm: FlexibleArm) -> np.ndarray:
+    """``X_g`` (n_x, 4): the static deflection of the reference pose is ``X_g g(r)``.
+
+    With it the equilibrium state of :func:`flexctl.sim.controllers.reference_state`
+    is ``P r + X_g g(r)`` (``P`` puts the angles and rates in place) and its
+    torque ``g(r)[:2]``.
+    """
+    from ..model.statics import _basis
+
+    X = np.zeros((arm.n_x, N_GRAVITY))
+    if arm.g != 0.0:
+        w1, w2, v1, _ = _basis(arm)
+        nf = arm.n_flex
+        X[:nf, 1], X[:nf, 2], X[:nf, 3] = v1, -w1, -w2
+    return X
 
 
 def reference_vector(ref) -> np.ndarray:
@@ -76,6 +131,15 @@ class CompiledLaw:
     Ac, Bx, By, Br, Bu, Bv : ndarray
         State map, shapes (n_c, n_c), (n_c, n_x), (n_c, p), (n_c, 6), (n_c, 2), (n_c, 2).
     b0 : ndarray, shape (n_c,)
+    Bf : ndarray, shape (n_c, 2)
+        State map on the rigid feedforward torque (evaluated when set or ``feedforward``).
+    Dg, Bg : ndarray, shapes (2, 4), (n_c, 4)
+        Output and state maps on the gravity features g(r).
+    schedule_points : ndarray, shape (G,), optional
+        Grid of the scheduling variable ``sigma = schedule_selector . x``, increasing.
+    schedule_selector : ndarray, shape (n_x,)
+    schedule_gains : ndarray, shape (G, 2, n_x + 6)
+        Output map on ``(x, r)`` at each grid point, interpolated linearly.
     Cy, Dyc, Dyt : ndarray
         Measurement map, shapes (p, n_x), (p, n_c), (p, 2).
     quantization : float
@@ -106,6 +170,12 @@ class CompiledLaw:
     Bu: np.ndarray | None = None
     Bv: np.ndarray | None = None
     b0: np.ndarray | None = None
+    Bf: np.ndarray | None = None
+    Dg: np.ndarray | None = None
+    Bg: np.ndarray | None = None
+    schedule_points: np.ndarray | None = None
+    schedule_selector: np.ndarray | None = None
+    schedule_gains: np.ndarray | None = None
     Cy: np.ndarray | None = None
     Dyc: np.ndarray | None = None
     Dyt: np.ndarray | None = None
@@ -125,7 +195,10 @@ class CompiledLaw:
         shapes = {"Cc": (2, c), "Dx": (2, n), "Dy": (2, p), "Dr": (2, N_REF), "d0": (2,),
                   "Ac": (c, c), "Bx": (c, n), "By": (c, p), "Br": (c, N_REF), "Bu": (c, 2),
                   "Bv": (c, 2), "b0": (c,), "Cy": (p, n), "Dyc": (p, c), "Dyt": (p, 2),
-                  "limit": (2,)}
+                  "limit": (2,), "Bf": (c, 2), "Dg": (2, N_GRAVITY), "Bg": (c, N_GRAVITY)}
+        G = 0 if self.schedule_points is None else np.size(self.schedule_points)
+        shapes.update(schedule_points=(G,), schedule_selector=(n,),
+                      schedule_gains=(G, 2, n + N_REF))
         for name, shape in shapes.items():
             v = getattr(self, name)
             arr = np.zeros(shape) if v is None else np.array(v, dtype=float)
@@ -134,6 +207,8 @@ class CompiledLaw:
             if name != "limit" and not np.all(np.isfinite(arr)):
                 raise ParameterError(f"CompiledLaw.{name} must be finite")
             set_(self, name, np.ascontiguousarray(arr))
+        if G and not np.all(np.diff(self.schedule_points) > 0):
+            raise ParameterError("CompiledLaw.schedule_points must be strictly increasing")
         if np.any(self.limit <= 0) or np.any(np.isnan(self.limit)):
             raise ParameterError(f"CompiledLaw.limit must be > 0; got {self.limit}")
         if not 0 <= self.n_quantized <= p:
@@ -157,10 +232,25 @@ class CompiledLaw:
         return cls(n_x=K.shape[1], sample_time=sample_time, Dx=-K,
                    Dr=np.hstack((F, np.zeros((2, 2)))))
 
+    @property
+    def uses_feedforward(self) -> bool:
+        """True if the law reads the rigid feedforward torque (in its output or its state)."""
+        return bool(self.feedforward or np.any(self.Bf))
+
+    @property
+    def uses_gravity(self) -> bool:
+        """True if the law reads the gravity features g(r)."""
+        return bool(np.any(self.Dg) or np.any(self.Bg))
+
     def reduced(self, T2: np.ndarray) -> CompiledLaw:
         """The law on reduced plant coordinates ``y_r`` with ``x = T2 y_r`` (T2 (n_x, k))."""
+        G = self.schedule_gains
+        n = self.n_x
+        Gr = np.concatenate((G[:, :, :n] @ T2, G[:, :, n:]), axis=2)
         return CompiledLaw(**{**self.__dict__, "n_x": T2.shape[1], "Dx": self.Dx @ T2,
-                            "Bx": self.Bx @ T2, "Cy": self.Cy @ T2})
+                            "Bx": self.Bx @ T2, "Cy": self.Cy @ T2,
+                            "schedule_selector": self.schedule_selector @ T2,
+                            "schedule_gains": Gr})
 
     # ------------------------------------------------- NumPy evaluation of the form
     def measure(self, t: float, x: np.ndarray, xc: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -173,17 +263,40 @@ class CompiledLaw:
             y[:k] = q * np.round(y[:k] / q)
         return y
 
-    def torque(self, x, xc, y, r, ff) -> tuple[np.ndarray, np.ndarray]:
+    def scheduled_gain(self, x: np.ndarray) -> np.ndarray:
+        """``K_s(sigma)`` (2, n_x + 6) at the plant state ``x``; zeros without a schedule."""
+        pts, G = self.schedule_points, self.schedule_gains
+        if pts.size == 0:
+            return np.zeros((2, self.n_x + N_REF))
+        sigma = float(self.schedule_selector @ x)
+        if sigma <= pts[0]:
+            return G[0]
+        if sigma >= pts[-1]:
+            return G[-1]
+        j = int(np.searchsorted(pts, sigma, side="right")) - 1
+        s = (sigma - pts[j]) / (pts[j + 1] - pts[j])
+        return (1.0 - s) * G[j] + s * G[j + 1]
+
+    def torque(self, x, xc, y, r, ff, gf=None) -> tuple[np.ndarray, np.ndarray]:
         """(v, u): the unlimited and the controller-limited torque in N m."""
         v = self.Cc @ xc + self.Dx @ x + self.Dy @ y + self.Dr @ r + self.d0
         if self.feedforward:
             v = v + ff
+        if gf is not None:
+            v = v + self.Dg @ gf
+        if self.schedule_points.size:
+            v = v + self.scheduled_gain(x) @ np.concatenate((x, r))
         return v, np.clip(v, -self.limit, self.limit)
 
-    def state_map(self, x, xc, y, r, tau, v) -> np.ndarray:
+    def state_map(self, x, xc, y, r, tau, v, ff=None, gf=None) -> np.ndarray:
         """dx_c/dt (continuous) or x_c at the next sample (sampled)."""
-        return (self.Ac @ xc + self.Bx @ x + self.By @ y + self.Br @ r + self.Bu @ tau
-                + self.Bv @ v + self.b0)
+        out = (self.Ac @ xc + self.Bx @ x + self.By @ y + self.Br @ r + self.Bu @ tau
+               + self.Bv @ v + self.b0)
+        if ff is not None:
+            out = out + self.Bf @ ff
+        if gf is not None:
+            out = out + self.Bg @ gf
+        return out
 
 
 def check_law(law: CompiledLaw, controller: Controller, arm: FlexibleArm, t_final: float,
@@ -193,7 +306,9 @@ def check_law(law: CompiledLaw, controller: Controller, arm: FlexibleArm, t_fina
 
     Probes random plant states, controller states, times and references (with the
     controller's limit in force, and without), and compares the torque and the
-    state map to ``rtol`` of their size.
+    state map to ``rtol`` of their size, the state map both with the torque the
+    law commands applied and with a different one (an actuator limit acting), since
+    observers predict and anti-windup winds back with the applied torque.
     """
     rng = np.random.default_rng(seed)
     nx = arm.n_x
@@ -207,18 +322,23 @@ def check_law(law: CompiledLaw, controller: Controller, arm: FlexibleArm, t_fina
         ref = tuple(rng.normal(0, 0.5, 2) for _ in range(3))
         r = reference_vector(ref)
         ff = np.zeros(2) if feedforward is None else feedforward(arm, r)
+        gf = gravity_features(arm, r)
         want_tau = np.asarray(controller.output(arm, t, xc, x, ref), dtype=float)
         if law.sample_time is None:
-            v, u = law.torque(x, xc, np.zeros(law.n_y), r, ff)
-            y = law.measure(t, x, xc, u)
-            got_next = law.state_map(x, xc, y, r, u, v)
-            want_next = np.asarray(controller.derivative(arm, t, xc, x, ref, want_tau))
+            v, u = law.torque(x, xc, np.zeros(law.n_y), r, ff, gf)
         else:
             y = law.measure(t, x, xc, np.zeros(2))
-            v, u = law.torque(x, xc, y, r, ff)
-            got_next = law.state_map(x, xc, y, r, u, v)
-            want_next = np.asarray(controller.update(arm, t, xc, x, ref, want_tau))
-        for what, got, want in (("torque", u, want_tau), ("state map", got_next, want_next)):
+            v, u = law.torque(x, xc, y, r, ff, gf)
+        checks = [("torque", u, want_tau)]
+        for tau in (u, 0.5 * u - 0.01):  # applied = commanded, and a limit acting
+            if law.sample_time is None:
+                y = law.measure(t, x, xc, tau)
+                want = controller.derivative(arm, t, xc, x, ref, tau)
+            else:
+                want = controller.update(arm, t, xc, x, ref, tau)
+            got = law.state_map(x, xc, y, r, tau, v, ff, gf)
+            checks.append(("state map", got, np.asarray(want, dtype=float)))
+        for what, got, want in checks:
             if got.shape != want.shape:
                 return f"{what} shapes differ: {got.shape} vs {want.shape}"
             scale = max(1.0, float(np.abs(want).max(initial=0.0)))

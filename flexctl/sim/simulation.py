@@ -125,12 +125,12 @@ def simulate(
         ``"compiled"`` runs the whole closed loop in compiled code
         (:func:`flexctl.sim.fast.simulate_fast`: the same RK45 step control as
         scipy, same results to round-off), for every controller with a linear
-        form (:meth:`flexctl.Controller.compiled_law`: PD, LQR with feedforward
-        and integral action, LQG; continuous or sampled). ``"auto"`` takes it
+        form (:meth:`flexctl.Controller.compiled_law`: PD, LQR with feedforward,
+        integral action, anti-windup, a delay or a schedule, LQG, sampled
+        open-loop torques; continuous or sampled). ``"auto"`` takes it
         whenever it applies with ``method="RK45"``; ``"scipy"`` never does.
-        Under gravity the laws add the holding torque of the reference pose,
-        which the compiled loop does not evaluate, so such arms always run on
-        the scipy path (``"compiled"`` is refused).
+        Under gravity the compiled loop evaluates the holding torque and the
+        static deflection of the reference pose as the laws do.
     modes : int or (int, int), optional
         Reduce each link's deflections to this many of its lowest clamped
         modes (compiled path). This changes the physics: the higher modes are
@@ -158,14 +158,11 @@ def simulate(
                     max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
     if backend not in ("auto", "scipy", "compiled"):
         raise ParameterError(f"backend must be 'auto', 'scipy' or 'compiled'; got {backend!r}")
-    if arm.g != 0.0 and (backend == "compiled" or modes is not None):
-        raise ParameterError(
-            "the compiled backend (and modes=) runs static laws tau = F r - K x only, and under "
-            "gravity (arm.params.gravity > 0) every law adds the holding torque of its reference "
-            "pose; use backend='scipy' without modes")
+    if arm.g != 0.0 and modes is not None:
+        raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
+                             "(arm.params.gravity > 0) simulate the full model (modes=None)")
     if backend == "compiled" or modes is not None or (
-        backend == "auto" and method == "RK45" and arm.g == 0.0
-        and _compiled(controller, arm, run.t_out[-1])
+        backend == "auto" and method == "RK45" and _compiled(controller, arm, run.t_out[-1])
     ):
         if method != "RK45":
             raise ParameterError("the compiled backend (and modes=) integrates with RK45 only; "

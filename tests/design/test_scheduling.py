@@ -65,7 +65,7 @@ def test_interpolation_is_linear_in_the_measured_angle_and_clamped(arm, sched):
         x = _state(arm, rng, th)
         np.testing.assert_allclose(c.output(arm, 0.0, np.zeros(0), x, ref),
                                    -sched.gain(th) @ (x - xr), rtol=1e-12)
-    assert c.state_feedback(arm) is None  # not static: it runs on the scipy path
+    assert c.state_feedback(arm) is None  # not static: its compiled form carries the grid
 
 
 def test_same_controller_as_python_control_gain_scheduling(arm, sched):

@@ -6,6 +6,8 @@ element count, and ``tests/sim/test_fast.py`` covers the kernels' size dependenc
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -34,35 +36,44 @@ def maneuver():
     return flexctl.Maneuver(profile="quintic", duration=0.2, end=POSE)
 
 
-def _lqr(model, ts=None, integral=False, ff="none"):
-    # the compiled form has no anti-windup (it needs the applied torque): integral laws
-    # without it are compiled; with it they run on the scipy path (tested below)
-    return flexctl.design_lqr(model, sample_time=ts, integral=integral).controller(
-        feedforward=ff, antiwindup=not integral)
+def _lqr(model, ts=None, integral=False, ff="none", **kw):
+    return flexctl.design_lqr(model, sample_time=ts, integral=integral, **kw).controller(
+        feedforward=ff)
 
 
-def _lqg(model, ts=None, form="current", quantization=0.0, noise=1e-4):
+def _lqg(model, ts=None, form="current", quantization=0.0, noise=1e-4, delay=0):
     sensors = flexctl.Sensors(noise_std=noise, quantization=quantization, seed=3)
-    K = flexctl.design_lqr(model, sample_time=ts).K
-    return flexctl.design_lqg(model, K, sensors=sensors, sample_time=ts, form=form, Qn=1e-3,
-                              Rn=np.diag([1e-8, 1e-8]))
+    d = flexctl.design_lqr(model, sample_time=ts, delay=delay)
+    return flexctl.design_lqg(model, d if delay else d.K, sensors=sensors, sample_time=ts,
+                              form=form, Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
 
 
+QUANTUM = 2 * np.pi / 2**14
 KINDS = {
-    "pd": lambda m: flexctl.PD(),
-    "pd sampled": lambda m: flexctl.PD(sample_time=2e-3),
-    "pd motor": lambda m: flexctl.PD(joint2="motor"),
-    "lqr feedforward": lambda m: _lqr(m, ff="rigid"),
-    "lqr integral": lambda m: _lqr(m, integral=True),
-    "lqr sampled integral feedforward": lambda m: _lqr(m, 2e-3, True, "rigid"),
-    "lqg": lambda m: _lqg(m, noise=0.0),
-    "lqg sampled current": lambda m: _lqg(m, 2e-3, "current", 2 * np.pi / 2**14),
-    "lqg sampled predictor": lambda m: _lqg(m, 2e-3, "predictor", 2 * np.pi / 2**14),
+    "pd": lambda a, m: flexctl.PD(),
+    "pd sampled": lambda a, m: flexctl.PD(sample_time=2e-3),
+    "pd motor": lambda a, m: flexctl.PD(joint2="motor"),
+    "lqr feedforward": lambda a, m: _lqr(m, ff="rigid"),
+    "lqr integral": lambda a, m: _lqr(m, integral=True),
+    "lqr sampled integral feedforward": lambda a, m: _lqr(m, 2e-3, True, "rigid"),
+    "lqr delay integral feedforward": lambda a, m: _lqr(m, 2e-3, True, "rigid", delay=1),
+    "lqr scheduled": lambda a, m: flexctl.design_lqr(a, schedule=(0.0, 0.2, 0.4)).controller(
+        feedforward="rigid"),
+    "lqg": lambda a, m: _lqg(m, noise=0.0),
+    "lqg sampled current": lambda a, m: _lqg(m, 2e-3, "current", QUANTUM),
+    "lqg sampled predictor": lambda a, m: _lqg(m, 2e-3, "predictor", QUANTUM),
+    "lqg delay": lambda a, m: _lqg(m, 2e-3, "current", delay=1),
+    "delayed lqg": lambda a, m: flexctl.Delayed(_lqg(m, 2e-3, "predictor"), delay=2),
+    "delayed lqr": lambda a, m: flexctl.Delayed(_lqr(m, 2e-3, True, "rigid")),
+    "open loop record": lambda a, m: flexctl.OpenLoop(
+        np.outer(np.sin(np.arange(120) * 0.1), [0.05, 0.01]), sample_time=2e-3),
+    "open loop sampled": lambda a, m: flexctl.OpenLoop(
+        lambda t: (0.03 * np.cos(9 * t), 0.01), sample_time=1e-3),
 }
 
 
 def _agree(kind, arm, model, maneuver, limit, tol):
-    ctrl = KINDS[kind](model)
+    ctrl = KINDS[kind](arm, model)
     assert fast.supports(ctrl, arm)
     ref = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, backend="scipy", torque_limit=limit)
     res = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, torque_limit=limit)
@@ -81,11 +92,14 @@ def test_every_kind_runs_compiled_with_the_scipy_result(kind, arm, model, maneuv
     _agree(kind, arm, model, maneuver, None, 1e-9)
 
 
-@pytest.mark.parametrize("kind", ["pd sampled", "lqr feedforward", "lqg sampled current"])
+@pytest.mark.parametrize("kind", ["pd sampled", "lqr feedforward", "lqg sampled current",
+                                  "lqr integral", "lqr sampled integral feedforward",
+                                  "lqr delay integral feedforward"])
 def test_torque_limits_compiled(kind, arm, model, maneuver):
     # joint 2 saturates during the move; the kink at the limit amplifies round-off
-    # (1e-14 without a limit) to some 1e-9, so the bound here is looser
-    res = _agree(kind, arm, model, maneuver, (5.0, 0.06), 1e-7)
+    # (1e-14 without a limit) to some 1e-9, so the bound here is looser; the continuous
+    # back-calculation switches with the kink too (2e-8 of peak at rtol = 1e-9)
+    res = _agree(kind, arm, model, maneuver, (5.0, 0.06), 5e-7 if kind == "lqr integral" else 1e-7)
     assert np.isclose(np.abs(res.tau[:, 1]).max(), 0.06)
 
 
@@ -153,7 +167,51 @@ def test_law_validation():
         CompiledLaw(n_x=4, sample_time=1e-3, Cy=np.zeros((1, 4)), Dyt=np.ones((1, 2)))
 
 
-def test_an_integral_lqr_with_antiwindup_runs_on_the_scipy_path():
-    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
-    lqr = flexctl.design_lqr(arm, integral=True).controller()
-    assert lqr.antiwindup and lqr.compiled_law(arm) is None and not fast.supports(lqr, arm)
+def test_antiwindup_acts_on_the_compiled_path(arm, model, maneuver):
+    # the limit acts: the integrator winds back, so the run differs from one without it
+    on = _lqr(model, integral=True)
+    off = dataclasses.replace(on, antiwindup=False)
+    runs = [flexctl.simulate(arm, c, maneuver, T_FINAL, torque_limit=(5.0, 0.06))
+            for c in (on, off)]
+    assert all(r.info["backend"] == "compiled" for r in runs)
+    assert np.abs(runs[0].xc - runs[1].xc).max() > 1e-2 * np.abs(runs[1].xc).max()
+
+
+def test_shaped_maneuver_compiled(arm):
+    shaped = flexctl.ShapedManeuver(profile="quintic", duration=0.1, end=POSE,
+                                    impulse_times=(0.0, 0.04), impulse_amplitudes=(0.5, 0.5))
+    ctrl = _lqr(flexctl.linearize(arm, *POSE, outputs=DESIGN_OUTPUTS), 2e-3, True, "rigid")
+    ref = flexctl.simulate(arm, ctrl, shaped, 0.2, backend="scipy")
+    res = flexctl.simulate(arm, ctrl, shaped, 0.2)
+    assert res.info["backend"] == "compiled"
+    assert np.abs(res.x - ref.x).max() <= 1e-9 * np.abs(ref.x).max()
+
+
+@pytest.fixture(scope="module")
+def vertical():
+    return flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2), gravity=9.81,
+                                                     structural_damping=2e-3))
+
+
+@pytest.mark.parametrize("kind", ["pd", "pd motor", "lqr integral", "lqg sampled current",
+                                  "lqg delay"])
+def test_gravity_runs_compiled_with_the_scipy_result(kind, vertical, maneuver):
+    model = flexctl.linearize(vertical, *POSE, outputs=DESIGN_OUTPUTS + ("gamma",))
+    _agree(kind, vertical, model, maneuver, None, 1e-9)
+
+
+def test_gravity_features_are_the_equilibrium(vertical):
+    from flexctl.model.statics import equilibrium
+    from flexctl.sim.linear import gravity_features, gravity_state
+
+    for pose in ((0.0, 0.0), (0.7, -0.4), (-1.2, 2.0)):
+        eq = equilibrium(vertical, pose)
+        gf = gravity_features(vertical, np.array([*pose, 0, 0, 0, 0]))
+        np.testing.assert_allclose(gf[:2], eq.u0, rtol=1e-13)
+        x = vertical.pose_state(*pose) + gravity_state(vertical) @ gf
+        np.testing.assert_allclose(x, eq.x0, rtol=1e-12, atol=1e-15)
+
+
+def test_continuous_open_loop_stays_on_the_scipy_path(arm):
+    ctrl = flexctl.OpenLoop(lambda t: (0.01, 0.0))
+    assert ctrl.compiled_law(arm) is None and not fast.supports(ctrl, arm)

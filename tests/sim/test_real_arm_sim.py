@@ -46,7 +46,7 @@ def test_gravity_arm_starts_and_stays_in_equilibrium(vertical):
         np.testing.assert_array_equal(res.x[0], eq.x0)
         np.testing.assert_allclose(res.x, np.broadcast_to(eq.x0, res.x.shape), atol=1e-7)
         np.testing.assert_allclose(res.tau[0], eq.u0, rtol=1e-9)
-        assert res.info.get("backend") != "compiled"
+        assert res.info.get("backend") == "compiled"
 
 
 def test_gravity_maneuver_converges_to_the_target_equilibrium(vertical):
@@ -62,8 +62,6 @@ def test_gravity_maneuver_converges_to_the_target_equilibrium(vertical):
     assert np.abs(res.x[-1, :nf] - eq.x0[:nf]).max() < 0.1 * np.abs(eq.x0[:nf]).max()
 
 
-def test_compiled_path_refuses_gravity(vertical):
-    with pytest.raises(ParameterError, match="gravity"):
-        simulate(vertical, PD(), SHORT, 0.1, backend="compiled")
+def test_modes_refuse_gravity(vertical):
     with pytest.raises(ParameterError, match="gravity"):
         simulate(vertical, PD(), SHORT, 0.1, modes=1)
