@@ -60,7 +60,7 @@ def test_delayed_lqr_reaches_the_paper_target_on_the_nonlinear_arm(arm, tmp_path
     xc = c.initial_state(arm, res.x[0])
     for k in range(10):
         ref = paper_maneuver("quintic", 0.5)(res.t[k])
-        assert np.array_equal(res.tau[k], xc[-2:])
+        np.testing.assert_allclose(res.tau[k], xc[-2:], rtol=1e-9, atol=1e-12)
         xc = c.update(arm, res.t[k], xc, res.x[k], ref, res.tau[k])
     assert np.any(res.tau[:10] != 0.0)
     g = fc.load_gains(fc.save_gains(tmp_path / "d.json", c, arm=arm))

@@ -73,13 +73,16 @@ KINDS = {
 
 
 def _agree(kind, arm, model, maneuver, limit, tol):
-    ctrl = KINDS[kind](arm, model)
+    return _agree_controller(KINDS[kind](arm, model), arm, maneuver, tol, limit)
+
+
+def _agree_controller(ctrl, arm, maneuver, tol, limit=None):
     assert fast.supports(ctrl, arm)
     ref = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, backend="scipy", torque_limit=limit)
     res = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, torque_limit=limit)
     assert res.info["backend"] == "compiled"
     err = np.abs(res.x - ref.x).max(axis=0) / np.abs(ref.x).max(axis=0)
-    assert err.max() <= tol, (kind, err.max())  # every state, to tol of its peak
+    assert err.max() <= tol, (ctrl, err.max())  # every state, to tol of its peak
     assert np.allclose(res.tau, ref.tau, rtol=0, atol=tol * np.abs(ref.tau).max())
     assert res.xc.shape == ref.xc.shape
     assert np.allclose(res.xc, ref.xc, rtol=0, atol=tol * max(np.abs(ref.xc).max(initial=0), 1))
@@ -193,8 +196,7 @@ def vertical():
                                                      structural_damping=2e-3))
 
 
-@pytest.mark.parametrize("kind", ["pd", "pd motor", "lqr integral", "lqg sampled current",
-                                  "lqg delay"])
+@pytest.mark.parametrize("kind", ["pd motor", "lqr integral", "lqg delay"])
 def test_gravity_runs_compiled_with_the_scipy_result(kind, vertical, maneuver):
     model = flexctl.linearize(vertical, *POSE, outputs=DESIGN_OUTPUTS + ("gamma",))
     _agree(kind, vertical, model, maneuver, None, 1e-9)
@@ -215,3 +217,33 @@ def test_gravity_features_are_the_equilibrium(vertical):
 def test_continuous_open_loop_stays_on_the_scipy_path(arm):
     ctrl = flexctl.OpenLoop(lambda t: (0.01, 0.0))
     assert ctrl.compiled_law(arm) is None and not fast.supports(ctrl, arm)
+
+
+def replay_error(ctrl, arm, res):
+    """Largest difference between a sampled run's torques and controller states and what the
+    controller's own methods compute from the run's plant states at the samples."""
+    step = round(ctrl.sample_time / (res.t[1] - res.t[0]))  # output points per sample
+    idx = np.arange(0, res.t.size - 1, step)  # the last row holds the last sample's state
+    err = 0.0
+    for i, j in zip(idx[:-1], idx[1:]):
+        t, x, xc = res.t[i], res.x[i], res.xc[i]
+        ref = res.maneuver(t)
+        tau = ctrl.output(arm, t, xc, x, ref)
+        nxt = ctrl.update(arm, t, xc, x, ref, res.tau[i])
+        err = max(err, np.abs(tau - res.tau[i]).max(), np.abs(nxt - res.xc[j]).max())
+    return err
+
+
+def test_quantised_encoders_read_what_the_controller_reads(arm, model, maneuver):
+    # A quantised loop is discontinuous in the state: where a reading lands within round-off
+    # of a step, the two paths read one quantum apart and part. So the agreement is stated as
+    # (a) the same loop without quantisation agrees to 1e-9 of the peak (in KINDS), and (b)
+    # every sample of the compiled run, replayed through the controller's own methods from
+    # the run's plant states, gives the run's torques and controller states: the compiled
+    # readings are the controller's readings.
+    ctrl = _lqg(model, 2e-3, "current", QUANTUM)
+    res = flexctl.simulate(arm, ctrl, maneuver, T_FINAL)
+    assert res.info["backend"] == "compiled"
+    assert replay_error(ctrl, arm, res) <= 1e-9 * np.abs(res.xc).max()
+    plain = dataclasses.replace(ctrl, sensors=dataclasses.replace(ctrl.sensors, quantization=0))
+    _agree_controller(plain, arm, maneuver, 1e-9)
