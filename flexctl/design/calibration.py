@@ -141,6 +141,12 @@ class Experiment:
         rad/s (zero when absent, as for set-point steps). Required with a controller.
     source : str
         Where the data came from (a file name); errors and reports name it.
+    initial_state : mapping of str to float, optional
+        The state at ``t[0]`` where it differs from rest at the pose, by the arm's state
+        names: joint rates ``dphi``, ``dbeta`` (rad/s), nodal coordinates ``U1_3`` (m or
+        rad) and their rates ``dU1_3``. Unnamed states are those of the arm at rest,
+        undeformed, at ``pose``; the angles themselves are ``pose``. By default the arm
+        starts at rest.
     """
 
     t: np.ndarray
@@ -151,6 +157,7 @@ class Experiment:
     controller: Controller | None = None
     reference: Any = None
     source: str = "experiment"
+    initial_state: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         src = str(self.source)
@@ -215,6 +222,37 @@ class Experiment:
         object.__setattr__(self, "sample_time", ts)
         object.__setattr__(self, "reference", ref)
         object.__setattr__(self, "pose", self._pose())
+        init = self.initial_state
+        if init is not None:
+            if not isinstance(init, Mapping):
+                raise ParameterError(f"{src}: initial_state must map state names to values; "
+                                     f"got {type(init).__name__}")
+            checked = {}
+            for name, value in init.items():
+                if name in ("phi", "beta"):
+                    raise ParameterError(f"{src}: initial_state names {name!r}; the start "
+                                         "angles are the pose")
+                try:
+                    v = float(value)
+                except (TypeError, ValueError) as exc:
+                    raise ParameterError(f"{src}: initial_state[{name!r}] must be a number; "
+                                         f"got {value!r}") from exc
+                if not math.isfinite(v):
+                    raise ParameterError(f"{src}: initial_state[{name!r}] must be finite")
+                checked[str(name)] = v
+            object.__setattr__(self, "initial_state", checked or None)
+
+    def start_state(self, arm: FlexibleArm) -> np.ndarray:
+        """The arm's state at ``t[0]``, shape (n_x,): at rest at the pose unless
+        :attr:`initial_state` says otherwise."""
+        x = arm.pose_state(*self.pose)
+        names = arm.coordinate_names + arm.rate_names
+        for name, v in (self.initial_state or {}).items():
+            if name not in names:
+                raise ParameterError(f"{self.source}: initial_state names {name!r}, not a state "
+                                     f"of the arm; states: {', '.join(names)}")
+            x[names.index(name)] = v
+        return x
 
     def _pose(self) -> tuple[float, float]:
         if self.pose is not None:
@@ -452,6 +490,7 @@ def predict(params: ArmParameters, experiment: Experiment | FrequencyExperiment,
     if model != "linear":
         raise ParameterError(f"model must be 'auto', 'linear' or 'nonlinear'; got {model!r}")
     exp, ts = experiment, float(experiment.sample_time)
+    dx0 = exp.start_state(arm) - arm.pose_state(*exp.pose)
     sys = linearize(arm, *exp.pose, outputs=exp.outputs)
     y0 = sys.operating_point.y0
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
@@ -479,7 +518,7 @@ def predict(params: ArmParameters, experiment: Experiment | FrequencyExperiment,
             Ad0, Bd0 = _zoh(A, B, ts)
             Ad, Bd = Ad0 - Bd0 @ K, Bd0 @ Fb    # x+ = Ad0 x + Bd0 (F r - K x)
         y0 = np.r_[y0, 0.0, 0.0]
-    return _dlsim(_f64(Ad), _f64(Bd), _f64(Cd), _f64(Dd), _f64(u)) + y0
+    return _dlsim(_f64(Ad), _f64(Bd), _f64(Cd), _f64(Dd), _f64(u), dx0) + y0
 
 
 def _zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -495,12 +534,13 @@ def _f64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _dlsim(A, B, C, D, U):
-    """y[k] = C x[k] + D u[k], x[k+1] = A x[k] + B u[k] from x[0] = 0; U (N, m) -> (N, p)."""
+def _dlsim(A, B, C, D, U, x0=None):
+    """y[k] = C x[k] + D u[k], x[k+1] = A x[k] + B u[k] from x[0] = x0 (default 0);
+    U (N, m) -> (N, p)."""
     N = U.shape[0]
     X = np.empty((N, A.shape[0]))
     BU = U @ B.T                       # the input's share of every step at once
-    x = np.zeros(A.shape[0])
+    x = np.zeros(A.shape[0]) if x0 is None else np.array(x0, dtype=float)
     At = A.T
     for k in range(N):
         X[k] = x
@@ -541,7 +581,7 @@ def _predict_nonlinear(arm: FlexibleArm, exp: Experiment) -> np.ndarray:
         raise ParameterError(f"{exp.source}: model='nonlinear' re-simulates a closed-loop "
                              "experiment whose reference is a Maneuver or a set-point step")
     res = simulate(arm, exp.controller, man, exp.t[-1] - exp.t[0],  # type: ignore
-                   float(exp.sample_time), x0=arm.pose_state(*exp.pose), rtol=1e-8, atol=1e-12)
+                   float(exp.sample_time), x0=exp.start_state(arm), rtol=1e-8, atol=1e-12)
     n = exp.n_samples
     x, tau = res.x[:n], res.tau[:n]
     return np.hstack((output_function(arm, exp.outputs)(x, tau), tau))
@@ -797,7 +837,8 @@ def calibrate(
         Where the fit starts. ``"start"``: at ``params``. ``"modes"``: first match the
         model's natural frequencies to the resonance peaks of the frequency responses and
         open-loop records (:func:`flexctl.design.identification.modal_start`; damping and
-        friction stay at their start), then fit everything from there. Far from the arm a
+        friction stay at their start; a structural damping fitted from zero starts at 1 %
+        damping of the lowest measured mode), then fit everything from there. Far from the arm a
         response fit can stop in a wrong minimum (a model resonance locked onto the wrong
         measured one); the frequencies alone have a wide basin. ``result.info["modes"]`` holds
         the peaks matched. ``"auto"``: ``"modes"`` if a frequency response or an open-loop
@@ -879,6 +920,14 @@ def calibrate(
         except ParameterError:
             if init == "modes":
                 raise
+        if modes_info is not None:
+            # a structural damping fitted from zero has no effect to follow at its floor:
+            # start it at 1 % damping of the lowest measured mode (zeta = c w / 2)
+            f1 = min(float(m[0]) for m in modes_info["measured"] if m.size)
+            for k, p in enumerate(spec):
+                if p.field == "structural_damping" and _value(p, params) == 0.0:
+                    c = 2 * 0.01 / (2 * math.pi * f1)
+                    z[k] = float(np.clip(math.log(c / ZERO_START[p.field]), lo[k], hi[k]))
     # Pass 1 weighs each channel by its signal's spread; pass 2 by its residual (its noise,
     # estimated), so a noisy sensor cannot outweigh a clean one: maximum likelihood for white
     # noise of unknown level per channel.

@@ -92,6 +92,7 @@ def load_experiment(
     controller: Controller | None = None,
     sample_time: float | None = None,
     pose: tuple[float, float] | None = None,
+    initial_state: dict[str, float] | None = None,
 ) -> Experiment:
     """Read an :class:`~flexctl.design.calibration.Experiment` from a CSV file.
 
@@ -107,6 +108,9 @@ def load_experiment(
         Sample time in s; checked against the ``t`` column.
     pose : (float, float), optional
         (phi, beta) in rad at ``t[0]`` if the measured columns do not give it.
+    initial_state : mapping of str to float, optional
+        States at ``t[0]`` other than rest at the pose (``dphi``, ``dU1_3``, ...); see
+        :class:`~flexctl.design.calibration.Experiment`. By default the arm starts at rest.
 
     Returns
     -------
@@ -162,13 +166,15 @@ def load_experiment(
         reference = np.column_stack([col(c) for c in ref_cols])
     return Experiment(t=col("t"), tau=np.column_stack((col("tau1"), col("tau2"))),
                       measurements={c: col(c) for c in chosen}, sample_time=sample_time,
-                      pose=pose, controller=controller, reference=reference, source=str(path))
+                      pose=pose, controller=controller, reference=reference, source=str(path),
+                      initial_state=initial_state)
 
 
 def save_experiment(path: str | os.PathLike, experiment: Experiment) -> Path:
     """Write ``experiment`` as CSV (atomically), in the columns :func:`load_experiment` reads.
 
-    The controller is not stored: keep its gains file beside the data.
+    The controller and the initial state are not stored: keep the gains file beside the data
+    and give ``initial_state`` again on load.
     """
     import pandas as pd
 

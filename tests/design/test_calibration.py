@@ -198,3 +198,37 @@ def test_figure_shows_measured_start_and_fitted_for_every_channel(fitted):
         "measured", "model, start", "model, fitted"}
     assert axes[0].get_ylabel() == "phi [rad]" and "tau1 [N m]" in [a.get_ylabel() for a in axes]
     plt.close(fig)
+
+
+def test_an_experiment_that_starts_in_motion_says_so_with_initial_state():
+    # A tap test: the PD holds the pose, the record starts just after a tap gave the tip and
+    # the hub a velocity. Fitted on the linear loop from that state, the truth comes back.
+    arm, pose = fc.FlexibleArm(TRUE), (0.3, 0.5)
+    tap = {"dU2_3": 0.3, "dphi": 0.2}
+    x0 = arm.pose_state(*pose)
+    names = arm.coordinate_names + arm.rate_names
+    for name, v in tap.items():
+        x0[names.index(name)] = v
+    res = fc.simulate(arm, PD, fc.Maneuver(start=pose, end=pose, profile="step"), 0.3, TS, x0=x0)
+    rng = np.random.default_rng(3)
+    enc = np.column_stack((res.phi, res.gamma)) + 1e-4 * rng.standard_normal((res.t.size, 2))
+    enc = np.round(enc / COUNT) * COUNT
+    meas = {"phi": enc[:, 0], "gamma": enc[:, 1],
+            "tip_deflection": res.tip_deflection + 5e-6 * rng.standard_normal(res.t.size)}
+    ref = np.tile([*pose, 0.0, 0.0], (res.t.size, 1))
+    exp = Experiment(res.t, res.tau, meas, controller=PD, reference=ref, source="tap", pose=pose,
+                     initial_state=tap)
+    np.testing.assert_array_equal(exp.start_state(arm), x0)
+    at_rest = dataclasses.replace(exp, initial_state=None)
+    err = [np.sqrt(np.mean((predict(TRUE, e, model="linear")[:, 2] - meas["tip_deflection"]) ** 2))
+           for e in (exp, at_rest)]
+    assert err[0] < 2e-5 < 0.1 * err[1]  # from rest the model misses the ring-down
+    res = calibrate(BASE, exp, fit=("hub_inertia", "flexural_rigidity", "structural_damping"),
+                    model="linear")
+    for name, value in {"hub_inertia": 3e-4, "flexural_rigidity": 0.312,
+                        "structural_damping": 2e-4}.items():
+        assert res[name].value == pytest.approx(value, rel=0.02), name
+    with pytest.raises(ParameterError, match="tap: initial_state names 'U2_9', not a state"):
+        predict(BASE, dataclasses.replace(exp, initial_state={"U2_9": 1.0}))
+    with pytest.raises(ParameterError, match="the start angles are the pose"):
+        dataclasses.replace(exp, initial_state={"phi": 0.1})
