@@ -265,6 +265,63 @@ def controllers(rows, repeat):
             f"difference / state peak {max(errs):.1e}"]
 
 
+def filters(rows, repeat, quick):
+    """Target: EKF and UKF on the nonlinear 4 + 4 arm at 0.5 ms sampling, compiled vs NumPy.
+
+    The true trajectory is the arm under a sampled joint PD through a small maneuver; the
+    filters start 30 / 20 mrad off and run ``estimate`` (measurements, update, predict) over
+    it. The NumPy reference (``backend="python"``) runs over the first part only, the compiled
+    filters over all of it and over that same part (for the ratio and the agreement).
+    """
+    from flexctl.design.estimation import estimate, nonlinear_filter
+    from flexctl.design.sensors import Sensors
+
+    arm, ts = arm_of(4), 5e-4
+    t_motion, t_ref = 0.4, (0.01 if quick else 0.05)
+    man = flexctl.Maneuver(end=(0.2, 0.1), duration=0.3)
+    pd = flexctl.PD.from_rigid_spec(arm, 8.0, 0.5, sample_time=ts)
+    run = flexctl.simulate(arm, pd, man, t_motion, ts)
+    short = flexctl.simulate(arm, pd, man, t_ref, ts)
+    sensors = Sensors(noise_std=1e-4, seed=3)
+    x0 = arm.pose_state(0.03, -0.02)
+    P0 = np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
+
+    def make(kind, backend):
+        return nonlinear_filter(arm, sensors, ts, Qn=1e-3, x_hat0=x0, P0=P0, kind=kind,
+                                backend=backend)
+
+    nan, notes = float("nan"), []
+    for kind in ("ekf", "ukf"):
+        estimate(short, make(kind, "compiled"), sensors)  # load the kernels
+        tp, ep = timed(lambda kind=kind: estimate(short, make(kind, "python"), sensors), 1)
+        tc, ec = timed(lambda kind=kind: estimate(short, make(kind, "compiled"), sensors),
+                       repeat)
+        c0 = time.process_time()
+        reps = max(1, repeat // 2)
+        tl, el = timed(lambda kind=kind: estimate(run, make(kind, "compiled"), sensors), reps)
+        cpu = (time.process_time() - c0) / reps  # wall minus what other processes took
+        f = make(kind, "compiled")
+        per_sample = (2 * arm.n_x + 1) * 4 * f.substeps if kind == "ukf" else (
+            2 * arm.n_x + 4 * f.substeps)  # dynamics calls: sigma points x RK4, or A and RK4
+        gap = (np.abs(ec.x_hat - ep.x_hat).max(axis=0) / np.abs(ep.x_hat).max(axis=0)).max()
+        tip = np.abs(ec.tip_deflection_hat - ep.tip_deflection_hat).max() / np.abs(
+            ep.tip_deflection).max()
+        label = kind.upper()
+        rows.append((f"{label} {ts * 1e3:g} ms", 4, f"estimate {t_ref:g} s, backend='python'",
+                     tp, 1.0, per_sample * ep.t.size, nan))
+        rows.append((f"{label} {ts * 1e3:g} ms", 4, f"estimate {t_ref:g} s, compiled", tc,
+                     tp / tc, per_sample * ec.t.size, tip))
+        rows.append((f"{label} {ts * 1e3:g} ms", 4, f"estimate {t_motion:g} s, compiled", tl,
+                     nan, per_sample * el.t.size, nan))
+        notes.append(
+            f"{label} at 4 + 4, {ts * 1e3:g} ms: compiled {tl / t_motion:.3f} s of wall time per "
+            f"s of motion ({tl / el.t.size * 1e6:.0f} us per sample; CPU {cpu / t_motion:.3f} "
+            f"s per s), python "
+            f"{tp / t_ref:.1f} s per s: {tp / tc:.0f} x faster; largest estimate difference "
+            f"/ state peak {gap:.1e}")
+    return notes
+
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -310,7 +367,8 @@ def print_table(rows):
         print(f"| {case} | {n} | {method} | {w} | {r} | {nfev or ''} | {e} |")
 
 
-SECTIONS = ("startup", "controllers", "step", "scaling", "batch", "design", "analysis")
+SECTIONS = ("startup", "controllers", "step", "scaling", "batch", "design", "analysis",
+            "filters")
 
 
 def main(argv=None) -> int:
@@ -344,6 +402,8 @@ def main(argv=None) -> int:
         notes += design(rows, 2 * repeat)
     if "analysis" in only:
         notes += analysis(rows, repeat)
+    if "filters" in only:
+        notes += filters(rows, repeat, args.quick)
     print(f"flexctl benchmarks, {os.cpu_count()} cores, rtol {TOL['rtol']:g}, atol {TOL['atol']:g};"
           f" converged reference: compiled RK45 at rtol {TIGHT['rtol']:g}")
     print()
