@@ -20,6 +20,7 @@ discretisation and the sensor model come from :mod:`flexctl.observers`:
 
 from __future__ import annotations
 
+from copy import deepcopy
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -249,42 +250,25 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
                        Hx=lambda xs: np.asarray(self._hx(xs, tau), dtype=float))
 
 
-class _SigmaPoints(MerweScaledSigmaPoints):
-    """filterpy's scaled sigma points, drawn with two array operations instead of a loop.
-
-    ``chi_0 = x``, ``chi_i = x + U_i``, ``chi_{n+i} = x - U_i`` with ``U' U = (lambda + n) P``
-    (filterpy's upper Cholesky factor, rows ``U_i``): the same numbers as filterpy's loop.
-    """
-
-    def sigma_points(self, x, P):
-        if np.size(x) != self.n or np.isscalar(P):
-            return super().sigma_points(x, P)
-        n = self.n
-        lambda_ = self.alpha**2 * (n + self.kappa) - n
-        U = self.sqrt((lambda_ + n) * np.asarray(P))
-        sigmas = np.empty((2 * n + 1, n))
-        sigmas[0] = x
-        sigmas[1 : n + 1] = x + U  # filterpy: subtract(x, -U[k])
-        sigmas[n + 1 :] = x - U
-        return sigmas
-
-
 class ArmUnscentedKalmanFilter(UnscentedKalmanFilter):
     """filterpy's ``UnscentedKalmanFilter`` on the nonlinear arm.
 
     Built by :func:`nonlinear_filter` with ``kind="ukf"``; call
     ``predict(tau=tau)`` and ``update(z, tau=tau)``. ``fx`` integrates one
     sigma point over a sample (RK4, torque held) and ``hx`` is the encoder
-    output function, as filterpy expects; filterpy draws the sigma points and
-    does the unscented transforms, the gain and the covariances.
+    output function, as filterpy expects.
 
-    With ``backend="compiled"`` the ``2 n_x + 1`` sigma points move in one compiled
-    call (:meth:`flexctl.sim.propagation.ArmFlow.propagate`), the measurement
-    function maps them in one vectorised call, and the cross covariance
-    ``Pxz = sum_i Wc_i (X_i - x)(Z_i - z)'`` is one product instead of a loop;
-    ``backend="python"`` is filterpy's own loop over the Python ``fx`` and
-    ``hx``, the reference (equal to rounding). Passing ``fx=`` or ``hx=`` to
-    ``predict``/``update`` uses them as filterpy does.
+    With ``backend="compiled"`` a prediction is one compiled call
+    (:func:`flexctl.design.filter_kernels.ukf_predict`: the sigma points, all
+    ``2 n_x + 1`` of them integrated together, the unscented transform and the
+    redrawn sigma points) and an update is one vectorised call of the output
+    function and one compiled call (:func:`~flexctl.design.filter_kernels.ukf_update`);
+    they are filterpy's equations in filterpy's order and leave the same
+    attributes (``x``, ``P``, ``x_prior``, ``P_prior``, ``x_post``, ``P_post``,
+    ``sigmas_f``, ``sigmas_h``, ``K``, ``S``, ``SI``, ``y``, ``z``), equal to
+    rounding. ``backend="python"``, or passing ``fx=``, ``hx=`` or ``UT=``, or
+    replacing filterpy's mean, residual or square-root functions, runs filterpy's
+    own ``predict`` and ``update`` on the Python ``fx`` and ``hx``: the reference.
 
     Parameters
     ----------
@@ -318,31 +302,57 @@ class ArmUnscentedKalmanFilter(UnscentedKalmanFilter):
         self._hx_batch = hx_fn
         self._flow = _flow(arm, float(sample_time), int(substeps), backend)
 
-    def compute_process_sigmas(self, dt, fx=None, **fx_args) -> None:
-        """Sigma points of ``(x, P)`` moved over ``dt`` into ``sigmas_f``: one compiled call."""
-        if self._flow is None or fx is not None:
-            return super().compute_process_sigmas(dt, fx, **fx_args)
-        tau = np.asarray(fx_args.get("tau", (0.0, 0.0)), dtype=float)
-        sigmas = self.points_fn.sigma_points(self.x, self.P)
-        self.sigmas_f = self._flow.propagate(sigmas, tau, dt)  # X_i = f(chi_i, tau)
+    def _compiled(self) -> bool:
+        """True if the compiled steps are filterpy's: the default functions throughout."""
+        pts = self.points_fn
+        return (self._flow is not None and isinstance(pts, MerweScaledSigmaPoints)
+                and pts.sqrt is scipy.linalg.cholesky and pts.subtract is np.subtract
+                and self.x_mean is None and self.z_mean is None
+                and self.residual_x is np.subtract and self.residual_z is np.subtract
+                and self.state_add is np.add)
+
+    def predict(self, dt=None, UT=None, fx=None, **fx_args) -> None:
+        """Time update with the torque ``tau`` (N m, shape (2,), in ``fx_args``) held."""
+        if UT is not None or fx is not None or not self._compiled():
+            return super().predict(dt=dt, UT=UT, fx=fx, **fx_args)
+        from .filter_kernels import ukf_predict
+
+        dt = self._dt if dt is None else check_positive("dt", dt)
+        tau = np.ascontiguousarray(fx_args.get("tau", (0.0, 0.0)), dtype=float)
+        n, pts = self._dim_x, self.points_fn
+        scale = pts.alpha**2 * (n + pts.kappa) - n + n  # lambda + n, as filterpy
+        # x-, P- = UT(f(chi_i)), Q;  sigmas_f = chi(x-, P-)
+        self.x, self.P, self.sigmas_f = ukf_predict(
+            *self._flow._packed, _f64(self.x), _f64(self.P), _f64(self.Q), _f64(self.Wm),
+            _f64(self.Wc), float(scale), tau, dt / self.substeps, self.substeps)
+        self.x_prior = np.copy(self.x)
+        self.P_prior = np.copy(self.P)
         return None
 
     def update(self, z, R=None, UT=None, hx=None, **hx_args) -> None:
-        """Measurement update with ``z`` (shape (p,)) taken under ``tau`` (``hx_args``)."""
-        if self._flow is None or hx is not None or z is None:
+        """Measurement update with ``z`` (shape (p,)) taken under ``tau`` (in ``hx_args``)."""
+        if z is None or UT is not None or hx is not None or not self._compiled():
             return super().update(z, R=R, UT=UT, hx=hx, **hx_args)
-        tau = np.asarray(hx_args.get("tau", (0.0, 0.0)), dtype=float)
-        # Z_i = h(X_i, tau) for all sigma points in one call; filterpy asks for them one
-        # by one, in order, and gets the rows
-        rows = iter(np.asarray(self._hx_batch(self.sigmas_f, tau), dtype=float))
-        return super().update(z, R=R, UT=UT, hx=lambda _s: next(rows))
+        from .filter_kernels import ukf_update
 
-    def cross_variance(self, x, z, sigmas_f, sigmas_h) -> np.ndarray:
-        """``Pxz = sum_i Wc_i (X_i - x)(Z_i - z)'``, shape (n_x, p)."""
-        if self._flow is None or self.residual_x is not np.subtract or (
-                self.residual_z is not np.subtract):
-            return super().cross_variance(x, z, sigmas_f, sigmas_h)
-        return (self.Wc[:, None] * (sigmas_f - x)).T @ (sigmas_h - z)
+        R = self.R if R is None else (np.eye(self._dim_z) * R if np.isscalar(R) else R)
+        tau = np.asarray(hx_args.get("tau", (0.0, 0.0)), dtype=float)
+        # Z_i = h(chi_i, tau) for every sigma point in one call
+        self.sigmas_h = _f64(np.atleast_2d(self._hx_batch(self.sigmas_f, tau)))
+        zf = _f64(np.ravel(z))
+        # K = Pxz S^-1;  x = x + K (z - zp);  P = P - K S K'
+        self.x, self.P, self.K, self.S, self.SI, self.y, _ = ukf_update(
+            _f64(self.x), _f64(self.P), _f64(self.sigmas_f), self.sigmas_h, zf, _f64(R),
+            _f64(self.Wm), _f64(self.Wc))
+        self.z = deepcopy(z)
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        return None
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def nonlinear_filter(
@@ -444,8 +454,7 @@ def nonlinear_filter(
         filt = ArmExtendedKalmanFilter(arm, sensors.outputs, dt, int(substeps), Q, Qn, G,
                                        backend)
     else:
-        points = (MerweScaledSigmaPoints if backend == "python" else _SigmaPoints)(
-            n, alpha=alpha, beta=beta, kappa=kappa)
+        points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
         filt = ArmUnscentedKalmanFilter(arm, sensors.outputs, dt, int(substeps), points,
                                         backend)
         if Q is None:
@@ -569,7 +578,7 @@ def estimate(
                              f"{dt_out} s")
     idx = np.arange(0, result.t.size, stride)
     t, X, TAU = result.t[idx], result.x[idx], result.tau[idx]
-    Y = np.array([sensors.measure(arm, x, u, tk, interval=Ts) for tk, x, u in zip(t, X, TAU)])
+    Y = sensors.measure_many(arm, X, TAU, t, interval=Ts)
     XH = np.empty_like(X)
     if linear:
         obs = estimator

@@ -153,6 +153,43 @@ class Sensors:
             y[:n] = self.quantization * np.round(y[:n] / self.quantization)
         return y
 
+    def measure_many(
+        self,
+        arm: FlexibleArm,
+        x: np.ndarray,
+        tau: np.ndarray,
+        t: np.ndarray,
+        *,
+        interval: float | None = None,
+    ) -> np.ndarray:
+        """:meth:`measure` at many instants in one call of the output function.
+
+        Parameters
+        ----------
+        arm : FlexibleArm
+        x : ndarray, shape (K, n_x)
+            True plant states.
+        tau : ndarray, shape (K, 2)
+            Torques applied at those instants in N m.
+        t : ndarray, shape (K,)
+            Times in s.
+        interval : float, optional
+            Sample time in s of the reader; ``noise_interval`` by default.
+
+        Returns
+        -------
+        ndarray, shape (K, p)
+            Row k equals ``measure(arm, x[k], tau[k], t[k], interval=interval)``.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        y = measurement_function(arm, self.outputs)(np.asarray(x, float), np.asarray(tau, float))
+        y = np.asarray(y, dtype=float).reshape(t.size, len(self.outputs))
+        y = y + np.array([self.noise(tk, interval=interval) for tk in t]).reshape(y.shape)
+        if self.quantization > 0:
+            n = len(self.encoders)
+            y[:, :n] = self.quantization * np.round(y[:, :n] / self.quantization)
+        return y
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description."""
         return {"encoders": list(self.encoders), "rates": self.rates,

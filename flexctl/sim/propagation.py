@@ -41,38 +41,47 @@ def _rhs(P, dims, x, tau, W, out):
     _accel_full(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
 
 
-@njit(cache=True)
-def _rk4(P, dims, x, tau, h, steps, K, W, y):
-    """RK4 over ``steps`` steps of ``h`` from ``x`` into ``y``; scratch ``K`` (5, n_x), ``W``.
-
-    The operations and their order are those of the NumPy reference (same rounding).
-    """
-    n = x.size
-    for i in range(n):
-        y[i] = x[i]
-    k1, k2, k3, k4, s = K[0], K[1], K[2], K[3], K[4]
-    for _ in range(steps):
-        _rhs(P, dims, y, tau, W, k1)
-        for i in range(n):
-            s[i] = y[i] + 0.5 * h * k1[i]
-        _rhs(P, dims, s, tau, W, k2)
-        for i in range(n):
-            s[i] = y[i] + 0.5 * h * k2[i]
-        _rhs(P, dims, s, tau, W, k3)
-        for i in range(n):
-            s[i] = y[i] + h * k3[i]
-        _rhs(P, dims, s, tau, W, k4)
-        for i in range(n):
-            y[i] = y[i] + (h / 6.0) * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
-
-
 @njit(cache=True, nogil=True)
 def _rk4_batch(P, dims, X, tau, h, steps, Y):
-    """Every row of ``X`` (k, n_x) over one sample into ``Y`` (k, n_x)."""
+    """Every row of ``X`` (k, n_x) over ``steps`` RK4 steps of ``h`` into ``Y`` (k, n_x).
+
+    Positions and velocities are kept apart, so the acceleration kernel reads them
+    without slicing (the slope of the positions is the stage velocity, copied); the
+    operations and their order are those of the NumPy reference, so the rounding is too.
+    """
     n = X.shape[1]
-    K, W = np.empty((5, n)), np.empty(n)
+    nq = n // 2
+    S = np.empty((11, nq))
+    yq, yv, sq, sv = S[0], S[1], S[2], S[3]
+    k1v, k2v, k3v, k4v, k2q, k3q, k4q = S[4], S[5], S[6], S[7], S[8], S[9], S[10]
+    W = np.empty(n)
     for r in range(X.shape[0]):
-        _rk4(P, dims, X[r], tau, h, steps, K, W, Y[r])
+        for i in range(nq):
+            yq[i] = X[r, i]
+            yv[i] = X[r, nq + i]
+        for _ in range(steps):
+            _accel_full(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
+            for i in range(nq):
+                sq[i] = yq[i] + 0.5 * h * yv[i]
+                sv[i] = yv[i] + 0.5 * h * k1v[i]
+                k2q[i] = sv[i]
+            _accel_full(P, dims, sq, sv, tau, W, k2v)
+            for i in range(nq):
+                sq[i] = yq[i] + 0.5 * h * k2q[i]
+                sv[i] = yv[i] + 0.5 * h * k2v[i]
+                k3q[i] = sv[i]
+            _accel_full(P, dims, sq, sv, tau, W, k3v)
+            for i in range(nq):
+                sq[i] = yq[i] + h * k3q[i]
+                sv[i] = yv[i] + h * k3v[i]
+                k4q[i] = sv[i]
+            _accel_full(P, dims, sq, sv, tau, W, k4v)
+            for i in range(nq):  # x + h/6 (k1 + 2 k2 + 2 k3 + k4)
+                yq[i] = yq[i] + (h / 6.0) * (yv[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i])
+                yv[i] = yv[i] + (h / 6.0) * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i])
+        for i in range(nq):
+            Y[r, i] = yq[i]
+            Y[r, nq + i] = yv[i]
 
 
 @njit(cache=True, nogil=True)

@@ -106,3 +106,32 @@ def test_backend_is_compiled_by_default_and_checked():
     with pytest.raises(ParameterError, match="backend must be one of"):
         nonlinear_filter(arm, SENSORS, 1e-3, Qn=QN, x_hat0=_wrong(arm), P0=_p0(arm),
                          backend="gpu")
+
+
+def test_compiled_ukf_steps_are_filterpys_to_1e_12(case):
+    """Update and prediction, one at a time from the same x and P: filterpy's own
+    predict/update (the reference backend) and the compiled kernels agree to 1e-12."""
+    arm, ts, run = case
+    a, b = (_filter(arm, ts, "ukf", backend) for backend in ("python", "compiled"))
+    for k in range(3):
+        y = SENSORS.measure(arm, run.x[k], run.tau[k], run.t[k], interval=ts)
+        for stage in ("update", "predict"):
+            for f in (a, b):
+                f.update(y, tau=run.tau[k]) if stage == "update" else f.predict(tau=run.tau[k])
+            names = ("x", "P", "K", "S", "SI", "y") if stage == "update" else (
+                "x", "P", "x_prior", "P_prior", "sigmas_f")
+            for name in names:
+                ref, got = getattr(a, name), getattr(b, name)
+                # the sigma points go through a Cholesky factor of P, whose condition
+                # number reaches 1e12 here: it magnifies rounding
+                tol = 1e-10 if name == "sigmas_f" else 1e-12
+                assert np.abs(got - ref).max() <= tol * np.abs(ref).max(), (k, stage, name)
+            b.x, b.P = a.x.copy(), a.P.copy()  # each step from the same point
+
+
+def test_measurements_of_a_whole_run_are_those_of_each_sample(case):
+    arm, ts, run = case
+    s = Sensors(rates=True, noise_std=1e-4, rate_noise_std=1e-2, quantization=1e-4, seed=5)
+    Y = s.measure_many(arm, run.x, run.tau, run.t, interval=ts)
+    rows = [s.measure(arm, x, u, t, interval=ts) for t, x, u in zip(run.t, run.x, run.tau)]
+    np.testing.assert_allclose(Y, rows, rtol=0, atol=1e-15)
