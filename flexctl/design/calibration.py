@@ -26,9 +26,14 @@ inputs) or, under a recorded controller, the loop's. It mixes freely with time s
 
 With ``model="nonlinear"`` (the default ``"auto"`` takes it whenever it applies) a closed-loop
 experiment whose reference is a :class:`~flexctl.Maneuver` or a tabulated set-point step is
-re-simulated on the nonlinear arm by :func:`flexctl.simulate` (the compiled path for PD and
-LQR). It is exact for moves of any size; the linear model is biased by a few percent already
-for 0.1 rad steps, since the modes change with the joint-2 angle.
+re-simulated on the nonlinear arm by :func:`flexctl.simulate` (the compiled path, for every
+law it runs: PD, LQR, LQG, delayed laws). A law with its own state (an LQG's observer) is
+re-simulated reading the model's outputs exactly: the sensor noise it fed back on the arm is
+not predicted and stays in the residual (unbiased for a noise independent of the reference,
+but the standard errors are then optimistic). The linear model closes the loop of static
+state feedback (PD, LQR) only. The nonlinear re-simulation is exact for moves of any size; the
+linear model is biased by a few percent already for 0.1 rad steps, since the modes change
+with the joint-2 angle.
 
 The fit is :func:`scipy.optimize.least_squares` (trust-region reflective, bounded) on the
 logarithms of the chosen parameters. Each channel of each experiment is scaled first by the
@@ -65,6 +70,7 @@ from ..sim.controllers import Controller, OpenLoop
 from ..sim.fast import supports
 from ..sim.maneuver import Maneuver
 from .frf import FrequencyExperiment, frf_residual, model_frequency_response
+from .sensors import Sensors
 
 __all__ = [
     "Experiment",
@@ -133,9 +139,9 @@ class Experiment:
         sample of the measured ``phi`` and ``beta`` (or ``gamma`` or ``theta2``), else from
         the reference.
     controller : Controller, optional
-        The law that ran the arm in closed loop (a static state feedback such as
-        :class:`~flexctl.PD` or an LQR), or ``None`` (or an :class:`~flexctl.OpenLoop`) for an
-        open-loop experiment.
+        The law that ran the arm in closed loop (:class:`~flexctl.PD`, LQR, or a law with a
+        state such as an LQG, re-simulated on the nonlinear arm), or ``None`` (or an
+        :class:`~flexctl.OpenLoop`) for an open-loop experiment.
     reference : Maneuver or array_like of shape (N, 2) or (N, 4), optional
         The controller's reference: (phi_ref, beta_ref) in rad and optionally their rates in
         rad/s (zero when absent, as for set-point steps). Required with a controller.
@@ -451,8 +457,14 @@ def _rows(exp: Experiment | FrequencyExperiment) -> int:
 def _law(exp: Experiment, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     fb = exp.controller.state_feedback(arm)  # type: ignore[union-attr]
     if fb is None:
-        raise ParameterError(f"{exp.source}: calibrate re-simulates the loop of a static "
-                             f"state-feedback law (PD, LQR); {exp.controller.kind!r} is not one")
+        kind = exp.controller.kind  # type: ignore[union-attr]
+        raise ParameterError(
+            f"{exp.source}: the linear re-simulation closes the loop of a static "
+            f"state-feedback law (PD, LQR); {kind!r} has its own state (an observer, a "
+            "delay). It is re-simulated on the nonlinear arm (model='nonlinear', running on "
+            "the model's exact readings), which needs the reference as a Maneuver or a "
+            "single set-point step; record one, or fit the plant's frequency response "
+            "(inputs tau1, tau2)")
     return np.asarray(fb[0], dtype=float), np.asarray(fb[1], dtype=float)
 
 
@@ -484,7 +496,7 @@ def predict(params: ArmParameters, experiment: Experiment | FrequencyExperiment,
     arm = FlexibleArm(params)
     experiment.check_outputs(arm)
     if model == "auto":
-        model = _auto_model(experiment)
+        model = _auto_model(experiment, arm)
     if model == "nonlinear":
         return _predict_nonlinear(arm, experiment)
     if model != "linear":
@@ -566,11 +578,26 @@ def closed_loop_matrix(arm: FlexibleArm, experiment: Experiment) -> np.ndarray:
     return Ad - Bd @ K
 
 
-def _auto_model(exp: Experiment | FrequencyExperiment) -> str:
+def _auto_model(exp: Experiment | FrequencyExperiment, arm: FlexibleArm) -> str:
+    """``"nonlinear"`` for a closed-loop record the compiled path re-simulates (any law it
+    runs on this arm's mesh, whose reference is a maneuver or a set-point step)."""
     if isinstance(exp, FrequencyExperiment):
         return "frequency"
-    static = exp.closed_loop and supports(exp.controller)  # type: ignore[arg-type]
-    return "nonlinear" if static and exp.maneuver() is not None else "linear"
+    compiled = exp.closed_loop and supports(exp.controller, arm)  # type: ignore[arg-type]
+    return "nonlinear" if compiled and exp.maneuver() is not None else "linear"
+
+
+def _model_controller(controller: Controller) -> Controller:
+    """The recorded controller reading the model's outputs exactly: an estimator's sensor
+    noise and quantisation are dropped (the record's noise is what the residual measures;
+    a seeded noise of the re-simulation would be another realisation of it)."""
+    sensors = getattr(controller, "sensors", None)
+    if isinstance(sensors, Sensors) and (sensors.noise_std or sensors.rate_noise_std
+                                         or sensors.quantization):
+        exact = dataclasses.replace(sensors, noise_std=0.0, rate_noise_std=0.0,
+                                    quantization=0.0)
+        return dataclasses.replace(controller, sensors=exact)  # type: ignore[type-var]
+    return controller
 
 
 def _predict_nonlinear(arm: FlexibleArm, exp: Experiment) -> np.ndarray:
@@ -580,7 +607,8 @@ def _predict_nonlinear(arm: FlexibleArm, exp: Experiment) -> np.ndarray:
     if man is None:
         raise ParameterError(f"{exp.source}: model='nonlinear' re-simulates a closed-loop "
                              "experiment whose reference is a Maneuver or a set-point step")
-    res = simulate(arm, exp.controller, man, exp.t[-1] - exp.t[0],  # type: ignore
+    res = simulate(arm, _model_controller(exp.controller), man,  # type: ignore[arg-type]
+                   exp.t[-1] - exp.t[0],
                    float(exp.sample_time), x0=exp.start_state(arm), rtol=1e-8, atol=1e-12)
     n = exp.n_samples
     x, tau = res.x[:n], res.tau[:n]
@@ -866,8 +894,9 @@ def calibrate(
                              "FrequencyExperiment records")
     if model not in ("auto", "linear", "nonlinear"):
         raise ParameterError(f"model must be 'auto', 'linear' or 'nonlinear'; got {model!r}")
-    models = tuple(_auto_model(e) if model == "auto" or isinstance(e, FrequencyExperiment)
-                   else model for e in exps)
+    start_arm = FlexibleArm(params)
+    models = tuple(_auto_model(e, start_arm) if model == "auto"
+                   or isinstance(e, FrequencyExperiment) else model for e in exps)
     for e in exps:
         if isinstance(e, Experiment) and e.reference is not None and e.controller is None:
             raise ParameterError(f"{e.source}: the record has a reference (phi_ref, beta_ref) "

@@ -62,6 +62,11 @@ __all__ = [
     "SMALL_DEFLECTION",
 ]
 
+#: Stabilisation diagram tolerances: relative frequency and damping-ratio change of a mode
+#: between ERA orders that still counts as the same mode.
+FREQUENCY_TOLERANCE = 0.01
+DAMPING_TOLERANCE = 0.3
+
 #: Largest link deflection an excitation may cause, as a fraction of the link's length: the
 #: beam model neglects foreshortening, good to a fraction of a percent at 2 % of the length.
 SMALL_DEFLECTION = 0.02
@@ -335,13 +340,22 @@ def measured_modes(
         decayed within ``markov`` samples, so lightly damped modes need long records.
         ``"peaks"``: maxima of :func:`frequency_response` (first output) with half-power
         damping (open-loop modes).
+
+        What a record gives: a short closed-loop set-point step shows the loop's dominant
+        lightly damped mode (the others decay within a few tens of samples, below the
+        encoder quantisation); an open-loop record of several seconds under a broadband
+        torque gives the flexible modes up to the excitation's band, the higher ones with
+        damping ratios biased high by the finite ``markov`` length.
     outputs : tuple of str, optional
         Measured signals to use; all by default.
     input : {"tau1", "tau2"}
     band : (float, float)
         Frequencies in Hz in which modes are kept.
-    order : int
-        ERA model order (twice the number of modes sought, plus spare states).
+    order : int or sequence of int
+        ERA model order (twice the number of modes sought, plus spare states). Several
+        orders make a stabilisation diagram (``info["stabilisation"]``: per order the modes
+        found); then only the modes of the highest order that reappear at at least half of
+        the others are kept, which removes noise and computational modes.
     markov : int
         Number of Markov parameters estimated (impulse-response length in samples).
     max_damping : float
@@ -386,23 +400,41 @@ def measured_modes(
         H = ct.markov(Yd.T, u[None, 2:], markov, dt=True)
         H = H.reshape(len(outputs), 1, -1) if np.ndim(H) != 3 else H
         loop = "open"
-    half = H.shape[-1] // 2
-    if 2 * order > half:
-        raise ParameterError(f"{experiment.source}: order {order} needs at least {4 * order} "
-                             f"impulse-response samples; the record gives {H.shape[-1]}")
-    sysd, S = ct.eigensys_realization(H, order, m=half, n=half, dt=True)
-    z = np.linalg.eigvals(np.asarray(sysd.A))
-    s = np.log(z.astype(complex)) * fs
-    keep = (s.imag > 0) & (np.abs(s) >= 2 * np.pi * f_lo) & (np.abs(s) <= 2 * np.pi * f_hi)
-    s = s[keep]
-    wn = np.abs(s)
-    zeta = -s.real / wn
-    good = (zeta > 0) & (zeta <= max_damping)
-    order_ = np.argsort(wn[good])
-    return ModalEstimate(wn[good][order_] / (2 * np.pi), zeta[good][order_], "era",
-                         experiment.source, experiment.pose,
+    half = (H.shape[-1] - 1) // 2  # eigensys_realization needs m + n < the length
+    orders = [order] if isinstance(order, (int, np.integer)) else sorted(int(o) for o in order)
+    if not orders or min(orders) < 2:
+        raise ParameterError(f"order must be an integer >= 2 or a sequence of them; got {order!r}")
+    if 2 * max(orders) > half:
+        raise ParameterError(f"{experiment.source}: order {max(orders)} needs at least "
+                             f"{4 * max(orders)} impulse-response samples; the record gives "
+                             f"{H.shape[-1]}")
+    diagram = []
+    for n_states in orders:
+        sysd, S = ct.eigensys_realization(H, n_states, m=half, n=half, dt=True)
+        z = np.linalg.eigvals(np.asarray(sysd.A))
+        s = np.log(z.astype(complex)) * fs
+        keep = (s.imag > 0) & (np.abs(s) >= 2 * np.pi * f_lo) & (np.abs(s) <= 2 * np.pi * f_hi)
+        s = s[keep]
+        wn = np.abs(s)
+        zeta = -s.real / wn
+        good = (zeta > 0) & (zeta <= max_damping)
+        idx = np.argsort(wn[good])
+        diagram.append((n_states, wn[good][idx] / (2 * np.pi), zeta[good][idx]))
+    freq, zeta = diagram[-1][1], diagram[-1][2]
+    if len(orders) > 1:
+        # stabilisation diagram: keep the modes of the highest order that reappear (within
+        # FREQUENCY_TOLERANCE in frequency, DAMPING_TOLERANCE in damping) at at least half of
+        # the lower orders; noise and computational modes move from order to order
+        hits = np.zeros(freq.size, dtype=int)
+        for _, f_o, z_o in diagram[:-1]:
+            for k, (f, zz) in enumerate(zip(freq, zeta)):
+                close = np.abs(f_o / f - 1) < FREQUENCY_TOLERANCE
+                hits[k] += bool(np.any(close & (np.abs(z_o / zz - 1) < DAMPING_TOLERANCE)))
+        stable = hits >= math.ceil((len(orders) - 1) / 2)
+        freq, zeta = freq[stable], zeta[stable]
+    return ModalEstimate(freq, zeta, "era", experiment.source, experiment.pose,
                          {"singular_values": np.asarray(S), "loop": loop,
-                          "experiment": experiment})
+                          "experiment": experiment, "stabilisation": diagram})
 
 
 def _peaks(frf: FrequencyResponseEstimate) -> tuple[np.ndarray, np.ndarray]:

@@ -232,3 +232,34 @@ def test_an_experiment_that_starts_in_motion_says_so_with_initial_state():
         predict(BASE, dataclasses.replace(exp, initial_state={"U2_9": 1.0}))
     with pytest.raises(ParameterError, match="the start angles are the pose"):
         dataclasses.replace(exp, initial_state={"phi": 0.1})
+
+
+def test_an_lqg_record_is_re_simulated_on_the_model_s_exact_readings():
+    # The lab's LQG (designed on an earlier guess of the arm) read 14-bit encoders with noise.
+    # The re-simulation runs the same law on the model's exact readings: the noise it fed
+    # back stays in the residual, and the fit of the stiffnesses and the hub is unbiased.
+    from flexctl.design.lqg import design_lqg
+    from flexctl.design.sensors import Sensors
+
+    guess = fc.FlexibleArm(BASE.replace(hub_inertia=2e-4, flexural_rigidity=(0.35, 0.35)))
+    pose = (0.3, 0.5)
+    K = fc.design_lqr(guess, pose=pose, sample_time=TS).K
+    lqg = design_lqg(fc.linearize(guess, *pose), K, sample_time=TS, Qn=1e-3,
+                     sensors=Sensors(noise_std=1e-4, quantization=COUNT, seed=5))
+    man = fc.Maneuver(start=pose, end=(0.35, 0.45), profile="step", t_start=0.02)
+    res = fc.simulate(fc.FlexibleArm(TRUE), lqg, man, 0.4, TS)
+    theta, dtheta, _ = man(res.t)
+    rng = np.random.default_rng(0)
+    enc = np.column_stack((res.phi, res.gamma)) + 1e-4 * rng.standard_normal((res.t.size, 2))
+    enc = np.round(enc / COUNT) * COUNT
+    exp = Experiment(res.t, res.tau, {
+        "phi": enc[:, 0], "gamma": enc[:, 1],
+        "tip_deflection": res.tip_deflection + 5e-6 * rng.standard_normal(res.t.size)},
+        controller=lqg, reference=np.hstack((theta, dtheta)), pose=pose, source="lqg")
+    known = BASE.replace(structural_damping=TRUE.structural_damping)
+    fit = calibrate(known, exp, fit=("hub_inertia", "flexural_rigidity"), reweight=False)
+    assert fit.models == ("nonlinear",)
+    assert fit["hub_inertia"].value == pytest.approx(3e-4, rel=0.02)
+    assert fit["flexural_rigidity"].value == pytest.approx(0.312, rel=0.02)
+    with pytest.raises(ParameterError, match="'lqg' has its own state.*model='nonlinear'"):
+        predict(known, exp, model="linear")

@@ -99,3 +99,21 @@ def test_bands_the_record_cannot_resolve_are_refused(random_torque):
         design_excitation(fc.FlexibleArm(PARAMS), (1.0, 50.0), duration=0.5)
     with pytest.raises(ParameterError, match="must stay below 400 Hz"):
         design_excitation(fc.FlexibleArm(PARAMS), (10.0, 450.0), duration=0.5)
+
+
+def test_a_stabilisation_diagram_keeps_the_modes_that_persist_across_orders(random_torque):
+    # 8 s of white torque, open loop: ERA at orders 12, 16, 20 on 200 Markov parameters. Order
+    # 20 alone also returns noise modes that the lower orders do not have.
+    exp, _ = random_torque
+    est = measured_modes(exp, band=(5.0, 200.0), order=(12, 16, 20), markov=200)
+    orders, single, _ = zip(*est.info["stabilisation"])
+    assert orders == (12, 16, 20) and 4 <= len(est) < len(single[-1])
+    model = np.sort(fc.design.identification.model_peak_frequencies(
+        PARAMS, fc.FrequencyExperiment(np.array([1.0, 2.0, 3.0]), {("phi", "tau1"): np.ones(3)},
+                                       (0.3, 0.5))))
+
+    def nearest(freqs):
+        return np.min(np.abs(np.asarray(freqs)[:, None] / model[None] - 1), axis=1)
+
+    assert np.all(nearest(est.frequencies) < 0.02)   # every kept mode is one of the model's
+    assert np.any(nearest(single[-1]) > 0.1)         # a dropped one was nobody's
