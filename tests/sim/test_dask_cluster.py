@@ -10,6 +10,8 @@ fraction of a second instead of the several seconds fresh interpreters take here
 from __future__ import annotations
 
 import logging
+import os
+import time
 
 import numpy as np
 import pytest
@@ -32,7 +34,9 @@ def client():
 
     _warm_up("auto")  # kernels and the analysis's caches loaded before the workers fork
     flexctl.analyze(flexctl.FlexibleArm(P22), flexctl.PD()).disk_margin("input")
-    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}):
+    # a worker that dies fails its task at once instead of taking down three more
+    with dask.config.set({"distributed.worker.multiprocessing-method": "fork",
+                          "distributed.scheduler.allowed-failures": 0}):
         cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                            dashboard_address=None, silence_logs=logging.ERROR)
     client = distributed.Client(cluster)
@@ -89,3 +93,28 @@ def test_robustness_map_on_cluster_equals_local_run(client, capsys):
     assert all(e.startswith("ParameterError") for e in three.error)
     assert "4 of 8 grid points failed" in remote.verdict
     assert "payload 0 kg, n_elements 3, pose (0.3, 0.2) rad: ParameterError" in remote.verdict
+
+
+class _Dies(flexctl.PD):
+    """A law that takes its worker process down (on the scipy path: no compiled form)."""
+
+    def state_feedback(self, arm):
+        return None
+
+    def compiled_law(self, arm):
+        return None
+
+    def output(self, arm, t, xc, x, ref):
+        time.sleep(0.1)  # the others' results are collected first
+        os._exit(7)
+
+
+def test_a_lost_worker_fails_only_its_case(client):
+    # last, so that no case of ours waits on the worker it takes down (one thread each)
+    cases = [Case(P22.replace(payload_mass=m), flexctl.PD(), MAN, 0.08, 4e-3, label=f"m {m}")
+             for m in (0.0, 0.01)] + [Case(P22, _Dies(), MAN, 0.08, 4e-3, label="dies")]
+    out = simulate_many(cases, executor=client.get_executor(), errors="return")
+    assert not isinstance(out[0], CaseFailure) and not isinstance(out[1], CaseFailure)
+    assert isinstance(out[2], CaseFailure) and out[2].error_type == "KilledWorker"
+    assert str(out[2]).startswith("case 2 (dies): KilledWorker: the executor lost the task")
+    assert "\n" not in str(out[2])
