@@ -134,11 +134,11 @@ def _batched(run, reps):
 
 
 def _one_by_one(fn, items):
-    """Wall and CPU time per item of ``fn`` on each item, one after the other here."""
+    """Wall and CPU time per item of ``fn`` on each item, one after the other here, and
+    the results."""
     c0, w0 = _cpu(), time.perf_counter()
-    for item in items:
-        fn(item)
-    return (time.perf_counter() - w0) / len(items), (_cpu() - c0) / len(items)
+    out = [fn(item) for item in items]
+    return (time.perf_counter() - w0) / len(items), (_cpu() - c0) / len(items), out
 
 
 def _ratio_note(label, n, workers, wall, cpu, single, cpu_single):
@@ -169,8 +169,8 @@ def batch(rows, repeat, n_cases, tb):
         with ThreadPoolExecutor(workers) as ex:
             return simulate_many(cases, executor=ex)
 
-    nfev = sum(run_case(c).nfev for c in cases[:1]) * n_cases
     before = _one_by_one(run_case, cases)
+    nfev = sum(r.nfev for r in before[2])
     runs = [(label, _batched(make, reps)) for label, make in (
         ("process pool", lambda: simulate_many(cases)), ("thread pool", threads))]
     after = _one_by_one(run_case, cases)
