@@ -737,7 +737,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                                 sample_time=args.sample_time,
                                 pose=None if args.pose is None else tuple(args.pose))
             for path in args.data]
-    res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev)
+    res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev, init=args.init)
     data = res.to_dict()
     if args.out is not None:
         save_arm_parameters(args.out, res.params)
@@ -986,6 +986,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pose in rad at the first sample (default: read from the data)")
     p.add_argument("--sample-time", type=float, help="sample time in s (checked against t)")
     p.add_argument("--max-nfev", type=int, default=50, help="most model evaluations (50)")
+    p.add_argument("--init", choices=("auto", "start", "modes"), default="auto",
+                   help="start of the fit: the arm file, or first a match of the model's "
+                   "natural frequencies to the measured resonance peaks (auto: modes when a "
+                   "frequency response or open-loop record shows peaks)")
     p.add_argument("--out", type=Path, metavar="FILE",
                    help="write the calibrated arm (.toml or .json)")
     p.add_argument("--plot", type=Path, metavar="FILE",

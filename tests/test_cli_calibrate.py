@@ -90,3 +90,10 @@ def test_calibrate_fits_a_frequency_response_file(tmp_path, capsys):
     text = capsys.readouterr().out
     assert load_arm_parameters(out).hub_inertia == pytest.approx(2.5e-4, rel=1e-4)
     assert "frf.csv: RMS log-ratio residual" in text and "tip_acceleration/tau1" in text
+    assert main(["calibrate", "--arm", str(tmp_path / "start.toml"), "--data",
+                 str(tmp_path / "frf.csv"), "--fit", "hub_inertia", "--json"]) == 0
+    peaks = json.loads(capsys.readouterr().out)["modal_start"]
+    assert len(peaks["measured"][0]) >= 1 and len(peaks["matched"]) == 1
+    assert main(["calibrate", "--arm", str(tmp_path / "start.toml"), "--data",
+                 str(tmp_path / "frf.csv"), "--fit", "hub_inertia", "--init", "start"]) == 0
+    assert "modal_start" not in capsys.readouterr().out

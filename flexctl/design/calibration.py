@@ -753,6 +753,9 @@ class CalibrationResult:
             "rms_after": {e.source: dict(zip(c, map(float, r))) for e, c, r in
                           zip(self.experiments, self.channels, self.rms_after)},
             "params": self.params.to_dict(),
+            "modal_start": None if not self.info.get("modes") else {
+                key: [np.asarray(v, dtype=float).tolist() for v in values]
+                for key, values in self.info["modes"].items()},
         }
 
 
@@ -921,7 +924,19 @@ def calibrate(
         s = d.std(axis=0)
         scales.append(np.where(s > 0, s, np.maximum(np.abs(d).max(axis=0), 1.0)))
     before = []
+    start_arm = FlexibleArm(start_params)
     for e, m, d in zip(exps, models, data):
+        if isinstance(e, Experiment) and e.closed_loop and \
+                e.controller.state_feedback(start_arm) is not None:  # type: ignore[union-attr]
+            # the output-error fit needs a start whose loop is stable: a diverging start
+            # re-simulation has no useful gradient (it may not diverge fast enough to fail)
+            radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(start_arm, e)))))
+            if radius > 1.0 + 1e-9:
+                raise DesignError(
+                    f"{e.source}: the experiment's controller does not stabilise the start "
+                    f"model at the pose ({e.pose[0]:.3g}, {e.pose[1]:.3g}) (largest sampled "
+                    f"loop pole |z| = {radius:.4f}); start closer to the arm (e.g. a larger "
+                    "hub_inertia), or fit a frequency response or another experiment first")
         y = predict(start_params, e, model=m)
         if isinstance(e, FrequencyExperiment):
             before.append(y)

@@ -14,7 +14,7 @@ from flexctl.design.calibration import (
     fit_names,
     predict,
 )
-from flexctl.errors import ParameterError
+from flexctl.errors import DesignError, ParameterError
 
 TS = 1e-3
 COUNT = 2 * np.pi / 2**14  # one count of a 14-bit encoder, rad
@@ -263,3 +263,16 @@ def test_an_lqg_record_is_re_simulated_on_the_model_s_exact_readings():
     assert fit["flexural_rigidity"].value == pytest.approx(0.312, rel=0.02)
     with pytest.raises(ParameterError, match="'lqg' has its own state.*model='nonlinear'"):
         predict(known, exp, model="linear")
+
+
+def test_a_start_the_recorded_controller_does_not_stabilise_is_refused():
+    # The paper's digital PD (1 ms, motor encoder) does not stabilise the paper's arm on a
+    # 4 + 4 mesh: its highest modes alias. A fit from there has nothing to follow.
+    t = np.arange(50) * TS
+    exp = Experiment(t, np.zeros((50, 2)), {"phi": np.full(50, 0.3)}, controller=PD,
+                     reference=np.tile([0.3, 0.5, 0.0, 0.0], (50, 1)), pose=(0.3, 0.5),
+                     source="run")
+    with pytest.raises(DesignError, match=r"run: .* does not stabilise the start model at the "
+                                          r"pose \(0\.3, 0\.5\) \(largest sampled loop pole "
+                                          r"\|z\| = 1\.05"):
+        calibrate(fc.ArmParameters(n_elements=(4, 4)), exp, fit=["hub_inertia"])
