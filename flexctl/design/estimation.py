@@ -10,9 +10,10 @@ discretisation and the sensor model come from :mod:`flexctl.observers`:
   (filterpy's ``ExtendedKalmanFilter``, ``kind="ekf"``) on the nonlinear arm,
   absolute states. By default (``backend="compiled"``) the sigma points, the
   estimate and the EKF's Jacobian move in compiled code
-  (:class:`flexctl.sim.propagation.ArmFlow`) while filterpy does the filter's
+  (:class:`flexctl.sim.propagation.ArmFlow`), the UKF's transform and update are
+  compiled (:mod:`flexctl.design.filter_kernels`) and filterpy does the EKF's
   algebra; ``backend="python"`` is the NumPy reference, one call of
-  ``arm.dynamics`` at a time, equal to rounding;
+  ``arm.dynamics`` at a time (see :func:`nonlinear_filter` for how closely they agree);
 - :func:`estimate` runs any of them, or a :class:`flexctl.design.lqg.LinearObserver`,
   over a simulated trajectory and reports the tip-deflection error
   (:class:`EstimationResult`).
@@ -195,7 +196,10 @@ class ArmExtendedKalmanFilter(ExtendedKalmanFilter):
         ``"compiled"``: the Jacobian and the RK4 step in compiled code
         (:class:`flexctl.sim.propagation.ArmFlow`), ``H`` built once when it does
         not depend on the state; ``"python"``: the NumPy reference
-        (``linearize_numeric`` and ``arm.dynamics``), equal to rounding.
+        (``linearize_numeric`` and ``arm.dynamics``). The integrated state agrees to
+        rounding; ``A`` to the rounding of its central differences (steps of 1e-6),
+        about 1e-10 of its largest entry, which moves the estimates by about 1e-7 of
+        their peaks.
     """
 
     def __init__(self, arm: FlexibleArm, outputs: tuple[str, ...], sample_time: float,
@@ -420,10 +424,11 @@ def nonlinear_filter(
         non-negative at any state dimension (see there).
     backend : {"compiled", "python"}
         ``"compiled"`` (default): states, sigma points and the EKF's Jacobian move
-        in compiled code (:class:`flexctl.sim.propagation.ArmFlow`), faster than
-        real time at 4 + 4 elements and 0.5 ms sampling; ``"python"``: the NumPy
-        reference, one call of ``arm.dynamics`` at a time. The estimates agree to
-        rounding.
+        in compiled code (:class:`flexctl.sim.propagation.ArmFlow`), and the UKF's
+        transform and update are compiled too (``python benchmarks/run.py --only
+        filters`` measures the speed); ``"python"``: the NumPy reference, one call of
+        ``arm.dynamics`` at a time. The UKF's estimates agree to rounding, the EKF's to
+        the rounding of its central-difference Jacobian (about 1e-7 of a state's peak).
 
     Returns
     -------
