@@ -733,9 +733,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         controller = load_gains(args.gains).controller
     outputs = None if args.outputs is None else [o.strip() for o in args.outputs.split(",")
                                                  if o.strip()]
+    initial = None
+    if args.initial_state is not None:
+        initial = {}
+        for item in (i.strip() for i in args.initial_state.split(",") if i.strip()):
+            name, sep, value = item.partition("=")
+            try:
+                initial[name.strip()] = float(value)
+            except ValueError:
+                sep = ""
+            if not sep:
+                raise ParameterError(f"--initial-state takes NAME=VALUE pairs (dphi=0.2,"
+                                     f"dU2_3=0.1); got {item!r}")
     exps = [load_any_experiment(path, outputs=outputs, controller=controller,
                                 sample_time=args.sample_time,
-                                pose=None if args.pose is None else tuple(args.pose))
+                                pose=None if args.pose is None else tuple(args.pose),
+                                initial_state=initial)
             for path in args.data]
     res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev, init=args.init)
     data = res.to_dict()
@@ -985,6 +998,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pose", type=_pair, metavar="PHI,BETA",
                    help="pose in rad at the first sample (default: read from the data)")
     p.add_argument("--sample-time", type=float, help="sample time in s (checked against t)")
+    p.add_argument("--initial-state", metavar="NAME=VALUE,...",
+                   help="states at the first sample of a time series other than rest at the "
+                   "pose, by state name, e.g. dphi=0.2,dU2_3=0.3 (rad/s, m/s)")
     p.add_argument("--max-nfev", type=int, default=50, help="most model evaluations (50)")
     p.add_argument("--init", choices=("auto", "start", "modes"), default="auto",
                    help="start of the fit: the arm file, or first a match of the model's "

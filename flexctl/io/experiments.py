@@ -362,13 +362,14 @@ def save_frequency_experiment(path: str | os.PathLike, experiment: FrequencyExpe
 
 def load_any_experiment(path: str | os.PathLike, *, outputs: Sequence[str] | None = None,
                         controller: Controller | None = None, sample_time: float | None = None,
-                        pose: tuple[float, float] | None = None
+                        pose: tuple[float, float] | None = None,
+                        initial_state: dict[str, float] | None = None,
                         ) -> Experiment | FrequencyExperiment:
     """A time-series or a frequency-response experiment, by the file's columns.
 
     A file with a column ``f`` and no ``t`` is a frequency response
-    (:func:`load_frequency_experiment`; every channel it has is kept, ``outputs`` applies to
-    time series), any other a time series (:func:`load_experiment`).
+    (:func:`load_frequency_experiment`; every channel it has is kept, ``outputs`` and
+    ``initial_state`` apply to time series), any other a time series (:func:`load_experiment`).
     """
     path = Path(path)
     df = _read(path)
@@ -376,4 +377,4 @@ def load_any_experiment(path: str | os.PathLike, *, outputs: Sequence[str] | Non
         return load_frequency_experiment(path, controller=controller, pose=pose,
                                          sample_time=sample_time)
     return load_experiment(path, outputs=outputs, controller=controller,
-                           sample_time=sample_time, pose=pose)
+                           sample_time=sample_time, pose=pose, initial_state=initial_state)
