@@ -280,7 +280,7 @@ def frequency_experiment(
     return FrequencyExperiment(
         frequency=freq[good], responses={k: v[good] for k, v in resp.items()},
         coherence={k: v[good] for k, v in coh.items()}, pose=experiment.pose,
-        sample_time=float(experiment.sample_time),
+        sample_time=float(f"{float(experiment.sample_time):.12g}"),  # spacing of t, rounded
         controller=experiment.controller if closed else None, reference_rates=rates,
         source=src)
 

@@ -129,7 +129,7 @@ def test_fit_of_a_welch_estimate_of_nonlinear_closed_loop_data_is_within_2_perce
     frf = frequency_experiment(prbs_loop, ("phi", "tip_acceleration"), band=(5.0, 150.0))
     assert frf.channels == (("phi", "phi_ref"), ("tip_acceleration", "phi_ref"),
                             ("tau1", "phi_ref"), ("tau2", "phi_ref"))
-    assert frf.sample_time == pytest.approx(TS) and frf.controller is PD and not frf.reference_rates
+    assert frf.sample_time == TS and frf.controller is PD and not frf.reference_rates
     assert np.median(frf.coherence[("tip_acceleration", "phi_ref")]) > 0.9
     res = calibrate(BASE, frf, fit=FIT, init="start")  # the loop's peaks are few and damped
     _check(res, factor=2)  # phi follows its reference closely already with the defaults
