@@ -241,8 +241,61 @@ def analysis(rows, repeat):
             f"{dm.alpha:.3g}; robustness map: {rm.verdict}"]
 
 
+def _state_error(res, ref):
+    """Largest state difference over that state's peak, over every state."""
+    return (np.abs(res.x - ref.x).max(axis=0) / np.maximum(np.abs(ref.x).max(axis=0),
+                                                          1e-300)).max()
+
+
+def _replay_error(ctrl, arm, res):
+    """Largest torque / controller-state difference of a sampled run from its replay through
+    the controller's own methods at the run's plant states (the quantised readings check)."""
+    step = round(ctrl.sample_time / (res.t[1] - res.t[0]))
+    idx = np.arange(0, res.t.size - 1, step)
+    err = 0.0
+    for i, j in zip(idx[:-1], idx[1:]):
+        ref = res.maneuver(res.t[i])
+        tau = ctrl.output(arm, res.t[i], res.xc[i], res.x[i], ref)
+        nxt = ctrl.update(arm, res.t[i], res.xc[i], res.x[i], ref, res.tau[i])
+        err = max(err, np.abs(tau - res.tau[i]).max(), np.abs(nxt - res.xc[j]).max())
+    return err / max(np.abs(res.xc).max(), 1e-300)
+
+
+def _kinds(arm, vertical):
+    """The controller kinds compiled beyond the demo's four, on the 4+4 arm."""
+    import dataclasses
+
+    from flexctl.demo import DEMO_SAMPLE_TIME, DEMO_SENSORS, PAPER_END
+
+    ts = DEMO_SAMPLE_TIME
+    lin = flexctl.linearize(arm, *PAPER_END)
+    lqg = flexctl.design_lqg(lin, flexctl.design_lqr(lin, sample_time=ts).K, sensors=DEMO_SENSORS,
+                             sample_time=ts)
+    vlin = flexctl.linearize(vertical, *PAPER_END)
+    rng = np.random.default_rng(0)
+    return [
+        ("LQR integral + anti-windup, limit 0.3/0.05 N m", arm,
+         flexctl.design_lqr(lin, integral=True).controller(), (0.3, 0.05)),
+        ("LQR designed for a 1-sample delay", arm,
+         flexctl.design_lqr(lin, sample_time=ts, delay=1, integral=True).controller(
+             feedforward="rigid"), None),
+        ("Delayed(LQG), 1 sample", arm,
+         flexctl.Delayed(dataclasses.replace(lqg, sensors=dataclasses.replace(
+             DEMO_SENSORS, quantization=0.0))), None),
+        ("LQR scheduled on theta2 (3 points)", arm,
+         flexctl.design_lqr(arm, schedule=(0.0, 0.2, 0.4)).controller(feedforward="rigid"), None),
+        ("OpenLoop torque record", arm,
+         flexctl.OpenLoop(0.02 * rng.normal(size=(500, 2)), sample_time=ts), None),
+        ("PD under gravity", vertical, flexctl.PD(), None),
+        ("LQR integral under gravity", vertical,
+         flexctl.design_lqr(vlin, integral=True).controller(), None),
+    ]
+
+
 def controllers(rows, repeat):
     """Target: the demo's four designs (PD, tuned PD, LQR, LQG) compared on the compiled path."""
+    import dataclasses
+
     from flexctl.demo import PAPER_END, reference_designs
 
     arm = arm_of(4)
@@ -254,15 +307,42 @@ def controllers(rows, repeat):
     nan = float("nan")
     errs = []
     for name, r in cc.results.items():
-        ref = cs.results[name]
-        errs.append((np.abs(r.x - ref.x).max(axis=0) / np.abs(ref.x).max(axis=0)).max())
         assert r.info.get("backend") == "compiled", name
+        if name != "LQG":  # quantised encoders: checked below
+            errs.append(_state_error(r, cs.results[name]))
+    # the LQG's encoders are quantised: a reading within round-off of a step reads one quantum
+    # apart on the two paths, so check the same loop unquantised, and the quantised run's
+    # readings by replaying it through the controller's own methods
+    lqg = designs["LQG"]
+    plain = dataclasses.replace(lqg, sensors=dataclasses.replace(lqg.sensors, quantization=0.0))
+    lqg_err = _state_error(flexctl.simulate(arm, plain, man, 2.0),
+                           flexctl.simulate(arm, plain, man, 2.0, backend="scipy"))
+    replay = _replay_error(lqg, arm, cc.results["LQG"])
     nfev = sum(r.nfev for r in cc.results.values())
     rows.append(("compare x4", 4, "compare, backend='scipy'", ts, 1.0, nfev, nan))
     rows.append(("compare x4", 4, "compare, compiled (default)", tc, ts / tc, nfev, nan))
-    return [f"compare of {', '.join(designs)} (quintic, 2 s): compiled {tc:.3f} s, "
-            f"{ts / tc:.1f} x faster than backend='scipy' ({ts:.2f} s); largest state "
-            f"difference / state peak {max(errs):.1e}"]
+    notes = [f"compare of {', '.join(designs)} (quintic, 2 s): compiled {tc:.3f} s, "
+             f"{ts / tc:.1f} x faster than backend='scipy' ({ts:.2f} s); largest state "
+             f"difference / state peak {max(errs):.1e} (PD, PD tuned, LQR), {lqg_err:.1e} (LQG "
+             f"without quantisation); quantised LQG replayed through its own methods: "
+             f"{replay:.1e} of its state's peak"]
+    vertical = arm_of(4, gravity=9.81, structural_damping=1e-3)
+    short = flexctl.Maneuver(profile="quintic", duration=0.5, end=PAPER_END)
+    for name, a, ctrl, limit in _kinds(arm, vertical):
+        run = dict(torque_limit=limit)
+        flexctl.simulate(a, ctrl, short, 0.05, **run)  # the check and the kernels
+        def one(backend, a=a, ctrl=ctrl, run=run):
+            return flexctl.simulate(a, ctrl, short, 1.0, backend=backend, **run)
+
+        tk, rk = timed(lambda: one("auto"), repeat)
+        tsc, rs = timed(lambda: one("scipy"), 1)
+        assert rk.info.get("backend") == "compiled", name
+        err = _state_error(rk, rs)
+        rows.append((name, 4, "scipy", tsc, 1.0, rs.nfev, nan))
+        rows.append((name, 4, "compiled", tk, tsc / tk, rk.nfev, nan))
+        notes.append(f"{name} (quintic, 1 s): compiled {tk * 1e3:.1f} ms, {tsc / tk:.0f} x "
+                     f"faster than scipy; largest state difference / peak {err:.1e}")
+    return notes
 
 
 def filters(rows, repeat, quick):

@@ -33,7 +33,8 @@ import threading
 
 import numpy as np
 import scipy.integrate
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
@@ -539,10 +540,23 @@ def _rhs(kind, P, dims, t, z, nx, LW, LS, man, lim, hold, tau, S, W, dz):
                         dz[nx:])
     for i in range(nq):
         dz[i] = z[nq + i]
-    if kind == 0:
-        _accel_full(P, dims, z[:nq], z[nq:nx], tau, W, dz[nq:nx])
-    else:
-        _accel_reduced(P, dims, z[:nq], z[nq:nx], tau, W, dz[nq:nx])
+    _accel(P, dims, z[:nq], z[nq:nx], tau, W, dz[nq:nx])
+
+
+def _accel(P, dims, q, dq, tau, W, out):
+    """ddq of the full model (``dims`` int64, :func:`pack_arm`) or the modal one (int32).
+
+    The kernel is chosen by the type of ``dims`` when the caller is compiled, so a
+    run compiles only the model it integrates (``kind``, its run-time twin, stays in
+    the signatures for the callers' bookkeeping).
+    """
+
+
+@overload(_accel)
+def _accel_by_type(P, dims, q, dq, tau, W, out):
+    if dims.dtype == types.int32:
+        return lambda P, dims, q, dq, tau, W, out: _accel_reduced(P, dims, q, dq, tau, W, out)
+    return lambda P, dims, q, dq, tau, W, out: _accel_full(P, dims, q, dq, tau, W, out)
 
 
 @njit(cache=True)
@@ -679,6 +693,13 @@ def _interp(y_old, h, Q, x, out):
         out[i] = y_old[i] + h * (Q[i, 0] * x + Q[i, 1] * x**2 + Q[i, 2] * x**3 + Q[i, 3] * x**4)
 
 
+@njit(cache=True)
+def _copy(src, dst):
+    """dst[:] = src by a loop: array assignment compiles shape checks and their messages."""
+    for i in range(src.size):
+        dst[i] = src[i]
+
+
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, lim,
          A, B, C, E, PD, Y, XC, TAU, guard):
@@ -693,18 +714,22 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     tau, w, v = np.zeros(2), np.zeros(nw), np.zeros(2)
     N = t_out.size
     t_final = t_out[N - 1]
-    if Ts <= 0.0:  # continuous law: one solve over the whole span
-        z = np.concatenate((x0, xc0))
+    # a run-time flag, not a literal: one specialisation of _interval and _rhs for both
+    hold = Ts > 0.0
+    if not hold:  # continuous law: one solve over the whole span
+        z = np.empty(nx + nc)
+        _copy(x0, z[:nx])
+        _copy(xc0, z[nx:])
         Z = np.empty((N, nx + nc))
         nfev, status, t = _interval(kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol,
-                                    max_step, nx, LW, LS, man, lim, False, tau, A, B, C, E, PD,
+                                    max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
                                     guard)
         if status < 0:
             return nfev, status, t
         dxc = np.empty(0)
         for k in range(N):
-            Y[k] = Z[k, :nx]
-            XC[k] = Z[k, nx:]
+            _copy(Z[k, :nx], Y[k])
+            _copy(Z[k, nx:], XC[k])
             _continuous_law(t_out[k], Z[k, :nx], Z[k, nx:], man, LW, LS, lim, w, v, TAU[k],
                             dxc)
         return nfev, 0, t_final
@@ -728,25 +753,27 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
         while i1 < N and t_out[i1] < t1 - 1e-12:
             i1 += 1
         if t1 - t0 > 1e-14:
-            tev = np.minimum(np.maximum(t_out[i0:i1], t0), t1)
+            tev = np.empty(i1 - i0)
+            for i in range(i0, i1):
+                tev[i - i0] = min(max(t_out[i], t0), t1)
             nf, status, t = _interval(kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
-                                      max_step, nx, LW, LS, man, lim, True, tau, A, B, C, E, PD,
+                                      max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
                                       guard)
             nfev += nf
             guard[1] -= nf
             if status < 0:
                 return nfev, status, t
             if last:
-                Y[N - 1] = x
+                _copy(x, Y[N - 1])
         else:
             for i in range(i0, i1):
-                Y[i] = x
+                _copy(x, Y[i])
         for i in range(i0, i1):
-            TAU[i] = tau
-            XC[i] = xc
+            _copy(tau, TAU[i])
+            _copy(xc, XC[i])
         if last:
-            TAU[N - 1] = tau
-            XC[N - 1] = xc
+            _copy(tau, TAU[N - 1])
+            _copy(xc, XC[N - 1])
         for i in range(nc):
             xc[i] = xc_next[i]
         i0 = i1
@@ -925,6 +952,7 @@ def simulate_fast(
     else:
         red = ReducedArm(arm, modes)
         P, dims = red.pack()
+        dims = dims.astype(np.int32)  # int32: the modal kernel (see _accel)
         y0 = red.reduce(x0)
         law = law.reduced(np.kron(np.eye(2), red.T))  # x = blockdiag(T, T) y
     LW, LS = _law_arrays(law, arm, float(t_out[-1]), lim)
