@@ -405,13 +405,23 @@ def filters(rows, repeat, quick):
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run_python(args, env=None):
-    """Wall time in s of ``python args`` in a fresh interpreter (flexctl from this tree)."""
+def _run_python(args, env=None, cpu=False):
+    """Wall time in s of ``python args`` in a fresh interpreter (flexctl from this tree).
+
+    With ``cpu``, (wall, CPU) in s: the CPU time (user + system) of the child, which
+    a machine shared with other work inflates far less than the wall time.
+    """
+    import resource
+
     env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, *args], env=env, check=True, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL, cwd=ROOT)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    used = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return (wall, used) if cpu else wall
 
 
 def startup(rows, repeat):
@@ -426,13 +436,15 @@ def startup(rows, repeat):
     with tempfile.TemporaryDirectory() as tmp:
         demo = ["-m", "flexctl", "demo", "--quiet", "--out", str(Path(tmp) / "out")]
         cache = {"NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}  # empty: compiles
-        cold = _run_python(demo, cache)
-        warm = min(_run_python(demo, cache) for _ in range(max(1, repeat // 3)))
+        cold, cold_cpu = _run_python(demo, cache, cpu=True)
+        warm, warm_cpu = min(_run_python(demo, cache, cpu=True)
+                             for _ in range(max(1, repeat // 3)))
     rows.append(("first run", 4, "flexctl demo, empty compile cache", cold, nan, 0, nan))
     rows.append(("first run", 4, "flexctl demo, compile cache filled", warm, nan, 0, nan))
     return [f"start-up: import flexctl {imp:.3f} s, flexctl --help {hlp:.3f} s (the interpreter "
             f"alone {bare:.3f} s); first demo with an empty compile cache {cold / warm:.2f} x "
-            f"a warm one ({cold:.1f} s vs {warm:.1f} s)"]
+            f"a warm one ({cold:.1f} s vs {warm:.1f} s; CPU time {cold_cpu:.1f} s vs "
+            f"{warm_cpu:.1f} s, {cold_cpu / warm_cpu:.2f} x)"]
 
 
 def print_table(rows):

@@ -7,6 +7,7 @@ element count, and ``tests/sim/test_fast.py`` covers the kernels' size dependenc
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -247,3 +248,12 @@ def test_quantised_encoders_read_what_the_controller_reads(arm, model, maneuver)
     assert replay_error(ctrl, arm, res) <= 1e-9 * np.abs(res.xc).max()
     plain = dataclasses.replace(ctrl, sensors=dataclasses.replace(ctrl.sensors, quantization=0))
     _agree_controller(plain, arm, maneuver, 1e-9)
+
+
+def test_the_kernels_are_cached_on_disk(arm, maneuver):
+    # the closed loop's kernel is written to numba's cache (next to the installed module,
+    # or the user cache when that is read-only), so the next process loads it
+    flexctl.simulate(arm, flexctl.PD(), maneuver, 0.01)
+    cache = fast._run._cache
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    assert index is not None and os.path.exists(index), index
