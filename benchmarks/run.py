@@ -261,16 +261,14 @@ def _replay_error(ctrl, arm, res):
     return err / max(np.abs(res.xc).max(), 1e-300)
 
 
-def _kinds(arm, vertical):
-    """The controller kinds compiled beyond the demo's four, on the 4+4 arm."""
+def _kinds(arm, vertical, lqg):
+    """The controller kinds compiled beyond the demo's four, on the 4+4 arm (``lqg``: its LQG)."""
     import dataclasses
 
     from flexctl.demo import DEMO_SAMPLE_TIME, DEMO_SENSORS, PAPER_END
 
     ts = DEMO_SAMPLE_TIME
     lin = flexctl.linearize(arm, *PAPER_END)
-    lqg = flexctl.design_lqg(lin, flexctl.design_lqr(lin, sample_time=ts).K, sensors=DEMO_SENSORS,
-                             sample_time=ts)
     vlin = flexctl.linearize(vertical, *PAPER_END)
     rng = np.random.default_rng(0)
     return [
@@ -328,7 +326,7 @@ def controllers(rows, repeat):
              f"{replay:.1e} of its state's peak"]
     vertical = arm_of(4, gravity=9.81, structural_damping=1e-3)
     short = flexctl.Maneuver(profile="quintic", duration=0.5, end=PAPER_END)
-    for name, a, ctrl, limit in _kinds(arm, vertical):
+    for name, a, ctrl, limit in _kinds(arm, vertical, lqg):
         run = dict(torque_limit=limit)
         flexctl.simulate(a, ctrl, short, 0.05, **run)  # the check and the kernels
         def one(backend, a=a, ctrl=ctrl, run=run):
