@@ -40,6 +40,17 @@ its ``D_yt`` is zero (the torque still applied is part of ``x_c`` if needed).
 :func:`check_law` evaluates the form in NumPy against the controller's own
 ``output``/``derivative``/``update`` at random probe points; the compiled path
 runs a law only when they agree, and otherwise falls back to the scipy path.
+
+**Quantised encoders.** A quantised loop is discontinuous in the state: the two
+paths integrate the same equations with sums in different orders, and where a
+reading lands within that round-off of a quantisation step they read one quantum
+apart and their runs part by a finite amount (the demo's LQG at 4+4 elements:
+some 0.7 of the peak). No bound on the states can hold there, so agreement is
+stated, and tested, in two parts: the same loop without quantisation agrees with
+the scipy path to 1e-9 of the peak, and the quantised readings are the
+controller's own: every sample of a compiled run, replayed through the
+controller's ``output`` and ``update`` from the run's plant states, gives the run's
+torques and controller states to 1e-9.
 """
 
 from __future__ import annotations
