@@ -307,7 +307,9 @@ def controllers(rows, repeat):
     for name, r in cc.results.items():
         assert r.info.get("backend") == "compiled", name
         if name != "LQG":  # quantised encoders: checked below
-            errs.append(_state_error(r, cs.results[name]))
+            same = "same steps" if r.nfev == cs.results[name].nfev else (
+                f"steps part: {r.nfev} vs {cs.results[name].nfev} evaluations")
+            errs.append(f"{name} {_state_error(r, cs.results[name]):.1e} ({same})")
     # the LQG's encoders are quantised: a reading within round-off of a step reads one quantum
     # apart on the two paths, so check the same loop unquantised, and the quantised run's
     # readings by replaying it through the controller's own methods
@@ -321,9 +323,10 @@ def controllers(rows, repeat):
     rows.append(("compare x4", 4, "compare, compiled (default)", tc, ts / tc, nfev, nan))
     notes = [f"compare of {', '.join(designs)} (quintic, 2 s): compiled {tc:.3f} s, "
              f"{ts / tc:.1f} x faster than backend='scipy' ({ts:.2f} s); largest state "
-             f"difference / state peak {max(errs):.1e} (PD, PD tuned, LQR), {lqg_err:.1e} (LQG "
-             f"without quantisation); quantised LQG replayed through its own methods: "
-             f"{replay:.1e} of its state's peak"]
+             f"difference / state peak: {', '.join(errs)}, LQG without quantisation "
+             f"{lqg_err:.1e}; quantised LQG replayed through its own methods: {replay:.1e} of "
+             f"its state's peak (once a step is accepted on one path and rejected on the other "
+             f"the runs differ at the solver tolerance, not round-off)"]
     vertical = arm_of(4, gravity=9.81, structural_damping=1e-3)
     short = flexctl.Maneuver(profile="quintic", duration=0.5, end=PAPER_END)
     for name, a, ctrl, limit in _kinds(arm, vertical, lqg):
