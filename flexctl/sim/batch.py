@@ -235,10 +235,11 @@ def simulate_many(
         Most wall time in s one case may take (:data:`DEFAULT_TIME_LIMIT` = 600 s by
         default; ``None``: no limit). A case past it is stopped where it runs and fails
         with ``TimeoutError``; the other cases go on. A compiled run stops at its next step
-        and Python code at its next bytecode; code stuck inside one call into a C library
-        stops only when that call returns, so the default worker processes are then
-        terminated (2 s + 10 % of the limit later) and, on other executors, the batch stops
-        waiting for it after a whole time limit without any result.
+        and Python code at its next bytecode (and, in a main thread, a sleep or blocking
+        system call); code stuck inside one call into a C library stops only when that call
+        returns, so the default worker processes are then terminated (2 s + 10 % of the
+        limit later) and, on other executors, the batch stops waiting for it after a whole
+        time limit without any result.
     progress : bool
         Show a progress bar (tqdm; a widget in Jupyter), with the count of failed cases.
 

@@ -12,10 +12,11 @@ of three runners here:
 - :func:`run_serial`: one case after the other in this thread.
 
 Every case runs under a :class:`TimeLimit` where it runs. When the time is up a watchdog
-thread stops it: a compiled kernel (:mod:`flexctl.sim.fast`) at its next step, through the
-same guard that Ctrl-C sets, and Python code (the scipy path, an analysis) at its next
-bytecode, by an exception raised in the case's thread. Code blocked in one long call into a
-C library is stopped only when that call returns; for that case :class:`ProcessPool`
+stops it: a compiled kernel (:mod:`flexctl.sim.fast`) at its next step, through the same
+guard that Ctrl-C sets, and Python code (the scipy path, an analysis) at its next bytecode,
+by an exception raised in the case's thread (from ``SIGALRM`` in a main thread, which also
+interrupts sleeps and blocking system calls). Code blocked in one long call into a C library
+is stopped only when that call returns; for that case :class:`ProcessPool`
 terminates the worker process after a grace period (:func:`grace`), and the other runners
 stop waiting once no case has finished for a whole time limit and the grace period (the
 case may then still run on its worker thread or remote worker).
@@ -139,7 +140,12 @@ class TimeLimit:
 
     Use as ``with TimeLimit(5.0) as limit: ...`` and read :attr:`expired` afterwards; the
     code is stopped by :class:`CaseTimeout` (or, in a compiled kernel, by its guard, after
-    which the run raises its "interrupted" error).
+    which the run raises its "interrupted" error). In the main thread on POSIX the watchdog
+    is an interval timer (``SIGALRM``, unless another timer is armed), which also interrupts
+    sleeps and blocking system calls; elsewhere it is a thread that raises the exception in
+    this one (``PyThreadState_SetAsyncExc``; a thread that the case code itself is starting
+    at that moment may receive it too, so this is not used for the main thread, where the
+    compiled path starts one per run).
     """
 
     def __init__(self, seconds: float | None) -> None:
@@ -149,6 +155,7 @@ class TimeLimit:
         self._closed = threading.Event()
         self._guards: list = []
         self._timer: threading.Timer | None = None
+        self._signal: Any = None  # the SIGALRM handler replaced, in signal mode
         self._thread = threading.get_ident()
         self._outer = None
 
@@ -159,6 +166,17 @@ class TimeLimit:
             elif not self._closed.is_set():
                 self._guards.append(guard)
 
+    def _stop_here(self) -> None:
+        self.expired = True
+        for guard in self._guards:
+            guard[0] = 1.0  # the kernel returns at its next step
+
+    def _alarm(self, signum, frame) -> None:
+        # runs in this (the main) thread, between bytecodes: no lock (it may be held here)
+        if not self._closed.is_set():
+            self._stop_here()
+            raise CaseTimeout
+
     def _expire(self) -> None:
         # raised again a few times: an exception that lands in a callback the interpreter
         # runs for this thread (a weakref or GC callback) is printed and dropped there
@@ -166,9 +184,7 @@ class TimeLimit:
             with self._lock:
                 if self._closed.is_set():
                     return
-                self.expired = True
-                for guard in self._guards:
-                    guard[0] = 1.0  # the kernel returns at its next step
+                self._stop_here()
                 _raise_in(self._thread, CaseTimeout)  # Python code stops at its next bytecode
             if self._closed.wait(0.25):
                 return
@@ -176,8 +192,16 @@ class TimeLimit:
     def __enter__(self) -> TimeLimit:
         self._thread = threading.get_ident()
         self._outer = getattr(_current, "limit", None)
-        if self.seconds is not None:
-            _current.limit = self
+        if self.seconds is None:
+            return self
+        _current.limit = self
+        if (threading.current_thread() is threading.main_thread()
+                and hasattr(signal, "setitimer")
+                and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)):
+            previous = signal.signal(signal.SIGALRM, self._alarm)
+            self._signal = signal.SIG_DFL if previous is None else previous
+            signal.setitimer(signal.ITIMER_REAL, self.seconds, 0.25)  # again every 0.25 s
+        else:
             self._timer = threading.Timer(self.seconds, self._expire)
             self._timer.daemon = True
             self._timer.start()
@@ -185,11 +209,15 @@ class TimeLimit:
 
     def close(self) -> None:
         """Cancel the watchdog and any stop not yet delivered (idempotent)."""
+        self._closed.set()
+        if self._signal is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0.0, 0.0)
+            signal.signal(signal.SIGALRM, self._signal)
+            self._signal = None
         with self._lock:
-            self._closed.set()
             if self._timer is not None:
                 self._timer.cancel()
-            if self.expired:
+            if self.expired and self._timer is not None:
                 _raise_in(self._thread, None)
             self._guards.clear()
         _current.limit = self._outer

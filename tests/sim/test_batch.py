@@ -1,6 +1,7 @@
 """Batches of closed-loop runs equal the same runs one by one, on any executor."""
 
 import os
+import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -121,9 +122,11 @@ class _Spins(_Python):
 
 
 class _Sleeps(_Python):
-    """A law stuck in one call into C (a sleep): nothing inside the process can stop it."""
+    """A law stuck in one call into C that no signal interrupts: nothing inside the process
+    can stop it."""
 
     def output(self, arm, t, xc, x, ref):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
         time.sleep(3600)
 
 
