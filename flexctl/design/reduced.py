@@ -32,6 +32,7 @@ from .sensors import Sensors
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
+    from ..sim.linear import CompiledLaw
 
 __all__ = ["ReducedLQG", "LQGReduction", "lqg_state_space", "reduce_lqg", "REFERENCE_INPUTS"]
 
@@ -200,6 +201,38 @@ class ReducedLQG(Controller):
 
     def initial_state(self, arm, x0):
         return np.concatenate((np.zeros(self.order), self.u0))
+
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form: ``tau = u0 + Cc xi + Dc v`` and ``xi+ = Ac xi + Bc v`` as a linear law.
+
+        ``v = (y - y0, r - r0)`` with ``y`` read while ``tau[k-1]`` (the last two
+        states) is applied.
+        """
+        from ..sim.linear import CompiledLaw
+        from .lqg import _measurement_matrices
+
+        sen, k, Ts = self.sensors, self.order, self.sample_time
+        Cy, Dt = _measurement_matrices(arm, sen.outputs)
+        if Cy is None:
+            return None
+        p, Z = len(sen.outputs), np.zeros
+        Dy, Dr4 = self.Dc[:, :p], self.Dc[:, p:]
+        By4, Br4 = self.Bc[:, :p], self.Bc[:, p:]
+        Ac = Z((k + 2, k + 2))
+        Ac[:k, :k] = self.Ac
+        By, Br, Bu = Z((k + 2, p)), Z((k + 2, 6)), Z((k + 2, 2))
+        By[:k], Br[:k, :4], Bu[k:] = By4, Br4, np.eye(2)
+        b0 = np.concatenate((-By4 @ self.y0 - Br4 @ self.r0, Z(2)))
+
+        def noise(t, sen=sen, interval=Ts):
+            return sen.noise(t, interval=interval)
+
+        return CompiledLaw(
+            n_x=arm.n_x, n_c=k + 2, sample_time=Ts, Cc=np.hstack((self.Cc, Z((2, 2)))), Dy=Dy,
+            Dr=np.hstack((Dr4, Z((2, 2)))), d0=self.u0 - Dy @ self.y0 - Dr4 @ self.r0, Ac=Ac,
+            By=By, Br=Br, Bu=Bu, b0=b0, Cy=Cy, Dyc=np.hstack((Z((p, k)), Dt)),
+            noise=noise if np.any(sen.std) else None, noise_interval=Ts,
+            quantization=sen.quantization, n_quantized=len(sen.encoders))
 
     def _v(self, arm, t, xc, x, ref):
         y = self.sensors.measure(arm, x, xc[-2:], t, interval=self.sample_time)

@@ -66,6 +66,8 @@ KINDS = {
     "lqg delay": lambda a, m: _lqg(m, 2e-3, "current", delay=1),
     "delayed lqg": lambda a, m: flexctl.Delayed(_lqg(m, 2e-3, "predictor"), delay=2),
     "delayed lqr": lambda a, m: flexctl.Delayed(_lqr(m, 2e-3, True, "rigid")),
+    "reduced lqg": lambda a, m: flexctl.reduce_lqg(_lqg(m, 2e-3, "current", QUANTUM), 8,
+                                                   arm=a).controller,
     "open loop record": lambda a, m: flexctl.OpenLoop(
         np.outer(np.sin(np.arange(120) * 0.1), [0.05, 0.01]), sample_time=2e-3),
     "open loop sampled": lambda a, m: flexctl.OpenLoop(
