@@ -115,6 +115,7 @@ _EXPORTS: dict[str, str] = {
     "ShapedManeuver": ".sim.maneuver",
     "SimulationResult": ".sim.results",
     "simulate": ".sim.simulation",
+    "CaseFailure": ".sim.workers",
 }
 
 # the stages and top-level modules, reachable as attributes (flexctl.plots, ...)
@@ -178,6 +179,7 @@ __all__ = [
     "load_gains",
     "GainsFile",
     "Case",
+    "CaseFailure",
     "simulate_many",
     "ReducedArm",
     "ScheduledLQRDesign",
