@@ -95,22 +95,32 @@ def scaling(rows, repeat, elements):
     ref4 = fast.simulate_fast(arm4, pd, man, 1.5, **TIGHT)
     rows.append(("quintic", 4, "baseline: dense numpy + RK45", tb, 1.0, nb,
                  tip_error(arm4, Xb, ref4)))
-    times = {"full": [], "modes": []}
+    times = {"full": [], "radau": [], "default": [], "modes": []}
     for n in elements:
         arm = arm_of(n)
-        ref = ref4 if n == 4 else fast.simulate_fast(arm, pd, man, 1.5, **TIGHT)
+        ref = ref4 if n == 4 else fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
         reps = 1 if n >= 32 else repeat
-        tf, rf = timed(lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5, **TOL), reps)
+        tf, rf = timed(lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5, method="RK45",
+                                                          **TOL), reps)
+        tr, rr = timed(lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5, method="Radau",
+                                                          **TOL), repeat)
+        td, rd = timed(lambda arm=arm: flexctl.simulate(arm, pd, man, 1.5, **TOL), repeat)
         tm, rm = timed(lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5, modes=MODES, **TOL),
                        repeat)
-        times["full"].append(tf)
-        times["modes"].append(tm)
+        for key, t in (("full", tf), ("radau", tr), ("default", td), ("modes", tm)):
+            times[key].append(t)
         rows.append(("quintic", n, "compiled RK45, full model", tf, tb / tf, rf.nfev,
                      tip_error(arm, rf.x, ref)))
+        rows.append(("quintic", n, "compiled Radau, full model", tr, tb / tr, rr.nfev,
+                     tip_error(arm, rr.x, ref)))
+        rows.append(("quintic", n, f"flexctl.simulate default (auto: {rd.info['method']}), "
+                     "full model", td, tb / td, rd.nfev, tip_error(arm, rd.x, ref)))
         rows.append(("quintic", n, f"compiled RK45, {MODES} modes/link", tm, tb / tm, rm.nfev,
                      tip_error(arm, rm.x, ref)))
     notes = []
-    for key, label in (("full", "full model"), ("modes", f"{MODES} modes/link")):
+    for key, label in (("full", "full model, RK45"), ("radau", "full model, Radau"),
+                       ("default", "full model, default path (method='auto')"),
+                       ("modes", f"{MODES} modes/link")):
         t = np.array(times[key])
         slope = np.polyfit(np.log(elements), np.log(t), 1)[0]
         notes.append(f"{label}: wall time {elements[0]} -> {elements[-1]} elements grows "

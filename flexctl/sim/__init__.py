@@ -3,9 +3,10 @@
 Owns maneuvers (reference profiles, :mod:`.maneuver`), the one :class:`Controller`
 interface and the joint :class:`PD` (:mod:`.controllers`), the closed-loop simulation on
 the nonlinear plant (:mod:`.simulation`, with the scipy path and the compiled path of
-:mod:`.fast`), the compiled one-sample motion the estimators use (:mod:`.propagation`),
-batch runs (:mod:`.batch`), results (:mod:`.results`) and comparisons
-with their metrics (:mod:`.comparison`). It may import :mod:`flexctl.model` and
+:mod:`.fast`; its Radau IIA integrator for stiff models in :mod:`.implicit`, and the
+default method's choice in :mod:`.methods`), the compiled one-sample motion the estimators
+use (:mod:`.propagation`), batch runs (:mod:`.batch`), results (:mod:`.results`) and
+comparisons with their metrics (:mod:`.comparison`). It may import :mod:`flexctl.model` and
 :mod:`flexctl.errors` only.
 """
 

@@ -33,6 +33,7 @@ from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
 from .controllers import Controller
 from .maneuver import Maneuver
+from .methods import COMPILED_METHODS, resolve_method
 from .progress import progress_bar
 from .workers import (
     DEFAULT_TIME_LIMIT,
@@ -120,20 +121,22 @@ def run_case(case: Case, backend: Literal["auto", "compiled", "scipy"] = "auto")
     _check_backend(backend)
     arm = case.arm if isinstance(case.arm, FlexibleArm) else FlexibleArm(case.arm)
     opts = dict(case.options)
+    opts["method"] = resolve_method(opts.get("method", "auto"), arm, case.controller,
+                                    case.maneuver, opts.get("x0"), opts.get("modes"))
     compiled = backend == "compiled" or (
-        backend == "auto" and opts.get("method", "RK45") == "RK45" and arm.g == 0.0
+        backend == "auto" and opts["method"] in COMPILED_METHODS and arm.g == 0.0
         and fast.checked_law(case.controller, arm, case.t_final)[0] is not None
     )
     if compiled:
-        if opts.pop("method", "RK45") != "RK45":
-            raise ParameterError("the compiled path integrates with RK45 only; drop 'method'")
+        if opts["method"] not in COMPILED_METHODS:
+            raise ParameterError(f"the compiled path integrates with "
+                                 f"{' or '.join(COMPILED_METHODS)} only; change 'method'")
         return fast.simulate_fast(arm, case.controller, case.maneuver, case.t_final,
                                   case.dt_out, **opts)
     if opts.get("modes") is not None:
         raise ParameterError("options['modes'] needs the compiled path (a state-feedback law)")
     opts.pop("modes", None)
     return simulate(arm, case.controller, case.maneuver, case.t_final, case.dt_out, **opts)
-
 
 
 def _check_count(name: str, value: Any) -> None:

@@ -17,7 +17,10 @@ controller's own methods (:func:`checked_law`); other controllers run on the
 scipy path.
 The integrator is the Dormand-Prince 5(4) pair with the step-size control and
 quartic dense output of :class:`scipy.integrate.RK45`, so its results agree
-with :func:`flexctl.simulate` (``method="RK45"``) to the solver tolerance.
+with :func:`flexctl.simulate` (``method="RK45"``) to the solver tolerance, or,
+for stiff models, Radau IIA (:mod:`flexctl.sim.implicit`, as
+:class:`scipy.integrate.Radau`); ``method="auto"`` chooses
+(:mod:`flexctl.sim.methods`).
 With ``modes`` set, each link's deflections are reduced to a few of its
 clamped modes (:mod:`flexctl.reduction`), which changes the physics by
 removing the high modes.
@@ -42,6 +45,7 @@ from ..model.reduction import ReducedArm, _accel_reduced
 from .controllers import Controller
 from .linear import CompiledLaw, check_law, gravity_constants
 from .maneuver import PROFILES, Maneuver
+from .methods import COMPILED_METHODS, resolve_method
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 from .workers import watch_kernel
 
@@ -702,12 +706,13 @@ def _copy(src, dst):
 
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, lim,
-         A, B, C, E, PD, Y, XC, TAU, guard):
+         A, B, C, E, PD, Y, XC, TAU, guard, method=0):
     """Whole closed loop on the grid t_out; returns (nfev, status, t_fail).
 
     Continuous laws integrate z = (x, x_c) together, as solve_ivp does in
     flexctl.simulate; sampled laws integrate the plant between samples with the
-    torque held and update x_c once per sample.
+    torque held and update x_c once per sample. ``method`` 0 is RK45
+    (:func:`_interval`), 1 Radau IIA (:func:`flexctl.sim.implicit.radau_interval`).
     """
     nx, nc, ny = x0.size, xc0.size, LW[8].shape[0]
     nw = nx + ny + 12
@@ -721,9 +726,14 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
         _copy(x0, z[:nx])
         _copy(xc0, z[nx:])
         Z = np.empty((N, nx + nc))
-        nfev, status, t = _interval(kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol,
-                                    max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
-                                    guard)
+        if method == 1:
+            nfev, status, t = implicit.radau_interval(
+                kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol, max_step, nx, LW, LS,
+                man, lim, hold, tau, implicit.workspace(nx + nc, nx // 2), guard)
+        else:
+            nfev, status, t = _interval(kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol,
+                                        max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
+                                        PD, guard)
         if status < 0:
             return nfev, status, t
         dxc = np.empty(0)
@@ -737,6 +747,7 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     x, xc, xc_next = x0.copy(), xc0.copy(), np.empty(nc)
     n_samples = int(math.ceil(t_final / Ts - 1e-9))
     nfev, i0 = 0, 0
+    ws = implicit.workspace(nx, nx // 2)  # Radau's Jacobian and factors, kept across samples
     for k in range(n_samples):
         t0, t1 = k * Ts, min((k + 1) * Ts, t_final)
         # y[k] read with the torque still applied (in x_c if the law needs it), then
@@ -756,9 +767,14 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
             tev = np.empty(i1 - i0)
             for i in range(i0, i1):
                 tev[i - i0] = min(max(t_out[i], t0), t1)
-            nf, status, t = _interval(kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
-                                      max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
-                                      guard)
+            if method == 1:
+                nf, status, t = implicit.radau_interval(
+                    kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol, max_step, nx, LW, LS,
+                    man, lim, hold, tau, ws, guard)
+            else:
+                nf, status, t = _interval(kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
+                                          max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
+                                          PD, guard)
             nfev += nf
             guard[1] -= nf
             if status < 0:
@@ -884,12 +900,14 @@ def simulate_fast(
     torque_limit: float | tuple[float, float] | None = None,
     modes: int | tuple[int, int] | None = None,
     max_nfev: int = MAX_NFEV,
+    method: str = "auto",
 ):
     """Compiled closed-loop simulation; same arguments and result as :func:`flexctl.simulate`.
 
-    The integrator is RK45 (Dormand-Prince 5(4)) with scipy's step-size
-    control, so with ``modes=None`` the result equals ``flexctl.simulate(...,
-    method="RK45")`` to the solver tolerance, typically 10-100 times faster.
+    The integrator is RK45 (Dormand-Prince 5(4)) or Radau IIA (order 5,
+    :mod:`flexctl.sim.implicit`), each with scipy's step-size control, so with
+    ``modes=None`` the result equals ``flexctl.simulate(..., backend="scipy")``
+    with the same method to the solver tolerance, typically 10-100 times faster.
 
     Parameters
     ----------
@@ -918,12 +936,15 @@ def simulate_fast(
         simulates the full model.
     max_nfev : int
         Most right-hand-side evaluations before the run gives up (bounds its time).
+    method : {"auto", "RK45", "Radau"}
+        ``"auto"`` (default) is RK45 unless the model is stiff and the run smooth
+        (:func:`flexctl.sim.methods.resolve_method`), as in :func:`flexctl.simulate`.
 
     Returns
     -------
     SimulationResult
         Full-model states (expanded from the modes when reduced); ``info``
-        holds ``backend="compiled"`` and ``modes``.
+        holds ``backend="compiled"``, ``method`` and ``modes``.
 
     Raises
     ------
@@ -933,8 +954,12 @@ def simulate_fast(
         If the step size becomes too small, the state derivative is not finite, or
         ``max_nfev`` is exhausted; the message names the time reached.
     """
+    if method not in ("auto", *COMPILED_METHODS):
+        raise ParameterError(f"the compiled path integrates with {' or '.join(COMPILED_METHODS)}"
+                             f" (or 'auto') only; got method={method!r}")
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
                     max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
+    method = resolve_method(method, arm, controller, maneuver, x0, modes)
     if arm.g != 0.0 and modes is not None:
         raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
                              "simulate the full model (modes=None)")
@@ -962,16 +987,21 @@ def simulate_fast(
     nfev, status, t_fail = _interruptible(
         _run, int(dims[0]), P, dims, _f64(y0), _f64(xc0), t_out, Ts, rtol, atol,
         float(max_step), LW, LS, _maneuver_array(maneuver), lim, _A, _B, _C, _E, _PD, Y, XC,
-        tau, guard,
+        tau, guard, _METHOD_CODES[method],
     )
     if status < 0:
-        raise SimulationError(failure_message("RK45 (compiled)", status, t_fail, max_nfev))
+        raise SimulationError(failure_message(f"{method} (compiled)", status, t_fail, max_nfev))
     X = Y if red is None else _expand(Y, red.T)
     message = ("The solver successfully reached the end of the integration interval."
                if Ts <= 0 else "sampled simulation reached t_final")
     return SimulationResult(
         t=t_out, x=X, tau=tau, theta_ref=maneuver(t_out)[0], xc=XC, arm=arm,
         controller=controller, maneuver=maneuver, success=True, status=0, message=message,
-        nfev=int(nfev), info={"backend": "compiled",
+        nfev=int(nfev), info={"backend": "compiled", "method": method,
                               "modes": None if red is None else (red.k1, red.k2)},
     )
+
+
+from . import implicit  # noqa: E402  (its kernels call _rhs above; _run calls them)
+
+_METHOD_CODES = {"RK45": 0, "Radau": 1}

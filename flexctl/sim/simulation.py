@@ -10,11 +10,10 @@ from ..model.arm import FlexibleArm
 from . import fast
 from .controllers import Controller
 from .maneuver import Maneuver
+from .methods import COMPILED_METHODS, METHODS, resolve_method
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 
 __all__ = ["simulate", "METHODS"]
-
-METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 
 def _compiled(controller: Controller, arm: FlexibleArm, t_final: float) -> bool:
@@ -84,7 +83,7 @@ def simulate(
     dt_out: float = 1e-3,
     *,
     x0: np.ndarray | None = None,
-    method: str = "RK45",
+    method: str = "auto",
     rtol: float = 1e-6,
     atol: float = 1e-9,
     max_step: float = np.inf,
@@ -114,7 +113,15 @@ def simulate(
         ``maneuver.start`` (undeformed in the horizontal plane, with the
         static deflection under gravity).
     method : str
-        A :func:`scipy.integrate.solve_ivp` method.
+        A :func:`scipy.integrate.solve_ivp` method, or ``"auto"`` (default):
+        RK45, except for a stiff model (the highest lumped-FEM frequency above
+        :data:`flexctl.sim.methods.STIFF_FREQUENCY`, 3e3 rad/s: from 6 elements
+        per link on the paper's arm) in a smooth run (a continuous law and a
+        maneuver that is not a step, or structural damping that makes the
+        highest mode overdamped), where the L-stable Radau IIA takes steps set
+        by the motion instead of the highest frequency (:mod:`flexctl.sim.methods`).
+        The paper's 4 + 4 arm runs RK45 as before. The chosen method is in
+        ``result.info["method"]``.
     rtol, atol : float
         Solver tolerances.
     max_step : float
@@ -123,12 +130,13 @@ def simulate(
         Actuator limits ``|tau_k| <= limit_k`` in N m.
     backend : {"auto", "scipy", "compiled"}
         ``"compiled"`` runs the whole closed loop in compiled code
-        (:func:`flexctl.sim.fast.simulate_fast`: the same RK45 step control as
-        scipy, same results to round-off), for every controller with a linear
-        form (:meth:`flexctl.Controller.compiled_law`: PD, LQR with feedforward,
+        (:func:`flexctl.sim.fast.simulate_fast`: the same RK45 or Radau step
+        control as scipy, same results to round-off for RK45 and to the solver
+        tolerance for Radau), for every controller with a linear form
+        (:meth:`flexctl.Controller.compiled_law`: PD, LQR with feedforward,
         integral action, anti-windup, a delay or a schedule, LQG, sampled
         open-loop torques; continuous or sampled). ``"auto"`` takes it
-        whenever it applies with ``method="RK45"``; ``"scipy"`` never does.
+        whenever it applies with ``method`` RK45 or Radau; ``"scipy"`` never does.
         Under gravity the compiled loop evaluates the holding torque and the
         static deflection of the reference pose as the laws do.
     modes : int or (int, int), optional
@@ -156,20 +164,23 @@ def simulate(
         raise ParameterError(f"method must be one of {METHODS}; got {method!r}")
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
                     max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
+    method = resolve_method(method, arm, controller, maneuver, x0, modes)
     if backend not in ("auto", "scipy", "compiled"):
         raise ParameterError(f"backend must be 'auto', 'scipy' or 'compiled'; got {backend!r}")
     if arm.g != 0.0 and modes is not None:
         raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
                              "(arm.params.gravity > 0) simulate the full model (modes=None)")
     if backend == "compiled" or modes is not None or (
-        backend == "auto" and method == "RK45" and _compiled(controller, arm, run.t_out[-1])
+        backend == "auto" and method in COMPILED_METHODS
+        and _compiled(controller, arm, run.t_out[-1])
     ):
-        if method != "RK45":
-            raise ParameterError("the compiled backend (and modes=) integrates with RK45 only; "
-                                 f"got method={method!r}")
+        if method not in COMPILED_METHODS:
+            raise ParameterError("the compiled backend (and modes=) integrates with "
+                                 f"{' or '.join(COMPILED_METHODS)} only; got method={method!r}")
         return fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
                                   rtol=rtol, atol=atol, max_step=max_step,
-                                  torque_limit=torque_limit, modes=modes, max_nfev=max_nfev)
+                                  torque_limit=torque_limit, modes=modes, max_nfev=max_nfev,
+                                  method=method)
 
     t_out, x0, limit = run.t_out, run.x0, run.limit
     xc0 = np.asarray(controller.initial_state(arm, x0), dtype=float)
@@ -207,7 +218,7 @@ def simulate(
     return SimulationResult(
         t=t_out, x=X, tau=tau, theta_ref=theta_ref, xc=XC, arm=arm, controller=controller,
         maneuver=maneuver, success=True, status=int(status), message=str(message),
-        nfev=int(nfev),
+        nfev=int(nfev), info={"method": method},
     )
 
 

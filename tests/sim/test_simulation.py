@@ -167,8 +167,8 @@ def test_backends_agree_and_compiled_is_chosen_for_static_laws(small_arm):
     assert auto.nfev == plain.nfev
     with pytest.raises(ParameterError, match="backend must be"):
         simulate(small_arm, PD(), ref, 0.1, backend="gpu")
-    with pytest.raises(ParameterError, match="RK45 only"):
-        simulate(small_arm, PD(), ref, 0.1, backend="compiled", method="Radau")
+    with pytest.raises(ParameterError, match="RK45 or Radau only"):
+        simulate(small_arm, PD(), ref, 0.1, backend="compiled", method="BDF")
 
 
 def test_issue_api_at_sixteen_elements():

@@ -1,0 +1,447 @@
+r"""Compiled implicit integrator for the closed loop: Radau IIA of order 5.
+
+The full lumped-FEM model is stiff: its highest frequency grows with the square
+of the element count (2e3 rad/s at 4 elements per link, 1.5e5 rad/s at 32), and
+an explicit method such as RK45 must take steps shorter than its inverse however
+smooth the motion. The three-stage Radau IIA collocation method is L-stable, so
+its step is set by the accuracy of the motion alone. The kernels here follow
+:class:`scipy.integrate.Radau` (Hairer and Wanner's RADAU5) step for step: the
+same simplified Newton iteration on the transformed stage equations, the same
+error estimate, step-size control, Jacobian and factorisation reuse, and cubic
+dense output onto the output grid.
+
+What this module adds for the arm is the linear algebra. The state is
+:math:`z = (q, \dot q, x_c)` and the first block of the dynamics is exactly
+:math:`\dot q = v`, so each of the two Newton matrices
+:math:`\mu I - J` (:math:`\mu` real or complex) reduces, by eliminating the
+velocity correction :math:`\delta v = \mu\,\delta q - r_q`, to a matrix of the
+size of :math:`(q, x_c)`,
+
+.. math:: G(\mu) = \begin{pmatrix} \mu^2 I - A_q - \mu A_v & -A_c \\
+          -C_q - \mu C_v & \mu I - C_c \end{pmatrix},
+
+with :math:`(A_q, A_v, A_c)` the Jacobian of the accelerations and
+:math:`(C_q, C_v, C_c)` that of the controller states. That halves the order
+of the factorisations (one eighth of their cost). The Jacobian is taken by
+forward differences of the compiled closed-loop right-hand side, so it holds
+the stiffness and damping :math:`M^{-1} K`, :math:`M^{-1} D` with the
+arrow-structured mass solve of :mod:`flexctl.sim.fast`, the control law, the
+joint friction and the velocity terms alike; it is only evaluated again when
+Newton converges slowly. The condensed link stiffness is dense, so the reduced
+matrices are dense and factorised by LU with partial pivoting.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import fast
+
+__all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX"]
+
+# Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
+_S6 = 6.0**0.5
+RADAU_C = np.array([(4.0 - _S6) / 10.0, (4.0 + _S6) / 10.0, 1.0])
+RADAU_E = np.array([-13.0 - 7.0 * _S6, -13.0 + 7.0 * _S6, -1.0]) / 3.0
+MU_REAL = 3.0 + 3.0 ** (2.0 / 3.0) - 3.0 ** (1.0 / 3.0)
+MU_COMPLEX = (3.0 + 0.5 * (3.0 ** (1.0 / 3.0) - 3.0 ** (2.0 / 3.0))
+              - 0.5j * (3.0 ** (5.0 / 6.0) + 3.0 ** (7.0 / 6.0)))
+RADAU_T = np.array([
+    [0.09443876248897524, -0.14125529502095421, 0.03002919410514742],
+    [0.25021312296533332, 0.20412935229379994, -0.38294211275726192],
+    [1.0, 1.0, 0.0]])
+RADAU_TI = np.array([
+    [4.17871859155190428, 0.32768282076106237, 0.52337644549944951],
+    [-4.17871859155190428, -0.32768282076106237, 0.47662355450055044],
+    [0.50287263494578682, -2.57192694985560522, 0.59603920482822492]])
+RADAU_P = np.array([
+    [13.0 / 3.0 + 7.0 * _S6 / 3.0, -23.0 / 3.0 - 22.0 * _S6 / 3.0, 10.0 / 3.0 + 5.0 * _S6],
+    [13.0 / 3.0 - 7.0 * _S6 / 3.0, -23.0 / 3.0 + 22.0 * _S6 / 3.0, 10.0 / 3.0 - 5.0 * _S6],
+    [1.0 / 3.0, -8.0 / 3.0, 10.0 / 3.0]])
+_NEWTON_MAXITER = 6
+_MIN_FACTOR, _MAX_FACTOR = 0.2, 10.0
+_EPS = np.finfo(float).eps
+
+# slots of the persistent scalar state st (kept across the intervals of a sampled run)
+_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _HAVE_LU, _NLU, _NJEV = range(8)
+
+
+def tableau() -> dict[str, np.ndarray | complex]:
+    """The method's constants (collocation nodes, transformation, error and dense-output maps)."""
+    return {"C": RADAU_C, "E": RADAU_E, "T": RADAU_T, "TI": RADAU_TI, "P": RADAU_P,
+            "MU_REAL": MU_REAL, "MU_COMPLEX": MU_COMPLEX}
+
+
+# ------------------------------------------------------------ linear algebra
+@njit(cache=True)
+def _lu_factor(A, piv):
+    """LU with partial pivoting of square ``A`` in place (float or complex); False if singular."""
+    n = A.shape[0]
+    for k in range(n):
+        p, big = k, abs(A[k, k])
+        for i in range(k + 1, n):
+            a = abs(A[i, k])
+            if a > big:
+                p, big = i, a
+        piv[k] = p
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, n):
+            A[i, k] *= inv
+            lik = A[i, k]
+            if lik != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= lik * A[k, j]
+    return True
+
+
+@njit(cache=True)
+def _lu_solve(LU, piv, b):
+    """Solve with the factors of :func:`_lu_factor`; ``b`` is overwritten by the solution."""
+    n = LU.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(n):
+        acc = b[i]
+        for j in range(i):
+            acc -= LU[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= LU[i, j] * b[j]
+        b[i] = acc / LU[i, i]
+
+
+@njit(cache=True)
+def _form(Jb, mu, nq, G):
+    """G(mu) of the module docstring from the rows ``Jb`` of the Jacobian below dq/dt = v.
+
+    ``Jb`` (n_r, n_z) holds d(ddq, dx_c)/dz; unknown j of the reduced system is
+    state j (a deflection or angle, j < nq) or state nq + j (a controller state).
+    """
+    nr = Jb.shape[0]
+    for k in range(nr):
+        for j in range(nr):
+            cj = j if j < nq else nq + j
+            g = -Jb[k, cj]
+            if j < nq:
+                g -= mu * Jb[k, nq + j]
+            G[k, j] = g
+        G[k, k] += mu * mu if k < nq else mu
+
+
+@njit(cache=True)
+def _solve(Jb, LU, piv, mu, nq, r, out, u):
+    """Solve (mu I - J) out = r (n_z,) with the factors ``LU`` of G(mu); ``u`` scratch (n_r,)."""
+    nr = Jb.shape[0]
+    for k in range(nr):
+        s = nq + k
+        acc = r[s]
+        if k < nq:
+            acc += mu * r[k]
+        for j in range(nq):
+            acc -= Jb[k, nq + j] * r[j]
+        u[k] = acc
+    _lu_solve(LU, piv, u)
+    for j in range(nq):
+        out[j] = u[j]
+        out[nq + j] = mu * u[j] - r[j]
+    for k in range(nq, nr):
+        out[nq + k] = u[k]
+
+
+# ------------------------------------------------------------------ kernels
+@njit(cache=True)
+def _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, ytmp, ftmp):
+    """Forward-difference rows below dq/dt = v of the Jacobian at (t, y) into ``Jb``."""
+    ny, nq = y.size, nx // 2
+    for j in range(ny):
+        ytmp[j] = y[j]
+    for j in range(ny):
+        d = math.sqrt(_EPS) * max(abs(y[j]), 1.0)
+        ytmp[j] = y[j] + d
+        d = ytmp[j] - y[j]  # the step actually taken
+        fast._rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
+        for k in range(ny - nq):
+            Jb[k, j] = (ftmp[nq + k] - f[nq + k]) / d
+        ytmp[j] = y[j]
+    return ny
+
+
+@njit(cache=True)
+def _norm(v, scale):
+    acc = 0.0
+    for i in range(v.size):
+        acc += (v[i] / scale[i]) ** 2
+    return math.sqrt(acc / v.size)
+
+
+@njit(cache=True)
+def _predict_factor(h_abs, h_abs_old, err, err_old):
+    """Gustafsson's predictive step-size factor (scipy's predict_factor)."""
+    if err_old < 0.0 or h_abs_old < 0.0 or err == 0.0:
+        multiplier = 1.0
+    else:
+        multiplier = h_abs / h_abs_old * (err_old / err) ** 0.25
+    if err == 0.0:
+        return np.inf
+    return min(1.0, multiplier) * err**-0.25
+
+
+@njit(cache=True)
+def workspace(ny, nq):
+    """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates."""
+    nr = ny - nq
+    st = np.zeros(8)
+    st[_H] = -1.0
+    return (np.zeros((nr, ny)), np.zeros((nr, nr)), np.zeros((nr, nr), np.complex128),
+            np.zeros(nr, np.int64), np.zeros(nr, np.int64), st)
+
+
+@njit(cache=True)
+def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
+                   nx, LW, LS, man, lim, hold, tau, ws, guard):
+    """Integrate from t0 to t1 as solve_ivp(Radau) does; y becomes y(t1).
+
+    Same contract as :func:`flexctl.sim.fast._interval`: writes y(tev[k]) into
+    Yev[k] (dense output) and returns (nfev, status, t), status 0 or one of the
+    ``_FAIL_*`` codes; ``guard`` = (stop flag, budget of right-hand-side calls
+    left, smallest step). ``ws`` (:func:`workspace`) carries the Jacobian, the
+    factorisations and the step size from one interval to the next, so a
+    sampled law does not pay for them at every sample.
+    """
+    Jb, LUr, LUc, pr, pc, st = ws
+    ny, nq = y.size, nx // 2
+    nr = ny - nq
+    C, E, T, TI, PP = RADAU_C, RADAU_E, RADAU_T, RADAU_TI, RADAU_P
+    S, W = np.empty(nx + LW[8].shape[0] + 10), np.empty(ny + ny * ny // 4 + 16)
+    f, fnew = np.empty(ny), np.empty(ny)
+    ytmp, ftmp, scale, err = np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny)
+    ur, uc = np.empty(nr), np.empty(nr, np.complex128)
+    rc, oc = np.empty(ny, np.complex128), np.empty(ny, np.complex128)
+    Z, Z0, Wt, F, dW = (np.zeros((3, ny)), np.zeros((3, ny)), np.zeros((3, ny)),
+                        np.zeros((3, ny)), np.zeros((3, ny)))
+    Q, ynew, y_old = np.zeros((ny, 3)), np.empty(ny), np.empty(ny)
+    fast._rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
+    nfev = 1
+    for i in range(ny):
+        if not math.isfinite(f[i]):
+            return nfev, fast._FAIL_NONFINITE, t0
+    span = abs(t1 - t0)
+    newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol**0.5))
+    if st[_H] <= 0.0:  # first interval: scipy's select_initial_step for order 3
+        for i in range(ny):
+            scale[i] = atol + abs(y[i]) * rtol
+        d0, d1 = _norm(y, scale), _norm(f, scale)
+        h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+        h0 = min(h0, span)
+        if not h0 > 0.0:
+            return nfev, fast._FAIL_NONFINITE if not math.isfinite(d1) else fast._FAIL_STEP, t0
+        for i in range(ny):
+            ytmp[i] = y[i] + h0 * f[i]
+        fast._rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
+        nfev += 1
+        for i in range(ny):
+            err[i] = ftmp[i] - f[i]
+        d2 = _norm(err, scale) / h0
+        if d1 <= 1e-15 and d2 <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** 0.25
+        st[_H] = min(100 * h0, h1, span, max_step)
+        if not (math.isfinite(st[_H]) and st[_H] > 0.0):
+            return nfev, fast._FAIL_NONFINITE, t0
+        st[_HAVE_J] = 0.0
+    st[_H_OLD], st[_ERR_OLD] = -1.0, -1.0  # the torque may have jumped: no history
+    if st[_HAVE_J] == 0.0:
+        nfev += _jacobian(kind, P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
+                          ytmp, ftmp)
+        st[_NJEV] += 1
+        st[_HAVE_J], st[_CURRENT_JAC], st[_HAVE_LU] = 1.0, 1.0, 0.0
+    have_sol, t_old, h_prev = False, t0, 1.0
+    h_lu = -1.0
+    if st[_HAVE_LU] != 0.0 and st[_H] <= span:
+        h_lu = st[_H]
+    st[_H] = min(st[_H], span)
+    t, k_out, n_out = t0, 0, tev.size
+    while t != t1:
+        if guard[0] != 0.0:
+            return nfev, fast._FAIL_STOPPED, t
+        if nfev > guard[1]:
+            return nfev, fast._FAIL_BUDGET, t
+        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+        h_abs, h_abs_old, err_old = st[_H], st[_H_OLD], st[_ERR_OLD]
+        if h_abs > max_step:
+            h_abs, h_abs_old, err_old = max_step, -1.0, -1.0
+        elif h_abs < min_step:
+            h_abs, h_abs_old, err_old = min_step, -1.0, -1.0
+        rejected, accepted, nonfinite = False, False, False
+        n_iter, rate, err_norm, safety, h = 0, 0.0, 0.0, 0.9, h_abs
+        t_new = t
+        while not accepted:
+            if h_abs < min_step or (h_abs < guard[2] and h_abs < t1 - t):
+                return nfev, fast._FAIL_NONFINITE if nonfinite else fast._FAIL_STEP, t
+            t_new = t + h_abs
+            if t_new - t1 > 0:
+                t_new = t1
+            h = t_new - t
+            h_abs = abs(h)
+            for s in range(3):  # predictor: the last step's collocation polynomial
+                for i in range(ny):
+                    if have_sol:
+                        x = (t + h * C[s] - t_old) / h_prev
+                        Z0[s, i] = (y_old[i] + Q[i, 0] * x + Q[i, 1] * x * x
+                                    + Q[i, 2] * x * x * x - y[i])
+                    else:
+                        Z0[s, i] = 0.0
+            for i in range(ny):
+                scale[i] = atol + abs(y[i]) * rtol
+            converged = False
+            while not converged:
+                if h_lu < 0.0:
+                    _form(Jb, MU_REAL / h, nq, LUr)
+                    ok = _lu_factor(LUr, pr)
+                    _form(Jb, MU_COMPLEX / h, nq, LUc)
+                    ok = _lu_factor(LUc, pc) and ok
+                    st[_NLU] += 1
+                    if not ok:
+                        return nfev, fast._FAIL_NONFINITE, t
+                    h_lu = h
+                # solve_collocation_system (residuals use this step's h)
+                hr, hc = MU_REAL / h, MU_COMPLEX / h
+                for s in range(3):
+                    for i in range(ny):
+                        Wt[s, i] = TI[s, 0] * Z0[0, i] + TI[s, 1] * Z0[1, i] + TI[s, 2] * Z0[2, i]
+                        Z[s, i] = Z0[s, i]
+                dw_old, rate, converged, finite = -1.0, -1.0, False, True
+                mr, mc = MU_REAL / h_lu, MU_COMPLEX / h_lu  # the factors' own shifts
+                for k in range(_NEWTON_MAXITER):
+                    n_iter = k + 1
+                    for s in range(3):
+                        for i in range(ny):
+                            ytmp[i] = y[i] + Z[s, i]
+                        fast._rhs(kind, P, dims, t + h * C[s], ytmp, nx, LW, LS, man, lim, hold,
+                                  tau, S, W, F[s])
+                    nfev += 3
+                    for s in range(3):
+                        for i in range(ny):
+                            if not math.isfinite(F[s, i]):
+                                finite = False
+                    if not finite:
+                        break
+                    for i in range(ny):
+                        fr = F[0, i] * TI[0, 0] + F[1, i] * TI[0, 1] + F[2, i] * TI[0, 2]
+                        ytmp[i] = fr - hr * Wt[0, i]
+                        rc[i] = (F[0, i] * (TI[1, 0] + 1j * TI[2, 0])
+                                 + F[1, i] * (TI[1, 1] + 1j * TI[2, 1])
+                                 + F[2, i] * (TI[1, 2] + 1j * TI[2, 2])
+                                 - hc * (Wt[1, i] + 1j * Wt[2, i]))
+                    _solve(Jb, LUr, pr, mr, nq, ytmp, dW[0], ur)
+                    _solve(Jb, LUc, pc, mc, nq, rc, oc, uc)
+                    acc = 0.0
+                    for i in range(ny):
+                        dW[1, i], dW[2, i] = oc[i].real, oc[i].imag
+                        for s in range(3):
+                            acc += (dW[s, i] / scale[i]) ** 2
+                    dw = math.sqrt(acc / (3 * ny))
+                    if dw_old >= 0.0:
+                        rate = dw / dw_old
+                    if rate >= 0.0 and (rate >= 1.0 or rate ** (_NEWTON_MAXITER - k)
+                                        / (1.0 - rate) * dw > newton_tol):
+                        break
+                    for s in range(3):
+                        for i in range(ny):
+                            Wt[s, i] += dW[s, i]
+                    for s in range(3):
+                        for i in range(ny):
+                            Z[s, i] = T[s, 0] * Wt[0, i] + T[s, 1] * Wt[1, i] + T[s, 2] * Wt[2, i]
+                    if dw == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dw < newton_tol):
+                        converged = True
+                        break
+                    dw_old = dw
+                nonfinite = not finite
+                if not converged:
+                    if st[_CURRENT_JAC] != 0.0:
+                        break
+                    nfev += _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau,
+                                      S, W, Jb, ytmp, ftmp)
+                    st[_NJEV] += 1
+                    st[_CURRENT_JAC] = 1.0
+                    h_lu = -1.0
+            if not converged:
+                h_abs *= 0.5
+                h_lu = -1.0
+                continue
+            for i in range(ny):
+                ynew[i] = y[i] + Z[2, i]
+                ze = (Z[0, i] * E[0] + Z[1, i] * E[1] + Z[2, i] * E[2]) / h
+                ftmp[i] = ze
+                ytmp[i] = f[i] + ze
+            _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
+            for i in range(ny):
+                scale[i] = atol + max(abs(y[i]), abs(ynew[i])) * rtol
+            err_norm = _norm(err, scale)
+            safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
+            if rejected and err_norm > 1.0:
+                for i in range(ny):
+                    ytmp[i] = y[i] + err[i]
+                fast._rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+                nfev += 1
+                for i in range(ny):
+                    ytmp[i] = fnew[i] + ftmp[i]
+                _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
+                err_norm = _norm(err, scale)
+            if not math.isfinite(err_norm):
+                h_abs *= _MIN_FACTOR
+                h_lu = -1.0
+                rejected, nonfinite = True, True
+            elif err_norm > 1.0:
+                factor = _predict_factor(h_abs, h_abs_old, err_norm, err_old)
+                h_abs *= max(_MIN_FACTOR, safety * factor)
+                h_lu = -1.0
+                rejected = True
+            else:
+                accepted = True
+        recompute_jac = n_iter > 2 and rate > 1e-3
+        factor = min(_MAX_FACTOR, safety * _predict_factor(h_abs, h_abs_old, err_norm, err_old))
+        if not recompute_jac and factor < 1.2:
+            factor = 1.0
+        else:
+            h_lu = -1.0
+        fast._rhs(kind, P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+        nfev += 1
+        if recompute_jac:
+            nfev += _jacobian(kind, P, dims, t_new, ynew, fnew, nx, LW, LS, man, lim, hold, tau,
+                              S, W, Jb, ytmp, ftmp)
+            st[_NJEV] += 1
+            st[_CURRENT_JAC] = 1.0
+        else:
+            st[_CURRENT_JAC] = 0.0
+        st[_H_OLD], st[_ERR_OLD], st[_H] = h_abs, err_norm, h_abs * factor
+        # dense output y(t + x h) = y + Q (x, x^2, x^3), Q = Z' P
+        for i in range(ny):
+            for c in range(3):
+                Q[i, c] = Z[0, i] * PP[0, c] + Z[1, i] * PP[1, c] + Z[2, i] * PP[2, c]
+            y_old[i] = y[i]
+        t_old, h_prev, have_sol = t, h, True
+        while k_out < n_out and tev[k_out] <= t_new:
+            x = (tev[k_out] - t) / h
+            for i in range(ny):
+                Yev[k_out, i] = y[i] + Q[i, 0] * x + Q[i, 1] * x * x + Q[i, 2] * x * x * x
+            k_out += 1
+        t = t_new
+        for i in range(ny):
+            y[i] = ynew[i]
+            f[i] = fnew[i]
+    st[_HAVE_LU] = 1.0 if h_lu > 0.0 and h_lu == st[_H] else 0.0
+    return nfev, 0, t

@@ -1,0 +1,92 @@
+"""Integration methods of the closed-loop simulation, and the default's choice.
+
+``method="auto"`` (the default of :func:`flexctl.simulate` and
+:func:`flexctl.sim.fast.simulate_fast`) takes RK45 unless the model is stiff
+and the run is smooth, and Radau IIA (order 5, L-stable) then:
+
+- *stiff*: the highest lumped-FEM frequency (:func:`highest_frequency`) is
+  above :data:`STIFF_FREQUENCY`. It grows with the square of the element count
+  (the paper's arm: 2.0e3 rad/s at 4 elements per link, 5.0e3 at 6, 9.2e3 at
+  8, 1.6e5 at 32), and RK45 needs steps shorter than about 3.3 / omega_max however slow the
+  motion, while Radau's step follows the motion. The paper's 4 + 4 arm stays on
+  RK45, so its results are unchanged.
+- *smooth*: a continuous control law and a maneuver that is not a step. A step
+  reference, the torque steps of a sampled law or an initial state off the
+  equilibrium set every mode of the undamped model ringing, and the error control
+  must then follow the highest mode with either method, which costs an implicit
+  step more. With structural damping that makes the highest mode overdamped
+  (``damping * omega_max > 2``), the ringing dies out at once, and Radau is taken
+  whatever the excitation.
+
+Both compiled methods follow their scipy counterparts (:class:`scipy.integrate.RK45`,
+:class:`scipy.integrate.Radau`) step for step, so the scipy path with the same
+method gives the same solution to the solver tolerance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model.arm import FlexibleArm
+
+__all__ = ["METHODS", "COMPILED_METHODS", "STIFF_FREQUENCY", "highest_frequency",
+           "resolve_method"]
+
+#: Methods :func:`flexctl.simulate` accepts: "auto" and the solve_ivp methods.
+METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+#: Methods the compiled path runs.
+COMPILED_METHODS = ("RK45", "Radau")
+#: Highest frequency in rad/s above which ``method="auto"`` may take Radau.
+STIFF_FREQUENCY = 3.0e3
+
+
+def highest_frequency(arm: FlexibleArm) -> float:
+    """Highest frequency in rad/s of the links clamped, with their lumped node masses.
+
+    The largest of the two links' sqrt(max eig(M_k^-1 K_k)): the top of the
+    arm's spectrum to within the hub and joint coupling, which touches the
+    lowest modes only. Cost O(n^3) in numpy, a fraction of a millisecond at 32
+    elements.
+    """
+    top = 0.0
+    for K, M in zip(arm.link_stiffness, (arm.M1, arm.M2)):
+        n = M.size
+        d = 1.0 / np.sqrt(M)
+        top = max(top, float(np.linalg.eigvalsh(d[:, None] * K[:n, :n] * d[None, :])[-1]))
+    return float(np.sqrt(top))
+
+
+def _smooth(controller, maneuver, x0) -> bool:
+    if getattr(controller, "sample_time", None) is not None:
+        return False
+    if getattr(maneuver, "profile", None) == "step":
+        return False
+    return x0 is None
+
+
+def resolve_method(method: str, arm: FlexibleArm, controller, maneuver, x0=None,
+                   modes=None) -> str:
+    """The solve_ivp method name ``method`` stands for (``"auto"`` resolved as the module says).
+
+    With ``modes`` (a modally reduced model, whose highest frequency is that of
+    its last kept mode) ``"auto"`` is RK45.
+
+    Raises
+    ------
+    ParameterError
+        If ``method`` is not one of :data:`METHODS`.
+    """
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {METHODS}; got {method!r}")
+    if method != "auto":
+        return method
+    if modes is not None:
+        return "RK45"
+    w = highest_frequency(arm)
+    if w <= STIFF_FREQUENCY:
+        return "RK45"
+    damping = max(arm.params.structural_damping)
+    if damping * w > 2.0 or _smooth(controller, maneuver, x0):
+        return "Radau"
+    return "RK45"

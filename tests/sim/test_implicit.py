@@ -1,0 +1,179 @@
+"""The compiled Radau IIA integrator: scipy's constants, agreement, invariants, convergence."""
+
+import numpy as np
+import pytest
+import scipy.integrate._ivp.radau as scipy_radau
+
+import flexctl
+from flexctl.sim import fast, implicit
+from flexctl.sim.methods import STIFF_FREQUENCY, highest_frequency, resolve_method
+
+QUINTIC = flexctl.Maneuver(end=(0.5, 0.2), duration=0.3, profile="quintic")
+
+
+def _arm(n, **kw):
+    return flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=n, **kw))
+
+
+@pytest.fixture(scope="module")
+def arm3():
+    return _arm((3, 2))
+
+
+@pytest.fixture(scope="module")
+def reference3(arm3):
+    """A converged solution: compiled RK45 at rtol 1e-11."""
+    return fast.simulate_fast(arm3, flexctl.PD(), QUINTIC, 0.35, dt_out=0.01, method="RK45",
+                              rtol=1e-11, atol=1e-14)
+
+
+def _err(res, ref):
+    """Largest state difference over the largest state magnitude."""
+    return np.abs(res.x - ref.x).max() / np.abs(ref.x).max()
+
+
+def _tip_err(res, ref):
+    """The benchmarks' error: largest tip-position difference over the peak tip deflection."""
+    return np.linalg.norm(res.tip - ref.tip, axis=1).max() / np.abs(ref.tip_deflection).max()
+
+
+def test_constants_are_scipys():
+    for name, ours in (("C", implicit.RADAU_C), ("E", implicit.RADAU_E), ("T", implicit.RADAU_T),
+                       ("TI", implicit.RADAU_TI), ("P", implicit.RADAU_P)):
+        np.testing.assert_allclose(ours, getattr(scipy_radau, name), rtol=1e-15, atol=1e-15)
+    assert implicit.MU_REAL == pytest.approx(scipy_radau.MU_REAL, rel=1e-15)
+    assert implicit.MU_COMPLEX == pytest.approx(scipy_radau.MU_COMPLEX, rel=1e-15)
+    np.testing.assert_allclose(implicit.RADAU_T @ implicit.RADAU_TI, np.eye(3), atol=1e-14)
+
+
+def test_reduced_solve_equals_the_dense_one():
+    """(mu I - J) x = r through the reduced (q, x_c) system equals a dense solve."""
+    rng = np.random.default_rng(5)
+    nq, nc = 4, 2
+    ny, nr = 2 * nq + nc, nq + nc
+    Jb = rng.normal(size=(nr, ny))
+    J = np.zeros((ny, ny))
+    J[:nq, nq : 2 * nq] = np.eye(nq)
+    J[nq:] = Jb
+    for mu in (3.7, 2.1 - 3.4j):
+        G = np.zeros((nr, nr), dtype=type(mu))
+        implicit._form(Jb, mu, nq, G)
+        piv = np.zeros(nr, np.int64)
+        assert implicit._lu_factor(G, piv)
+        r = rng.normal(size=ny) + (1j * rng.normal(size=ny) if isinstance(mu, complex) else 0)
+        out, u = np.zeros(ny, dtype=r.dtype), np.zeros(nr, dtype=r.dtype)
+        implicit._solve(Jb, G, piv, mu, nq, r, out, u)
+        np.testing.assert_allclose(out, np.linalg.solve(mu * np.eye(ny) - J, r), rtol=1e-10)
+
+
+def test_agrees_with_rk45_and_scipy_radau(arm3, reference3):
+    radau = fast.simulate_fast(arm3, flexctl.PD(), QUINTIC, 0.35, dt_out=0.01, method="Radau")
+    assert radau.info["method"] == "Radau"
+    assert _err(radau, reference3) < 1e-5  # rtol 1e-6
+    plain = flexctl.simulate(arm3, flexctl.PD(), QUINTIC, 0.35, dt_out=0.01, method="Radau",
+                             backend="scipy")
+    assert plain.info == {"method": "Radau"}
+    assert _err(plain, reference3) < 1e-5 and _err(radau, plain) < 1e-5
+
+
+def test_error_falls_with_the_tolerance(arm3, reference3):
+    errs = [_err(fast.simulate_fast(arm3, flexctl.PD(), QUINTIC, 0.35, dt_out=0.01,
+                                    method="Radau", rtol=rtol, atol=rtol * 1e-3), reference3)
+            for rtol in (1e-4, 1e-6, 1e-8)]
+    assert errs[2] < 1e-7
+    assert errs[0] > 10 * errs[1] > 100 * errs[2]  # tolerance proportionality
+
+
+def test_sampled_and_dynamic_laws_agree_with_rk45():
+    arm = _arm((2, 2))
+    man = flexctl.Maneuver(end=(0.4, 0.2), duration=0.15, profile="quintic")
+    pd = flexctl.PD(sample_time=5e-3)
+    a, b = (fast.simulate_fast(arm, pd, man, 0.2, method=m, rtol=1e-9, atol=1e-12)
+            for m in ("RK45", "Radau"))
+    assert _err(b, a) < 1e-6
+    assert np.all(b.tau[1:5] == b.tau[0])  # zero-order hold
+    import control as ct
+
+    from flexctl.design.lqg import design_lqg
+    from flexctl.design.sensors import ENCODERS
+    from flexctl.model.linearization import linearize
+
+    sys = linearize(arm, 0.2, 0.1, outputs=ENCODERS)
+    lqg = design_lqg(sys, ct.lqr(sys, np.eye(arm.n_x), np.eye(2))[0], method="luenberger")
+    assert lqg.initial_state(arm, arm.pose_state(0.0, 0.0)).size == arm.n_x  # observer states
+    a, b = (fast.simulate_fast(arm, lqg, man, 0.2, method=m, rtol=1e-9, atol=1e-12)
+            for m in ("RK45", "Radau"))
+    assert _err(b, a) < 1e-6 and np.abs(b.xc - a.xc).max() < 1e-6 * np.abs(a.xc).max()
+
+
+def test_energy_is_conserved_on_the_free_undamped_arm():
+    arm = _arm((2, 2))
+    x0 = arm.pose_state(0.1, -0.2)
+    x0[: arm.n + arm.m] = [2e-3, 5e-3, -4e-3, -9e-3]
+    x0[arm.n_q + arm.i_phi] = 1.0
+    free = flexctl.PD(kp=(0.0, 0.0), kd=(0.0, 0.0))
+    res = fast.simulate_fast(arm, free, flexctl.Maneuver(), 0.3, dt_out=0.005, x0=x0,
+                             method="Radau", rtol=1e-9, atol=1e-12)
+    e = arm.energy(res.x)
+    assert np.abs(e - e[0]).max() < 1e-7 * e[0]
+
+
+def test_sixteen_elements_against_the_reference():
+    """The stiff case the method is for: within 1e-3 of the peak tip deflection, far fewer calls."""
+    arm = _arm(16)
+    man = flexctl.Maneuver(end=(0.5, 0.25), duration=0.2, profile="quintic")
+    ref = fast.simulate_fast(arm, flexctl.PD(), man, 0.25, method="RK45", rtol=1e-10,
+                             atol=1e-13)
+    rk45 = fast.simulate_fast(arm, flexctl.PD(), man, 0.25, method="RK45")
+    res = flexctl.simulate(arm, flexctl.PD(), man, 0.25)  # the default path
+    assert res.info["method"] == "Radau"
+    assert _tip_err(res, ref) < 1e-3
+    assert rk45.nfev > 5 * res.nfev
+
+
+def test_the_default_method():
+    pd, step = flexctl.PD(), flexctl.Maneuver(profile="step")
+    paper, fine = _arm(4), _arm(8)
+    assert highest_frequency(paper) < STIFF_FREQUENCY < highest_frequency(fine)
+    w = np.sqrt(np.linalg.eigvals(np.linalg.solve(paper.mass_matrix(np.zeros(paper.n_q)),
+                                                  paper.stiffness_matrix)).real.max())
+    assert highest_frequency(paper) == pytest.approx(w, rel=0.02)
+    assert resolve_method("auto", paper, pd, QUINTIC) == "RK45"  # the paper's arm: unchanged
+    assert resolve_method("auto", fine, pd, QUINTIC) == "Radau"
+    assert resolve_method("auto", fine, pd, QUINTIC, modes=3) == "RK45"
+    assert resolve_method("auto", fine, pd, step) == "RK45"  # every mode rings
+    assert resolve_method("auto", fine, flexctl.PD(sample_time=1e-3), QUINTIC) == "RK45"
+    damped = _arm(8, structural_damping=1e-3)
+    assert resolve_method("auto", damped, flexctl.PD(sample_time=1e-3), step) == "Radau"
+    assert resolve_method("BDF", fine, pd, QUINTIC) == "BDF"
+    with pytest.raises(flexctl.ParameterError, match="method must be one of"):
+        flexctl.simulate(paper, pd, QUINTIC, 0.1, method="Euler")
+
+
+def test_failures_are_reported(arm3):
+    pd = flexctl.PD()
+    with pytest.raises(flexctl.SimulationError, match="Radau .compiled. failed.*max_nfev = 300"):
+        fast.simulate_fast(arm3, pd, QUINTIC, 0.4, method="Radau", max_nfev=300)
+    with pytest.raises(flexctl.SimulationError, match="not finite|step size"):
+        fast.simulate_fast(arm3, pd, QUINTIC, 0.05, method="Radau",
+                           x0=np.full(arm3.n_x, 1e300))
+    x0 = arm3.pose_state(0.0, 0.0)
+    x0[arm3.n_q + arm3.i_phi] = 1e160
+    with pytest.raises(flexctl.SimulationError, match=r"failed at t = .* s: "):
+        fast.simulate_fast(arm3, pd, QUINTIC, 0.05, method="Radau", x0=x0)
+
+
+def test_the_stop_flag_ends_the_interval(arm3):
+    """Ctrl-C sets guard[0]; the kernel returns the stopped code at the next step."""
+    law, _ = fast.checked_law(flexctl.PD(), arm3, 0.4)
+    P, dims = fast.pack_arm(arm3)
+    lim = np.full(2, np.inf)
+    LW, LS = fast._law_arrays(law, arm3, 0.4, lim)
+    t = np.linspace(0.0, 0.4, 5)
+    for stop, code in ((1.0, fast._FAIL_STOPPED), (0.0, 0)):
+        guard = np.array([stop, 1e8, 1e-12])
+        nfev, status, t_end = implicit.radau_interval(
+            0, P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
+            1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
+            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q), guard)
+        assert status == code and t_end == (0.0 if stop else 0.4)
