@@ -706,7 +706,7 @@ def _copy(src, dst):
 
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, lim,
-         A, B, C, E, PD, Y, XC, TAU, guard, method=0):
+         A, B, C, E, PD, Y, XC, TAU, method, guard):
     """Whole closed loop on the grid t_out; returns (nfev, status, t_fail).
 
     Continuous laws integrate z = (x, x_c) together, as solve_ivp does in
@@ -987,7 +987,7 @@ def simulate_fast(
     nfev, status, t_fail = _interruptible(
         _run, int(dims[0]), P, dims, _f64(y0), _f64(xc0), t_out, Ts, rtol, atol,
         float(max_step), LW, LS, _maneuver_array(maneuver), lim, _A, _B, _C, _E, _PD, Y, XC,
-        tau, guard, _METHOD_CODES[method],
+        tau, _METHOD_CODES[method], guard,  # the guard last: _interruptible sets it
     )
     if status < 0:
         raise SimulationError(failure_message(f"{method} (compiled)", status, t_fail, max_nfev))
