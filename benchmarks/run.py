@@ -292,6 +292,8 @@ def _kinds(arm, vertical, lqg):
              DEMO_SENSORS, quantization=0.0))), None),
         ("LQR scheduled on theta2 (3 points)", arm,
          flexctl.design_lqr(arm, schedule=(0.0, 0.2, 0.4)).controller(feedforward="rigid"), None),
+        ("LQG reduced to 8 states (reduce_lqg)", arm,
+         flexctl.reduce_lqg(lqg, 8, arm=arm).controller, None),
         ("OpenLoop torque record", arm,
          flexctl.OpenLoop(0.02 * rng.normal(size=(500, 2)), sample_time=ts), None),
         ("PD under gravity", vertical, flexctl.PD(), None),
