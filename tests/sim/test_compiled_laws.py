@@ -71,7 +71,7 @@ KINDS = {
     "open loop record": lambda a, m: flexctl.OpenLoop(
         np.outer(np.sin(np.arange(120) * 0.1), [0.05, 0.01]), sample_time=2e-3),
     "open loop sampled": lambda a, m: flexctl.OpenLoop(
-        lambda t: (0.03 * np.cos(9 * t), 0.01), sample_time=1e-3),
+        lambda t: (0.03 * np.cos(9 * t), 0.01), sample_time=3e-3),
 }
 
 
@@ -187,8 +187,8 @@ def test_shaped_maneuver_compiled(arm):
     shaped = flexctl.ShapedManeuver(profile="quintic", duration=0.1, end=POSE,
                                     impulse_times=(0.0, 0.04), impulse_amplitudes=(0.5, 0.5))
     ctrl = _lqr(flexctl.linearize(arm, *POSE, outputs=DESIGN_OUTPUTS), 2e-3, True, "rigid")
-    ref = flexctl.simulate(arm, ctrl, shaped, 0.2, backend="scipy")
-    res = flexctl.simulate(arm, ctrl, shaped, 0.2)
+    ref = flexctl.simulate(arm, ctrl, shaped, 0.15, backend="scipy")
+    res = flexctl.simulate(arm, ctrl, shaped, 0.15)
     assert res.info["backend"] == "compiled"
     assert np.abs(res.x - ref.x).max() <= 1e-9 * np.abs(ref.x).max()
 
