@@ -460,6 +460,37 @@ def startup(rows, repeat):
             f"{warm_cpu:.1f} s, {cold_cpu / warm_cpu:.2f} x)"]
 
 
+def exudyn(rows, repeat, elements=(4, 32)):
+    """Target 2: the default path against Exudyn's ANCF model of the same arm, in this run."""
+    import exudyn_arm
+
+    why = exudyn_arm.available()
+    if why:
+        return [f"Exudyn rows skipped: {why}"]
+    pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
+    notes = []
+    for n in elements:
+        arm = arm_of(n)
+        exudyn_arm.simulate_exudyn(arm, pd, man, 0.01)  # the first build loads Exudyn
+        walls = []
+        for _ in range(1 if n >= 32 else repeat):
+            te, tip, wall = exudyn_arm.simulate_exudyn(arm, pd, man, 1.5)
+            walls.append(wall)
+        tx = statistics.median(walls)
+        td, rd = timed(lambda arm=arm: flexctl.simulate(arm, pd, man, 1.5, **TOL), repeat)
+        ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
+        rows.append(("quintic", n, "Exudyn: ANCF cables, generalised-alpha, 1 ms", tx, np.nan,
+                     None, np.nan))
+        rows.append(("quintic", n, f"flexctl.simulate default (auto: {rd.info['method']})", td,
+                     np.nan, rd.nfev, tip_error(arm, rd.x, ref)))
+        notes.append(f"{n} elements per link: flexctl's default path {tx / td:.1f} x faster than "
+                     f"Exudyn (same run); Exudyn's tip differs from flexctl's converged one by "
+                     f"{exudyn_arm.tip_difference(arm, ref, te, tip):.2e} of its peak deflection "
+                     "(consistent-mass, geometrically exact ANCF with axial stiffness vs the "
+                     "lumped small-deflection model)")
+    return notes
+
+
 def print_table(rows):
     head = ("case", "elements", "method", "wall [s]", "x baseline", "RHS calls",
             "tip error / peak")
@@ -472,8 +503,8 @@ def print_table(rows):
         print(f"| {case} | {n} | {method} | {w} | {r} | {nfev or ''} | {e} |")
 
 
-SECTIONS = ("startup", "controllers", "step", "scaling", "batch", "design", "analysis",
-            "filters")
+SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "design",
+            "analysis", "filters")
 
 
 def main(argv=None) -> int:
@@ -498,6 +529,8 @@ def main(argv=None) -> int:
         notes.append(agree)
     if "scaling" in only:
         notes += scaling(rows, repeat, [4, 8, 16, 32])
+    if "exudyn" in only:
+        notes += exudyn(rows, repeat)
     if "batch" in only:
         if tb is None:
             tb = timed(lambda: simulate_baseline(arm_of(4), flexctl.PD().kp, flexctl.PD().kd,
