@@ -129,9 +129,9 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
         pds.append(mbs.AddObject(ei.ObjectConnectorCoordinateSpringDamperExt(
             markerNumbers=[mg, mk], stiffness=kp[k], damping=kd[k])))
 
-    def reference(mbs_, t):  # once per step: the reference at the step's end
+    def reference(mbs_, t):  # once per step, at the time Exudyn passes (the closest match)
         for obj, (a, b) in zip(pds, ((phi0, phi1), (beta0, beta1))):
-            r, dr = _quintic(t + step, t0, T, a, b)
+            r, dr = _quintic(t, t0, T, a, b)
             mbs_.SetObjectParameter(obj, "offset", r)
             mbs_.SetObjectParameter(obj, "velocityOffset", dr)
         return True

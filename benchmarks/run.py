@@ -486,8 +486,9 @@ def exudyn(rows, repeat, elements=(4, 32)):
         notes.append(f"{n} elements per link: flexctl's default path {tx / td:.1f} x faster than "
                      f"Exudyn (same run); Exudyn's tip differs from flexctl's converged one by "
                      f"{exudyn_arm.tip_difference(arm, ref, te, tip):.2e} of its peak deflection "
-                     "(consistent-mass, geometrically exact ANCF with axial stiffness vs the "
-                     "lumped small-deflection model)")
+                     "(consistent-mass, geometrically exact ANCF with axial stiffness, the "
+                     "reference held over each 1 ms step, vs the lumped small-deflection "
+                     "model)")
     return notes
 
 
