@@ -572,6 +572,16 @@ def _rms(v, scale):
 
 
 @njit(cache=True)
+def _rhs_scratch(nx, ny, LW):
+    """The scratch arrays ``(S, W)`` that :func:`_rhs` needs, for every integrator.
+
+    ``S`` holds the law's work vector, reference and torques; ``W`` the model's
+    mass-solve workspace. One definition, so no integrator can allocate less.
+    """
+    return np.empty(nx + LW[8].shape[0] + 14), np.empty(ny + ny * ny // 4 + 16)
+
+
+@njit(cache=True)
 def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
               nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD, guard):
     """Integrate from t0 to t1 as solve_ivp(RK45) does; y becomes y(t1) (dense output).
@@ -582,7 +592,7 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ``guard[2]`` the smallest step in s.
     """
     ny = y.size
-    S, W = np.empty(nx + LW[8].shape[0] + 14), np.empty(ny + ny * ny // 4 + 16)
+    S, W = _rhs_scratch(nx, ny, LW)
     K = np.empty((7, ny))
     ynew, ytmp, scale, Q = np.empty(ny), np.empty(ny), np.empty(ny), np.empty((ny, 4))
     f = np.empty(ny)

@@ -224,8 +224,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ny, nq = y.size, nx // 2
     nr = ny - nq
     C, E, T, TI, PP = RADAU_C, RADAU_E, RADAU_T, RADAU_TI, RADAU_P
-    # the right-hand side's scratch, as fast._interval allocates it (with room to spare)
-    S, W = np.empty(nx + LW[8].shape[0] + 64), np.empty(ny + ny * ny // 4 + 64)
+    S, W = fast._rhs_scratch(nx, ny, LW)
     f, fnew = np.empty(ny), np.empty(ny)
     ytmp, ftmp, scale, err = np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny)
     ur, uc = np.empty(nr), np.empty(nr, np.complex128)
