@@ -36,7 +36,7 @@ import threading
 
 import numpy as np
 import scipy.integrate
-from numba import njit, types
+from numba import literally, njit, types
 from numba.extending import overload
 
 from ..errors import ParameterError, SimulationError
@@ -714,6 +714,59 @@ def _copy(src, dst):
         dst[i] = src[i]
 
 
+def _integrate(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
+               man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+    """One interval with the integrator ``method`` (a literal: 0 RK45, 1 Radau IIA).
+
+    Typed by its overload below, which picks the integrator when ``_run`` is
+    compiled, so a specialisation holds (and compiles) one integrator only. ``ws``
+    is Radau's workspace (:func:`flexctl.sim.implicit.workspace`), or for a
+    continuous law the size of z to build one for; RK45 ignores it.
+    """
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_integrate)
+def _integrate_by_method(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx,
+                         LW, LS, man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+    if not isinstance(method, types.IntegerLiteral):  # _run asks for the literal
+        return None
+    if method.literal_value == 1:
+        if isinstance(ws, types.Integer):
+            def radau_new(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx,
+                          LW, LS, man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+                return implicit.radau_interval(
+                    kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
+                    lim, hold, tau, implicit.workspace(ws, nx // 2), guard)
+            return radau_new
+
+        def radau(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
+                  man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+            return implicit.radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol,
+                                           max_step, nx, LW, LS, man, lim, hold, tau, ws, guard)
+        return radau
+
+    def rk45(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
+             lim, hold, tau, A, B, C, E, PD, ws, guard):
+        return _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
+                         man, lim, hold, tau, A, B, C, E, PD, guard)
+    return rk45
+
+
+def _workspace(method, nx):
+    """Radau's workspace for a sampled run (``method`` literal 1), an empty stand-in for RK45."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_workspace)
+def _workspace_by_method(method, nx):
+    if not isinstance(method, types.IntegerLiteral):
+        return None
+    if method.literal_value == 1:
+        return lambda method, nx: implicit.workspace(nx, nx // 2)
+    return lambda method, nx: 0
+
+
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, lim,
          A, B, C, E, PD, Y, XC, TAU, method, guard):
@@ -724,6 +777,9 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     torque held and update x_c once per sample. ``method`` 0 is RK45
     (:func:`_interval`), 1 Radau IIA (:func:`flexctl.sim.implicit.radau_interval`).
     """
+    # a literal: each method's specialisation compiles only its own integrator (the other
+    # branch is pruned), so a run that never takes Radau never waits for it to compile
+    literally(method)
     nx, nc, ny = x0.size, xc0.size, LW[8].shape[0]
     nw = nx + ny + 12
     tau, w, v = np.zeros(2), np.zeros(nw), np.zeros(2)
@@ -736,14 +792,9 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
         _copy(x0, z[:nx])
         _copy(xc0, z[nx:])
         Z = np.empty((N, nx + nc))
-        if method == 1:
-            nfev, status, t = implicit.radau_interval(
-                kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol, max_step, nx, LW, LS,
-                man, lim, hold, tau, implicit.workspace(nx + nc, nx // 2), guard)
-        else:
-            nfev, status, t = _interval(kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol,
-                                        max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
-                                        PD, guard)
+        nfev, status, t = _integrate(method, kind, P, dims, z, 0.0, t_final, t_out, Z, rtol,
+                                     atol, max_step, nx, LW, LS, man, lim, hold, tau, A, B, C,
+                                     E, PD, nx + nc, guard)
         if status < 0:
             return nfev, status, t
         dxc = np.empty(0)
@@ -757,7 +808,7 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     x, xc, xc_next = x0.copy(), xc0.copy(), np.empty(nc)
     n_samples = int(math.ceil(t_final / Ts - 1e-9))
     nfev, i0 = 0, 0
-    ws = implicit.workspace(nx, nx // 2)  # Radau's Jacobian and factors, kept across samples
+    ws = _workspace(method, nx)  # Radau's Jacobian and factors, kept across samples
     for k in range(n_samples):
         t0, t1 = k * Ts, min((k + 1) * Ts, t_final)
         # y[k] read with the torque still applied (in x_c if the law needs it), then
@@ -777,14 +828,9 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
             tev = np.empty(i1 - i0)
             for i in range(i0, i1):
                 tev[i - i0] = min(max(t_out[i], t0), t1)
-            if method == 1:
-                nf, status, t = implicit.radau_interval(
-                    kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol, max_step, nx, LW, LS,
-                    man, lim, hold, tau, ws, guard)
-            else:
-                nf, status, t = _interval(kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
-                                          max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
-                                          PD, guard)
+            nf, status, t = _integrate(method, kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol,
+                                       atol, max_step, nx, LW, LS, man, lim, hold, tau, A, B, C,
+                                       E, PD, ws, guard)
             nfev += nf
             guard[1] -= nf
             if status < 0:
