@@ -577,8 +577,11 @@ def _rhs_scratch(nx, ny, LW):
 
     ``S`` holds the law's work vector, reference and torques; ``W`` the model's
     mass-solve workspace. One definition, so no integrator can allocate less.
+    Zeroed, not empty: a continuous law forms its torque before it measures (its
+    readings' columns of ``Dw`` are zero), and 0 times a NaN left in fresh memory
+    would poison the torque.
     """
-    return np.empty(nx + LW[8].shape[0] + 14), np.empty(ny + ny * ny // 4 + 16)
+    return np.zeros(nx + LW[8].shape[0] + 14), np.zeros(ny + ny * ny // 4 + 16)
 
 
 @njit(cache=True)

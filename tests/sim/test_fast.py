@@ -152,3 +152,30 @@ def test_benchmark_baseline_is_the_same_model():
     assert _rel(h, arm.velocity_terms(q, dq)) < 1e-12
     x = np.concatenate((q, dq))
     assert _rel(base.dynamics(0.0, x, tau), arm.dynamics(0.0, x, tau)) < 1e-10
+
+
+def test_the_right_hand_side_scratch_starts_at_zero():
+    """A continuous law forms its torque before it measures, so its readings' slots of the
+    work vector meet zero columns of Dw; a NaN left there in fresh memory would still turn
+    the torque into NaN (0 * NaN), so the integrators' scratch must start at zero."""
+    from flexctl.design.lqg import design_lqg
+    from flexctl.design.lqr import design_lqr
+
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    c = design_lqg(flexctl.linearize(arm), design_lqr(arm).K, method="luenberger")
+    law, why = fast.checked_law(c, arm, 1.0)
+    assert law is not None, why
+    lim = np.full(2, np.inf)
+    LW, LS = fast._law_arrays(law, arm, 1.0, lim)
+    man = fast._maneuver_array(flexctl.Maneuver(duration=1.0))
+    x, xc = arm.pose_state(0.1, 0.05), np.zeros(arm.n_x)
+    nw = arm.n_x + LW[8].shape[0] + 12
+    torques = []
+    for fill in (0.0, np.nan):
+        w, tau = np.full(nw, fill), np.zeros(2)
+        fast._continuous_law(0.1, x, xc, man, LW, LS, lim, w, np.zeros(2), tau,
+                             np.zeros(arm.n_x))
+        torques.append(tau)
+    assert np.all(np.isfinite(torques[0])) and np.all(np.isnan(torques[1]))
+    S, W = fast._rhs_scratch(arm.n_x, 2 * arm.n_x, LW)
+    assert S.size >= nw + 2 and not S.any() and not W.any()
