@@ -36,7 +36,7 @@ import threading
 
 import numpy as np
 import scipy.integrate
-from numba import literally, njit, types
+from numba import njit, types
 from numba.extending import overload
 
 from ..errors import ParameterError, SimulationError
@@ -717,72 +717,47 @@ def _copy(src, dst):
         dst[i] = src[i]
 
 
-def _integrate(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
-               man, lim, hold, tau, A, B, C, E, PD, ws, guard):
-    """One interval with the integrator ``method`` (a literal: 0 RK45, 1 Radau IIA).
+def _integrate(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man, lim,
+               hold, tau, A, B, C, E, PD, ws, guard):
+    """One interval with the integrator that ``ws`` names: RK45 for an integer, Radau IIA
+    for Radau's workspace (:func:`flexctl.sim.implicit.workspace`, a tuple).
 
-    Typed by its overload below, which picks the integrator when ``_run`` is
-    compiled, so a specialisation holds (and compiles) one integrator only. ``ws``
-    is Radau's workspace (:func:`flexctl.sim.implicit.workspace`), or for a
-    continuous law the size of z to build one for; RK45 ignores it.
+    Typed by its overload below, which picks the integrator by the type of ``ws``
+    when ``_run`` is compiled: each specialisation of ``_run`` holds (and compiles)
+    one integrator only, and both stay on numba's fast dispatch.
     """
     raise NotImplementedError("compiled code only")
 
 
 @overload(_integrate)
-def _integrate_by_method(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx,
-                         LW, LS, man, lim, hold, tau, A, B, C, E, PD, ws, guard):
-    if not isinstance(method, types.IntegerLiteral):  # _run asks for the literal
-        return None
-    if method.literal_value == 1:
-        if isinstance(ws, types.Integer):
-            def radau_new(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx,
-                          LW, LS, man, lim, hold, tau, A, B, C, E, PD, ws, guard):
-                return implicit.radau_interval(
-                    kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
-                    lim, hold, tau, implicit.workspace(ws, nx // 2), guard)
-            return radau_new
-
-        def radau(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
-                  man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+def _integrate_by_type(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
+                       man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+    if isinstance(ws, types.BaseTuple):
+        def radau(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
+                  lim, hold, tau, A, B, C, E, PD, ws, guard):
             return implicit.radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol,
                                            max_step, nx, LW, LS, man, lim, hold, tau, ws, guard)
         return radau
 
-    def rk45(method, kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
-             lim, hold, tau, A, B, C, E, PD, ws, guard):
+    def rk45(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man, lim,
+             hold, tau, A, B, C, E, PD, ws, guard):
         return _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
                          man, lim, hold, tau, A, B, C, E, PD, guard)
     return rk45
 
 
-def _workspace(method, nx):
-    """Radau's workspace for a sampled run (``method`` literal 1), an empty stand-in for RK45."""
-    raise NotImplementedError("compiled code only")
-
-
-@overload(_workspace)
-def _workspace_by_method(method, nx):
-    if not isinstance(method, types.IntegerLiteral):
-        return None
-    if method.literal_value == 1:
-        return lambda method, nx: implicit.workspace(nx, nx // 2)
-    return lambda method, nx: 0
-
-
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, lim,
-         A, B, C, E, PD, Y, XC, TAU, method, guard):
+         A, B, C, E, PD, Y, XC, TAU, ws, guard):
     """Whole closed loop on the grid t_out; returns (nfev, status, t_fail).
 
     Continuous laws integrate z = (x, x_c) together, as solve_ivp does in
     flexctl.simulate; sampled laws integrate the plant between samples with the
-    torque held and update x_c once per sample. ``method`` 0 is RK45
-    (:func:`_interval`), 1 Radau IIA (:func:`flexctl.sim.implicit.radau_interval`).
+    torque held and update x_c once per sample. ``ws`` chooses the integrator: 0 for
+    RK45 (:func:`_interval`), Radau's workspace for Radau IIA
+    (:func:`flexctl.sim.implicit.radau_interval`), which keeps its Jacobian, factors and
+    step size there from one sample to the next.
     """
-    # a literal: each method's specialisation compiles only its own integrator (the other
-    # branch is pruned), so a run that never takes Radau never waits for it to compile
-    literally(method)
     nx, nc, ny = x0.size, xc0.size, LW[8].shape[0]
     nw = nx + ny + 12
     tau, w, v = np.zeros(2), np.zeros(nw), np.zeros(2)
@@ -795,9 +770,9 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
         _copy(x0, z[:nx])
         _copy(xc0, z[nx:])
         Z = np.empty((N, nx + nc))
-        nfev, status, t = _integrate(method, kind, P, dims, z, 0.0, t_final, t_out, Z, rtol,
-                                     atol, max_step, nx, LW, LS, man, lim, hold, tau, A, B, C,
-                                     E, PD, nx + nc, guard)
+        nfev, status, t = _integrate(kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol,
+                                     max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
+                                     ws, guard)
         if status < 0:
             return nfev, status, t
         dxc = np.empty(0)
@@ -811,7 +786,6 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     x, xc, xc_next = x0.copy(), xc0.copy(), np.empty(nc)
     n_samples = int(math.ceil(t_final / Ts - 1e-9))
     nfev, i0 = 0, 0
-    ws = _workspace(method, nx)  # Radau's Jacobian and factors, kept across samples
     for k in range(n_samples):
         t0, t1 = k * Ts, min((k + 1) * Ts, t_final)
         # y[k] read with the torque still applied (in x_c if the law needs it), then
@@ -831,9 +805,9 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
             tev = np.empty(i1 - i0)
             for i in range(i0, i1):
                 tev[i - i0] = min(max(t_out[i], t0), t1)
-            nf, status, t = _integrate(method, kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol,
-                                       atol, max_step, nx, LW, LS, man, lim, hold, tau, A, B, C,
-                                       E, PD, ws, guard)
+            nf, status, t = _integrate(kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
+                                       max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
+                                       ws, guard)
             nfev += nf
             guard[1] -= nf
             if status < 0:
@@ -1043,10 +1017,14 @@ def simulate_fast(
     Y, XC, tau = np.zeros((n_out, y0.size)), np.zeros((n_out, xc0.size)), np.zeros((n_out, 2))
     Ts = -1.0 if controller.sample_time is None else float(controller.sample_time)
     guard = np.array([0.0, float(max_nfev), MIN_STEP])
+    # the integrator, by type: 0 for RK45, Radau's workspace (over z = (x, x_c) for a
+    # continuous law, over x for a sampled one) for Radau
+    nz = y0.size + (xc0.size if Ts <= 0.0 else 0)
+    ws = implicit.workspace(nz, y0.size // 2) if method == "Radau" else 0
     nfev, status, t_fail = _interruptible(
         _run, int(dims[0]), P, dims, _f64(y0), _f64(xc0), t_out, Ts, rtol, atol,
         float(max_step), LW, LS, _maneuver_array(maneuver), lim, _A, _B, _C, _E, _PD, Y, XC,
-        tau, _METHOD_CODES[method], guard,  # the guard last: _interruptible sets it
+        tau, ws, guard,  # the guard last: _interruptible sets it
     )
     if status < 0:
         raise SimulationError(failure_message(f"{method} (compiled)", status, t_fail, max_nfev))
@@ -1063,4 +1041,3 @@ def simulate_fast(
 
 from . import implicit  # noqa: E402  (its kernels call _rhs above; _run calls them)
 
-_METHOD_CODES = {"RK45": 0, "Radau": 1}
