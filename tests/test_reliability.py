@@ -75,10 +75,10 @@ def test_a_compiled_run_stops_on_ctrl_c(tmp_path):
     # A long compiled run in a child process: SIGINT ends it at once, with code 130, one line.
     script = tmp_path / "long.py"
     script.write_text(
-        "import contextlib, io, sys\n"
+        "import sys, flexctl\n"
         "from flexctl.cli import main\n"
-        "with contextlib.redirect_stdout(io.StringIO()):  # imports, and the same kernels\n"
-        "    main(['simulate', '--elements', '24', '--t-final', '0.002', '--dt-out', '0.001'])\n"
+        "arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(24, 24)))\n"
+        "flexctl.simulate(arm, flexctl.PD(), flexctl.Maneuver(), 1e-3)  # imports, kernels\n"
         "print('started', flush=True)\n"
         "sys.exit(main(['simulate', '--elements', '24', '--t-final', '400', "
         "'--dt-out', '0.1']))\n")

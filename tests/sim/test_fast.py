@@ -1,5 +1,7 @@
 """The compiled kernels and closed loop equal the NumPy reference model."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -162,7 +164,9 @@ def test_the_right_hand_side_scratch_starts_at_zero():
     from flexctl.design.lqr import design_lqr
 
     arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
-    c = design_lqg(flexctl.linearize(arm), design_lqr(arm).K, method="luenberger")
+    with warnings.catch_warnings():  # whether this loop is stable does not matter here
+        warnings.simplefilter("ignore", flexctl.StabilityWarning)
+        c = design_lqg(flexctl.linearize(arm), design_lqr(arm).K, method="luenberger")
     law, why = fast.checked_law(c, arm, 1.0)
     assert law is not None, why
     lim = np.full(2, np.inf)
