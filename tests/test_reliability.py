@@ -73,12 +73,14 @@ def test_angles_beyond_any_arm_are_refused():
 
 def test_a_compiled_run_stops_on_ctrl_c(tmp_path):
     # A long compiled run in a child process: SIGINT ends it at once, with code 130, one line.
+    # The child first makes the same call briefly, so that nothing is left to compile (a
+    # compile in progress cannot be interrupted) when the signal comes.
     script = tmp_path / "long.py"
     script.write_text(
-        "import sys, flexctl\n"
+        "import contextlib, io, sys\n"
         "from flexctl.cli import main\n"
-        "arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(24, 24)))\n"
-        "flexctl.simulate(arm, flexctl.PD(), flexctl.Maneuver(), 1e-3)  # imports, kernels\n"
+        "with contextlib.redirect_stdout(io.StringIO()):  # imports, and the same kernels\n"
+        "    main(['simulate', '--elements', '24', '--t-final', '0.002', '--dt-out', '0.001'])\n"
         "print('started', flush=True)\n"
         "sys.exit(main(['simulate', '--elements', '24', '--t-final', '400', "
         "'--dt-out', '0.1']))\n")
@@ -86,17 +88,22 @@ def test_a_compiled_run_stops_on_ctrl_c(tmp_path):
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     try:
-        assert proc.stdout.readline().strip() == "started"
+        assert proc.stdout.readline().strip() == "started", proc.communicate(timeout=60)[1]
         time.sleep(2.0)  # well into the compiled run
-        assert proc.poll() is None, proc.stderr.read()
+        assert proc.poll() is None, proc.communicate(timeout=60)[1]
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
-        rc = proc.wait(timeout=60)
+        try:  # communicate drains both pipes: a full one would block the child
+            _, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            tail = proc.communicate()[1][-2000:]
+            pytest.fail(f"still running 120 s after Ctrl-C; stderr: {tail}")
         waited = time.monotonic() - t0
     finally:
         proc.kill()
-    err = proc.stderr.read().strip().splitlines()
-    assert rc == 130 and err == ["flexctl: interrupted"], (rc, err)
+    err = err.strip().splitlines()
+    assert proc.returncode == 130 and err == ["flexctl: interrupted"], (proc.returncode, err)
     assert waited < 30
 
 
