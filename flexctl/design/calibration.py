@@ -69,7 +69,7 @@ from ..model.parameters import ArmParameters, check_positive
 from ..sim.controllers import Controller, OpenLoop
 from ..sim.fast import supports
 from ..sim.maneuver import Maneuver
-from .frf import FrequencyExperiment, frf_residual, model_frequency_response
+from .frf import FrequencyExperiment, _finite_vector, frf_residual, model_frequency_response
 from .sensors import Sensors
 
 __all__ = [
@@ -105,18 +105,7 @@ _FIELDS = tuple(f.name for f in dataclasses.fields(ArmParameters))
 
 # ------------------------------------------------------------------ experiment
 def _column(source: str, name: str, values: Any, n: int | None) -> np.ndarray:
-    try:
-        arr = np.asarray(values, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{source}: column {name!r} must be numbers") from exc
-    if n is not None and arr.size != n:
-        raise ParameterError(f"{source}: column {name!r} has {arr.size} samples; t has {n}")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        raise ParameterError(f"{source}: column {name!r} has {bad.size} NaN or infinite "
-                             f"sample(s), the first at row {bad[0]}")
-    arr.flags.writeable = False
-    return arr
+    return _finite_vector(source, f"column {name!r}", values, n, per="sample", against="t")
 
 
 @dataclass(frozen=True, eq=False)

@@ -74,17 +74,23 @@ def channel_label(output: str, input: str) -> str:
     return f"{output}/{input}"
 
 
-def _array(src: str, name: str, values: Any, n: int | None, *, complex_: bool = False
-           ) -> np.ndarray:
+def _finite_vector(src: str, label: str, values: Any, n: int | None, *, per: str = "value",
+                   against: str = "f", complex_: bool = False) -> np.ndarray:
+    """A read-only 1-D array of finite numbers, ``n`` long unless None.
+
+    The one check of a record's columns (here and in :mod:`flexctl.design.calibration`):
+    errors name the source, ``label`` and the first bad row; ``per`` is what one entry
+    is (a value, a sample), ``against`` the column whose length ``n`` is.
+    """
     try:
         arr = np.asarray(values, dtype=complex if complex_ else float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{src}: {name} must be numbers") from exc
+        raise ParameterError(f"{src}: {label} must be numbers") from exc
     if n is not None and arr.size != n:
-        raise ParameterError(f"{src}: {name} has {arr.size} values; f has {n}")
+        raise ParameterError(f"{src}: {label} has {arr.size} {per}s; {against} has {n}")
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
-        raise ParameterError(f"{src}: {name} has {bad.size} NaN or infinite value(s), the "
+        raise ParameterError(f"{src}: {label} has {bad.size} NaN or infinite {per}(s), the "
                              f"first at row {bad[0]}")
     arr.flags.writeable = False
     return arr
@@ -133,7 +139,7 @@ class FrequencyExperiment:
     def __post_init__(self) -> None:
         src = str(self.source)
         object.__setattr__(self, "source", src)
-        f = _array(src, "column 'f'", self.frequency, None)
+        f = _finite_vector(src, "column 'f'", self.frequency, None)
         if f.size < 3:
             raise ParameterError(f"{src}: column 'f' needs at least 3 frequencies; got {f.size}")
         if f[0] <= 0 or np.any(np.diff(f) <= 0):
@@ -176,7 +182,7 @@ class FrequencyExperiment:
                 raise ParameterError(f"{src}: channel {label!r}: a torque is an output only "
                                      "of a closed-loop response (input d1, d2, phi_ref or "
                                      "beta_ref)")
-            G = _array(src, f"channel {label!r}", values, f.size, complex_=True)
+            G = _finite_vector(src, f"channel {label!r}", values, f.size, complex_=True)
             zero = np.flatnonzero(G == 0)
             if zero.size:
                 raise ParameterError(f"{src}: channel {label!r} is zero at row {zero[0]}; "
@@ -186,7 +192,7 @@ class FrequencyExperiment:
         for key, values in dict(self.coherence or {}).items():
             if key not in resp:
                 raise ParameterError(f"{src}: coherence for {key!r}, which has no response")
-            c = _array(src, f"coherence of {channel_label(*key)!r}", values, f.size)
+            c = _finite_vector(src, f"coherence of {channel_label(*key)!r}", values, f.size)
             if np.any((c < 0) | (c > 1)):
                 raise ParameterError(f"{src}: coherence of {channel_label(*key)!r} must be "
                                      "within 0 .. 1")

@@ -65,8 +65,11 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
     idx = list(range(len(result.experiments))) if experiments is None else (
         [experiments] if isinstance(experiments, int) else list(experiments))
     rows = max(_panels(result, i) for i in idx)
+    # a frequency response's labels (|output/input| [dB re 1 unit]) need taller rows
+    height = 2.3 if any(isinstance(result.experiments[i], FrequencyExperiment)
+                        for i in idx) else 1.9
     fig, axes = plt.subplots(rows, len(idx), squeeze=False, layout="constrained",
-                             figsize=figsize or (5.0 * len(idx) + 1.5, 1.9 * rows + 0.6))
+                             figsize=figsize or (5.0 * len(idx) + 1.5, height * rows + 0.6))
     styles = (dict(color="0.6", lw=1.6, label="measured"),
               dict(ls="--", color="tab:orange", lw=1.0, label="model, start"),
               dict(color="tab:blue", lw=1.0, label="model, fitted"))
@@ -79,12 +82,19 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
             f = exp.frequency
             for k, name in enumerate(result.channels[i]):
                 ax_m, ax_p = axes[2 * k, c], axes[2 * k + 1, c]
-                curves = (exp.G[:, k], result.before[i][:, k], result.after[i][:, k])
-                for G, style in zip(curves, styles):
+                G_meas = exp.G[:, k]
+                # the model's phase on the branch nearest the measured (unwrapped) phase, so
+                # a fitted curve lies on the measurement instead of 360 deg away from it
+                phase = np.unwrap(np.angle(G_meas))
+                curves = (G_meas, result.before[i][:, k], result.after[i][:, k])
+                for j, (G, style) in enumerate(zip(curves, styles)):
+                    if j == 0:  # measured at discrete frequencies: points, visible under the fit
+                        style = dict(style, ls="none", marker="o", ms=3.0, lw=0)
                     ax_m.semilogx(f, 20 * np.log10(np.abs(G)), **style)
-                    ax_p.semilogx(f, np.rad2deg(np.unwrap(np.angle(G))), **style)
-                ax_m.set_ylabel(f"|{name}| [dB re 1 {channel_unit(name)}]")
-                ax_p.set_ylabel(f"phase {name} [deg]")
+                    ax_p.semilogx(f, np.rad2deg(phase + (np.angle(G / G_meas) if j else 0.0)),
+                                  **style)
+                ax_m.set_ylabel(f"|{name}| [dB re 1 {channel_unit(name)}]", fontsize="small")
+                ax_p.set_ylabel(f"phase {name} [deg]", fontsize="small")
                 ax_p.sharex(ax_m)
                 for ax in (ax_m, ax_p):
                     ax.grid(alpha=0.3, which="both")
