@@ -718,6 +718,23 @@ def cmd_modes(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_kernels(args: argparse.Namespace) -> int:
+    from . import kernels
+
+    if args.build is not None:
+        target = args.build or kernels.SHIPPED
+        if not args.quiet:
+            print(f"[flexctl kernels] compiling into {target} (about a minute) ...",
+                  file=sys.stderr)
+        built = kernels.build(target, quiet=args.quiet)
+        if not args.quiet:
+            print(f"[flexctl kernels] {len(built)} kernels compiled", file=sys.stderr)
+    state = kernels.status()
+    _emit(args, {"directories": list(state.directories), "kernels": state.kernels,
+                 "usable": state.usable}, str(state))
+    return EXIT_OK
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .design.calibration import calibrate
     from .io.experiments import load_any_experiment
@@ -1012,6 +1029,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write measured vs model before and after (PNG, PDF or SVG)")
     _json_arg(p)
     p.set_defaults(func=cmd_calibrate)
+    p = sub.add_parser("kernels", help="the compiled kernels shipped with the package",
+                       description="Say which kernels compiled at install this installation "
+                       "uses (pip install . compiles them, so that a first run compiles "
+                       "nothing), or compile them again, e.g. after numba was upgraded.")
+    p.add_argument("--build", nargs="?", const="", type=str, metavar="DIR",
+                   help="compile the kernels into DIR (default: the package's own folder; "
+                   "elsewhere, point FLEXCTL_KERNELS at it)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    _json_arg(p)
+    p.set_defaults(func=cmd_kernels)
     return parser
 
 

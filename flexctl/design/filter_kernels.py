@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .. import kernels as _kernels
 from ..sim.propagation import _rk4_batch
 
 __all__: list[str] = []
@@ -103,3 +104,6 @@ def ukf_update(x, Pc, sigmas, Z, z, R, Wm, Wc):
     xn = x + K @ y
     Pn = Pc - K @ (S @ K.T)
     return xn, Pn, K, S, SI, y, zp
+
+
+_kernels.install(globals())  # the kernels compiled at install are read after numba's cache

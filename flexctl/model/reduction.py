@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
+from .. import kernels as _kernels
 from ..errors import ParameterError
 from .arm import FlexibleArm
 
@@ -355,3 +356,6 @@ def _accel_reduced(P, dims, q, dq, tau, W, out):
         for k in range(i + 1, r):
             v -= M[k, i] * out[k]
         out[i] = v / M[i, i]
+
+
+_kernels.install(globals())  # the kernels compiled at install are read after numba's cache

@@ -39,6 +39,7 @@ import scipy.integrate
 from numba import njit, types
 from numba.extending import overload
 
+from .. import kernels as _kernels
 from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.reduction import ReducedArm, _accel_reduced
@@ -1041,3 +1042,4 @@ def simulate_fast(
 
 from . import implicit  # noqa: E402  (its kernels call _rhs above; _run calls them)
 
+_kernels.install(globals())  # the kernels compiled at install are read after numba's cache

@@ -38,6 +38,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import kernels as _kernels
 from . import fast
 
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX"]
@@ -445,3 +446,6 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             f[i] = fnew[i]
     st[_HAVE_LU] = 1.0 if h_lu > 0.0 and h_lu == st[_H] else 0.0
     return nfev, 0, t
+
+
+_kernels.install(globals())  # the kernels compiled at install are read after numba's cache

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .. import kernels as _kernels
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import check_positive
@@ -189,3 +190,6 @@ class ArmFlow:
         A = np.empty((x.size, x.size))
         _jacobian(*self._packed, x, _torque(tau), float(eps), A)
         return A
+
+
+_kernels.install(globals())  # the kernels compiled at install are read after numba's cache

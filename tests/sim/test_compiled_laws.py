@@ -253,9 +253,10 @@ def test_quantised_encoders_read_what_the_controller_reads(arm, model, maneuver)
 
 
 def test_the_kernels_are_cached_on_disk(arm, maneuver):
-    # the closed loop's kernel is written to numba's cache (next to the installed module,
-    # or the user cache when that is read-only), so the next process loads it
+    # the closed loop's kernel came from disk (the kernels shipped with the package, or
+    # numba's cache) or was written to numba's cache, so the next process loads it
     flexctl.simulate(arm, flexctl.PD(), maneuver, 0.01)
+    stats = fast._run.stats
     cache = fast._run._cache
     index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
-    assert index is not None and os.path.exists(index), index
+    assert sum(stats.cache_hits.values()) > 0 or (index is not None and os.path.exists(index))

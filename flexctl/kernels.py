@@ -1,0 +1,258 @@
+"""Compiled kernels shipped with the package, and numba's cache behind them.
+
+numba compiles a kernel the first time it is called with a new signature and keeps the
+machine code in its on-disk cache. With an empty cache, the first closed-loop run of a
+session spends 10-15 s in that compile, five times the run itself. So ``pip install .``
+compiles the kernels of the common runs while it builds the package (``setup.py`` calls
+:func:`build`) and installs them in ``flexctl/_kernels``. Each kernel looks in numba's
+cache first (``NUMBA_CACHE_DIR``, ``__pycache__`` or the user-wide cache, as numba
+chooses), then in the shipped kernels; what it compiles is saved in numba's cache, never
+among the shipped ones.
+
+The kernels are machine code for the CPU, Python and numba of the build, and each is
+checked before use: numba rejects another numba version or CPU, and every index is
+stamped with a hash of all the package's kernel sources (:func:`source_stamp`), not only
+of the kernel's own file as numba does. Editing a kernel anywhere, in this tree or in
+the installed copy, therefore makes every kernel compile again rather than run stale
+code. Nothing is reported when the shipped kernels do not apply: the run compiles, as
+it would without them. :func:`status` says which kernels are shipped and usable, and
+``flexctl kernels`` prints it or builds them (for example after numba was upgraded).
+
+Environment
+-----------
+``FLEXCTL_KERNELS``
+    A directory of shipped kernels to use instead of the package's; empty to use none.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import FlexctlError, ParameterError
+
+#: where ``pip install .`` puts the kernels, inside the installed package
+SHIPPED = Path(__file__).resolve().parent / "_kernels"
+_BUILD_ENV = "FLEXCTL_KERNELS_BUILD"  # set only in the process that build() starts
+_PACKAGE = Path(__file__).resolve().parent
+
+
+@functools.cache
+def source_stamp() -> bytes:
+    """SHA-256 of the package's kernel sources: ``sim``, ``model`` and every file with a kernel.
+
+    A kernel compiled into another function's machine code (``_run`` holds the whole
+    integrator, model and control law) goes stale when any of those files changes, not
+    only its own; numba's own stamp covers the one file, so this one covers them all.
+    """
+    digest = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        text = path.read_bytes()
+        if path.parent.name in ("sim", "model") or b"@njit" in text:
+            digest.update(str(path.relative_to(_PACKAGE)).encode())
+            digest.update(hashlib.sha256(text).digest())
+    return digest.digest()
+
+
+def shipped_directories() -> list[Path]:
+    """The directories searched for shipped kernels, in order.
+
+    ``FLEXCTL_KERNELS`` if it is set (an empty value: none); else the package's own
+    ``_kernels`` and, when the package is imported from a source tree, the installed
+    distribution's (its kernels apply only if its sources are the same, which the
+    stamp checks).
+    """
+    if _BUILD_ENV in os.environ:
+        return []
+    env = os.environ.get("FLEXCTL_KERNELS")
+    if env is not None:
+        return [Path(env)] if env else []
+    import importlib.metadata
+
+    dirs = [SHIPPED] if SHIPPED.is_dir() else []
+    try:
+        installed = Path(importlib.metadata.distribution("flexctl").locate_file("flexctl"))
+    except (importlib.metadata.PackageNotFoundError, TypeError):
+        return dirs
+    other = (installed / "_kernels").resolve()
+    if other.is_dir() and other != SHIPPED:
+        dirs.append(other)
+    return dirs
+
+
+def _cache_class():
+    """numba's function cache, reading the shipped kernels after numba's own files."""
+    from numba.core.caching import FunctionCache, IndexDataCacheFile
+
+    class KernelCache(FunctionCache):
+        def __init__(self, py_func):
+            super().__init__(py_func)
+            stamp = source_stamp()
+            base = self._impl.filename_base
+            build = os.environ.get(_BUILD_ENV)
+            if build:  # compile everything afresh, into the directory being built
+                self._cache_path = os.path.join(build, py_func.__module__)
+            self._cache_file = IndexDataCacheFile(self._cache_path, base, stamp)
+            self._shipped = [IndexDataCacheFile(str(d / py_func.__module__), base, stamp)
+                             for d in shipped_directories()]
+
+        def _load_overload(self, sig, target_context):
+            data = super()._load_overload(sig, target_context)
+            if data is not None or not self._enabled or not self._shipped:
+                return data
+            key = self._index_key(sig, target_context.codegen())
+            for shipped in self._shipped:
+                payload = shipped.load(key)
+                if payload is not None:
+                    return self._impl.rebuild(target_context, payload)
+            return None
+
+        def _save_overload(self, sig, data):
+            os.makedirs(self._cache_path, exist_ok=True)
+            super()._save_overload(sig, data)
+
+    return KernelCache
+
+
+def install(namespace: dict) -> None:
+    """Give every cached numba kernel defined in a module's ``namespace`` the shipped
+    kernels (call at the end of a module that defines ``@njit(cache=True)`` kernels)."""
+    from numba.core.caching import FunctionCache
+    from numba.core.dispatcher import Dispatcher
+
+    cls = _cache_class()
+    module = namespace["__name__"]
+    for obj in list(namespace.values()):
+        if (isinstance(obj, Dispatcher) and type(obj._cache) is FunctionCache
+                and obj.py_func.__module__ == module):
+            obj._cache = cls(obj.py_func)
+
+
+# --- building -------------------------------------------------------------------------
+
+
+def _workloads() -> None:
+    """Short runs that compile the kernels of the common paths: the demo's four designs
+    (continuous and sampled laws, feedforward, an observer) on the full model with RK45
+    and Radau, the modal model, torque limits, and the compiled EKF and UKF. Signatures
+    do not depend on the mesh or the gains, so a 2+2 arm and short runs serve."""
+    import numpy as np
+
+    from .demo import reference_designs
+    from .design.estimation import estimate, nonlinear_filter
+    from .design.sensors import Sensors
+    from .model.arm import FlexibleArm
+    from .model.parameters import ArmParameters
+    from .sim.maneuver import Maneuver
+    from .sim.simulation import simulate
+
+    arm = FlexibleArm(ArmParameters(n_elements=(2, 2)))
+    man = Maneuver(end=(0.2, 0.1), duration=0.02)
+    designs = reference_designs(arm)
+    for ctrl in designs.values():
+        simulate(arm, ctrl, man, 0.02)
+    for method in ("RK45", "Radau"):
+        simulate(arm, designs["PD"], man, 0.02, method=method, torque_limit=1.0)
+    simulate(arm, designs["LQR"], man, 0.02, method="Radau")
+    simulate(arm, designs["LQR"], man, 0.02, modes=1)
+    ts = 5e-4
+    run = simulate(arm, designs["PD"].__class__.from_rigid_spec(arm, 8.0, 0.5, sample_time=ts),
+                   man, 0.005, ts)
+    P0 = np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
+    for kind in ("ekf", "ukf"):
+        estimate(run, nonlinear_filter(arm, Sensors(noise_std=1e-4, seed=3), ts, Qn=1e-3,
+                                       x_hat0=arm.pose_state(0.03, -0.02), P0=P0, kind=kind),
+                 Sensors(noise_std=1e-4, seed=3))
+
+
+def build(directory: str | os.PathLike, *, quiet: bool = False,
+          workload: str = "flexctl.kernels:_workloads") -> list[str]:
+    """Compile the common kernels into ``directory`` (made if missing).
+
+    Runs ``workload`` in a fresh interpreter that compiles every kernel it calls
+    (nothing is read from any cache) and saves it there, each in a folder named after
+    its module. ``pip install .`` calls it for ``flexctl/_kernels``; it takes about a
+    minute on one core.
+
+    Parameters
+    ----------
+    directory : path-like
+        Where the kernels go; a previous build there is replaced kernel by kernel.
+    quiet : bool
+        Hide the compiler's output (its last line is in the error if the build fails).
+    workload : str
+        ``"module:function"`` whose calls compile the kernels (default: the common runs).
+
+    Returns
+    -------
+    list of str
+        The kernels built, as ``module.function``.
+
+    Raises
+    ------
+    FlexctlError
+        If the build fails; the message ends with the interpreter's last error line.
+    """
+    target = Path(directory).resolve()
+    if target.exists() and not target.is_dir():
+        raise ParameterError(f"directory: {target} exists and is not a directory")
+    target.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, **{_BUILD_ENV: str(target)})
+    env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE.parent), env.get("PYTHONPATH", "")])
+    module, _, function = workload.partition(":")
+    if not all(part.isidentifier() for part in module.split(".")) or not function.isidentifier():
+        raise ParameterError(f"workload must be 'module:function'; got {workload!r}")
+    code = f"import {module} as m; m.{function}()"
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=quiet,
+                         text=True, cwd=target)
+    if run.returncode != 0:
+        last = (run.stderr or "").strip().splitlines()[-1:] or ["see the output above"]
+        raise FlexctlError(f"building the kernels into {target} failed: {last[0]}")
+    return sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
+                  for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
+
+
+@dataclass(frozen=True)
+class KernelStatus:
+    """Which shipped kernels a process finds, and whether they match its sources."""
+
+    directories: tuple[str, ...]
+    kernels: int
+    usable: int
+
+    def __str__(self) -> str:
+        if not self.directories:
+            return ("no shipped kernels: the first run of each kind compiles its kernels "
+                    "(10-15 s), then numba's cache keeps them")
+        where = ", ".join(self.directories)
+        if self.usable == 0:
+            return (f"shipped kernels in {where} do not match this installation (other "
+                    "sources, Python or numba): runs compile as without them; "
+                    "`flexctl kernels --build` rebuilds them")
+        return f"{self.usable} of {self.kernels} shipped kernels usable, from {where}"
+
+
+def status() -> KernelStatus:
+    """Report the shipped kernels this process would use (it compiles nothing)."""
+    import pickle
+
+    import numba
+
+    dirs = shipped_directories()
+    kernels = usable = 0
+    for d in dirs:
+        for index in d.glob("*/*.nbi"):
+            kernels += 1
+            try:
+                with open(index, "rb") as f:
+                    version = pickle.load(f)
+                    stamp, _ = pickle.loads(f.read())
+            except Exception:  # unreadable: counted as not usable
+                continue
+            usable += version == numba.__version__ and stamp == source_stamp()
+    return KernelStatus(tuple(str(d) for d in dirs), kernels, usable)
