@@ -446,18 +446,35 @@ def startup(rows, repeat):
     rows.append(("startup", "", "python -c pass (the interpreter alone)", bare, nan, 0, nan))
     rows.append(("startup", "", "python -c 'import flexctl'", imp, nan, 0, nan))
     rows.append(("startup", "", "python -m flexctl --help", hlp, nan, 0, nan))
+    from flexctl import kernels
+
     with tempfile.TemporaryDirectory() as tmp:
         demo = ["-m", "flexctl", "demo", "--quiet", "--out", str(Path(tmp) / "out")]
-        cache = {"NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}  # empty: compiles
-        cold, cold_cpu = _run_python(demo, cache, cpu=True)
+        shipped = Path(tmp) / "kernels"
+        t0 = time.perf_counter()
+        kernels.build(shipped, quiet=True)  # what pip install . does while it builds
+        build = time.perf_counter() - t0
+        # the first run after pip install .: numba's cache empty, the shipped kernels there
+        first = {"NUMBA_CACHE_DIR": str(Path(tmp) / "empty"), "FLEXCTL_KERNELS": str(shipped)}
+        cold, cold_cpu = _run_python(demo, first, cpu=True)
+        # without shipped kernels (an editable install): numba compiles, then caches
+        cache = {"NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache"), "FLEXCTL_KERNELS": ""}
+        jit, jit_cpu = _run_python(demo, cache, cpu=True)
         warm, warm_cpu = min(_run_python(demo, cache, cpu=True)
                              for _ in range(max(1, repeat // 3)))
-    rows.append(("first run", 4, "flexctl demo, empty compile cache", cold, nan, 0, nan))
+    rows.append(("first run", 4, "compile the kernels (part of pip install .)", build, nan, 0,
+                 nan))
+    rows.append(("first run", 4, "flexctl demo, empty compile cache, kernels from install",
+                 cold, nan, 0, nan))
+    rows.append(("first run", 4, "flexctl demo, empty compile cache, no shipped kernels", jit,
+                 nan, 0, nan))
     rows.append(("first run", 4, "flexctl demo, compile cache filled", warm, nan, 0, nan))
     return [f"start-up: import flexctl {imp:.3f} s, flexctl --help {hlp:.3f} s (the interpreter "
-            f"alone {bare:.3f} s); first demo with an empty compile cache {cold / warm:.2f} x "
-            f"a warm one ({cold:.1f} s vs {warm:.1f} s; CPU time {cold_cpu:.1f} s vs "
-            f"{warm_cpu:.1f} s, {cold_cpu / warm_cpu:.2f} x)"]
+            f"alone {bare:.3f} s); first demo after pip install . with an empty compile cache "
+            f"{cold / warm:.2f} x a warm one ({cold:.2f} s vs {warm:.2f} s; CPU time "
+            f"{cold_cpu:.2f} s vs {warm_cpu:.2f} s, {cold_cpu / warm_cpu:.2f} x); without the "
+            f"shipped kernels {jit / warm:.2f} x ({jit:.1f} s, CPU {jit_cpu / warm_cpu:.2f} x); "
+            f"compiling them took {build:.0f} s of the install"]
 
 
 def exudyn(rows, repeat, elements=(4, 32)):

@@ -10,7 +10,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "flexctl"
 STAGES = ("model", "sim", "design", "io", "plots")
-# What each stage may import (besides itself and flexctl.errors).
+# What each stage may import (besides itself, flexctl.errors and flexctl.kernels, the
+# errors and the compiled-kernel store every stage shares).
 ALLOWED = {
     "model": set(),
     "sim": {"model"},
@@ -18,7 +19,7 @@ ALLOWED = {
     "io": {"model", "sim", "design"},
     "plots": {"model", "sim", "design", "io"},
 }
-TOP = {"errors", "paper", "demo", "interactive", "cli", "__init__", "__main__"}
+TOP = {"errors", "kernels", "paper", "demo", "interactive", "cli", "__init__", "__main__"}
 
 
 def _imports(path: Path, root: Path = PACKAGE) -> list[tuple[str, int]]:
@@ -58,7 +59,7 @@ def test_stage_imports_point_one_way(stage):
     for path in sorted((PACKAGE / stage).rglob("*.py")):
         for target, line in _imports(path):
             dest = _stage(target)
-            if dest in (stage, "errors", "__version__") or dest in ALLOWED[stage] or (
+            if dest in (stage, "errors", "kernels", "__version__") or dest in ALLOWED[stage] or (
                     dest == "plots" and _indented(path, line)):  # a method that draws lazily
                 continue
             if dest == "plots" and path.read_text().splitlines()[line - 1].startswith(" "):
@@ -71,8 +72,17 @@ def test_every_module_is_in_a_stage_or_at_the_top():
     for path in PACKAGE.glob("*.py"):
         assert path.stem in TOP, f"{path.name} belongs in one of {STAGES}"
     for sub in PACKAGE.iterdir():
-        if sub.is_dir() and not sub.name.startswith("__"):
+        if sub.is_dir() and not sub.name.startswith("_"):  # _kernels: compiled, no code
             assert sub.name in STAGES, f"unknown stage folder {sub.name}"
+
+
+def test_the_shared_modules_import_no_stage_at_module_level():
+    # every stage imports errors and kernels, so they may import only each other there
+    # (kernels' build workload reaches the stages from inside a function)
+    for name in ("errors", "kernels"):
+        path = PACKAGE / f"{name}.py"
+        top = [(t, line) for t, line in _imports(path) if not _indented(path, line)]
+        assert all(_stage(t) in ("errors", "kernels") for t, _ in top), (name, top)
 
 
 def test_nothing_imports_the_cli_and_plots_only_from_the_top():
