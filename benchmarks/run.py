@@ -257,6 +257,18 @@ def _state_error(res, ref):
                                                           1e-300)).max()
 
 
+TIGHT = dict(rtol=1e-9, atol=1e-12)  # where both paths take the same steps
+
+
+def _tight_agreement(arm, ctrl, man, t_final, **run):
+    """Largest state difference / peak of the two paths at TIGHT tolerances, and whether
+    they took the same number of steps."""
+    res = flexctl.simulate(arm, ctrl, man, t_final, **TIGHT, **run)
+    ref = flexctl.simulate(arm, ctrl, man, t_final, backend="scipy", **TIGHT, **run)
+    assert res.info.get("backend") == "compiled"
+    return _state_error(res, ref), res.nfev == ref.nfev
+
+
 def _replay_error(ctrl, arm, res):
     """Largest torque / controller-state difference of a sampled run from its replay through
     the controller's own methods at the run's plant states (the quantised readings check)."""
@@ -330,6 +342,10 @@ def controllers(rows, repeat):
     lqg_err = _state_error(flexctl.simulate(arm, plain, man, 2.0),
                            flexctl.simulate(arm, plain, man, 2.0, backend="scipy"))
     replay = _replay_error(lqg, arm, cc.results["LQG"])
+    tight = []
+    for name, ctrl in designs.items():
+        err, same = _tight_agreement(arm, plain if name == "LQG" else ctrl, man, 2.0)
+        tight.append(f"{name} {err:.1e}" + ("" if same else " (steps part)"))
     nfev = sum(r.nfev for r in cc.results.values())
     rows.append(("compare x4", 4, "compare, backend='scipy'", ts, 1.0, nfev, nan))
     rows.append(("compare x4", 4, "compare, compiled (default)", tc, ts / tc, nfev, nan))
@@ -338,7 +354,8 @@ def controllers(rows, repeat):
              f"difference / state peak: {', '.join(errs)}, LQG without quantisation "
              f"{lqg_err:.1e}; quantised LQG replayed through its own methods: {replay:.1e} of "
              f"its state's peak (once a step is accepted on one path and rejected on the other "
-             f"the runs differ at the solver tolerance, not round-off)"]
+             f"the runs differ at the solver tolerance, not round-off); at rtol 1e-9, atol "
+             f"1e-12: {', '.join(tight)} (LQG without quantisation)"]
     vertical = arm_of(4, gravity=9.81, structural_damping=1e-3)
     short = flexctl.Maneuver(profile="quintic", duration=0.5, end=PAPER_END)
     for name, a, ctrl, limit in _kinds(arm, vertical, lqg):
@@ -351,10 +368,13 @@ def controllers(rows, repeat):
         tsc, rs = timed(lambda: one("scipy"), 1)
         assert rk.info.get("backend") == "compiled", name
         err = _state_error(rk, rs)
+        err_tight, same = _tight_agreement(a, ctrl, short, 1.0, **run)
         rows.append((name, 4, "scipy", tsc, 1.0, rs.nfev, nan))
         rows.append((name, 4, "compiled", tk, tsc / tk, rk.nfev, nan))
         notes.append(f"{name} (quintic, 1 s): compiled {tk * 1e3:.1f} ms, {tsc / tk:.0f} x "
-                     f"faster than scipy; largest state difference / peak {err:.1e}")
+                     f"faster than scipy; largest state difference / peak {err:.1e}"
+                     + ("" if rk.nfev == rs.nfev else " (steps part)")
+                     + f", at rtol 1e-9 {err_tight:.1e}" + ("" if same else " (steps part)"))
     return notes
 
 

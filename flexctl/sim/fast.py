@@ -45,7 +45,7 @@ from ..model.arm import FlexibleArm
 from ..model.reduction import ReducedArm, _accel_reduced
 from .controllers import Controller
 from .linear import CompiledLaw, check_law, gravity_constants
-from .maneuver import PROFILES, Maneuver
+from .maneuver import PROFILES, Maneuver, segments
 from .methods import COMPILED_METHODS, resolve_method
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 from .workers import watch_kernel
@@ -748,14 +748,15 @@ def _integrate_by_type(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
 
 
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
-def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, lim,
+def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, lim,
          A, B, C, E, PD, Y, XC, TAU, ws, guard):
     """Whole closed loop on the grid t_out; returns (nfev, status, t_fail).
 
     Continuous laws integrate z = (x, x_c) together, as solve_ivp does in
-    flexctl.simulate; sampled laws integrate the plant between samples with the
-    torque held and update x_c once per sample. ``ws`` chooses the integrator: 0 for
-    RK45 (:func:`_interval`), Radau's workspace for Radau IIA
+    flexctl.simulate, one solve per smooth piece of the reference (between ``edges``,
+    :func:`flexctl.sim.maneuver.segments`); sampled laws integrate the plant between
+    samples with the torque held and update x_c once per sample. ``ws`` chooses the
+    integrator: 0 for RK45 (:func:`_interval`), Radau's workspace for Radau IIA
     (:func:`flexctl.sim.implicit.radau_interval`), which keeps its Jacobian, factors and
     step size there from one sample to the next.
     """
@@ -766,16 +767,29 @@ def _run(kind, P, dims, x0, xc0, t_out, Ts, rtol, atol, max_step, LW, LS, man, l
     t_final = t_out[N - 1]
     # a run-time flag, not a literal: one specialisation of _interval and _rhs for both
     hold = Ts > 0.0
-    if not hold:  # continuous law: one solve over the whole span
+    if not hold:  # continuous law: one solve per smooth piece of the reference
         z = np.empty(nx + nc)
         _copy(x0, z[:nx])
         _copy(xc0, z[nx:])
         Z = np.empty((N, nx + nc))
-        nfev, status, t = _integrate(kind, P, dims, z, 0.0, t_final, t_out, Z, rtol, atol,
-                                     max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
-                                     ws, guard)
-        if status < 0:
-            return nfev, status, t
+        nfev, i0 = 0, 0
+        for k in range(edges.size - 1):
+            t0, t1 = edges[k], edges[k + 1]
+            i1 = i0
+            while i1 < N and t_out[i1] < t1 - 1e-12:
+                i1 += 1
+            tev = np.empty(i1 - i0)
+            for i in range(i0, i1):
+                tev[i - i0] = min(max(t_out[i], t0), t1)
+            nf, status, t = _integrate(kind, P, dims, z, t0, t1, tev, Z[i0:i1], rtol, atol,
+                                       max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
+                                       PD, ws, guard)
+            nfev += nf
+            guard[1] -= nf
+            if status < 0:
+                return nfev, status, t
+            i0 = i1
+        _copy(z, Z[N - 1])
         dxc = np.empty(0)
         for k in range(N):
             _copy(Z[k, :nx], Y[k])
@@ -1023,7 +1037,8 @@ def simulate_fast(
     nz = y0.size + (xc0.size if Ts <= 0.0 else 0)
     ws = implicit.workspace(nz, y0.size // 2) if method == "Radau" else 0
     nfev, status, t_fail = _interruptible(
-        _run, int(dims[0]), P, dims, _f64(y0), _f64(xc0), t_out, Ts, rtol, atol,
+        _run, int(dims[0]), P, dims, _f64(y0), _f64(xc0), t_out,
+        segments(maneuver, float(t_out[-1])), Ts, rtol, atol,
         float(max_step), LW, LS, _maneuver_array(maneuver), lim, _A, _B, _C, _E, _PD, Y, XC,
         tau, ws, guard,  # the guard last: _interruptible sets it
     )

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.parameters import check_nonnegative
 
-__all__ = ["Maneuver", "ShapedManeuver", "PROFILES"]
+__all__ = ["Maneuver", "ShapedManeuver", "PROFILES", "segments"]
 
 PROFILES = ("step", "cubic", "quintic")
 
@@ -73,6 +73,17 @@ class Maneuver:
     def t_end(self) -> float:
         """Time in s at which the reference reaches ``end``."""
         return self.t_start + (0.0 if self.profile == "step" else self.duration)
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times in s where the reference is not smooth, ascending.
+
+        The step's jump at ``t_start``; the start and end of a cubic or quintic motion,
+        where its acceleration (cubic) or jerk (quintic) jumps. The simulations integrate
+        up to each one and start afresh from it, so that no step of the solver straddles
+        a kink (both backends alike: their steps stay the same to round-off).
+        """
+        return (self.t_start,) if self.profile == "step" else (self.t_start, self.t_end)
 
     def _shape(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Normalised path sigma(s) and its first two derivatives in s."""
@@ -184,6 +195,13 @@ class ShapedManeuver(Maneuver):
         """Time in s at which the shaped reference reaches ``end``."""
         return super().t_end + self.shaper_delay
 
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times in s where the reference is not smooth: the base maneuver's, once per
+        impulse (shifted by its time), ascending."""
+        base = self.base.breakpoints
+        return tuple(sorted({b + ti for ti in self.impulse_times for b in base}))
+
     def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float)
         out = None
@@ -196,3 +214,14 @@ class ShapedManeuver(Maneuver):
                 out[1] = out[1] + ai * dth
                 out[2] = out[2] + ai * ddth
         return out[0], out[1], out[2]
+
+
+def segments(maneuver, t_final: float) -> np.ndarray:
+    """Edges ``(0, b_1, ..., t_final)`` in s of the smooth pieces of a reference.
+
+    ``b_k`` are the maneuver's :attr:`~Maneuver.breakpoints` inside the run (a reference
+    without the attribute is one piece). Continuous laws are integrated piece by piece.
+    """
+    inner = {float(b) for b in getattr(maneuver, "breakpoints", ())
+             if 1e-12 < b < t_final - 1e-12}
+    return np.array([0.0, *sorted(inner), float(t_final)])

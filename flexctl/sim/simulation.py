@@ -9,7 +9,7 @@ from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from . import fast
 from .controllers import Controller
-from .maneuver import Maneuver
+from .maneuver import Maneuver, segments
 from .methods import COMPILED_METHODS, METHODS, resolve_method
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 
@@ -197,17 +197,26 @@ def simulate(
                 (arm.dynamics(t, x, tau), controller.derivative(arm, t, xc, x, ref, tau))
             )
 
-        sol = guard.solve(rhs, (0.0, t_out[-1]), np.concatenate((x0, xc0)), t_eval=t_out,
-                          **solver_opts)
-        if sol.status < 0:
-            raise SimulationError(f"{method} failed at t = {sol.t[-1]:.6g} s: {sol.message}")
-        Z = sol.y.T
+        Z = np.empty((t_out.size, nx + xc0.size))
+        z, nfev = np.concatenate((x0, xc0)), 0
+        edges = segments(maneuver, t_out[-1])
+        for t0, t1 in zip(edges[:-1], edges[1:]):
+            # one solve per smooth piece of the reference, as the compiled path does
+            sel = (t_out >= t0 - 1e-12) & (t_out < t1 - 1e-12)
+            t_eval = np.append(np.clip(t_out[sel], t0, t1), t1)  # t1 last: the next start
+            sol = guard.solve(rhs, (t0, t1), z, t_eval=t_eval, **solver_opts)
+            if sol.status < 0:
+                raise SimulationError(f"{method} failed at t = {sol.t[-1]:.6g} s: "
+                                      f"{sol.message}")
+            Z[sel], z = sol.y[:, :-1].T, sol.y[:, -1]
+            nfev += sol.nfev
+        Z[-1] = z
         X, XC = Z[:, :nx], Z[:, nx:]
         tau = np.array([
             _saturate(controller.output(arm, t, xc, x, maneuver(t)), limit)
             for t, xc, x in zip(t_out, XC, X)
         ])
-        status, message, nfev = sol.status, sol.message, sol.nfev
+        status, message = sol.status, sol.message
     else:
         X, XC, tau, nfev = _simulate_sampled(
             arm, controller, maneuver, t_out, x0, xc0, limit, solver_opts, guard

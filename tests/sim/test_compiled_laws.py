@@ -75,21 +75,22 @@ KINDS = {
 }
 
 
-def _agree(kind, arm, model, maneuver, limit, tol):
-    return _agree_controller(KINDS[kind](arm, model), arm, maneuver, tol, limit)
+def _agree(kind, arm, model, maneuver, limit, tol, **options):
+    return _agree_controller(KINDS[kind](arm, model), arm, maneuver, tol, limit, **options)
 
 
-def _agree_controller(ctrl, arm, maneuver, tol, limit=None):
+def _agree_controller(ctrl, arm, maneuver, tol, limit=None, same_steps=True, **tolerances):
     assert fast.supports(ctrl, arm)
-    ref = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, backend="scipy", torque_limit=limit)
-    res = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, torque_limit=limit)
+    ref = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, backend="scipy", torque_limit=limit,
+                           **tolerances)
+    res = flexctl.simulate(arm, ctrl, maneuver, T_FINAL, torque_limit=limit, **tolerances)
     assert res.info["backend"] == "compiled"
     err = np.abs(res.x - ref.x).max(axis=0) / np.abs(ref.x).max(axis=0)
     assert err.max() <= tol, (ctrl, err.max())  # every state, to tol of its peak
     assert np.allclose(res.tau, ref.tau, rtol=0, atol=tol * np.abs(ref.tau).max())
     assert res.xc.shape == ref.xc.shape
     assert np.allclose(res.xc, ref.xc, rtol=0, atol=tol * max(np.abs(ref.xc).max(initial=0), 1))
-    assert res.nfev == ref.nfev
+    assert res.nfev == ref.nfev or not same_steps
     return res
 
 
@@ -102,10 +103,16 @@ def test_every_kind_runs_compiled_with_the_scipy_result(kind, arm, model, maneuv
                                   "lqr integral", "lqr sampled integral feedforward",
                                   "lqr delay integral feedforward"])
 def test_torque_limits_compiled(kind, arm, model, maneuver):
-    # joint 2 saturates during the move; the kink at the limit amplifies round-off
-    # (1e-14 without a limit) to some 1e-9, so the bound here is looser; the continuous
-    # back-calculation switches with the kink too (2e-8 of peak at rtol = 1e-9)
-    res = _agree(kind, arm, model, maneuver, (5.0, 0.06), 5e-7 if kind == "lqr integral" else 1e-7)
+    # joint 2 saturates during the move. At the default rtol the kink at the limit can
+    # turn round-off into a step accepted on one path and rejected on the other, and
+    # from there the runs differ at the solver tolerance, so they are compared at
+    # rtol 1e-9, where they take the same steps. A sampled law clips at the samples only
+    # and agrees to round-off; a continuous law's kink falls inside a step, whose error
+    # there is of the tolerance's order, and round-off in where it falls moves the result
+    # by some 3e-8 of the peak (and may part the steps)
+    continuous = kind in ("lqr feedforward", "lqr integral")
+    res = _agree(kind, arm, model, maneuver, (5.0, 0.06), 1e-7 if continuous else 1e-9,
+                 same_steps=not continuous, rtol=1e-9, atol=1e-12)
     assert np.isclose(np.abs(res.tau[:, 1]).max(), 0.06)
 
 
