@@ -58,6 +58,23 @@ def test_the_evaluation_budget_bounds_a_run(arm, maneuver, backend):
         flexctl.simulate(arm, flexctl.PD(), maneuver, 0.3, max_nfev=0)
 
 
+def test_a_healthy_run_is_not_taken_for_a_stalled_one(maneuver, monkeypatch):
+    # an arm at rest in its static equilibrium under gravity: its derivative is round-off,
+    # so scipy's first-step probe evaluates at the end of the span; the progress check
+    # must look at where the solver stands, not at the furthest time evaluated
+    from flexctl.sim import simulation
+
+    monkeypatch.setattr(simulation._Guard, "CHECK_EVERY", 100)
+    vertical = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2), gravity=9.81))
+    res = flexctl.simulate(vertical, flexctl.PD(), maneuver, 0.3, backend="scipy")
+    assert res.success and res.nfev > 300
+    # a real stall still stops: a step size driven to the float spacing by a blow-up
+    x0 = vertical.pose_state(0.0, 0.0)
+    x0[vertical.n_q + vertical.i_phi] = 1e150
+    with pytest.raises(flexctl.SimulationError, match="failed at t = "):
+        flexctl.simulate(vertical, flexctl.PD(), maneuver, 0.3, x0=x0, backend="scipy")
+
+
 def test_sampled_runs_share_the_budget(arm, maneuver):
     pd = flexctl.PD(sample_time=1e-3)
     with pytest.raises(flexctl.SimulationError, match="max_nfev"):

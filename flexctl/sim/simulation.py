@@ -44,20 +44,23 @@ class _Guard:
         self.method, self.max_nfev, self.nfev = method, max_nfev, 0
 
     def solve(self, fun, t_span, y0, **opts):
-        reached = [t_span[0], t_span[0]]  # furthest time, and at the last progress check
+        # the earliest time evaluated since the last progress check, and before it: the
+        # solver stood there, so it must move on (not the latest time: the initial step's
+        # probe may already evaluate at the end of the span)
+        low = [np.inf, -np.inf]
 
         def checked(t, y):
             self.nfev += 1
-            reached[0] = max(reached[0], t)
+            low[0] = min(low[0], t)
             if self.nfev > self.max_nfev:
                 raise _Stop(fast.failure_message(self.method, fast._FAIL_BUDGET, t,
                                                  self.max_nfev))
             if self.nfev % self.CHECK_EVERY == 0:
                 # scipy's only floor is the float spacing; steps this short mean divergence
-                if reached[0] - reached[1] < self.CHECK_EVERY * MIN_STEP:
+                if low[0] - low[1] < self.CHECK_EVERY * MIN_STEP:
                     raise _Stop(fast.failure_message(self.method, fast._FAIL_STEP, t,
                                                      self.max_nfev))
-                reached[1] = reached[0]
+                low[:] = [np.inf, low[0]]
             dy = fun(t, y)
             if not np.all(np.isfinite(dy)) and np.all(np.isfinite(y)):
                 raise _Stop(fast.failure_message(self.method, fast._FAIL_NONFINITE, t,
