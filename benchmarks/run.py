@@ -193,8 +193,11 @@ def batch(rows, repeat, n_cases, tb):
 
     arm = arm_of(4)
     lqg = reference_designs(arm)["LQG"]
+    # 8 payloads x 12 poses: each worker process pays a fixed start (some 50 ms on 2 cores:
+    # the memory pages it copies from this process as its first point touches them), which
+    # a map of a few dozen 25 ms points does not amortise
     masses = [0.0, 0.001, 0.002, 0.003, 0.005, 0.007, 0.01, 0.02]
-    poses = [(0.768, 0.384), (0.0, 0.0), (0.0, 1.5), (0.3, 0.2)]
+    poses = [(phi, beta) for phi in (0.0, 0.3, 0.768) for beta in (0.0, 0.384, 1.0, 1.5)]
     tasks = [(arm.params.replace(payload_mass=m), lqg, p) for m in masses for p in poses]
     _point(tasks[0])  # load python-control's and the analysis's caches
     before = _one_by_one(_point, tasks)

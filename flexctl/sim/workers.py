@@ -337,12 +337,26 @@ def run_on_executor(executor: Executor, fn, tasks: Sequence[Task], chunksize: in
             return
 
 
+def _one_blas_thread() -> None:
+    """Limit this process's BLAS and OpenMP pools to one thread.
+
+    The pool has a worker per core; a forked worker inherits the parent's BLAS pool of a
+    thread per core, so the small matrices of an analysis would put cores x cores threads
+    on the cores and spend their time waiting for each other (a 32-point robustness map on
+    2 cores took 2.4 times its serial time). Inside a worker one thread is as fast.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
 def _worker_main(tasks, results, fn, time_limit: float | None, prepare, inherited) -> None:
     """A worker process of :class:`ProcessPool`: run the chunks it is sent, case by case."""
     for conn in inherited:  # the parent's ends of the other workers' pipes (fork)
         conn.close()
     if prepare is not None:
         prepare()
+    _one_blas_thread()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     inbox: queue.SimpleQueue = queue.SimpleQueue()
 

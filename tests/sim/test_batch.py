@@ -50,6 +50,20 @@ def test_default_process_pool_equals_serial_runs():
         _same(a, b)
 
 
+def _blas_threads(_):
+    from threadpoolctl import threadpool_info
+
+    return os.getpid(), sorted({pool["num_threads"] for pool in threadpool_info()})
+
+
+def test_worker_processes_run_one_blas_thread_each():
+    # a worker per core, each with a BLAS pool of a thread per core, would oversubscribe
+    # the cores (a robustness map on 2 cores took 2.4 times its serial time)
+    out = map_tasks(_blas_threads, range(4), max_workers=2)
+    assert {pid for pid, _ in out} - {os.getpid()}, "the items ran in worker processes"
+    assert all(threads == [1] for _, threads in out), out
+
+
 def test_modes_and_scipy_backend():
     class Dynamic(flexctl.PD):
         def state_feedback(self, arm):
