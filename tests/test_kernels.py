@@ -135,8 +135,7 @@ def _regular_installation() -> Path | None:
         dist = importlib.metadata.distribution("flexctl")
     except importlib.metadata.PackageNotFoundError:
         return None
-    if dist.read_text("direct_url.json") and '"editable": true' in dist.read_text(
-            "direct_url.json"):
+    if '"editable": true' in (dist.read_text("direct_url.json") or ""):
         return None
     package = Path(dist.locate_file("flexctl"))
     return package if (package / "__init__.py").exists() else None
@@ -144,13 +143,17 @@ def _regular_installation() -> Path | None:
 
 @pytest.mark.skipif(_regular_installation() is None, reason="flexctl is not installed "
                     "from a wheel here (the kernels are built by pip install .)")
-def test_the_installation_ships_usable_kernels(monkeypatch):
-    # pip install . compiled the common kernels into the package, and they match these
-    # sources (the suite runs the source tree; its kernels are the installed ones)
-    monkeypatch.delenv("FLEXCTL_KERNELS", raising=False)
+def test_the_installation_ships_usable_kernels(tmp_path):
+    # pip install . compiled the common kernels into the installed package, and they match
+    # its sources; asked of the installed package itself (not this tree, which may differ)
     package = _regular_installation()
     assert (package / "_kernels" / "flexctl.sim.fast").is_dir(), (
         "pip install . built no kernels: see its output for the warning")
-    state = kernels.status()
-    assert state.kernels >= 30
-    assert state.usable == state.kernels, str(state)
+    probe = ("import json, flexctl, flexctl.kernels as k; s = k.status(); "
+             "print(json.dumps([flexctl.__file__, s.kernels, s.usable]))")
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "FLEXCTL_KERNELS")}
+    out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, check=True)
+    where, total, usable = json.loads(out.stdout.splitlines()[-1])
+    assert Path(where).resolve().parent == package.resolve()
+    assert total >= 30 and usable == total, (total, usable)
