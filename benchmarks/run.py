@@ -307,6 +307,9 @@ def _kinds(arm, vertical, lqg):
              DEMO_SENSORS, quantization=0.0))), None),
         ("LQR scheduled on theta2 (3 points)", arm,
          flexctl.design_lqr(arm, schedule=(0.0, 0.2, 0.4)).controller(feedforward="rigid"), None),
+        ("LQG scheduled on theta2 (3 points), 2 ms", arm, flexctl.design_scheduled_lqg(
+            arm, schedule=(-0.4, -0.2, 0.0), sample_time=ts, Qn=1e-3,
+            sensors=dataclasses.replace(DEMO_SENSORS, quantization=0.0)), None),
         ("LQG reduced to 8 states (reduce_lqg)", arm,
          flexctl.reduce_lqg(lqg, 8, arm=arm).controller, None),
         ("OpenLoop torque record", arm,

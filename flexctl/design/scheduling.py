@@ -42,7 +42,7 @@ from ..errors import DesignError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES
 from ..sim.controllers import Controller, check_sample_time
-from ..sim.linear import N_REF, CompiledLaw
+from ..sim.linear import N_REF, CompiledLaw, ObserverSchedule
 from .lqr import (
     FEEDFORWARDS,
     LQRController,
@@ -566,6 +566,36 @@ class ScheduledLQGController(Controller):
             x_next = m["x0"] + m["A"] @ (xp - m["x0"]) + m["B"] @ (tau - m["u0"]) + m["L"] @ e
         return np.concatenate((x_next, tau))
 
+
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form: the first grid design's sensors, and every matrix of the law
+        interpolated on the estimated joint-2 angle in its own equations
+        (:class:`flexctl.sim.linear.ObserverSchedule`)."""
+        first = self.controllers[0]
+        if arm.g != 0.0 or any(c.Kw is not None for c in self.controllers):
+            return None
+        base = first.compiled_law(arm)  # its measurement map, noise and quantisation
+        if base is None:
+            return None
+        n = arm.n_x
+        sel = np.zeros(base.n_c)  # sigma = beta_hat - phi_hat of x_hat (or x[k|k-1])
+        sel[arm.i_beta], sel[arm.i_phi] = 1.0, -1.0
+        Pr = np.zeros((n, N_REF))
+        Pr[arm.i_phi, 0] = Pr[arm.i_beta, 1] = 1.0
+        Pr[arm.n_q + arm.i_phi, 2] = Pr[arm.n_q + arm.i_beta, 3] = 1.0
+        st = self._stack
+        G, p = self.points.size, st["C"].shape[1]
+        zero = np.zeros((G, n, p))
+        form = "continuous" if self.sample_time is None else first.form
+        obs = ObserverSchedule(
+            form=form, points=self.points, selector=sel, A=st["A"], B=st["B"], C=st["C"],
+            D=st["D"], L=zero if st["L"] is None else st["L"],
+            M=zero if st["M"] is None or form != "current" else st["M"], K=st["K"],
+            x0=st["x0"], u0=st["u0"], y0=st["y0"], Pr=Pr)
+        return CompiledLaw(n_x=n, n_c=base.n_c, sample_time=self.sample_time, Cy=base.Cy,
+                           Dyc=base.Dyc, Dyt=base.Dyt, quantization=base.quantization,
+                           n_quantized=base.n_quantized, noise=base.noise,
+                           noise_interval=base.noise_interval, observer=obs)
 
     def law_description(self) -> dict[str, Any]:
         """The law in execution order, as data (the ``law`` section of a gains file)."""

@@ -44,7 +44,7 @@ from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.reduction import ReducedArm, _accel_reduced
 from .controllers import Controller
-from .linear import CompiledLaw, check_law, gravity_constants
+from .linear import OBSERVER_FORMS, CompiledLaw, check_law, gravity_constants
 from .maneuver import PROFILES, Maneuver, segments
 from .methods import COMPILED_METHODS, resolve_method
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
@@ -458,6 +458,99 @@ def _gravity_features(GC, r, out):
 
 
 @njit(cache=True)
+def _obs_weights(LW, xc):
+    """Grid weights of an observer schedule at sigma = c . x_c into LW[27][:3]."""
+    SP, SC, OW = LW[14], LW[15], LW[27]
+    G = SP.size
+    sigma = 0.0
+    for i in range(xc.size):
+        sigma += SC[i] * xc[i]
+    j0, j1, s = 0, 0, 0.0
+    if sigma >= SP[G - 1]:
+        j0 = j1 = G - 1
+    elif sigma > SP[0]:
+        while SP[j0 + 1] <= sigma:
+            j0 += 1
+        j1 = j0 + 1
+        s = (sigma - SP[j0]) / (SP[j1] - SP[j0])
+    OW[0], OW[1], OW[2] = s, j0, j1
+
+
+@njit(cache=True)
+def _obs_estimate(LW, xc, y, u, e, xf):
+    """Innovation e = (y - y0) - C (xh - x0) - D (u - u0) and the estimate the output
+    reads, xf (x[k|k] = xh + M e in the current form, else xh), at LW[27]'s weights."""
+    OA, OC, OD, OM, Ox0, Ou0, Oy0, OW = LW[16], LW[18], LW[19], LW[21], LW[23], LW[24], \
+        LW[25], LW[27]
+    s, j0, j1, form = OW[0], int(OW[1]), int(OW[2]), OW[3]
+    n, p = OA.shape[1], OC.shape[1]
+    for i in range(p):
+        acc = ((1.0 - s) * Oy0[j0, i] + s * Oy0[j1, i])
+        acc = y[i] - acc
+        for j in range(n):
+            acc -= ((1.0 - s) * OC[j0, i, j] + s * OC[j1, i, j]) * (
+                xc[j] - ((1.0 - s) * Ox0[j0, j] + s * Ox0[j1, j]))
+        for j in range(2):
+            acc -= ((1.0 - s) * OD[j0, i, j] + s * OD[j1, i, j]) * (
+                u[j] - ((1.0 - s) * Ou0[j0, j] + s * Ou0[j1, j]))
+        e[i] = acc
+    for i in range(n):
+        acc = xc[i]
+        if form == 3.0:
+            for k in range(p):
+                acc += ((1.0 - s) * OM[j0, i, k] + s * OM[j1, i, k]) * e[k]
+        xf[i] = acc
+
+
+@njit(cache=True)
+def _obs_torque(xc, y, r, LW, v):
+    """Adds u0 - K (x_hat - Pr r) of an observer schedule to v (its weights set here)."""
+    OK, Ou0, OPr, OW = LW[22], LW[24], LW[26], LW[27]
+    _obs_weights(LW, xc)
+    s, j0, j1 = OW[0], int(OW[1]), int(OW[2])
+    n, p = OPr.shape[0], LW[18].shape[1]
+    if OW[3] == 1.0:  # continuous: the output reads x_hat itself
+        xf = xc
+    else:  # sampled: x_c = (x[k|k-1], tau[k-1]), the torque applied while y was read
+        e, xf = np.empty(p), np.empty(n)
+        _obs_estimate(LW, xc, y, xc[n:], e, xf)
+    for j in range(2):
+        acc = (1.0 - s) * Ou0[j0, j] + s * Ou0[j1, j]
+        for i in range(n):
+            ref = 0.0
+            for k in range(6):
+                ref += OPr[i, k] * r[k]
+            acc -= ((1.0 - s) * OK[j0, j, i] + s * OK[j1, j, i]) * (xf[i] - ref)
+        v[j] += acc
+
+
+@njit(cache=True)
+def _obs_state(xc, y, tau, LW, out):
+    """Adds an observer schedule's dx_hat/dt, or (x[k+1|k], tau) when sampled, to out."""
+    OA, OB, OL, Ox0, Ou0, OW = LW[16], LW[17], LW[20], LW[23], LW[24], LW[27]
+    s, j0, j1, form = OW[0], int(OW[1]), int(OW[2]), OW[3]
+    n, p = OA.shape[1], LW[18].shape[1]
+    e, xf = np.empty(p), np.empty(n)
+    _obs_estimate(LW, xc, y, tau if form == 1.0 else xc[n:], e, xf)
+    for i in range(n):
+        x0i = (1.0 - s) * Ox0[j0, i] + s * Ox0[j1, i]
+        acc = 0.0 if form == 1.0 else x0i
+        for j in range(n):
+            acc += ((1.0 - s) * OA[j0, i, j] + s * OA[j1, i, j]) * (
+                xf[j] - ((1.0 - s) * Ox0[j0, j] + s * Ox0[j1, j]))
+        for j in range(2):
+            acc += ((1.0 - s) * OB[j0, i, j] + s * OB[j1, i, j]) * (
+                tau[j] - ((1.0 - s) * Ou0[j0, j] + s * Ou0[j1, j]))
+        if form != 3.0:  # continuous and predictor: + L e
+            for k in range(p):
+                acc += ((1.0 - s) * OL[j0, i, k] + s * OL[j1, i, k]) * e[k]
+        out[i] += acc
+    if form != 1.0:  # sampled: the torque applied is the next sample's tau[k-1]
+        out[n] += tau[0]
+        out[n + 1] += tau[1]
+
+
+@njit(cache=True)
 def _law_torque(t, x, xc, man, LW, LS, w, v, u):
     """w = (x, y, r(t), tau_ff, g(r)); v = Cc xc + Dw w + d0 + K_s(sigma) (x, r); u limited.
 
@@ -506,6 +599,8 @@ def _law_torque(t, x, xc, man, LW, LS, w, v, u):
             for i in range(6):
                 acc += ((1.0 - s) * SG[j0, j, nx + i] + s * SG[j1, j, nx + i]) * w[ir + i]
             v[j] += acc
+    if LW[14].size > 0:  # an observer schedule (a scheduled LQG)
+        _obs_torque(xc, w[nx : nw - 12], w[ir : ir + 6], LW, v)
     for j in range(2):
         u[j] = min(max(v[j], -lim_c[j]), lim_c[j])
 
@@ -521,6 +616,10 @@ def _law_state(xc, w, tau, v, LW, out):
         for j in range(w.size):
             acc += Bw[i, j] * w[j]
         out[i] = acc
+    if LW[14].size > 0:  # an observer schedule: its weights were set with the torque
+        ny = LW[8].shape[0]
+        nx = w.size - ny - 12
+        _obs_state(xc, w[nx : nx + ny], tau, LW, out)
 
 
 @njit(cache=True)
@@ -917,9 +1016,17 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
         interval = law.noise_interval
         n = int(math.floor(t_final / interval + 1e-6)) + 2
         NT = np.array([law.noise(k * interval) for k in range(n)], dtype=float).reshape(n, p)
+    obs = law.observer
+    if obs is None:  # the same types, empty: one specialisation of the kernels for all laws
+        e1, e2, e3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
+        sched = (e1, e1, e3, e3, e3, e3, e3, e3, e3, e2, e2, e2, e2, np.zeros(4))
+    else:
+        form = 1.0 + OBSERVER_FORMS.index(obs.form)  # 1 continuous, 2 predictor, 3 current
+        sched = (obs.points, obs.selector, obs.A, obs.B, obs.C, obs.D, obs.L, obs.M, obs.K, obs.x0,
+                 obs.u0, obs.y0, obs.Pr, np.array([0.0, 0.0, 0.0, form]))  # (s, j0, j1, form)
     LW = tuple(_f64(a) for a in (law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm,
                                   NT, law.limit, law.schedule_points, law.schedule_selector,
-                                  law.schedule_gains))
+                                  law.schedule_gains, *sched))
     LS = _f64([interval, law.quantization, law.n_quantized, float(law.uses_feedforward),
                *_ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm)])
     return LW, LS

@@ -67,7 +67,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
     from .controllers import Controller
 
-__all__ = ["CompiledLaw", "check_law", "reference_vector", "gravity_features",
+__all__ = ["CompiledLaw", "ObserverSchedule", "check_law", "reference_vector", "gravity_features",
            "gravity_constants", "gravity_state", "N_REF", "N_GRAVITY"]
 
 #: Length of the reference vector r: angles, rates and accelerations of (phi, beta).
@@ -122,6 +122,125 @@ def reference_vector(ref) -> np.ndarray:
     return np.concatenate([np.asarray(v, dtype=float).reshape(2) for v in ref])
 
 
+OBSERVER_FORMS = ("continuous", "predictor", "current")
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverSchedule:
+    r"""An LQG whose matrices all follow a scheduling variable of its own estimate.
+
+    At ``sigma = c . x_c`` (the estimated joint-2 angle) every matrix is interpolated
+    linearly between the ``G`` grid designs with one weight, clamped to the end
+    designs, and the law runs the LQG's equations with them (products of interpolated
+    matrices, so not a linear law with interpolated coefficients). With the measurement
+    ``y`` and ``x_ref = P_r r``:
+
+    * ``"continuous"``, ``x_c = x_hat``: ``tau = u0 - K (x_hat - x_ref)``,
+      ``dx_hat/dt = A (x_hat - x0) + B (tau - u0) + L e``;
+    * sampled, ``x_c = (x[k|k-1], tau[k-1])``: ``x[k|k] = x[k|k-1] + M e`` (``"current"``)
+      or ``x[k|k-1]`` (``"predictor"``), ``tau = u0 - K (x[k|k] - x_ref)``, and
+      ``x[k+1|k] = x0 + A (x[k|k] - x0) + B (tau - u0)`` (``+ L e`` for the predictor),
+
+    with the innovation ``e = (y - y0) - C (x_hat - x0) - D (u - u0)`` (``u`` the torque
+    applied while ``y`` was read). As :class:`flexctl.design.scheduling.ScheduledLQGController`.
+
+    Parameters
+    ----------
+    form : {"continuous", "predictor", "current"}
+    points : ndarray, shape (G,)
+        Grid of sigma, strictly increasing.
+    selector : ndarray, shape (n_c,)
+        ``c`` of ``sigma = c . x_c``.
+    A, B, C, D, L, M, K : ndarray
+        Shapes (G, n, n), (G, n, 2), (G, p, n), (G, p, 2), (G, n, p), (G, n, p), (G, 2, n).
+    x0, u0, y0 : ndarray
+        Operating points, shapes (G, n), (G, 2), (G, p).
+    Pr : ndarray, shape (n, 6)
+        ``x_ref = Pr r``.
+    """
+
+    form: str
+    points: np.ndarray
+    selector: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    L: np.ndarray
+    M: np.ndarray
+    K: np.ndarray
+    x0: np.ndarray
+    u0: np.ndarray
+    y0: np.ndarray
+    Pr: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.form not in OBSERVER_FORMS:
+            raise ParameterError(f"ObserverSchedule.form must be one of {OBSERVER_FORMS}; "
+                                 f"got {self.form!r}")
+        G = np.size(self.points)
+        n, p = np.shape(self.A)[-1], np.shape(self.C)[1]
+        shapes = {"points": (G,), "A": (G, n, n), "B": (G, n, 2), "C": (G, p, n),
+                  "D": (G, p, 2), "L": (G, n, p), "M": (G, n, p), "K": (G, 2, n),
+                  "x0": (G, n), "u0": (G, 2), "y0": (G, p), "Pr": (n, N_REF)}
+        for name, shape in shapes.items():
+            arr = np.array(getattr(self, name), dtype=float)
+            if arr.shape != shape or not np.all(np.isfinite(arr)):
+                raise ParameterError(f"ObserverSchedule.{name} must be finite, {shape}; got "
+                                     f"{arr.shape}")
+            object.__setattr__(self, name, np.ascontiguousarray(arr))
+        sel = np.ascontiguousarray(np.array(self.selector, dtype=float).reshape(-1))
+        object.__setattr__(self, "selector", sel)
+        if G < 1 or not np.all(np.diff(self.points) > 0):
+            raise ParameterError("ObserverSchedule.points must be strictly increasing")
+
+    @property
+    def n_c(self) -> int:
+        """Controller states: the estimate, and the previous torque when sampled."""
+        n = self.A.shape[1]
+        return n if self.form == "continuous" else n + 2
+
+    def matrices(self, xc: np.ndarray) -> dict[str, np.ndarray]:
+        """Every matrix interpolated at ``sigma = selector . xc``."""
+        pts, sigma = self.points, float(self.selector @ xc)
+        if sigma <= pts[0]:
+            j = k = 0
+            s = 0.0
+        elif sigma >= pts[-1]:
+            j = k = pts.size - 1
+            s = 0.0
+        else:
+            j = int(np.searchsorted(pts, sigma, side="right")) - 1
+            k, s = j + 1, float((sigma - pts[j]) / (pts[j + 1] - pts[j]))
+        return {name: (1.0 - s) * getattr(self, name)[j] + s * getattr(self, name)[k]
+                for name in ("A", "B", "C", "D", "L", "M", "K", "x0", "u0", "y0")}
+
+    def _estimate(self, xc, y, tau):
+        """(m, x_hat used by the output, innovation e, the torque in e)."""
+        n = self.A.shape[1]
+        m = self.matrices(xc)
+        xh = xc[:n]
+        u = tau if self.form == "continuous" else xc[n : n + 2]
+        e = (y - m["y0"]) - m["C"] @ (xh - m["x0"]) - m["D"] @ (u - m["u0"])
+        xf = xh + m["M"] @ e if self.form == "current" else xh
+        return m, xh, xf, e
+
+    def output(self, xc: np.ndarray, y: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The torque ``u0 - K (x_hat - x_ref)`` (2,) in N m."""
+        m, _, xf, _ = self._estimate(xc, y, np.zeros(2))
+        return m["u0"] - m["K"] @ (xf - self.Pr @ r)
+
+    def state(self, xc: np.ndarray, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """dx_c/dt (continuous) or x_c at the next sample (sampled), ``tau`` applied."""
+        m, xh, xf, e = self._estimate(xc, y, tau)
+        if self.form == "continuous":
+            return m["A"] @ (xh - m["x0"]) + m["B"] @ (tau - m["u0"]) + m["L"] @ e
+        x_next = m["x0"] + m["A"] @ (xf - m["x0"]) + m["B"] @ (tau - m["u0"])
+        if self.form == "predictor":
+            x_next = x_next + m["L"] @ e
+        return np.concatenate((x_next, tau))
+
+
 @dataclass(frozen=True, eq=False)
 class CompiledLaw:
     """A controller in the linear form the compiled simulation runs (see the module doc).
@@ -164,6 +283,9 @@ class CompiledLaw:
         Add the rigid arm's computed torque along the reference.
     limit : ndarray, shape (2,)
         The controller's own output limit in N m (``inf``: none).
+    observer : ObserverSchedule, optional
+        A scheduled LQG run in its own equations, its output added to ``v`` and its
+        state map replacing the linear one (``n_c`` its states).
     """
 
     n_x: int
@@ -196,6 +318,7 @@ class CompiledLaw:
     noise_interval: float = 1e-3
     feedforward: bool = False
     limit: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))
+    observer: ObserverSchedule | None = None
 
     def __post_init__(self) -> None:
         n, c = int(self.n_x), int(self.n_c)
@@ -229,6 +352,14 @@ class CompiledLaw:
                                  "(an algebraic loop)")
         if self.sample_time is not None and np.any(self.Dyt):
             raise ParameterError("a sampled CompiledLaw reads y before the torque: Dyt must be 0")
+        obs = self.observer
+        if obs is not None:
+            if obs.n_c != c or obs.selector.shape != (c,) or obs.C.shape[1] != p:
+                raise ParameterError(f"CompiledLaw.observer must have n_c = {c} states and "
+                                     f"p = {p} measured signals")
+            if (obs.form == "continuous") != (self.sample_time is None):
+                raise ParameterError("CompiledLaw.observer: a continuous form for a continuous "
+                                     "law, a sampled one for a sampled law")
 
     @property
     def n_y(self) -> int:
@@ -297,6 +428,8 @@ class CompiledLaw:
             v = v + self.Dg @ gf
         if self.schedule_points.size:
             v = v + self.scheduled_gain(x) @ np.concatenate((x, r))
+        if self.observer is not None:
+            v = v + self.observer.output(xc, y, r)
         return v, np.clip(v, -self.limit, self.limit)
 
     def state_map(self, x, xc, y, r, tau, v, ff=None, gf=None) -> np.ndarray:
@@ -307,6 +440,8 @@ class CompiledLaw:
             out = out + self.Bf @ ff
         if gf is not None:
             out = out + self.Bg @ gf
+        if self.observer is not None:
+            out = out + self.observer.state(xc, y, tau)
         return out
 
 

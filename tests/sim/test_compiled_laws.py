@@ -49,6 +49,18 @@ def _lqg(model, ts=None, form="current", quantization=0.0, noise=1e-4, delay=0):
                               form=form, Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
 
 
+def _scheduled_lqg(arm, grid, ts=None, form="current"):
+    from flexctl.design.scheduling import ScheduledLQGController, design_scheduled_lqg
+
+    sensors = flexctl.Sensors(noise_std=1e-4, quantization=QUANTUM, seed=3)
+    ctrl = design_scheduled_lqg(arm, schedule=grid, sensors=sensors, sample_time=ts,
+                                form=form, Qn=1e-3)
+    if ts is None:  # held noise and quantised readings jump: a continuous law reads them clean
+        quiet = flexctl.Sensors(noise_std=0.0, quantization=0.0)
+        ctrl = ScheduledLQGController(ctrl.points, ctrl.controllers, sensors=quiet)
+    return ctrl
+
+
 QUANTUM = 2 * np.pi / 2**14
 KINDS = {
     "pd": lambda a, m: flexctl.PD(),
@@ -61,6 +73,12 @@ KINDS = {
     "lqr scheduled": lambda a, m: flexctl.design_lqr(a, schedule=(0.0, 0.2, 0.4)).controller(
         feedforward="rigid"),
     "lqg": lambda a, m: _lqg(m, noise=0.0),
+    # the move takes theta2 from 0 to -0.2: across two grid points when sampled; inside one
+    # interval when continuous (the interpolation's kinks at the points would part the steps)
+    "lqg scheduled current": lambda a, m: _scheduled_lqg(a, (-0.3, -0.1, 0.1), 2e-3),
+    "lqg scheduled predictor": lambda a, m: _scheduled_lqg(a, (-0.3, -0.1, 0.1), 2e-3,
+                                                           "predictor"),
+    "lqg scheduled continuous": lambda a, m: _scheduled_lqg(a, (-0.4, 0.1)),
     "lqg sampled current": lambda a, m: _lqg(m, 2e-3, "current", QUANTUM),
     "lqg sampled predictor": lambda a, m: _lqg(m, 2e-3, "predictor", QUANTUM),
     "lqg delay": lambda a, m: _lqg(m, 2e-3, "current", delay=1),
