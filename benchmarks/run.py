@@ -317,6 +317,8 @@ def _kinds(arm, vertical, lqg):
         ("PD under gravity", vertical, flexctl.PD(), None),
         ("LQR integral under gravity", vertical,
          flexctl.design_lqr(vlin, integral=True).controller(), None),
+        ("LQR with rigid feedforward under gravity", vertical,
+         flexctl.design_lqr(vlin).controller(feedforward="rigid"), None),
     ]
 
 

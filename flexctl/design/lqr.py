@@ -35,7 +35,7 @@ from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
-from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
+from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state, rigid_arm_constants
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.linearization import OperatingPoint
@@ -864,8 +864,6 @@ class LQRController(Controller):
         """
         if tuple(arm.state_names) != self.state_labels:
             return None
-        if arm.g != 0.0 and self.feedforward == "rigid" and self.target is None:
-            return None  # the feedforward reads the mass matrix at the sagging reference
         n = arm.n_x
         sel = np.zeros((2, n))  # (phi, beta) of the plant state
         sel[0, arm.i_phi] = sel[1, arm.i_beta] = 1.0
@@ -1000,9 +998,9 @@ def rigid_feedforward_constants(arm: FlexibleArm) -> dict[str, float]:
     Returns
     -------
     dict
-        ``I1 = J1 + sum M1 X1^2 + Gamma l1^2`` and ``I2 = J2 + sum M2 X2^2`` in kg m^2,
-        ``a = l1 sum M2 X2`` in kg m^2.
+        ``I1 = J1 + sum M1 X1^2 + Gamma l1^2 + Jh2`` and ``I2 = J2 + sum M2 X2^2 + Jp``
+        in kg m^2 (``Jh2``, ``Jp``: the joint-2 housing's and the payload's rotary
+        inertias, which turn with link 1's and link 2's tip), ``a = l1 sum M2 X2`` in
+        kg m^2.
     """
-    return {"I1": float(arm.J1 + arm.M1 @ arm.X1**2 + arm.Gamma * arm.l1**2),
-            "I2": float(arm.J2 + arm.M2 @ arm.X2**2),
-            "a": float(arm.l1 * (arm.M2 @ arm.X2))}
+    return rigid_arm_constants(arm)

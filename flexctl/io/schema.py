@@ -249,6 +249,15 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
               "units": {"I1": "kg m^2", "I2": "kg m^2", "a": "kg m^2"},
               "meaning": "computed torque of the rigid arm (zero deflection) along the "
                          "reference: M ddtheta_ref + h"}
+    if arm is not None and arm.g != 0.0 and kind in ("lqr", "lqg", "pd"):
+        note = (f"under gravity (g = {arm.g:g} m/s^2) x_ref is the reference pose's static "
+                "equilibrium (its deflection X_g g(r)) and u0 its holding torque g(r)[:2] "
+                "(flexctl.sim.linear.gravity_features), not the values above; a rigid "
+                "feedforward is evaluated at that deflected reference")
+        law = {**law, "notes": "; ".join(filter(None, [law.get("notes", ""), note]))}
+        if ff["type"] == "rigid":
+            ff = {**ff, "meaning": ff["meaning"] + "; under gravity at the reference's static "
+                  "deflection (the constants are those of zero deflection)"}
     names = list(law["measured"]) + ["tau1", "tau2"] + list(REFERENCE_SIGNALS)
     for m in (getattr(controller, "to_dict", lambda: {})().get("gains") or {}).values():
         names += list(m["rows"]) + list(m["cols"])

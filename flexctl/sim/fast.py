@@ -44,7 +44,14 @@ from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.reduction import ReducedArm, _accel_reduced
 from .controllers import Controller
-from .linear import OBSERVER_FORMS, CompiledLaw, check_law, gravity_constants
+from .linear import (
+    OBSERVER_FORMS,
+    CompiledLaw,
+    check_law,
+    gravity_constants,
+    gravity_state,
+    rigid_arm_constants,
+)
 from .maneuver import PROFILES, Maneuver, segments
 from .methods import COMPILED_METHODS, resolve_method
 from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
@@ -425,6 +432,39 @@ def _rigid_ff(FF, r, out):
 
 
 @njit(cache=True)
+def _rigid_ff_sag(C, r, g, out):
+    """Computed torque along r (6,) at the reference's static deflection ``X_g g(r)``
+    (under gravity), as flexctl.design.lqr.rigid_feedforward at the sagging reference.
+
+    ``C = (l1, Gamma, I1, I2, sum M2 X2, sum M2, a_us (4), a_su (4), Q1 (16), Q2 (16))``
+    (:func:`_sag_constants`): U1_n = a_us . g and sum M2 U2 = a_su . g are linear in the
+    gravity features, sum M1 U1^2 and sum M2 U2^2 quadratic (Q1, Q2), and with the
+    deflection rates zero these are all the (beta, phi) rows of M ddq + h need.
+    """
+    l1, gam, i1, i2, sx2, m2 = C[0], C[1], C[2], C[3], C[4], C[5]
+    us, su2, q1, q2 = 0.0, 0.0, 0.0, 0.0
+    for a in range(4):
+        us += C[6 + a] * g[a]
+        su2 += C[10 + a] * g[a]
+        for b in range(4):
+            q1 += C[14 + 4 * a + b] * g[a] * g[b]
+            q2 += C[30 + 4 * a + b] * g[a] * g[b]
+    d = r[1] - r[0]
+    c, s = math.cos(d), math.sin(d)
+    w1, w2 = s * l1 - c * us, c * l1 + s * us
+    a11 = i2 + q2
+    a12 = w2 * sx2 - w1 * su2
+    a22 = i1 + q1 + gam * us * us
+    ax, ay = r[2] ** 2 * w2, r[2] ** 2 * w1  # joint-2 acceleration in link 2's frame
+    h_beta = ay * sx2 + ax * su2
+    h_phi = w1 * (-(r[3] ** 2) * sx2 - ax * m2) + w2 * (-(r[3] ** 2) * su2 + ay * m2)
+    q_beta = a11 * r[5] + a12 * r[4] + h_beta
+    q_phi = a12 * r[5] + a22 * r[4] + h_phi
+    out[1] = q_beta  # beta row: tau2
+    out[0] = q_phi + q_beta  # phi row: tau1 - tau2
+
+
+@njit(cache=True)
 def _measure(t, x, xc, tau, LW, LS, y):
     """y = quantise(Cy x + Dyc xc + Dyt tau + noise(t)) (see flexctl.sim.linear)."""
     Cm, NT = LW[8], LW[9]
@@ -563,15 +603,17 @@ def _law_torque(t, x, xc, man, LW, LS, w, v, u):
         w[i] = x[i]
     ir = nw - 12  # r at w[ir : ir + 6], tau_ff at w[ir + 6 : ir + 8], g(r) at w[ir + 8 :]
     _reference(man, t, w[ir : ir + 6])
-    if LS[3] != 0.0:
-        _rigid_ff(LS[4:8], w[ir : ir + 6], w[ir + 6 : ir + 8])
-    else:
-        w[ir + 6], w[ir + 7] = 0.0, 0.0
-    if LS[8] != 0.0:
+    if LS[8] != 0.0 or LS[15] != 0.0:
         _gravity_features(LS[9:15], w[ir : ir + 6], w[ir + 8 :])
     else:
         for i in range(4):
             w[ir + 8 + i] = 0.0
+    if LS[15] != 0.0:  # under gravity: at the reference's static deflection
+        _rigid_ff_sag(LS[16:62], w[ir : ir + 6], w[ir + 8 :], w[ir + 6 : ir + 8])
+    elif LS[3] != 0.0:
+        _rigid_ff(LS[4:8], w[ir : ir + 6], w[ir + 6 : ir + 8])
+    else:
+        w[ir + 6], w[ir + 7] = 0.0, 0.0
     for j in range(2):
         acc = d0[j]
         for i in range(xc.size):
@@ -963,15 +1005,36 @@ def _expand(Y, T):
 
 # ----------------------------------------------------------------- public API
 def _ff_constants(arm: FlexibleArm) -> np.ndarray:
-    """The rigid-arm constants :func:`_rigid_ff` reads."""
-    return np.array([arm.l1, arm.M2 @ arm.X2, arm.M2 @ arm.X2**2 + arm.J2,
-                     arm.M1 @ arm.X1**2 + arm.Gamma * arm.l1**2 + arm.J1])
+    """The rigid-arm constants :func:`_rigid_ff` reads (:func:`rigid_arm_constants`)."""
+    k = rigid_arm_constants(arm)
+    return np.array([arm.l1, arm.M2 @ arm.X2, k["I2"], k["I1"]])
+
+
+def _sag_constants(arm: FlexibleArm) -> np.ndarray:
+    """The constants :func:`_rigid_ff_sag` reads (46,): the rigid arm's and the static
+    deflection's ``X_g`` (:func:`flexctl.sim.linear.gravity_state`) reduced to what the
+    (beta, phi) rows of the mass matrix and velocity terms read of it."""
+    k = rigid_arm_constants(arm)
+    n, m = arm.n, arm.m
+    Xg = gravity_state(arm)
+    X1, X2 = Xg[:n], Xg[n : n + m]  # U1 (U1_n last) and U2 per gravity feature
+    Q1, Q2 = X1.T @ (arm.M1[:, None] * X1), X2.T @ (arm.M2[:, None] * X2)
+    return np.concatenate(([arm.l1, arm.Gamma, k["I1"], k["I2"], arm.M2 @ arm.X2,
+                            arm.M2.sum()], X1[n - 1], arm.M2 @ X2, Q1.ravel(), Q2.ravel()))
 
 
 def rigid_feedforward(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:
-    """Compiled rigid-arm computed torque along a reference ``r`` (6,), in N m, shape (2,)."""
-    out = np.empty(2)
-    _rigid_ff(_ff_constants(arm), _f64(r), out)
+    """Compiled rigid-arm computed torque along a reference ``r`` (6,), in N m, shape (2,).
+
+    Under gravity at the reference's static deflection, as the laws read it.
+    """
+    out, r = np.empty(2), _f64(r)
+    if arm.g != 0.0:
+        g = np.empty(4)
+        _gravity_features(_f64(gravity_constants(arm)), r, g)
+        _rigid_ff_sag(_sag_constants(arm), r, g, out)
+    else:
+        _rigid_ff(_ff_constants(arm), r, out)
     return out
 
 
@@ -1028,7 +1091,8 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
                                   NT, law.limit, law.schedule_points, law.schedule_selector,
                                   law.schedule_gains, *sched))
     LS = _f64([interval, law.quantization, law.n_quantized, float(law.uses_feedforward),
-               *_ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm)])
+               *_ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm),
+               float(law.uses_feedforward and arm.g != 0.0), *_sag_constants(arm)])
     return LW, LS
 
 

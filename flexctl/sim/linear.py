@@ -100,6 +100,14 @@ def gravity_features(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:
     return np.array([tau1, tau2, g * cp, g * cb])
 
 
+def rigid_arm_constants(arm: FlexibleArm) -> dict[str, float]:
+    """``I1``, ``I2``, ``a`` in kg m^2 of the rigid arm's computed torque, tip inertias
+    included (see :func:`flexctl.design.lqr.rigid_feedforward_constants`)."""
+    return {"I1": float(arm.J1 + arm.M1 @ arm.X1**2 + arm.Gamma * arm.l1**2 + arm.Jh2),
+            "I2": float(arm.J2 + arm.M2 @ arm.X2**2 + arm.Jp),
+            "a": float(arm.l1 * (arm.M2 @ arm.X2))}
+
+
 def gravity_state(arm: FlexibleArm) -> np.ndarray:
     """``X_g`` (n_x, 4): the static deflection of the reference pose is ``X_g g(r)``.
 

@@ -117,9 +117,13 @@ def test_operation_count_follows_the_matrices(exports, arm):
                                                 "trig": 0, "flops": 10}
 
 
-def test_rigid_feedforward_in_c_matches_the_closed_form(arm):
+@pytest.mark.parametrize("inertias", [{}, {"joint2_inertia": 2e-3, "payload_inertia": 1e-3}])
+def test_rigid_feedforward_in_c_matches_the_closed_form(arm, inertias):
+    # the constants a firmware implements (gains files, C) are those of the model's own
+    # equations, tip inertias included (the housing turns with phi, the payload with beta)
     from flexctl.design.lqr import rigid_feedforward, rigid_feedforward_constants
 
+    arm = fc.FlexibleArm(arm.params.replace(**inertias))
     k = rigid_feedforward_constants(arm)
     rng = np.random.default_rng(7)
     for phi, beta, dphi, dbeta, ddphi, ddbeta in rng.normal(size=(5, 6)):

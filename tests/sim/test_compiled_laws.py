@@ -144,13 +144,18 @@ def test_continuous_lqg_with_noisy_encoders(arm, model, maneuver):
     assert np.allclose(res.xc, ref.xc, rtol=0, atol=1e-9 * np.abs(ref.xc).max())
 
 
-def test_compiled_rigid_feedforward_is_the_design_one(arm):
+@pytest.mark.parametrize("inertias", [{}, {"joint2_inertia": 2e-3, "payload_inertia": 1e-3}])
+def test_compiled_rigid_feedforward_is_the_design_one(arm, maneuver, inertias):
+    arm = flexctl.FlexibleArm(arm.params.replace(**inertias))
     rng = np.random.default_rng(0)
     for _ in range(5):
         r = rng.normal(0, 1, 6)
         x_ref = arm.pose_state(r[0], r[1], r[2], r[3])
         assert np.allclose(fast.rigid_feedforward(arm, r), rigid_feedforward(arm, x_ref, r[4:]),
                            rtol=1e-12, atol=1e-14)
+    # so an LQR with it runs compiled on an arm with tip inertias too (it fell back before)
+    lqr = flexctl.design_lqr(arm, pose=POSE).controller(feedforward="rigid")
+    _agree_controller(lqr, arm, maneuver, 1e-9)
 
 
 def test_reduced_arm_runs_every_kind(arm, model, maneuver):
@@ -224,10 +229,26 @@ def vertical():
                                                      structural_damping=2e-3))
 
 
-@pytest.mark.parametrize("kind", ["pd motor", "lqr integral", "lqg delay"])
+@pytest.mark.parametrize("kind", ["pd motor", "lqr integral", "lqg delay", "lqr feedforward",
+                                  "lqr delay integral feedforward"])
 def test_gravity_runs_compiled_with_the_scipy_result(kind, vertical, maneuver):
+    # the rigid feedforward reads the mass matrix at the reference's static deflection
     model = flexctl.linearize(vertical, *POSE, outputs=DESIGN_OUTPUTS + ("gamma",))
     _agree(kind, vertical, model, maneuver, None, 1e-9)
+
+
+def test_the_feedforward_under_gravity_is_the_design_one_at_the_sagging_reference():
+    from flexctl.sim.controllers import reference_state
+
+    rng = np.random.default_rng(4)
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(
+        n_elements=(3, 2), gravity=9.81, payload_mass=0.05, payload_inertia=1e-3,
+        joint2_inertia=2e-3))
+    for r in rng.normal(0, 1, (10, 6)):
+        x_ref = reference_state(arm, r[:2], r[2:4])[0]
+        assert np.any(x_ref[: arm.n_flex])  # the reference sags
+        assert np.allclose(fast.rigid_feedforward(arm, r), rigid_feedforward(arm, x_ref, r[4:]),
+                           rtol=1e-12, atol=1e-15)
 
 
 def test_gravity_features_are_the_equilibrium(vertical):
