@@ -695,6 +695,15 @@ class CalibrationResult:
                 return p
         raise KeyError(name)
 
+    def __repr__(self) -> str:
+        """One line: the fitted values with their relative standard errors (``report()``
+        has the rest; the dataclass default printed every prediction array)."""
+        fits = ", ".join(f"{p.name}={p.value:.4g} (+-{100 * p.relative_error:.2g} %)"
+                         if math.isfinite(p.std_error) else f"{p.name}={p.value:.4g} (+-inf)"
+                         for p in self.parameters)
+        return (f"CalibrationResult({fits}; {len(self.experiments)} experiment(s), "
+                f"{self.nfev} evaluations, success={self.success})")
+
     @property
     def identifiable(self) -> dict[str, bool]:
         """Whether each fitted parameter is determined by the data."""

@@ -80,6 +80,10 @@ def test_a_parameter_without_effect_is_reported_unidentifiable(fitted, runs):
     assert res["hub_inertia"].identifiable
     assert any("joint1_mass is not identifiable" in s for s in res.statements)
     assert "NO" in res.report()
+    # its repr is one short line, not every prediction array
+    text = repr(res)
+    assert "\n" not in text and len(text) < 200, text
+    assert "joint1_mass=" in text and "(+-inf)" in text and "hub_inertia=" in text
 
 
 def test_a_design_on_the_calibrated_arm_matches_the_design_on_the_true_one(fitted):
