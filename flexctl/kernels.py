@@ -69,20 +69,25 @@ def shipped_directories() -> list[Path]:
     """
     if _BUILD_ENV in os.environ:
         return []
-    env = os.environ.get("FLEXCTL_KERNELS")
+    return list(_shipped(os.environ.get("FLEXCTL_KERNELS")))
+
+
+@functools.cache
+def _shipped(env: str | None) -> tuple[Path, ...]:
+    """:func:`shipped_directories` for one value of ``FLEXCTL_KERNELS`` (looked up once)."""
     if env is not None:
-        return [Path(env)] if env else []
+        return (Path(env),) if env else ()
     import importlib.metadata
 
     dirs = [SHIPPED] if SHIPPED.is_dir() else []
     try:
         installed = Path(importlib.metadata.distribution("flexctl").locate_file("flexctl"))
     except (importlib.metadata.PackageNotFoundError, TypeError):
-        return dirs
+        return tuple(dirs)
     other = (installed / "_kernels").resolve()
     if other.is_dir() and other != SHIPPED:
         dirs.append(other)
-    return dirs
+    return tuple(dirs)
 
 
 def _cache_class():
@@ -213,6 +218,7 @@ def build(directory: str | os.PathLike, *, quiet: bool = False,
     if run.returncode != 0:
         last = (run.stderr or "").strip().splitlines()[-1:] or ["see the output above"]
         raise FlexctlError(f"building the kernels into {target} failed: {last[0]}")
+    _shipped.cache_clear()  # the package's folder may exist now
     return sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
                   for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
 
