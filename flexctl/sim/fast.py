@@ -780,7 +780,10 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         h_abs = min(max(h_abs, min_step), max_step)
         rejected = False
         while True:  # one attempt per pass; scipy's _step_impl
-            if h_abs < min_step or (h_abs < guard[2] and h_abs < t1 - t):
+            # a first attempt may be shorter than guard[2] (scipy's initial step for a
+            # state near zero and a large derivative); shrinking below it after a
+            # rejection is what a diverging run does
+            if h_abs < min_step or (rejected and h_abs < guard[2] and h_abs < t1 - t):
                 return nfev, _FAIL_STEP, t
             t_new = t + h_abs
             if t_new - t1 > 0:
@@ -888,6 +891,24 @@ def _integrate_by_type(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     return rk45
 
 
+def _restart(ws):
+    """Start the next interval afresh, as a new solve does: Radau forgets its step size,
+    Jacobian and factors (:func:`flexctl.sim.implicit.restart`); RK45 keeps nothing."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_restart)
+def _restart_by_type(ws):
+    if isinstance(ws, types.BaseTuple):
+        def radau(ws):
+            implicit.restart(ws)
+        return radau
+
+    def rk45(ws):
+        pass
+    return rk45
+
+
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, lim,
          A, B, C, E, PD, Y, XC, TAU, ws, guard):
@@ -919,9 +940,15 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
             i1 = i0
             while i1 < N and t_out[i1] < t1 - 1e-12:
                 i1 += 1
+            # a piece ends one float before the next breakpoint, so that it never reads
+            # the reference past it (a step there is the next piece's)
+            if k < edges.size - 2:
+                t1 = np.nextafter(t1, -np.inf)
             tev = np.empty(i1 - i0)
             for i in range(i0, i1):
                 tev[i - i0] = min(max(t_out[i], t0), t1)
+            if k > 0:  # past a kink of the reference: a new solve, as on the scipy path
+                _restart(ws)
             nf, status, t = _integrate(kind, P, dims, z, t0, t1, tev, Z[i0:i1], rtol, atol,
                                        max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
                                        PD, ws, guard)

@@ -210,6 +210,15 @@ def workspace(ny, nq):
 
 
 @njit(cache=True)
+def restart(ws):
+    """Forget the step size, Jacobian and factors carried in ``ws``: the next interval
+    starts as a new ``solve_ivp(Radau)`` does (the counters are kept)."""
+    st = ws[5]
+    st[_H], st[_H_OLD], st[_ERR_OLD] = -1.0, 0.0, 0.0
+    st[_CURRENT_JAC], st[_HAVE_J], st[_HAVE_LU] = 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
 def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                    nx, LW, LS, man, lim, hold, tau, ws, guard):
     """Integrate from t0 to t1 as solve_ivp(Radau) does; y becomes y(t1).
@@ -286,11 +295,13 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             h_abs, h_abs_old, err_old = max_step, -1.0, -1.0
         elif h_abs < min_step:
             h_abs, h_abs_old, err_old = min_step, -1.0, -1.0
-        rejected, accepted, nonfinite = False, False, False
+        rejected, accepted, nonfinite, shrunk = False, False, False, False
         n_iter, rate, err_norm, safety, h = 0, 0.0, 0.0, 0.9, h_abs
         t_new = t
         while not accepted:
-            if h_abs < min_step or (h_abs < guard[2] and h_abs < t1 - t):
+            # a first attempt may be shorter than guard[2] (see fast._interval)
+            if h_abs < min_step or ((rejected or shrunk) and h_abs < guard[2]
+                                    and h_abs < t1 - t):
                 return nfev, fast._FAIL_NONFINITE if nonfinite else fast._FAIL_STEP, t
             t_new = t + h_abs
             if t_new - t1 > 0:
@@ -382,6 +393,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             if not converged:
                 h_abs *= 0.5
                 h_lu = -1.0
+                shrunk = True
                 continue
             for i in range(ny):
                 ynew[i] = y[i] + Z[2, i]

@@ -203,9 +203,11 @@ def simulate(
         Z = np.empty((t_out.size, nx + xc0.size))
         z, nfev = np.concatenate((x0, xc0)), 0
         edges = segments(maneuver, t_out[-1])
-        for t0, t1 in zip(edges[:-1], edges[1:]):
+        for k, (t0, t1) in enumerate(zip(edges[:-1], edges[1:])):
             # one solve per smooth piece of the reference, as the compiled path does
             sel = (t_out >= t0 - 1e-12) & (t_out < t1 - 1e-12)
+            if k < edges.size - 2:  # ends one float before the next piece's breakpoint
+                t1 = np.nextafter(t1, -np.inf)
             t_eval = np.append(np.clip(t_out[sel], t0, t1), t1)  # t1 last: the next start
             sol = guard.solve(rhs, (t0, t1), z, t_eval=t_eval, **solver_opts)
             if sol.status < 0:

@@ -183,3 +183,45 @@ def test_the_right_hand_side_scratch_starts_at_zero():
     assert np.all(np.isfinite(torques[0])) and np.all(np.isnan(torques[1]))
     S, W = fast._rhs_scratch(arm.n_x, 2 * arm.n_x, LW)
     assert S.size >= nw + 2 and not S.any() and not W.any()
+
+
+# ------------------------------------------------------- pieces between breakpoints
+@pytest.mark.parametrize("method", ["RK45", "Radau"])
+def test_a_piece_ends_before_the_step_it_leads_to(method):
+    # the arm rests until the step at t_start: the piece before it must not read the
+    # stepped reference at its last stage, so the state there is exactly the rest state
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    man = flexctl.Maneuver(end=(0.2, 0.1), profile="step", t_start=0.01)
+    runs = [flexctl.simulate(arm, flexctl.PD(), man, 0.03, method=method, backend=b)
+            for b in ("compiled", "scipy")]
+    for res in runs:
+        at = np.searchsorted(res.t, 0.01)
+        assert res.t[at] == pytest.approx(0.01)
+        assert np.all(res.x[: at + 1] == res.x[0])
+    peak = np.abs(runs[1].x).max()
+    # RK45 takes scipy's steps; the compiled Radau's Jacobian is its own (to the tolerance)
+    assert np.abs(runs[0].x - runs[1].x).max() <= (1e-12 if method == "RK45" else 1e-6) * peak
+
+
+@pytest.mark.parametrize("method", ["RK45", "Radau"])
+def test_a_first_step_below_the_floor_is_not_a_divergence(method):
+    # a state near zero with a large derivative: scipy's initial step is some 1e-12 s,
+    # under the floor that stops diverging runs; the run must go on as scipy's does
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    man = flexctl.Maneuver(end=(0.2, 0.1), profile="step")
+    x0 = arm.pose_state(0.0, 0.0)
+    x0[arm.n_q + arm.i_phi] = 3.3e-9
+    runs = [flexctl.simulate(arm, flexctl.PD(), man, 0.02, x0=x0, method=method, backend=b)
+            for b in ("compiled", "scipy")]
+    assert runs[0].success
+    tol = 1e-12 if method == "RK45" else 1e-6
+    assert np.abs(runs[0].x - runs[1].x).max() <= tol * np.abs(runs[1].x).max()
+
+
+def test_radau_starts_each_piece_afresh_as_scipy_does():
+    # a cubic's kinks at its start and end: each piece a new solve on both paths
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    man = flexctl.Maneuver(end=(0.2, 0.1), profile="cubic", duration=0.02, t_start=0.01)
+    a, b = (flexctl.simulate(arm, flexctl.PD(), man, 0.03, method="Radau", backend=be)
+            for be in ("compiled", "scipy"))
+    assert np.abs(a.x - b.x).max() <= 1e-12 * np.abs(b.x).max()
