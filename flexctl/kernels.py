@@ -18,10 +18,20 @@ code. Nothing is reported when the shipped kernels do not apply: the run compile
 it would without them. :func:`status` says which kernels are shipped and usable, and
 ``flexctl kernels`` prints it or builds them (for example after numba was upgraded).
 
+The build imports the kernels with the runtime dependencies, which pip installs into
+its isolated build environment (newest versions, from the same index). Installing into
+an environment that pins another numba leaves kernels built with a numba it does not
+use: they are skipped, and ``flexctl kernels --build`` (after the install) or
+``pip install --no-build-isolation .`` builds them with its own. The kernels are machine
+code for the build machine's CPU and Python: for a wheel to distribute, build with
+``FLEXCTL_BUILD_KERNELS=0``.
+
 Environment
 -----------
 ``FLEXCTL_KERNELS``
     A directory of shipped kernels to use instead of the package's; empty to use none.
+``FLEXCTL_BUILD_KERNELS``
+    ``0``: ``pip install .`` builds no kernels.
 """
 
 from __future__ import annotations
@@ -29,8 +39,10 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,7 +64,12 @@ def source_stamp() -> bytes:
     """
     digest = hashlib.sha256()
     for path in sorted(_PACKAGE.rglob("*.py")):
-        text = path.read_bytes()
+        if path.name.startswith((".", "#")) or not path.is_file():
+            continue  # an editor's lock or backup file, a dangling link: no source
+        try:
+            text = path.read_bytes()
+        except OSError:
+            continue
         if path.parent.name in ("sim", "model") or b"@njit" in text:
             digest.update(str(path.relative_to(_PACKAGE)).encode())
             digest.update(hashlib.sha256(text).digest())
@@ -80,13 +97,14 @@ def _shipped(env: str | None) -> tuple[Path, ...]:
     import importlib.metadata
 
     dirs = [SHIPPED] if SHIPPED.is_dir() else []
-    try:
-        installed = Path(importlib.metadata.distribution("flexctl").locate_file("flexctl"))
-    except (importlib.metadata.PackageNotFoundError, TypeError):
-        return tuple(dirs)
-    other = (installed / "_kernels").resolve()
-    if other.is_dir() and other != SHIPPED:
-        dirs.append(other)
+    # every installed copy (a source tree's own egg-info is found first on its path)
+    for dist in importlib.metadata.distributions(name="flexctl"):
+        try:
+            other = Path(dist.locate_file("flexctl/_kernels")).resolve()
+        except (TypeError, OSError):
+            continue
+        if other.is_dir() and other not in dirs:
+            dirs.append(other)
     return tuple(dirs)
 
 
@@ -187,7 +205,7 @@ def build(directory: str | os.PathLike, *, quiet: bool = False,
     Parameters
     ----------
     directory : path-like
-        Where the kernels go; a previous build there is replaced kernel by kernel.
+        Where the kernels go; a previous build there is replaced whole.
     quiet : bool
         Hide the compiler's output (its last line is in the error if the build fails).
     workload : str
@@ -203,24 +221,43 @@ def build(directory: str | os.PathLike, *, quiet: bool = False,
     FlexctlError
         If the build fails; the message ends with the interpreter's last error line.
     """
-    target = Path(directory).resolve()
-    if target.exists() and not target.is_dir():
-        raise ParameterError(f"directory: {target} exists and is not a directory")
-    target.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, **{_BUILD_ENV: str(target)})
-    env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE.parent), env.get("PYTHONPATH", "")])
     module, _, function = workload.partition(":")
     if not all(part.isidentifier() for part in module.split(".")) or not function.isidentifier():
         raise ParameterError(f"workload must be 'module:function'; got {workload!r}")
-    code = f"import {module} as m; m.{function}()"
+    target = Path(directory).resolve()
+    if target.exists() and not target.is_dir():
+        raise ParameterError(f"directory: {target} exists and is not a directory")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # built aside and swapped in whole: no stale files of an older build stay, and a
+    # process reading the kernels never sees a half-written set
+    work = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=target.parent))
+    try:
+        try:
+            _compile_into(work, quiet, f"import {module} as m; m.{function}()")
+        except FlexctlError as exc:
+            raise FlexctlError(f"building the kernels into {target} failed: {exc}") from None
+        old = target.with_name(f".{target.name}-old-{os.getpid()}")
+        if target.exists():
+            target.rename(old)
+        work.rename(target)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    _shipped.cache_clear()  # the package's folder may exist now
+    return sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
+                  for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
+
+
+def _compile_into(target: Path, quiet: bool, code: str) -> None:
+    """Run ``code`` in a fresh interpreter that saves every kernel it compiles into
+    ``target``; raises FlexctlError with its last error line if it fails."""
+    env = dict(os.environ, **{_BUILD_ENV: str(target)})
+    env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE.parent), env.get("PYTHONPATH", "")])
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=quiet,
                          text=True, cwd=target)
     if run.returncode != 0:
         last = (run.stderr or "").strip().splitlines()[-1:] or ["see the output above"]
-        raise FlexctlError(f"building the kernels into {target} failed: {last[0]}")
-    _shipped.cache_clear()  # the package's folder may exist now
-    return sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
-                  for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
+        raise FlexctlError(last[0])
 
 
 @dataclass(frozen=True)

@@ -93,6 +93,7 @@ def test_the_stamp_follows_every_kernel_source(tmp_path, monkeypatch):
     (package / "sim" / "a.py").write_text("x = 1\n")
     (package / "design" / "k.py").write_text("from numba import njit\n@njit\ndef f(): pass\n")
     (package / "design" / "plain.py").write_text("y = 2\n")
+    (package / "sim" / ".#a.py").symlink_to(tmp_path / "gone")  # an editor's lock file
     monkeypatch.setattr(kernels, "_PACKAGE", package)
     stamps = []
     for path, text in [(None, None), ("design/plain.py", "y = 3\n"),
@@ -105,6 +106,18 @@ def test_the_stamp_follows_every_kernel_source(tmp_path, monkeypatch):
     kernels.source_stamp.cache_clear()
     assert stamps[1] == stamps[0]  # a file without kernels outside sim and model: same
     assert len({stamps[0], stamps[2], stamps[3]}) == 3
+
+
+def test_a_build_replaces_the_previous_one_whole(shipped, tmp_path, monkeypatch):
+    target = tmp_path / "kernels"
+    (target / "flexctl.sim.fast").mkdir(parents=True)
+    stale = target / "flexctl.sim.fast" / "fast._run-1.py311.nbi"
+    stale.write_bytes(b"an older build's index")
+    monkeypatch.setenv("PYTHONPATH", str(shipped.parent))  # tiny_workload.py is there
+    assert kernels.build(target, quiet=True, workload="tiny_workload:run") == [
+        "flexctl.sim.fast._rms"]
+    assert not stale.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kernels"]  # nothing left aside
 
 
 def test_bad_builds_say_what_is_wrong(tmp_path):
@@ -131,14 +144,14 @@ def _regular_installation() -> Path | None:
     """The installed package's folder, if flexctl is installed from a wheel (pip install .)."""
     import importlib.metadata
 
-    try:
-        dist = importlib.metadata.distribution("flexctl")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    if '"editable": true' in (dist.read_text("direct_url.json") or ""):
-        return None
-    package = Path(dist.locate_file("flexctl"))
-    return package if (package / "__init__.py").exists() else None
+    for dist in importlib.metadata.distributions(name="flexctl"):
+        url = dist.read_text("direct_url.json")  # written by pip; none for a tree's egg-info
+        if url is None or '"editable": true' in url:
+            continue
+        package = Path(dist.locate_file("flexctl")).resolve()
+        if (package / "__init__.py").exists() and package != ROOT / "flexctl":
+            return package
+    return None
 
 
 @pytest.mark.skipif(_regular_installation() is None, reason="flexctl is not installed "

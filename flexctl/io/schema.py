@@ -253,7 +253,9 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
         note = (f"under gravity (g = {arm.g:g} m/s^2) x_ref is the reference pose's static "
                 "equilibrium (its deflection X_g g(r)) and u0 its holding torque g(r)[:2] "
                 "(flexctl.sim.linear.gravity_features), not the values above; a rigid "
-                "feedforward is evaluated at that deflected reference")
+                "feedforward is evaluated at that deflected reference. This file does not "
+                "carry those gravity terms: a firmware under gravity cannot be implemented "
+                "from it alone")
         law = {**law, "notes": "; ".join(filter(None, [law.get("notes", ""), note]))}
         if ff["type"] == "rigid":
             ff = {**ff, "meaning": ff["meaning"] + "; under gravity at the reference's static "

@@ -345,8 +345,10 @@ def _one_blas_thread() -> None:
     on the cores and spend their time waiting for each other (a 32-point robustness map on
     2 cores took 2.4 times its serial time). Inside a worker one thread is as fast.
     """
-    from threadpoolctl import threadpool_limits
-
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # a dependency, but only an optimisation: never fail a worker on it
+        return
     threadpool_limits(limits=1)
 
 
