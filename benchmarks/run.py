@@ -260,14 +260,14 @@ def _state_error(res, ref):
                                                           1e-300)).max()
 
 
-TIGHT = dict(rtol=1e-9, atol=1e-12)  # where both paths take the same steps
+AGREE = dict(rtol=1e-9, atol=1e-12)  # where both paths take the same steps
 
 
 def _tight_agreement(arm, ctrl, man, t_final, **run):
-    """Largest state difference / peak of the two paths at TIGHT tolerances, and whether
+    """Largest state difference / peak of the two paths at AGREE tolerances, and whether
     they took the same number of steps."""
-    res = flexctl.simulate(arm, ctrl, man, t_final, **TIGHT, **run)
-    ref = flexctl.simulate(arm, ctrl, man, t_final, backend="scipy", **TIGHT, **run)
+    res = flexctl.simulate(arm, ctrl, man, t_final, **AGREE, **run)
+    ref = flexctl.simulate(arm, ctrl, man, t_final, backend="scipy", **AGREE, **run)
     assert res.info.get("backend") == "compiled"
     return _state_error(res, ref), res.nfev == ref.nfev
 

@@ -82,6 +82,17 @@ def test_compiled_ekf_equals_the_reference_to_its_jacobians_rounding(case):
     assert np.abs(b.Q - a.Q).max() < 1e-7 * np.abs(a.Q).max()
 
 
+def test_the_reference_ekf_itself_moves_more_than_1e_9_for_one_ulp(case):
+    # why the EKF's agreement is stated to its Jacobian's rounding: the reference's own
+    # estimate moves by more than 1e-9 of its peak when its start moves by one ulp
+    arm, ts, run = case
+    x0 = _wrong(arm)
+    ref = estimate(run, _filter(arm, ts, "ekf", "python", x0), SENSORS)
+    nudged = estimate(run, _filter(arm, ts, "ekf", "python", np.nextafter(x0, np.inf)),
+                      SENSORS)
+    assert 1e-9 < _gap(nudged, ref) < 2e-6
+
+
 @pytest.mark.parametrize("kind", ["ukf", "ekf"])
 def test_compiled_covariance_stays_symmetric_positive_definite(kind):
     arm = FlexibleArm(ArmParameters(n_elements=(4, 4)))
