@@ -497,97 +497,173 @@ def _gravity_features(GC, r, out):
     out[3] = g * cb
 
 
+# An observer schedule (a scheduled LQG) is one flat array, LW[14] (none: an empty integer
+# placeholder, see _observer_torque), so that the law's tuple stays short (it is passed
+# along every right-hand-side call):
+# (G, n, p, form, s, j0, j1, 0, points (G), selector (n_c), A (G n n), B (G n 2), C (G p n),
+#  D (G p 2), L (G n p), M (G n p), K (G 2 n), x0 (G n), u0 (G 2), y0 (G p), Pr (n 6));
+# form 1 continuous, 2 predictor, 3 current; (s, j0, j1) the weights the torque set.
 @njit(cache=True)
-def _obs_weights(LW, xc):
-    """Grid weights of an observer schedule at sigma = c . x_c into LW[27][:3]."""
-    SP, SC, OW = LW[14], LW[15], LW[27]
-    G = SP.size
+def _obs_offsets(ob):
+    """Offsets of points, selector, A, B, C, D, L, M, K, x0, u0, y0, Pr in ``ob``."""
+    G, n, p = int(ob[0]), int(ob[1]), int(ob[2])
+    nc = n if ob[3] == 1.0 else n + 2
+    o_pts = 8
+    o_sel = o_pts + G
+    o_a = o_sel + nc
+    o_b = o_a + G * n * n
+    o_c = o_b + G * n * 2
+    o_d = o_c + G * p * n
+    o_l = o_d + G * p * 2
+    o_m = o_l + G * n * p
+    o_k = o_m + G * n * p
+    o_x0 = o_k + G * 2 * n
+    o_u0 = o_x0 + G * n
+    o_y0 = o_u0 + G * 2
+    o_pr = o_y0 + G * p
+    return (o_pts, o_sel, o_a, o_b, o_c, o_d, o_l, o_m, o_k, o_x0, o_u0, o_y0, o_pr)
+
+
+@njit(cache=True)
+def _obs_weights(ob, xc):
+    """Grid weights (s, j0, j1) at sigma = c . x_c into ob[4:7]."""
+    G = int(ob[0])
+    off = _obs_offsets(ob)
+    o_pts, o_sel = off[0], off[1]
     sigma = 0.0
     for i in range(xc.size):
-        sigma += SC[i] * xc[i]
+        sigma += ob[o_sel + i] * xc[i]
     j0, j1, s = 0, 0, 0.0
-    if sigma >= SP[G - 1]:
+    if sigma >= ob[o_pts + G - 1]:
         j0 = j1 = G - 1
-    elif sigma > SP[0]:
-        while SP[j0 + 1] <= sigma:
+    elif sigma > ob[o_pts]:
+        while ob[o_pts + j0 + 1] <= sigma:
             j0 += 1
         j1 = j0 + 1
-        s = (sigma - SP[j0]) / (SP[j1] - SP[j0])
-    OW[0], OW[1], OW[2] = s, j0, j1
+        s = (sigma - ob[o_pts + j0]) / (ob[o_pts + j1] - ob[o_pts + j0])
+    ob[4], ob[5], ob[6] = s, j0, j1
 
 
 @njit(cache=True)
-def _obs_estimate(LW, xc, y, u, e, xf):
+def _obs_estimate(ob, xc, y, u, e, xf):
     """Innovation e = (y - y0) - C (xh - x0) - D (u - u0) and the estimate the output
-    reads, xf (x[k|k] = xh + M e in the current form, else xh), at LW[27]'s weights."""
-    OA, OC, OD, OM, Ox0, Ou0, Oy0, OW = LW[16], LW[18], LW[19], LW[21], LW[23], LW[24], \
-        LW[25], LW[27]
-    s, j0, j1, form = OW[0], int(OW[1]), int(OW[2]), OW[3]
-    n, p = OA.shape[1], OC.shape[1]
+    reads, xf (x[k|k] = xh + M e in the current form, else xh), at ob's weights."""
+    n, p, form = int(ob[1]), int(ob[2]), ob[3]
+    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
+    off = _obs_offsets(ob)
+    o_c, o_d, o_m, o_x0, o_u0, o_y0 = off[4], off[5], off[7], off[9], off[10], off[11]
+    r = 1.0 - s
     for i in range(p):
-        acc = ((1.0 - s) * Oy0[j0, i] + s * Oy0[j1, i])
-        acc = y[i] - acc
+        acc = y[i] - (r * ob[o_y0 + j0 * p + i] + s * ob[o_y0 + j1 * p + i])
         for j in range(n):
-            acc -= ((1.0 - s) * OC[j0, i, j] + s * OC[j1, i, j]) * (
-                xc[j] - ((1.0 - s) * Ox0[j0, j] + s * Ox0[j1, j]))
+            cij = r * ob[o_c + (j0 * p + i) * n + j] + s * ob[o_c + (j1 * p + i) * n + j]
+            acc -= cij * (xc[j] - (r * ob[o_x0 + j0 * n + j] + s * ob[o_x0 + j1 * n + j]))
         for j in range(2):
-            acc -= ((1.0 - s) * OD[j0, i, j] + s * OD[j1, i, j]) * (
-                u[j] - ((1.0 - s) * Ou0[j0, j] + s * Ou0[j1, j]))
+            dij = r * ob[o_d + (j0 * p + i) * 2 + j] + s * ob[o_d + (j1 * p + i) * 2 + j]
+            acc -= dij * (u[j] - (r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]))
         e[i] = acc
     for i in range(n):
         acc = xc[i]
         if form == 3.0:
             for k in range(p):
-                acc += ((1.0 - s) * OM[j0, i, k] + s * OM[j1, i, k]) * e[k]
+                acc += (r * ob[o_m + (j0 * n + i) * p + k]
+                        + s * ob[o_m + (j1 * n + i) * p + k]) * e[k]
         xf[i] = acc
 
 
 @njit(cache=True)
-def _obs_torque(xc, y, r, LW, v):
+def _obs_torque(xc, y, r6, ob, v):
     """Adds u0 - K (x_hat - Pr r) of an observer schedule to v (its weights set here)."""
-    OK, Ou0, OPr, OW = LW[22], LW[24], LW[26], LW[27]
-    _obs_weights(LW, xc)
-    s, j0, j1 = OW[0], int(OW[1]), int(OW[2])
-    n, p = OPr.shape[0], LW[18].shape[1]
-    if OW[3] == 1.0:  # continuous: the output reads x_hat itself
-        xf = xc
+    _obs_weights(ob, xc)
+    n, p = int(ob[1]), int(ob[2])
+    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
+    off = _obs_offsets(ob)
+    o_k, o_u0, o_pr = off[8], off[10], off[12]
+    r = 1.0 - s
+    xf = np.empty(n)
+    if ob[3] == 1.0:  # continuous: the output reads x_hat itself
+        for i in range(n):
+            xf[i] = xc[i]
     else:  # sampled: x_c = (x[k|k-1], tau[k-1]), the torque applied while y was read
-        e, xf = np.empty(p), np.empty(n)
-        _obs_estimate(LW, xc, y, xc[n:], e, xf)
+        e = np.empty(p)
+        _obs_estimate(ob, xc, y, xc[n:], e, xf)
     for j in range(2):
-        acc = (1.0 - s) * Ou0[j0, j] + s * Ou0[j1, j]
+        acc = r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]
         for i in range(n):
             ref = 0.0
             for k in range(6):
-                ref += OPr[i, k] * r[k]
-            acc -= ((1.0 - s) * OK[j0, j, i] + s * OK[j1, j, i]) * (xf[i] - ref)
+                ref += ob[o_pr + i * 6 + k] * r6[k]
+            acc -= (r * ob[o_k + (j0 * 2 + j) * n + i] + s * ob[o_k + (j1 * 2 + j) * n + i]) * (
+                xf[i] - ref)
         v[j] += acc
 
 
 @njit(cache=True)
-def _obs_state(xc, y, tau, LW, out):
+def _obs_state(xc, y, tau, ob, out):
     """Adds an observer schedule's dx_hat/dt, or (x[k+1|k], tau) when sampled, to out."""
-    OA, OB, OL, Ox0, Ou0, OW = LW[16], LW[17], LW[20], LW[23], LW[24], LW[27]
-    s, j0, j1, form = OW[0], int(OW[1]), int(OW[2]), OW[3]
-    n, p = OA.shape[1], LW[18].shape[1]
+    n, p, form = int(ob[1]), int(ob[2]), ob[3]
+    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
+    off = _obs_offsets(ob)
+    o_a, o_b, o_l, o_x0, o_u0 = off[2], off[3], off[6], off[9], off[10]
+    r = 1.0 - s
     e, xf = np.empty(p), np.empty(n)
-    _obs_estimate(LW, xc, y, tau if form == 1.0 else xc[n:], e, xf)
+    _obs_estimate(ob, xc, y, tau if form == 1.0 else xc[n:], e, xf)
     for i in range(n):
-        x0i = (1.0 - s) * Ox0[j0, i] + s * Ox0[j1, i]
+        x0i = r * ob[o_x0 + j0 * n + i] + s * ob[o_x0 + j1 * n + i]
         acc = 0.0 if form == 1.0 else x0i
         for j in range(n):
-            acc += ((1.0 - s) * OA[j0, i, j] + s * OA[j1, i, j]) * (
-                xf[j] - ((1.0 - s) * Ox0[j0, j] + s * Ox0[j1, j]))
+            aij = r * ob[o_a + (j0 * n + i) * n + j] + s * ob[o_a + (j1 * n + i) * n + j]
+            acc += aij * (xf[j] - (r * ob[o_x0 + j0 * n + j] + s * ob[o_x0 + j1 * n + j]))
         for j in range(2):
-            acc += ((1.0 - s) * OB[j0, i, j] + s * OB[j1, i, j]) * (
-                tau[j] - ((1.0 - s) * Ou0[j0, j] + s * Ou0[j1, j]))
+            bij = r * ob[o_b + (j0 * n + i) * 2 + j] + s * ob[o_b + (j1 * n + i) * 2 + j]
+            acc += bij * (tau[j] - (r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]))
         if form != 3.0:  # continuous and predictor: + L e
             for k in range(p):
-                acc += ((1.0 - s) * OL[j0, i, k] + s * OL[j1, i, k]) * e[k]
+                acc += (r * ob[o_l + (j0 * n + i) * p + k]
+                        + s * ob[o_l + (j1 * n + i) * p + k]) * e[k]
         out[i] += acc
     if form != 1.0:  # sampled: the torque applied is the next sample's tau[k-1]
         out[n] += tau[0]
         out[n + 1] += tau[1]
+
+
+def _observer_torque(ob, xc, w, v):
+    """Adds an observer schedule's torque to v (:func:`_obs_torque`); nothing for a law
+    without one. Typed by its overload: a law without an observer schedule carries an
+    integer placeholder in its place, so its kernels hold no observer code at all (the branch
+    alone slowed every other law by some 15 %)."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_observer_torque, inline="always")  # a call alone costs reference counts
+def _observer_torque_by_type(ob, xc, w, v):
+    if isinstance(ob, types.Array) and ob.dtype == types.float64:
+        def run(ob, xc, w, v):  # w = (x, y, r, tau_ff, g(r)); y has p = ob[2] entries
+            ir = w.size - 12
+            _obs_torque(xc, w[ir - int(ob[2]) : ir], w[ir : ir + 6], ob, v)
+        return run
+
+    def none(ob, xc, w, v):  # no slices here: each would cost a reference count per call
+        pass
+    return none
+
+
+def _observer_state(ob, xc, w, tau, ny, out):
+    """Adds an observer schedule's state map to out (:func:`_obs_state`); see above."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_observer_state, inline="always")
+def _observer_state_by_type(ob, xc, w, tau, ny, out):
+    if isinstance(ob, types.Array) and ob.dtype == types.float64:
+        def run(ob, xc, w, tau, ny, out):
+            nx = w.size - ny - 12
+            _obs_state(xc, w[nx : nx + ny], tau, ob, out)
+        return run
+
+    def none(ob, xc, w, tau, ny, out):
+        pass
+    return none
 
 
 @njit(cache=True)
@@ -641,8 +717,7 @@ def _law_torque(t, x, xc, man, LW, LS, w, v, u):
             for i in range(6):
                 acc += ((1.0 - s) * SG[j0, j, nx + i] + s * SG[j1, j, nx + i]) * w[ir + i]
             v[j] += acc
-    if LW[14].size > 0:  # an observer schedule (a scheduled LQG)
-        _obs_torque(xc, w[nx : nw - 12], w[ir : ir + 6], LW, v)
+    _observer_torque(LW[14], xc, w, v)  # a scheduled LQG (no code for other laws)
     for j in range(2):
         u[j] = min(max(v[j], -lim_c[j]), lim_c[j])
 
@@ -658,10 +733,7 @@ def _law_state(xc, w, tau, v, LW, out):
         for j in range(w.size):
             acc += Bw[i, j] * w[j]
         out[i] = acc
-    if LW[14].size > 0:  # an observer schedule: its weights were set with the torque
-        ny = LW[8].shape[0]
-        nx = w.size - ny - 12
-        _obs_state(xc, w[nx : nx + ny], tau, LW, out)
+    _observer_state(LW[14], xc, w, tau, LW[8].shape[0], out)  # weights set with the torque
 
 
 @njit(cache=True)
@@ -1107,16 +1179,17 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
         n = int(math.floor(t_final / interval + 1e-6)) + 2
         NT = np.array([law.noise(k * interval) for k in range(n)], dtype=float).reshape(n, p)
     obs = law.observer
-    if obs is None:  # the same types, empty: one specialisation of the kernels for all laws
-        e1, e2, e3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
-        sched = (e1, e1, e3, e3, e3, e3, e3, e3, e3, e2, e2, e2, e2, np.zeros(4))
-    else:
+    if obs is None:  # a placeholder of another type: the kernels hold no observer code
+        flat = np.zeros(0, np.int64)
+    else:  # the layout _obs_offsets reads
+        G, n, p = obs.points.size, obs.A.shape[1], obs.C.shape[1]
         form = 1.0 + OBSERVER_FORMS.index(obs.form)  # 1 continuous, 2 predictor, 3 current
-        sched = (obs.points, obs.selector, obs.A, obs.B, obs.C, obs.D, obs.L, obs.M, obs.K, obs.x0,
-                 obs.u0, obs.y0, obs.Pr, np.array([0.0, 0.0, 0.0, form]))  # (s, j0, j1, form)
+        flat = np.concatenate([np.array([G, n, p, form, 0.0, 0.0, 0.0, 0.0])] + [
+            np.ravel(a) for a in (obs.points, obs.selector, obs.A, obs.B, obs.C, obs.D, obs.L,
+                                  obs.M, obs.K, obs.x0, obs.u0, obs.y0, obs.Pr)])
     LW = tuple(_f64(a) for a in (law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm,
                                   NT, law.limit, law.schedule_points, law.schedule_selector,
-                                  law.schedule_gains, *sched))
+                                  law.schedule_gains)) + (flat if obs is None else _f64(flat),)
     LS = _f64([interval, law.quantization, law.n_quantized, float(law.uses_feedforward),
                *_ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm),
                float(law.uses_feedforward and arm.g != 0.0), *_sag_constants(arm)])
