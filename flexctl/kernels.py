@@ -1,8 +1,8 @@
 """Compiled kernels shipped with the package, and numba's cache behind them.
 
 numba compiles a kernel the first time it is called with a new signature and keeps the
-machine code in its on-disk cache. With an empty cache, the first closed-loop run of a
-session spends 10-15 s in that compile, five times the run itself. So ``pip install .``
+machine code in its on-disk cache. With an empty cache, the first closed-loop run in a
+fresh environment spends 10-15 s in that compile, five times the run itself. So ``pip install .``
 compiles the kernels of the common runs while it builds the package (``setup.py`` calls
 :func:`build`) and installs them in ``flexctl/_kernels``. Each kernel looks in numba's
 cache first (``NUMBA_CACHE_DIR``, ``__pycache__`` or the user-wide cache, as numba
