@@ -180,14 +180,6 @@ def _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
 
 
 @njit(cache=True)
-def _norm(v, scale):
-    acc = 0.0
-    for i in range(v.size):
-        acc += (v[i] / scale[i]) ** 2
-    return math.sqrt(acc / v.size)
-
-
-@njit(cache=True)
 def _predict_factor(h_abs, h_abs_old, err, err_old):
     """Gustafsson's predictive step-size factor (scipy's predict_factor)."""
     if err_old < 0.0 or h_abs_old < 0.0 or err == 0.0:
@@ -252,7 +244,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     if st[_H] <= 0.0:  # first interval: scipy's select_initial_step for order 3
         for i in range(ny):
             scale[i] = atol + abs(y[i]) * rtol
-        d0, d1 = _norm(y, scale), _norm(f, scale)
+        d0, d1 = fast._rms(y, scale), fast._rms(f, scale)
         h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
         h0 = min(h0, span)
         if not h0 > 0.0:
@@ -263,7 +255,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         nfev += 1
         for i in range(ny):
             err[i] = ftmp[i] - f[i]
-        d2 = _norm(err, scale) / h0
+        d2 = fast._rms(err, scale) / h0
         if d1 <= 1e-15 and d2 <= 1e-15:
             h1 = max(1e-6, h0 * 1e-3)
         else:
@@ -403,7 +395,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
             for i in range(ny):
                 scale[i] = atol + max(abs(y[i]), abs(ynew[i])) * rtol
-            err_norm = _norm(err, scale)
+            err_norm = fast._rms(err, scale)
             safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
             if rejected and err_norm > 1.0:
                 for i in range(ny):
@@ -413,7 +405,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 for i in range(ny):
                     ytmp[i] = fnew[i] + ftmp[i]
                 _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
-                err_norm = _norm(err, scale)
+                err_norm = fast._rms(err, scale)
             if not math.isfinite(err_norm):
                 h_abs *= _MIN_FACTOR
                 h_lu = -1.0
