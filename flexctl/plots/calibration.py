@@ -70,7 +70,9 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
                         for i in idx) else 1.9
     fig, axes = plt.subplots(rows, len(idx), squeeze=False, layout="constrained",
                              figsize=figsize or (5.0 * len(idx) + 1.5, height * rows + 0.6))
-    styles = (dict(color="0.6", lw=1.6, label="measured"),
+    # measured as a wide light band under the model's thin lines, so it stays visible
+    # where the fit lies on it
+    styles = (dict(color="0.75", lw=4.5, label="measured"),
               dict(ls="--", color="tab:orange", lw=1.0, label="model, start"),
               dict(color="tab:blue", lw=1.0, label="model, fitted"))
     for c, i in enumerate(idx):
@@ -89,7 +91,7 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
                 curves = (G_meas, result.before[i][:, k], result.after[i][:, k])
                 for j, (G, style) in enumerate(zip(curves, styles)):
                     if j == 0:  # measured at discrete frequencies: points, visible under the fit
-                        style = dict(style, ls="none", marker="o", ms=3.0, lw=0)
+                        style = dict(style, color="0.45", ls="none", marker="o", ms=3.0, lw=0)
                     ax_m.semilogx(f, 20 * np.log10(np.abs(G)), **style)
                     ax_p.semilogx(f, np.rad2deg(phase + (np.angle(G / G_meas) if j else 0.0)),
                                   **style)
