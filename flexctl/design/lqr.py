@@ -609,9 +609,9 @@ def design_lqr(
                                      held_states=2 if integral else 0)
     try:
         if dt is None:
-            K, S, E = ct.lqr(plant, Q, R, N)
+            K, S, E = ct.lqr(plant, Q, R, N, method="scipy")
         else:
-            K, S, E = ct.dlqr(plant, Qu, Ru, Nu)
+            K, S, E = ct.dlqr(plant, Qu, Ru, Nu, method="scipy")
     except (ValueError, np.linalg.LinAlgError, ct.ControlArgument) as exc:
         raise DesignError(f"LQR design failed ({exc}); check that every mode is weighted "
                           "(e.g. joint_angle) and R > 0") from exc

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import control as ct
 import numpy as np
 import scipy.linalg
 
@@ -28,6 +29,7 @@ from ..errors import DesignError, ParameterError
 from ..sim.controllers import Controller
 from .lqg import LQGController, _matrix, _read, _vector
 from .lqr import named_matrix
+from .lti import TORQUES, LTIController
 from .sensors import Sensors
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -178,15 +180,17 @@ class ReducedLQG(Controller):
         """(phi, beta) in rad of the design: the reference at the operating point."""
         return float(self.r0[0]), float(self.r0[1])
 
+    def lti(self) -> LTIController:
+        """The law in the common state-space form (:class:`flexctl.LTIController`)."""
+        sys = ct.ss(self.Ac, self.Bc, self.Cc, self.Dc, dt=self.sample_time,
+                    inputs=list(self.sensors.outputs + REFERENCE_INPUTS),
+                    outputs=list(TORQUES))
+        return LTIController(sys, y0=self.y0, r0=self.r0, u0=self.u0, sensors=self.sensors,
+                             pose=self.design_pose, name=self.kind)
+
     def linear_law(self, arm: FlexibleArm):
         """The law as a :class:`flexctl.design.analysis.LinearLaw` (for :func:`flexctl.analyze`)."""
-        from .analysis import LinearLaw
-
-        p = len(self.sensors.outputs)
-        k = self.order
-        return LinearLaw(self.Ac, self.Bc[:, :p], np.zeros((k, 2)), self.Cc, self.Dc[:, :p],
-                         np.zeros((2, 2)), self.sample_time, self.sensors.outputs,
-                         read_previous_torque=True)
+        return self.lti().linear_law(arm)
 
     def law_description(self) -> dict[str, Any]:
         """The ``law`` section of a gains file."""
@@ -203,36 +207,8 @@ class ReducedLQG(Controller):
         return np.concatenate((np.zeros(self.order), self.u0))
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: ``tau = u0 + Cc xi + Dc v`` and ``xi+ = Ac xi + Bc v`` as a linear law.
-
-        ``v = (y - y0, r - r0)`` with ``y`` read while ``tau[k-1]`` (the last two
-        states) is applied.
-        """
-        from ..sim.linear import CompiledLaw
-        from .lqg import _measurement_matrices
-
-        sen, k, Ts = self.sensors, self.order, self.sample_time
-        Cy, Dt = _measurement_matrices(arm, sen.outputs)
-        if Cy is None:
-            return None
-        p, Z = len(sen.outputs), np.zeros
-        Dy, Dr4 = self.Dc[:, :p], self.Dc[:, p:]
-        By4, Br4 = self.Bc[:, :p], self.Bc[:, p:]
-        Ac = Z((k + 2, k + 2))
-        Ac[:k, :k] = self.Ac
-        By, Br, Bu = Z((k + 2, p)), Z((k + 2, 6)), Z((k + 2, 2))
-        By[:k], Br[:k, :4], Bu[k:] = By4, Br4, np.eye(2)
-        b0 = np.concatenate((-By4 @ self.y0 - Br4 @ self.r0, Z(2)))
-
-        def noise(t, sen=sen, interval=Ts):
-            return sen.noise(t, interval=interval)
-
-        return CompiledLaw(
-            n_x=arm.n_x, n_c=k + 2, sample_time=Ts, Cc=np.hstack((self.Cc, Z((2, 2)))), Dy=Dy,
-            Dr=np.hstack((Dr4, Z((2, 2)))), d0=self.u0 - Dy @ self.y0 - Dr4 @ self.r0, Ac=Ac,
-            By=By, Br=Br, Bu=Bu, b0=b0, Cy=Cy, Dyc=np.hstack((Z((p, k)), Dt)),
-            noise=noise if np.any(sen.std) else None, noise_interval=Ts,
-            quantization=sen.quantization, n_quantized=len(sen.encoders))
+        """Compiled form: that of :meth:`lti`."""
+        return self.lti().compiled_law(arm)
 
     def _v(self, arm, t, xc, x, ref):
         y = self.sensors.measure(arm, x, xc[-2:], t, interval=self.sample_time)

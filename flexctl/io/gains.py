@@ -160,6 +160,7 @@ KINDS["pd"] = _Codec(_pd_encode, _pd_decode)
 register_kind("lqr", "flexctl.design.lqr:LQRController")
 register_kind("lqg", "flexctl.design.lqg:LQGController")
 register_kind("reduced_lqg", "flexctl.design.reduced:ReducedLQG")
+register_kind("lti", "flexctl.design.lti:LTIController")
 register_kind("lqr_scheduled", "flexctl.design.scheduling:ScheduledLQRController")
 register_kind("lqg_scheduled", "flexctl.design.scheduling:ScheduledLQGController")
 
@@ -309,8 +310,9 @@ def _check_labels(where: str, labels: tuple[str, ...], arm: FlexibleArm | None) 
     if arm is None:
         return
     names = tuple(arm.state_names)
-    if len(labels) != len(names) and not any(_STATE_LABEL.match(s) for s in labels):
-        return  # joint signals (a PD's phi, beta) or outputs: not a state vector
+    if not any(_STATE_LABEL.match(s) for s in labels) and (
+            len(labels) != len(names) or not set(labels) & set(names)):
+        return  # joint signals (a PD's phi, beta), outputs or a law's own states
     if tuple(labels) == names:
         return
     if len(labels) != len(names):

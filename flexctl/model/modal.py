@@ -521,9 +521,8 @@ def balanced_reduction(
 
     Balanced truncation needs a stable system. The free arm has rigid poles at
     0: they are split off (block diagonalisation) and kept exactly, and the
-    stable rest is reduced with ``control.balred`` (or, when python-control
-    lacks its slycot backend, the square-root method on scipy's Lyapunov
-    solver). Undamped flexible modes (no structural damping, open loop) are
+    stable rest is reduced by the square-root method on scipy's Lyapunov solver
+    (the same result whether slycot is installed or not). Undamped flexible modes (no structural damping, open loop) are
     not stable, so the method does not apply: add damping or reduce a closed
     loop.
 
@@ -568,36 +567,28 @@ def balanced_reduction(
     B, C, D = Vinv @ sys.B, sys.C @ V, np.asarray(sys.D, dtype=float)
     A2, B2, C2 = T22, B[sdim:], C[:, sdim:]
     r = order - sdim
-    try:  # python-control's balred needs slycot; square-root method otherwise
-        st = ct.balred(ct.ss(A2, B2, C2, D), r, method=method)
-        Ar, Br, Cr, Dr = st.A, st.B, st.C, st.D
-        Tl = Tr = None  # slycot returns no state map
-        hsv = ct.hsvd(ct.ss(A2, B2, C2, D))
-    except (ct.ControlSlycot, ImportError):
-        Ar, Br, Cr, Tl, Tr, hsv = _balanced_truncation(A2, B2, C2, n - sdim)
-        Dr = D
-        if method == "matchdc" and r < n - sdim:  # singular perturbation of balanced states
-            A11, A12, A21, A22 = Ar[:r, :r], Ar[:r, r:], Ar[r:, :r], Ar[r:, r:]
-            B1b, B2b, C1b, C2b = Br[:r], Br[r:], Cr[:, :r], Cr[:, r:]
-            Ar = A11 - A12 @ np.linalg.solve(A22, A21)
-            Br = B1b - A12 @ np.linalg.solve(A22, B2b)
-            Cr = C1b - C2b @ np.linalg.solve(A22, A21)
-            Dr = D - C2b @ np.linalg.solve(A22, B2b)
-        else:
-            Ar, Br, Cr = Ar[:r, :r], Br[:r], Cr[:, :r]
-        Tl, Tr = Tl[:r], Tr[:, :r]
+    # the square-root method here, with or without slycot: one result whatever is installed,
+    # and a state map (python-control's balred through slycot returns none)
+    Ar, Br, Cr, Tl, Tr, hsv = _balanced_truncation(A2, B2, C2, n - sdim)
+    Dr = D
+    if method == "matchdc" and r < n - sdim:  # singular perturbation of balanced states
+        A11, A12, A21, A22 = Ar[:r, :r], Ar[:r, r:], Ar[r:, :r], Ar[r:, r:]
+        B1b, B2b, C1b, C2b = Br[:r], Br[r:], Cr[:, :r], Cr[:, r:]
+        Ar = A11 - A12 @ np.linalg.solve(A22, A21)
+        Br = B1b - A12 @ np.linalg.solve(A22, B2b)
+        Cr = C1b - C2b @ np.linalg.solve(A22, A21)
+        Dr = D - C2b @ np.linalg.solve(A22, B2b)
+    else:
+        Ar, Br, Cr = Ar[:r, :r], Br[:r], Cr[:, :r]
+    Tl, Tr = Tl[:r], Tr[:, :r]
     nr = sdim + r
     Af = np.zeros((nr, nr))
     Af[:sdim, :sdim], Af[sdim:, sdim:] = T11, Ar
     Bf = np.vstack((B[:sdim], Br))
     Cf = np.hstack((C[:, :sdim], Cr))
     red = _named(sys, Af, Bf, Cf, Dr, f"{sys.name}_bal{order}")
-    if Tl is None:
-        to_red = np.full((nr, n), np.nan)
-        to_full = np.full((n, nr), np.nan)
-    else:
-        to_red = np.vstack((Vinv[:sdim], Tl @ Vinv[sdim:]))
-        to_full = np.hstack((V[:, :sdim], V[:, sdim:] @ Tr))
+    to_red = np.vstack((Vinv[:sdim], Tl @ Vinv[sdim:]))
+    to_full = np.hstack((V[:, :sdim], V[:, sdim:] @ Tr))
     lam_r = np.abs(np.linalg.eigvals(Af))
     w_hi = 1.1 * lam_r.max() if lam_r.max() >= RIGID_TOL else 0.5 * np.abs(lam[~rigid]).min()
     w = _grid(lam, w_hi, freqs)

@@ -1,0 +1,496 @@
+r"""Any linear controller as one state-space law on named signals.
+
+:class:`LTIController` runs a ``control.StateSpace`` as a controller of the arm. Its
+inputs are names from the measurement catalogue (``phi``, ``gamma``, ``dphi``,
+``tip_acceleration``, ``U1_3``, ...: :func:`flexctl.model.linearization.output_names`)
+and reference signals (:data:`REFERENCE_ROWS`: ``phi_ref``, ``beta_ref``, their rates and
+accelerations, ``gamma_ref = beta_ref - phi_ref``); its outputs are ``tau1`` and
+``tau2``. With ``v`` the input vector in the system's order, measured signals taken
+from their operating values ``y0`` and references from ``r0``,
+
+.. math::
+
+    \tau = \mathrm{clip}(u_0 + C \xi + D v, \pm \tau_{max}), \qquad
+    \xi^+ = A \xi + B v \quad (\text{or } \dot\xi = A \xi + B v).
+
+A sampled law reads its sensors at the sample instant, while the torque of the last
+interval is still applied (``gamma`` depends on it): its internal state is
+``(xi, tau_prev)``. A continuous law that feeds a torque-dependent signal through
+``D`` is solved for that algebraic loop exactly.
+
+Every view of the law derives from these matrices by one method each, with no
+branch per controller kind: the compiled simulation (:meth:`LTIController.compiled_law`),
+the linear loop of :func:`flexctl.analyze` (:meth:`LTIController.linear_law`), the
+gains file (:meth:`LTIController.to_dict`), the plain-text law
+(:meth:`LTIController.law_description`), the C code (:func:`flexctl.export_c`) and
+its check in the loop (:mod:`flexctl.io.sil`). A controller that reads only measured
+signals (no plant state by name) runs on any arm that provides them: a finer mesh,
+another payload.
+
+Controllers of other kinds that are linear on named signals give theirs through a
+method ``lti()`` (:meth:`flexctl.LQGController.lti`,
+:meth:`flexctl.design.reduced.ReducedLQG.lti`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import control as ct
+import numpy as np
+
+from ..errors import ParameterError
+from ..model.linearization import DERIVED_OUTPUTS, output_names
+from ..sim.controllers import Controller, as_pair
+from .lqr import named_matrix, read_named_matrix
+from .sensors import Sensors, measurement_function
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..model.arm import FlexibleArm
+    from ..sim.linear import CompiledLaw
+
+__all__ = ["LTIController", "REFERENCE_ROWS", "TORQUES", "measurement_matrices"]
+
+#: Output names of every controller: the joint torques in N m.
+TORQUES = ("tau1", "tau2")
+
+
+def _row(*pairs: tuple[int, float]) -> np.ndarray:
+    r = np.zeros(6)
+    for i, v in pairs:
+        r[i] = v
+    return r
+
+
+#: Reference signals a law may read, as rows on ``r = (phi, beta, dphi, dbeta, ddphi,
+#: ddbeta)_ref`` (rad, rad/s, rad/s^2); ``gamma_ref`` is the joint-2 motor angle's.
+REFERENCE_ROWS: dict[str, np.ndarray] = {
+    "phi_ref": _row((0, 1.0)), "beta_ref": _row((1, 1.0)),
+    "dphi_ref": _row((2, 1.0)), "dbeta_ref": _row((3, 1.0)),
+    "ddphi_ref": _row((4, 1.0)), "ddbeta_ref": _row((5, 1.0)),
+    "gamma_ref": _row((1, 1.0), (0, -1.0)), "dgamma_ref": _row((3, 1.0), (2, -1.0)),
+    "ddgamma_ref": _row((5, 1.0), (4, -1.0)),
+}
+
+_FIXED_SIGNALS = frozenset(("phi", "beta", "dphi", "dbeta", "s1", "ds1") + DERIVED_OUTPUTS)
+
+
+def _is_signal(name: str) -> bool:
+    """A name some arm measures: a fixed one or a node's ``U1_3``/``dU2_4``."""
+    if name in _FIXED_SIGNALS:
+        return True
+    core = name[1:] if name.startswith("d") else name
+    head, _, num = core.partition("_")
+    return head in ("U1", "U2") and num.isdigit()
+
+
+def measurement_matrices(arm: FlexibleArm, names: tuple[str, ...]):
+    """``(Cy, Dt)`` with ``y(x, tau) = Cy x + Dt tau``, or ``(None, None)`` if not linear.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    names : tuple of str
+        Signals of the measurement catalogue.
+
+    Returns
+    -------
+    Cy : ndarray, shape (p, n_x)
+    Dt : ndarray, shape (p, 2)
+        The torque feedthrough (``gamma`` through the tip slope; the tip acceleration).
+    """
+    y = measurement_function(arm, tuple(names))
+    n = arm.n_x
+    Cy = np.asarray(y(np.eye(n), np.zeros(2)), dtype=float).T
+    y00 = np.asarray(y(np.zeros(n), np.zeros(2)), dtype=float)
+    Dt = np.asarray(y(np.zeros(n), np.eye(2)), dtype=float).T - y00[:, None]
+    rng = np.random.default_rng(3)
+    x, tau = rng.normal(size=n), rng.normal(size=2)
+    if not np.allclose(y(x, tau), Cy @ x + Dt @ tau + y00, rtol=1e-12, atol=1e-12) or np.any(
+            y00):
+        return None, None
+    return Cy.reshape(len(names), n), Dt.reshape(len(names), 2)
+
+
+def _vec(name: str, v: Any, n: int) -> np.ndarray:
+    arr = np.zeros(n) if v is None else np.asarray(v, dtype=float).reshape(-1)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ParameterError(f"LTIController {name} must be {n} finite numbers; got {v!r}")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class LTIController(Controller):
+    """A ``control.StateSpace`` on named signals, run as a controller of the arm.
+
+    Parameters
+    ----------
+    system : control.StateSpace
+        Inputs named from the measurement catalogue and :data:`REFERENCE_ROWS`, outputs
+        ``tau1``, ``tau2`` (N m). Continuous (``dt = 0``) or sampled (``dt`` the sample
+        time in s).
+    y0 : array_like, shape (p,), optional
+        Operating values of the measured inputs, in their order in ``system``'s inputs
+        (rad, rad/s, m, ...); zero by default.
+    r0 : array_like, shape (m,), optional
+        Operating values of the reference inputs; zero by default.
+    u0 : array_like, shape (2,), optional
+        Torque at the operating point in N m; zero by default.
+    torque_limit : float or (float, float), optional
+        The controller's own output limit in N m (the torque is clipped to it).
+    sensors : Sensors, optional
+        Noise and quantisation of the measured signals; ``sensors.outputs`` must be
+        the measured inputs in order. Exact readings by default.
+    pose : (float, float), optional
+        Design pose (phi, beta) in rad: where :func:`flexctl.analyze` linearises by
+        default and what a gains file records.
+    name : str
+        A label for reports.
+
+    Notes
+    -----
+    Internal state ``xc = xi`` (continuous) or ``(xi, tau_prev)`` (sampled).
+
+    Examples
+    --------
+    A static PD on the hub angle and the joint-2 motor angle, sampled at 1 ms:
+
+    >>> import control as ct, numpy as np, flexctl
+    >>> K = np.array([[-1.7, 0.0, 1.7, 0.0], [0.0, -0.2, 0.0, 0.2]])
+    >>> sys = ct.ss([], [], [], K, dt=1e-3, inputs=["phi", "gamma", "phi_ref", "gamma_ref"],
+    ...             outputs=["tau1", "tau2"])
+    >>> c = flexctl.LTIController(sys)
+    >>> c.measured, c.references
+    (('phi', 'gamma'), ('phi_ref', 'gamma_ref'))
+    """
+
+    system: ct.StateSpace
+    y0: Any = None
+    r0: Any = None
+    u0: Any = None
+    torque_limit: Any = None
+    sensors: Sensors | None = None
+    pose: tuple[float, float] | None = None
+    name: str = "lti"
+    kind = "lti"
+
+    def __post_init__(self) -> None:
+        sys = self.system
+        if isinstance(sys, ct.TransferFunction):
+            raise ParameterError("system must be a control.StateSpace with named inputs; "
+                                 "convert the transfer function with control.ss(..., "
+                                 "inputs=[...], outputs=['tau1', 'tau2'])")
+        if not isinstance(sys, ct.StateSpace):
+            raise ParameterError(f"system must be a control.StateSpace; got "
+                                 f"{type(sys).__name__}")
+        outs, ins = tuple(sys.output_labels), tuple(sys.input_labels)
+        if outs != TORQUES:
+            raise ParameterError(f"system outputs must be named ('tau1', 'tau2'); got {outs}")
+        if len(set(ins)) != len(ins):
+            raise ParameterError(f"system inputs must be distinct; got {ins}")
+        bad = [s for s in ins if s not in REFERENCE_ROWS and not _is_signal(s)]
+        if bad:
+            raise ParameterError(
+                f"system input(s) {', '.join(bad)} are neither measured signals (phi, gamma, "
+                f"dphi, tip_acceleration, U1_3, ...) nor references "
+                f"({', '.join(REFERENCE_ROWS)})")
+        dt = sys.dt
+        if dt is True:
+            raise ParameterError("system.dt is True (unspecified): give the sample time in s")
+        dt = None if dt in (0, None) else float(dt)
+        if dt is not None and not (np.isfinite(dt) and dt > 0):
+            raise ParameterError(f"system.dt must be 0 (continuous) or > 0 s; got {sys.dt!r}")
+        mats = [np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D)]
+        if not all(np.all(np.isfinite(m)) for m in mats):
+            raise ParameterError("system matrices must be finite")
+        set_ = object.__setattr__
+        set_(self, "_dt", dt)
+        set_(self, "_mats", tuple(m.copy() for m in mats))
+        iy = [i for i, s in enumerate(ins) if s not in REFERENCE_ROWS]
+        ir = [i for i, s in enumerate(ins) if s in REFERENCE_ROWS]
+        set_(self, "_iy", np.array(iy, dtype=int))
+        set_(self, "_ir", np.array(ir, dtype=int))
+        set_(self, "y0", _vec("y0", self.y0, len(iy)))
+        set_(self, "r0", _vec("r0", self.r0, len(ir)))
+        set_(self, "u0", _vec("u0", self.u0, 2))
+        if self.torque_limit is not None:
+            lim = as_pair("torque_limit", self.torque_limit)
+            if np.any(lim <= 0):
+                raise ParameterError(f"torque_limit must be > 0; got {self.torque_limit!r}")
+            set_(self, "torque_limit", lim)
+        if self.sensors is not None:
+            if not isinstance(self.sensors, Sensors):
+                raise ParameterError(f"sensors must be a Sensors; got "
+                                     f"{type(self.sensors).__name__}")
+            if tuple(self.sensors.outputs) != self.measured:
+                raise ParameterError(f"sensors read {self.sensors.outputs}; the system's "
+                                     f"measured inputs are {self.measured}")
+        if self.pose is not None:
+            p = np.asarray(self.pose, dtype=float).reshape(-1)
+            if p.shape != (2,) or not np.all(np.isfinite(p)):
+                raise ParameterError(f"pose must be a finite pair (phi, beta); got "
+                                     f"{self.pose!r}")
+            set_(self, "pose", (float(p[0]), float(p[1])))
+        if not isinstance(self.name, str) or not self.name:
+            raise ParameterError(f"name must be a non-empty string; got {self.name!r}")
+
+    # ----------------------------------------------------------- the law itself
+    @property
+    def sample_time(self) -> float | None:  # type: ignore[override]
+        """Sample time in s; ``None`` for a continuous law."""
+        return self._dt
+
+    @property
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)`` on the inputs in order (copies)."""
+        return tuple(m.copy() for m in self._mats)
+
+    @property
+    def order(self) -> int:
+        """Number of states of the law, k."""
+        return self._mats[0].shape[0]
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        """Names of the input vector ``v`` in order."""
+        return tuple(self.system.input_labels)
+
+    @property
+    def measured(self) -> tuple[str, ...]:
+        """The measured signals, in their order among the inputs."""
+        return tuple(self.inputs[i] for i in self._iy)
+
+    @property
+    def references(self) -> tuple[str, ...]:
+        """The reference signals, in their order among the inputs."""
+        return tuple(self.inputs[i] for i in self._ir)
+
+    @property
+    def design_pose(self) -> tuple[float, float] | None:
+        """(phi, beta) in rad where the law was designed, if known."""
+        return self.pose
+
+    @property
+    def reference_map(self) -> np.ndarray:
+        """``S`` (m, 6): the reference inputs are ``S r``."""
+        return np.array([REFERENCE_ROWS[s] for s in self.references]).reshape(-1, 6)
+
+    def split(self) -> dict[str, np.ndarray]:
+        """The matrices by signal group: ``A, By, Br, C, Dy, Dr`` (``Br``, ``Dr`` on r (6))."""
+        A, B, C, D = self._mats
+        S = self.reference_map
+        return {"A": A, "By": B[:, self._iy], "Br": B[:, self._ir] @ S, "C": C,
+                "Dy": D[:, self._iy], "Dr": D[:, self._ir] @ S}
+
+    def offsets(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(d0, b0)``: the constant terms of the output and the state map."""
+        A, B, C, D = self._mats
+        d0 = self.u0 - D[:, self._iy] @ self.y0 - D[:, self._ir] @ self.r0
+        b0 = -B[:, self._iy] @ self.y0 - B[:, self._ir] @ self.r0
+        return d0, b0
+
+    @property
+    def limit(self) -> np.ndarray:
+        """The output limit (2,) in N m, ``inf`` for none."""
+        return np.full(2, np.inf) if self.torque_limit is None else np.asarray(
+            self.torque_limit)
+
+    # ---------------------------------------------------------------- Controller
+    def _check_arm(self, arm: FlexibleArm) -> None:
+        have = set(output_names(arm))
+        missing = [s for s in self.measured if s not in have]
+        if missing:
+            raise ParameterError(f"the {self.name} law reads {', '.join(missing)}, which this "
+                                 f"arm ({arm.n} + {arm.m} elements) does not provide")
+
+    def on_arm(self, arm: FlexibleArm) -> LTIController:
+        """This law, checked to run on ``arm`` (it reads named signals, so it is unchanged)."""
+        self._check_arm(arm)
+        return self
+
+    def initial_state(self, arm, x0):
+        self._check_arm(arm)
+        xi = np.zeros(self.order)
+        return xi if self._dt is None else np.concatenate((xi, self.u0))
+
+    def _read(self, arm, t, x, tau):
+        if self.sensors is not None:
+            return self.sensors.measure(arm, x, tau, t, interval=self._dt)
+        return np.asarray(measurement_function(arm, self.measured)(x, tau), dtype=float)
+
+    def _v(self, y, ref) -> np.ndarray:
+        v = np.zeros(len(self.inputs))
+        v[self._iy] = y - self.y0
+        v[self._ir] = self.reference_map @ np.concatenate(ref) - self.r0
+        return v
+
+    def output(self, arm, t, xc, x, ref):
+        A, B, C, D = self._mats
+        k = self.order
+        if self._dt is not None:
+            v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref)
+            return np.clip(self.u0 + C @ xc[:k] + D @ v, -self.limit, self.limit)
+        # continuous: y = y(x, 0) + Dt tau, solved for tau (the algebraic loop of gamma)
+        y_a = self._read(arm, t, x, np.zeros(2))
+        Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
+        Dy = D[:, self._iy]
+        rhs = self.u0 + C @ xc + D @ self._v(y_a, ref)
+        tau = np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
+        return np.clip(tau, -self.limit, self.limit)
+
+    def derivative(self, arm, t, xc, x, ref, tau):
+        A, B, _, _ = self._mats
+        return A @ xc + B @ self._v(self._read(arm, t, x, tau), ref)
+
+    def update(self, arm, t, xc, x, ref, tau):
+        A, B, _, _ = self._mats
+        k = self.order
+        v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref)
+        return np.concatenate((A @ xc[:k] + B @ v, np.asarray(tau, dtype=float)))
+
+    # ------------------------------------------------------------------- views
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """The form the compiled simulation runs (:class:`flexctl.sim.linear.CompiledLaw`).
+
+        ``None`` when a measured signal is not linear in the state (the tip position):
+        the simulation then runs the law on the scipy path.
+        """
+        from ..sim.linear import CompiledLaw
+
+        self._check_arm(arm)
+        Cy, Dt = measurement_matrices(arm, self.measured)
+        if Cy is None:
+            return None
+        m = self.split()
+        d0, b0 = self.offsets()
+        k, p, Z = self.order, len(self.measured), np.zeros
+        sen = self.sensors
+        extra: dict[str, Any] = {}
+        if sen is not None:
+            interval = sen.noise_interval if self._dt is None else self._dt
+            if np.any(sen.std):
+                def noise(t, sen=sen, interval=interval):
+                    return sen.noise(t, interval=interval)
+                extra["noise"] = noise
+            extra.update(noise_interval=interval, quantization=sen.quantization,
+                         n_quantized=len(sen.encoders))
+        if self._dt is None:  # v = E (C xi + Dy Cy x + Dr r + d0), E = (I - Dy Dt)^-1
+            E = np.linalg.inv(np.eye(2) - m["Dy"] @ Dt)
+            return CompiledLaw(
+                n_x=arm.n_x, n_c=k, Cc=E @ m["C"], Dx=E @ m["Dy"] @ Cy, Dr=E @ m["Dr"],
+                d0=E @ d0, Ac=m["A"], By=m["By"], Br=m["Br"], b0=b0, Cy=Cy, Dyt=Dt,
+                limit=self.limit, **extra)
+        # x_c = (xi, tau_prev); y[k] = Cy x + Dt tau_prev
+        Ac = Z((k + 2, k + 2))
+        Ac[:k, :k] = m["A"]
+        Bu = Z((k + 2, 2))
+        Bu[k:] = np.eye(2)
+        return CompiledLaw(
+            n_x=arm.n_x, n_c=k + 2, sample_time=self._dt, Cc=np.hstack((m["C"], Z((2, 2)))),
+            Dy=m["Dy"], Dr=m["Dr"], d0=d0, Ac=Ac, By=np.vstack((m["By"], Z((2, p)))),
+            Br=np.vstack((m["Br"], Z((2, 6)))), Bu=Bu, b0=np.concatenate((b0, Z(2))), Cy=Cy,
+            Dyc=np.hstack((Z((p, k)), Dt)), limit=self.limit, **extra)
+
+    def linear_law(self, model=None):
+        """The law from the measured signals to the torque, for :func:`flexctl.analyze`."""
+        from .laws import LinearLaw
+
+        m = self.split()
+        k = self.order
+        return LinearLaw(m["A"], m["By"], np.zeros((k, 2)), m["C"], m["Dy"], np.zeros((2, 2)),
+                         self._dt, self.measured, read_previous_torque=self._dt is not None)
+
+    def lti(self) -> LTIController:
+        """This law (the common form every linear kind converts to)."""
+        return self
+
+    def as_statespace(self) -> ct.StateSpace:
+        """The law as a named ``control.StateSpace`` (a copy of :attr:`system`)."""
+        A, B, C, D = self._mats
+        return ct.ss(A, B, C, D, dt=0 if self._dt is None else self._dt,
+                     inputs=list(self.inputs), outputs=list(TORQUES),
+                     states=list(self._state_names()), name=self.name)
+
+    def _state_names(self) -> tuple[str, ...]:
+        return tuple(f"xi_{i + 1}" for i in range(self.order))
+
+    def law_description(self) -> dict[str, Any]:
+        """The ``law`` section of a gains file: summary, state, signals and steps."""
+        step = "xi = A xi + B v" if self._dt is not None else "dxi/dt = A xi + B v"
+        state = ["xi"] + (["tau_prev"] if self._dt is not None else [])
+        sat = "tau = clip(tau, -limit, +limit)" if self.torque_limit is not None \
+            else "tau = saturate(tau) if a torque limit is given"
+        read = ("v = (measured - y0, references - r0) in the order of inputs; the sensors "
+                "are read while tau_prev is applied") if self._dt is not None else (
+                "v = (measured - y0, references - r0) in the order of inputs")
+        steps = [read, "tau = u0 + C xi + D v", sat, step]
+        if self._dt is not None:
+            steps.append("tau_prev = tau")
+        return {"summary": f"tau = u0 + C xi + D v, {step} ({self.name}, {self.order} states)",
+                "state": state, "measured": list(self.measured), "steps": steps,
+                "inputs": list(self.inputs),
+                "initial_state": "xi = 0" + (", tau_prev = u0" if self._dt is not None else ""),
+                "notes": "a linear law on named signals (flexctl.LTIController)"}
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description: the four matrices with signal names and the offsets."""
+        A, B, C, D = self._mats
+        xi, v = self._state_names(), self.inputs
+        return {"kind": self.kind, "sample_time": self._dt,
+                "gains": {"A": named_matrix(A, xi, xi), "B": named_matrix(B, xi, v),
+                          "C": named_matrix(C, TORQUES, xi), "D": named_matrix(D, TORQUES, v)},
+                "inputs": list(v), "y0": self.y0.tolist(), "r0": self.r0.tolist(),
+                "u0": self.u0.tolist(),
+                "torque_limit": None if self.torque_limit is None else
+                [float(t) for t in self.torque_limit],
+                "sensors": None if self.sensors is None else self.sensors.to_dict(),
+                "pose": None if self.pose is None else list(self.pose), "name": self.name}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LTIController:
+        """Inverse of :meth:`to_dict` (exact: the matrices are stored as written)."""
+        keys = {"kind", "sample_time", "gains", "inputs", "y0", "r0", "u0", "torque_limit",
+                "sensors", "pose", "name"}
+        if not isinstance(data, dict) or set(data) != keys:
+            got = sorted(data) if isinstance(data, dict) else type(data).__name__
+            raise ParameterError(f"an lti description must have the keys {sorted(keys)}; "
+                                 f"got {got}")
+        g, inputs = data["gains"], data["inputs"]
+        if not isinstance(g, dict) or set(g) != {"A", "B", "C", "D"}:
+            raise ParameterError("lti gains must be A, B, C, D")
+        if not isinstance(inputs, list) or not all(isinstance(s, str) for s in inputs):
+            raise ParameterError("lti inputs must be a list of signal names")
+        mats = {}
+        for name in "ABCD":
+            M, rows, cols = read_named_matrix(f"gains.{name}", g[name])
+            mats[name] = (M, rows, cols)
+        xi = mats["A"][1]
+        want = {"A": (xi, xi), "B": (xi, tuple(inputs)), "C": (TORQUES, xi),
+                "D": (TORQUES, tuple(inputs))}
+        for name, (rows, cols) in want.items():
+            if mats[name][1:] != (rows, cols):
+                raise ParameterError(f"gains.{name} maps {list(mats[name][2])} to "
+                                     f"{list(mats[name][1])}; expected {list(cols)} to "
+                                     f"{list(rows)}")
+        k = len(xi)
+        dt = data["sample_time"]
+        A, B = mats["A"][0].reshape(k, k), mats["B"][0].reshape(k, len(inputs))
+        C, D = mats["C"][0].reshape(2, k), mats["D"][0].reshape(2, len(inputs))
+        sys = ct.ss(A, B, C, D, dt=0 if dt is None else dt, inputs=list(inputs),
+                    outputs=list(TORQUES), states=list(xi) if k else None)
+        sensors = None if data["sensors"] is None else Sensors.from_dict(data["sensors"])
+        return cls(sys, y0=data["y0"], r0=data["r0"], u0=data["u0"],
+                   torque_limit=data["torque_limit"], sensors=sensors,
+                   pose=None if data["pose"] is None else tuple(data["pose"]),
+                   name=data["name"])
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, LTIController) and self.to_dict() == other.to_dict()
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        ts = "continuous" if self._dt is None else f"sample_time={self._dt:g} s"
+        return (f"LTIController({self.name!r}, {self.order} states, inputs "
+                f"{self.inputs}, {ts})")
