@@ -1,0 +1,192 @@
+"""LTIController: any control.StateSpace on named signals, through every view of the law."""
+
+import ctypes
+
+import control as ct
+import numpy as np
+import pytest
+
+import flexctl as fc
+from flexctl.design.lti import measurement_matrices
+from flexctl.errors import ParameterError
+from flexctl.io.sil import compile_c, find_c_compiler
+from flexctl.paper import paper_maneuver
+from flexctl.sim import fast
+
+TS = 2e-3
+INPUTS = ["phi", "gamma", "phi_ref", "beta_ref"]
+MANEUVER = paper_maneuver("quintic", 0.25)
+
+
+def random_controller(seed=0, order=6, dt=TS, scale=1.0, inputs=INPUTS):
+    """A seeded random stable discrete law plus a joint PD-like static part."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(order, order))
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # spectral radius 0.9
+    B = 0.1 * rng.normal(size=(order, len(inputs)))
+    C = 0.05 * rng.normal(size=(2, order))
+    D = np.zeros((2, len(inputs)))
+    D[:, :4] = [[-0.5, 0.0, 0.5, 0.0], [0.0, -0.05, -0.05, 0.05]]  # phi and gamma springs
+    D += 0.01 * rng.normal(size=D.shape)
+    return ct.ss(A, scale * B, scale * C, D, dt=dt, inputs=inputs, outputs=["tau1", "tau2"])
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2), structural_damping=(1e-3, 1e-3)))
+
+
+@pytest.fixture(scope="module")
+def ctrl():
+    return fc.LTIController(random_controller(), torque_limit=(0.5, 0.1), pose=(0.0, 0.0))
+
+
+def _compare(arm, c, t_final=0.25, tol=1e-9):
+    assert fast.supports(c, arm)
+    ref = fc.simulate(arm, c, MANEUVER, t_final, backend="scipy")
+    res = fc.simulate(arm, c, MANEUVER, t_final)
+    assert res.info["backend"] == "compiled"
+    err = np.abs(res.x - ref.x).max() / np.abs(ref.x).max()
+    assert err <= tol, err
+    assert np.allclose(res.tau, ref.tau, rtol=0, atol=tol * np.abs(ref.tau).max())
+    assert np.abs(ref.tau).max() > 1e-3  # the law acts
+    return ref
+
+
+def test_compiled_path_agrees_with_the_scipy_path(arm, ctrl):
+    _compare(arm, ctrl)
+
+
+def test_continuous_law_with_gamma_feedthrough_agrees_and_solves_the_algebraic_loop(arm):
+    rng = np.random.default_rng(5)
+    A = -np.diag(rng.uniform(50, 200, 4))
+    sys = ct.ss(A, 0.1 * rng.normal(size=(4, 4)), 0.1 * rng.normal(size=(2, 4)),
+                [[-0.5, 0.0, 0.5, 0.0], [0.0, -0.05, -0.05, 0.05]], inputs=INPUTS,
+                outputs=["tau1", "tau2"])
+    c = fc.LTIController(sys)
+    assert c.sample_time is None
+    # the output solves tau = u0 + C xi + D y(x, tau): check the fixed point directly
+    x = arm.pose_state(0.1, 0.2) + 1e-3 * rng.normal(size=arm.n_x)
+    ref = (np.array([0.3, 0.1]), np.zeros(2), np.zeros(2))
+    xi = rng.normal(size=4)
+    tau = c.output(arm, 0.0, xi, x, ref)
+    y = fc.design.sensors.measurement_function(arm, ("phi", "gamma"))(x, tau)
+    v = np.concatenate((y, ref[0]))
+    assert np.allclose(tau, sys.C @ xi + sys.D @ v, rtol=1e-12, atol=1e-14)
+    _compare(arm, c)
+
+
+def test_analysis_poles_are_the_python_control_interconnection(arm, ctrl):
+    an = fc.analyze(arm, ctrl, pose=(0.0, 0.0))
+    # the plant as the law sees it: x[k+1] = A x[k] + B tau[k] (zero-order hold), and
+    # y[k] = C x[k] + D tau[k-1] (the encoders are read while tau[k-1] is still applied)
+    P = ct.c2d(fc.linearize(arm, 0.0, 0.0, outputs=("phi", "gamma")), TS, method="zoh")
+    n = P.nstates
+    Pa = ct.ss(np.block([[P.A, np.zeros((n, 2))], [np.zeros((2, n + 2))]]),
+               np.vstack((P.B, np.eye(2))), np.hstack((P.C, P.D)), np.zeros((2, 2)), dt=TS)
+    sys = ctrl.system
+    K = ct.ss(sys.A, sys.B[:, :2], sys.C, sys.D[:, :2], dt=TS)
+    loop = ct.feedback(Pa, K, sign=+1)  # tau = K y
+    want = np.sort_complex(np.linalg.eigvals(loop.A))
+    got = np.sort_complex(np.asarray(an.poles))
+    assert got.shape == want.shape
+    assert np.allclose(got, want, atol=1e-9)
+
+
+def test_gains_file_round_trip_is_exact(arm, ctrl, tmp_path):
+    path = fc.save_gains(tmp_path / "lti.json", ctrl, arm=arm)
+    g = fc.load_gains(path)
+    assert g.kind == "lti" and g.controller == ctrl
+    for a, b in zip(g.controller.matrices, ctrl.matrices):
+        assert np.array_equal(a, b)
+    assert g.sample_time == TS and g.design_pose == (0.0, 0.0)
+    assert g.stability["verdict"] in ("stable", "unstable", "marginal")
+    text = path.read_text()
+    assert "tau = u0 + C xi + D v" in text  # the plain-text law
+
+
+needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler found (cc, gcc "
+                                                                 "or clang)")
+
+
+@needs_cc
+def test_generated_c_is_the_python_law_over_10000_samples(arm, ctrl, tmp_path):
+    ex = fc.export_c(ctrl, tmp_path, name="lti6", arm=arm, torque_limit=(0.5, 0.1))
+    cc = compile_c(ex, workdir=tmp_path)
+    rng = np.random.default_rng(11)
+    N = 10_000
+    ys = rng.normal(0, 0.5, size=(N, 2))
+    refs = rng.normal(0, 0.5, size=(N, 6))
+    s = np.zeros(ex.state_size)
+    p = ctypes.POINTER(ctypes.c_double)
+    cc._init(s.ctypes.data_as(p))
+    A, B, C, D = ctrl.matrices
+    xi = np.zeros(ctrl.order)
+    worst, saturated = 0.0, 0
+    for k in range(N):
+        y, r = np.ascontiguousarray(ys[k]), np.ascontiguousarray(refs[k])
+        tau_c = np.zeros(2)
+        cc._step(s.ctypes.data_as(p), y.ctypes.data_as(p), r.ctypes.data_as(p),
+                 tau_c.ctypes.data_as(p))
+        v = np.concatenate((y, r[:2]))
+        u = C @ xi + D @ v
+        tau = np.clip(u, -ctrl.limit, ctrl.limit)
+        saturated += int(np.any(tau != u))
+        xi = A @ xi + B @ v
+        worst = max(worst, np.abs(tau_c - tau).max() / max(1.0, np.abs(tau).max()))
+    assert worst <= 1e-12, worst
+    assert saturated > 100  # the limit is exercised
+    assert np.allclose(s[2:], xi, rtol=1e-12, atol=1e-12)  # state struct: tau_prev, xi
+
+
+@needs_cc
+def test_software_in_the_loop_on_the_arm(arm, ctrl, tmp_path):
+    from flexctl.io.sil import check_in_loop
+
+    ex = fc.export_c(ctrl, tmp_path, name="lti_sil", arm=arm)
+    report = check_in_loop(arm, compile_c(ex, workdir=tmp_path), MANEUVER, 0.2, rtol=1e-9)
+    assert report["samples"] == 100 and report["max_rel"] <= 1e-12, report
+
+
+def test_output_feedback_runs_on_another_mesh(ctrl):
+    fine = fc.FlexibleArm(fc.ArmParameters(n_elements=(3, 4), structural_damping=(1e-3, 1e-3)))
+    res = _compare(fine, ctrl)
+    assert res.x.shape[1] == fine.n_x
+
+
+def test_a_law_reading_states_refuses_an_arm_without_them(arm):
+    sys = ct.ss([], [], [], np.ones((2, 1)), dt=TS, inputs=["U1_2"], outputs=["tau1", "tau2"])
+    c = fc.LTIController(sys)
+    c.initial_state(arm, arm.pose_state())  # 2 + 2 elements: U1_2 exists
+    coarse = fc.FlexibleArm(fc.ArmParameters(n_elements=(1, 1)))
+    with pytest.raises(ParameterError, match="U1_2"):
+        fc.simulate(coarse, c, MANEUVER, 0.01)
+
+
+def test_measurement_matrices_are_the_catalogue(arm):
+    Cy, Dt = measurement_matrices(arm, ("phi", "gamma", "dphi"))
+    x = np.random.default_rng(1).normal(size=arm.n_x)
+    tau = np.array([0.3, -0.2])
+    y = fc.design.sensors.measurement_function(arm, ("phi", "gamma", "dphi"))(x, tau)
+    assert np.allclose(Cy @ x + Dt @ tau, y, rtol=1e-12, atol=1e-14)
+    assert Dt[1, 1] != 0.0 and not np.any(Dt[0])  # gamma feels tau2 through the tip slope
+    assert measurement_matrices(arm, ("tip_x",)) == (None, None)  # not linear
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(outputs=["u1", "u2"]), "outputs must be named"),
+    (dict(inputs=["phi", "gamma", "phi_ref", "torque"]), "torque"),
+    (dict(dt=True), "unspecified"),
+])
+def test_bad_systems_are_refused_with_the_reason(bad, match):
+    kw = dict(inputs=INPUTS, outputs=["tau1", "tau2"], dt=TS) | bad
+    sys = ct.ss(np.eye(1) * 0.5, np.ones((1, 4)), np.ones((2, 1)), np.zeros((2, 4)), **kw)
+    with pytest.raises(ParameterError, match=match):
+        fc.LTIController(sys)
+
+
+def test_transfer_functions_and_other_objects_are_refused():
+    with pytest.raises(ParameterError, match="StateSpace"):
+        fc.LTIController(ct.tf([1], [1, 1]))
+    with pytest.raises(ParameterError, match="StateSpace"):
+        fc.LTIController(np.eye(2))
