@@ -29,6 +29,7 @@ from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
 from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
 from .lqr import DELAY_STATES, LQRDesign, named_matrix, read_named_matrix
+from .lti import LTIController
 from .observers import (
     _operating_point,
     check_observability,
@@ -522,6 +523,87 @@ class LQGController(Controller):
         common.update(Dr=None, Dg=None)
         return CompiledLaw(n_c=nc, Cc=Cc, Ac=Ac, By=By, Bu=Bu, b0=b0, Br=Br, Bg=Bg, Cy=Cy,
                            Dyc=Dyc, **common)
+
+    def lti(self) -> LTIController:
+        r"""The law on named signals: an :class:`~flexctl.LTIController` that runs on any arm.
+
+        In deviations from the design point, ``x_t = xhat - x0``, ``dy = y - y0``,
+        ``dr = r - r0`` and ``du`` the applied torque's (the inputs ``tau1``, ``tau2``),
+        with ``x_ref - x0 = P dr`` (the reference angles and rates at zero deflection):
+
+        * continuous: :math:`\dot x_t = (A - LC) x_t + (B - LD) du + L dy`,
+          :math:`\tau = u_0 - K x_t + K P dr`;
+        * sampled, state ``(x_p, u_p)`` (the prediction and the torque applied while the
+          encoders are read): the innovation :math:`e = dy - C x_p - D u_p`, the fed-back
+          estimate :math:`x_f = x_p + M e` (current form) or :math:`x_p` (predictor), then
+          :math:`\tau = u_0 - K x_f + K P dr`, :math:`x_p^+ = A x_f + B du` (:math:`+ L e`
+          for the predictor) and :math:`u_p^+ = du`.
+
+        The same equations as :meth:`output` and :meth:`update`, so the same runs; its
+        first state is the one :meth:`initial_state` reads from the encoders. The
+        estimator keeps the design model's states, but reads only ``phi``, ``gamma``
+        (the sensors), so the law runs on a finer mesh or another payload: what a
+        robustness check needs.
+
+        Raises
+        ------
+        ParameterError
+            With a computation delay designed in (``Kw``), a given ``x_hat0`` or under
+            gravity (the reference equilibrium is not linear in the reference).
+        """
+        obs, K = self.observer, self.K
+        if self.Kw is not None or self.x_hat0 is not None:
+            raise ParameterError("the LQG's state-space form has no computation delay (Kw) "
+                                 "or fixed initial estimate (x_hat0)")
+        deflection = [i for i, s in enumerate(obs.states) if s not in (
+            "phi", "beta", "dphi", "dbeta")]
+        if np.any(obs.u0) or np.any(obs.x0[deflection]):
+            raise ParameterError("the LQG's state-space form is for the horizontal arm (no "
+                                 "holding torque at the design point)")
+        A, B, C, D = obs.A, obs.B, obs.C, obs.D
+        n, p = A.shape[0], C.shape[0]
+        names = ("phi", "beta", "dphi", "dbeta")
+        P = np.zeros((n, 4))
+        for j, sig in enumerate(names):
+            P[obs.states.index(sig), j] = 1.0
+        r0 = P.T @ obs.x0
+        KP = K @ P
+        Z = np.zeros
+        # the initial estimate from the encoders: phi, and beta = phi + gamma
+        X0 = Z((n, p))
+        outs = obs.outputs
+        if "phi" in outs:
+            X0[obs.states.index("phi"), outs.index("phi")] = 1.0
+            X0[obs.states.index("beta"), outs.index("phi")] = 1.0
+        if "gamma" in outs:
+            X0[obs.states.index("beta"), outs.index("gamma")] = 1.0
+        if self.sample_time is None:
+            L = obs.L
+            Al, By, Bu, Cl, Dy = A - L @ C, L, B - L @ D, -K, Z((2, p))
+        else:
+            if self.form == "current":
+                M = obs.M
+                F, Fy, Fu = np.eye(n) - M @ C, M, -M @ D  # x_f = F x_p + Fy dy + Fu u_p
+                top = np.hstack((A @ F, A @ Fu))
+                By1 = A @ Fy
+            else:
+                L = obs.L
+                F, Fy, Fu = np.eye(n), Z((n, p)), Z((n, 2))
+                top = np.hstack((A - L @ C, -L @ D))
+                By1 = L
+            Al = np.vstack((top, Z((2, n + 2))))
+            By = np.vstack((By1, Z((2, p))))
+            Bu = np.vstack((B, np.eye(2)))
+            Cl = np.hstack((-K @ F, -K @ Fu))
+            Dy = -K @ Fy
+            X0 = np.vstack((X0, Z((2, p))))
+        k = Al.shape[0]
+        sys = ct.ss(Al, np.hstack((By, Z((k, 4)), Bu)), Cl, np.hstack((Dy, KP, Z((2, 2)))),
+                    dt=0 if self.sample_time is None else self.sample_time,
+                    inputs=list(outs) + [f"{s}_ref" for s in names] + ["tau1", "tau2"],
+                    outputs=["tau1", "tau2"])
+        return LTIController(sys, y0=obs.y0, r0=r0, u0=obs.u0, sensors=self.sensors,
+                             pose=(float(r0[0]), float(r0[1])), name="lqg", initial_map=X0)
 
     def __eq__(self, other: object) -> bool:
         """Equal when the descriptions (gains, observer, sensors, settings) are."""

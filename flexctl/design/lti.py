@@ -4,9 +4,11 @@ r"""Any linear controller as one state-space law on named signals.
 inputs are names from the measurement catalogue (``phi``, ``gamma``, ``dphi``,
 ``tip_acceleration``, ``U1_3``, ...: :func:`flexctl.model.linearization.output_names`)
 and reference signals (:data:`REFERENCE_ROWS`: ``phi_ref``, ``beta_ref``, their rates and
-accelerations, ``gamma_ref = beta_ref - phi_ref``); its outputs are ``tau1`` and
-``tau2``. With ``v`` the input vector in the system's order, measured signals taken
-from their operating values ``y0`` and references from ``r0``,
+accelerations, ``gamma_ref = beta_ref - phi_ref``) and, for a law with an estimator,
+``tau1`` and ``tau2``: the torque applied to the arm (after any limit; the law's output
+may not feed them through). Its outputs are ``tau1`` and ``tau2``. With ``v`` the input
+vector in the system's order, measured signals taken from their operating values ``y0``,
+references from ``r0`` and the applied torque from ``u0``,
 
 .. math::
 
@@ -130,6 +132,9 @@ class LTIController(Controller):
         Inputs named from the measurement catalogue and :data:`REFERENCE_ROWS`, outputs
         ``tau1``, ``tau2`` (N m). Continuous (``dt = 0``) or sampled (``dt`` the sample
         time in s).
+    initial_map : array_like, shape (k, p), optional
+        The law's state at t = 0 from the first reading, ``xi(0) = initial_map (y(0) - y0)``
+        (an estimator starting from the encoders); zero by default.
     y0 : array_like, shape (p,), optional
         Operating values of the measured inputs, in their order in ``system``'s inputs
         (rad, rad/s, m, ...); zero by default.
@@ -173,6 +178,7 @@ class LTIController(Controller):
     sensors: Sensors | None = None
     pose: tuple[float, float] | None = None
     name: str = "lti"
+    initial_map: Any = None
     kind = "lti"
 
     def __post_init__(self) -> None:
@@ -189,12 +195,13 @@ class LTIController(Controller):
             raise ParameterError(f"system outputs must be named ('tau1', 'tau2'); got {outs}")
         if len(set(ins)) != len(ins):
             raise ParameterError(f"system inputs must be distinct; got {ins}")
-        bad = [s for s in ins if s not in REFERENCE_ROWS and not _is_signal(s)]
+        bad = [s for s in ins if s not in REFERENCE_ROWS and s not in TORQUES
+               and not _is_signal(s)]
         if bad:
             raise ParameterError(
                 f"system input(s) {', '.join(bad)} are neither measured signals (phi, gamma, "
-                f"dphi, tip_acceleration, U1_3, ...) nor references "
-                f"({', '.join(REFERENCE_ROWS)})")
+                f"dphi, tip_acceleration, U1_3, ...), references ({', '.join(REFERENCE_ROWS)}) "
+                f"nor the applied torque (tau1, tau2)")
         dt = sys.dt
         if dt is True:
             raise ParameterError("system.dt is True (unspecified): give the sample time in s")
@@ -207,10 +214,24 @@ class LTIController(Controller):
         set_ = object.__setattr__
         set_(self, "_dt", dt)
         set_(self, "_mats", tuple(m.copy() for m in mats))
-        iy = [i for i, s in enumerate(ins) if s not in REFERENCE_ROWS]
+        iy = [i for i, s in enumerate(ins) if s not in REFERENCE_ROWS and s not in TORQUES]
         ir = [i for i, s in enumerate(ins) if s in REFERENCE_ROWS]
+        iu = [(i, TORQUES.index(s)) for i, s in enumerate(ins) if s in TORQUES]
+        if iu and np.any(mats[3][:, [i for i, _ in iu]]):
+            raise ParameterError("the law's output may not feed the applied torque (inputs "
+                                 "tau1, tau2) through: D must be zero in those columns")
         set_(self, "_iy", np.array(iy, dtype=int))
         set_(self, "_ir", np.array(ir, dtype=int))
+        set_(self, "_iu", tuple(iu))
+        k = mats[0].shape[0]
+        if self.initial_map is None:
+            set_(self, "initial_map", np.zeros((k, len(iy))))
+        else:
+            X = np.asarray(self.initial_map, dtype=float)
+            if X.shape != (k, len(iy)) or not np.all(np.isfinite(X)):
+                raise ParameterError(f"initial_map must be finite, ({k}, {len(iy)}); got "
+                                     f"{X.shape}")
+            set_(self, "initial_map", X.copy())
         set_(self, "y0", _vec("y0", self.y0, len(iy)))
         set_(self, "r0", _vec("r0", self.r0, len(ir)))
         set_(self, "u0", _vec("u0", self.u0, 2))
@@ -277,17 +298,23 @@ class LTIController(Controller):
         return np.array([REFERENCE_ROWS[s] for s in self.references]).reshape(-1, 6)
 
     def split(self) -> dict[str, np.ndarray]:
-        """The matrices by signal group: ``A, By, Br, C, Dy, Dr`` (``Br``, ``Dr`` on r (6))."""
+        """The matrices by signal group: ``A, By, Br, Bu, C, Dy, Dr``.
+
+        ``Br`` and ``Dr`` act on r (6), ``Bu`` on the applied torque (tau1, tau2).
+        """
         A, B, C, D = self._mats
         S = self.reference_map
-        return {"A": A, "By": B[:, self._iy], "Br": B[:, self._ir] @ S, "C": C,
+        Bu = np.zeros((A.shape[0], 2))
+        for i, j in self._iu:
+            Bu[:, j] = B[:, i]
+        return {"A": A, "By": B[:, self._iy], "Br": B[:, self._ir] @ S, "Bu": Bu, "C": C,
                 "Dy": D[:, self._iy], "Dr": D[:, self._ir] @ S}
 
     def offsets(self) -> tuple[np.ndarray, np.ndarray]:
         """``(d0, b0)``: the constant terms of the output and the state map."""
         A, B, C, D = self._mats
         d0 = self.u0 - D[:, self._iy] @ self.y0 - D[:, self._ir] @ self.r0
-        b0 = -B[:, self._iy] @ self.y0 - B[:, self._ir] @ self.r0
+        b0 = -B[:, self._iy] @ self.y0 - B[:, self._ir] @ self.r0 - self.split()["Bu"] @ self.u0
         return d0, b0
 
     @property
@@ -312,6 +339,8 @@ class LTIController(Controller):
     def initial_state(self, arm, x0):
         self._check_arm(arm)
         xi = np.zeros(self.order)
+        if np.any(self.initial_map):
+            xi = self.initial_map @ (self._read(arm, 0.0, x0, self.u0) - self.y0)
         return xi if self._dt is None else np.concatenate((xi, self.u0))
 
     def _read(self, arm, t, x, tau):
@@ -319,10 +348,13 @@ class LTIController(Controller):
             return self.sensors.measure(arm, x, tau, t, interval=self._dt)
         return np.asarray(measurement_function(arm, self.measured)(x, tau), dtype=float)
 
-    def _v(self, y, ref) -> np.ndarray:
+    def _v(self, y, ref, tau=None) -> np.ndarray:
         v = np.zeros(len(self.inputs))
         v[self._iy] = y - self.y0
         v[self._ir] = self.reference_map @ np.concatenate(ref) - self.r0
+        if tau is not None:
+            for i, j in self._iu:
+                v[i] = tau[j] - self.u0[j]
         return v
 
     def output(self, arm, t, xc, x, ref):
@@ -341,12 +373,12 @@ class LTIController(Controller):
 
     def derivative(self, arm, t, xc, x, ref, tau):
         A, B, _, _ = self._mats
-        return A @ xc + B @ self._v(self._read(arm, t, x, tau), ref)
+        return A @ xc + B @ self._v(self._read(arm, t, x, tau), ref, tau)
 
     def update(self, arm, t, xc, x, ref, tau):
         A, B, _, _ = self._mats
         k = self.order
-        v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref)
+        v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref, tau)
         return np.concatenate((A @ xc[:k] + B @ v, np.asarray(tau, dtype=float)))
 
     # ------------------------------------------------------------------- views
@@ -379,13 +411,12 @@ class LTIController(Controller):
             E = np.linalg.inv(np.eye(2) - m["Dy"] @ Dt)
             return CompiledLaw(
                 n_x=arm.n_x, n_c=k, Cc=E @ m["C"], Dx=E @ m["Dy"] @ Cy, Dr=E @ m["Dr"],
-                d0=E @ d0, Ac=m["A"], By=m["By"], Br=m["Br"], b0=b0, Cy=Cy, Dyt=Dt,
+                d0=E @ d0, Ac=m["A"], By=m["By"], Br=m["Br"], Bu=m["Bu"], b0=b0, Cy=Cy, Dyt=Dt,
                 limit=self.limit, **extra)
         # x_c = (xi, tau_prev); y[k] = Cy x + Dt tau_prev
         Ac = Z((k + 2, k + 2))
         Ac[:k, :k] = m["A"]
-        Bu = Z((k + 2, 2))
-        Bu[k:] = np.eye(2)
+        Bu = np.vstack((m["Bu"], np.eye(2)))
         return CompiledLaw(
             n_x=arm.n_x, n_c=k + 2, sample_time=self._dt, Cc=np.hstack((m["C"], Z((2, 2)))),
             Dy=m["Dy"], Dr=m["Dr"], d0=d0, Ac=Ac, By=np.vstack((m["By"], Z((2, p)))),
@@ -397,8 +428,7 @@ class LTIController(Controller):
         from .laws import LinearLaw
 
         m = self.split()
-        k = self.order
-        return LinearLaw(m["A"], m["By"], np.zeros((k, 2)), m["C"], m["Dy"], np.zeros((2, 2)),
+        return LinearLaw(m["A"], m["By"], m["Bu"], m["C"], m["Dy"], np.zeros((2, 2)),
                          self._dt, self.measured, read_previous_torque=self._dt is not None)
 
     def lti(self) -> LTIController:
@@ -445,13 +475,14 @@ class LTIController(Controller):
                 "torque_limit": None if self.torque_limit is None else
                 [float(t) for t in self.torque_limit],
                 "sensors": None if self.sensors is None else self.sensors.to_dict(),
-                "pose": None if self.pose is None else list(self.pose), "name": self.name}
+                "pose": None if self.pose is None else list(self.pose), "name": self.name,
+                "initial_map": named_matrix(self.initial_map, xi, self.measured)}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LTIController:
         """Inverse of :meth:`to_dict` (exact: the matrices are stored as written)."""
         keys = {"kind", "sample_time", "gains", "inputs", "y0", "r0", "u0", "torque_limit",
-                "sensors", "pose", "name"}
+                "sensors", "pose", "name", "initial_map"}
         if not isinstance(data, dict) or set(data) != keys:
             got = sorted(data) if isinstance(data, dict) else type(data).__name__
             raise ParameterError(f"an lti description must have the keys {sorted(keys)}; "
@@ -480,10 +511,15 @@ class LTIController(Controller):
         sys = ct.ss(A, B, C, D, dt=0 if dt is None else dt, inputs=list(inputs),
                     outputs=list(TORQUES), states=list(xi) if k else None)
         sensors = None if data["sensors"] is None else Sensors.from_dict(data["sensors"])
+        X, rows, cols = read_named_matrix("initial_map", data["initial_map"])
+        measured = tuple(s for s in inputs if s not in REFERENCE_ROWS and s not in TORQUES)
+        if rows != xi or cols != measured:
+            raise ParameterError(f"initial_map maps {list(cols)} to {list(rows)}; expected "
+                                 f"{list(measured)} to {list(xi)}")
         return cls(sys, y0=data["y0"], r0=data["r0"], u0=data["u0"],
                    torque_limit=data["torque_limit"], sensors=sensors,
                    pose=None if data["pose"] is None else tuple(data["pose"]),
-                   name=data["name"])
+                   name=data["name"], initial_map=X.reshape(k, len(measured)))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, LTIController) and self.to_dict() == other.to_dict()

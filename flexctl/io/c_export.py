@@ -332,6 +332,9 @@ def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
         locals_.append(f"v[{nv}]")
     y0, r0 = iter(c.y0), iter(c.r0)
     for j, s in enumerate(c.inputs):
+        if s in ("tau1", "tau2"):
+            code.line(f"v[{j}] = 0;  /* {s} applied: set after the limit */")
+            continue
         if s in measured:
             code.line(f"v[{j}] = y[{measured.index(s)}] - {code.lit(next(y0))};  /* {s} */")
             code.count(add=1)
@@ -347,11 +350,31 @@ def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
         code.matvec("tau", C, "C", "s->xi", "+=")
     code.matvec("tau", D, "D", "v", "+=")
     _saturate(code, limit)
+    for j, s in enumerate(c.inputs):
+        if s in ("tau1", "tau2"):
+            i = ("tau1", "tau2").index(s)
+            code.line(f"v[{j}] = tau[{i}] - {code.lit(c.u0[i])};  /* {s} applied */")
+            code.count(add=1)
     if k:
         code.matvec("xn", A, "A", "s->xi", "=")
         code.matvec("xn", B, "B", "v", "+=")
         code.line("memcpy(s->xi, xn, sizeof xn);")
     return measured, f" ({k} states)"
+
+
+def _state_space_start(code: _Code, c: LTIController) -> list[str]:
+    """``NAME_init_measured`` body of a law whose state starts from the first reading."""
+    X = np.asarray(c.initial_map, dtype=float)
+    if not np.any(X):
+        return []
+    lines = [f"    {code.name}_init(s);"]
+    xm = code.const("XI0_MAP", X)
+    for i in range(X.shape[0]):
+        terms = " + ".join(f"{xm}[{i}][{j}] * (y[{j}] - {code.lit(y)})"
+                           for j, y in enumerate(c.y0) if X[i, j] != 0.0)
+        if terms:
+            lines.append(f"    s->xi[{i}] = {terms};")
+    return lines
 
 
 def _header_comment(name, kind, form, T, measured, law, limit, ops, source, version, real,
@@ -601,6 +624,8 @@ def export_c(
     if any(f[0] == "w" for f in state):
         init += [f"    s->w[0] = {code.lit(u0[0])};", f"    s->w[1] = {code.lit(u0[1])};"]
     init_measured = [f"    {name}_init(s);"]
+    if lti is not None:
+        init_measured = _state_space_start(code, lti) or init_measured
     if isinstance(controller, LQGController):
         obs = controller.observer
         x0 = obs.x0

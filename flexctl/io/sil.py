@@ -126,9 +126,9 @@ class CompiledController(Controller):
         c.initial_state(arm, x0)  # the same checks of the arm as the Python controller
         s = np.zeros(self.exported.state_size, dtype=self._dtype)
         self._init(self._p(s))
-        if self._sensors is not None:
-            y = self._measure(arm, 0.0, np.asarray(x0, float), np.asarray(s[:2], float))
-            self._init_measured(self._p(s), self._p(y))
+        # every law's NAME_init_measured: those that start from the first reading do so
+        y = self._measure(arm, 0.0, np.asarray(x0, float), np.asarray(s[:2], float))
+        self._init_measured(self._p(s), self._p(y))
         return s.astype(float)
 
     def _run(self, arm, t, xc, x, ref):

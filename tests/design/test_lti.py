@@ -190,3 +190,61 @@ def test_transfer_functions_and_other_objects_are_refused():
         fc.LTIController(ct.tf([1], [1, 1]))
     with pytest.raises(ParameterError, match="StateSpace"):
         fc.LTIController(np.eye(2))
+
+
+@pytest.fixture(scope="module")
+def posed():
+    """An arm, a design model away from the origin and a maneuver about it."""
+    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(3, 2), structural_damping=(1e-3, 1e-3)))
+    sys = fc.linearize(arm, 0.5, 0.3, outputs=fc.design.lqr.DESIGN_OUTPUTS + ("gamma",))
+    m = fc.Maneuver(start=(0.4, 0.2), end=(0.6, 0.5), duration=0.5, profile="quintic")
+    return arm, sys, m
+
+
+@pytest.mark.parametrize("form", ["current", "predictor"])
+def test_sampled_lqg_in_state_space_form_is_the_lqg(posed, form):
+    arm, sys, m = posed
+    lqr = fc.design_lqr(sys, sample_time=1e-3)
+    lqg = fc.design_lqg(sys, lqr.K, sensors=fc.Sensors(noise_std=1e-4, seed=1),
+                        sample_time=1e-3, Qn=1e-3, form=form)
+    lti = lqg.lti()
+    assert lti.order == arm.n_x + 2 and lti.measured == ("phi", "gamma")
+    a = fc.simulate(arm, lqg, m, 0.6, backend="scipy", torque_limit=0.05)
+    b = fc.simulate(arm, lti, m, 0.6, backend="scipy", torque_limit=0.05)
+    assert np.abs(a.x - b.x).max() <= 1e-10 * np.abs(a.x).max()
+    assert np.any(np.abs(a.tau) >= 0.05 - 1e-12)  # the limit acted: the law sees the applied torque
+    an1, an2 = fc.analyze(arm, lqg), fc.analyze(arm, lti)
+    assert np.allclose(np.sort_complex(an1.poles), np.sort_complex(an2.poles), atol=1e-9)
+    assert an1.summary()["disk_margin"] == pytest.approx(an2.summary()["disk_margin"], rel=1e-6)
+
+
+def test_continuous_lqg_in_state_space_form_is_the_lqg(posed):
+    arm, sys, m = posed
+    lqg = fc.design_lqg(sys, fc.design_lqr(sys).K, sensors=fc.Sensors(), Qn=1e-3,
+                        Rn=1e-8 * np.eye(2))
+    lti = lqg.lti()
+    a = fc.simulate(arm, lqg, m, 0.6, backend="scipy", rtol=1e-10, atol=1e-12)
+    b = fc.simulate(arm, lti, m, 0.6, backend="scipy", rtol=1e-10, atol=1e-12)
+    assert np.abs(a.x - b.x).max() <= 1e-9 * np.abs(a.x).max()
+
+
+def test_the_lqg_refuses_another_mesh_and_its_state_space_form_runs_there(posed):
+    arm, sys, m = posed
+    lqg = fc.design_lqg(sys, fc.design_lqr(sys, sample_time=1e-3).K,
+                        sensors=fc.Sensors(noise_std=1e-4, seed=1), sample_time=1e-3, Qn=1e-3)
+    fine = fc.FlexibleArm(arm.params.replace(n_elements=(4, 4)))
+    with pytest.raises(ParameterError, match="designed for states"):
+        fc.simulate(fine, lqg, m, 0.1)
+    res = fc.simulate(fine, lqg.lti(), m, 1.5)
+    assert res.info["backend"] == "compiled"
+    # it reaches the target on the finer mesh
+    assert abs(res.x[-1, fine.i_phi] - 0.6) < 5e-3 and abs(res.x[-1, fine.i_beta] - 0.5) < 5e-3
+
+
+def test_lqg_state_space_form_refuses_gravity():
+    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2), gravity=9.81))
+    sys = fc.linearize(arm, 0.3, 0.2, outputs=fc.design.lqr.DESIGN_OUTPUTS + ("gamma",))
+    lqg = fc.design_lqg(sys, fc.design_lqr(sys, sample_time=1e-3).K,
+                        sensors=fc.Sensors(noise_std=1e-4), sample_time=1e-3, Qn=1e-3)
+    with pytest.raises(ParameterError, match="horizontal"):
+        lqg.lti()
