@@ -522,9 +522,9 @@ def balanced_reduction(
     Balanced truncation needs a stable system. The free arm has rigid poles at
     0: they are split off (block diagonalisation) and kept exactly, and the
     stable rest is reduced by the square-root method on scipy's Lyapunov solver
-    (the same result whether slycot is installed or not). Undamped flexible modes (no structural damping, open loop) are
-    not stable, so the method does not apply: add damping or reduce a closed
-    loop.
+    (the same result whether slycot is installed or not). Undamped flexible modes
+    (no structural damping, open loop) are not stable, so the method does not
+    apply: add damping or reduce a closed loop.
 
     Parameters
     ----------
