@@ -36,6 +36,7 @@ from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
 from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state, rigid_arm_constants
+from .riccati import check_detectable, solve_riccati
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.linearization import OperatingPoint
@@ -555,8 +556,10 @@ def design_lqr(
     Raises
     ------
     DesignError
-        If the Riccati equation has no stabilising solution or the closed
-        loop of the design model is not stable (the stability gate).
+        If the weights leave a mode that does not decay by itself unweighted
+        (:func:`~flexctl.design.riccati.check_detectable`, naming the mode), the
+        Riccati equation has no stabilising solution or the closed loop of the design
+        model is not stable (the stability gate).
     """
     if schedule is not None:
         from .scheduling import design_scheduled_lqr
@@ -607,11 +610,11 @@ def design_lqr(
         # the integrator z of a sampled design is held over the sample (forward Euler)
         Qu, Ru, Nu = sampled_weights(sys.A, sys.B, Q, R, N, dt,
                                      held_states=2 if integral else 0)
+    # PBH on (A, Q^1/2) before the solver, which may fail or return a pole 1e-6 from the axis
+    check_detectable(plant.A, plant.B, Qu, Ru, Nu, state_labels=plant.state_labels,
+                     sample_time=dt)
     try:
-        if dt is None:
-            K, S, E = ct.lqr(plant, Q, R, N)
-        else:
-            K, S, E = ct.dlqr(plant, Qu, Ru, Nu)
+        K, S, E = solve_riccati(plant, Qu, Ru, Nu)
     except (ValueError, np.linalg.LinAlgError, ct.ControlArgument) as exc:
         raise DesignError(f"LQR design failed ({exc}); check that every mode is weighted "
                           "(e.g. joint_angle) and R > 0") from exc

@@ -22,8 +22,12 @@ def test_gain_solves_the_riccati_equation(arm):
     S = scipy.linalg.solve_continuous_are(A, B, d.Q, d.R)
     np.testing.assert_allclose(d.S, S, rtol=1e-6, atol=1e-9 * np.abs(S).max())
     # CARE residual: A'S + SA - S B R^-1 B' S + Q = 0, K = R^-1 B' S
-    res = A.T @ d.S + d.S @ A - d.S @ B @ np.linalg.solve(d.R, B.T @ d.S) + d.Q
-    assert np.abs(res).max() < 1e-7 * np.abs(d.Q).max()
+    quad = d.S @ B @ np.linalg.solve(d.R, B.T @ d.S)
+    res = A.T @ d.S + d.S @ A - quad + d.Q
+    # relative to the size of the terms that cancel (|A'S| ~ 1e7 here, 1e3 |Q|), not to |Q|:
+    # solvers leave 5e-7 (scipy) to 6e-2 (SLICOT) of absolute residual on this arm
+    size = 2 * np.abs(A.T @ d.S).max() + np.abs(quad).max() + np.abs(d.Q).max()
+    assert np.abs(res).max() < 1e-8 * size
     np.testing.assert_allclose(d.K, np.linalg.solve(d.R, B.T @ d.S), rtol=1e-8,
                                atol=1e-10 * np.abs(d.K).max())
     assert d.K.shape == (2, arm.n_x) and d.state_labels == arm.state_names
@@ -60,11 +64,42 @@ def test_integral_action_augments_two_states(arm):
     assert c.state_feedback(arm) is None
 
 
-def test_unweighted_joint_angles_are_refused(arm):
-    # the tip position alone leaves a combination of the joint angles free
+@pytest.mark.parametrize("sample_time", [None, 1e-3])
+def test_unweighted_joint_angles_are_refused(arm, sample_time):
+    # the tip position alone leaves a combination of the joint angles free at the straight
+    # pose (0, 0): refused by the PBH test, not left to the Riccati solver (which fails on one
+    # machine and returns a pole at Re s = -6e-6 on another)
     w = LQRWeights(joint_angle=None, deflection=None, joint_rate=None)
-    with pytest.raises(DesignError):
-        design_lqr(arm, w)
+    with pytest.raises(DesignError, match=r"mode undetectable: the mode at 0 Hz \(mostly "
+                       r"(phi [+-]0\.71, beta [+-]0\.71|beta [+-]0\.71, phi [+-]0\.71)\)"):
+        design_lqr(arm, w, sample_time=sample_time)
+    # bent, the tip position sees both joint angles: the same weights pass the test (sampled
+    # at 1 ms both Riccati solvers then fail on the conditioning, an error of its own)
+    d = design_lqr(arm, w, pose=(0.768, 0.384))
+    assert np.all(d.poles.real < 0)
+
+
+def test_detectability_check_tolerance_and_cross_weight():
+    from flexctl.design.riccati import check_detectable, undetectable_mode
+
+    # double integrator: position unweighted and the cross weight N cancelling a rate weight
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    assert undetectable_mode(A, np.diag([1.0, 0.0])) is None
+    s, v = undetectable_mode(A, np.diag([0.0, 1.0]))
+    assert s == 0 and abs(v[0]) == pytest.approx(1.0)
+    with pytest.raises(DesignError, match=r"0 Hz \(mostly p \+1\)"):
+        check_detectable(A, B, np.diag([0.0, 1.0]), np.eye(1), state_labels=("p", "v"))
+    # (p + u)^2: Q - N R^-1 N' = 0 and A - B R^-1 N' an undamped oscillator at 1 rad/s
+    with pytest.raises(DesignError, match="the mode at 0.159 Hz"):
+        check_detectable(A, B, np.diag([1.0, 0.0]), np.eye(1), np.array([[1.0], [0.0]]))
+    # a stable unweighted mode is detectable; an unstable one is not, sampled too
+    assert undetectable_mode(np.diag([-1.0, 2.0]), np.diag([0.0, 1.0])) is None
+    assert undetectable_mode(np.diag([0.5, 1.01]), np.diag([0.0, 1.0]), sample_time=0.1) is None
+    s, _ = undetectable_mode(np.diag([0.5, 1.01]), np.diag([1.0, 0.0]), sample_time=0.1)
+    assert s.real == pytest.approx(np.log(1.01) / 0.1)
+    # a weak weight (gain 1e-6 of the largest) passes, one below the tolerance does not
+    assert undetectable_mode(A, np.diag([1e-12, 1.0])) is None
+    assert undetectable_mode(A, np.diag([1e-18, 1.0])) is not None
 
 
 def test_full_matrix_override_and_shape_check(arm):
