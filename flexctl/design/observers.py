@@ -38,6 +38,7 @@ import scipy.linalg
 from ..errors import DesignError, ParameterError
 from ..model.linearization import operating_point
 from ..model.parameters import check_positive
+from .riccati import with_scipy_fallback
 
 __all__ = [
     "Observability",
@@ -546,14 +547,14 @@ def kalman_gain(
     try:
         if sample_time is None:
             W = G @ Qn @ G.T  # noise enters as G w: pass G Qn G' (symmetrised) with G = I
-            L, P, E = ct.lqe(A, np.eye(n), C, 0.5 * (W + W.T), Rn)
+            L, P, E = with_scipy_fallback(ct.lqe, A, np.eye(n), C, 0.5 * (W + W.T), Rn)
             return KalmanGain(L=np.asarray(L), M=None, P=np.asarray(P), P_filtered=None,
                               poles=np.asarray(E), sample_time=None)
         sample_time = check_positive("sample_time", sample_time)
         sysd = ct.c2d(sys, sample_time, "zoh")
         Ad, Qd = van_loan(A, G, Qn, sample_time)
         # dlqe: L = Ad P C' (C P C' + R)^-1 with P the a-priori covariance (predictor form)
-        L, P, E = ct.dlqe(Ad, np.eye(n), C, Qd, Rn)
+        L, P, E = with_scipy_fallback(ct.dlqe, Ad, np.eye(n), C, Qd, Rn)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"Kalman design failed: {exc}") from exc
     P = np.asarray(P)

@@ -13,15 +13,16 @@ with, for a cross weight ``N``, :math:`A - B R^{-1} N^T` and
 undetectable mode makes it fail on one machine and return a closed loop with a pole
 1e-6 from the axis on another; :func:`check_detectable` refuses it with the mode named.
 
-:func:`solve_riccati` solves with python-control's default (SLICOT where installed) and,
-where SLICOT's Schur reordering fails or warns of an inaccurate solution (it does on the
-Table I arm sampled at 0.1 ms and below, every mode then within 1e-4 of the unit circle),
-again with SciPy's solver; the caller's stability gate checks whichever answered.
+:func:`solve_riccati` (and :func:`with_scipy_fallback`, for the Kalman gains) solves with
+python-control's default (SLICOT where installed) and, where SLICOT's Schur reordering fails
+or warns of an inaccurate solution (it does on the Table I arm sampled at 0.1 ms and below,
+every mode then within 1e-4 of the unit circle), again with SciPy's solver; the caller's
+stability gate checks whichever answered.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import control as ct
@@ -30,7 +31,8 @@ import scipy.linalg
 
 from ..errors import DesignError
 
-__all__ = ["DETECTABILITY_RTOL", "undetectable_mode", "check_detectable", "solve_riccati"]
+__all__ = ["DETECTABILITY_RTOL", "undetectable_mode", "check_detectable", "solve_riccati",
+           "with_scipy_fallback"]
 
 #: Relative tolerance of the PBH test: a mode is unseen when the weight's gain on it,
 #: ``|Q^{1/2} v|`` with ``|v| = 1`` (states balanced), is below this fraction of the weight's
@@ -180,6 +182,29 @@ def _slicot_failures() -> tuple[type[BaseException], ...]:
     return (SlycotError, SlycotResultWarning)
 
 
+def with_scipy_fallback(solve: Callable[..., Any], *args: Any) -> Any:
+    """``solve(*args)`` (a python-control Riccati design), again with SciPy if SLICOT fails.
+
+    Parameters
+    ----------
+    solve : callable
+        :func:`control.lqr`, :func:`control.dlqr`, :func:`control.lqe` or
+        :func:`control.dlqe`, which take ``method="scipy"``.
+    *args
+        Its arguments.
+
+    Returns
+    -------
+    object
+        What ``solve`` returns; SciPy's answer where SLICOT's Schur reordering fails or
+        warns that its solution is inaccurate. The caller checks the poles either way.
+    """
+    try:
+        return solve(*args)
+    except _slicot_failures():
+        return solve(*args, method="scipy")
+
+
 def solve_riccati(
     plant: ct.StateSpace, Q: np.ndarray, R: np.ndarray, N: np.ndarray
 ) -> tuple[Any, Any, Any]:
@@ -195,11 +220,8 @@ def solve_riccati(
     Returns
     -------
     K, S, E
-        Gain, Riccati solution and closed-loop eigenvalues (1/s, or of one sample).
-        From SciPy's solver where SLICOT fails or warns that its solution is inaccurate.
+        Gain, Riccati solution and closed-loop eigenvalues (1/s, or of one sample), by
+        :func:`with_scipy_fallback`.
     """
     solve = ct.lqr if ct.isctime(plant, strict=True) else ct.dlqr
-    try:
-        return solve(plant, Q, R, N)
-    except _slicot_failures():
-        return solve(plant, Q, R, N, method="scipy")
+    return with_scipy_fallback(solve, plant, Q, R, N)
