@@ -49,6 +49,7 @@ from ..model.arm import FlexibleArm
 from ..model.linearization import linearize
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Delayed
+from .hinf import level_crossings, linf_norm, loop_crossings, merge_crossovers, sigma_max
 from .laws import LinearLaw, close_loop, linear_law, plant_model
 from .lqg import LQGController
 from .lqr import LQRController, LQRDesign
@@ -335,29 +336,32 @@ class LoopAnalysis:
     def _peak(self, where: Where, complementary: bool) -> Peak:
         rows, _ = self._block(where)
         eye = np.eye(len(rows))
-
-        def sigma(w):
-            S = self.sensitivity(where, np.atleast_1d(w))
-            M = eye - S if complementary else S
-            return np.linalg.svd(M, compute_uv=False)[:, 0]
-
         w_bad = self._undamped_in(where)
         if w_bad is not None:
             return Peak(float("inf"), w_bad / (2 * np.pi),
                         f"undamped closed-loop mode at {w_bad / (2 * np.pi):.1f} Hz")
-        g = self.grid
-        s = sigma(g)
-        k = int(np.nanargmax(s))
-        lo, hi = g[max(k - 1, 0)], g[min(k + 1, g.size - 1)]
-        best_w, best = g[k], s[k]
-        if hi > lo:
-            res = scipy.optimize.minimize_scalar(lambda w: -sigma(w)[0], bounds=(lo, hi),
-                                                 method="bounded",
-                                                 options={"xatol": 1e-10 * hi})
-            if -res.fun > best:
-                best_w, best = float(res.x), float(-res.fun)
+        A, B, C, D = self._ss(where)
+        if complementary:  # T = I - S
+            C, D = -C, eye - D
+        value, w = linf_norm(A, B, C, D, self.sample_time)
         note = "" if self.stable else "the closed loop is unstable: the peak bounds nothing"
-        return Peak(float(best), float(best_w) / (2 * np.pi), note)
+        return Peak(float(value), float(w) / (2 * np.pi), note)
+
+    def _ss(self, where: Where) -> tuple[np.ndarray, ...]:
+        """(A, B, C, D) of the sensitivity ``S`` at the plant input or the measured outputs."""
+        rows, cols = self._block(where)
+        cl = self.closed_loop
+        A, B, C, D = (np.asarray(m, dtype=float) for m in (cl.A, cl.B, cl.C, cl.D))
+        return A, B[:, cols], C[rows], D[np.ix_(rows, cols)]
+
+    def _loop_ss(self, where: Where, j: int) -> tuple[np.ndarray, ...] | None:
+        """A realisation of ``l_j = 1 / S_jj - 1`` (None if ``S_jj`` has no feedthrough)."""
+        A, B, C, D = self._ss(where)
+        b, c, d = B[:, j:j + 1], C[j:j + 1], float(D[j, j])
+        if abs(d) < 1e-12:
+            return None
+        # 1/S_jj: x' = (A - b c / d) x + b / d v, y = -c / d x + v / d
+        return A - b @ c / d, b / d, -c / d, np.array([[1.0 / d - 1.0]])
 
     def sensitivity_peak(self, where: Where = "input") -> Peak:
         """``max sigma(S)`` at the plant input (``"input"``) or the measured outputs."""
@@ -392,15 +396,62 @@ class LoopAnalysis:
             f, _ = self.least_damped
             dm = _disk(0.0, f, k)
         else:
-            g = self.grid
-            M = self.sensitivity(where, g) - 0.5 * np.eye(k)
+            A, B, C, D = self._ss(where)
+            D = D - 0.5 * np.eye(k)  # S - I/2
             if loop is not None:
-                M, k = M[:, loop - 1:loop, loop - 1:loop], 1
-            mu = _mu_upper(M)
-            i = int(np.argmax(mu))
-            dm = _disk(1.0 / mu[i] if mu[i] > 0 else float("inf"), g[i] / (2 * np.pi), k)
+                j = loop - 1
+                B, C, D, k = B[:, j:j + 1], C[j:j + 1], D[j:j + 1, j:j + 1], 1
+            if k == 1:  # mu = |S_jj - 1/2|: its peak is an L-infinity norm
+                peak, w = linf_norm(A, B, C, D, self.sample_time)
+            else:
+                peak, w = self._mu_peak(where, (A, B, C, D))
+            dm = _disk(1.0 / peak if peak > 0 else float("inf"), w / (2 * np.pi), k)
         self._peak_cache[key] = dm
         return dm
+
+    def _mu_peak(self, where: Where, M_ss: tuple[np.ndarray, ...]) -> tuple[float, float]:
+        """``max_w mu(S - I/2)`` (rad/s of the peak), located on the level sets of sigma.
+
+        ``mu <= sigma_max``, so wherever ``sigma_max(S - I/2)`` is below the best ``mu`` found
+        so far the peak cannot be: the frequencies where ``sigma_max`` crosses that level
+        (:func:`~flexctl.design.hinf.level_crossings`, exact) bracket every band that may
+        hold a larger ``mu``, and each band is searched densely. Repeated until no band
+        holds a larger value.
+        """
+        k = M_ss[3].shape[0]
+        eye = 0.5 * np.eye(k)
+
+        def mu(w):
+            return _mu_upper(self.sensitivity(where, np.atleast_1d(w)) - eye)
+
+        g = self.grid
+        m = mu(g)
+        i = int(np.argmax(m))
+        best, at = float(m[i]), float(g[i])
+        top = np.pi / self.sample_time if self.sample_time else 10.0 * g[-1]
+        for _ in range(6):
+            cross = level_crossings(*M_ss, best * (1 + 1e-9), self.sample_time)
+            edges = np.unique(np.concatenate(([0.0], cross, [top])))
+            raised = False
+            for lo, hi in zip(edges[:-1], edges[1:]):
+                mid = 0.5 * (lo + hi)
+                if sigma_max(*M_ss, [mid], self.sample_time)[0] <= best:
+                    continue  # sigma below the level here, so mu too
+                w = np.linspace(lo, hi, 201)[1:-1] if lo > 0 else np.geomspace(
+                    max(hi * 1e-6, 1e-9), hi, 201)[:-1]
+                mw = mu(w)
+                j = int(np.argmax(mw))
+                a, b = w[max(j - 1, 0)], w[min(j + 1, w.size - 1)]
+                res = scipy.optimize.minimize_scalar(lambda x: -mu(x)[0], bounds=(a, b),
+                                                     method="bounded",
+                                                     options={"xatol": 1e-12 * b})
+                val, x = (float(-res.fun), float(res.x)) if -res.fun > mw[j] else (
+                    float(mw[j]), float(w[j]))
+                if val > best * (1 + 1e-9):
+                    best, at, raised = val, x, True
+            if not raised:
+                break
+        return best, at
 
     def _open_loop_poles(self, where: Where, j: int) -> np.ndarray:
         """Poles of the loop with signal ``j`` open and every other loop closed."""
@@ -434,7 +485,7 @@ class LoopAnalysis:
         rows, _ = self._block(where)
         names = ("tau1", "tau2") if where == "input" else self.measured
         g = self.grid
-        Sg = self.sensitivity(where, g)
+        A, B, C, D = self._ss(where)
         out = []
         for j in range(len(rows)):
             def loop(w, j=j):
@@ -442,8 +493,16 @@ class LoopAnalysis:
                     return 1.0 / self.sensitivity(where, w)[:, j, j] - 1.0
 
             crossings = loop_crossovers(loop, g)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                sm = 1.0 / np.nanmax(np.abs(Sg[:, j, j]))
+            lss = self._loop_ss(where, j)
+            if lss is not None:  # the exact crossings (eigenvalues), with the grid's
+                try:
+                    crossings = merge_crossovers(loop_crossings(*lss, self.sample_time),
+                                                 crossings)
+                except np.linalg.LinAlgError:  # a pole at Nyquist: the grid's alone
+                    pass
+            peak, _ = linf_norm(A, B[:, j:j + 1], C[j:j + 1], D[j:j + 1, j:j + 1],
+                                self.sample_time)
+            sm = 1.0 / peak if peak > 0 else float("inf")
             out.append(summarize_crossovers(j + 1, crossings, sm,
                                             self._count_unstable(self._open_loop_poles(where, j)),
                                             signal=names[j]))

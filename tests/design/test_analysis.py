@@ -77,7 +77,12 @@ def test_disk_margin_equals_python_control_per_loop(damped):
     assert an.stable
     for j in (1, 2):
         mine = an.disk_margin("input", loop=j)
-        theirs = ct.disk_margins(loop_transfer(damped, pd, j), an.grid)[0]
+        loop = loop_transfer(damped, pd, j)
+        # the exact peak lies between grid points: python-control on the grid tolerates a
+        # little more (1.04319 vs 1.04316 for joint 1), and agrees at the peak's frequency
+        assert mine.alpha <= ct.disk_margins(loop, an.grid)[0] + 1e-12
+        w = 2 * np.pi * mine.frequency_hz
+        theirs = ct.disk_margins(loop, np.array([w * (1 - 1e-9), w, w * (1 + 1e-9)]))[0]
         assert mine.alpha == pytest.approx(theirs, rel=1e-8)
     both = an.disk_margin("input")
     # two loops perturbed at once tolerate no more than either alone
