@@ -20,16 +20,19 @@ What :class:`LoopAnalysis` reports:
   flexible mode it mostly is, with that mode's mass-normalised size in each measured
   signal (``in_<signal>``) and from each torque (``from_tau1``, ``from_tau2``);
 * :meth:`~LoopAnalysis.sensitivity_peak`, :meth:`~LoopAnalysis.complementary_peak`: the
-  largest singular value of ``S`` or ``T`` over a grid refined around every lightly damped
-  mode, then maximised between grid points (an undamped mode that shows in ``S`` makes it
-  infinite);
+  largest singular value of ``S`` or ``T`` over frequency, its H-infinity norm by the
+  Hamiltonian method (:func:`flexctl.design.hinf.linf_norm`), which no resonance escapes (an
+  undamped mode that shows in ``S`` makes it infinite);
 * :meth:`~LoopAnalysis.disk_margin`: the balanced multi-loop disk margin
   :math:`\alpha = 1 / \max_\omega \mu(S - I/2)`, the :func:`control.disk_margins`
   definition (SISO loops go through that function; for several loops the structured
-  singular value's D-scaled upper bound, exact for two loops);
+  singular value's D-scaled upper bound, exact for two loops); its peak is searched in the
+  bands where ``sigma_max(S - I/2)`` exceeds the best value found, bracketed exactly;
 * :meth:`~LoopAnalysis.loop_margins`, :meth:`~LoopAnalysis.margins`: loop-at-a-time gain and
   phase margins, one loop broken with the others closed
-  (:math:`1 + l_j = 1 / [S]_{jj}`), read at every crossover of the frequency response;
+  (:math:`1 + l_j = 1 / [S]_{jj}`), at every crossover: the frequencies where ``l_j`` is
+  real or of unit size are eigenvalues (:func:`flexctl.design.hinf.loop_crossings`), so
+  two crossings a few mHz apart are both found;
 * ``warnings``: plain sentences on everything above that a designer must know.
 """
 
@@ -477,8 +480,10 @@ class LoopAnalysis:
         """Loop-at-a-time margins of every loop (signal) at the plant input or the outputs.
 
         Loop ``j`` is broken with every other loop closed; its loop transfer is
-        ``l_j = 1 / [S]_jj - 1``, read at every crossover of the frequency grid (see
-        :func:`flexctl.design.margins.loop_crossovers`). Crossover frequencies in rad/s.
+        ``l_j = 1 / [S]_jj - 1``, read at every crossover: those of its realisation's
+        eigenvalue problems (:func:`flexctl.design.hinf.loop_crossings`) and of the
+        frequency grid (:func:`flexctl.design.margins.loop_crossovers`). The stability
+        margin is ``1 / ||S_jj||_inf``. Crossover frequencies in rad/s.
         """
         if (where, "margins") in self._peak_cache:
             return self._peak_cache[(where, "margins")]

@@ -81,7 +81,7 @@ def _to_omega(nu, dt):
 
 
 class _System:
-    """A continuous (or bilinear-mapped) system, balanced and scaled in frequency."""
+    """A continuous (or bilinear-mapped) system, scaled in frequency."""
 
     def __init__(self, A, B, C, D, dt):
         A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, C, D))
@@ -93,11 +93,8 @@ class _System:
             A, B, C, D = bilinear(A, B, C, D)
         n = A.shape[0]
         if n:
-            # balance (a diagonal similarity), then scale s = w0 sigma so that the poles'
-            # magnitudes straddle 1
-            A, T = scipy.linalg.matrix_balance(A, permute=False, separate=False)
-            t = np.diag(T)
-            B, C = B / t[:, None], C * t[None, :]
+            # scale s = w0 sigma so that the poles' magnitudes straddle 1 (no balancing: a
+            # round-off entry of A would make its diagonal scaling huge)
             mags = np.abs(np.linalg.eigvals(A))
             mags = mags[mags > 1e-12 * max(mags.max(initial=0.0), 1e-300)]
             self.w0 = float(np.exp(np.mean(np.log(mags)))) if mags.size else 1.0
@@ -303,7 +300,15 @@ def level_crossings(A, B, C, D, gamma: float, dt: float | None = None) -> np.nda
         r = _polish(lambda s: float(sys.sigma_max(s)[0] - gamma), float(nu))
         if r is not None:
             out.append(r)
-    return np.unique(_to_omega(np.asarray(out) * sys.w0, dt))
+    return _distinct(_to_omega(np.asarray(out) * sys.w0, dt))
+
+
+def _distinct(w: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Sorted values with those within ``rtol`` of the previous one dropped."""
+    w = np.sort(np.asarray(w, dtype=float))
+    keep = np.ones(w.size, dtype=bool)
+    keep[1:] = np.diff(w) > rtol * np.abs(w[1:])
+    return w[keep]
 
 
 def axis_crossings(A, B, C, D, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -343,8 +348,8 @@ def axis_crossings(A, B, C, D, dt: float | None = None) -> tuple[np.ndarray, np.
         r = _polish(lambda s: float(np.log(sys.sigma_max(s)[0])), float(nu))
         if r is not None:
             gain.append(r)
-    return (np.unique(_to_omega(np.asarray(out) * sys.w0, dt)),
-            np.unique(_to_omega(np.asarray(gain) * sys.w0, dt)))
+    return (_distinct(_to_omega(np.asarray(out) * sys.w0, dt)),
+            _distinct(_to_omega(np.asarray(gain) * sys.w0, dt)))
 
 
 def loop_crossings(A, B, C, D, dt: float | None = None, *, negligible: float = 1e-6) -> list:

@@ -230,7 +230,7 @@ class LoopMargins:
         The smallest phase margin in degrees over all gain crossovers (``inf`` if
         ``|l|`` never crosses 1).
     stability_margin : float
-        Smallest distance of ``l`` to -1 over the grid, ``1 / max |1 / (1 + l)|``.
+        Smallest distance of ``l`` to -1 over frequency, ``1 / max |1 / (1 + l)|``.
     phase_crossover : float
         Frequency of :attr:`gain_margin` in rad/s (nan if none).
     gain_crossover : float

@@ -264,3 +264,39 @@ def test_laws_designed_for_the_delay_close_the_loop_they_were_designed_for(arm, 
     zero = fc.analyze(arm, dataclasses.replace(plain, Kw=np.zeros((2, 2))), POSE)
     np.testing.assert_allclose(np.sort_complex(zero.poles), np.sort_complex(blind.poles),
                                atol=1e-10)
+
+
+def _closed_at_gain(an, j, k):
+    """The analysed loop with loop j's torque (0-based) scaled by k: its spectral radius."""
+    from flexctl.design.laws import close_loop
+
+    P, K = an._plant, an._controller
+    E = np.eye(2)
+    E[j, j] = k
+    Kk = ct.ss(K.A, K.B, E @ K.C, E @ K.D, dt=K.dt)
+    return np.max(np.abs(np.linalg.eigvals(np.asarray(close_loop(P, Kk).A))))
+
+
+def test_demo_lqg_gain_margin_is_where_the_loop_loses_stability():
+    # project issue 23: on the grid, the tau2 gain margin of the demo LQG (2 ms, hub encoders)
+    # read 1.616 at 21.06 Hz; the loop loses stability at 1.561 at 186.23 Hz, where two phase
+    # crossings 8 mHz apart (186.227, 186.235 Hz) fell between grid points
+    from flexctl.demo import reference_designs
+
+    arm = fc.FlexibleArm()
+    an = fc.analyze(arm, reference_designs(arm)["LQG"])
+    tau2 = an.loop_margins("input")[1]
+    assert tau2.gain_margin == pytest.approx(1.5612, abs=1e-4)
+    assert tau2.phase_crossover / (2 * np.pi) == pytest.approx(186.227, abs=1e-3)
+    phase = [c.frequency / (2 * np.pi) for c in tau2.crossovers if c.kind == "phase"]
+    assert min(abs(np.array(phase) - 186.235)) < 1e-3  # its twin is found too
+    for lm in an.loop_margins("input"):  # the margin is where stability flips, both loops
+        j, k = lm.joint - 1, lm.gain_margin
+        assert _closed_at_gain(an, j, 1.0) < 1.0
+        inside, outside = (k * (1 - 1e-3), k * (1 + 1e-3)) if k > 1 else (k * (1 + 1e-3),
+                                                                          k * (1 - 1e-3))
+        assert _closed_at_gain(an, j, inside) < 1.0 < _closed_at_gain(an, j, outside)
+    # the peaks are H-infinity norms: slycot's ab13dd on the input sensitivity agrees
+    A, B, C, D = an._ss("input")
+    peak, _ = ct.linfnorm(ct.ss(A, B, C, D, an.sample_time), tol=1e-12)
+    assert an.sensitivity_peak("input").value == pytest.approx(peak, rel=1e-8)
