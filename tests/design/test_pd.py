@@ -142,11 +142,18 @@ def test_pd_margins_at_many_elements_match_the_loop_transfer(n):
         assert m.crossovers and m.classical  # collocated: no unstable loop transfer
         L = loop_transfer(arm, pd, m.joint, pose=(0.768, 0.384))
         for c in m.crossovers[:6]:
-            lc = complex(ct.evalfr(L, 1j * c.frequency))
+            # the crossovers come from eigenvalues now, so those on a narrow resonance
+            # (1250.70 and 1250.91 rad/s at 8 elements, which the grid missed) are found
+            # too; there |l| is steep and the two models differ by 2e-5 in |l| at one
+            # frequency, so check the crossing itself: within 1e-6 of the frequency
+            lo, lc, hi = (complex(ct.evalfr(L, 1j * c.frequency * f))
+                          for f in (1 - 1e-6, 1.0, 1 + 1e-6))
             if c.kind == "gain":
-                assert abs(lc) == pytest.approx(1.0, rel=1e-6)
+                assert (abs(lo) - 1.0) * (abs(hi) - 1.0) < 0 or abs(lc) == pytest.approx(
+                    1.0, rel=1e-6)
             else:
-                assert abs(lc.imag) < 1e-6 * abs(lc) and lc.real < 0
+                assert lo.imag * hi.imag < 0 or abs(lc.imag) < 1e-6 * abs(lc)
+                assert lc.real < 0
         # the bandwidth crossover is the lowest one, near the 2 Hz rigid spec
         assert 2 * np.pi * 0.5 < m.bandwidth_crossover < 2 * np.pi * 10
         assert m.bandwidth_crossover <= m.gain_crossover
