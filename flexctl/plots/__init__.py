@@ -9,6 +9,7 @@ every stage below it (model, sim, design, io); only :mod:`flexctl.paper`,
 
 from .analysis import plot_loop_analysis, plot_robustness_map
 from .calibration import plot_calibration
+from .certify import plot_certificate
 from .design import plot_root_locus
 from .modal import plot_bode, plot_frequency_map, plot_mode_shapes, plot_pole_zero
 from .responses import (
@@ -23,6 +24,7 @@ __all__ = [
     "plot_arm_shapes",
     "plot_bode",
     "plot_calibration",
+    "plot_certificate",
     "plot_deflections",
     "plot_frequency_map",
     "plot_joint_angles",
