@@ -286,7 +286,8 @@ def test_demo_lqg_gain_margin_is_where_the_loop_loses_stability():
     arm = fc.FlexibleArm()
     an = fc.analyze(arm, reference_designs(arm)["LQG"])
     tau2 = an.loop_margins("input")[1]
-    assert tau2.gain_margin == pytest.approx(1.5612, abs=1e-4)
+    # 1.5609 with SciPy's Riccati solver (1.5612 with SLICOT's): the LQG itself differs
+    assert tau2.gain_margin == pytest.approx(1.561, abs=1e-3)
     assert tau2.phase_crossover / (2 * np.pi) == pytest.approx(186.227, abs=1e-3)
     phase = [c.frequency / (2 * np.pi) for c in tau2.crossovers if c.kind == "phase"]
     assert min(abs(np.array(phase) - 186.235)) < 1e-3  # its twin is found too
