@@ -310,9 +310,10 @@ def _check_labels(where: str, labels: tuple[str, ...], arm: FlexibleArm | None) 
     if arm is None:
         return
     names = tuple(arm.state_names)
-    if not any(_STATE_LABEL.match(s) for s in labels) and (
-            len(labels) != len(names) or not set(labels) & set(names)):
-        return  # joint signals (a PD's phi, beta), outputs or a law's own states
+    if len(labels) != len(names) and not any(_STATE_LABEL.match(s) for s in labels):
+        return  # joint signals (a PD's phi, beta) or outputs: not a state vector
+    if labels and all(s.startswith("xi_") for s in labels):
+        return  # a law's own states (an LTIController's xi_1, ...)
     if tuple(labels) == names:
         return
     if len(labels) != len(names):

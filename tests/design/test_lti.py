@@ -248,3 +248,50 @@ def test_lqg_state_space_form_refuses_gravity():
                         sensors=fc.Sensors(noise_std=1e-4), sample_time=1e-3, Qn=1e-3)
     with pytest.raises(ParameterError, match="horizontal"):
         lqg.lti()
+
+
+# ------------------------------------------------------------------ filters in series
+def _response(sys, hz, dt):
+    """The sampled system's frequency response at hz: C (zI - A)^-1 B + D."""
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    z = np.exp(2j * np.pi * hz * dt)
+    return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D
+
+
+def test_lowpass_and_notch_have_their_specified_gains():
+    T = 1e-3
+    lp = fc.lowpass(50.0, 2, sample_time=T)
+    nt = fc.notch(120.0, depth=30.0, width=20.0, sample_time=T)
+    for f in (lp, nt):
+        assert f.input_labels == ["phi", "gamma"] and f.output_labels == ["phi", "gamma"]
+
+    def g(sys, hz):
+        return abs(_response(sys, hz, T)[0, 0])
+
+    assert g(lp, 0.01) == pytest.approx(1.0, abs=1e-6)
+    assert g(lp, 50.0) == pytest.approx(2 ** -0.5, rel=1e-6)  # -3 dB at the cut-off (prewarped)
+    assert g(nt, 120.0) == pytest.approx(10 ** (-30 / 20), rel=1e-6)  # the depth, at f
+    assert g(nt, 5.0) == pytest.approx(1.0, abs=1e-2) and g(nt, 400.0) > 0.95
+    assert np.all(np.abs(np.linalg.eigvals(nt.A)) < 1)
+    with pytest.raises(ParameterError, match="Nyquist"):
+        fc.notch(600.0, sample_time=T)
+
+
+def test_a_filtered_law_is_the_product_and_runs_everywhere(arm, ctrl):
+    filt = fc.lowpass(80.0, 2, sample_time=TS)
+    law = fc.in_series(filt, ctrl)
+    assert law.order == ctrl.order + filt.nstates and law.inputs == ctrl.inputs
+    # frequency response of the series law = law(filtered y), per measured channel
+    for hz in (1.0, 30.0, 120.0):
+        K, F, KF = (_response(s, hz, TS) for s in (ctrl.system, filt, law.system))
+        assert np.allclose(KF[:, :2], K[:, :2] @ F, rtol=1e-9, atol=1e-12)
+        assert np.allclose(KF[:, 2:], K[:, 2:], rtol=1e-9, atol=1e-12)
+    _compare(arm, law)
+    fc.analyze(arm, law)  # analysed like any law
+
+
+def test_a_filter_on_a_signal_the_law_does_not_read_is_refused(ctrl):
+    with pytest.raises(ParameterError, match="dphi"):
+        fc.in_series(fc.lowpass(50.0, signals=("dphi",), sample_time=TS), ctrl)
+    with pytest.raises(ParameterError, match="sample time"):
+        fc.in_series(fc.lowpass(50.0, sample_time=1e-3), ctrl)
