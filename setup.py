@@ -1,7 +1,7 @@
 """Build hook: compile flexctl's numba kernels into the package while it is built.
 
 Everything else about the package is in ``pyproject.toml``. ``build_py`` copies the
-sources as usual, then :func:`flexctl.kernels.build` compiles the kernels of the common
+sources as usual, then :func:`flexctl.kernels_build.build` compiles the kernels of the common
 runs into ``flexctl/_kernels`` of the build, so the first run after ``pip install .``
 compiles nothing (see :mod:`flexctl.kernels`). The kernels are an optimisation: if they
 cannot be built, the package is built without them and says so, and runs compile on
@@ -23,7 +23,7 @@ class build_py_with_kernels(build_py):
                 "FLEXCTL_BUILD_KERNELS", "1") == "0":
             return
         target = os.path.join(self.build_lib, "flexctl", "_kernels")
-        code = ("import sys; sys.path.insert(0, sys.argv[1]); import flexctl.kernels as k; "
+        code = ("import sys; sys.path.insert(0, sys.argv[1]); import flexctl.kernels_build as k; "
                 "print(f'flexctl: {len(k.build(sys.argv[2], quiet=True))} kernels compiled "
                 "into the package')")
         run = subprocess.run([sys.executable, "-c", code, self.build_lib, target],

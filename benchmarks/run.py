@@ -474,13 +474,13 @@ def startup(rows, repeat):
     rows.append(("startup", "", "python -c pass (the interpreter alone)", bare, nan, 0, nan))
     rows.append(("startup", "", "python -c 'import flexctl'", imp, nan, 0, nan))
     rows.append(("startup", "", "python -m flexctl --help", hlp, nan, 0, nan))
-    from flexctl import kernels
+    from flexctl import kernels_build
 
     with tempfile.TemporaryDirectory() as tmp:
         demo = ["-m", "flexctl", "demo", "--quiet", "--out", str(Path(tmp) / "out")]
         shipped = Path(tmp) / "kernels"
         t0 = time.perf_counter()
-        kernels.build(shipped, quiet=True)  # what pip install . does while it builds
+        kernels_build.build(shipped, quiet=True)  # what pip install . does while it builds
         build = time.perf_counter() - t0
         # the first run after pip install .: numba's cache empty, the shipped kernels there
         first = {"NUMBA_CACHE_DIR": str(Path(tmp) / "empty"), "FLEXCTL_KERNELS": str(shipped)}

@@ -65,7 +65,8 @@ def _modules() -> dict[str, list[str]]:
         out[stage] = [f"flexctl.{stage}.{m.name}" for m in pkgutil.iter_modules(pkg.__path__)
                       if not m.name.startswith("_")]
     out["front ends"] = ["flexctl.paper", "flexctl.demo", "flexctl.interactive",
-                         "flexctl.cli", "flexctl.errors", "flexctl.kernels"]
+                         "flexctl.cli", "flexctl.errors", "flexctl.kernels",
+                         "flexctl.kernels_build"]
     return out
 
 

@@ -719,14 +719,14 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
 
 def cmd_kernels(args: argparse.Namespace) -> int:
-    from . import kernels
+    from . import kernels, kernels_build
 
     if args.build is not None:
         target = args.build or kernels.SHIPPED
         if not args.quiet:
             print(f"[flexctl kernels] compiling into {target} (about a minute) ...",
                   file=sys.stderr)
-        built = kernels.build(target, quiet=args.quiet)
+        built = kernels_build.build(target, quiet=args.quiet)
         if not args.quiet:
             print(f"[flexctl kernels] {len(built)} kernels compiled", file=sys.stderr)
     state = kernels.status()

@@ -4,8 +4,9 @@ numba compiles a kernel the first time it is called with a new signature and kee
 machine code in its on-disk cache. With an empty cache, the first closed-loop run in a
 fresh environment spends 10-15 s in that compile, five times the run itself. So ``pip install .``
 compiles the kernels of the common runs while it builds the package (``setup.py`` calls
-:func:`build`) and installs them in ``flexctl/_kernels``. Each kernel looks in numba's
-cache first (``NUMBA_CACHE_DIR``, ``__pycache__`` or the user-wide cache, as numba
+:func:`flexctl.kernels_build.build`, which runs :func:`build` on the workload of
+:mod:`flexctl.kernels_build`) and installs them in ``flexctl/_kernels``. Each kernel
+looks in numba's cache first (``NUMBA_CACHE_DIR``, ``__pycache__`` or the user-wide cache, as numba
 chooses), then in the shipped kernels; what it compiles is saved in numba's cache, never
 among the shipped ones.
 
@@ -159,42 +160,8 @@ def install(namespace: dict) -> None:
 # --- building -------------------------------------------------------------------------
 
 
-def _workloads() -> None:
-    """Short runs that compile the kernels of the common paths: the demo's four designs
-    (continuous and sampled laws, feedforward, an observer) on the full model with RK45
-    and Radau, the modal model, torque limits, and the compiled EKF and UKF. Signatures
-    do not depend on the mesh or the gains, so a 2+2 arm and short runs serve."""
-    import numpy as np
-
-    from .demo import reference_designs
-    from .design.estimation import estimate, nonlinear_filter
-    from .design.sensors import Sensors
-    from .model.arm import FlexibleArm
-    from .model.parameters import ArmParameters
-    from .sim.maneuver import Maneuver
-    from .sim.simulation import simulate
-
-    arm = FlexibleArm(ArmParameters(n_elements=(2, 2)))
-    man = Maneuver(end=(0.2, 0.1), duration=0.02)
-    designs = reference_designs(arm)
-    for ctrl in designs.values():
-        simulate(arm, ctrl, man, 0.02)
-    for method in ("RK45", "Radau"):
-        simulate(arm, designs["PD"], man, 0.02, method=method, torque_limit=1.0)
-    simulate(arm, designs["LQR"], man, 0.02, method="Radau")
-    simulate(arm, designs["LQR"], man, 0.02, modes=1)
-    ts = 5e-4
-    run = simulate(arm, designs["PD"].__class__.from_rigid_spec(arm, 8.0, 0.5, sample_time=ts),
-                   man, 0.005, ts)
-    P0 = np.diag([1e-5] * arm.n_q + [1e-2] * arm.n_q)
-    for kind in ("ekf", "ukf"):
-        estimate(run, nonlinear_filter(arm, Sensors(noise_std=1e-4, seed=3), ts, Qn=1e-3,
-                                       x_hat0=arm.pose_state(0.03, -0.02), P0=P0, kind=kind),
-                 Sensors(noise_std=1e-4, seed=3))
-
-
 def build(directory: str | os.PathLike, *, quiet: bool = False,
-          workload: str = "flexctl.kernels:_workloads") -> list[str]:
+          workload: str = "flexctl.kernels_build:workloads") -> list[str]:
     """Compile the common kernels into ``directory`` (made if missing).
 
     Runs ``workload`` in a fresh interpreter that compiles every kernel it calls
@@ -209,7 +176,8 @@ def build(directory: str | os.PathLike, *, quiet: bool = False,
     quiet : bool
         Hide the compiler's output (its last line is in the error if the build fails).
     workload : str
-        ``"module:function"`` whose calls compile the kernels (default: the common runs).
+        ``"module:function"`` whose calls compile the kernels (default: the common runs,
+        :func:`flexctl.kernels_build.workloads`).
 
     Returns
     -------

@@ -19,7 +19,8 @@ ALLOWED = {
     "io": {"model", "sim", "design"},
     "plots": {"model", "sim", "design", "io"},
 }
-TOP = {"errors", "kernels", "paper", "demo", "interactive", "cli", "__init__", "__main__"}
+TOP = {"errors", "kernels", "kernels_build", "paper", "demo", "interactive", "cli", "__init__",
+       "__main__"}
 
 
 def _imports(path: Path, root: Path = PACKAGE) -> list[tuple[str, int]]:
@@ -76,13 +77,14 @@ def test_every_module_is_in_a_stage_or_at_the_top():
             assert sub.name in STAGES, f"unknown stage folder {sub.name}"
 
 
-def test_the_shared_modules_import_no_stage_at_module_level():
-    # every stage imports errors and kernels, so they may import only each other there
-    # (kernels' build workload reaches the stages from inside a function)
+def test_the_shared_modules_import_no_stage():
+    # every stage imports errors and kernels, so they may import only each other, at the
+    # top or inside a function (the build workload, which reaches every stage, is
+    # kernels_build's, at the top beside the front ends)
     for name in ("errors", "kernels"):
         path = PACKAGE / f"{name}.py"
-        top = [(t, line) for t, line in _imports(path) if not _indented(path, line)]
-        assert all(_stage(t) in ("errors", "kernels") for t, _ in top), (name, top)
+        assert all(_stage(t) in ("errors", "kernels") for t, _ in _imports(path)), (
+            name, _imports(path))
 
 
 def test_nothing_imports_the_cli_and_plots_only_from_the_top():
