@@ -1,7 +1,7 @@
 """The kernels shipped with the package: a fresh process with an empty numba cache loads
 them instead of compiling, and only when they were built from the same sources.
 
-The mechanism is checked on one small kernel (``fast._rms``) built by a one-line
+The mechanism is checked on one small kernel (``loop.rms``) built by a one-line
 workload, so the test compiles for a second, not a minute; the package's own kernels
 are checked when the suite runs on a regular (non-editable) installation.
 """
@@ -27,10 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PROBE = textwrap.dedent("""
     import json, numpy as np
     from numba.core import event
-    from flexctl.sim import fast
+    from flexctl.sim import loop
     with event.install_recorder("numba:compile") as rec:
-        value = fast._rms(np.array([3.0, 4.0]), np.array([1.0, 1.0]))
-    print(json.dumps({"value": value, "hits": sum(fast._rms.stats.cache_hits.values()),
+        value = loop.rms(np.array([3.0, 4.0]), np.array([1.0, 1.0]))
+    print(json.dumps({"value": value, "hits": sum(loop.rms.stats.cache_hits.values()),
                       "compiled": sum(1 for _, ev in rec.buffer if ev.is_start)}))
 """)
 
@@ -46,17 +46,17 @@ def _probe(tmp_path: Path, **env: str) -> dict:
 
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory) -> Path:
-    """A folder of shipped kernels holding ``fast._rms`` (and what its module needs)."""
+    """A folder of shipped kernels holding ``loop.rms`` (and what its module needs)."""
     tmp = tmp_path_factory.mktemp("shipped")
     (tmp / "tiny_workload.py").write_text(
-        "import numpy as np\nfrom flexctl.sim import fast\n\n\ndef run():\n"
-        "    fast._rms(np.array([3.0, 4.0]), np.array([1.0, 1.0]))\n")
+        "import numpy as np\nfrom flexctl.sim import loop\n\n\ndef run():\n"
+        "    loop.rms(np.array([3.0, 4.0]), np.array([1.0, 1.0]))\n")
     os.environ["PYTHONPATH"] = str(tmp)  # where the build's interpreter finds the workload
     try:
         built = kernels.build(tmp / "kernels", quiet=True, workload="tiny_workload:run")
     finally:
         del os.environ["PYTHONPATH"]
-    assert built == ["flexctl.sim.fast._rms"]
+    assert built == ["flexctl.sim.loop.rms"]
     return tmp / "kernels"
 
 
@@ -72,8 +72,8 @@ def test_a_fresh_process_loads_the_shipped_kernel_instead_of_compiling(shipped, 
 def test_kernels_built_from_other_sources_are_not_used(shipped, tmp_path):
     # the stamp covers every kernel source: a copy of the package with one kernel file
     # changed must compile rather than load machine code of the old source
-    index = next((shipped / "flexctl.sim.fast").glob("*.nbi"))
-    stale = tmp_path / "stale" / "flexctl.sim.fast"
+    index = next((shipped / "flexctl.sim.loop").glob("*.nbi"))
+    stale = tmp_path / "stale" / "flexctl.sim.loop"
     stale.mkdir(parents=True)
     for path in index.parent.iterdir():
         (stale / path.name).write_bytes(path.read_bytes())
@@ -115,7 +115,7 @@ def test_a_build_replaces_the_previous_one_whole(shipped, tmp_path, monkeypatch)
     stale.write_bytes(b"an older build's index")
     monkeypatch.setenv("PYTHONPATH", str(shipped.parent))  # tiny_workload.py is there
     assert kernels.build(target, quiet=True, workload="tiny_workload:run") == [
-        "flexctl.sim.fast._rms"]
+        "flexctl.sim.loop.rms"]
     assert not stale.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["kernels"]  # nothing left aside
 

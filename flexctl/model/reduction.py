@@ -224,7 +224,7 @@ class ReducedArm:
 
 
 @njit(cache=True)
-def _accel_reduced(P, dims, q, dq, tau, W, out):
+def accel_reduced(P, dims, q, dq, tau, W, out):
     """Reduced accelerations into ``out`` (r,); ``W`` scratch (>= r + r^2). See ReducedArm.pack."""
     k1, k2 = dims[1], dims[2]
     r = k1 + k2 + 2

@@ -1,11 +1,13 @@
 r"""Compiled dynamics and closed-loop simulation of the arm (numba).
 
-The kernels mirror :class:`~flexctl.model.arm.FlexibleArm` term by term: the
-velocity terms ``h``, the arrow-structure O(n + m) mass solve and the
+The kernels of :mod:`flexctl.sim.loop` mirror :class:`~flexctl.model.arm.FlexibleArm`
+term by term (the velocity terms ``h``, the arrow-structure O(n + m) mass solve and the
 accelerations of
 
-.. math:: M(q)\,\ddot q + h(q, \dot q) + D \dot q + K q = B_\tau \tau .
+.. math:: M(q)\,\ddot q + h(q, \dot q) + D \dot q + K q = B_\tau \tau )
 
+and evaluate the law; this module integrates them (its compiled wrappers of the model
+are re-exported here).
 :func:`simulate_fast` integrates the whole closed loop in compiled code for
 every controller with a linear form (:meth:`flexctl.Controller.compiled_law`,
 :class:`flexctl.sim.linear.CompiledLaw`): PD, LQR with feedforward, integral
@@ -42,15 +44,34 @@ from numba.extending import overload
 from .. import kernels as _kernels
 from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
-from ..model.reduction import ReducedArm, _accel_reduced
+from ..model.reduction import ReducedArm
+from . import implicit
 from .controllers import Controller
 from .linear import (
     OBSERVER_FORMS,
     CompiledLaw,
     check_law,
     gravity_constants,
-    gravity_state,
-    rigid_arm_constants,
+)
+from .loop import (
+    FAIL_BUDGET,
+    FAIL_NONFINITE,
+    FAIL_STEP,
+    FAIL_STOPPED,
+    accelerations,
+    continuous_law,
+    ff_constants,
+    law_state,
+    law_torque,
+    measure,
+    pack_arm,
+    rhs,
+    rhs_scratch,
+    rigid_feedforward,
+    rms,
+    sag_constants,
+    solve_mass,
+    velocity_terms,
 )
 from .maneuver import PROFILES, Maneuver, segments
 from .methods import COMPILED_METHODS, resolve_method
@@ -68,21 +89,18 @@ __all__ = [
     "simulate_fast",
 ]
 
-_HEADER = 8  # l1, Gamma, J1, J2, a1, a2, c1, c2
 
-# Failure codes of the compiled integrator (status < 0).
-_FAIL_STEP, _FAIL_NONFINITE, _FAIL_STOPPED, _FAIL_BUDGET = -1, -2, -3, -4
 
 
 def failure_message(solver: str, status: int, t: float, max_nfev: int) -> str:
     """One line saying why a run stopped at ``t`` (s); shared by both simulation paths."""
     why = {
-        _FAIL_STEP: f"the step size fell below {MIN_STEP:g} s (or the spacing of floating-point "
+        FAIL_STEP: f"the step size fell below {MIN_STEP:g} s (or the spacing of floating-point "
                     "numbers): the state diverges or the dynamics are far too stiff",
-        _FAIL_NONFINITE: "the state derivative is not finite (the state diverged or "
+        FAIL_NONFINITE: "the state derivative is not finite (the state diverged or "
                          "overflowed)",
-        _FAIL_STOPPED: "interrupted",
-        _FAIL_BUDGET: f"gave up after max_nfev = {max_nfev} right-hand-side evaluations "
+        FAIL_STOPPED: "interrupted",
+        FAIL_BUDGET: f"gave up after max_nfev = {max_nfev} right-hand-side evaluations "
                       "(the dynamics are too stiff or diverge; raise max_nfev to go on)",
     }[status]
     return f"{solver} failed at t = {t:.6g} s: {why}"
@@ -121,253 +139,6 @@ def _interruptible(kernel, *args):
     return out[0]
 
 
-def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
-    """Constant arrays of ``arm`` in the flat layout the kernels read.
-
-    Returns
-    -------
-    P : ndarray, float64
-        ``(l1, Gamma, J1, J2, a1, a2, c1, c2, M1, X1, M2, X2, bu, K1.ravel(),
-        K2.ravel(), Jh2, Jp, g, f1, f2, v_f, k_s1, k_s2, K_s1, K_s2)``: ``bu`` is
-        the tau2 column on U1 (``K_slope / k_slope`` with link 1's slope
-        condensed, else 0); ``K1``, ``K2`` are each link's stiffness on its
-        deflections (K'' when the slope is condensed, K' when it is a
-        coordinate, coupled to it through ``K_sk`` (n,) or (m,) and ``k_sk``).
-    dims : ndarray, int64
-        ``(kind = 0, n, m, has_s1, has_s2)``.
-    """
-    p = arm.params
-    (a1, a2), (c1, c2) = p.structural_damping, p.joint_damping
-    n, m = arm.n, arm.m
-    head = [arm.l1, arm.Gamma, arm.J1, arm.J2, a1, a2, c1, c2]
-    (k1, k2), has1, has2 = arm.link_stiffness, arm.i_s1 is not None, arm.i_s2 is not None
-    bu = np.zeros(n) if has1 else arm.K_slope / arm.k_slope
-    tail = [arm.Jh2, arm.Jp, arm.g, *arm.friction, arm.friction_velocity,
-            k1[n, n] if has1 else 0.0, k2[m, m] if has2 else 0.0]
-    parts = [np.asarray(head, float), arm.M1, arm.X1, arm.M2, arm.X2, bu,
-             k1[:n, :n].ravel(), k2[:m, :m].ravel(), np.asarray(tail, float),
-             k1[:n, n] if has1 else np.zeros(n), k2[:m, m] if has2 else np.zeros(m)]
-    return (np.ascontiguousarray(np.concatenate(parts)),
-            np.array([0, n, m, int(has1), int(has2)], np.int64))
-
-
-# ----------------------------------------------------------------- kernels
-@njit(cache=True)
-def _h_full(P, dims, q, dq, h):
-    """Velocity terms h(q, dq) into ``h`` (n_q,), as FlexibleArm.velocity_terms."""
-    n, m = dims[1], dims[2]
-    ib = n + m + dims[3] + dims[4]
-    ip = ib + 1
-    l1 = P[0]
-    o = _HEADER
-    M1, M2, X2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[o + 2 * n + m : o + 2 * n + 2 * m]
-    d = q[ib] - q[ip]
-    c, s = math.cos(d), math.sin(d)
-    us = q[n - 1]
-    w1, w2 = s * l1 - c * us, c * l1 + s * us
-    dphi, dbeta, dus = dq[ip], dq[ib], dq[n - 1]
-    acc = 0.0
-    for i in range(n):  # link 1 in frame 1: (-2 dphi dU - dphi^2 X, -dphi^2 U)
-        h[i] = -M1[i] * dphi**2 * q[i]
-        acc += M1[i] * q[i] * dq[i]
-    ax = dphi**2 * w2 + 2.0 * c * dphi * dus  # joint-2 acceleration seen in frame 2
-    ay = dphi**2 * w1 + 2.0 * s * dphi * dus
-    fxs, fys, hb = 0.0, 0.0, 0.0
-    for j in range(m):
-        fx = M2[j] * (-(dbeta**2) * X2[j] - 2.0 * dbeta * dq[n + j] - ax)
-        fy = M2[j] * (-(dbeta**2) * q[n + j] + ay)
-        h[n + j] = fy
-        hb += fy * X2[j] - fx * q[n + j]
-        fxs += fx
-        fys += fy
-    h[ib] = hb
-    h[ip] = 2.0 * dphi * acc + w1 * fxs + w2 * fys
-    h[n - 1] += s * fxs + c * fys
-    for i in range(n + m, ib):  # tip inertias turn at constant inertia: no velocity terms
-        h[i] = 0.0
-
-
-@njit(cache=True)
-def _solve_full(P, dims, q, rhs, out):
-    """Solve M(q) out = rhs in O(n + m): Schur complement on (U1_n, beta, phi).
-
-    ``out`` may be ``rhs`` itself. A dynamic tip slope is one more diagonal
-    entry (the housing or payload inertia J) coupled by J to phi (s1) or beta
-    (s2): it adds J to that corner entry and the Schur complement removes it
-    again, so S is unchanged and only the right-hand side and the
-    back-substitution see it.
-    """
-    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
-    ib = n + m + has1 + has2
-    ip = ib + 1
-    l1, gam, J1, J2 = P[0], P[1], P[2], P[3]
-    jo = _HEADER + 3 * n + 2 * m + n * n + m * m
-    Jh2, Jp = P[jo], P[jo + 1]
-    o = _HEADER
-    M1, X1 = P[o : o + n], P[o + n : o + 2 * n]
-    M2, X2 = P[o + 2 * n : o + 2 * n + m], P[o + 2 * n + m : o + 2 * n + 2 * m]
-    d = q[ib] - q[ip]
-    c, s = math.cos(d), math.sin(d)
-    us = q[n - 1]
-    w1, w2 = s * l1 - c * us, c * l1 + s * us
-    su2, uu2, uu1 = 0.0, 0.0, 0.0
-    for j in range(m):
-        su2 += M2[j] * q[n + j]
-        uu2 += M2[j] * q[n + j] ** 2
-    for i in range(n):
-        uu1 += M1[i] * q[i] ** 2
-    mn = M1[n - 1]
-    # S = A - C2^T D2^-1 C2 - b1 b1^T / d1 (corner), simplified in closed form
-    s00 = mn + gam * s * s
-    s01 = -s * su2
-    s02 = mn * l1 + gam * s * w1
-    s11 = uu2 + J2
-    s12 = -w1 * su2
-    s22 = mn * l1 * l1 + uu1 + gam * w1 * w1 + J1
-    # rc = r_corner - C2^T D2^-1 r2 - e_phi b1^T D1^-1 r1
-    r0, r1, r2 = rhs[n - 1], rhs[ib], rhs[ip]
-    for j in range(m):
-        r0 -= c * rhs[n + j]
-        r1 -= X2[j] * rhs[n + j]
-        r2 -= w2 * rhs[n + j]
-    for i in range(n - 1):
-        r2 -= X1[i] * rhs[i]
-    rs1, rs2 = 0.0, 0.0
-    if has1:
-        rs1 = rhs[n + m]
-        r2 -= rs1
-    if has2:
-        rs2 = rhs[n + m + has1]
-        r1 -= rs2
-    # 3x3 symmetric solve by cofactors (S is positive definite)
-    c00 = s11 * s22 - s12 * s12
-    c01 = s02 * s12 - s01 * s22
-    c02 = s01 * s12 - s02 * s11
-    c11 = s00 * s22 - s02 * s02
-    c12 = s01 * s02 - s00 * s12
-    c22 = s00 * s11 - s01 * s01
-    det = s00 * c00 + s01 * c01 + s02 * c02
-    x0 = (c00 * r0 + c01 * r1 + c02 * r2) / det
-    x1 = (c01 * r0 + c11 * r1 + c12 * r2) / det
-    x2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
-    for i in range(n - 1):
-        out[i] = rhs[i] / M1[i] - X1[i] * x2
-    for j in range(m):
-        out[n + j] = rhs[n + j] / M2[j] - (c * x0 + X2[j] * x1 + w2 * x2)
-    out[n - 1], out[ib], out[ip] = x0, x1, x2
-    if has1:
-        out[n + m] = rs1 / Jh2 - x2
-    if has2:
-        out[n + m + has1] = rs2 / Jp - x1
-
-
-@njit(cache=True)
-def _accel_full(P, dims, q, dq, tau, W, out):
-    """ddq from M ddq = B tau - K q - D dq - h - G - F_c into ``out``; ``W`` scratch (>= n_q)."""
-    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
-    ib = n + m + has1 + has2
-    ip = ib + 1
-    is1, is2 = n + m, n + m + has1
-    a1, a2, c1, c2 = P[4], P[5], P[6], P[7]
-    o = _HEADER + 2 * n + 2 * m
-    bu = P[o : o + n]
-    K1 = P[o + n : o + n + n * n].reshape((n, n))
-    K2 = P[o + n + n * n : o + n + n * n + m * m].reshape((m, m))
-    o += n + n * n + m * m
-    grav, f1, f2, vf, ks1, ks2 = P[o + 2], P[o + 3], P[o + 4], P[o + 5], P[o + 6], P[o + 7]
-    kv1, kv2 = P[o + 8 : o + 8 + n], P[o + 8 + n : o + 8 + n + m]
-    rhs = W[: ib + 2]
-    _h_full(P, dims, q, dq, rhs)
-    t1, t2 = tau[0], tau[1]
-    # slopes with stiffness and structural damping: e = s + a ds
-    e1 = q[is1] + a1 * dq[is1] if has1 else 0.0
-    e2 = q[is2] + a2 * dq[is2] if has2 else 0.0
-    acc1, acc2 = 0.0, 0.0
-    for i in range(n):  # K1 (U1 + a1 dU1): stiffness and structural damping together
-        acc = kv1[i] * e1
-        for k in range(n):
-            acc += K1[i, k] * (q[k] + a1 * dq[k])
-        acc1 += kv1[i] * (q[i] + a1 * dq[i])
-        rhs[i] = bu[i] * t2 - acc - rhs[i]
-    for j in range(m):
-        acc = kv2[j] * e2
-        for k in range(m):
-            acc += K2[j, k] * (q[n + k] + a2 * dq[n + k])
-        acc2 += kv2[j] * (q[n + j] + a2 * dq[n + j])
-        rhs[n + j] = -acc - rhs[n + j]
-    if has1:  # Q_s1 = -tau2
-        rhs[is1] = -t2 - acc1 - ks1 * e1
-    if has2:
-        rhs[is2] = -acc2 - ks2 * e2
-    rhs[ib] = t2 - rhs[ib]
-    rhs[ip] = t1 - t2 - c1 * dq[ip] - rhs[ip]
-    if f1 != 0.0:  # smoothed Coulomb friction on dphi/dt
-        rhs[ip] -= f1 * math.tanh(dq[ip] / vf)
-    if c2 != 0.0 or f2 != 0.0:  # joint-2 damping and friction act on dgamma/dt = B[:, 1] . dq
-        g = dq[ib] - dq[ip]
-        for i in range(n):
-            g += bu[i] * dq[i]
-        if has1:
-            g -= dq[is1]
-        tq = c2 * g + f2 * math.tanh(g / vf)
-        for i in range(n):
-            rhs[i] -= tq * bu[i]
-        if has1:
-            rhs[is1] += tq
-        rhs[ib] -= tq
-        rhs[ip] += tq
-    if grav != 0.0:  # G(q) = dV_g/dq, V_g = g sum M_k y_k
-        M1, X1 = P[_HEADER : _HEADER + n], P[_HEADER + n : _HEADER + 2 * n]
-        M2 = P[_HEADER + 2 * n : _HEADER + 2 * n + m]
-        X2 = P[_HEADER + 2 * n + m : _HEADER + 2 * n + 2 * m]
-        gam = P[1]
-        cp, sp = math.cos(q[ip]), math.sin(q[ip])
-        cb, sb = math.cos(q[ib]), math.sin(q[ib])
-        sx1, su1, sx2, su2 = gam * X1[n - 1], gam * q[n - 1], 0.0, 0.0
-        for i in range(n):
-            mt = M1[i] + (gam if i == n - 1 else 0.0)
-            rhs[i] -= grav * cp * mt
-            sx1 += M1[i] * X1[i]
-            su1 += M1[i] * q[i]
-        for j in range(m):
-            rhs[n + j] -= grav * cb * M2[j]
-            sx2 += M2[j] * X2[j]
-            su2 += M2[j] * q[n + j]
-        rhs[ib] -= grav * (cb * sx2 - sb * su2)
-        rhs[ip] -= grav * (cp * sx1 - sp * su1)
-    _solve_full(P, dims, q, rhs, out)
-
-
-# --------------------------------------------------- Python-facing wrappers
-def _f64(a) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def velocity_terms(arm: FlexibleArm, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """Compiled :meth:`FlexibleArm.velocity_terms`; q, dq shape (n_q,), returns (n_q,)."""
-    P, dims = pack_arm(arm)
-    h = np.empty(arm.n_q)
-    _h_full(P, dims, _f64(q), _f64(dq), h)
-    return h
-
-
-def solve_mass(arm: FlexibleArm, q: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Compiled :meth:`FlexibleArm.solve_mass` for one right-hand side of shape (n_q,)."""
-    P, dims = pack_arm(arm)
-    out = np.empty(arm.n_q)
-    _solve_full(P, dims, _f64(q), _f64(rhs), out)
-    return out
-
-
-def accelerations(arm: FlexibleArm, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Compiled :meth:`FlexibleArm.accelerations`: ddq in SI units, shape (n_q,)."""
-    P, dims = pack_arm(arm)
-    out = np.empty(arm.n_q)
-    _accel_full(P, dims, _f64(q), _f64(dq), _f64(tau), np.empty(arm.n_q), out)
-    return out
-
-
-
 # ------------------------------------------------------ closed-loop integrator
 # Dormand-Prince 5(4) tableau, error weights and dense-output matrix of scipy's RK45.
 _RK = scipy.integrate.RK45
@@ -377,425 +148,6 @@ _C = np.ascontiguousarray(_RK.C, dtype=np.float64)
 _E = np.ascontiguousarray(_RK.E, dtype=np.float64)
 _PD = np.ascontiguousarray(_RK.P, dtype=np.float64)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
-
-
-@njit(cache=True)
-def _reference(man, t, r4):
-    """(phi, beta, dphi, dbeta, ddphi, ddbeta)_ref at t into r4 (6,), as Maneuver.__call__.
-
-    ``man = (profile code, t_start, duration, phi0, beta0, phi1, beta1, n,
-    t_1..t_n, A_1..A_n)``: the base profile convolved with n impulses (an input
-    shaper; n = 1, t_1 = 0, A_1 = 1 for a plain maneuver).
-    """
-    code, ts, dur = man[0], man[1], man[2]
-    n = int(man[7])
-    sig, dsig, ddsig, T = 0.0, 0.0, 0.0, 1.0
-    for k in range(n):
-        tk, ak = t - man[8 + k], man[8 + n + k]
-        if code == 0.0:
-            sig += ak * (1.0 if tk >= ts else 0.0)
-        else:
-            T = dur
-            s = min(max((tk - ts) / T, 0.0), 1.0)
-            if code == 1.0:
-                sk, dk, ddk = 3 * s**2 - 2 * s**3, 6 * s - 6 * s**2, 6 - 12 * s
-            else:
-                sk, dk = 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
-                ddk = 60 * s - 180 * s**2 + 120 * s**3
-            if not (tk > ts and tk < ts + dur):
-                dk = ddk = 0.0
-            sig += ak * sk
-            dsig += ak * dk
-            ddsig += ak * ddk
-    for j in range(2):
-        dj = man[5 + j] - man[3 + j]
-        r4[j] = man[3 + j] + sig * dj
-        r4[2 + j] = dsig / T * dj
-        r4[4 + j] = ddsig / T**2 * dj
-
-
-@njit(cache=True)
-def _rigid_ff(FF, r, out):
-    """Computed torque of the rigid arm along r (6,), as flexctl.design.lqr.rigid_feedforward.
-
-    ``FF = (l1, sum M2 X2, sum M2 X2^2 + J2, sum M1 X1^2 + Gamma l1^2 + J1)``: the
-    (beta, phi) rows of ``M(q) ddq + h(q, dq)`` at zero deflection, then the input map.
-    """
-    l1, sx2, a11, a22 = FF[0], FF[1], FF[2], FF[3]
-    d = r[1] - r[0]
-    c, s = math.cos(d), math.sin(d)
-    a12 = c * l1 * sx2
-    q_beta = a11 * r[5] + a12 * r[4] + r[2] ** 2 * s * l1 * sx2
-    q_phi = a12 * r[5] + a22 * r[4] - r[3] ** 2 * s * l1 * sx2
-    out[1] = q_beta  # beta row: tau2
-    out[0] = q_phi + q_beta  # phi row: tau1 - tau2
-
-
-@njit(cache=True)
-def _rigid_ff_sag(C, r, g, out):
-    """Computed torque along r (6,) at the reference's static deflection ``X_g g(r)``
-    (under gravity), as flexctl.design.lqr.rigid_feedforward at the sagging reference.
-
-    ``C = (l1, Gamma, I1, I2, sum M2 X2, sum M2, a_us (4), a_su (4), Q1 (16), Q2 (16))``
-    (:func:`_sag_constants`): U1_n = a_us . g and sum M2 U2 = a_su . g are linear in the
-    gravity features, sum M1 U1^2 and sum M2 U2^2 quadratic (Q1, Q2), and with the
-    deflection rates zero these are all the (beta, phi) rows of M ddq + h need.
-    """
-    l1, gam, i1, i2, sx2, m2 = C[0], C[1], C[2], C[3], C[4], C[5]
-    us, su2, q1, q2 = 0.0, 0.0, 0.0, 0.0
-    for a in range(4):
-        us += C[6 + a] * g[a]
-        su2 += C[10 + a] * g[a]
-        for b in range(4):
-            q1 += C[14 + 4 * a + b] * g[a] * g[b]
-            q2 += C[30 + 4 * a + b] * g[a] * g[b]
-    d = r[1] - r[0]
-    c, s = math.cos(d), math.sin(d)
-    w1, w2 = s * l1 - c * us, c * l1 + s * us
-    a11 = i2 + q2
-    a12 = w2 * sx2 - w1 * su2
-    a22 = i1 + q1 + gam * us * us
-    ax, ay = r[2] ** 2 * w2, r[2] ** 2 * w1  # joint-2 acceleration in link 2's frame
-    h_beta = ay * sx2 + ax * su2
-    h_phi = w1 * (-(r[3] ** 2) * sx2 - ax * m2) + w2 * (-(r[3] ** 2) * su2 + ay * m2)
-    q_beta = a11 * r[5] + a12 * r[4] + h_beta
-    q_phi = a12 * r[5] + a22 * r[4] + h_phi
-    out[1] = q_beta  # beta row: tau2
-    out[0] = q_phi + q_beta  # phi row: tau1 - tau2
-
-
-@njit(cache=True)
-def _measure(t, x, xc, tau, LW, LS, y):
-    """y = quantise(Cy x + Dyc xc + Dyt tau + noise(t)) (see flexctl.sim.linear)."""
-    Cm, NT = LW[8], LW[9]
-    nx, nc = x.size, xc.size
-    interval, quant, nquant = LS[0], LS[1], int(LS[2])
-    k = 0
-    if NT.shape[0] > 1:
-        k = min(max(int(math.floor(t / interval + 1e-6)), 0), NT.shape[0] - 1)
-    for i in range(y.size):
-        acc = 0.0
-        for j in range(nx):
-            acc += Cm[i, j] * x[j]
-        for j in range(nc):
-            acc += Cm[i, nx + j] * xc[j]
-        acc += Cm[i, nx + nc] * tau[0] + Cm[i, nx + nc + 1] * tau[1]
-        y[i] = acc + NT[k, i]
-        if i < nquant and quant > 0.0:
-            y[i] = quant * np.rint(y[i] / quant)
-
-
-@njit(cache=True)
-def _gravity_features(GC, r, out):
-    """g(r) (4,) into ``out``, as flexctl.sim.linear.gravity_features (GC its constants)."""
-    g, sx1, a1, b1, sx2, a2 = GC[0], GC[1], GC[2], GC[3], GC[4], GC[5]
-    cp, sp, cb, sb = math.cos(r[0]), math.sin(r[0]), math.cos(r[1]), math.sin(r[1])
-    tau2 = g * cb * (sx2 + g * sb * a2)
-    out[0] = tau2 + g * (cp * sx1 - sp * (-g * cp * a1 + tau2 * b1))
-    out[1] = tau2
-    out[2] = g * cp
-    out[3] = g * cb
-
-
-# An observer schedule (a scheduled LQG) is one flat array, LW[14] (none: an empty integer
-# placeholder, see _observer_torque), so that the law's tuple stays short (it is passed
-# along every right-hand-side call):
-# (G, n, p, form, s, j0, j1, 0, points (G), selector (n_c), A (G n n), B (G n 2), C (G p n),
-#  D (G p 2), L (G n p), M (G n p), K (G 2 n), x0 (G n), u0 (G 2), y0 (G p), Pr (n 6));
-# form 1 continuous, 2 predictor, 3 current; (s, j0, j1) the weights the torque set.
-@njit(cache=True)
-def _obs_offsets(ob):
-    """Offsets of points, selector, A, B, C, D, L, M, K, x0, u0, y0, Pr in ``ob``."""
-    G, n, p = int(ob[0]), int(ob[1]), int(ob[2])
-    nc = n if ob[3] == 1.0 else n + 2
-    o_pts = 8
-    o_sel = o_pts + G
-    o_a = o_sel + nc
-    o_b = o_a + G * n * n
-    o_c = o_b + G * n * 2
-    o_d = o_c + G * p * n
-    o_l = o_d + G * p * 2
-    o_m = o_l + G * n * p
-    o_k = o_m + G * n * p
-    o_x0 = o_k + G * 2 * n
-    o_u0 = o_x0 + G * n
-    o_y0 = o_u0 + G * 2
-    o_pr = o_y0 + G * p
-    return (o_pts, o_sel, o_a, o_b, o_c, o_d, o_l, o_m, o_k, o_x0, o_u0, o_y0, o_pr)
-
-
-@njit(cache=True)
-def _obs_weights(ob, xc):
-    """Grid weights (s, j0, j1) at sigma = c . x_c into ob[4:7]."""
-    G = int(ob[0])
-    off = _obs_offsets(ob)
-    o_pts, o_sel = off[0], off[1]
-    sigma = 0.0
-    for i in range(xc.size):
-        sigma += ob[o_sel + i] * xc[i]
-    j0, j1, s = 0, 0, 0.0
-    if sigma >= ob[o_pts + G - 1]:
-        j0 = j1 = G - 1
-    elif sigma > ob[o_pts]:
-        while ob[o_pts + j0 + 1] <= sigma:
-            j0 += 1
-        j1 = j0 + 1
-        s = (sigma - ob[o_pts + j0]) / (ob[o_pts + j1] - ob[o_pts + j0])
-    ob[4], ob[5], ob[6] = s, j0, j1
-
-
-@njit(cache=True)
-def _obs_estimate(ob, xc, y, u, e, xf):
-    """Innovation e = (y - y0) - C (xh - x0) - D (u - u0) and the estimate the output
-    reads, xf (x[k|k] = xh + M e in the current form, else xh), at ob's weights."""
-    n, p, form = int(ob[1]), int(ob[2]), ob[3]
-    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
-    off = _obs_offsets(ob)
-    o_c, o_d, o_m, o_x0, o_u0, o_y0 = off[4], off[5], off[7], off[9], off[10], off[11]
-    r = 1.0 - s
-    for i in range(p):
-        acc = y[i] - (r * ob[o_y0 + j0 * p + i] + s * ob[o_y0 + j1 * p + i])
-        for j in range(n):
-            cij = r * ob[o_c + (j0 * p + i) * n + j] + s * ob[o_c + (j1 * p + i) * n + j]
-            acc -= cij * (xc[j] - (r * ob[o_x0 + j0 * n + j] + s * ob[o_x0 + j1 * n + j]))
-        for j in range(2):
-            dij = r * ob[o_d + (j0 * p + i) * 2 + j] + s * ob[o_d + (j1 * p + i) * 2 + j]
-            acc -= dij * (u[j] - (r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]))
-        e[i] = acc
-    for i in range(n):
-        acc = xc[i]
-        if form == 3.0:
-            for k in range(p):
-                acc += (r * ob[o_m + (j0 * n + i) * p + k]
-                        + s * ob[o_m + (j1 * n + i) * p + k]) * e[k]
-        xf[i] = acc
-
-
-@njit(cache=True)
-def _obs_torque(xc, y, r6, ob, v):
-    """Adds u0 - K (x_hat - Pr r) of an observer schedule to v (its weights set here)."""
-    _obs_weights(ob, xc)
-    n, p = int(ob[1]), int(ob[2])
-    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
-    off = _obs_offsets(ob)
-    o_k, o_u0, o_pr = off[8], off[10], off[12]
-    r = 1.0 - s
-    xf = np.empty(n)
-    if ob[3] == 1.0:  # continuous: the output reads x_hat itself
-        for i in range(n):
-            xf[i] = xc[i]
-    else:  # sampled: x_c = (x[k|k-1], tau[k-1]), the torque applied while y was read
-        e = np.empty(p)
-        _obs_estimate(ob, xc, y, xc[n:], e, xf)
-    for j in range(2):
-        acc = r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]
-        for i in range(n):
-            ref = 0.0
-            for k in range(6):
-                ref += ob[o_pr + i * 6 + k] * r6[k]
-            acc -= (r * ob[o_k + (j0 * 2 + j) * n + i] + s * ob[o_k + (j1 * 2 + j) * n + i]) * (
-                xf[i] - ref)
-        v[j] += acc
-
-
-@njit(cache=True)
-def _obs_state(xc, y, tau, ob, out):
-    """Adds an observer schedule's dx_hat/dt, or (x[k+1|k], tau) when sampled, to out."""
-    n, p, form = int(ob[1]), int(ob[2]), ob[3]
-    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
-    off = _obs_offsets(ob)
-    o_a, o_b, o_l, o_x0, o_u0 = off[2], off[3], off[6], off[9], off[10]
-    r = 1.0 - s
-    e, xf = np.empty(p), np.empty(n)
-    _obs_estimate(ob, xc, y, tau if form == 1.0 else xc[n:], e, xf)
-    for i in range(n):
-        x0i = r * ob[o_x0 + j0 * n + i] + s * ob[o_x0 + j1 * n + i]
-        acc = 0.0 if form == 1.0 else x0i
-        for j in range(n):
-            aij = r * ob[o_a + (j0 * n + i) * n + j] + s * ob[o_a + (j1 * n + i) * n + j]
-            acc += aij * (xf[j] - (r * ob[o_x0 + j0 * n + j] + s * ob[o_x0 + j1 * n + j]))
-        for j in range(2):
-            bij = r * ob[o_b + (j0 * n + i) * 2 + j] + s * ob[o_b + (j1 * n + i) * 2 + j]
-            acc += bij * (tau[j] - (r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]))
-        if form != 3.0:  # continuous and predictor: + L e
-            for k in range(p):
-                acc += (r * ob[o_l + (j0 * n + i) * p + k]
-                        + s * ob[o_l + (j1 * n + i) * p + k]) * e[k]
-        out[i] += acc
-    if form != 1.0:  # sampled: the torque applied is the next sample's tau[k-1]
-        out[n] += tau[0]
-        out[n + 1] += tau[1]
-
-
-def _observer_torque(ob, xc, w, v):
-    """Adds an observer schedule's torque to v (:func:`_obs_torque`); nothing for a law
-    without one. Typed by its overload: a law without an observer schedule carries an
-    integer placeholder in its place, so its kernels hold no observer code at all (the branch
-    alone slowed every other law by some 15 %)."""
-    raise NotImplementedError("compiled code only")
-
-
-@overload(_observer_torque, inline="always")  # a call alone costs reference counts
-def _observer_torque_by_type(ob, xc, w, v):
-    if isinstance(ob, types.Array) and ob.dtype == types.float64:
-        def run(ob, xc, w, v):  # w = (x, y, r, tau_ff, g(r)); y has p = ob[2] entries
-            ir = w.size - 12
-            _obs_torque(xc, w[ir - int(ob[2]) : ir], w[ir : ir + 6], ob, v)
-        return run
-
-    def none(ob, xc, w, v):  # no slices here: each would cost a reference count per call
-        pass
-    return none
-
-
-def _observer_state(ob, xc, w, tau, ny, out):
-    """Adds an observer schedule's state map to out (:func:`_obs_state`); see above."""
-    raise NotImplementedError("compiled code only")
-
-
-@overload(_observer_state, inline="always")
-def _observer_state_by_type(ob, xc, w, tau, ny, out):
-    if isinstance(ob, types.Array) and ob.dtype == types.float64:
-        def run(ob, xc, w, tau, ny, out):
-            nx = w.size - ny - 12
-            _obs_state(xc, w[nx : nx + ny], tau, ob, out)
-        return run
-
-    def none(ob, xc, w, tau, ny, out):
-        pass
-    return none
-
-
-@njit(cache=True)
-def _law_torque(t, x, xc, man, LW, LS, w, v, u):
-    """w = (x, y, r(t), tau_ff, g(r)); v = Cc xc + Dw w + d0 + K_s(sigma) (x, r); u limited.
-
-    The y part of w is already set.
-    """
-    Cc, Dw, d0, lim_c = LW[0], LW[1], LW[2], LW[10]
-    SP, SC, SG = LW[11], LW[12], LW[13]
-    nx, nw = x.size, w.size
-    for i in range(nx):
-        w[i] = x[i]
-    ir = nw - 12  # r at w[ir : ir + 6], tau_ff at w[ir + 6 : ir + 8], g(r) at w[ir + 8 :]
-    _reference(man, t, w[ir : ir + 6])
-    if LS[8] != 0.0 or LS[15] != 0.0:
-        _gravity_features(LS[9:15], w[ir : ir + 6], w[ir + 8 :])
-    else:
-        for i in range(4):
-            w[ir + 8 + i] = 0.0
-    if LS[15] != 0.0:  # under gravity: at the reference's static deflection
-        _rigid_ff_sag(LS[16:62], w[ir : ir + 6], w[ir + 8 :], w[ir + 6 : ir + 8])
-    elif LS[3] != 0.0:
-        _rigid_ff(LS[4:8], w[ir : ir + 6], w[ir + 6 : ir + 8])
-    else:
-        w[ir + 6], w[ir + 7] = 0.0, 0.0
-    for j in range(2):
-        acc = d0[j]
-        for i in range(xc.size):
-            acc += Cc[j, i] * xc[i]
-        for i in range(nw):
-            acc += Dw[j, i] * w[i]
-        v[j] = acc
-    G = SP.size
-    if G > 0:  # K_s = (1 - s) K_j + s K_j+1 at sigma = c . x, clamped to the end gains
-        sigma = 0.0
-        for i in range(nx):
-            sigma += SC[i] * x[i]
-        j0, j1, s = 0, 0, 0.0
-        if sigma >= SP[G - 1]:
-            j0 = j1 = G - 1
-        elif sigma > SP[0]:
-            while SP[j0 + 1] <= sigma:
-                j0 += 1
-            j1 = j0 + 1
-            s = (sigma - SP[j0]) / (SP[j1] - SP[j0])
-        for j in range(2):
-            acc = 0.0
-            for i in range(nx):
-                acc += ((1.0 - s) * SG[j0, j, i] + s * SG[j1, j, i]) * x[i]
-            for i in range(6):
-                acc += ((1.0 - s) * SG[j0, j, nx + i] + s * SG[j1, j, nx + i]) * w[ir + i]
-            v[j] += acc
-    _observer_torque(LW[14], xc, w, v)  # a scheduled LQG (no code for other laws)
-    for j in range(2):
-        u[j] = min(max(v[j], -lim_c[j]), lim_c[j])
-
-
-@njit(cache=True)
-def _law_state(xc, w, tau, v, LW, out):
-    """x_c' (or x_c at the next sample) = Ac xc + Bw w + Bu tau + Bv v + b0 into ``out``."""
-    Ac, Bw, Bu, Bv, b0 = LW[3], LW[4], LW[5], LW[6], LW[7]
-    for i in range(xc.size):
-        acc = b0[i] + Bu[i, 0] * tau[0] + Bu[i, 1] * tau[1] + Bv[i, 0] * v[0] + Bv[i, 1] * v[1]
-        for j in range(xc.size):
-            acc += Ac[i, j] * xc[j]
-        for j in range(w.size):
-            acc += Bw[i, j] * w[j]
-        out[i] = acc
-    _observer_state(LW[14], xc, w, tau, LW[8].shape[0], out)  # weights set with the torque
-
-
-@njit(cache=True)
-def _continuous_law(t, x, xc, man, LW, LS, lim, w, v, tau, dxc):
-    """Torque of a continuous law into ``tau`` (actuator-limited) and, if dxc.size, dxc/dt."""
-    nx, ny = x.size, LW[8].shape[0]
-    _law_torque(t, x, xc, man, LW, LS, w, v, tau)
-    for j in range(2):
-        tau[j] = min(max(tau[j], -lim[j]), lim[j])
-    if dxc.size:
-        _measure(t, x, xc, tau, LW, LS, w[nx : nx + ny])
-        _law_state(xc, w, tau, v, LW, dxc)
-
-
-@njit(cache=True)
-def _rhs(kind, P, dims, t, z, nx, LW, LS, man, lim, hold, tau, S, W, dz):
-    """dz/dt of z = (x, x_c); with ``hold`` the torque ``tau`` is held (sampled law)."""
-    nq = nx // 2
-    if not hold:
-        nw = nx + LW[8].shape[0] + 12
-        _continuous_law(t, z[:nx], z[nx:], man, LW, LS, lim, S[:nw], S[nw : nw + 2], tau,
-                        dz[nx:])
-    for i in range(nq):
-        dz[i] = z[nq + i]
-    _accel(P, dims, z[:nq], z[nq:nx], tau, W, dz[nq:nx])
-
-
-def _accel(P, dims, q, dq, tau, W, out):
-    """ddq of the full model (``dims`` int64, :func:`pack_arm`) or the modal one (int32).
-
-    The kernel is chosen by the type of ``dims`` when the caller is compiled, so a
-    run compiles only the model it integrates (``kind``, its run-time twin, stays in
-    the signatures for the callers' bookkeeping).
-    """
-
-
-@overload(_accel)
-def _accel_by_type(P, dims, q, dq, tau, W, out):
-    if dims.dtype == types.int32:
-        return lambda P, dims, q, dq, tau, W, out: _accel_reduced(P, dims, q, dq, tau, W, out)
-    return lambda P, dims, q, dq, tau, W, out: _accel_full(P, dims, q, dq, tau, W, out)
-
-
-@njit(cache=True)
-def _rms(v, scale):
-    acc = 0.0
-    for i in range(v.size):
-        acc += (v[i] / scale[i]) ** 2
-    return math.sqrt(acc / v.size)
-
-
-@njit(cache=True)
-def _rhs_scratch(nx, ny, LW):
-    """The scratch arrays ``(S, W)`` that :func:`_rhs` needs, for every integrator.
-
-    ``S`` holds the law's work vector, reference and torques; ``W`` the model's
-    mass-solve workspace. One definition, so no integrator can allocate less.
-    Zeroed, not empty: a continuous law forms its torque before it measures (its
-    readings' columns of ``Dw`` are zero), and 0 times a NaN left in fresh memory
-    would poison the torque.
-    """
-    return np.zeros(nx + LW[8].shape[0] + 14), np.zeros(ny + ny * ny // 4 + 16)
 
 
 @njit(cache=True)
@@ -809,45 +161,45 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ``guard[2]`` the smallest step in s.
     """
     ny = y.size
-    S, W = _rhs_scratch(nx, ny, LW)
+    S, W = rhs_scratch(nx, ny, LW)
     K = np.empty((7, ny))
     ynew, ytmp, scale, Q = np.empty(ny), np.empty(ny), np.empty(ny), np.empty((ny, 4))
     f = np.empty(ny)
-    _rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
+    rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
     nfev = 1
     for i in range(ny):  # a non-finite start would make every step size NaN
         if not math.isfinite(f[i]):
-            return nfev, _FAIL_NONFINITE, t0
+            return nfev, FAIL_NONFINITE, t0
     span = abs(t1 - t0)
     # initial step (scipy.integrate._ivp.common.select_initial_step, order 4)
     for i in range(ny):
         scale[i] = atol + abs(y[i]) * rtol
-    d0, d1 = _rms(y, scale), _rms(f, scale)
+    d0, d1 = rms(y, scale), rms(f, scale)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, span)
     if not h0 > 0.0:  # d1 so large that the first step underflows: nothing to integrate
-        return nfev, _FAIL_NONFINITE if not math.isfinite(d1) else _FAIL_STEP, t0
+        return nfev, FAIL_NONFINITE if not math.isfinite(d1) else FAIL_STEP, t0
     for i in range(ny):
         ytmp[i] = y[i] + h0 * f[i]
-    _rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, K[1])
+    rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, K[1])
     nfev += 1
     for i in range(ny):
         ynew[i] = K[1, i] - f[i]
-    d2 = _rms(ynew, scale) / h0
+    d2 = rms(ynew, scale) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** 0.2
     h_abs = min(100 * h0, h1, span, max_step)
     if not (math.isfinite(h_abs) and h_abs > 0.0):
-        return nfev, _FAIL_NONFINITE, t0
+        return nfev, FAIL_NONFINITE, t0
 
     t, k_out, n_out = t0, 0, tev.size
     while t != t1:
         if guard[0] != 0.0:
-            return nfev, _FAIL_STOPPED, t
+            return nfev, FAIL_STOPPED, t
         if nfev > guard[1]:
-            return nfev, _FAIL_BUDGET, t
+            return nfev, FAIL_BUDGET, t
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         h_abs = min(max(h_abs, min_step), max_step)
         rejected = False
@@ -856,7 +208,7 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             # state near zero and a large derivative); shrinking below it after a
             # rejection is what a diverging run does
             if h_abs < min_step or (rejected and h_abs < guard[2] and h_abs < t1 - t):
-                return nfev, _FAIL_STEP, t
+                return nfev, FAIL_STEP, t
             t_new = t + h_abs
             if t_new - t1 > 0:
                 t_new = t1
@@ -870,14 +222,14 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     for j in range(s):
                         acc += K[j, i] * A[s, j]
                     ytmp[i] = y[i] + acc * h
-                _rhs(kind, P, dims, t + C[s] * h, ytmp, nx, LW, LS, man, lim, hold, tau, S, W,
+                rhs(kind, P, dims, t + C[s] * h, ytmp, nx, LW, LS, man, lim, hold, tau, S, W,
                      K[s])
             for i in range(ny):
                 acc = 0.0
                 for j in range(6):
                     acc += K[j, i] * B[j]
                 ynew[i] = y[i] + h * acc
-            _rhs(kind, P, dims, t + h, ynew, nx, LW, LS, man, lim, hold, tau, S, W, K[6])
+            rhs(kind, P, dims, t + h, ynew, nx, LW, LS, man, lim, hold, tau, S, W, K[6])
             nfev += 6
             err = 0.0
             for i in range(ny):
@@ -999,7 +351,7 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
     tau, w, v = np.zeros(2), np.zeros(nw), np.zeros(2)
     N = t_out.size
     t_final = t_out[N - 1]
-    # a run-time flag, not a literal: one specialisation of _interval and _rhs for both
+    # a run-time flag, not a literal: one specialisation of _interval and rhs for both
     hold = Ts > 0.0
     if not hold:  # continuous law: one solve per smooth piece of the reference
         z = np.empty(nx + nc)
@@ -1034,7 +386,7 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
         for k in range(N):
             _copy(Z[k, :nx], Y[k])
             _copy(Z[k, nx:], XC[k])
-            _continuous_law(t_out[k], Z[k, :nx], Z[k, nx:], man, LW, LS, lim, w, v, TAU[k],
+            continuous_law(t_out[k], Z[k, :nx], Z[k, nx:], man, LW, LS, lim, w, v, TAU[k],
                             dxc)
         return nfev, 0, t_final
     # sampled law with zero-order hold, sample by sample as flexctl.simulate does
@@ -1045,11 +397,11 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
         t0, t1 = k * Ts, min((k + 1) * Ts, t_final)
         # y[k] read with the torque still applied (in x_c if the law needs it), then
         # tau[k] and x_c[k + 1] from x[k]
-        _measure(t0, x, xc, np.zeros(2), LW, LS, w[nx : nx + ny])
-        _law_torque(t0, x, xc, man, LW, LS, w, v, tau)
+        measure(t0, x, xc, np.zeros(2), LW, LS, w[nx : nx + ny])
+        law_torque(t0, x, xc, man, LW, LS, w, v, tau)
         for j in range(2):
             tau[j] = min(max(tau[j], -lim[j]), lim[j])
-        _law_state(xc, w, tau, v, LW, xc_next)
+        law_state(xc, w, tau, v, LW, xc_next)
         last = k == n_samples - 1
         while i0 < N and t_out[i0] < t0 - 1e-12:
             i0 += 1
@@ -1103,38 +455,8 @@ def _expand(Y, T):
 
 
 # ----------------------------------------------------------------- public API
-def _ff_constants(arm: FlexibleArm) -> np.ndarray:
-    """The rigid-arm constants :func:`_rigid_ff` reads (:func:`rigid_arm_constants`)."""
-    k = rigid_arm_constants(arm)
-    return np.array([arm.l1, arm.M2 @ arm.X2, k["I2"], k["I1"]])
-
-
-def _sag_constants(arm: FlexibleArm) -> np.ndarray:
-    """The constants :func:`_rigid_ff_sag` reads (46,): the rigid arm's and the static
-    deflection's ``X_g`` (:func:`flexctl.sim.linear.gravity_state`) reduced to what the
-    (beta, phi) rows of the mass matrix and velocity terms read of it."""
-    k = rigid_arm_constants(arm)
-    n, m = arm.n, arm.m
-    Xg = gravity_state(arm)
-    X1, X2 = Xg[:n], Xg[n : n + m]  # U1 (U1_n last) and U2 per gravity feature
-    Q1, Q2 = X1.T @ (arm.M1[:, None] * X1), X2.T @ (arm.M2[:, None] * X2)
-    return np.concatenate(([arm.l1, arm.Gamma, k["I1"], k["I2"], arm.M2 @ arm.X2,
-                            arm.M2.sum()], X1[n - 1], arm.M2 @ X2, Q1.ravel(), Q2.ravel()))
-
-
-def rigid_feedforward(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:
-    """Compiled rigid-arm computed torque along a reference ``r`` (6,), in N m, shape (2,).
-
-    Under gravity at the reference's static deflection, as the laws read it.
-    """
-    out, r = np.empty(2), _f64(r)
-    if arm.g != 0.0:
-        g = np.empty(4)
-        _gravity_features(_f64(gravity_constants(arm)), r, g)
-        _rigid_ff_sag(_sag_constants(arm), r, g, out)
-    else:
-        _rigid_ff(_ff_constants(arm), r, out)
-    return out
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def checked_law(controller: Controller, arm: FlexibleArm,
@@ -1191,8 +513,8 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
                                   NT, law.limit, law.schedule_points, law.schedule_selector,
                                   law.schedule_gains)) + (flat if obs is None else _f64(flat),)
     LS = _f64([interval, law.quantization, law.n_quantized, float(law.uses_feedforward),
-               *_ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm),
-               float(law.uses_feedforward and arm.g != 0.0), *_sag_constants(arm)])
+               *ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm),
+               float(law.uses_feedforward and arm.g != 0.0), *sag_constants(arm)])
     return LW, LS
 
 
@@ -1325,7 +647,5 @@ def simulate_fast(
                               "modes": None if red is None else (red.k1, red.k2)},
     )
 
-
-from . import implicit  # noqa: E402  (its kernels call _rhs above; _run calls them)
 
 _kernels.install(globals())  # the kernels compiled at install are read after numba's cache

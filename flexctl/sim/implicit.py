@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 
 from .. import kernels as _kernels
-from . import fast
+from . import loop
 
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX"]
 
@@ -172,7 +172,7 @@ def _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
         d = math.sqrt(_EPS) * max(abs(y[j]), 1.0)
         ytmp[j] = y[j] + d
         d = ytmp[j] - y[j]  # the step actually taken
-        fast._rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
+        loop.rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
         for k in range(ny - nq):
             Jb[k, j] = (ftmp[nq + k] - f[nq + k]) / d
         ytmp[j] = y[j]
@@ -215,7 +215,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                    nx, LW, LS, man, lim, hold, tau, ws, guard):
     """Integrate from t0 to t1 as solve_ivp(Radau) does; y becomes y(t1).
 
-    Same contract as :func:`flexctl.sim.fast._interval`: writes y(tev[k]) into
+    Same contract as the RK45 interval of :mod:`flexctl.sim.fast`: writes y(tev[k]) into
     Yev[k] (dense output) and returns (nfev, status, t), status 0 or one of the
     ``_FAIL_*`` codes; ``guard`` = (stop flag, budget of right-hand-side calls
     left, smallest step). ``ws`` (:func:`workspace`) carries the Jacobian, the
@@ -226,7 +226,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ny, nq = y.size, nx // 2
     nr = ny - nq
     C, E, T, TI, PP = RADAU_C, RADAU_E, RADAU_T, RADAU_TI, RADAU_P
-    S, W = fast._rhs_scratch(nx, ny, LW)
+    S, W = loop.rhs_scratch(nx, ny, LW)
     f, fnew = np.empty(ny), np.empty(ny)
     ytmp, ftmp, scale, err = np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny)
     ur, uc = np.empty(nr), np.empty(nr, np.complex128)
@@ -234,35 +234,35 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     Z, Z0, Wt, F, dW = (np.zeros((3, ny)), np.zeros((3, ny)), np.zeros((3, ny)),
                         np.zeros((3, ny)), np.zeros((3, ny)))
     Q, ynew, y_old = np.zeros((ny, 3)), np.empty(ny), np.empty(ny)
-    fast._rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
+    loop.rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
     nfev = 1
     for i in range(ny):
         if not math.isfinite(f[i]):
-            return nfev, fast._FAIL_NONFINITE, t0
+            return nfev, loop.FAIL_NONFINITE, t0
     span = abs(t1 - t0)
     newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol**0.5))
     if st[_H] <= 0.0:  # first interval: scipy's select_initial_step for order 3
         for i in range(ny):
             scale[i] = atol + abs(y[i]) * rtol
-        d0, d1 = fast._rms(y, scale), fast._rms(f, scale)
+        d0, d1 = loop.rms(y, scale), loop.rms(f, scale)
         h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
         h0 = min(h0, span)
         if not h0 > 0.0:
-            return nfev, fast._FAIL_NONFINITE if not math.isfinite(d1) else fast._FAIL_STEP, t0
+            return nfev, loop.FAIL_NONFINITE if not math.isfinite(d1) else loop.FAIL_STEP, t0
         for i in range(ny):
             ytmp[i] = y[i] + h0 * f[i]
-        fast._rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
+        loop.rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
         nfev += 1
         for i in range(ny):
             err[i] = ftmp[i] - f[i]
-        d2 = fast._rms(err, scale) / h0
+        d2 = loop.rms(err, scale) / h0
         if d1 <= 1e-15 and d2 <= 1e-15:
             h1 = max(1e-6, h0 * 1e-3)
         else:
             h1 = (0.01 / max(d1, d2)) ** 0.25
         st[_H] = min(100 * h0, h1, span, max_step)
         if not (math.isfinite(st[_H]) and st[_H] > 0.0):
-            return nfev, fast._FAIL_NONFINITE, t0
+            return nfev, loop.FAIL_NONFINITE, t0
         st[_HAVE_J] = 0.0
     st[_H_OLD], st[_ERR_OLD] = -1.0, -1.0  # the torque may have jumped: no history
     if st[_HAVE_J] == 0.0:
@@ -278,9 +278,9 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     t, k_out, n_out = t0, 0, tev.size
     while t != t1:
         if guard[0] != 0.0:
-            return nfev, fast._FAIL_STOPPED, t
+            return nfev, loop.FAIL_STOPPED, t
         if nfev > guard[1]:
-            return nfev, fast._FAIL_BUDGET, t
+            return nfev, loop.FAIL_BUDGET, t
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         h_abs, h_abs_old, err_old = st[_H], st[_H_OLD], st[_ERR_OLD]
         if h_abs > max_step:
@@ -291,10 +291,10 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         n_iter, rate, err_norm, safety, h = 0, 0.0, 0.0, 0.9, h_abs
         t_new = t
         while not accepted:
-            # a first attempt may be shorter than guard[2] (see fast._interval)
+            # a first attempt may be shorter than guard[2] (see the RK45 interval in fast)
             if h_abs < min_step or ((rejected or shrunk) and h_abs < guard[2]
                                     and h_abs < t1 - t):
-                return nfev, fast._FAIL_NONFINITE if nonfinite else fast._FAIL_STEP, t
+                return nfev, loop.FAIL_NONFINITE if nonfinite else loop.FAIL_STEP, t
             t_new = t + h_abs
             if t_new - t1 > 0:
                 t_new = t1
@@ -319,7 +319,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     ok = _lu_factor(LUc, pc) and ok
                     st[_NLU] += 1
                     if not ok:
-                        return nfev, fast._FAIL_NONFINITE, t
+                        return nfev, loop.FAIL_NONFINITE, t
                     h_lu = h
                 # solve_collocation_system (residuals use this step's h)
                 hr, hc = MU_REAL / h, MU_COMPLEX / h
@@ -334,7 +334,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     for s in range(3):
                         for i in range(ny):
                             ytmp[i] = y[i] + Z[s, i]
-                        fast._rhs(kind, P, dims, t + h * C[s], ytmp, nx, LW, LS, man, lim, hold,
+                        loop.rhs(kind, P, dims, t + h * C[s], ytmp, nx, LW, LS, man, lim, hold,
                                   tau, S, W, F[s])
                     nfev += 3
                     for s in range(3):
@@ -395,17 +395,17 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
             for i in range(ny):
                 scale[i] = atol + max(abs(y[i]), abs(ynew[i])) * rtol
-            err_norm = fast._rms(err, scale)
+            err_norm = loop.rms(err, scale)
             safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
             if rejected and err_norm > 1.0:
                 for i in range(ny):
                     ytmp[i] = y[i] + err[i]
-                fast._rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+                loop.rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
                 nfev += 1
                 for i in range(ny):
                     ytmp[i] = fnew[i] + ftmp[i]
                 _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
-                err_norm = fast._rms(err, scale)
+                err_norm = loop.rms(err, scale)
             if not math.isfinite(err_norm):
                 h_abs *= _MIN_FACTOR
                 h_lu = -1.0
@@ -423,7 +423,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             factor = 1.0
         else:
             h_lu = -1.0
-        fast._rhs(kind, P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+        loop.rhs(kind, P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
         nfev += 1
         if recompute_jac:
             nfev += _jacobian(kind, P, dims, t_new, ynew, fnew, nx, LW, LS, man, lim, hold, tau,

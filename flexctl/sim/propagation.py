@@ -4,7 +4,7 @@ A filter on the nonlinear arm moves states over one sample with the torque held:
 the unscented filter its ``2 n_x + 1`` sigma points, the extended filter its
 estimate, together with the Jacobian of the dynamics about it. :class:`ArmFlow`
 does both in compiled code on the model kernels of :mod:`flexctl.sim.fast`
-(``_accel_full``), with the arithmetic of the NumPy reference path of
+(``accel_full``), with the arithmetic of the NumPy reference path of
 :mod:`flexctl.design.estimation`, so the two agree to rounding:
 
 - classical RK4 with ``substeps`` equal steps of ``h = T / substeps``,
@@ -28,7 +28,7 @@ from .. import kernels as _kernels
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import check_positive
-from .fast import _accel_full, pack_arm
+from .loop import accel_full, pack_arm
 
 __all__ = ["ArmFlow"]
 
@@ -39,7 +39,7 @@ def _rhs(P, dims, x, tau, W, out):
     nq = x.size // 2
     for i in range(nq):
         out[i] = x[nq + i]
-    _accel_full(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
+    accel_full(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
 
 
 @njit(cache=True, nogil=True)
@@ -61,22 +61,22 @@ def _rk4_batch(P, dims, X, tau, h, steps, Y):
             yq[i] = X[r, i]
             yv[i] = X[r, nq + i]
         for _ in range(steps):
-            _accel_full(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
+            accel_full(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
             for i in range(nq):
                 sq[i] = yq[i] + 0.5 * h * yv[i]
                 sv[i] = yv[i] + 0.5 * h * k1v[i]
                 k2q[i] = sv[i]
-            _accel_full(P, dims, sq, sv, tau, W, k2v)
+            accel_full(P, dims, sq, sv, tau, W, k2v)
             for i in range(nq):
                 sq[i] = yq[i] + 0.5 * h * k2q[i]
                 sv[i] = yv[i] + 0.5 * h * k2v[i]
                 k3q[i] = sv[i]
-            _accel_full(P, dims, sq, sv, tau, W, k3v)
+            accel_full(P, dims, sq, sv, tau, W, k3v)
             for i in range(nq):
                 sq[i] = yq[i] + h * k3q[i]
                 sv[i] = yv[i] + h * k3v[i]
                 k4q[i] = sv[i]
-            _accel_full(P, dims, sq, sv, tau, W, k4v)
+            accel_full(P, dims, sq, sv, tau, W, k4v)
             for i in range(nq):  # x + h/6 (k1 + 2 k2 + 2 k3 + k4)
                 yq[i] = yq[i] + (h / 6.0) * (yv[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i])
                 yv[i] = yv[i] + (h / 6.0) * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i])

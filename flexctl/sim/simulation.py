@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import ParameterError, SimulationError
 from ..model.arm import FlexibleArm
-from . import fast
+from . import fast, loop
 from .controllers import Controller
 from .maneuver import Maneuver, segments
 from .methods import COMPILED_METHODS, METHODS, resolve_method
@@ -53,17 +53,17 @@ class _Guard:
             self.nfev += 1
             low[0] = min(low[0], t)
             if self.nfev > self.max_nfev:
-                raise _Stop(fast.failure_message(self.method, fast._FAIL_BUDGET, t,
+                raise _Stop(fast.failure_message(self.method, loop.FAIL_BUDGET, t,
                                                  self.max_nfev))
             if self.nfev % self.CHECK_EVERY == 0:
                 # scipy's only floor is the float spacing; steps this short mean divergence
                 if low[0] - low[1] < self.CHECK_EVERY * MIN_STEP:
-                    raise _Stop(fast.failure_message(self.method, fast._FAIL_STEP, t,
+                    raise _Stop(fast.failure_message(self.method, loop.FAIL_STEP, t,
                                                      self.max_nfev))
                 low[:] = [np.inf, low[0]]
             dy = fun(t, y)
             if not np.all(np.isfinite(dy)) and np.all(np.isfinite(y)):
-                raise _Stop(fast.failure_message(self.method, fast._FAIL_NONFINITE, t,
+                raise _Stop(fast.failure_message(self.method, loop.FAIL_NONFINITE, t,
                                                  self.max_nfev))
             return dy
 

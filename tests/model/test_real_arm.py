@@ -11,7 +11,7 @@ from flexctl import ArmParameters, FlexibleArm, ParameterError
 from flexctl.io.files import load_arm_parameters
 from flexctl.model import fem
 from flexctl.model.linearization import linearize, linearize_numeric
-from flexctl.model.reduction import ReducedArm, _accel_reduced
+from flexctl.model.reduction import ReducedArm, accel_reduced
 from flexctl.model.statics import equilibrium
 from flexctl.sim import fast
 
@@ -111,7 +111,7 @@ def test_arrow_solve_and_compiled_kernels_match_the_dense_model(arm):
     p, dp = y[: red.n_q], y[red.n_q :]
     out = np.empty(red.n_q)
     P, dims = red.pack()
-    _accel_reduced(P, dims, p, dp, tau, np.empty(red.n_q + red.n_q**2), out)
+    accel_reduced(P, dims, p, dp, tau, np.empty(red.n_q + red.n_q**2), out)
     for acc in (red.accelerations(p, dp, tau), out):
         np.testing.assert_allclose(acc @ red.T.T, ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
 

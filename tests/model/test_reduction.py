@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import flexctl
-from flexctl.model.reduction import ReducedArm, _accel_reduced, check_modes, link_modes
+from flexctl.model.reduction import ReducedArm, accel_reduced, check_modes, link_modes
 from flexctl.sim import fast
 
 
@@ -16,7 +16,7 @@ def _arm(nm, damped=True):
 def _kernel(red, p, dp, tau):
     P, dims = red.pack()
     out = np.empty(red.n_q)
-    _accel_reduced(P, dims, p, dp, np.asarray(tau, float), np.empty(red.n_q * (red.n_q + 1)),
+    accel_reduced(P, dims, p, dp, np.asarray(tau, float), np.empty(red.n_q * (red.n_q + 1)),
                    out)
     return out
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import flexctl
-from flexctl.sim import fast
+from flexctl.sim import fast, loop
 from flexctl.sim.controllers import Controller
 
 SHAPES = [(1, 1), (1, 3), (3, 1), (4, 4), (6, 5)]
@@ -177,11 +177,11 @@ def test_the_right_hand_side_scratch_starts_at_zero():
     torques = []
     for fill in (0.0, np.nan):
         w, tau = np.full(nw, fill), np.zeros(2)
-        fast._continuous_law(0.1, x, xc, man, LW, LS, lim, w, np.zeros(2), tau,
+        loop.continuous_law(0.1, x, xc, man, LW, LS, lim, w, np.zeros(2), tau,
                              np.zeros(arm.n_x))
         torques.append(tau)
     assert np.all(np.isfinite(torques[0])) and np.all(np.isnan(torques[1]))
-    S, W = fast._rhs_scratch(arm.n_x, 2 * arm.n_x, LW)
+    S, W = loop.rhs_scratch(arm.n_x, 2 * arm.n_x, LW)
     assert S.size >= nw + 2 and not S.any() and not W.any()
 
 

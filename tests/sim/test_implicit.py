@@ -5,7 +5,7 @@ import pytest
 import scipy.integrate._ivp.radau as scipy_radau
 
 import flexctl
-from flexctl.sim import fast, implicit
+from flexctl.sim import fast, implicit, loop
 from flexctl.sim.methods import STIFF_FREQUENCY, highest_frequency, resolve_method
 
 QUINTIC = flexctl.Maneuver(end=(0.5, 0.2), duration=0.3, profile="quintic")
@@ -170,7 +170,7 @@ def test_the_stop_flag_ends_the_interval(arm3):
     lim = np.full(2, np.inf)
     LW, LS = fast._law_arrays(law, arm3, 0.4, lim)
     t = np.linspace(0.0, 0.4, 5)
-    for stop, code in ((1.0, fast._FAIL_STOPPED), (0.0, 0)):
+    for stop, code in ((1.0, loop.FAIL_STOPPED), (0.0, 0)):
         guard = np.array([stop, 1e8, 1e-12])
         nfev, status, t_end = implicit.radau_interval(
             0, P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
