@@ -74,7 +74,7 @@ def channel_label(output: str, input: str) -> str:
     return f"{output}/{input}"
 
 
-def _finite_vector(src: str, label: str, values: Any, n: int | None, *, per: str = "value",
+def finite_column(src: str, label: str, values: Any, n: int | None, *, per: str = "value",
                    against: str = "f", complex_: bool = False) -> np.ndarray:
     """A read-only 1-D array of finite numbers, ``n`` long unless None.
 
@@ -139,7 +139,7 @@ class FrequencyExperiment:
     def __post_init__(self) -> None:
         src = str(self.source)
         object.__setattr__(self, "source", src)
-        f = _finite_vector(src, "column 'f'", self.frequency, None)
+        f = finite_column(src, "column 'f'", self.frequency, None)
         if f.size < 3:
             raise ParameterError(f"{src}: column 'f' needs at least 3 frequencies; got {f.size}")
         if f[0] <= 0 or np.any(np.diff(f) <= 0):
@@ -182,7 +182,7 @@ class FrequencyExperiment:
                 raise ParameterError(f"{src}: channel {label!r}: a torque is an output only "
                                      "of a closed-loop response (input d1, d2, phi_ref or "
                                      "beta_ref)")
-            G = _finite_vector(src, f"channel {label!r}", values, f.size, complex_=True)
+            G = finite_column(src, f"channel {label!r}", values, f.size, complex_=True)
             zero = np.flatnonzero(G == 0)
             if zero.size:
                 raise ParameterError(f"{src}: channel {label!r} is zero at row {zero[0]}; "
@@ -192,7 +192,7 @@ class FrequencyExperiment:
         for key, values in dict(self.coherence or {}).items():
             if key not in resp:
                 raise ParameterError(f"{src}: coherence for {key!r}, which has no response")
-            c = _finite_vector(src, f"coherence of {channel_label(*key)!r}", values, f.size)
+            c = finite_column(src, f"coherence of {channel_label(*key)!r}", values, f.size)
             if np.any((c < 0) | (c > 1)):
                 raise ParameterError(f"{src}: coherence of {channel_label(*key)!r} must be "
                                      "within 0 .. 1")

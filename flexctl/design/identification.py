@@ -44,7 +44,7 @@ from ..model.modal import system_modes
 from ..model.parameters import ArmParameters, check_positive
 from ..sim.controllers import OpenLoop
 from ..sim.maneuver import Maneuver
-from .calibration import Experiment, _dlsim, _f64, _zoh, closed_loop_matrix
+from .experiment import Experiment, closed_loop_matrix, dlsim, f64, zoh
 from .frf import FrequencyExperiment
 
 __all__ = [
@@ -548,7 +548,7 @@ def model_peak_frequencies(params: ArmParameters, frf: FrequencyExperiment, *,
         s = np.linalg.eigvals(A - B @ K)
     else:
         ts = float(frf.sample_time)
-        Ad, Bd = _zoh(A, B, ts)
+        Ad, Bd = zoh(A, B, ts)
         s = np.log(np.linalg.eigvals(Ad - Bd @ K).astype(complex)) / ts
     s = s[s.imag > 0]
     wn = np.abs(s)
@@ -801,8 +801,8 @@ def design_excitation(
     U[:, joint - 1] = u
     outs = ("joint2_deflection", "tip_deflection", "phi", "theta2")
     sys = linearize(arm, *pose, outputs=outs)
-    Ad, Bd = _zoh(np.asarray(sys.A), np.asarray(sys.B), ts)
-    Y = _dlsim(_f64(Ad), _f64(Bd), _f64(sys.C), _f64(sys.D), _f64(U))
+    Ad, Bd = zoh(np.asarray(sys.A), np.asarray(sys.B), ts)
+    Y = dlsim(f64(Ad), f64(Bd), f64(sys.C), f64(sys.D), f64(U))
     peak = float(np.max(np.abs(Y[:, :2])))
     if not np.isfinite(peak) or peak <= 0:
         raise DesignError("the model predicts no deflection from this excitation")

@@ -57,7 +57,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -65,7 +65,6 @@ from ..errors import ParameterError
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
-    from .controllers import Controller
 
 __all__ = ["CompiledLaw", "ObserverSchedule", "check_law", "reference_vector", "gravity_features",
            "gravity_constants", "gravity_state", "N_REF", "N_GRAVITY"]
@@ -453,7 +452,7 @@ class CompiledLaw:
         return out
 
 
-def check_law(law: CompiledLaw, controller: Controller, arm: FlexibleArm, t_final: float,
+def check_law(law: CompiledLaw, controller: Any, arm: FlexibleArm, t_final: float,
               feedforward: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
               *, probes: int = 3, rtol: float = 1e-9, seed: int = 7) -> str | None:
     """Compare ``law`` with the controller's own methods; ``None`` if they agree, else why.

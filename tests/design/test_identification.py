@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import flexctl as fc
-from flexctl.design.calibration import Experiment, _dlsim, _f64, _zoh
+from flexctl.design.calibration import Experiment
+from flexctl.design.experiment import dlsim, f64, zoh
 from flexctl.design.identification import (
     design_excitation,
     frequency_response,
@@ -24,8 +25,8 @@ def random_torque():
     sys = fc.linearize(arm, 0.3, 0.5, outputs=("phi", "tip_deflection"))
     U = np.zeros((8000, 2))
     U[:, 0] = 1e-3 * np.random.default_rng(3).standard_normal(8000)
-    Ad, Bd = _zoh(np.asarray(sys.A), np.asarray(sys.B), TS)
-    Y = _dlsim(_f64(Ad), _f64(Bd), _f64(sys.C), _f64(sys.D), _f64(U)) + sys.operating_point.y0
+    Ad, Bd = zoh(np.asarray(sys.A), np.asarray(sys.B), TS)
+    Y = dlsim(f64(Ad), f64(Bd), f64(sys.C), f64(sys.D), f64(U)) + sys.operating_point.y0
     exp = Experiment(np.arange(8000) * TS, U, {"phi": Y[:, 0], "tip_deflection": Y[:, 1]},
                      pose=(0.3, 0.5), source="white")
     return exp, sys
