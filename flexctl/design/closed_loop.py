@@ -15,7 +15,7 @@ import numpy as np
 
 from ..model.arm import FlexibleArm
 from ..model.linearization import DEFAULT_OUTPUTS, linearize
-from ..model.modal import _feedback_gain
+from ..model.modal import feedback_gain
 from ..sim.controllers import Controller
 
 __all__ = ["closed_loop_system", "controller_linearization", "closed_loop_poles",
@@ -50,7 +50,7 @@ def closed_loop_system(
         states and outputs named as in :func:`flexctl.model.linearization.linearize`.
     """
     sys = linearize(arm, phi, beta, outputs=outputs)
-    K = _feedback_gain(arm, closed_loop)
+    K = feedback_gain(arm, closed_loop)
     cl = ct.ss(sys.A - sys.B @ K, sys.B, sys.C - sys.D @ K, sys.D,  # tau = -K x + d
                states=sys.state_labels, inputs=sys.input_labels, outputs=sys.output_labels,
                name="arm_closed_loop")

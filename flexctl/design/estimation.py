@@ -39,10 +39,10 @@ from ..errors import ParameterError
 from ..model.linearization import linearize_numeric, output_matrices
 from ..model.parameters import check_positive
 from .observers import (
-    _acceleration_noise,
-    _operating_point,
-    _square,
-    _vector,
+    acceleration_noise,
+    covariance_matrix,
+    equilibrium_point,
+    finite_vector,
     kalman_gain,
     select_outputs,
     van_loan,
@@ -120,12 +120,12 @@ def linear_kalman_filter(
     """
     kg = kalman_gain(sys, Qn, Rn, sample_time=sample_time, G=G)
     n, p = sys.nstates, sys.noutputs
-    x0 = _operating_point(sys)[0]
+    x0 = equilibrium_point(sys)[0]
     kf = KalmanFilter(dim_x=n, dim_z=p, dim_u=sys.ninputs)
     kf.F, kf.B, kf.H = kg.Ad.copy(), kg.Bd.copy(), np.asarray(sys.C, float).copy()
-    kf.Q, kf.R = kg.Qd.copy(), _square("Rn", Rn, p)
-    kf.x = np.zeros(n) if x_hat0 is None else _vector("x_hat0", x_hat0, n) - x0
-    kf.P = kg.P.copy() if P0 is None else _square("P0", P0, n)
+    kf.Q, kf.R = kg.Qd.copy(), covariance_matrix("Rn", Rn, p)
+    kf.x = np.zeros(n) if x_hat0 is None else finite_vector("x_hat0", x_hat0, n) - x0
+    kf.P = kg.P.copy() if P0 is None else covariance_matrix("P0", P0, n)
     return kf
 
 
@@ -447,14 +447,15 @@ def nonlinear_filter(
         raise ParameterError(f"substeps must be an integer >= 1; got {substeps!r}")
     if (Q is None) == (Qn is None):
         raise ParameterError("give exactly one of Q (per sample) and Qn (spectral density)")
-    x_hat0 = _vector("x_hat0", x_hat0, n)
+    x_hat0 = finite_vector("x_hat0", x_hat0, n)
     if Qn is not None:
-        G = _acceleration_noise(n) if G is None else np.asarray(G, dtype=float)
+        G = acceleration_noise(n) if G is None else np.asarray(G, dtype=float)
         if G.ndim != 2 or G.shape[0] != n:
             raise ParameterError(f"G must be ({n}, w); got {G.shape}")
-        Qn = _square("Qn", np.eye(G.shape[1]) * Qn if np.ndim(Qn) == 0 else Qn, G.shape[1])
+        Qn = covariance_matrix("Qn", np.eye(G.shape[1]) * Qn if np.ndim(Qn) == 0 else Qn,
+                               G.shape[1])
     else:
-        Q = _square("Q", Q, n)
+        Q = covariance_matrix("Q", Q, n)
     if kind == "ekf":
         filt = ArmExtendedKalmanFilter(arm, sensors.outputs, dt, int(substeps), Q, Qn, G,
                                        backend)
@@ -467,8 +468,8 @@ def nonlinear_filter(
             Q = van_loan(A, G, Qn, dt)[1]  # Q = int e^{As} G Qn G' e^{A's} ds
         filt.Q = Q
     filt.x = x_hat0.copy()
-    filt.P = _square("P0", P0, n)
-    filt.R = sensors.covariance if R is None else _square("R", R, p)
+    filt.P = covariance_matrix("P0", P0, n)
+    filt.R = sensors.covariance if R is None else covariance_matrix("R", R, p)
     return filt
 
 
@@ -587,7 +588,7 @@ def estimate(
     XH = np.empty_like(X)
     if linear:
         obs = estimator
-        xh = obs.x0.copy() if x_hat0 is None else _vector("x_hat0", x_hat0, n).copy()
+        xh = obs.x0.copy() if x_hat0 is None else finite_vector("x_hat0", x_hat0, n).copy()
         if obs.sample_time is None:
             # exact ZOH of dx/dt = (A - LC) x + [B - LD, L] [u; y] over one sample
             cl = ct.c2d(ct.ss(obs.A - obs.L @ obs.C, np.hstack((obs.B - obs.L @ obs.D, obs.L)),
@@ -608,7 +609,7 @@ def estimate(
             estimator.predict(tau=u)
     else:
         sub = select_outputs(model, sensors.outputs)
-        x0, u0, y0 = _operating_point(sub)
+        x0, u0, y0 = equilibrium_point(sub)
         D = np.asarray(sub.D, float)
         for k, (y, u) in enumerate(zip(Y, TAU)):
             estimator.update(y - y0 - D @ (u - u0))  # z = y - y0 - D (u - u0)

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from .. import kernels as _kernels
-from ..sim.propagation import _rk4_batch
+from ..sim.propagation import rk4_batch
 
 __all__: list[str] = []
 
@@ -79,7 +79,7 @@ def ukf_predict(P, dims, x, Pc, Q, Wm, Wc, scale, tau, h, steps):
     chi = np.empty((2 * n + 1, n))
     _sigma_points(x, Pc, scale, chi)
     Y = np.empty_like(chi)
-    _rk4_batch(P, dims, chi, tau, h, steps, Y)  # X_i = f(chi_i, tau), one sample of RK4
+    rk4_batch(P, dims, chi, tau, h, steps, Y)  # X_i = f(chi_i, tau), one sample of RK4
     xm, Pm = np.empty(n), np.empty((n, n))
     _transform(Y, Wm, Wc, Q, xm, Pm)
     _sigma_points(xm, Pm, scale, chi)  # filterpy redraws them for the update

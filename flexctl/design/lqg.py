@@ -30,8 +30,8 @@ from ..sim.controllers import Controller, Reference, reference_state
 from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
 from .lqr import DELAY_STATES, LQRDesign, named_matrix, read_named_matrix
 from .observers import (
-    _operating_point,
     check_observability,
+    equilibrium_point,
     kalman_gain,
     luenberger_gain,
     select_outputs,
@@ -47,7 +47,7 @@ __all__ = ["LinearObserver", "design_observer", "LQGController", "design_lqg", "
 FORMS = ("current", "predictor")
 
 
-def _matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
+def checked_matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
     arr = np.array(value, dtype=float)
     if arr.ndim == 1 and shape[1] == 1:
         arr = arr[:, None]
@@ -59,11 +59,11 @@ def _matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
     return arr
 
 
-def _vector(name: str, value: Any, n: int) -> np.ndarray:
-    return _matrix(name, np.reshape(np.asarray(value, dtype=float), (-1, 1)), (n, 1))[:, 0]
+def checked_vector(name: str, value: Any, n: int) -> np.ndarray:
+    return checked_matrix(name, np.reshape(np.asarray(value, dtype=float), (-1, 1)), (n, 1))[:, 0]
 
 
-def _read(name: str, d: Any, rows, cols) -> np.ndarray:
+def read_labelled(name: str, d: Any, rows, cols) -> np.ndarray:
     M, r, c = read_named_matrix(name, d)
     if r != tuple(rows) or c != tuple(cols):
         raise ParameterError(f"{name} maps {list(c)} to {list(r)}; expected {list(cols)} to "
@@ -71,7 +71,7 @@ def _read(name: str, d: Any, rows, cols) -> np.ndarray:
     return M
 
 
-def _measurement_matrices(arm: FlexibleArm, outputs: tuple[str, ...]):
+def measurement_matrices(arm: FlexibleArm, outputs: tuple[str, ...]):
     """(Cy, Dt) with ``y(x, tau) = Cy x + Dt tau``, or (None, None) if y is not linear."""
     y = measurement_function(arm, outputs)
     n = arm.n_x
@@ -143,22 +143,22 @@ class LinearObserver:
         n, m, p = len(self.states), len(self.inputs), len(self.outputs)
         for name, shape in (("A", (n, n)), ("B", (n, m)), ("C", (p, n)), ("D", (p, m)),
                             ("L", (n, p))):
-            set_(self, name, _matrix(name, getattr(self, name), shape))
+            set_(self, name, checked_matrix(name, getattr(self, name), shape))
         if self.M is not None:
-            set_(self, "M", _matrix("M", self.M, (n, p)))
+            set_(self, "M", checked_matrix("M", self.M, (n, p)))
         set_(self, "sample_time", None if self.sample_time is None
              else check_positive("sample_time", self.sample_time))
         if (self.M is None) != (self.sample_time is None):
             raise ParameterError("M (filter gain) is required exactly when sample_time is set")
         for name, k in (("x0", n), ("u0", m), ("y0", p)):
-            set_(self, name, _vector(name, getattr(self, name), k))
+            set_(self, name, checked_vector(name, getattr(self, name), k))
         if self.method not in ("kalman", "luenberger"):
             raise ParameterError(f"method must be 'kalman' or 'luenberger'; got {self.method!r}")
         for name in ("Qn", "Rn"):
             v = getattr(self, name)
             if v is not None:
                 v = np.atleast_2d(np.asarray(v, dtype=float))
-                set_(self, name, _matrix(name, v, v.shape))
+                set_(self, name, checked_matrix(name, v, v.shape))
 
     def __repr__(self) -> str:
         ts = "continuous" if self.sample_time is None else f"sample_time={self.sample_time:g} s"
@@ -214,8 +214,8 @@ class LinearObserver:
             raise ParameterError(f"observer description has missing/unknown key(s) {wrong}")
         s, i, o = data["states"], data["inputs"], data["outputs"]
         shapes = {"A": (s, s), "B": (s, i), "C": (o, s), "D": (o, i), "L": (s, o)}
-        mats = {k: _read(k, data[k], *rc) for k, rc in shapes.items()}
-        M = None if data["M"] is None else _read("M", data["M"], s, o)
+        mats = {k: read_labelled(k, data[k], *rc) for k, rc in shapes.items()}
+        M = None if data["M"] is None else read_labelled("M", data["M"], s, o)
         return cls(**mats, M=M, sample_time=data["sample_time"], states=s, inputs=i,
                    outputs=o, x0=data["x0"], u0=data["u0"], y0=data["y0"],
                    method=data["method"], Qn=data["Qn"], Rn=data["Rn"])
@@ -272,7 +272,7 @@ def design_observer(
     if ct.isdtime(sub, strict=True):
         raise ParameterError("sys must be continuous; pass sample_time for a sampled observer")
     check_observability(sub)
-    x0, u0, y0 = _operating_point(sub)
+    x0, u0, y0 = equilibrium_point(sub)
     C, D = np.asarray(sub.C, float), np.asarray(sub.D, float)
     model = sub if sample_time is None else ct.c2d(sub, check_positive("sample_time",
                                                                       sample_time), "zoh")
@@ -351,18 +351,18 @@ class LQGController(Controller):
             raise ParameterError(f"sensors must be a Sensors; got {type(self.sensors).__name__}")
         obs = self.observer
         n = len(obs.states)
-        object.__setattr__(self, "K", _matrix("K", self.K, (len(obs.inputs), n)))
+        object.__setattr__(self, "K", checked_matrix("K", self.K, (len(obs.inputs), n)))
         if self.sensors.outputs != obs.outputs:
             raise ParameterError(f"sensors measure {self.sensors.outputs} but the observer "
                                  f"expects {obs.outputs}")
         if self.form not in FORMS:
             raise ParameterError(f"form must be one of {FORMS}; got {self.form!r}")
         if self.x_hat0 is not None:
-            object.__setattr__(self, "x_hat0", _vector("x_hat0", self.x_hat0, n))
+            object.__setattr__(self, "x_hat0", checked_vector("x_hat0", self.x_hat0, n))
         if self.Kw is not None:
             if obs.sample_time is None:
                 raise ParameterError("Kw (a computation delay) needs a sampled estimator")
-            object.__setattr__(self, "Kw", _matrix("Kw", self.Kw, (2, 2)))
+            object.__setattr__(self, "Kw", checked_matrix("Kw", self.Kw, (2, 2)))
 
     def __repr__(self) -> str:
         form = "" if self.sample_time is None else f", form={self.form!r}"
@@ -465,7 +465,7 @@ class LQGController(Controller):
         Pr = np.zeros((n, N_REF))  # x_ref = Pr r (+ X_g g(r) under gravity)
         Pr[arm.i_phi, 0] = Pr[arm.i_beta, 1] = 1.0
         Pr[arm.n_q + arm.i_phi, 2] = Pr[arm.n_q + arm.i_beta, 3] = 1.0
-        Cy, Dt = _measurement_matrices(arm, sen.outputs)
+        Cy, Dt = measurement_matrices(arm, sen.outputs)
         if Cy is None:
             return None
         Ts = self.sample_time
@@ -558,8 +558,8 @@ class LQGController(Controller):
         gains = data["gains"]
         if not isinstance(gains, dict) or set(gains) not in ({"K"}, {"K", "Kw"}):
             raise ParameterError("LQG gains must hold K (and Kw with a computation delay)")
-        K = _read("gains.K", gains["K"], obs.inputs, obs.states)
-        Kw = _read("gains.Kw", gains["Kw"], obs.inputs, DELAY_STATES) if "Kw" in gains \
+        K = read_labelled("gains.K", gains["K"], obs.inputs, obs.states)
+        Kw = read_labelled("gains.Kw", gains["Kw"], obs.inputs, DELAY_STATES) if "Kw" in gains \
             else None
         return cls(K=K, observer=obs, sensors=Sensors.from_dict(data["sensors"]),
                    form=data["form"], x_hat0=data["x_hat0"], Kw=Kw)

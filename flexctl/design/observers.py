@@ -50,14 +50,14 @@ __all__ = [
     "van_loan",
 ]
 
-def _vector(name: str, value: Any, n: int) -> np.ndarray:
+def finite_vector(name: str, value: Any, n: int) -> np.ndarray:
     arr = np.array(value, dtype=float).reshape(-1)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name} must be a finite array of shape ({n},); got {arr.shape}")
     return arr
 
 
-def _operating_point(sys: ct.StateSpace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def equilibrium_point(sys: ct.StateSpace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(x0, u0, y0)`` of a linear model; ``y0 = C x0 + D u0`` when not stored."""
     op = operating_point(sys)
     if not op.is_equilibrium:
@@ -472,7 +472,7 @@ class KalmanGain:
     Qd: np.ndarray | None = None
 
 
-def _square(name: str, value: Any, n: int) -> np.ndarray:
+def covariance_matrix(name: str, value: Any, n: int) -> np.ndarray:
     arr = np.atleast_2d(np.asarray(value, dtype=float))
     if arr.shape != (n, n):
         raise ParameterError(f"{name} must be ({n}, {n}); got {arr.shape}")
@@ -484,7 +484,7 @@ def _square(name: str, value: Any, n: int) -> np.ndarray:
     return arr
 
 
-def _acceleration_noise(n: int) -> np.ndarray:
+def acceleration_noise(n: int) -> np.ndarray:
     """``G = [0; I]``: white noise on the acceleration of every coordinate."""
     return np.vstack((np.zeros((n // 2, n // 2)), np.eye(n // 2)))
 
@@ -536,11 +536,11 @@ def kalman_gain(
         raise ParameterError("sys must be continuous; pass sample_time for a discrete filter")
     A, B, C = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
     n, p = A.shape[0], C.shape[0]
-    G = _acceleration_noise(n) if G is None else np.asarray(G, dtype=float)
+    G = acceleration_noise(n) if G is None else np.asarray(G, dtype=float)
     if G.ndim != 2 or G.shape[0] != n:
         raise ParameterError(f"G must be ({n}, w); got {G.shape}")
-    Qn = _square("Qn", np.eye(G.shape[1]) * Qn if np.ndim(Qn) == 0 else Qn, G.shape[1])
-    Rn = _square("Rn", Rn, p)
+    Qn = covariance_matrix("Qn", np.eye(G.shape[1]) * Qn if np.ndim(Qn) == 0 else Qn, G.shape[1])
+    Rn = covariance_matrix("Rn", Rn, p)
     if np.any(np.linalg.eigvalsh(Rn) <= 0):
         raise ParameterError("Rn must be positive definite")
     try:

@@ -26,7 +26,7 @@ import scipy.linalg
 
 from ..errors import DesignError, ParameterError
 from ..sim.controllers import Controller
-from .lqg import LQGController, _matrix, _read, _vector
+from .lqg import LQGController, checked_matrix, checked_vector, read_labelled
 from .lqr import named_matrix
 from .sensors import Sensors
 
@@ -161,9 +161,9 @@ class ReducedLQG(Controller):
         set_ = object.__setattr__
         for name, shape in (("Ac", (k, k)), ("Bc", (k, p + 4)), ("Cc", (2, k)),
                             ("Dc", (2, p + 4))):
-            set_(self, name, _matrix(name, getattr(self, name), shape))
+            set_(self, name, checked_matrix(name, getattr(self, name), shape))
         for name, n in (("y0", p), ("r0", 4), ("u0", 2)):
-            set_(self, name, _vector(name, getattr(self, name), n))
+            set_(self, name, checked_vector(name, getattr(self, name), n))
         if self.sample_time is None or not self.sample_time > 0:
             raise ParameterError("a reduced LQG is sampled: sample_time must be > 0")
         set_(self, "sample_time", float(self.sample_time))
@@ -209,10 +209,10 @@ class ReducedLQG(Controller):
         states) is applied.
         """
         from ..sim.linear import CompiledLaw
-        from .lqg import _measurement_matrices
+        from .lqg import measurement_matrices
 
         sen, k, Ts = self.sensors, self.order, self.sample_time
-        Cy, Dt = _measurement_matrices(arm, sen.outputs)
+        Cy, Dt = measurement_matrices(arm, sen.outputs)
         if Cy is None:
             return None
         p, Z = len(sen.outputs), np.zeros
@@ -287,7 +287,7 @@ class ReducedLQG(Controller):
                     r0=data["r0"], u0=data["u0"])
         xi, v = probe._names()
         tau = ("tau1", "tau2")
-        mats = {name: _read(f"gains.{name}", g[name], rows, cols) for name, rows, cols in
+        mats = {name: read_labelled(f"gains.{name}", g[name], rows, cols) for name, rows, cols in
                 (("Ac", xi, xi), ("Bc", xi, v), ("Cc", tau, xi), ("Dc", tau, v))}
         return cls(**mats, sample_time=data["sample_time"], sensors=sensors, y0=data["y0"],
                    r0=data["r0"], u0=data["u0"])

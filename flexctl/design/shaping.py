@@ -51,7 +51,7 @@ import numpy as np
 import scipy.optimize
 
 from ..errors import DesignError, ParameterError
-from ..sim.maneuver import Maneuver, ShapedManeuver, _impulses
+from ..sim.maneuver import Maneuver, ShapedManeuver, check_impulses
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -155,7 +155,7 @@ class Shaper:
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        times, amps = _impulses(self.times, self.amplitudes,
+        times, amps = check_impulses(self.times, self.amplitudes,
                                 ("shaper times", "shaper amplitudes"))
         t, a = np.array(times), np.array(amps)
         f = tuple(float(v) for v in self.frequencies_hz)

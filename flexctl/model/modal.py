@@ -115,7 +115,7 @@ def _result(lam, shapes, names, pose, joints) -> ModalResult:
                        shapes=shapes, names=tuple(names), pose=pose, joints=joints)
 
 
-def _feedback_gain(arm: FlexibleArm, closed_loop) -> np.ndarray:
+def feedback_gain(arm: FlexibleArm, closed_loop) -> np.ndarray:
     # Duck-typed so the model stage needs nothing from the simulation stage: any
     # object with ``state_feedback(arm) -> (K, F) or None`` (a Controller) or K itself.
     state_feedback = getattr(closed_loop, "state_feedback", None)
@@ -170,7 +170,7 @@ def modal_analysis(
     pose = (float(phi), float(beta))
     if closed_loop is not None:
         sys = linearize(arm, phi, beta, outputs=("phi",))
-        A = sys.A - sys.B @ _feedback_gain(arm, closed_loop)  # tau = -K dx
+        A = sys.A - sys.B @ feedback_gain(arm, closed_loop)  # tau = -K dx
         lam, vec = np.linalg.eig(A)
         lam, vec = _modes(lam, vec[:nq], drop_rigid=False)
         return _result(lam, vec, arm.coordinate_names, pose, "closed_loop")

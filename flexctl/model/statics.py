@@ -108,7 +108,7 @@ def equilibrium(arm: FlexibleArm, pose: tuple[float, float] = (0.0, 0.0)) -> Equ
     x0 = arm.pose_state(phi, beta)
     if arm.g == 0.0:
         return Equilibrium(x0=x0, u0=np.zeros(2), pose=(phi, beta))
-    w1, w2, v1, (sx1, a1, b1, sx2, a2) = _basis(arm)
+    w1, w2, v1, (sx1, a1, b1, sx2, a2) = gravity_basis(arm)
     g = arm.g
     cp, sp, cb, sb = np.cos(phi), np.sin(phi), np.cos(beta), np.sin(beta)
     tau2 = g * cb * (sx2 + g * sb * a2)
@@ -118,7 +118,7 @@ def equilibrium(arm: FlexibleArm, pose: tuple[float, float] = (0.0, 0.0)) -> Equ
     return Equilibrium(x0=x0, u0=np.array([tau1, tau2]), pose=(phi, beta))
 
 
-def _basis(arm: FlexibleArm):
+def gravity_basis(arm: FlexibleArm):
     """``w1, w2, v1`` (n_flex,) and the sums the torques need, cached on the arm."""
     cached = getattr(arm, "_statics_basis", None)
     if cached is not None:

@@ -77,11 +77,11 @@ N_GRAVITY = 4
 
 def gravity_constants(arm: FlexibleArm) -> np.ndarray:
     """``(g, M1_total.X1, M1_total.w1, M1_total.v1, M2.X2, M2.w2)``: what g(r) needs (6,)."""
-    from ..model.statics import _basis
+    from ..model.statics import gravity_basis
 
     if arm.g == 0.0:
         return np.zeros(6)
-    return np.array([arm.g, *_basis(arm)[3]], dtype=float)
+    return np.array([arm.g, *gravity_basis(arm)[3]], dtype=float)
 
 
 def gravity_features(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:
@@ -114,11 +114,11 @@ def gravity_state(arm: FlexibleArm) -> np.ndarray:
     is ``P r + X_g g(r)`` (``P`` puts the angles and rates in place) and its
     torque ``g(r)[:2]``.
     """
-    from ..model.statics import _basis
+    from ..model.statics import gravity_basis
 
     X = np.zeros((arm.n_x, N_GRAVITY))
     if arm.g != 0.0:
-        w1, w2, v1, _ = _basis(arm)
+        w1, w2, v1, _ = gravity_basis(arm)
         nf = arm.n_flex
         X[:nf, 1], X[:nf, 2], X[:nf, 3] = v1, -w1, -w2
     return X

@@ -127,7 +127,7 @@ class Maneuver:
         return theta, dtheta, ddtheta
 
 
-def _impulses(times, amplitudes, names: tuple[str, str] = ("impulse_times",
+def check_impulses(times, amplitudes, names: tuple[str, str] = ("impulse_times",
                                                              "impulse_amplitudes"),
               ) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Impulse sequence checked: non-empty, finite, times from 0 increasing, sum 1."""
@@ -175,7 +175,7 @@ class ShapedManeuver(Maneuver):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        t, a = _impulses(self.impulse_times, self.impulse_amplitudes)
+        t, a = check_impulses(self.impulse_times, self.impulse_amplitudes)
         object.__setattr__(self, "impulse_times", t)
         object.__setattr__(self, "impulse_amplitudes", a)
 

@@ -43,7 +43,7 @@ def _rhs(P, dims, x, tau, W, out):
 
 
 @njit(cache=True, nogil=True)
-def _rk4_batch(P, dims, X, tau, h, steps, Y):
+def rk4_batch(P, dims, X, tau, h, steps, Y):
     """Every row of ``X`` (k, n_x) over ``steps`` RK4 steps of ``h`` into ``Y`` (k, n_x).
 
     Positions and velocities are kept apart, so the acceleration kernel reads them
@@ -173,7 +173,7 @@ class ArmFlow:
         if Y.shape != X.shape or Y.dtype != np.float64 or not Y.flags.c_contiguous:
             raise ParameterError(f"out must be a C-contiguous float64 array of shape {X.shape}")
         X2, Y2 = (X[None], Y.reshape(1, -1)) if X.ndim == 1 else (X, Y)
-        _rk4_batch(*self._packed, X2, _torque(tau), h, self.substeps, Y2)
+        rk4_batch(*self._packed, X2, _torque(tau), h, self.substeps, Y2)
         return Y
 
     def jacobian(self, x: np.ndarray, tau: np.ndarray, eps: float = 1e-6) -> np.ndarray:
