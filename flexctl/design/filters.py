@@ -9,8 +9,10 @@ saved and exported to C like any other.
 
 The notch is the standard second-order band-stop
 
-.. math:: N(s) = \frac{s^2 + 2 d \zeta \omega_n s + \omega_n^2}{s^2 + 2 \zeta \omega_n s + \omega_n^2},
-          \qquad \zeta = \frac{w}{2 f}, \quad d = 10^{-\mathrm{depth}/20},
+.. math::
+
+    N(s) = \frac{s^2 + 2 d \zeta \omega_n s + \omega_n^2}{s^2 + 2 \zeta \omega_n s + \omega_n^2},
+    \qquad \zeta = \frac{w}{2 f}, \quad d = 10^{-\mathrm{depth}/20},
 
 with ``depth`` in dB at the centre frequency ``f`` and ``w`` the -3 dB width in Hz; the
 low-pass a Butterworth of the given order. Sampled filters use the Tustin transform

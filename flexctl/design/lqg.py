@@ -37,7 +37,7 @@ from .observers import (
     luenberger_gain,
     select_outputs,
 )
-from .sensors import ENCODERS, Sensors, measurement_function
+from .sensors import ENCODERS, Sensors
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
