@@ -2,10 +2,12 @@
 
 Owns the arm's parameters (:class:`ArmParameters`), the finite-element matrices of
 the links (:mod:`.fem`), the nonlinear equations of motion (:class:`FlexibleArm` in
-:mod:`.arm`), linearisation into named ``control.StateSpace`` models
-(:mod:`.linearization`), open-loop modal analysis and model reduction (:mod:`.modal`,
-:mod:`.reduction`). It may import only :mod:`flexctl.errors`; nothing from the
-simulation, design, io or plotting stages, so the physics can be read and tested alone.
+:mod:`.arm`, on the small base :mod:`.base` that the modules it builds on check
+against), static equilibria (:mod:`.statics`), linearisation into named
+``control.StateSpace`` models (:mod:`.linearization`), open-loop modal analysis and
+model reduction (:mod:`.modal`, :mod:`.reduction`). It may import only
+:mod:`flexctl.errors`; nothing from the simulation, design, io or plotting stages, so
+the physics can be read and tested alone.
 """
 
 _EXPORTS = {

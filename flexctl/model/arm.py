@@ -34,6 +34,7 @@ import scipy.linalg
 
 from ..errors import ConditioningWarning, ParameterError
 from . import fem
+from .base import ArmBase
 from .parameters import ArmParameters
 
 __all__ = ["FlexibleArm"]
@@ -72,7 +73,7 @@ def _scaled_eigh(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lam[order], vec[:, order]
 
 
-class FlexibleArm:
+class FlexibleArm(ArmBase):
     """Nonlinear FEM model of the two-link flexible arm.
 
     Parameters
@@ -650,8 +651,9 @@ class FlexibleArm:
         return self.modes(phi, beta, joints)[0]
 
     # ------------------------------------------------- linear and IO systems
-    # Thin forwarding methods so that ``arm.linearize(...)`` reads naturally;
-    # the work lives in flexctl.model.linearization, which depends on this module.
+    # Thin forwarding methods so that ``arm.linearize(...)`` reads naturally; the work
+    # lives in flexctl.model.statics and .linearization, which import only the arm's
+    # base (flexctl.model.base), so the dependency points from here down to them.
     def equilibrium(self, pose: tuple[float, float] = (0.0, 0.0)):
         """Static equilibrium at a pose; see :func:`flexctl.model.statics.equilibrium`."""
         from .statics import equilibrium

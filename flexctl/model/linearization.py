@@ -66,7 +66,7 @@ import control as ct
 import numpy as np
 
 from ..errors import ParameterError
-from .arm import FlexibleArm
+from .base import ArmBase, check_arm
 from .parameters import check_real
 from .statics import equilibrium
 
@@ -177,12 +177,12 @@ def operating_point(sys: ct.StateSpace) -> OperatingPoint:
 
 
 # ------------------------------------------------------------------ outputs
-def output_names(arm: FlexibleArm) -> tuple[str, ...]:
+def output_names(arm: ArmBase) -> tuple[str, ...]:
     """Every valid output name for ``arm``: coordinates, rates, then derived outputs."""
     return arm.coordinate_names + arm.rate_names + DERIVED_OUTPUTS
 
 
-def _check_outputs(arm: FlexibleArm, outputs: Sequence[str] | str) -> tuple[str, ...]:
+def _check_outputs(arm: ArmBase, outputs: Sequence[str] | str) -> tuple[str, ...]:
     if isinstance(outputs, str):
         outputs = (outputs,)
     outputs = tuple(outputs)
@@ -200,7 +200,7 @@ def _check_outputs(arm: FlexibleArm, outputs: Sequence[str] | str) -> tuple[str,
 
 
 def output_function(
-    arm: FlexibleArm, outputs: Sequence[str] = DEFAULT_OUTPUTS
+    arm: ArmBase, outputs: Sequence[str] = DEFAULT_OUTPUTS
 ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """Nonlinear output map ``y(x, tau)``.
 
@@ -255,7 +255,7 @@ def output_function(
     return y
 
 
-def _tip_acceleration(arm: FlexibleArm, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+def _tip_acceleration(arm: ArmBase, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """Tip acceleration along link 2's root normal in m/s^2; x (..., n_x), tau (..., 2)."""
     shape = np.broadcast_shapes(x.shape[:-1], tau.shape[:-1])
     X = np.broadcast_to(x, shape + x.shape[-1:]).reshape(-1, arm.n_x)
@@ -279,7 +279,7 @@ def _tip_acceleration(arm: FlexibleArm, x: np.ndarray, tau: np.ndarray) -> np.nd
 
 
 def output_matrices(
-    arm: FlexibleArm,
+    arm: ArmBase,
     phi: float = 0.0,
     beta: float = 0.0,
     outputs: Sequence[str] = DEFAULT_OUTPUTS,
@@ -374,7 +374,7 @@ def _statespace(arm, A, B, C, D, outputs, name, op, states=None) -> ct.StateSpac
 
 
 def linearize(
-    arm: FlexibleArm,
+    arm: ArmBase,
     phi: float = 0.0,
     beta: float = 0.0,
     *,
@@ -418,8 +418,7 @@ def linearize(
     damper ``coulomb_friction / friction_velocity`` on each motor rate: the
     linear model is valid for rates well below ``friction_velocity``.
     """
-    if not isinstance(arm, FlexibleArm):
-        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
+    check_arm(arm)
     if joints not in ("free", "locked"):
         raise ParameterError(f"joints must be 'free' or 'locked'; got {joints!r}")
     outputs = _check_outputs(arm, outputs)
@@ -460,7 +459,7 @@ def linearize(
 
 
 def linearize_numeric(
-    arm: FlexibleArm,
+    arm: ArmBase,
     x0: np.ndarray,
     u0: np.ndarray | None = None,
     *,
@@ -494,8 +493,7 @@ def linearize_numeric(
     control.StateSpace
         Named like :func:`linearize`, with ``sys.operating_point``.
     """
-    if not isinstance(arm, FlexibleArm):
-        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
+    check_arm(arm)
     outputs = _check_outputs(arm, outputs)
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
@@ -527,7 +525,7 @@ def linearize_numeric(
 
 # --------------------------------------------------------------- IO system
 def to_iosystem(
-    arm: FlexibleArm,
+    arm: ArmBase,
     *,
     outputs: Sequence[str] = DEFAULT_OUTPUTS,
     name: str | None = None,
@@ -551,8 +549,7 @@ def to_iosystem(
         ``control.interconnect``, ``control.find_operating_point`` and
         ``control.linearize(..., copy_names=True)``.
     """
-    if not isinstance(arm, FlexibleArm):
-        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
+    check_arm(arm)
     outputs = _check_outputs(arm, outputs)
     yfun = output_function(arm, outputs)
 

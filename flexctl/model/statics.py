@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-from .arm import FlexibleArm
+from .base import ArmBase, check_arm
 from .parameters import check_real
 
 __all__ = ["Equilibrium", "equilibrium"]
@@ -75,7 +75,7 @@ def _pose(pose) -> tuple[float, float]:
     return check_real("pose[phi]", items[0]), check_real("pose[beta]", items[1])
 
 
-def equilibrium(arm: FlexibleArm, pose: tuple[float, float] = (0.0, 0.0)) -> Equilibrium:
+def equilibrium(arm: ArmBase, pose: tuple[float, float] = (0.0, 0.0)) -> Equilibrium:
     """The deflected static equilibrium of ``arm`` at ``pose`` and its holding torques.
 
     Parameters
@@ -102,8 +102,7 @@ def equilibrium(arm: FlexibleArm, pose: tuple[float, float] = (0.0, 0.0)) -> Equ
     ``tau2 = g cos(beta) (M2.X2 + g sin(beta) M2.w2)`` and
     ``tau1 = tau2 + g (cos(phi) M1_total.X1 - sin(phi) M1_total.U1)``.
     """
-    if not isinstance(arm, FlexibleArm):
-        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
+    check_arm(arm)
     phi, beta = _pose(pose)
     x0 = arm.pose_state(phi, beta)
     if arm.g == 0.0:
@@ -118,7 +117,7 @@ def equilibrium(arm: FlexibleArm, pose: tuple[float, float] = (0.0, 0.0)) -> Equ
     return Equilibrium(x0=x0, u0=np.array([tau1, tau2]), pose=(phi, beta))
 
 
-def gravity_basis(arm: FlexibleArm):
+def gravity_basis(arm: ArmBase):
     """``w1, w2, v1`` (n_flex,) and the sums the torques need, cached on the arm."""
     cached = getattr(arm, "_statics_basis", None)
     if cached is not None:
