@@ -54,8 +54,6 @@ from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Delayed
 from .hinf import level_crossings, linf_norm, loop_crossings, merge_crossovers, sigma_max
 from .laws import LinearLaw, close_loop, linear_law, plant_model
-from .lqg import LQGController
-from .lqr import LQRController, LQRDesign
 from .margins import (
     FrequencyResponse,
     LoopMargins,
@@ -69,7 +67,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 __all__ = ["analyze", "LoopAnalysis", "Peak", "DiskMargin", "LinearLaw", "linear_law",
-           "LIGHT_DAMPING", "WEAK_SIZE"]
+           "LIGHT_DAMPING", "WEAK_SIZE", "design_pose"]
 
 #: Damping ratio below which a closed-loop or estimator mode is called lightly damped.
 LIGHT_DAMPING = 0.02
@@ -555,15 +553,11 @@ class LoopAnalysis:
 
 
 # ---------------------------------------------------------------- analyze
-def _design_pose(states: tuple[str, ...], controller: Any) -> tuple[float, float]:
+def design_pose(states: tuple[str, ...], controller: Any) -> tuple[float, float]:
+    """(phi, beta) in rad at which a controller was designed (its ``design_pose``), or 0."""
     pose = getattr(controller, "design_pose", None)
     if pose is not None:
         return tuple(float(v) for v in pose)
-    if isinstance(controller, LQGController) and {"phi", "beta"} <= set(states):
-        x0 = controller.observer.x0
-        return float(x0[states.index("phi")]), float(x0[states.index("beta")])
-    if isinstance(controller, LQRController) and controller.target is not None:
-        return tuple(controller.target)
     return 0.0, 0.0
 
 
@@ -688,7 +682,7 @@ def _sentences(arm, pose, law, df, tol, dt) -> list[str]:
 
 def analyze(
     arm: FlexibleArm | ct.StateSpace,
-    controller: Controller | LQRDesign,
+    controller: Controller | Any,
     pose: tuple[float, float] | None = None,
     *,
     sample_time: float | None = None,
@@ -749,8 +743,10 @@ def analyze(
     else:
         raise ParameterError(f"arm must be a FlexibleArm or a control.StateSpace; got "
                              f"{type(model).__name__}")
-    if isinstance(controller, LQRDesign):
-        op = controller.operating_point
+    if not isinstance(controller, Controller) and callable(getattr(controller, "controller",
+                                                                   None)):
+        # a design result (LQRDesign): its controller, at the pose it was designed at
+        op = getattr(controller, "operating_point", None)
         pose = op.pose if pose is None and op is not None else pose
         controller = controller.controller()
     if not isinstance(controller, Controller):
@@ -766,7 +762,7 @@ def analyze(
     # a law designed for a computation delay (Kw) runs with it: the torque it computes at
     # sample k is applied from k + 1 on
     delay += int(getattr(inner, "delay", 0) or 0)
-    pose = _design_pose(states, inner) if pose is None else pose
+    pose = design_pose(states, inner) if pose is None else pose
     pose = tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1))
     if len(pose) != 2 or not np.all(np.isfinite(pose)):
         raise ParameterError(f"pose must be a finite pair (phi, beta); got {pose!r}")

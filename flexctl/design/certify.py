@@ -28,7 +28,7 @@ from ..errors import FlexctlError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
 from ..sim.controllers import PD, Controller, Delayed
-from .analysis import analyze
+from .analysis import analyze, design_pose
 from .laws import linear_law
 from .margins import pole_damping
 
@@ -493,12 +493,11 @@ def certify(
 
 
 def _pose_of(arm, controller) -> tuple[float, float]:
-    from .analysis import _design_pose
 
     inner = controller
     while isinstance(inner, Delayed):
         inner = inner.controller
-    return _design_pose(tuple(arm.state_names), inner)
+    return design_pose(tuple(arm.state_names), inner)
 
 
 def _midpoints(points, rows, vals, names) -> list[dict[str, Any]]:

@@ -4,9 +4,11 @@
 from the signals it measures ``y`` and the torque applied to the plant ``u_a`` (which an
 estimator uses) to the torque it computes. :func:`plant_model` is the arm's (or a linear
 model's) map from torque to those signals, on the zero-order-hold model for a sampled law,
-and :func:`close_loop` closes ``u = u_c + du``, ``y_m = y + dy`` in closed form. A new
-controller kind joins :func:`flexctl.analyze` by registering in :data:`LAWS` (or by
-defining ``linear_law(model)``, given the arm or linear model analysed).
+and :func:`close_loop` closes ``u = u_c + du``, ``y_m = y + dy`` in closed form. A
+controller kind joins :func:`flexctl.analyze` by defining ``linear_law(model)`` (given
+the arm or linear model analysed), as :class:`~flexctl.LQRController`,
+:class:`~flexctl.LQGController` and :class:`~flexctl.design.lti.LTIController` do, or by
+registering in :data:`LAWS` (the PD of :mod:`flexctl.sim`, which cannot import this).
 """
 
 from __future__ import annotations
@@ -22,10 +24,9 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import linearize
 from ..sim.controllers import PD, Controller
-from .lqg import LQGController
-from .lqr import LQRController
 
-__all__ = ["LinearLaw", "LAWS", "linear_law", "plant_model", "close_loop", "static_law"]
+__all__ = ["LinearLaw", "LAWS", "linear_law", "plant_model", "close_loop", "static_law",
+           "check_states", "pending_torque", "state_names"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,67 +107,31 @@ def _pd_law(states: tuple[str, ...], c: PD) -> LinearLaw:
     return static_law(D, names, c.sample_time)
 
 
-def _check_states(what: str, mine: tuple[str, ...], states: tuple[str, ...]) -> None:
+def state_names(model) -> tuple[str, ...]:
+    """The state names of an arm, a named linear model, or the names themselves."""
+    if isinstance(model, FlexibleArm):
+        return tuple(model.state_names)
+    if isinstance(model, ct.StateSpace):
+        return tuple(model.state_labels)
+    return tuple(model)
+
+
+def check_states(what: str, mine: tuple[str, ...], states: tuple[str, ...]) -> None:
     if tuple(mine) != tuple(states):
         raise ParameterError(f"{what} was designed for {len(mine)} states {tuple(mine)[:3]}...; "
                              f"the model has {len(states)} {tuple(states)[:3]}...")
 
 
-def _pending(c) -> np.ndarray:
+def pending_torque(c) -> np.ndarray:
     """``Du = -Kw``: a law designed for a computation delay feeds back the pending torque."""
     Kw = getattr(c, "Kw", None)
     return np.zeros((2, 2)) if Kw is None else -np.asarray(Kw, dtype=float)
 
 
-def _lqr_law(states: tuple[str, ...], c: LQRController) -> LinearLaw:
-    _check_states("the LQR gain", c.state_labels, states)
-    names = tuple(states)
-    if c.Ki is None:
-        law = static_law(-np.asarray(c.K), names, c.sample_time)
-        return LinearLaw(law.A, law.By, law.Bu, law.C, law.Dy, _pending(c), law.dt, names)
-    Ct = np.zeros((2, len(names)))
-    Ct[0, names.index("phi")] = Ct[1, names.index("beta")] = 1.0
-    dt = c.sample_time
-    # dz/dt = theta - theta_ref (z+ = z + T e), tau = -K x - Ki z
-    A = np.zeros((2, 2)) if dt is None else np.eye(2)
-    By = Ct if dt is None else dt * Ct
-    return LinearLaw(A, By, np.zeros((2, 2)), -np.asarray(c.Ki), -np.asarray(c.K),
-                     _pending(c), dt, names)
-
-
-def _lqg_law(states: tuple[str, ...], c: LQGController) -> LinearLaw:
-    _check_states("the LQG", c.observer.states, states)
-    o = c.observer
-    A, B, C, D, L, K = o.A, o.B, o.C, o.D, o.L, np.asarray(c.K)
-    n, p = A.shape[0], C.shape[0]
-    reg = np.linalg.eigvals(A - B @ K)
-    est = o.poles
-    if o.sample_time is None:  # dxh = A xh + B u + L (y - C xh - D u), u = -K xh
-        return LinearLaw(A - L @ C, L, B - L @ D, -K, np.zeros((2, p)), np.zeros((2, 2)),
-                         None, o.outputs, regulator_poles=reg, estimator_poles=est)
-    # states (xp, p) = (xhat[k|k-1], torque of the previous interval); u_a the applied torque
-    Z = np.zeros
-    if c.form == "current":  # xf = xp + M e, u = -K xf, xp+ = Ad xf + Bd u_a
-        M = o.M
-        IMC = np.eye(n) - M @ C
-        Ac = np.block([[A @ IMC, -A @ M @ D], [Z((2, n)), Z((2, 2))]])
-        By = np.vstack((A @ M, Z((2, p))))
-        Cc = np.hstack((-K @ IMC, K @ M @ D))
-        Dy = -K @ M
-    else:  # u = -K xp, xp+ = Ad xp + Bd u_a + L (y - C xp - D p)
-        Ac = np.block([[A - L @ C, -L @ D], [Z((2, n)), Z((2, 2))]])
-        By = np.vstack((L, Z((2, p))))
-        Cc = np.hstack((-K, Z((2, 2))))
-        Dy = Z((2, p))
-    Bu = np.vstack((B, np.eye(2)))
-    return LinearLaw(Ac, By, Bu, Cc, Dy, _pending(c), o.sample_time, o.outputs,
-                     read_previous_torque=True, regulator_poles=reg, estimator_poles=est)
-
-
 #: Controller class -> function (state names, controller) -> LinearLaw. Other kinds
 #: register here (or define a method ``linear_law(model)``).
 LAWS: dict[type, Callable[[tuple[str, ...], Any], LinearLaw]] = {
-    PD: _pd_law, LQRController: _lqr_law, LQGController: _lqg_law}
+    PD: _pd_law}
 
 
 def linear_law(states: tuple[str, ...] | FlexibleArm, controller: Controller) -> LinearLaw:
@@ -180,19 +145,14 @@ def linear_law(states: tuple[str, ...] | FlexibleArm, controller: Controller) ->
         A kind of :data:`LAWS`, or one with a method ``linear_law(model)`` (given what was
         passed here).
     """
-    model = states
-    if isinstance(states, FlexibleArm):
-        states = tuple(states.state_names)
-    elif isinstance(states, ct.StateSpace):
-        states = tuple(states.state_labels)
     own = getattr(controller, "linear_law", None)
     if callable(own):
-        return own(model)
+        return own(states)
     for cls, fn in LAWS.items():
         if isinstance(controller, cls):
-            return fn(tuple(states), controller)
+            return fn(state_names(states), controller)
     raise ParameterError(f"no linear model of controller kind {type(controller).__name__!r} "
-                         f"for analyze; known: {', '.join(c.__name__ for c in LAWS)}")
+                         f"for analyze: it has no linear_law(model) method")
 
 
 def _measure(sys: ct.StateSpace, measured: tuple[str, ...]) -> ct.StateSpace:

@@ -28,7 +28,7 @@ from ..errors import ParameterError, StabilityWarning
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
 from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
-from .lqr import DELAY_STATES, LQRDesign, named_matrix, read_named_matrix
+from .laws import LinearLaw, check_states, pending_torque, state_names
 from .lti import LTIController, measurement_matrices
 from .observers import (
     check_observability,
@@ -38,6 +38,7 @@ from .observers import (
     select_outputs,
 )
 from .sensors import ENCODERS, Sensors
+from .state_feedback import DELAY_STATES, LQRDesign, named_matrix, read_named_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
@@ -437,6 +438,45 @@ class LQGController(Controller):
         # u = u0 - K (xhat - xref) - Kw (w - u0), w = tau the torque applied now
         u = obs.u0 - self.K @ (x_hat - self._x_ref(arm, ref)) - self.Kw @ (tau - obs.u0)
         return np.concatenate((x_next, tau, u))
+
+    @property
+    def design_pose(self) -> tuple[float, float] | None:
+        """(phi, beta) in rad of the estimator's operating point (None without them)."""
+        o = self.observer
+        if not {"phi", "beta"} <= set(o.states):
+            return None
+        return float(o.x0[o.states.index("phi")]), float(o.x0[o.states.index("beta")])
+
+    def linear_law(self, model) -> LinearLaw:
+        """The estimator and gain as one law for :func:`flexctl.analyze` on ``model`` (an
+        arm or linear model whose states are the estimator's)."""
+        states = state_names(model)
+        check_states("the LQG", self.observer.states, states)
+        o = self.observer
+        A, B, C, D, L, K = o.A, o.B, o.C, o.D, o.L, np.asarray(self.K)
+        n, p = A.shape[0], C.shape[0]
+        reg = np.linalg.eigvals(A - B @ K)
+        est = o.poles
+        if o.sample_time is None:  # dxh = A xh + B u + L (y - C xh - D u), u = -K xh
+            return LinearLaw(A - L @ C, L, B - L @ D, -K, np.zeros((2, p)), np.zeros((2, 2)),
+                             None, o.outputs, regulator_poles=reg, estimator_poles=est)
+        # states (xp, p) = (xhat[k|k-1], torque of the previous interval); u_a the applied torque
+        Z = np.zeros
+        if self.form == "current":  # xf = xp + M e, u = -K xf, xp+ = Ad xf + Bd u_a
+            M = o.M
+            IMC = np.eye(n) - M @ C
+            Ac = np.block([[A @ IMC, -A @ M @ D], [Z((2, n)), Z((2, 2))]])
+            By = np.vstack((A @ M, Z((2, p))))
+            Cc = np.hstack((-K @ IMC, K @ M @ D))
+            Dy = -K @ M
+        else:  # u = -K xp, xp+ = Ad xp + Bd u_a + L (y - C xp - D p)
+            Ac = np.block([[A - L @ C, -L @ D], [Z((2, n)), Z((2, 2))]])
+            By = np.vstack((L, Z((2, p))))
+            Cc = np.hstack((-K, Z((2, 2))))
+            Dy = Z((2, p))
+        Bu = np.vstack((B, np.eye(2)))
+        return LinearLaw(Ac, By, Bu, Cc, Dy, pending_torque(self), o.sample_time, o.outputs,
+                         read_previous_torque=True, regulator_poles=reg, estimator_poles=est)
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
         """Compiled form: the observer and ``tau = u0 - K (xhat - x_ref)`` as a linear law.

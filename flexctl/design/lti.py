@@ -45,8 +45,9 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.linearization import DERIVED_OUTPUTS, output_names
 from ..sim.controllers import Controller, as_pair
-from .lqr import named_matrix, read_named_matrix
+from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
+from .state_feedback import named_matrix, read_named_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
@@ -425,8 +426,6 @@ class LTIController(Controller):
 
     def linear_law(self, model=None):
         """The law from the measured signals to the torque, for :func:`flexctl.analyze`."""
-        from .laws import LinearLaw
-
         m = self.split()
         return LinearLaw(m["A"], m["By"], m["Bu"], m["C"], m["Dy"], np.zeros((2, 2)),
                          self._dt, self.measured, read_previous_torque=self._dt is not None)

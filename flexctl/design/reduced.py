@@ -28,9 +28,9 @@ import scipy.linalg
 from ..errors import DesignError, ParameterError
 from ..sim.controllers import Controller
 from .lqg import LQGController, checked_matrix, checked_vector, read_labelled
-from .lqr import named_matrix
 from .lti import TORQUES, LTIController
 from .sensors import Sensors
+from .state_feedback import named_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm

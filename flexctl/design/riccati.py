@@ -92,11 +92,11 @@ def undetectable_mode(
         scale = np.linalg.norm(Ab - np.eye(n), 1) / sample_time
     floor = _SQRT_EPS * max(scale, 1.0)
     lam_all = np.linalg.eigvals(Ab).astype(complex)
-    with np.errstate(divide="ignore"):  # z = 0 (a pure delay) maps to Re s = -inf
+    with np.errstate(divide="ignore", invalid="ignore"):  # z = 0 (a delay): Re s = -inf
         s_all = lam_all if sample_time is None else np.log(lam_all) / sample_time
     tol_null = _SQRT_EPS * max(np.linalg.norm(Ab, 2), 1.0)
     for s, lam in zip(s_all, lam_all):
-        if not (s.real >= -rtol * abs(s) or abs(s) <= floor):
+        if not np.isfinite(s) or not (s.real >= -rtol * abs(s) or abs(s) <= floor):
             continue
         if s.imag < 0:
             continue  # the conjugate of a mode already checked

@@ -40,14 +40,17 @@ import numpy as np
 
 from ..errors import DesignError, ParameterError
 from ..model.arm import FlexibleArm
-from ..model.linearization import INPUT_NAMES
+from ..model.linearization import INPUT_NAMES, linearize
 from ..sim.controllers import Controller, check_sample_time
 from ..sim.linear import N_REF, CompiledLaw, ObserverSchedule
-from .lqr import (
+from .lqg import LQGController, design_lqg
+from .state_feedback import (
+    DESIGN_OUTPUTS,
     FEEDFORWARDS,
     LQRController,
     LQRDesign,
     LQRWeights,
+    design_lqr_at_pose,
     named_matrix,
     read_named_matrix,
     rigid_feedforward,
@@ -153,8 +156,6 @@ class ScheduledLQRDesign:
         ndarray, shape (N,)
             ``max Re(s)`` (continuous; < 0 is stable) or ``max |z|`` (sampled; < 1).
         """
-        from ..model.linearization import linearize
-
         if theta2 is None:
             mids = 0.5 * (self.points[1:] + self.points[:-1])
             theta2 = np.sort(np.concatenate((self.points, mids)))
@@ -186,8 +187,6 @@ class ScheduledLQRDesign:
             states; outputs ``tau1``, ``tau2``) and the closed loop, as
             python-control returns them.
         """
-        from ..model.linearization import linearize
-
         sys = linearize(arm, *pose, outputs=(SCHEDULE_VARIABLE,) + tuple(arm.state_names))
         # python-control's 1-D schedule (scipy interp1d) raises beyond the grid; the end
         # gains repeated far out give the clamping of ScheduledLQRController instead
@@ -219,7 +218,7 @@ def design_scheduled_lqr(
     schedule : array_like, shape (G,)
         Joint-2 angles ``beta - phi`` in rad, strictly increasing, G >= 2.
     sample_time : float, optional
-        Sample time in s of a digital design (per grid pose, as :func:`design_lqr`).
+        Sample time in s of a digital design (per grid pose, as :func:`~flexctl.design_lqr`).
 
     Returns
     -------
@@ -230,8 +229,6 @@ def design_scheduled_lqr(
     DesignError
         If the design fails at a grid pose (the angle is named).
     """
-    from .lqr import design_lqr
-
     if not isinstance(arm, FlexibleArm):
         raise ParameterError(f"a scheduled design needs a FlexibleArm; got {type(arm).__name__}")
     _check_horizontal(arm)
@@ -240,7 +237,7 @@ def design_scheduled_lqr(
     designs = []
     for th in points:
         try:
-            designs.append(design_lqr(arm, weights, pose=(0.0, float(th)),
+            designs.append(design_lqr_at_pose(arm, weights, pose=(0.0, float(th)),
                                       sample_time=sample_time))
         except DesignError as exc:
             raise DesignError(f"LQR design at theta2 = {th:g} rad failed: {exc}") from exc
@@ -472,8 +469,6 @@ class ScheduledLQGController(Controller):
     def __post_init__(self) -> None:
         import dataclasses
 
-        from .lqg import LQGController
-
         points = schedule_grid(self.points)
         cs = tuple(self.controllers)
         if len(cs) != points.size or not all(isinstance(c, LQGController) for c in cs):
@@ -647,8 +642,6 @@ class ScheduledLQGController(Controller):
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ScheduledLQGController:
         """Inverse of :meth:`to_dict`; malformed input raises ParameterError."""
-        from .lqg import LQGController
-
         if not isinstance(data, dict) or data.get("kind", cls.kind) != cls.kind:
             raise ParameterError(f"a scheduled LQG description is a mapping of kind {cls.kind!r}")
         unknown = set(data) - {"kind", "sample_time", "gains", "estimator"}
@@ -710,10 +703,6 @@ def design_scheduled_lqg(
     -------
     ScheduledLQGController
     """
-    from ..model.linearization import linearize
-    from .lqg import design_lqg
-    from .lqr import DESIGN_OUTPUTS, design_lqr
-
     if not isinstance(arm, FlexibleArm):
         raise ParameterError(f"a scheduled design needs a FlexibleArm; got {type(arm).__name__}")
     _check_horizontal(arm)
@@ -722,7 +711,7 @@ def design_scheduled_lqg(
     for th in points:
         sys = linearize(arm, 0.0, float(th), outputs=DESIGN_OUTPUTS + ("gamma",))
         try:
-            lqr = design_lqr(sys, weights, sample_time=sample_time)
+            lqr = design_lqr_at_pose(sys, weights, sample_time=sample_time)
             out.append(design_lqg(sys, lqr, sensors=sensors, sample_time=sample_time, Qn=Qn,
                                   form=form))
         except DesignError as exc:

@@ -1,0 +1,370 @@
+"""Robust design: try the synthesis routes, certify each over an uncertainty set, keep the best.
+
+:func:`design_robust` builds candidate output-feedback laws on the measured signals from
+several routes (each an :class:`~flexctl.LTIController`, so the winner simulates compiled,
+is analysed, saved and exported to C like any other law):
+
+* ``"collocated_pd"``: :func:`~flexctl.design.synthesis.collocated_pd`, the sampled joint
+  PD on the motor encoders with a filtered derivative (knobs: bandwidth, derivative filter);
+* ``"hinf"``: :func:`~flexctl.design.synthesis.design_hinf`, mixed sensitivity with a
+  roll-off weight, reduced (knobs: bandwidth, roll-off; needs slycot, ``flexctl[robust]``);
+* ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
+  (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
+  ``Qn``, which trades the estimator's bandwidth for its robustness).
+
+Every candidate is screened by :func:`~flexctl.certify` on the corners of the set; the
+ones that pass are ranked by nominal performance (the residual tip RMS after a 1 s quintic
+to the design pose, simulated on the nonlinear arm) and the best is certified again on the
+full grid (and on a finer mesh when asked). When none passes, the result says so: the
+candidate that came closest, its certificate and why every candidate failed. No candidate
+is reported as certified that was not.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import FlexctlError, ParameterError
+from ..model.arm import FlexibleArm
+from ..model.linearization import linearize
+from ..model.parameters import check_positive
+from ..sim.comparison import metrics
+from ..sim.maneuver import Maneuver
+from ..sim.simulation import simulate
+from .certify import DEFAULT_UNCERTAINTY, Certificate, Requirements, Uncertainty, certify
+from .lqg import design_lqg
+from .lti import LTIController
+from .sensors import Sensors
+from .state_feedback import design_lqr_at_pose
+from .synthesis import HinfWeights, collocated_pd, design_hinf
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+__all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_candidates"]
+
+#: The synthesis routes :func:`design_robust` knows.
+ROUTES = ("collocated_pd", "hinf", "lqg")
+
+
+def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
+    """The knob settings tried by default, cheapest route first.
+
+    Parameters
+    ----------
+    sample_time : float
+        In s: the derivative filters and roll-offs are kept below a fifth of the Nyquist
+        frequency.
+
+    Returns
+    -------
+    list of (route, knobs)
+    """
+    nyq = 0.5 / sample_time
+    out: list[tuple[str, dict[str, Any]]] = []
+    for bw in (0.5, 1.0, 1.5):
+        for fd in (10.0, 20.0, 40.0):
+            if fd < 0.2 * nyq:
+                out.append(("collocated_pd", {"bandwidth": bw, "damping": 0.7,
+                                              "derivative_filter": fd}))
+    for bw in (1.0, 2.0):
+        for fr in (10.0, 20.0):
+            if fr < 0.2 * nyq:
+                out.append(("hinf", {"bandwidth": bw, "rolloff": fr, "order": 12}))
+    for qn in (1e-3, 0.1, 1.0):
+        out.append(("lqg", {"Qn": qn}))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """One design :func:`design_robust` tried.
+
+    Attributes
+    ----------
+    route : str
+        One of :data:`ROUTES`.
+    knobs : dict
+        Its settings.
+    controller : LTIController or None
+        None when the route could not build it (``error`` says why).
+    screening : Certificate or None
+        The certificate on the set's corners.
+    residual_tip_rms_m : float
+        Nominal performance in m (NaN when not simulated: only passing candidates are).
+    error : str
+    """
+
+    route: str
+    knobs: dict[str, Any]
+    controller: LTIController | None
+    screening: Certificate | None
+    residual_tip_rms_m: float = math.nan
+    error: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """True when the screening certificate is ``robust``."""
+        return self.screening is not None and self.screening.verdict == "robust"
+
+    @property
+    def worst_disk_margin(self) -> float:
+        """The least disk margin over the screened points (NaN unless stable at all)."""
+        if self.screening is None or self.screening.verdict == "unstable":
+            return math.nan
+        return float(self.screening.table.disk_margin.min())
+
+    @property
+    def unstable_fraction(self) -> float:
+        """Share of the screened points where the loop is not stable (1 when not built)."""
+        if self.screening is None:
+            return 1.0
+        return float((~self.screening.table.stable).mean())
+
+    def why(self) -> str:
+        """One line: what this candidate missed (or that it passed)."""
+        if self.screening is None:
+            return self.error or "not built"
+        if self.passed:
+            return "passed the screening"
+        return " ".join(self.screening.failures)
+
+
+@dataclass(frozen=True, eq=False)
+class RobustDesign:
+    """Result of :func:`design_robust`.
+
+    Attributes
+    ----------
+    controller : LTIController or None
+        The certified design, or (``certified`` False) the candidate that came closest;
+        None when no candidate could be built.
+    certified : bool
+        True when ``certificate`` (the full grid) is ``robust``.
+    route : str
+    knobs : dict
+    certificate : Certificate or None
+        The chosen candidate's certificate on the full grid (on ``mesh`` when given).
+    candidates : tuple of Candidate
+        Everything tried, in order.
+    sample_time : float
+    requirements : Requirements
+    uncertainty : Uncertainty
+    elapsed_s : float
+    """
+
+    controller: LTIController | None
+    certified: bool
+    route: str
+    knobs: dict[str, Any]
+    certificate: Certificate | None
+    candidates: tuple[Candidate, ...]
+    sample_time: float
+    requirements: Requirements
+    uncertainty: Uncertainty
+    elapsed_s: float = field(default=0.0)
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per candidate: route, knobs, screening verdict, worst disk margin,
+        unstable share, nominal residual tip RMS (mm) and why it lost."""
+        import pandas as pd
+
+        rows = []
+        for c in self.candidates:
+            rows.append({"route": c.route,
+                         "knobs": ", ".join(f"{k}={v:g}" for k, v in c.knobs.items()),
+                         "verdict": c.screening.verdict if c.screening is not None else "error",
+                         "worst_disk_margin": c.worst_disk_margin,
+                         "unstable_share": c.unstable_fraction,
+                         "residual_tip_rms_mm": 1e3 * c.residual_tip_rms_m,
+                         "why": c.why()})
+        return pd.DataFrame(rows)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (the chosen design, its certificate, what was tried)."""
+        table = self.to_frame()
+        table = table.astype(object).where(table.notna(), None)
+        return {"certified": self.certified, "route": self.route, "knobs": dict(self.knobs),
+                "sample_time": self.sample_time,
+                "certificate": None if self.certificate is None else self.certificate.to_dict(),
+                "candidates": table.to_dict(orient="records"), "elapsed_s": self.elapsed_s}
+
+    def __str__(self) -> str:
+        knobs = ", ".join(f"{k}={v:g}" for k, v in self.knobs.items())
+        n = len(self.candidates)
+        if self.controller is None:
+            return (f"No candidate could be built at T = {self.sample_time:g} s ({n} tried): "
+                    + "; ".join(c.why() for c in self.candidates[:3]))
+        if self.certified:
+            head = (f"Certified robust: {self.route} ({knobs}) at T = {self.sample_time:g} s, "
+                    f"the best-performing of {sum(c.passed for c in self.candidates)} "
+                    f"candidate(s) that passed the screening ({n} tried). ")
+        else:
+            head = (f"NO candidate meets the requirements at T = {self.sample_time:g} s "
+                    f"({n} tried); the closest is {self.route} ({knobs}). ")
+        return head + (str(self.certificate) if self.certificate is not None else "")
+
+
+def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
+           measured: tuple[str, ...], torque_limit) -> LTIController:
+    if route == "collocated_pd":
+        if tuple(measured) != ("phi", "gamma"):
+            raise ParameterError("the collocated PD reads phi and gamma")
+        return collocated_pd(arm, pose, sample_time=T, **knobs)
+    if route == "hinf":
+        k = dict(knobs)
+        order = k.pop("order", None)
+        return design_hinf(arm, pose, sample_time=T, measured=measured,
+                           weights=HinfWeights(**k), order=order,
+                           torque_limit=torque_limit).controller
+    if route == "lqg":
+        sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys(("phi", "beta", *measured))))
+        lqr = design_lqr_at_pose(sys, sample_time=T)
+        return design_lqg(sys, lqr.K, sensors=Sensors(encoders=tuple(measured)),
+                          sample_time=T, Qn=float(knobs.get("Qn", 1e-3))).lti()
+    raise ParameterError(f"unknown route {route!r}; known: {', '.join(ROUTES)}")
+
+
+def _performance(arm: FlexibleArm, controller, pose, t_final: float = 2.0) -> float:
+    """Residual tip RMS in m after the 1 s quintic from rest at (0, 0) to ``pose``."""
+    man = Maneuver(start=(0.0, 0.0), end=tuple(pose), duration=1.0, profile="quintic")
+    res = simulate(arm, controller, man, t_final)
+    value = metrics(res)["residual_tip_rms_m"]
+    return value if np.isfinite(value) else math.inf
+
+
+def design_robust(
+    arm: FlexibleArm,
+    uncertainty: Uncertainty = DEFAULT_UNCERTAINTY,
+    requirements: Requirements | None = None,
+    *,
+    sample_time: float,
+    measured: Sequence[str] = ("phi", "gamma"),
+    pose: tuple[float, float] | None = None,
+    routes: Sequence[str] | None = None,
+    candidates: Sequence[tuple[str, dict[str, Any]]] | None = None,
+    mesh: tuple[int, int] | None = None,
+    n_per_range: int = 3,
+    torque_limit: float | tuple[float, float] | None = None,
+    executor: Executor | None = None,
+    progress: Any = None,
+) -> RobustDesign:
+    """The best-performing certified output-feedback design over ``uncertainty``.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The nominal design arm (its mesh is the design model).
+    uncertainty : Uncertainty
+        The set every design must be robust over (:data:`~flexctl.DEFAULT_UNCERTAINTY`).
+    requirements : Requirements, optional
+        Default: a disk margin of 0.3 at the plant input, with the default stability margins.
+    sample_time : float
+        Sample time of the law in s.
+    measured : sequence of str
+        The measured signals (two, one per joint).
+    pose : (float, float), optional
+        (phi, beta) in rad where the candidates are designed; default the first pose of
+        the set, or the paper's target.
+    routes : sequence of str, optional
+        Restrict the default candidates to these routes (:data:`ROUTES`).
+    candidates : sequence of (route, knobs), optional
+        The settings to try instead of :func:`default_candidates`.
+    mesh : (int, int), optional
+        Certify the chosen design on this finer mesh as well as on the design mesh.
+    n_per_range : int
+        Grid values per range of the final certificate (the screening uses the corners).
+    torque_limit : float or (float, float), optional
+        The law's own output limit in N m (H-infinity route).
+    executor : concurrent.futures.Executor, optional
+        Runs the certificates' points in parallel.
+    progress : callable, optional
+        Called with a one-line message before each candidate.
+
+    Returns
+    -------
+    RobustDesign
+        ``certified`` tells whether the requirements are met; when not, the closest
+        candidate and every candidate's reason are in it.
+
+    Raises
+    ------
+    ParameterError
+        For arguments of the wrong type, an unknown route, or a set with a delay and no
+        sampling.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(arm, FlexibleArm):
+        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
+    if not isinstance(uncertainty, Uncertainty):
+        raise ParameterError(f"uncertainty must be an Uncertainty; got "
+                             f"{type(uncertainty).__name__}")
+    req = Requirements(disk_margin=0.3) if requirements is None else requirements
+    if not isinstance(req, Requirements):
+        raise ParameterError(f"requirements must be a Requirements; got {type(req).__name__}")
+    T = check_positive("sample_time", sample_time)
+    measured = tuple(measured)
+    if pose is None:
+        pose = uncertainty.poses[0] if uncertainty.poses is not None else (0.768, 0.384)
+    pose = tuple(float(p) for p in pose)
+    tried = list(default_candidates(T) if candidates is None else candidates)
+    if routes is not None:
+        unknown = set(routes) - set(ROUTES)
+        if unknown:
+            raise ParameterError(f"unknown route(s) {sorted(unknown)}; known: "
+                                 f"{', '.join(ROUTES)}")
+        tried = [c for c in tried if c[0] in routes]
+    if not tried:
+        raise ParameterError("no candidate to try (routes and candidates leave none)")
+    for route, knobs in tried:
+        if route not in ROUTES or not isinstance(knobs, dict):
+            raise ParameterError(f"each candidate must be (route, knobs dict) with route in "
+                                 f"{ROUTES}; got {(route, knobs)!r}")
+
+    results: list[Candidate] = []
+    for route, knobs in tried:
+        if progress is not None:
+            progress(f"{route} {knobs}")
+        try:
+            ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
+        except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
+            results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
+            continue
+        screen = certify(arm, ctrl, uncertainty, req, n_per_range=2, refine=False,
+                         executor=executor)
+        perf = math.nan
+        if screen.verdict == "robust":
+            perf = _performance(arm, ctrl, pose)
+        results.append(Candidate(route, dict(knobs), ctrl, screen, perf))
+
+    passing = sorted((c for c in results if c.passed), key=lambda c: c.residual_tip_rms_m)
+    chosen, cert, certified = None, None, False
+    for c in passing:  # the best performer that also holds on the full grid (and mesh)
+        cert = certify(arm, c.controller, uncertainty, req, n_per_range=n_per_range,
+                       executor=executor)
+        if cert.verdict == "robust" and mesh is not None:
+            cert = certify(arm, c.controller, uncertainty, req, n_per_range=n_per_range,
+                           mesh=mesh, executor=executor)
+        if cert.verdict == "robust":
+            chosen, certified = c, True
+            break
+    if chosen is None:
+        built = [c for c in results if c.screening is not None]
+        if built:  # closest: fewest unstable points, then the largest worst margin
+            chosen = min(built, key=lambda c: (c.unstable_fraction,
+                                               -np.nan_to_num(c.worst_disk_margin, nan=-1.0)))
+            cert = certify(arm, chosen.controller, uncertainty, req, n_per_range=n_per_range,
+                           executor=executor)
+    if chosen is None:
+        return RobustDesign(None, False, "", {}, None, tuple(results), T, req, uncertainty,
+                            time.perf_counter() - t0)
+    return RobustDesign(chosen.controller, certified, chosen.route, dict(chosen.knobs), cert,
+                        tuple(results), T, req, uncertainty, time.perf_counter() - t0)
+
