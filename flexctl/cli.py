@@ -30,6 +30,8 @@ if TYPE_CHECKING:  # pragma: no cover - the model (scipy) loads when a command n
 __all__ = ["main", "build_parser"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
+#: Exit code of ``certify`` and ``design robust`` when the requirements are not met.
+EXIT_NOT_MET = 3
 #: Shaper kinds of ``design shaper --kind`` (flexctl.design.shaping.KINDS, not imported
 #: here so that ``--help`` stays fast).
 SHAPER_KINDS = ("zv", "zvd", "zvdd", "ei")
@@ -469,6 +471,112 @@ def cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _load_uncertainty(path: Path | None):
+    """The uncertainty set of a TOML or JSON file (its items as in Uncertainty.to_dict, an
+    optional ``[requirements]`` table), or the default set; returns (set, requirements)."""
+    import json
+
+    from .design.certify import DEFAULT_UNCERTAINTY, Requirements, Uncertainty
+
+    if path is None:
+        return DEFAULT_UNCERTAINTY, {}
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(f"--uncertainty {path}: cannot read it ({exc.strerror})") from exc
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except ValueError as exc:
+        raise ParameterError(f"--uncertainty {path}: not valid "
+                             f"{'JSON' if path.suffix.lower() == '.json' else 'TOML'} "
+                             f"({one_line(exc)})") from exc
+    if not isinstance(data, dict):
+        raise ParameterError(f"--uncertainty {path}: expected a table of items")
+    req = data.pop("requirements", {})
+    try:
+        if not isinstance(req, dict):
+            raise ParameterError("requirements must be a table")
+        Requirements(**req)
+        return Uncertainty.from_dict(data), req
+    except (TypeError, FlexctlError) as exc:
+        raise ParameterError(f"--uncertainty {path}: {one_line(exc)}") from exc
+
+
+def _requirements(args: argparse.Namespace, from_file: dict[str, Any]):
+    from .design.certify import Requirements
+
+    req = dict(from_file)
+    if args.disk_margin is not None:
+        req["disk_margin"] = args.disk_margin
+    req.setdefault("disk_margin", 0.3)
+    try:
+        return Requirements(**req)
+    except TypeError as exc:
+        raise ParameterError(f"requirements: {one_line(exc)}") from exc
+
+
+def _mesh(text: str | None) -> tuple[int, int] | None:
+    return None if text is None else _elements(text)
+
+
+def cmd_design_robust(args: argparse.Namespace) -> int:
+    from .design.robust import design_robust
+
+    _check_output(args.out, (".json",))
+    arm = load_arm(args)
+    uncertainty, from_file = _load_uncertainty(args.uncertainty)
+    req = _requirements(args, from_file)
+    T = check_positive("--sample-time", args.sample_time)
+    progress = None if args.quiet or args.json else (
+        lambda m: print(f"  trying {m}", file=sys.stderr, flush=True))
+    d = design_robust(arm, uncertainty, req, sample_time=T, pose=tuple(args.pose),
+                      routes=args.routes.split(",") if args.routes else None,
+                      mesh=args.mesh, progress=progress)
+    data = d.to_dict()
+    text = str(d) + "\n\n" + d.to_frame().to_string(index=False)
+    if args.out is not None and d.certified:
+        from .io.gains import save_gains
+
+        save_gains(args.out, d.controller, arm=arm,
+                   metadata={"certificate": d.certificate.to_dict(),
+                             "robust_design": {"route": d.route, "knobs": d.knobs}})
+        data["gains_file"] = str(args.out)
+        text += f"\ngains written to {args.out}"
+    elif args.out is not None:
+        text += f"\nnothing written to {args.out}: the design is not certified"
+    _emit(args, data, text)
+    return EXIT_OK if d.certified else EXIT_NOT_MET
+
+
+def cmd_certify(args: argparse.Namespace) -> int:
+    from .design.certify import certify
+    from .io.gains import load_gains
+
+    gf = load_gains(args.gains)
+    arm = load_arm(args, default=gf.arm.params if gf.arm is not None else None)
+    uncertainty, from_file = _load_uncertainty(args.uncertainty)
+    req = _requirements(args, from_file)
+    ctrl = gf.controller
+    if max(uncertainty.values()["delay_samples"]) > 0 and ctrl.sample_time is None:
+        raise ParameterError(f"{args.gains} holds a continuous {gf.kind} controller; a delay "
+                             "in samples needs a sampled one (give an --uncertainty file "
+                             "with delay_samples = [0])")
+    cert = certify(arm, ctrl, uncertainty, req, mesh=args.mesh, n_per_range=args.grid)
+    data = cert.to_dict()
+    text = str(cert)
+    if args.table is not None:
+        _check_output(args.table, (".csv",))
+        atomic_write_text(args.table, cert.to_frame().to_csv(index=False))
+        text += f"\ntable written to {args.table}"
+    _emit(args, data, text)
+    return EXIT_OK if cert.verdict == "robust" else EXIT_NOT_MET
+
+
 def cmd_export_c(args: argparse.Namespace) -> int:
     from .io.c_export import export_c
     from .io.gains import load_gains
@@ -874,6 +982,17 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
     _json_arg(p)
 
 
+def _certify_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--uncertainty", type=Path, metavar="FILE",
+                   help="the set as TOML or JSON: items as [lo, hi] or {values = [...]}, "
+                   "delay_samples, poses, an optional [requirements] table (default: the "
+                   "default set)")
+    p.add_argument("--disk-margin", type=float, metavar="ALPHA",
+                   help="required disk margin at the plant input (default 0.3, or the file's)")
+    p.add_argument("--mesh", type=_elements, metavar="N[,M]",
+                   help="also certify on arms of this finer mesh (output-feedback laws)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="flexctl",
@@ -935,6 +1054,42 @@ def build_parser() -> argparse.ArgumentParser:
         k = kinds.add_parser(kind, help=help_, description=desc)
         _design_args(k, kind)
         k.set_defaults(func=cmd_design)
+
+    k = kinds.add_parser("robust", help="the best certified output-feedback law over an "
+                         "uncertainty set (exit 3 if none)",
+                         description="Try the synthesis routes (collocated PD, H-infinity, "
+                         "LQG on the encoders phi and gamma), certify each over the uncertainty "
+                         "set and write the best-performing certified one. Exit code 3 when no "
+                         "candidate meets the requirements (the closest is reported, nothing "
+                         "is written).")
+    _arm_args(k)
+    k.add_argument("--pose", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
+                   help="design pose in rad (default: the paper's target 0.768,0.384)")
+    k.add_argument("--sample-time", type=float, default=2e-3, help="sample time in s (2e-3)")
+    _certify_args(k)
+    k.add_argument("--routes", metavar="R1,R2",
+                   help="restrict the routes (collocated_pd, hinf, lqg; default all)")
+    k.add_argument("--out", type=Path, metavar="FILE",
+                   help="write the certified law's gains (with its certificate) as JSON")
+    k.add_argument("--quiet", action="store_true", help="no progress output")
+    _json_arg(k)
+    k.set_defaults(func=cmd_design_robust)
+
+    p = sub.add_parser("certify", help="check a controller over an uncertainty set (exit 3 if "
+                       "not robust)",
+                       description="Check the controller of a gains file at every point of an "
+                       "uncertainty set (payload, damping, stiffness, delay, poses; default: "
+                       "payload 0-10 g, structural damping 0-1e-3 s, EI x 0.9-1.1, a delay of "
+                       "0 or 1 sample, five poses) against the requirements: robust, fragile "
+                       "or unstable, with the worst point of each. Exit code 3 unless robust.")
+    p.add_argument("gains", type=Path, metavar="GAINS.json", help="gains file")
+    _arm_args(p)
+    _certify_args(p)
+    p.add_argument("--grid", type=int, default=3, metavar="N",
+                   help="values per range, ends included (default 3)")
+    p.add_argument("--table", type=Path, metavar="FILE", help="write every point as CSV")
+    _json_arg(p)
+    p.set_defaults(func=cmd_certify)
 
     p = sub.add_parser("compare", help="compare controllers on the same maneuver",
                        description="Run controllers from gains files (default: the reference "

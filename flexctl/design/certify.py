@@ -163,6 +163,37 @@ class Uncertainty:
                 changes[name] = (v, v) if name in _PAIRS else v
         return base.replace(**changes)
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Uncertainty:
+        """The inverse of :meth:`to_dict`: ``[lo, hi]`` a range, ``{"values": [...]}`` (or a
+        plain number) explicit values; ``delay_samples`` and ``poses`` as there.
+
+        Raises
+        ------
+        ParameterError
+            Naming the item that is not a range, a list of values or a number.
+        """
+        if not isinstance(data, dict):
+            raise ParameterError(f"an uncertainty must be a table of items; got "
+                                 f"{type(data).__name__}")
+        kw: dict[str, Any] = {}
+        for name, v in data.items():
+            if name == "poses":
+                kw[name] = v
+                continue
+            if isinstance(v, dict):
+                if set(v) != {"values"} or not isinstance(v["values"], list):
+                    raise ParameterError(f"{name} must be [lo, hi] or {{values = [...]}}; got "
+                                         f"{v!r}")
+                kw[name] = list(v["values"])
+            elif isinstance(v, list):
+                if len(v) != 2:
+                    raise ParameterError(f"{name} range must be [lo, hi]; got {v!r}")
+                kw[name] = (v[0], v[1])
+            else:
+                kw[name] = v
+        return cls(**kw)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: each item as ``[lo, hi]`` (range) or ``{"values": [...]}``."""
         def one(v):
@@ -561,9 +592,10 @@ def _worst(table, req: Requirements, names: list[str]) -> tuple[dict[str, dict],
     if len(ok):
         worst["stability"] = ok.loc[ok.min_damping.idxmin()].to_dict()
     bad = table[~table.stable]
+    grid = table[~table.refined]  # the pattern on the grid: midpoints sit only where it changes
     if len(bad):
         failures.append(f"Not stable (with margin) at {len(bad)} of {len(table)} point(s)"
-                        f"{_pattern(table, ~table.stable, names)}; least damping ratio "
+                        f"{_pattern(grid, ~grid.stable, names)}; least damping ratio "
                         f"{table.min_damping.min():.3g} at {worst['stability']['where']}.")
     stable = table[table.stable]
     for name, sign, limit in (("disk_margin", 1, req.disk_margin),

@@ -7,10 +7,14 @@ is analysed, saved and exported to C like any other law):
 * ``"collocated_pd"``: :func:`~flexctl.design.synthesis.collocated_pd`, the sampled joint
   PD on the motor encoders with a filtered derivative (knobs: bandwidth, derivative filter);
 * ``"hinf"``: :func:`~flexctl.design.synthesis.design_hinf`, mixed sensitivity with a
-  roll-off weight, reduced (knobs: bandwidth, roll-off; needs slycot, ``flexctl[robust]``);
+  roll-off weight (knobs: bandwidth, roll-off, ``order``; needs slycot, ``flexctl[robust]``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
   (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
   ``Qn``, which trades the estimator's bandwidth for its robustness).
+
+The model-based routes design on the arm with at least ``design_damping`` structural
+damping (:data:`DESIGN_DAMPING` by default): the law is then certified on the arms of the
+set, undamped ones included.
 
 Every candidate is screened by :func:`~flexctl.certify` on the corners of the set; the
 ones that pass are ranked by nominal performance (the residual tip RMS after a 1 s quintic
@@ -42,7 +46,7 @@ from .certify import DEFAULT_UNCERTAINTY, Certificate, Requirements, Uncertainty
 from .lqg import design_lqg
 from .lti import LTIController
 from .sensors import Sensors
-from .state_feedback import design_lqr_at_pose
+from .state_feedback import DESIGN_OUTPUTS, design_lqr_at_pose
 from .synthesis import HinfWeights, collocated_pd, design_hinf
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -52,6 +56,10 @@ __all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_cand
 
 #: The synthesis routes :func:`design_robust` knows.
 ROUTES = ("collocated_pd", "hinf", "lqg")
+#: Structural damping in s the model-based routes assume at least (knob ``design_damping``):
+#: synthesis on exactly undamped flexible modes is ill-conditioned (the H-infinity
+#: controller of the undamped Table I arm does not even close a stable loop on it).
+DESIGN_DAMPING = 1e-4
 
 
 def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
@@ -77,9 +85,10 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
     for bw in (1.0, 2.0):
         for fr in (10.0, 20.0):
             if fr < 0.2 * nyq:
-                out.append(("hinf", {"bandwidth": bw, "rolloff": fr, "order": 12}))
+                out.append(("hinf", {"bandwidth": bw, "rolloff": fr,
+                                     "design_damping": DESIGN_DAMPING}))
     for qn in (1e-3, 0.1, 1.0):
-        out.append(("lqg", {"Qn": qn}))
+        out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
     return out
 
 
@@ -212,8 +221,19 @@ class RobustDesign:
         return head + (str(self.certificate) if self.certificate is not None else "")
 
 
+def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, dict]:
+    """The design model: the arm with at least ``design_damping`` structural damping."""
+    k = dict(knobs)
+    floor = float(k.pop("design_damping", 0.0))
+    damp = tuple(max(floor, d) for d in arm.params.structural_damping)
+    if damp != tuple(arm.params.structural_damping):
+        arm = FlexibleArm(arm.params.replace(structural_damping=damp))
+    return arm, k
+
+
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
            measured: tuple[str, ...], torque_limit) -> LTIController:
+    arm, knobs = _design_arm(arm, knobs)
     if route == "collocated_pd":
         if tuple(measured) != ("phi", "gamma"):
             raise ParameterError("the collocated PD reads phi and gamma")
@@ -225,7 +245,7 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
                            weights=HinfWeights(**k), order=order,
                            torque_limit=torque_limit).controller
     if route == "lqg":
-        sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys(("phi", "beta", *measured))))
+        sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys((*DESIGN_OUTPUTS, *measured))))
         lqr = design_lqr_at_pose(sys, sample_time=T)
         return design_lqg(sys, lqr.K, sensors=Sensors(encoders=tuple(measured)),
                           sample_time=T, Qn=float(knobs.get("Qn", 1e-3))).lti()

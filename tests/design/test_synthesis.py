@@ -1,0 +1,130 @@
+"""Synthesis routes on named signals: H-infinity, the collocated PD, and design_robust."""
+
+from __future__ import annotations
+
+import sys
+
+import control as ct
+import numpy as np
+import pytest
+
+import flexctl as fc
+from flexctl.design.robust import default_candidates
+from flexctl.design.synthesis import require_slycot
+
+POSE = (0.768, 0.384)
+T = 2e-3
+
+
+@pytest.fixture(scope="module")
+def small():
+    return fc.FlexibleArm(fc.ArmParameters(n_elements=2, structural_damping=(1e-3, 1e-3)))
+
+
+def test_collocated_pd_is_the_rigid_pd_at_dc_and_refuses_a_filter_above_nyquist(small):
+    law = fc.collocated_pd(small, POSE, sample_time=T, bandwidth=1.0, damping=0.7)
+    pd = fc.PD.from_rigid_spec(small, 2 * np.pi, 0.7, pose=POSE, joint2="motor")
+    sys = law.system
+    g = ct.dcgain(sys)  # constant errors: the derivative dies out, the torque is -kp e
+    assert g[0, 0] == pytest.approx(-pd.kp[0], rel=1e-9)
+    assert g[1, 1] == pytest.approx(-pd.kp[1], rel=1e-9)
+    assert g[0, 2] == pytest.approx(pd.kp[0], rel=1e-9) and abs(g[0, 1]) < 1e-12
+    with pytest.raises(fc.ParameterError, match="derivative_filter"):
+        fc.collocated_pd(small, POSE, sample_time=T, derivative_filter=300.0)
+
+
+def test_collocated_pd_tracks_the_quintic_on_a_finer_arm(small):
+    law = fc.collocated_pd(small, POSE, sample_time=T)
+    fine = fc.FlexibleArm(small.params.replace(n_elements=(3, 3)))
+    res = fc.simulate(fine, law.on_arm(fine), fc.Maneuver(end=POSE), 3.0)
+    assert np.all(np.isfinite(res.phi))
+    assert abs(res.phi[-1] - POSE[0]) < 5e-3 and abs(res.beta[-1] - POSE[1]) < 5e-3
+
+
+def test_missing_slycot_is_a_one_line_error_naming_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "slycot", None)
+    with pytest.raises(fc.DesignError, match=r"flexctl\[robust\]"):
+        require_slycot("design_hinf")
+
+
+@pytest.fixture(scope="module")
+def hinf(small):
+    pytest.importorskip("slycot", reason="H-infinity synthesis needs pip install 'flexctl[robust]'")
+    return fc.design_hinf(small, POSE, sample_time=T)
+
+
+def test_hinf_meets_its_weights_and_closes_a_stable_loop(small, hinf):
+    assert hinf.gamma < 1.0  # the default weights are achievable on this arm
+    assert hinf.nominal_stable
+    assert hinf.controller.measured == ("phi", "gamma")
+    an = fc.analyze(small, hinf.controller, POSE)
+    assert an.stable and np.max(np.abs(an.poles)) < 1.0
+    # the same loop closed by python-control: the sampled plant and the law in feedback
+    G = ct.c2d(fc.model.linearization.linearize(small, *POSE, outputs=("phi", "gamma")), T)
+    K = hinf.controller.system[:, :2]  # u = K_y y (+ reference terms)
+    cl = ct.feedback(G, -K, sign=-1)
+    assert np.max(np.abs(cl.poles())) == pytest.approx(np.max(np.abs(an.poles)), abs=1e-6)
+
+
+def test_hinf_law_runs_compiled_to_the_target(small, hinf):
+    res = fc.simulate(small, hinf.controller, fc.Maneuver(end=POSE), 3.0)
+    assert abs(res.phi[-1] - POSE[0]) < 5e-3 and abs(res.beta[-1] - POSE[1]) < 5e-3
+
+
+def test_hinf_reduction_keeps_the_order_asked_and_refuses_bad_weights(small, hinf):
+    red = fc.design_hinf(small, POSE, sample_time=T, order=hinf.full_order - 2)
+    assert red.order == hinf.full_order - 2 < hinf.full_order
+    with pytest.raises(fc.ParameterError, match="peak"):
+        fc.HinfWeights(peak=0.5)
+    with pytest.raises(fc.ParameterError, match="measured"):
+        fc.design_hinf(small, POSE, sample_time=T, measured=("phi",))
+
+
+SET = fc.Uncertainty(payload_mass=(0.0, 0.01), flexural_rigidity_scale=(0.9, 1.1),
+                     poses=[POSE, (0.0, 1.0)])
+
+
+def test_design_robust_returns_a_design_whose_certificate_holds(small):
+    cands = [("collocated_pd", {"bandwidth": 1.0, "derivative_filter": 20.0}),
+             ("collocated_pd", {"bandwidth": 0.5, "derivative_filter": 10.0})]
+    req = fc.Requirements(disk_margin=0.2)
+    d = fc.design_robust(small, SET, req, sample_time=T, candidates=cands, n_per_range=2)
+    assert d.certified, str(d)
+    assert d.certificate.verdict == "robust"
+    assert d.certificate.table.disk_margin.min() >= 0.2
+    # it is the better performer of the candidates that passed, and it says so
+    passed = [c for c in d.candidates if c.passed]
+    assert d.knobs == min(passed, key=lambda c: c.residual_tip_rms_m).knobs
+    assert "Certified robust" in str(d)
+    # checked independently: certify says the same of the returned controller
+    again = fc.certify(small, d.controller, SET, req, n_per_range=2)
+    assert again.verdict == "robust"
+    frame = d.to_frame()
+    assert list(frame.route) == ["collocated_pd"] * 2 and frame.verdict.notna().all()
+
+
+def test_design_robust_says_plainly_when_nothing_meets_the_requirement(small):
+    cands = [("collocated_pd", {"bandwidth": 1.0})]
+    d = fc.design_robust(small, SET, fc.Requirements(disk_margin=0.95), sample_time=T,
+                         candidates=cands, n_per_range=2)
+    assert not d.certified
+    assert d.controller is not None and d.certificate.verdict != "robust"
+    assert str(d).startswith("NO candidate meets the requirements")
+    assert "disk margin" in d.candidates[0].why()
+
+
+def test_design_robust_refuses_unknown_routes_and_bad_arguments(small):
+    with pytest.raises(fc.ParameterError, match="unknown route"):
+        fc.design_robust(small, SET, sample_time=T, routes=["magic"])
+    with pytest.raises(fc.ParameterError, match="sample_time"):
+        fc.design_robust(small, SET, sample_time=-1.0)
+    with pytest.raises(fc.ParameterError, match="uncertainty"):
+        fc.design_robust(small, {"payload_mass": (0, 1)}, sample_time=T)
+
+
+def test_default_candidates_stay_below_the_nyquist_frequency():
+    for T_ in (2e-3, 1e-2):
+        for route, knobs in default_candidates(T_):
+            for key in ("derivative_filter", "rolloff"):
+                if key in knobs:
+                    assert knobs[key] < 0.2 * 0.5 / T_
