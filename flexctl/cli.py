@@ -474,6 +474,7 @@ def cmd_design(args: argparse.Namespace) -> int:
 def _load_uncertainty(path: Path | None):
     """The uncertainty set of a TOML or JSON file (its items as in Uncertainty.to_dict, an
     optional ``[requirements]`` table), or the default set; returns (set, requirements)."""
+    import dataclasses
     import json
 
     from .design.certify import DEFAULT_UNCERTAINTY, Requirements, Uncertainty
@@ -501,6 +502,10 @@ def _load_uncertainty(path: Path | None):
     try:
         if not isinstance(req, dict):
             raise ParameterError("requirements must be a table")
+        known = {f.name for f in dataclasses.fields(Requirements)}
+        if set(req) - known:
+            raise ParameterError(f"unknown requirement(s) {', '.join(sorted(set(req) - known))}"
+                                 f"; known: {', '.join(sorted(known))}")
         Requirements(**req)
         return Uncertainty.from_dict(data), req
     except (TypeError, FlexctlError) as exc:
@@ -542,9 +547,8 @@ def cmd_design_robust(args: argparse.Namespace) -> int:
     if args.out is not None and d.certified:
         from .io.gains import save_gains
 
-        save_gains(args.out, d.controller, arm=arm,
-                   metadata={"certificate": d.certificate.to_dict(),
-                             "robust_design": {"route": d.route, "knobs": d.knobs}})
+        save_gains(args.out, d.controller, arm=arm, certificate=d.certificate,
+                   metadata={"robust_design": {"route": d.route, "knobs": d.knobs}})
         data["gains_file"] = str(args.out)
         text += f"\ngains written to {args.out}"
     elif args.out is not None:
@@ -557,8 +561,9 @@ def cmd_certify(args: argparse.Namespace) -> int:
     from .design.certify import certify
     from .io.gains import load_gains
 
+    _check_output(args.table, (".csv",))
     gf = load_gains(args.gains)
-    arm = load_arm(args, default=gf.arm.params if gf.arm is not None else None)
+    arm = load_arm(args, default=gf.params)
     uncertainty, from_file = _load_uncertainty(args.uncertainty)
     req = _requirements(args, from_file)
     ctrl = gf.controller
@@ -570,9 +575,16 @@ def cmd_certify(args: argparse.Namespace) -> int:
     data = cert.to_dict()
     text = str(cert)
     if args.table is not None:
-        _check_output(args.table, (".csv",))
         atomic_write_text(args.table, cert.to_frame().to_csv(index=False))
         text += f"\ntable written to {args.table}"
+    if args.write:  # the gains file again, the same law, with its certificate
+        from .io.gains import save_gains
+
+        meta = {k: v for k, v in gf.metadata.items() if k != "certificate"}
+        save_gains(args.gains, ctrl, arm=gf.params, operating_point=gf.operating_point,
+                   weights=gf.weights, torque_limit=gf.torque_limit, metadata=meta,
+                   certificate=cert)
+        text += f"\ncertificate written into {args.gains}"
     _emit(args, data, text)
     return EXIT_OK if cert.verdict == "robust" else EXIT_NOT_MET
 
@@ -1088,6 +1100,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", type=int, default=3, metavar="N",
                    help="values per range, ends included (default 3)")
     p.add_argument("--table", type=Path, metavar="FILE", help="write every point as CSV")
+    p.add_argument("--write", action="store_true",
+                   help="store the certificate in the gains file (metadata.certificate)")
     _json_arg(p)
     p.set_defaults(func=cmd_certify)
 

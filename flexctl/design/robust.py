@@ -63,7 +63,7 @@ DESIGN_DAMPING = 1e-4
 
 
 def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
-    """The knob settings tried by default, cheapest route first.
+    """The knob settings tried by default: H-infinity, the collocated PD, the LQG.
 
     Parameters
     ----------
@@ -77,16 +77,17 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
     """
     nyq = 0.5 / sample_time
     out: list[tuple[str, dict[str, Any]]] = []
-    for bw in (0.5, 1.0, 1.5):
-        for fd in (10.0, 20.0, 40.0):
+    for bw in (0.5, 1.0, 2.0):  # H-infinity, tolerating the hold and one sample of delay
+        for fr in (5.0, 20.0):
+            if fr < 0.2 * nyq:
+                out.append(("hinf", {"bandwidth": bw, "rolloff": fr,
+                                     "delay": 1.5 * sample_time,
+                                     "design_damping": DESIGN_DAMPING}))
+    for bw in (0.5, 1.0):
+        for fd in (10.0, 20.0):
             if fd < 0.2 * nyq:
                 out.append(("collocated_pd", {"bandwidth": bw, "damping": 0.7,
                                               "derivative_filter": fd}))
-    for bw in (1.0, 2.0):
-        for fr in (10.0, 20.0):
-            if fr < 0.2 * nyq:
-                out.append(("hinf", {"bandwidth": bw, "rolloff": fr,
-                                     "design_damping": DESIGN_DAMPING}))
     for qn in (1e-3, 0.1, 1.0):
         out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
     return out
@@ -247,8 +248,11 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
     if route == "lqg":
         sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys((*DESIGN_OUTPUTS, *measured))))
         lqr = design_lqr_at_pose(sys, sample_time=T)
-        return design_lqg(sys, lqr.K, sensors=Sensors(encoders=tuple(measured)),
-                          sample_time=T, Qn=float(knobs.get("Qn", 1e-3))).lti()
+        # the encoders of the command line's LQG: 14 bits, 1e-4 rad of noise
+        sensors = Sensors(encoders=tuple(measured), noise_std=1e-4,
+                          quantization=2 * np.pi / 2**14)
+        return design_lqg(sys, lqr.K, sensors=sensors, sample_time=T,
+                          Qn=float(knobs.get("Qn", 1e-3))).lti()
     raise ParameterError(f"unknown route {route!r}; known: {', '.join(ROUTES)}")
 
 

@@ -304,6 +304,12 @@ class GainsFile:
         """The arm of :attr:`params`, or ``None``."""
         return None if self.params is None else FlexibleArm(self.params)
 
+    @property
+    def certificate(self) -> dict[str, Any] | None:
+        """The stored :func:`flexctl.certify` verdict (``metadata["certificate"]``), or None."""
+        cert = self.metadata.get("certificate")
+        return cert if isinstance(cert, dict) else None
+
 
 def _check_labels(where: str, labels: tuple[str, ...], arm: FlexibleArm | None) -> None:
     """Signals over the arm's states must be the arm's state names, in order."""
@@ -493,6 +499,7 @@ def save_gains(
     weights: LQRWeights | dict[str, Any] | None = None,
     torque_limit: float | tuple[float, float] | None = None,
     metadata: dict[str, Any] | None = None,
+    certificate: Any = None,
 ) -> Path:
     """Write a design to a JSON gains file (schema version 2), atomically.
 
@@ -516,6 +523,9 @@ def save_gains(
         Torque limits in N m the controller saturates at (``limits.torque``).
     metadata : dict, optional
         Any JSON-ready notes.
+    certificate : Certificate, optional
+        A :func:`flexctl.certify` verdict over an uncertainty set, kept as
+        ``metadata["certificate"]`` (:meth:`Certificate.to_dict`; :attr:`GainsFile.certificate`).
 
     Returns
     -------
@@ -561,6 +571,12 @@ def save_gains(
         raise GainsFileError(f"cannot write {os.fspath(path)}: torque_limit must be > 0")
     if isinstance(weights, LQRWeights):
         weights = weights.to_dict()
+    if certificate is not None:
+        if not callable(getattr(certificate, "to_dict", None)) or not hasattr(certificate,
+                                                                              "verdict"):
+            raise GainsFileError(f"certificate must be a flexctl Certificate; got "
+                                 f"{type(certificate).__name__}")
+        metadata = {**(metadata or {}), "certificate": certificate.to_dict()}
     fa = None if arm is None else FlexibleArm(arm)
     pose = pose_of(design, operating_point)
     pose_source = "operating_point" if operating_point is not None else "controller"

@@ -124,7 +124,43 @@ def test_design_robust_refuses_unknown_routes_and_bad_arguments(small):
 
 def test_default_candidates_stay_below_the_nyquist_frequency():
     for T_ in (2e-3, 1e-2):
-        for route, knobs in default_candidates(T_):
+        for _route, knobs in default_candidates(T_):
             for key in ("derivative_filter", "rolloff"):
                 if key in knobs:
                     assert knobs[key] < 0.2 * 0.5 / T_
+
+
+def test_the_w_plane_model_is_the_inverse_of_tustin(small):
+    from flexctl.design.synthesis import from_tustin, sampled_plant
+
+    G = fc.model.linearization.linearize(small, *POSE, outputs=("phi", "gamma"))
+    Gd = sampled_plant(G, T, delay=1)
+    # gamma reads the held torque (feedthrough D) one sample late; the delay adds two more
+    assert Gd.nstates == G.nstates + 4 and not np.any(Gd.D)
+    back = ct.c2d(from_tustin(Gd), T, method="tustin")
+    for w in (5.0, 200.0, 1500.0):
+        z = np.exp(1j * w * T)
+        assert np.abs(back(z) - Gd(z)).max() <= 1e-8 * np.abs(Gd(z)).max()
+
+
+def test_residualizing_fast_modes_keeps_the_static_gain():
+    from flexctl.design.synthesis import residualize_fast
+
+    slow = ct.ss(np.diag([-1.0, -3.0]), [[1.0], [2.0]], [[1.0, 1.0]], [[0.5]])
+    fast = ct.ss([[-1e6]], [[1e6]], [[2.0]], [[0.0]])
+    K = ct.parallel(slow, fast)
+    Q = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]  # mixed coordinates
+    K = ct.ss(Q @ K.A @ Q.T, Q @ K.B, K.C @ Q.T, K.D)
+    R = residualize_fast(K, 1e3)
+    assert R.nstates == 2
+    assert ct.dcgain(R) == pytest.approx(ct.dcgain(K), rel=1e-10)
+    assert np.sort(R.poles().real) == pytest.approx([-3.0, -1.0], rel=1e-9)
+
+
+def test_a_sampled_hinf_law_has_no_ringing_pole_at_half_the_sample_rate(small, hinf):
+    an = fc.analyze(small, hinf.controller, POSE)
+    assert np.min(np.abs(an.poles + 1.0)) > 1e-3  # the optimal controller's pole at infinity
+    assert hinf.weights.delay == 0.0
+    tolerant = fc.design_hinf(small, POSE, sample_time=T, weights={"delay": 1.5 * T})
+    late = fc.analyze(small, fc.Delayed(tolerant.controller), POSE)
+    assert late.stable

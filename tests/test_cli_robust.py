@@ -1,0 +1,93 @@
+"""`flexctl certify` and `flexctl design robust` as a user runs them."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from flexctl import load_gains
+from flexctl.cli import EXIT_NOT_MET, main
+
+SET = """\
+payload_mass = [0.0, 0.01]
+structural_damping = {values = [1e-3]}
+delay_samples = [0, 1]
+poses = [[0.768, 0.384]]
+
+[requirements]
+disk_margin = 0.2
+"""
+
+
+@pytest.fixture()
+def files(tmp_path):
+    (tmp_path / "set.toml").write_text(SET)
+    gains = tmp_path / "lqg.json"
+    assert main(["design", "lqg", "--elements", "2", "--out", str(gains)]) == 0
+    return tmp_path, gains
+
+
+def test_certify_names_the_failing_delay_and_stores_the_verdict(files, capsys):
+    tmp, gains = files
+    capsys.readouterr()
+    code = main(["certify", str(gains), "--uncertainty", str(tmp / "set.toml"), "--grid", "2",
+                 "--write", "--table", str(tmp / "points.csv"), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == EXIT_NOT_MET and out["verdict"] != "robust"
+    assert out["points"] == 4 and out["requirements"]["disk_margin"] == 0.2
+    assert (tmp / "points.csv").read_text().count("\n") == 5  # header and four points
+    stored = load_gains(gains).certificate
+    assert stored["verdict"] == out["verdict"] and stored["points"] == 4
+
+
+def test_certify_of_a_design_that_holds_exits_zero(files, capsys):
+    tmp, _ = files
+    pd = tmp / "pd.json"
+    assert main(["design", "pd", "--elements", "2", "--joint2", "motor", "--sample-time",
+                 "1e-3", "--omega-hz", "1", "--out", str(pd)]) == 0
+    (tmp / "easy.toml").write_text("payload_mass = [0.0, 0.005]\nstructural_damping = "
+                                   "{values = [1e-3]}\nposes = [[0.768, 0.384]]\n")
+    capsys.readouterr()
+    code = main(["certify", str(pd), "--uncertainty", str(tmp / "easy.toml"), "--grid", "2",
+                 "--disk-margin", "0.05"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert text.startswith("The controller is robust over")
+
+
+@pytest.mark.parametrize("content, match", [
+    ("payload_mass = [1, 2, 3]", "payload_mass range must be"),
+    ("payload = [0, 1]", "unknown uncertainty 'payload'"),
+    ("payload_mass = [0, 0.01]\n[requirements]\ndisk = 0.3", "unknown requirement(s) disk"),
+    ("not toml at all [", "not valid TOML"),
+])
+def test_a_bad_uncertainty_file_is_one_line_naming_the_file(files, capsys, content, match):
+    tmp, gains = files
+    bad = tmp / "bad.toml"
+    bad.write_text(content)
+    capsys.readouterr()
+    assert main(["certify", str(gains), "--uncertainty", str(bad)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(bad) in err and match in err
+
+
+def test_design_robust_writes_a_certified_law_or_nothing(files, capsys):
+    tmp, _ = files
+    (tmp / "small.toml").write_text("payload_mass = [0.0, 0.005]\nstructural_damping = "
+                                    "{values = [1e-3]}\nposes = [[0.768, 0.384]]\n")
+    out = tmp / "robust.json"
+    code = main(["design", "robust", "--elements", "2", "--sample-time", "1e-3", "--routes",
+                 "collocated_pd", "--uncertainty", str(tmp / "small.toml"), "--disk-margin",
+                 "0.05", "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0 and text.startswith("Certified robust: collocated_pd")
+    gf = load_gains(out)
+    assert gf.kind == "lti" and gf.certificate["verdict"] == "robust"
+    none = tmp / "none.json"
+    code = main(["design", "robust", "--elements", "2", "--sample-time", "1e-3", "--routes",
+                 "collocated_pd", "--uncertainty", str(tmp / "small.toml"), "--disk-margin",
+                 "0.99", "--out", str(none), "--quiet"])
+    text = capsys.readouterr().out
+    assert code == EXIT_NOT_MET and text.startswith("NO candidate meets the requirements")
+    assert not none.exists()
