@@ -1091,8 +1091,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "not robust)",
                        description="Check the controller of a gains file at every point of an "
                        "uncertainty set (payload, damping, stiffness, delay, poses; default: "
-                       "payload 0-10 g, structural damping 0-1e-3 s, EI x 0.9-1.1, a delay of "
-                       "0 or 1 sample, five poses) against the requirements: robust, fragile "
+                       "payload 0-10 g, structural damping 1e-4 to 1e-3 s, EI x 0.9-1.1, a delay "
+                       "of 0 or 1 sample, five poses) against the requirements: robust, fragile "
                        "or unstable, with the worst point of each. Exit code 3 unless robust.")
     p.add_argument("gains", type=Path, metavar="GAINS.json", help="gains file")
     _arm_args(p)

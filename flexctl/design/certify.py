@@ -205,9 +205,19 @@ class Uncertainty:
         return out
 
 
-#: The default set: payload 0-10 g, structural damping 0-1e-3 s, EI x 0.9-1.1, a delay of 0
-#: or 1 sample, poses across the workspace (rad).
-DEFAULT_UNCERTAINTY = Uncertainty(payload_mass=(0.0, 0.01), structural_damping=(0.0, 1e-3),
+#: The default set: payload 0-10 g, structural damping 1e-4 to 1e-3 s, EI x 0.9-1.1, a delay of
+#: 0 or 1 sample, poses across the workspace (rad).
+#:
+#: Damping 0 is left out on purpose: no linear law can be certified for an undamped arm with a
+#: delay of 0 or 1 sample. A mode the controller barely moves shifts, to first order, along
+#: ``r C(z) z^-d`` (its residue, the law's response, the delay), and one sample of delay turns
+#: that direction by ``2 pi f T``; where a mode's frequency range over the set contains a
+#: half-integer multiple of the sample rate, ``(k + 1/2) / T``, the two delays push it to
+#: opposite sides of the unit circle, so one of them leaves it undamped or growing. A finite
+#: element mesh fine enough to be trusted has such a mode (8+8 elements of the Table I arm
+#: with EI x 0.9-1.1: two modes spanning 1163-1298 Hz, across 2.5 / 2 ms = 1250 Hz), and the
+#: continuum has them at every sample time.
+DEFAULT_UNCERTAINTY = Uncertainty(payload_mass=(0.0, 0.01), structural_damping=(1e-4, 1e-3),
                                   flexural_rigidity_scale=(0.9, 1.1), delay_samples=(0, 1),
                                   poses=[(0.0, 0.0), (0.768, 0.384), (0.0, 1.5), (1.2, -1.0),
                                          (0.3, 0.3)])

@@ -77,7 +77,7 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
     """
     nyq = 0.5 / sample_time
     out: list[tuple[str, dict[str, Any]]] = []
-    for bw in (0.5, 1.0, 2.0):  # H-infinity, tolerating the hold and one sample of delay
+    for bw in (0.5, 1.0):  # H-infinity, tolerating the hold and one sample of delay
         for fr in (5.0, 20.0):
             if fr < 0.2 * nyq:
                 out.append(("hinf", {"bandwidth": bw, "rolloff": fr,
