@@ -670,12 +670,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         cmp = shaping_comparison(arm, maneuver, dt_out=args.dt_out,
                                  settle=check_positive("--t-final", args.t_final),
                                  progress=None if args.quiet else _say("compare"))
-        return _compare_output(args, cmp, _verdicts(
-            arm, {name: r.controller for name, r in cmp.results.items()}, {}))
-    poses: dict[str, Any] = {}
+        return _compare_output(args, cmp, _verdicts(arm, cmp))
     if args.gains:
-        from .io.gains import load_gains
-
         arm, controllers = _load_gains(args.gains, args)
         designs = {}
         for path, ctrl in zip(args.gains, controllers):
@@ -683,14 +679,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
             while name in designs:
                 name += "_"
             designs[name] = ctrl
-            poses[name] = _design_pose_of(load_gains(path))
     else:
         from .demo import reference_designs
-        from .paper import PAPER_END
 
         arm = load_arm(args)
         designs = reference_designs(arm)
-        poses = {name: PAPER_END for name in designs}
     _check_output_dir(args.out, ("comparison.csv", "comparison.png"))
     maneuver = maneuver_from(args)
     t_final = check_positive("--t-final", args.t_final)
@@ -705,15 +698,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit,
                   settle_band=band, residual_window=window,
                   progress=None if args.quiet else say)
-    return _compare_output(args, cmp, _verdicts(arm, designs, poses))
+    return _compare_output(args, cmp, _verdicts(arm, cmp))
 
 
-def _verdicts(arm, designs: dict[str, Any], poses: dict[str, Any]) -> dict[str, Any]:
-    """flexctl.analyze of each design at its design pose (None for a kind it cannot model)."""
+def _verdicts(arm, cmp) -> dict[str, Any]:
+    """The linear closed loop of each design at every pose its run's maneuver passes
+    through (:func:`flexctl.design.maneuver_analysis.analyze_maneuver`); None for a kind
+    analyze cannot model."""
+    from .design.maneuver_analysis import analyze_maneuver
+
     out = {}
-    for name, ctrl in designs.items():
+    for name, res in cmp.results.items():
         try:
-            out[name] = _analyze(arm, ctrl, poses.get(name))
+            out[name] = analyze_maneuver(arm, res.controller, res.maneuver)
         except ParameterError:
             out[name] = None
     return out
@@ -722,7 +719,8 @@ def _verdicts(arm, designs: dict[str, Any], poses: dict[str, Any]) -> dict[str, 
 def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any]) -> int:
     doc = cmp.to_dict()
     data: dict[str, Any] = {"table": doc["table"], "metric_definitions": doc["definitions"],
-                            "warnings": {k: list(r.warnings) for k, r in cmp.results.items()}}
+                            "warnings": {k: list(r.warnings) for k, r in cmp.results.items()},
+                            "unbounded": doc["unbounded"]}
     _warn("compare", cmp.results)
     data["stability"] = {name: None if lp is None else lp.summary()
                          for name, lp in loops.items()}
@@ -739,12 +737,14 @@ def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any]) -> int
     return EXIT_OK
 
 
-def _design_pose_of(gf) -> tuple[float, float] | None:
-    """The pose a gains file was designed at (its design section, else its operating point)."""
-    pose = getattr(gf, "design_pose", None)
-    if pose is None and gf.operating_point is not None:
-        pose = gf.operating_point.pose
-    return None if pose is None else (float(pose[0]), float(pose[1]))
+def _unbounded_text(cmp) -> str:
+    """One line per design whose run does not stay bounded, with why (empty if none)."""
+    end = float(cmp.options["t_final"])
+    lost = set(cmp.table.index[cmp.table["diverged"].astype(bool)])
+    return "".join(f"\n{name}: NOT bounded over the run (0 to {end:.4g} s): {'; '.join(why)}"
+                   + (" -- the run diverges, so its metrics are left out (nan) and not ranked"
+                      if name in lost else " -- its metrics lose accuracy and are not ranked")
+                   for name, why in cmp.unbounded.items())
 
 
 def _table_text(cmp) -> str:
@@ -758,7 +758,9 @@ def _table_text(cmp) -> str:
         table = round_metrics(cmp.table).T.to_string()
     return (f"{table}\n(times from the end of the maneuver; tip band {o['settle_band']:g} m, "
             f"joint band {o['joint_band']:g} rad, residual window {o['residual_window']:g} s; "
-            "definitions: flexctl.sim.comparison.METRIC_INFO, or the header of comparison.csv)")
+            "bounded: finite and within the small-deflection range up to the end of the run; "
+            "definitions: flexctl.sim.comparison.METRIC_INFO, or the header of comparison.csv)"
+            + _unbounded_text(cmp))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -1094,7 +1096,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="compare controllers on the same maneuver",
                        description="Run controllers from gains files (default: the reference "
                        "PD, the tuned PD, LQR and LQG) on one maneuver (default: the paper's "
-                       "motion as a 1 s quintic, simulated for 2 s) and tabulate the metrics.")
+                       "motion as a 1 s quintic, simulated for 2 s) and tabulate the metrics. "
+                       "A run that does not stay bounded up to --t-final (a divergence, or a "
+                       "link deflecting beyond the small-deflection range) is marked and its "
+                       "metrics left out; each design's linear closed loop is checked at the "
+                       "start, the end and the largest relative angle of the maneuver.")
     _arm_args(p)
     _maneuver_args(p, profile="quintic", t_final=2.0)
     p.add_argument("--gains", type=Path, nargs="+", metavar="FILE",

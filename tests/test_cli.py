@@ -308,5 +308,33 @@ def test_design_pd_at_many_elements_reports_its_verdict(n, tmp_path, capsys):
     assert main(["compare", "--gains", str(out), "--elements", str(n), "--duration", "0.2",
                  "--t-final", "1.25", "--quiet", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["stability"]["pd"]["stable"] is True
-    assert doc["stability"]["pd"]["pose"] == [0.768, 0.384]  # the design pose, from the file
+    # the verdict is taken at the poses the maneuver passes through, not at one pose
+    poses = doc["stability"]["pd"]["poses"]
+    assert [p["pose"] for p in poses.values()] == [[0.0, 0.0], [0.768, 0.384]]
+    assert doc["stability"]["pd"]["stable"] is all(p["stable"] for p in poses.values())
+    # the 0.2 s move bends the links beyond the small-deflection range, then settles
+    assert doc["table"]["pd"]["diverged"] is False and doc["table"]["pd"]["bounded"] is False
+    assert doc["table"]["pd"]["residual_tip_rms_m"] is not None
+
+
+def test_compare_marks_a_design_that_diverges_after_the_window(tmp_path, capsys):
+    """An LQR designed at (0, 0) on a move to (0, 2.5) rad: it looks fine over the residual
+    window and diverges after it, and its loop is unstable at the end pose."""
+    lqr = tmp_path / "lqr.json"
+    assert main(["design", "lqr", "--pose", "0,0", "--out", str(lqr)]) == 0
+    capsys.readouterr()
+    args = ["compare", "--gains", str(lqr), "--end", "0,2.5", "--t-final", "4", "--quiet"]
+    assert main(args + ["--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    row = doc["table"]["lqr"]
+    assert row["bounded"] is False and row["diverged"] is True
+    assert row["residual_tip_rms_m"] is None  # not a number to rank
+    assert any("beyond the small-deflection range" in w for w in doc["unbounded"]["lqr"])
+    stability = doc["stability"]["lqr"]
+    assert stability["stable"] is False and stability["worst"] == "end"
+    assert stability["poses"]["start"]["stable"] is True
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "lqr: NOT bounded over the run (0 to 4 s): link 1 deflects" in text
+    assert "the run diverges, so its metrics are left out (nan) and not ranked" in text
+    assert "lqr: NOT stable at 1 of the 2 poses the maneuver passes through (end)" in text

@@ -225,7 +225,13 @@ class LoopAnalysis:
     warnings : tuple of str
         Plain sentences: unstable or undamped modes, weakly observable or controllable
         modes, modes above the Nyquist frequency and where they alias to, lightly damped
-        estimator poles, loop transfers that are unstable with the other loops closed.
+        estimator poles, loop transfers that are unstable with the other loops closed, and
+        the pose used when neither the call nor the controller gave one.
+    pose_source : str
+        Where :attr:`pose` came from: ``"given"`` (the ``pose`` argument), ``"model"`` (the
+        linear model's operating point or the design result's), ``"controller"`` (the
+        controller's design pose) or ``"default"`` ((0, 0): nothing gave a pose; the
+        warnings say so).
     """
 
     arm: FlexibleArm | None
@@ -242,6 +248,7 @@ class LoopAnalysis:
     _law: LinearLaw = field(repr=False)
     _plant: ct.StateSpace = field(repr=False)
     _controller: ct.StateSpace = field(repr=False)
+    pose_source: str = "given"
 
     # ------------------------------------------------------------ basics
     @property
@@ -259,14 +266,33 @@ class LoopAnalysis:
 
     @property
     def verdict(self) -> str:
-        """One sentence: stable or not, the least damped mode, the input sensitivity peak."""
+        """One sentence: stable or not, the least damped mode, the input sensitivity peak.
+
+        The peak is given only for a stable loop: for an unstable or undamped one it bounds
+        nothing, and the sentence says so instead.
+        """
         f, z = self.least_damped
-        pk = self.sensitivity_peak("input")
         state = "stable" if self.stable else ("NOT stable" if np.any(self._growing) else
                                               "NOT asymptotically stable (undamped mode)")
-        return (f"linear closed loop at pose ({self.pose[0]:g}, {self.pose[1]:g}) rad is "
-                f"{state}: least damped mode {f:.1f} Hz, damping ratio {z:.3g}; input "
-                f"sensitivity peak {pk.value:.3g} at {pk.frequency_hz:.1f} Hz")
+        head = (f"linear closed loop at pose ({self.pose[0]:g}, {self.pose[1]:g}) rad is "
+                f"{state}: least damped mode {f:.1f} Hz, damping ratio {z:.3g}; ")
+        if not self.stable:
+            return head + "sensitivity peaks and margins do not apply"
+        return head + f"input sensitivity peak {self.peak_text('input')}"
+
+    def peak_text(self, where: Where = "input") -> str:
+        """``max sigma(S)`` and where it is reached, as words: "1.96 at 70.7 Hz".
+
+        A continuous loop whose ``S`` only tends to its peak as the frequency grows
+        without bound (full-state feedback: ``S -> I``) has it "approached at high
+        frequency" rather than at a meaningless number of megahertz.
+        """
+        pk = self.sensitivity_peak(where)
+        wn, _ = pole_damping(self.poles, self.sample_time)
+        fastest = float(np.max(wn[np.isfinite(wn)], initial=0.0)) / (2 * np.pi)
+        if self.sample_time is None and pk.frequency_hz > 10.0 * max(fastest, 1e-300):
+            return f"{pk.value:.3g}, approached at high frequency"
+        return f"{pk.value:.3g} at {pk.frequency_hz:.1f} Hz"
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready verdict: stable, least-damped mode, input sensitivity peak, disk margin.
@@ -481,7 +507,11 @@ class LoopAnalysis:
         ``l_j = 1 / [S]_jj - 1``, read at every crossover: those of its realisation's
         eigenvalue problems (:func:`flexctl.design.hinf.loop_crossings`) and of the
         frequency grid (:func:`flexctl.design.margins.loop_crossovers`). The stability
-        margin is ``1 / ||S_jj||_inf``. Crossover frequencies in rad/s.
+        margin is ``1 / ||S_jj||_inf``. Crossover frequencies in rad/s. A phase margin is
+        the smallest phase change that puts ``l_j`` on -1 at its crossover, ``180 - |arg
+        l_j|`` (never negative, see :class:`~flexctl.design.margins.Crossover`); when the
+        closed loop is not stable, or ``l_j`` itself is not, the margins measure nothing
+        and every loop has ``classical`` False.
         """
         if (where, "margins") in self._peak_cache:
             return self._peak_cache[(where, "margins")]
@@ -508,7 +538,7 @@ class LoopAnalysis:
             sm = 1.0 / peak if peak > 0 else float("inf")
             out.append(summarize_crossovers(j + 1, crossings, sm,
                                             self._count_unstable(self._open_loop_poles(where, j)),
-                                            signal=names[j]))
+                                            signal=names[j], closed_loop_stable=self.stable))
         self._peak_cache[(where, "margins")] = tuple(out)
         return tuple(out)
 
@@ -522,9 +552,9 @@ class LoopAnalysis:
                 rows.append({"loop": lm.signal, "crossover": c.kind,
                              "frequency_hz": c.frequency / (2 * np.pi),
                              "gain_margin": c.gain_margin, "phase_margin_deg": c.phase_margin_deg,
-                             "classical": lm.classical})
+                             "direction": c.direction, "classical": lm.classical})
         return pd.DataFrame(rows, columns=["loop", "crossover", "frequency_hz", "gain_margin",
-                                           "phase_margin_deg", "classical"])
+                                           "phase_margin_deg", "direction", "classical"])
 
     def to_pandas(self, where: Where = "input") -> pd.DataFrame:
         """The curves of :meth:`figure`: ``sigma_max`` of S and T and ``mu(S - I/2)`` per Hz."""
@@ -705,7 +735,8 @@ def analyze(
     pose : (float, float), optional
         (phi, beta) in rad of the linear model. By default the design pose the controller
         carries (an LQRDesign's operating point, an LQG's estimator operating point, an
-        LQR's fixed target), else (0, 0).
+        LQR's fixed target); for one that carries none (a PD) (0, 0), and the first of
+        the warnings says so (``pose_source`` is then ``"default"``).
     sample_time : float, optional
         Analyse a continuous controller run digitally at this sample time in s (a static
         law as is, a dynamic one discretised by ZOH). A sampled controller is analysed at
@@ -730,13 +761,15 @@ def analyze(
     >>> an.stable, an.sensitivity_peak("input"), an.warnings  # doctest: +SKIP
     """
     model = arm
+    source = "given"
     if isinstance(model, ct.StateSpace):
         if not ct.isctime(model, strict=True) or model.ninputs != 2:
             raise ParameterError("a model for analyze must be a continuous StateSpace with the "
                                  "inputs tau1, tau2")
         arm = None
         op = getattr(model, "operating_point", None)
-        pose = op.pose if pose is None and op is not None else pose
+        if pose is None and op is not None:
+            pose, source = op.pose, "model"
         states = tuple(model.state_labels)
     elif isinstance(model, FlexibleArm):
         states = tuple(model.state_names)
@@ -747,7 +780,8 @@ def analyze(
                                                                    None)):
         # a design result (LQRDesign): its controller, at the pose it was designed at
         op = getattr(controller, "operating_point", None)
-        pose = op.pose if pose is None and op is not None else pose
+        if pose is None and op is not None:
+            pose, source = op.pose, "model"
         controller = controller.controller()
     if not isinstance(controller, Controller):
         raise ParameterError(f"controller must be a flexctl Controller; got "
@@ -762,7 +796,9 @@ def analyze(
     # a law designed for a computation delay (Kw) runs with it: the torque it computes at
     # sample k is applied from k + 1 on
     delay += int(getattr(inner, "delay", 0) or 0)
-    pose = design_pose(states, inner) if pose is None else pose
+    if pose is None:
+        source = "default" if getattr(inner, "design_pose", None) is None else "controller"
+        pose = design_pose(states, inner)
     pose = tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1))
     if len(pose) != 2 or not np.all(np.isfinite(pose)):
         raise ParameterError(f"pose must be a finite pair (phi, beta); got {pose!r}")
@@ -805,9 +841,14 @@ def analyze(
         dt)
     an = LoopAnalysis(arm=arm, controller=controller, pose=pose, sample_time=dt, delay=delay,
                       closed_loop=cl, measured=law.measured, poles=poles, stable=stable,
-                      modes=modes, warnings=(), _law=law, _plant=Pn, _controller=Kn)
+                      modes=modes, warnings=(), _law=law, _plant=Pn, _controller=Kn,
+                      pose_source=source)
+    if source == "default":  # a PD carries no pose: say which one the numbers are for
+        words.insert(0, f"no pose given and the {type(inner).__name__} carries none: analysed "
+                        f"at pose ({pose[0]:g}, {pose[1]:g}) rad; pass pose=(phi, beta) for "
+                        "another")
     for lm in an.loop_margins("input"):
-        if not lm.classical:
+        if lm.unstable_poles:
             words.append(f"with the other loop closed, the loop transfer of {lm.signal} has "
                          f"{lm.unstable_poles} unstable pole(s): its classical gain and phase "
                          "margins do not apply (stability needs encirclements of -1); use "

@@ -168,41 +168,32 @@ def stability_verdict(
 
 def input_sensitivity_peak(
     arm: FlexibleArm, controller: Controller, pose: tuple[float, float] = (0.0, 0.0),
-    *, points: int = 2000,
-) -> dict[str, float]:
-    """Peak of the input sensitivity of the linear closed loop about a pose.
+) -> dict[str, float | str]:
+    """Peak of the input sensitivity of the loop :func:`flexctl.simulate` runs, about a pose.
 
-    ``S_i`` maps a torque disturbance ``d`` at the plant input to the torque
-    applied, ``tau + d``; its peak over frequency (largest singular value) is
-    the inverse of the distance of the loop to instability at the input: 2
-    (6 dB) is a common ceiling. Sampled controllers are evaluated on the unit
-    circle up to the Nyquist frequency, continuous ones on the imaginary axis.
+    ``S_i`` maps a torque disturbance ``d`` at the plant input to the torque applied,
+    ``tau + d``, while the controller (and any estimator in it) sees only the torque it
+    computed, as on the real arm; its peak over frequency (largest singular value) is the
+    inverse of the distance of the loop to instability at the input: 2 (6 dB) is a common
+    ceiling. This is :meth:`flexctl.analyze(arm, controller, pose).sensitivity_peak("input")
+    <flexctl.design.analysis.LoopAnalysis.sensitivity_peak>`, so every sensitivity the
+    toolbox reports for a loop is the same number.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    controller : Controller
+    pose : (float, float)
+        (phi, beta) in rad of the linear model.
 
     Returns
     -------
     dict
-        ``value`` (``inf`` when the loop is not stable) and ``frequency_hz``.
+        ``value`` (``inf`` for an undamped mode that shows in ``S_i``), ``frequency_hz``
+        where it is reached, and ``note`` (why the number bounds nothing: an unstable or
+        undamped loop; "" otherwise).
     """
-    sys = linearize(arm, *pose, outputs=("phi",))
-    dt = controller.sample_time
-    if dt is not None:
-        sys = ct.c2d(sys, dt, method="zoh")
-    A, B = np.asarray(sys.A), np.asarray(sys.B)
-    m = controller_linearization(arm, controller, pose)
-    Acl = np.block([[A + B @ m["Dx"], B @ m["Dc"]],
-                    [m["Ux"] + m["Ut"] @ m["Dx"], m["Uc"] + m["Ut"] @ m["Dc"]]])
-    Bcl = np.vstack((B, m["Ut"]))
-    Ccl = np.hstack((m["Dx"], m["Dc"]))
-    lam = np.linalg.eigvals(Acl)
-    unstable = np.max(np.abs(lam)) >= 1.0 if dt is not None else np.max(lam.real) >= 0.0
-    if unstable:
-        return {"value": float("inf"), "frequency_hz": float("nan")}
-    top = np.pi / dt if dt is not None else 10.0 * float(np.max(np.abs(lam)))
-    w = np.geomspace(1e-2, top, points)
-    s = np.exp(1j * w * dt) if dt is not None else 1j * w
-    eye = np.eye(Acl.shape[0])
-    G = np.einsum("ij,fjk->fik", Ccl, np.linalg.solve(s[:, None, None] * eye - Acl, Bcl)) \
-        + np.eye(2)
-    sv = np.linalg.svd(G, compute_uv=False)[:, 0]
-    k = int(np.argmax(sv))
-    return {"value": float(sv[k]), "frequency_hz": float(w[k] / (2 * np.pi))}
+    from .analysis import analyze
+
+    pk = analyze(arm, controller, pose).sensitivity_peak("input")
+    return {"value": pk.value, "frequency_hz": pk.frequency_hz, "note": pk.note}

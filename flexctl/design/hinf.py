@@ -370,9 +370,10 @@ def loop_crossings(A, B, C, D, dt: float | None = None, *, negligible: float = 1
     list of Crossover
         Sorted by frequency (rad/s), duplicates within 1e-9 relative merged: phase
         crossovers (``l`` real and negative) with their gain margin ``1 / |l|``, gain
-        crossovers (``|l| = 1``) with their phase margin ``180 + arg l`` in degrees.
+        crossovers (``|l| = 1``) with their phase margin ``180 - |arg l|`` in degrees
+        (:func:`~flexctl.design.margins.gain_crossover`).
     """
-    from .margins import Crossover
+    from .margins import Crossover, gain_crossover
 
     sys = _System(A, B, C, D, dt)
     phase, gain = axis_crossings(A, B, C, D, dt)
@@ -386,10 +387,7 @@ def loop_crossings(A, B, C, D, dt: float | None = None, *, negligible: float = 1
         if np.isfinite(lc) and lc.real < 0 and abs(lc) > negligible:
             out.append(Crossover("phase", float(w), float(1.0 / abs(lc)), float("nan")))
     for w in gain:
-        lc = value(w)
-        pm = 180.0 + np.degrees(np.angle(lc))
-        out.append(Crossover("gain", float(w), float("nan"), float(pm - 360.0 if pm > 180.0
-                                                                    else pm)))
+        out.append(gain_crossover(float(w), value(w)))
     return merge_crossovers(out)
 
 

@@ -23,7 +23,7 @@ import scipy.linalg
 import scipy.optimize
 
 __all__ = ["FrequencyResponse", "frequency_grid", "loop_crossovers", "Crossover", "LoopMargins",
-           "summarize_crossovers", "pole_damping"]
+           "summarize_crossovers", "pole_damping", "gain_crossover"]
 
 
 def pole_damping(poles: np.ndarray, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
@@ -150,13 +150,33 @@ class Crossover:
         ``1 / |l|`` at a phase crossover (< 1: the gain may only shrink by that factor), nan
         at a gain crossover.
     phase_margin_deg : float
-        ``180 + arg l`` in degrees, in (-180, 180], at a gain crossover; nan otherwise.
+        At a gain crossover, the smallest phase change in degrees that puts ``l`` on -1
+        there, ``180 - |arg l|`` in [0, 180] (``arg l`` in (-180, 180]); nan otherwise.
+        It is never negative: a crossover far from -1 has a large margin whichever way
+        the phase would have to turn, and whether the loop is stable is the closed loop's
+        poles' business (:attr:`LoopMargins.classical`), not the sign of a margin.
+    direction : str
+        At a gain crossover, ``"lag"`` when a phase lag of :attr:`phase_margin_deg` puts
+        ``l`` on -1 (the classical case, ``arg l`` in [-180, 0]), ``"lead"`` when a phase
+        lead does; "" at a phase crossover.
     """
 
     kind: str
     frequency: float
     gain_margin: float
     phase_margin_deg: float
+    direction: str = ""
+
+
+def gain_crossover(frequency: float, lc: complex) -> Crossover:
+    """The gain crossover at ``frequency`` (rad/s) where the loop transfer is ``lc`` (``|lc| = 1``).
+
+    Its phase margin is the smallest rotation of ``lc`` onto -1, ``180 - |arg lc|`` in
+    degrees, lag when ``arg lc <= 0`` and lead otherwise (see :class:`Crossover`).
+    """
+    arg = float(np.degrees(np.angle(lc)))
+    return Crossover("gain", float(frequency), float("nan"), 180.0 - abs(arg),
+                     "lag" if arg <= 0.0 else "lead")
 
 
 def _refine(f: Callable[[float], float], a: float, b: float) -> float:
@@ -201,10 +221,7 @@ def loop_crossovers(loop: Callable[[np.ndarray], np.ndarray], omega: np.ndarray
             continue
         if mag[k] == 0.0 or mag[k] * mag[k + 1] < 0:
             wc = w[k] if mag[k] == 0.0 else _refine(logmag, w[k], w[k + 1])
-            lc = loop(np.array([wc]))[0]
-            pm = 180.0 + np.degrees(np.angle(lc))
-            pm = pm - 360.0 if pm > 180.0 else pm
-            out.append(Crossover("gain", wc, float("nan"), float(pm)))
+            out.append(gain_crossover(wc, loop(np.array([wc]))[0]))
         im0, im1 = lw[k].imag, lw[k + 1].imag
         if (im0 == 0.0 or im0 * im1 < 0) and min(lw[k].real, lw[k + 1].real) < 0:
             wc = w[k] if im0 == 0.0 else _refine(imag, w[k], w[k + 1])
@@ -227,8 +244,8 @@ class LoopMargins:
         The gain margin closest to 1 (in dB) over all phase crossovers (a factor;
         ``inf`` if ``l`` never crosses the negative real axis).
     phase_margin_deg : float
-        The smallest phase margin in degrees over all gain crossovers (``inf`` if
-        ``|l|`` never crosses 1).
+        The smallest phase margin in degrees over all gain crossovers, in [0, 180]
+        (``inf`` if ``|l|`` never crosses 1; see :attr:`Crossover.phase_margin_deg`).
     stability_margin : float
         Smallest distance of ``l`` to -1 over frequency, ``1 / max |1 / (1 + l)|``.
     phase_crossover : float
@@ -247,6 +264,10 @@ class LoopMargins:
         The lowest gain crossover in rad/s, where the loop's bandwidth is (nan if none).
     bandwidth_phase_margin_deg : float
         The phase margin there, in degrees; the crossovers above it come from resonances.
+    closed_loop_stable : bool
+        Whether the closed loop the margins are read on is stable. When it is not, a
+        margin measures the distance to an instability the loop already has, and
+        :attr:`classical` is False.
     """
 
     joint: int
@@ -260,20 +281,23 @@ class LoopMargins:
     signal: str = ""
     bandwidth_crossover: float = float("nan")
     bandwidth_phase_margin_deg: float = float("nan")
+    closed_loop_stable: bool = True
 
     @property
     def classical(self) -> bool:
-        """True when the loop transfer is stable, so gain and phase margins mean what they say."""
-        return self.unstable_poles == 0
+        """True when the closed loop and the loop transfer are both stable, so gain and phase
+        margins mean what they say (the distance to an instability the loop does not have)."""
+        return self.unstable_poles == 0 and self.closed_loop_stable
 
 
 def summarize_crossovers(joint: int, crossings: list[Crossover], stability_margin: float,
-                         unstable_poles: int = 0, signal: str = "") -> LoopMargins:
+                         unstable_poles: int = 0, signal: str = "", *,
+                         closed_loop_stable: bool = True) -> LoopMargins:
     """:class:`LoopMargins` from every crossover: worst gain margin (in dB) and phase margin."""
     gms = [c for c in crossings if c.kind == "phase"]
     pms = [c for c in crossings if c.kind == "gain"]
     gm = min(gms, key=lambda c: abs(np.log(c.gain_margin)), default=None)
-    pm = min(pms, key=lambda c: abs(c.phase_margin_deg), default=None)
+    pm = min(pms, key=lambda c: c.phase_margin_deg, default=None)
     return LoopMargins(joint=joint,
                        gain_margin=float("inf") if gm is None else gm.gain_margin,
                        phase_margin_deg=float("inf") if pm is None else pm.phase_margin_deg,
@@ -283,4 +307,5 @@ def summarize_crossovers(joint: int, crossings: list[Crossover], stability_margi
                        crossovers=tuple(crossings), unstable_poles=int(unstable_poles),
                        signal=signal,
                        bandwidth_crossover=pms[0].frequency if pms else float("nan"),
-                       bandwidth_phase_margin_deg=pms[0].phase_margin_deg if pms else float("nan"))
+                       bandwidth_phase_margin_deg=pms[0].phase_margin_deg if pms else float("nan"),
+                       closed_loop_stable=bool(closed_loop_stable))

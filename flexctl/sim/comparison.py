@@ -11,6 +11,17 @@ longer ``t_final`` changes none of them. The definitions, units and rounding
 are in :data:`METRIC_INFO` (the same text goes into every file the command
 line writes, see :func:`metric_header`).
 
+Every run is also checked over the whole simulated time ``[0, t_final]``, not only over
+the evaluation horizon. It is *bounded* when the solver reaches ``t_final``, the state stays
+finite and no link deflects beyond the small-deflection range anywhere
+(:func:`unbounded_reasons`); a row that is not has ``bounded`` False, its reasons in
+:attr:`Comparison.unbounded`, and no place in :meth:`Comparison.ranking`. It *diverges*
+when the trouble is where the metrics do not look (:func:`diverges`): the solver stops, the
+state is not finite, or a link is beyond the range after the evaluation horizon or at the
+end of the run. Its metrics over the horizon may look good (the window closed before the
+divergence) and describe nothing, so they are ``nan`` in the table. Both depend on
+``t_final`` by design: a longer run can reveal a divergence a shorter one ends before.
+
 Under gravity the target is the static equilibrium of the end pose: the tip's
 settling band is centred on its (sagging) tip, and the residual vibration is
 measured from its static tip deflection, so a controller that holds the arm at
@@ -32,7 +43,7 @@ from ..model.parameters import check_positive
 from .controllers import Controller
 from .maneuver import Maneuver
 from .progress import progress_bar
-from .results import SimulationResult
+from .results import SMALL_DEFLECTION_LIMIT, SimulationResult, validity_warnings
 from .simulation import simulate
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -41,7 +52,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "Comparison", "compare", "metrics", "METRICS", "METRIC_INFO", "MetricInfo",
     "SETTLE_BAND", "JOINT_BAND", "RESIDUAL_WINDOW", "metric_header", "metric_definitions",
-    "round_metrics",
+    "round_metrics", "unbounded_reasons", "diverges",
 ]
 
 #: Default settling band of the tip, in m (absolute distance to the target tip position).
@@ -289,6 +300,57 @@ def metrics(
     return dict(zip(METRICS, values))
 
 
+def unbounded_reasons(result: SimulationResult) -> tuple[str, ...]:
+    """Why a run does not stay bounded over its whole length (empty when it does).
+
+    A run is bounded when the solver reached ``t_final``, the state is finite everywhere
+    and no link deflects beyond :data:`flexctl.sim.results.SMALL_DEFLECTION_LIMIT` of its
+    length at any time (:func:`flexctl.sim.results.validity_warnings` over every sample):
+    beyond it the model describes no real arm, and a controller that gets there has lost
+    the arm, whatever its metrics over the evaluation horizon say.
+
+    Parameters
+    ----------
+    result : SimulationResult
+
+    Returns
+    -------
+    tuple of str
+        Plain sentences, the time of each event in them.
+    """
+    out = []
+    if not result.success:
+        out.append(f"the simulation stopped at t = {float(result.t[-1]):.4g} s: "
+                   f"{result.message or 'the solver failed'}")
+    out += list(validity_warnings(result.arm, result.x, result.t))
+    return tuple(out)
+
+
+def diverges(result: SimulationResult, *, residual_window: float = RESIDUAL_WINDOW) -> bool:
+    """Whether a run is lost where its metrics do not look.
+
+    True when the solver stopped before ``t_final``, the state is not finite somewhere, or
+    a link deflects beyond :data:`~flexctl.sim.results.SMALL_DEFLECTION_LIMIT` of its
+    length after the evaluation horizon ``[0, t_end + residual_window]`` or at the last
+    sample. A run that bends beyond the range during a fast move and comes back does not
+    diverge (it is only not bounded, see :func:`unbounded_reasons`).
+
+    Parameters
+    ----------
+    result : SimulationResult
+    residual_window : float
+        In s; the horizon ends ``residual_window`` after the run's maneuver ends.
+    """
+    if not result.success or not np.all(np.isfinite(result.x)):
+        return True
+    arm, t = result.arm, result.t
+    after = t > result.maneuver.t_end + residual_window + 1e-9 * max(1.0, float(t[-1]))
+    after[-1] = True
+    x = result.x[after]
+    return bool(np.any(np.abs(x[:, : arm.n]) > SMALL_DEFLECTION_LIMIT * arm.l1)
+                or np.any(np.abs(x[:, arm.n: arm.n + arm.m]) > SMALL_DEFLECTION_LIMIT * arm.l2))
+
+
 @dataclass(frozen=True, eq=False)
 class Comparison:
     """Result of :func:`compare`.
@@ -296,9 +358,15 @@ class Comparison:
     Attributes
     ----------
     table : pandas.DataFrame
-        One row per controller (indexed by name), the columns :data:`METRICS`.
+        One row per controller (indexed by name), the columns :data:`METRICS` then
+        ``bounded`` (the run stays bounded over the whole simulated time,
+        :func:`unbounded_reasons`) and ``diverged`` (:func:`diverges`). The metrics of a
+        run that diverged are ``nan``: they describe a run that is lost
+        (``metrics(cmp.results[name])`` still gives them).
     results : dict of str to SimulationResult
         The simulations, by controller name.
+    unbounded : dict of str to tuple of str
+        For every controller whose run is not bounded, why (sentences with times).
     maneuver : Maneuver
     torque_limit : float or (float, float) or None
     options : dict
@@ -311,6 +379,31 @@ class Comparison:
     maneuver: Maneuver
     torque_limit: Any = None
     options: dict[str, Any] = field(default_factory=dict)
+    unbounded: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def ranking(self, metric: str = "residual_tip_rms_m") -> pd.Series:
+        """The bounded runs by one metric, best (smallest) first.
+
+        Rows that are not bounded (a diverging run, or one that leaves the model's
+        small-deflection range), and rows where the metric is ``nan``, are left out.
+
+        Parameters
+        ----------
+        metric : str
+            A column of :attr:`table` (one of :data:`METRICS`, or one a caller added).
+
+        Returns
+        -------
+        pandas.Series
+            The metric's values, indexed by controller.
+        """
+        flags = ("bounded", "diverged")
+        if metric not in self.table.columns or metric in flags:
+            names = ", ".join(c for c in self.table.columns if c not in flags)
+            raise ParameterError(f"metric must be a metric column of the table ({names}); "
+                                 f"got {metric!r}")
+        ok = self.table[self.table["bounded"].astype(bool)]
+        return ok[metric].astype(float).dropna().sort_values(kind="stable")
 
     def _settings(self) -> dict[str, float]:
         o = self.options
@@ -324,15 +417,24 @@ class Comparison:
 
         ``pandas.read_csv(path, comment="#", index_col=0)`` reads it back.
         """
-        return metric_header(**self._settings()) + round_metrics(self.table).to_csv()
+        head = metric_header(**self._settings())
+        head += ("# bounded: the run stays finite and within the small-deflection range over "
+                 "the whole simulated time; diverged: it is lost where the metrics do not "
+                 "look (after the evaluation horizon or at its end), and its metrics are left "
+                 "empty\n")
+        head += "".join(f"# {name} is not bounded: {why}\n"
+                        for name, reasons in self.unbounded.items() for why in reasons)
+        return head + round_metrics(self.table).to_csv()
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: ``{"definitions": ..., "table": {controller: {metric: value}}}``,
-        values rounded as in :meth:`to_csv` (``nan`` becomes ``None``)."""
+        """JSON-ready: ``{"definitions": ..., "table": {controller: {metric: value}},
+        "unbounded": {controller: [reason, ...]}}``, values rounded as in :meth:`to_csv`
+        (``nan`` becomes ``None``)."""
         rows = round_metrics(self.table).to_dict(orient="index")
         table = {name: {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
                         for k, v in row.items()} for name, row in rows.items()}
-        return {"definitions": metric_definitions(**self._settings()), "table": table}
+        return {"definitions": metric_definitions(**self._settings()), "table": table,
+                "unbounded": {k: list(v) for k, v in self.unbounded.items()}}
 
     def animate(self, **kwargs: Any):
         """The controllers' runs animated side by side on one time base.
@@ -458,6 +560,9 @@ def compare(
     Returns
     -------
     Comparison
+        A run that does not stay bounded to ``t_final`` (:func:`unbounded_reasons`) has
+        ``bounded`` False and its reasons in :attr:`Comparison.unbounded`; one that
+        diverges (:func:`diverges`) also ``diverged`` True and ``nan`` metrics.
     """
     import pandas as pd
 
@@ -515,10 +620,19 @@ def compare(
             bar.update(1)
     settings = dict(settle_band=settle_band, joint_band=joint_band,
                     residual_window=residual_window)
-    rows = {name: metrics(r, **settings) for name, r in results.items()}
+    unbounded = {name: why for name, r in results.items() if (why := unbounded_reasons(r))}
+    lost = {name for name in unbounded
+            if diverges(results[name], residual_window=residual_window)}
+    rows = {}
+    for name, r in results.items():
+        # a diverging run's metrics over the horizon describe nothing: they are not ranked
+        rows[name] = (dict.fromkeys(METRICS, float("nan")) if name in lost
+                      else metrics(r, **settings))
     table = pd.DataFrame.from_dict(rows, orient="index", columns=list(METRICS))
+    table["bounded"] = [name not in unbounded for name in table.index]
+    table["diverged"] = [name in lost for name in table.index]
     table.index.name = "controller"
     return Comparison(table=table, results=results, maneuver=maneuver,
                       torque_limit=torque_limit,
                       options=dict(t_final=t_final, dt_out=dt_out, **settings,
-                                   **sim_options))
+                                   **sim_options), unbounded=unbounded)

@@ -155,9 +155,13 @@ def test_margins_at_every_crossover_of_a_resonant_loop():
     np.testing.assert_allclose(got_p, wp, rtol=1e-8)
     for c in found:
         lc = np.polyval(num, 1j * c.frequency) / np.polyval(den, 1j * c.frequency)
-        if c.kind == "gain":
-            assert c.phase_margin_deg == pytest.approx(
-                (180 + np.degrees(np.angle(lc)) + 180) % 360 - 180, abs=1e-6)
+        if c.kind == "gain":  # the smallest rotation onto -1, lag or lead: never negative
+            arg = np.degrees(np.angle(lc))
+            assert c.phase_margin_deg == pytest.approx(180 - abs(arg), abs=1e-6)
+            assert c.direction == ("lag" if arg <= 0 else "lead")
+            rotated = lc * np.exp(1j * np.radians(c.phase_margin_deg) * (
+                -1 if c.direction == "lag" else 1))
+            assert rotated == pytest.approx(-1.0, abs=1e-6)
         else:
             assert c.gain_margin == pytest.approx(1 / abs(lc), rel=1e-8)
 
@@ -301,3 +305,78 @@ def test_demo_lqg_gain_margin_is_where_the_loop_loses_stability():
     A, B, C, D = an._ss("input")
     peak, _ = ct.linfnorm(ct.ss(A, B, C, D, an.sample_time), tol=1e-12)
     assert an.sensitivity_peak("input").value == pytest.approx(peak, rel=1e-8)
+
+
+# ------------------------------------------------------- one sensitivity per loop
+def _si_of_the_linearized_loop(arm, ctrl, pose, *, estimator_sees_d):
+    """sigma_max(S_i) at given frequencies in Hz, built independently of analyze: the ZOH
+    plant and the controller's law differentiated about the pose (central differences of
+    its output and update). The torque disturbance d enters the plant; with
+    ``estimator_sees_d`` also the controller's update, as if it knew d."""
+    from flexctl.design.closed_loop import controller_linearization
+
+    dt = ctrl.sample_time
+    sys = ct.c2d(fc.linearize(arm, *pose, outputs=("phi",)), dt, method="zoh")
+    A, B = np.asarray(sys.A), np.asarray(sys.B)
+    m = controller_linearization(arm, ctrl, pose)
+    Acl = np.block([[A + B @ m["Dx"], B @ m["Dc"]],
+                    [m["Ux"] + m["Ut"] @ m["Dx"], m["Uc"] + m["Ut"] @ m["Dc"]]])
+    Bcl = np.vstack((B, m["Ut"] if estimator_sees_d else np.zeros_like(m["Ut"])))
+    fr = FrequencyResponse(Acl, Bcl, np.hstack((m["Dx"], m["Dc"])), np.eye(2), dt)
+
+    def sigma(f_hz):
+        return np.linalg.svd(fr(2 * np.pi * np.atleast_1d(f_hz)), compute_uv=False)[:, 0]
+
+    return sigma
+
+
+def test_input_sensitivity_peak_is_the_one_analyze_gives_for_the_simulated_loop(arm, model):
+    from flexctl.design.closed_loop import input_sensitivity_peak
+
+    dl = fc.design_lqr(model, sample_time=2e-3)
+    lqr = dl.controller()
+    band = np.linspace(1e-3, 0.5 / 2e-3, 20000)
+    # the independent construction agrees with analyze where nothing is ambiguous: the
+    # sampled LQR reads the state, so d reaches the law only through the plant
+    pk = fc.analyze(arm, lqr, POSE).sensitivity_peak("input")
+    sigma = _si_of_the_linearized_loop(arm, lqr, POSE, estimator_sees_d=False)
+    assert sigma(pk.frequency_hz)[0] == pytest.approx(pk.value, rel=1e-6)
+    assert sigma(band).max() <= pk.value * (1 + 1e-9)
+    lqg = fc.design_lqg(model, dl.K, sensors=fc.Sensors(noise_std=1e-4), sample_time=2e-3,
+                        Qn=1e-3)
+    an = fc.analyze(arm, lqg, POSE)
+    got = input_sensitivity_peak(arm, lqg, POSE)
+    assert (got["value"], got["frequency_hz"]) == (an.sensitivity_peak("input").value,
+                                                   an.sensitivity_peak("input").frequency_hz)
+    # breaking the loop where the estimator is told the disturbance cancels its effect and
+    # leaves the sampled LQR's own S_i: a different, much smaller number, not this loop's
+    told = _si_of_the_linearized_loop(arm, lqg, POSE, estimator_sees_d=True)(band).max()
+    assert told == pytest.approx(pk.value, rel=1e-3)
+    assert got["value"] > 2 * told
+
+
+def test_phase_margins_are_never_negative_and_mean_nothing_for_an_unstable_loop(arm, model):
+    an = fc.analyze(arm, fc.design_lqr(model))  # continuous LQR: several crossovers per loop
+    every = an.margins("input")
+    gains = every[every.crossover == "gain"]
+    assert len(gains) > 2 and (gains.phase_margin_deg >= 0).all()
+    assert set(gains.direction) == {"lag", "lead"} and an.stable  # a lead one was negative
+    bad = fc.analyze(fc.FlexibleArm(), fc.PD.from_rigid_spec(fc.FlexibleArm(), 2 * np.pi * 2.0,
+                                                             0.7), pose=POSE)
+    assert not bad.stable
+    assert not any(lm.classical for lm in bad.loop_margins("input"))
+    assert "sensitivity peak" not in bad.verdict.split(";")[-1].replace(
+        "sensitivity peaks and margins do not apply", "")
+    assert bad.verdict.endswith("sensitivity peaks and margins do not apply")
+
+
+def test_analyze_says_which_pose_it_used_for_a_controller_without_one(arm):
+    pd = fc.PD.from_rigid_spec(arm, 2 * np.pi * 2.0, 0.7)
+    an = fc.analyze(arm, pd)
+    assert an.pose == (0.0, 0.0) and an.pose_source == "default"
+    assert an.warnings[0].startswith("no pose given and the PD carries none: analysed at pose "
+                                     "(0, 0) rad")
+    given = fc.analyze(arm, pd, POSE)
+    assert given.pose_source == "given" and not any("no pose given" in w for w in given.warnings)
+    lqr = fc.design_lqr(arm, pose=POSE)
+    assert fc.analyze(arm, lqr).pose_source == "model"

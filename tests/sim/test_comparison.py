@@ -46,7 +46,9 @@ def test_lqr_wins_also_with_a_torque_limit_below_the_pd_peak(arm, comparison):
 
 def test_table_columns_and_metric_values(comparison):
     tab = comparison.table
-    assert list(tab.columns) == list(METRICS) and list(tab.index) == ["pd", "lqr"]
+    assert list(tab.columns) == [*METRICS, "bounded", "diverged"]
+    assert list(tab.index) == ["pd", "lqr"]
+    assert tab.bounded.all() and not tab.diverged.any() and comparison.unbounded == {}
     assert tab.index.name == "controller"
     r = comparison.results["pd"]
     after = r.t >= 1.0
@@ -205,7 +207,45 @@ def test_definitions_and_rounding(comparison):
     v = rounded["peak_tip_deflection_m"]
     assert float(f"{v:.4g}") == v and v != row["peak_tip_deflection_m"]  # 4 significant digits
     text = comparison.to_csv()
-    assert text.count("\n# ") + text.startswith("# ") == 1 + len(METRICS)
+    # the settings, one line per metric, one for the bounded and diverged columns
+    assert text.count("\n# ") + text.startswith("# ") == 2 + len(METRICS)
     doc = comparison.to_dict()
     assert doc["definitions"]["settle_band_m"] == 1e-3
     assert doc["table"]["lqr"]["residual_tip_rms_m"] == rounded["residual_tip_rms_m"]
+
+
+def test_a_run_that_diverges_after_the_window_is_marked_and_not_ranked():
+    # the LQR designed at (0, 0) loses the Table I arm at (0, 2.5) rad, after the residual
+    # window closes: over the window its numbers look better than the PD's
+    arm = FlexibleArm()
+    lqr = design_lqr(arm, pose=(0.0, 0.0)).controller()
+    pd = PD.from_rigid_spec(arm, 2 * np.pi * 2.0, 0.7)
+    man = Maneuver(end=(0.0, 2.5), duration=1.0)
+    c = compare(arm, {"pd": pd, "lqr": lqr}, man, 4.0, 2e-3)
+    window = metrics(c.results["lqr"])
+    assert np.isfinite(window["residual_tip_rms_m"])
+    assert window["residual_tip_rms_m"] < metrics(c.results["pd"])["residual_tip_rms_m"]
+    assert list(c.table.bounded) == [True, False] and list(c.table.diverged) == [False, True]
+    assert c.table.loc["lqr", list(METRICS)].isna().all()
+    assert np.isfinite(c.table.loc["pd", "residual_tip_rms_m"])
+    assert list(c.ranking()) == [c.table.loc["pd", "residual_tip_rms_m"]]
+    assert list(c.ranking().index) == ["pd"]
+    (why,) = c.unbounded.values()
+    assert any("link 1 deflects" in w and "beyond the small-deflection range" in w for w in why)
+    doc = c.to_dict()
+    assert doc["table"]["lqr"]["bounded"] is False and doc["unbounded"]["lqr"] == list(why)
+    assert "# lqr is not bounded: link 1 deflects" in c.to_csv()
+    with pytest.raises(ParameterError, match="metric must be a metric column"):
+        c.ranking("bounded")
+
+
+def test_a_fast_move_beyond_the_deflection_range_is_marked_but_keeps_its_metrics():
+    # the PD bends the links beyond the small-deflection range during a 0.3 s move, then
+    # settles: not bounded (its numbers lose accuracy, no rank), but it did not diverge
+    small = FlexibleArm(ArmParameters(n_elements=(2, 2)))
+    pd = PD.from_rigid_spec(small, 2 * np.pi * 2.0, 0.7)
+    c = compare(small, {"pd": pd}, Maneuver(end=PAPER_END, duration=0.3), 0.9, 2e-3,
+                residual_window=0.3)
+    assert not c.table.loc["pd", "bounded"] and not c.table.loc["pd", "diverged"]
+    assert np.isfinite(c.table.loc["pd", "residual_tip_rms_m"]) and c.ranking().empty
+    assert "deflects" in c.unbounded["pd"][0]
