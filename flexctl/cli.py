@@ -30,7 +30,8 @@ if TYPE_CHECKING:  # pragma: no cover - the model (scipy) loads when a command n
 __all__ = ["main", "build_parser"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
-#: Exit code of ``certify`` and ``design robust`` when the requirements are not met.
+#: Exit code of ``certify`` and ``design robust`` when the requirements are not met, and of
+#: ``calibrate`` when the fit does not explain its data.
 EXIT_NOT_MET = 3
 #: Shaper kinds of ``design shaper --kind`` (flexctl.design.shaping.KINDS, not imported
 #: here so that ``--help`` stays fast).
@@ -877,9 +878,24 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                                 pose=None if args.pose is None else tuple(args.pose),
                                 initial_state=initial)
             for path in args.data]
-    res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev, init=args.init)
+    noise = None
+    if args.noise is not None:
+        noise = {}
+        for item in (i.strip() for i in args.noise.split(",") if i.strip()):
+            name, sep, value = item.partition("=")
+            try:
+                noise[name.strip()] = float(value)
+            except ValueError:
+                sep = ""
+            if not sep:
+                raise ParameterError(f"--noise takes NAME=STD pairs (phi=1e-4,tau1=1e-3); "
+                                     f"got {item!r}")
+    res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev, init=args.init,
+                    noise=noise)
     data = res.to_dict()
-    if args.out is not None:
+    # a failed fit's arm is not written unless asked: it does not explain its data
+    write = args.out is not None and (res.success or args.write_anyway)
+    if write:
         save_arm_parameters(args.out, res.params)
         data["out"] = str(args.out)
     if args.plot is not None:
@@ -891,9 +907,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         plots.save_figure(plots.plot_calibration(res), args.plot)
         data["plot"] = str(args.plot)
     text = res.report()
-    if args.out is not None:
-        text += f"\ncalibrated arm written to {args.out}"
+    if write:
+        text += (f"\ncalibrated arm written to {args.out}" if res.success else
+                 f"\narm of the FAILED fit written to {args.out} (--write-anyway)")
+    elif args.out is not None:
+        text += f"\nnothing written to {args.out}: the fit failed (--write-anyway writes it)"
     _emit(args, data, text)
+    if not res.success:
+        print(f"flexctl calibrate: the fit failed: {res.failure}", file=sys.stderr)
+        return EXIT_NOT_MET
     return EXIT_OK
 
 
@@ -1160,7 +1182,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "and OUTPUT_INPUT_re/_im or _mag/_phase (degrees) per channel, e.g. "
                        "tip_acceleration_tau1_mag, with a '# pose = phi, beta' line before the "
                        "header. Closed-loop records need the controller that ran them "
-                       "(--gains).")
+                       "(--gains). A fit whose RMS residual in any channel is more than 10 "
+                       "times that channel's noise does not explain its data: it is reported "
+                       "as failed, nothing is written (unless --write-anyway) and the exit "
+                       "code is 3.")
     _arm_args(p)
     p.add_argument("--data", type=Path, action="append", required=True, metavar="CSV",
                    help="experiment CSV file, time series or frequency response (repeat for "
@@ -1184,8 +1209,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start of the fit: the arm file, or first a match of the model's "
                    "natural frequencies to the measured resonance peaks (auto: modes when a "
                    "frequency response or open-loop record shows peaks)")
+    p.add_argument("--noise", metavar="NAME=STD,...",
+                   help="noise standard deviation of channels in SI units, e.g. "
+                   "phi=1e-4,tau1=1e-3 (default: estimated from each record, at least its "
+                   "quantisation step over sqrt(12))")
     p.add_argument("--out", type=Path, metavar="FILE",
-                   help="write the calibrated arm (.toml or .json)")
+                   help="write the calibrated arm (.toml or .json); not written for a failed "
+                   "fit")
+    p.add_argument("--write-anyway", action="store_true",
+                   help="write --out even when the fit fails")
     p.add_argument("--plot", type=Path, metavar="FILE",
                    help="write measured vs model before and after (PNG, PDF or SVG)")
     _json_arg(p)

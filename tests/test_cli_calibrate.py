@@ -105,3 +105,44 @@ def test_calibrate_fits_a_frequency_response_file(tmp_path, capsys):
     assert main(["calibrate", "--arm", str(tmp_path / "start.toml"), "--data",
                  str(tmp_path / "frf.csv"), "--fit", "hub_inertia", "--init", "start"]) == 0
     assert "modal_start" not in capsys.readouterr().out
+
+
+def test_a_fit_that_does_not_explain_its_data_fails_and_writes_nothing(tmp_path, capsys):
+    """Torques and 14-bit encoders of a closed-loop run, without its reference: the torques
+    replayed open loop drift away, and the command says so instead of writing an arm."""
+    count = 2 * np.pi / 2**14
+    start = fc.ArmParameters(n_elements=(3, 3))
+    true = start.replace(hub_inertia=3e-4,
+                         flexural_rigidity=tuple(0.8 * e for e in start.flexural_rigidity))
+    res = fc.simulate(fc.FlexibleArm(true), fc.PD(sample_time=TS),
+                      fc.Maneuver(end=(0.768, 0.384), duration=1.0), 1.5, TS)
+    enc = np.round(np.column_stack((res.phi, res.beta)) / count) * count
+    save_experiment(tmp_path / "data.csv",
+                    fc.Experiment(res.t, res.tau, {"phi": enc[:, 0], "beta": enc[:, 1]}))
+    save_arm_parameters(tmp_path / "start.toml", start)
+    out = tmp_path / "fitted.toml"
+    args = ["calibrate", "--arm", str(tmp_path / "start.toml"), "--data",
+            str(tmp_path / "data.csv"), "--fit", "flexural_rigidity,hub_inertia", "--out",
+            str(out), "--max-nfev", "20"]
+    assert main(args) == 3
+    printed = capsys.readouterr()
+    assert not out.exists()
+    data = tmp_path / "data.csv"
+    assert f"FAILED FIT: {data}: RMS residual of " in printed.out
+    assert "std err" not in printed.out and "identified by the data" not in printed.out
+    assert f"nothing written to {out}: the fit failed (--write-anyway writes it)" in printed.out
+    assert printed.err.startswith(f"flexctl calibrate: the fit failed: {data}: RMS residual")
+    assert "replayed its measured torques open loop" in printed.err
+    assert main(args + ["--json"]) == 3
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["success"] is False and doc["check"]["passed"] is False and "out" not in doc
+    assert all(p["std_error"] is None and p["identifiable"] is False
+               for p in doc["parameters"])
+    assert main(args + ["--write-anyway"]) == 3
+    assert f"arm of the FAILED fit written to {out} (--write-anyway)" in capsys.readouterr().out
+    assert out.exists()
+    # a stated encoder noise as large as the residual makes the same record pass the check
+    assert main(args[:-4] + ["--noise", "phi=1,beta=1", "--max-nfev", "5"]) == 0
+    capsys.readouterr()
+    assert main(args + ["--noise", "phi"]) == 1
+    assert "--noise takes NAME=STD pairs" in capsys.readouterr().err

@@ -45,9 +45,18 @@ Jacobian at the solution with each channel weighted by its residual variance:
           J_w = \operatorname{diag}(1/\sigma_c)\, J,
 
 which assumes white residuals (quantisation and model error make the standard errors somewhat
-optimistic). Parameters with no effect on the data, or pairs whose estimates are correlated
-beyond :data:`CORRELATION_LIMIT` with either standard error above :data:`SEPARATION_LIMIT`, are
+optimistic).
+
+Parameters with no effect on the data, or pairs whose estimates are correlated beyond
+:data:`CORRELATION_LIMIT` with either standard error above :data:`SEPARATION_LIMIT`, are
 reported as not (separately) identifiable.
+
+Every fit is then checked against the data's own noise (:mod:`flexctl.design.fit_check`):
+it passes when every time-series channel's RMS residual is at most :data:`NOISE_FACTOR` (10)
+times the noise its data allow (a stated ``noise``, else the larger of the quantisation step
+over sqrt(12) and the white noise estimated from the record). A fit that does not is a failed
+fit: ``success`` is False, the report says why and what to try next, and no standard error or
+identifiability is claimed for it.
 """
 
 from __future__ import annotations
@@ -76,6 +85,7 @@ from .experiment import (
     state_feedback_law,
     zoh,
 )
+from .fit_check import NOISE_FACTOR, FitCheck, check_fit, check_noise
 from .frf import FrequencyExperiment, frf_residual, model_frequency_response
 from .sensors import Sensors
 
@@ -89,6 +99,7 @@ __all__ = [
     "closed_loop_matrix",
     "CORRELATION_LIMIT",
     "REFERENCE_COLUMNS",
+    "NOISE_FACTOR",
 ]
 
 #: |correlation| above which two estimates are reported as not separately identifiable.
@@ -366,12 +377,23 @@ class CalibrationResult:
     cost : float
         Final least-squares cost (half the sum of scaled squared residuals).
     nfev : int
-    success : bool
     message : str
         The optimiser's report.
     models : tuple of str
         How each experiment was re-simulated: ``"linear"``, ``"nonlinear"``, or
         ``"frequency"`` (the linearisation's frequency response).
+    success : bool
+        The fit explains its data: :attr:`check` passed (whether the optimiser met its
+        tolerances is in ``message`` and ``info["optimizer_success"]``). A failed fit's
+        parameters carry no standard error (nan) and are not identified.
+    check : FitCheck or None
+        Each time-series channel's residual against its noise
+        (:func:`flexctl.design.fit_check.check_fit`).
+    failure : str
+        Why the fit failed and what to try next ("" for a fit that passed).
+    warnings : tuple of str
+        What the fit went on despite (a start whose linear loop is not stable but whose
+        re-simulation of the record stays finite).
     """
 
     params: ArmParameters
@@ -391,6 +413,9 @@ class CalibrationResult:
     message: str
     models: tuple[str, ...] = ()
     info: dict[str, Any] = field(default_factory=dict)
+    check: FitCheck | None = None
+    failure: str = ""
+    warnings: tuple[str, ...] = ()
 
     def __getitem__(self, name: str) -> FittedParameter:
         for p in self.parameters:
@@ -413,12 +438,24 @@ class CalibrationResult:
         return {p.name: p.identifiable for p in self.parameters}
 
     def report(self) -> str:
-        """The fit report as plain text: values, errors, residuals and identifiability."""
+        """The fit report as plain text: values, errors, residuals and identifiability.
+
+        A failed fit (``success`` False) starts with ``FAILED FIT``, the reason and the next
+        step, and lists its values without standard errors or identifiability.
+        """
         kinds = ", ".join(sorted(set(self.models)))
         lines = [f"calibration on {len(self.experiments)} experiment(s) ({kinds} model), "
-                 f"{self.nfev} evaluations: {self.message}",
-                 f"{'parameter':<24}{'start':>12}{'fitted':>12}{'std err':>10}"
-                 f"{'95 % interval':>26}  identifiable"]
+                 f"{self.nfev} evaluations: {self.message}"]
+        lines += [f"warning: {w}" for w in self.warnings]
+        if not self.success:
+            lines.append(f"FAILED FIT: {self.failure}")
+            lines.append(f"{'parameter':<24}{'start':>12}{'last value':>12}  (no standard "
+                         "error: the fit does not explain its data)")
+            lines += [f"{p.name:<24}{p.start:>12.4g}{p.value:>12.4g}" for p in self.parameters]
+            lines += self._residual_lines()
+            return "\n".join(lines)
+        lines.append(f"{'parameter':<24}{'start':>12}{'fitted':>12}{'std err':>10}"
+                     f"{'95 % interval':>26}  identifiable")
         for p in self.parameters:
             err = f"{100 * p.relative_error:.2g} %" if math.isfinite(p.std_error) else "inf"
             ci = f"{p.ci95[0]:.4g} .. {p.ci95[1]:.4g}" if math.isfinite(p.ci95[1]) else "-"
@@ -431,20 +468,32 @@ class CalibrationResult:
         if pairs:
             lines.append("correlations above 0.5: " + ", ".join(
                 f"{a} / {b} {c:+.3f}" for a, b, c in pairs))
+        lines += self._residual_lines()
+        lines += list(self.statements) or ["every fitted parameter is identified by the data"]
+        return "\n".join(lines)
+
+    def _residual_lines(self) -> list[str]:
+        lines = []
         for exp, ch, rb, ra in zip(self.experiments, self.channels, self.rms_before,
                                    self.rms_after):
             kind = ("RMS log-ratio residual (nepers and rad)"
                     if isinstance(exp, FrequencyExperiment) else "RMS residual")
             lines.append(f"{exp.source}: {kind} " + ", ".join(
                 f"{c} {b:.3g} -> {a:.3g}" for c, b, a in zip(ch, rb, ra)))
-        lines += list(self.statements) or ["every fitted parameter is identified by the data"]
-        return "\n".join(lines)
+        if self.check is not None and self.check.channels:
+            lines.append("against the data's noise (pass: every channel at most "
+                         f"{NOISE_FACTOR:g} times its noise): " + ", ".join(
+                             f"{c.channel} {c.ratio:.3g} x {c.noise:.3g} ({c.basis})"
+                             for c in self.check.channels))
+        return lines
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary: fitted values, errors, correlations and statements."""
         return {
             "models": list(self.models), "nfev": self.nfev, "success": self.success,
-            "message": self.message, "cost": self.cost,
+            "message": self.message, "cost": self.cost, "failure": self.failure,
+            "warnings": list(self.warnings),
+            "check": None if self.check is None else self.check.to_dict(),
             "parameters": [dataclasses.asdict(p) for p in self.parameters],
             "correlation": np.where(np.isfinite(self.correlation), self.correlation,
                                     None).tolist(),
@@ -534,6 +583,7 @@ def calibrate(
     max_nfev: int = 50,
     reweight: bool = True,
     init: str = "auto",
+    noise: Mapping[str, float] | None = None,
 ) -> CalibrationResult:
     """Fit arm parameters to measured experiments by least squares on log-parameters.
 
@@ -576,18 +626,26 @@ def calibrate(
         the peaks matched. ``"auto"``: ``"modes"`` if a frequency response or an open-loop
         record shows resonance peaks, else ``"start"`` (closed-loop time records hold the
         rigid modes and are fitted well from far away).
+    noise : mapping of str to float, optional
+        Noise standard deviation per channel name (``phi``, ``tau1``, ...; SI units) that
+        replaces the one estimated from the records in the check of the fit (see the module
+        docstring and :mod:`flexctl.design.fit_check`).
 
     Returns
     -------
     CalibrationResult
+        ``success`` is False for a fit whose residual is far above its data's noise, with
+        the reason and the next step in ``failure``.
 
     Raises
     ------
     ParameterError
         For an unknown parameter name, a column not in the output catalogue, bad bounds.
     DesignError
-        If an experiment's controller does not stabilise the start model (the
-        closed-loop output error needs a stable start), or the fit fails.
+        If the start model's re-simulation of a closed-loop record diverges (the output
+        error needs a start whose re-simulated loop stays finite over the record; a linear
+        loop that is not stable while the re-simulation stays finite is only warned of), or
+        the optimiser fails.
     """
     if not isinstance(params, ArmParameters):
         raise ParameterError(f"params must be ArmParameters; got {type(params).__name__}")
@@ -611,6 +669,7 @@ def calibrate(
         raise ParameterError(f"span must be > 1; got {span!r}")
     if isinstance(max_nfev, bool) or not isinstance(max_nfev, int) or max_nfev < 1:
         raise ParameterError(f"max_nfev must be an integer >= 1; got {max_nfev!r}")
+    stated_noise = check_noise(noise)
     spec = _parse_fit(params, fit)
     start_params = _apply(params, spec, np.zeros(len(spec)))
     data = [_data(e) for e in exps]
@@ -624,29 +683,44 @@ def calibrate(
             continue
         s = d.std(axis=0)
         scales.append(np.where(s > 0, s, np.maximum(np.abs(d).max(axis=0), 1.0)))
-    before = []
+    before, warned = [], []
     start_arm = FlexibleArm(start_params)
     for e, m, d in zip(exps, models, data):
+        radius = None
         if isinstance(e, Experiment) and e.closed_loop and \
                 e.controller.state_feedback(start_arm) is not None:  # type: ignore[union-attr]
-            # the output-error fit needs a start whose loop is stable: a diverging start
-            # re-simulation has no useful gradient (it may not diverge fast enough to fail)
             radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(start_arm, e)))))
-            if radius > 1.0 + 1e-9:
-                raise DesignError(
-                    f"{e.source}: the experiment's controller does not stabilise the start "
-                    f"model at the pose ({e.pose[0]:.3g}, {e.pose[1]:.3g}) (largest sampled "
-                    f"loop pole |z| = {radius:.4f}); start closer to the arm (e.g. a larger "
-                    "hub_inertia), or fit a frequency response or another experiment first")
-        y = predict(start_params, e, model=m)
+        try:
+            with np.errstate(all="ignore"):
+                y = predict(start_params, e, model=m)
+        except SimulationError:
+            y = None  # the start's re-simulation diverged: refused below
         if isinstance(e, FrequencyExperiment):
             before.append(y)
             continue
-        if not np.all(np.isfinite(y)) or np.max(np.abs(y)) > 1e6 * max(np.max(np.abs(d)),
-                                                                       1e-12):
-            raise DesignError(f"{e.source}: the experiment's controller does not stabilise the "
-                              "start model; start closer to the arm (e.g. a larger hub_inertia) "
-                              "or fit from another experiment first")
+        # the output-error fit needs a start whose re-simulation of the record stays finite
+        # (a diverging one has no useful gradient); that is decided on the re-simulation the
+        # fit runs, not on the linear loop's poles: a mode the linear loop leaves marginally
+        # unstable (an undamped arm's highest, aliased) may grow by a few times over the record
+        # and stay far below the data
+        runaway = _runaway(y, d, _channels(e))
+        pole = "" if radius is None else (f" (largest sampled loop pole of the linear model "
+                                          f"|z| = {radius:.4f})")
+        if runaway:
+            raise DesignError(
+                f"{e.source}: the re-simulation of the record with the start model diverges"
+                f"{pole}: {runaway}; the experiment's controller does not stabilise the start "
+                f"model at the pose ({e.pose[0]:.3g}, {e.pose[1]:.3g}); start closer to the "
+                "arm (e.g. a larger hub_inertia, or some structural_damping), or fit a "
+                "frequency response or another experiment first")
+        if radius is not None and radius > 1.0 + 1e-9:
+            growth = radius ** e.n_samples
+            warned.append(
+                f"{e.source}: the linear loop of the start model at the pose ({e.pose[0]:.3g}, "
+                f"{e.pose[1]:.3g}) is not stable (largest sampled loop pole |z| = "
+                f"{radius:.4f}, a growth of {growth:.3g} times over the record), but its "
+                f"{m} re-simulation of the record stays finite and near it: the fit goes on; "
+                "if it fails, add some structural_damping to the start")
         before.append(y)
     rows = [_rows(e) for e in exps]
     n_res = sum(r * d.shape[1] for r, d in zip(rows, data))
@@ -702,14 +776,65 @@ def calibrate(
                         for ra, s, r in zip(rms_a, scales, rows)])
     Jw = J * w[:, None]
     parameters, corr, statements = _uncertainty(spec, params, fitted, Jw, sol.x, lo, hi)
+    check = check_fit([(e.source, c, d, ra) for e, c, d, ra in
+                       zip(exps, channels, data, rms_a) if isinstance(e, Experiment)],
+                      stated_noise)
+    # success is whether the fit explains its data, not whether the optimiser met its
+    # tolerances: one stopped by max_nfev at the noise floor is a usable fit (its message says
+    # so), one converged far above it is not
+    failure = "" if check.passed else f"{check.sentence()}. {_next_step(exps, models)}"
+    if failure:  # no standard error or identifiability is claimed for a failed fit
+        parameters = tuple(dataclasses.replace(p, std_error=math.nan, ci95=(math.nan, math.nan),
+                                               identifiable=False) for p in parameters)
+        corr = np.full_like(corr, np.nan)
+        statements = (f"the fit failed: {failure}",)
     return CalibrationResult(
         params=fitted, start=start_params, parameters=parameters, correlation=corr,
         statements=statements, experiments=exps, channels=channels, before=tuple(before),
         after=tuple(after), rms_before=rms_b, rms_after=rms_a, cost=float(sol.cost),
-        nfev=nfev, success=bool(sol.success), message=str(sol.message),
+        nfev=nfev, success=not failure, message=str(sol.message),
         models=models, info={"scales": tuple(scales), "x": sol.x.copy(), "bounds": (lo, hi),
-                             "modes": modes_info},
+                             "modes": modes_info, "optimizer_success": bool(sol.success)},
+        check=check, failure=failure, warnings=tuple(warned),
     )
+
+
+#: A start's re-simulation that strays from the record by more than this many times the
+#: record's own range in a channel has left it (diverged, or a limit cycle of a mode the
+#: loop does not hold): the fit would have no gradient to follow.
+RUNAWAY = 10.0
+
+
+def _runaway(y: np.ndarray | None, d: np.ndarray, names: tuple[str, ...]) -> str:
+    """Why a start's re-simulation ``y`` has left the record ``d`` ("" if it has not)."""
+    if y is None or not np.all(np.isfinite(y)):
+        return "the simulated state does not stay finite over the record"
+    span = np.ptp(d, axis=0)
+    allowed = RUNAWAY * np.maximum(span, 1e-12 * max(float(np.max(np.abs(d))), 1.0))
+    excess = np.max(np.abs(y - d), axis=0) / allowed
+    k = int(np.argmax(excess))
+    if excess[k] <= 1.0:
+        return ""
+    return (f"its {names[k]} strays {float(np.max(np.abs(y[:, k] - d[:, k]))):.3g} from the "
+            f"record, more than {RUNAWAY:g} times the record's range {float(span[k]):.3g}")
+
+
+def _next_step(exps, models) -> str:
+    """What to try after a fit that does not explain its data, for the records it had."""
+    open_loop = [e.source for e in exps if isinstance(e, Experiment) and not e.closed_loop]
+    if open_loop:
+        return (f"{', '.join(open_loop)} replayed its measured torques open loop, which "
+                "drifts through the rigid modes (two integrators per joint) away from any "
+                "record longer than a moment: give the reference (columns phi_ref, beta_ref) "
+                "and the controller that ran it (--gains) so the loop is re-simulated, fit a "
+                "frequency response, or start nearer the arm")
+    linear = [e.source for e, m in zip(exps, models) if m == "linear"]
+    hint = (f" ({', '.join(linear)} used the linear model: a reference given as a maneuver "
+            "or a set-point step is re-simulated on the nonlinear arm)") if linear else ""
+    return ("the fit stopped in a wrong minimum or the model cannot follow the record"
+            f"{hint}: start nearer the arm (init='modes', or values from a frequency response "
+            "fit), fit a frequency response first, add structural_damping to the start, or "
+            "give the noise of each sensor (noise=) if the record's is underestimated")
 
 
 def _uncertainty(spec, params, fitted, Jw, z, lo, hi):

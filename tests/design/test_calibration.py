@@ -72,11 +72,15 @@ def test_fit_from_the_defaults_recovers_the_true_arm_within_2_percent(fitted):
 def test_a_parameter_without_effect_is_reported_unidentifiable(fitted, runs):
     report = fitted.report()
     assert "run1" in report and "run2" in report and "identified by the data" in report
-    # joint 1's mass sits on the fixed axis: no record can determine it
-    res = calibrate(BASE, runs[0].with_outputs(["phi"]), fit=("hub_inertia", "joint1_mass"),
+    # joint 1's mass sits on the fixed axis: no record can determine it (from a start whose
+    # other fields are right, so that the fit explains its data and may claim identifiability)
+    start = BASE.replace(flexural_rigidity=TRUE.flexural_rigidity,
+                         structural_damping=TRUE.structural_damping)
+    res = calibrate(start, runs[0].with_outputs(["phi"]), fit=("hub_inertia", "joint1_mass"),
                     model="linear", max_nfev=5)
+    assert res.success and res.check.passed
     p = res["joint1_mass"]
-    assert not p.identifiable and p.value == BASE.joint1_mass and not np.isfinite(p.std_error)
+    assert not p.identifiable and p.value == start.joint1_mass and not np.isfinite(p.std_error)
     assert res["hub_inertia"].identifiable
     assert any("joint1_mass is not identifiable" in s for s in res.statements)
     assert "NO" in res.report()
@@ -269,14 +273,48 @@ def test_an_lqg_record_is_re_simulated_on_the_model_s_exact_readings():
         predict(known, exp, model="linear")
 
 
-def test_a_start_the_recorded_controller_does_not_stabilise_is_refused():
+def test_a_start_whose_re_simulation_diverges_is_refused():
     # The paper's digital PD (1 ms, motor encoder) does not stabilise the paper's arm on a
-    # 4 + 4 mesh: its highest modes alias. A fit from there has nothing to follow.
-    t = np.arange(50) * TS
-    exp = Experiment(t, np.zeros((50, 2)), {"phi": np.full(50, 0.3)}, controller=PD,
-                     reference=np.tile([0.3, 0.5, 0.0, 0.0], (50, 1)), pose=(0.3, 0.5),
-                     source="run")
-    with pytest.raises(DesignError, match=r"run: .* does not stabilise the start model at the "
-                                          r"pose \(0\.3, 0\.5\) \(largest sampled loop pole "
-                                          r"\|z\| = 1\.05"):
+    # 4 + 4 mesh: its highest modes alias, |z| = 1.05 per sample. Over a 1 s step record
+    # the re-simulation grows by 1e21: a fit from there has nothing to follow.
+    n = 1000
+    t = np.arange(n) * TS
+    ref = np.tile([0.3, 0.5, 0.0, 0.0], (n, 1))
+    ref[20:, 0] = 0.35
+    exp = Experiment(t, np.zeros((n, 2)), {"phi": ref[:, 0]}, controller=PD, reference=ref,
+                     pose=(0.3, 0.5), source="run")
+    # (the nonlinear arm's loop ends in a limit cycle of tens of N m, far from the record)
+    with pytest.raises(DesignError, match=r"run: the re-simulation of the record with the start "
+                                          r"model diverges \(largest sampled loop pole of the "
+                                          r"linear model \|z\| = 1\.05\d*\): its tau\d strays "
+                                          r".*at the pose \(0\.3, 0\.5\)"):
         calibrate(fc.ArmParameters(n_elements=(4, 4)), exp, fit=["hub_inertia"])
+
+
+def test_a_marginal_linear_loop_whose_record_re_simulates_finite_is_fitted_with_a_warning():
+    """The paper's PD on beta (1 ms) leaves the undamped Table I arm's highest mode marginally
+    unstable in the linear loop; the record of a set-point step is finite and so is its
+    nonlinear re-simulation: the fit is decided on that, and recovers the arm."""
+    start = fc.ArmParameters()  # Table I, 4 + 4 elements
+    true = start.replace(hub_inertia=3e-4,
+                         flexural_rigidity=tuple(0.8 * e for e in start.flexural_rigidity))
+    pd = fc.PD(sample_time=TS)  # on beta
+    man = fc.Maneuver(start=(0.0, 0.0), end=(0.3, 0.15), profile="step", t_start=0.01)
+    res = fc.simulate(fc.FlexibleArm(true), pd, man, 0.4, TS)
+    enc = np.round(np.column_stack((res.phi, res.beta)) / COUNT) * COUNT
+    theta, dtheta, _ = man(res.t)
+    exp = Experiment(res.t, res.tau, {"phi": enc[:, 0], "beta": enc[:, 1]}, controller=pd,
+                     reference=np.hstack((theta, dtheta)), source="undamped")
+    from flexctl.design.experiment import closed_loop_matrix
+
+    radius = np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(fc.FlexibleArm(start), exp))))
+    assert radius > 1.0  # the linear loop of the start is not stable
+    fit = calibrate(start, exp, fit=("flexural_rigidity", "hub_inertia"))
+    assert fit.models == ("nonlinear",) and fit.success
+    (warning,) = fit.warnings
+    assert warning.startswith("undamped: the linear loop of the start model at the pose (0, 0) "
+                              f"is not stable (largest sampled loop pole |z| = {radius:.4f}")
+    assert "nonlinear re-simulation of the record stays finite and near it: the fit goes on" \
+        in warning
+    assert fit["flexural_rigidity"].value == pytest.approx(0.312, rel=0.01)
+    assert fit["hub_inertia"].value == pytest.approx(3e-4, rel=0.01)
