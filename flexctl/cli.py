@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import __version__
-from .errors import FlexctlError, ParameterError, one_line
+from .errors import FlexctlError, FlexctlWarning, ParameterError, one_line
 from .io.files import atomic_write_text, check_writable, load_arm_parameters, strict_json_dumps
 from .model.parameters import ArmParameters, check_positive
 from .sim.controllers import PD, Controller
@@ -300,8 +300,12 @@ def _save_overview(res, path: Path) -> None:
 
 
 def _design_shaper(args: argparse.Namespace, arm: FlexibleArm) -> int:
-    from .design.shaping import design_shaper, robust_shaper
+    import warnings
 
+    from .design.shaping import RINGING_DAMPING, design_shaper, robust_shaper
+
+    if args.max_damping is None:
+        args.max_damping = RINGING_DAMPING
     pose = tuple(args.pose)
     closed = None
     if args.closed_loop == "pd":
@@ -310,17 +314,32 @@ def _design_shaper(args: argparse.Namespace, arm: FlexibleArm) -> int:
         closed = paper_pd(arm)
     elif args.closed_loop != "none":
         arm, (closed,) = _load_gains([Path(args.closed_loop)], args)
-    if args.to is not None:
-        if args.poses < 2:
-            raise ParameterError(f"--poses must be >= 2; got {args.poses}")
-        s = robust_shaper(arm, np.linspace(pose, tuple(args.to), args.poses),
-                          kind=args.shaper_kind,
-                          controller=closed, mode=args.modes,
-                          vibration_tolerance=args.tolerance, max_damping=args.max_damping)
-    else:
-        s = design_shaper(arm, pose, kind=args.shaper_kind, modes=args.modes,
-                          controller=closed, vibration_tolerance=args.tolerance,
-                          max_damping=args.max_damping)
+    with warnings.catch_warnings():  # "nothing rings" is said below, in the report
+        warnings.simplefilter("ignore", FlexctlWarning)
+        if args.to is not None:
+            if args.poses < 2:
+                raise ParameterError(f"--poses must be >= 2; got {args.poses}")
+            s = robust_shaper(arm, np.linspace(pose, tuple(args.to), args.poses),
+                              kind=args.shaper_kind,
+                              controller=closed, mode=args.modes,
+                              vibration_tolerance=args.tolerance, max_damping=args.max_damping)
+        else:
+            s = design_shaper(arm, pose, kind=args.shaper_kind, modes=args.modes,
+                              controller=closed, vibration_tolerance=args.tolerance,
+                              max_damping=args.max_damping)
+    if s.is_identity:
+        data = {"kind": "shaper", "shaper_kind": s.kind, "pose": list(pose), "rings": False,
+                "note": s.metadata["note"], "duration_s": 0.0, "times_s": s.times,
+                "amplitudes": s.amplitudes}
+        text = f"No shaper: {s.metadata['note']}"
+        if args.out is not None:
+            from .io.shapers import save_shaper
+
+            save_shaper(args.out, s, arm=arm)
+            data["shaper_file"] = str(args.out)
+            text += f"\nidentity shaper written to {args.out}"
+        _emit(args, data, text)
+        return EXIT_OK
     data: dict[str, Any] = {"kind": "shaper", "shaper_kind": s.kind, "pose": list(pose),
                             "n_elements": list(arm.params.n_elements),
                             "frequencies_hz": list(s.frequencies_hz),
@@ -941,8 +960,10 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
         g.add_argument("--closed-loop", default="none", metavar="none|pd|FILE",
                        help="shape for the closed-loop modes of the paper's PD or of a gains "
                        "file's static controller (default: free-joint modes)")
-        g.add_argument("--max-damping", type=float, default=1.0,
-                       help="skip modes at least this damped (default 1: only overdamped ones)")
+        g.add_argument("--max-damping", type=float, default=None,
+                       help="a mode rings, and is shaped, below this damping ratio (default: "
+                       "flexctl.design.shaping.RINGING_DAMPING, 0.5); where none rings the "
+                       "shaper is the identity and the command says so")
         g.add_argument("--to", type=_pair, metavar="PHI,BETA",
                        help="design robust over the poses from --pose to this pose")
         g.add_argument("--poses", type=int, default=9,

@@ -222,19 +222,22 @@ def shaping_designs(
     grid: int = 6,
     kind: str = "zvd",
     n_poses: int = 7,
-    max_damping: float = 0.5,
+    max_damping: float | None = None,
 ) -> tuple[dict[str, Controller], dict[str, Maneuver], dict[str, Any]]:
     """PD, PD + shaper, fixed LQR, scheduled LQR, scheduled LQR + shaper for a maneuver.
 
     * ``PD``: :func:`flexctl.paper.paper_pd`.
     * ``PD + ZVD`` (or the ``kind`` chosen): the shaper robust over the poses the
       maneuver crosses (:func:`flexctl.robust_shaper`) for the PD's lowest
-      closed-loop mode with a damping ratio below ``max_damping``.
+      closed-loop mode that rings (damping ratio below ``max_damping``, by default
+      :data:`flexctl.design.shaping.RINGING_DAMPING`, in its reference-to-tip response).
     * ``LQR``: the default-weight LQR designed at the maneuver's start pose.
     * ``LQR scheduled``: the same weights on ``grid`` joint-2 angles spanning
       the maneuver (:func:`flexctl.design_lqr` with ``schedule``).
     * ``LQR scheduled + ZVD``: that controller with a robust shaper for its own
-      lowest closed-loop mode (any damping below 1: the LQR damps all its modes).
+      lowest closed-loop mode that rings by the same rule; where none does (the LQR damps
+      the modes its reference excites), the shaper is the identity and the maneuver the
+      unshaped one.
 
     Returns
     -------
@@ -243,8 +246,9 @@ def shaping_designs(
         The shaped maneuvers of the shaped designs (for :func:`flexctl.compare`).
     shapers : dict of str to Shaper
     """
-    from .design.shaping import robust_shaper
+    from .design.shaping import RINGING_DAMPING, robust_shaper
 
+    max_damping = RINGING_DAMPING if max_damping is None else max_damping
     maneuver = large_maneuver() if maneuver is None else maneuver
     th0 = maneuver.start[1] - maneuver.start[0]
     th1 = maneuver.end[1] - maneuver.end[0]
@@ -255,6 +259,8 @@ def shaping_designs(
     sched = design_lqr(arm, schedule=np.linspace(min(th0, th1), max(th0, th1), grid))
     lqr_s = sched.controller()
     label = kind.upper()
+    # where nothing rings robust_shaper warns and returns the identity: the row is then the
+    # unshaped move
     shapers = {
         f"PD + {label}": robust_shaper(arm, maneuver, kind=kind, controller=pd,
                                        max_damping=max_damping, n_poses=n_poses),

@@ -72,3 +72,18 @@ def test_shaper_file_errors_are_one_line(tmp_path, capsys):
     bad.write_text(json.dumps(doc))
     assert main(["simulate", "--shaper", str(bad)]) == 1
     assert "sum to 1" in capsys.readouterr().err
+
+
+def test_design_shaper_says_when_nothing_rings(tmp_path, capsys):
+    lqr = tmp_path / "lqr.json"
+    # a static state feedback (a rigid feedforward would make the law time-varying)
+    assert main(["design", "lqr", "--feedforward", "none", "--out", str(lqr)]) == 0
+    capsys.readouterr()
+    argv = ["design", "shaper", "--closed-loop", str(lqr), "--pose", "0.768,0.384"]
+    assert main(argv + ["--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["rings"] is False and doc["duration_s"] == 0.0 and doc["amplitudes"] == [1.0]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("No shaper: no closed-loop mode of the reference-to-tip response "
+                           "rings at pose (0.768, 0.384) (damping ratio below 0.5")

@@ -38,11 +38,21 @@ frequencies), seeded by the undamped closed form.
 A multi-mode shaper is the convolution of single-mode shapers
 (:meth:`Shaper.convolve`); :func:`shaper` builds one when given several
 frequencies.
+
+A shaper only pays for itself on a mode that rings: every one delays the move by
+half a damped period or more. The designs from the arm model
+(:func:`design_shaper`, :func:`robust_shaper`) shape only modes that ring, by one
+rule (:func:`ringing_modes`): a damping ratio below :data:`RINGING_DAMPING` (0.5,
+a step response that overshoots by more than 16 %) and, under a controller, a share
+of at least :data:`RINGING_SHARE` (5 %) of the reference-to-tip step response. Where
+no mode rings they say so (a :class:`~flexctl.errors.FlexctlWarning`) and return
+:meth:`Shaper.identity`, which leaves the reference unchanged.
 """
 
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -50,7 +60,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.optimize
 
-from ..errors import DesignError, ParameterError
+from ..errors import DesignError, FlexctlWarning, ParameterError
 from ..sim.maneuver import Maneuver, ShapedManeuver, check_impulses
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -65,8 +75,11 @@ __all__ = [
     "design_shaper",
     "robust_shaper",
     "shaper_modes",
+    "ringing_modes",
     "shaper_tradeoff",
     "residual_vibration",
+    "RINGING_DAMPING",
+    "RINGING_SHARE",
 ]
 
 #: Single-mode shaper kinds of :func:`shaper`.
@@ -74,6 +87,15 @@ KINDS = ("zv", "zvd", "zvdd", "ei")
 #: Default vibration tolerance of the EI shaper (5 %, Singhose's usual choice).
 EI_TOLERANCE = 0.05
 _MERGE_TOL = 1e-12  # s: impulses closer than this are one impulse
+#: A mode rings, and is worth shaping, when its damping ratio is below this: its step
+#: response then overshoots by more than exp(-pi 0.5 / sqrt(0.75)) = 16 %. A mode damped
+#: more than this settles within about a period, and a shaper (half a damped period of
+#: delay or more) costs more time than it saves.
+RINGING_DAMPING = 0.5
+#: Under a controller, a closed-loop mode rings in the move only if its share of the
+#: reference-to-tip step response (its modal amplitude there) is at least this fraction
+#: of the largest mode's; a lightly damped mode the reference hardly excites needs no shaper.
+RINGING_SHARE = 0.05
 
 
 def residual_vibration(
@@ -179,6 +201,21 @@ class Shaper:
         set_(self, "vibration_tolerance", vt)
         set_(self, "kind", str(self.kind))
 
+    @classmethod
+    def identity(cls, note: str = "", **metadata: Any) -> Shaper:
+        """The shaper that changes nothing: one impulse of 1 at 0 s (``kind="none"``).
+
+        What :func:`design_shaper` and :func:`robust_shaper` return where no mode rings;
+        ``metadata["note"]`` says why.
+        """
+        return cls(times=np.zeros(1), amplitudes=np.ones(1), kind="none",
+                   metadata={**metadata, "rings": False, "note": note})
+
+    @property
+    def is_identity(self) -> bool:
+        """True for a single impulse of 1 at 0 s: :meth:`shape` returns the reference as is."""
+        return self.times.size == 1 and float(self.amplitudes[0]) == 1.0
+
     @property
     def duration(self) -> float:
         """Delay the shaper adds to a move, in s (the last impulse time)."""
@@ -275,10 +312,13 @@ class Shaper:
         -------
         ShapedManeuver
             A :class:`~flexctl.Maneuver` (usable with every controller and
-            both simulation paths) ending :attr:`duration` s later.
+            both simulation paths) ending :attr:`duration` s later; for
+            :meth:`identity` (``kind="none"``) the maneuver itself.
         """
         if not isinstance(maneuver, Maneuver):
             raise ParameterError(f"maneuver must be a Maneuver; got {type(maneuver).__name__}")
+        if self.kind == "none":  # Shaper.identity(): nothing rings, the reference unchanged
+            return maneuver  # type: ignore[return-value]
         times, amps = self.times, self.amplitudes
         if isinstance(maneuver, ShapedManeuver):
             inner = Shaper(maneuver.impulse_times, maneuver.impulse_amplitudes)
@@ -436,48 +476,131 @@ def shaper(
 
 
 # ------------------------------------------------------- from the arm model
+def _frozen_law(controller: Any, pose: tuple[float, float]) -> Any:
+    """The controller's static law at a pose: a scheduled one at its gain there."""
+    frozen = getattr(controller, "frozen", None)
+    if callable(frozen):
+        return frozen(pose[1] - pose[0])
+    if callable(getattr(controller, "gain", None)):  # a scheduled design: the gain alone
+        return controller.gain(pose[1] - pose[0])
+    return controller
+
+
+def ringing_modes(
+    arm: FlexibleArm,
+    pose: tuple[float, float] = (0.0, 0.0),
+    *,
+    controller: Any = None,
+    max_damping: float = RINGING_DAMPING,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies (Hz) and damping ratios of the modes that ring at a pose, lowest first.
+
+    Without ``controller``: the flexible modes with the joints free whose damping ratio is
+    below ``max_damping``. With a static state-feedback ``controller`` (PD, LQR) or a
+    scheduled LQR (frozen at the pose): the closed-loop modes of the reference-to-tip
+    response, ``x' = (A - B K) x + B F r`` to the tip position, whose damping ratio is below
+    ``max_damping`` and whose modal amplitude in that step response (largest over the
+    references phi_ref, beta_ref and the tip coordinates, ``|C v_i w_i^T B F| / |lambda_i|``)
+    is at least :data:`RINGING_SHARE` of the largest mode's.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    pose : (float, float)
+        (phi, beta) in rad.
+    controller : Controller, optional
+    max_damping : float
+        In (0, 1]; :data:`RINGING_DAMPING` by default, the one threshold of this module.
+
+    Returns
+    -------
+    freqs : ndarray
+        Undamped natural frequencies in Hz (possibly empty: nothing rings).
+    damping : ndarray
+    """
+    from ..model.linearization import linearize
+    from ..model.modal import feedback_gain, modal_analysis
+
+    if not 0.0 < max_damping <= 1.0:
+        raise ParameterError(f"max_damping must be in (0, 1]; got {max_damping!r}")
+    phi, beta = _pose(pose)
+    limit = min(max_damping, 1.0 - 1e-9)
+    if controller is None:
+        res = modal_analysis(arm, phi, beta, joints="free")
+        keep = (res.damping_ratios < limit) & (res.eigenvalues.imag > 0)
+        return res.frequencies[keep], np.clip(res.damping_ratios[keep], 0.0, None)
+    law = _frozen_law(controller, (phi, beta))
+    sys = linearize(arm, phi, beta, outputs=("tip_x", "tip_y"))
+    A, B, C = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
+    K = feedback_gain(arm, law)
+    fb = law.state_feedback(arm) if callable(getattr(law, "state_feedback", None)) else None
+    F = np.asarray(fb[1], dtype=float)[:, :2] if fb is not None else K[:, [arm.i_phi,
+                                                                          arm.i_beta]]
+    lam, V = np.linalg.eig(A - B @ K)  # x' = (A - B K) x + B F r
+    W = np.linalg.solve(V, np.eye(V.shape[0]))
+    osc = np.flatnonzero(lam.imag > 1e-9 * np.maximum(np.abs(lam), 1.0))
+    if osc.size == 0:
+        return np.zeros(0), np.zeros(0)
+    wn = np.abs(lam[osc])
+    zeta = np.clip(-lam[osc].real / wn, 0.0, None)
+    # step amplitude of each mode in the tip: |C v_i| |w_i^T B F| / |lambda_i|
+    amp = np.array([np.abs(np.outer(C @ V[:, i], W[i] @ B @ F)).max() / abs(lam[i])
+                    for i in osc])
+    keep = (zeta < limit) & (amp >= RINGING_SHARE * amp.max())
+    order = np.argsort(wn[keep], kind="stable")
+    return wn[keep][order] / (2 * np.pi), zeta[keep][order]
+
+
 def shaper_modes(
     arm: FlexibleArm,
     pose: tuple[float, float] = (0.0, 0.0),
     *,
     modes: int = 1,
     controller: Any = None,
-    max_damping: float = 1.0,
+    max_damping: float = RINGING_DAMPING,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Frequencies (Hz) and damping ratios of the modes a shaper designed at ``pose`` targets.
 
-    Without ``controller``: the lowest flexible modes with the joints free.
-    With a static state-feedback ``controller`` (PD, LQR), or a scheduled LQR
-    (its gain interpolated at the pose): the oscillatory modes of the linear
-    closed loop (damping ratio < 1), lowest first.
-
-    Modes with a damping ratio at or above ``max_damping`` are skipped: well
-    damped modes need no shaping, and across the workspace two closed-loop
-    modes can cross in frequency, so "the lowest lightly damped mode" is the
-    one that follows the ringing mode from pose to pose.
+    The lowest ``modes`` of :func:`ringing_modes`: without ``controller`` the free-joint
+    flexible modes, with one the closed-loop modes of the reference-to-tip response,
+    in both cases only those with a damping ratio below ``max_damping``
+    (:data:`RINGING_DAMPING`). Across the workspace two closed-loop modes can cross in
+    frequency, so "the lowest mode that rings" is the one that follows the ringing mode
+    from pose to pose.
 
     Returns
     -------
     freqs : ndarray, shape (modes,)
     damping : ndarray, shape (modes,)
-    """
-    from ..model.modal import modal_analysis
 
+    Raises
+    ------
+    DesignError
+        If fewer than ``modes`` modes ring at the pose.
+    """
     if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or modes < 1:
         raise ParameterError(f"modes must be an integer >= 1; got {modes!r}")
-    phi, beta = _pose(pose)
-    if callable(getattr(controller, "gain", None)):  # a scheduled law: its gain at this pose
-        controller = controller.gain(beta - phi)
-    res = modal_analysis(arm, phi, beta, joints="free", closed_loop=controller)
-    keep = (res.damping_ratios < 1.0 - 1e-9) & (res.eigenvalues.imag > 0)
-    f, z = res.frequencies[keep], np.clip(res.damping_ratios[keep], 0.0, None)
-    if not 0.0 < max_damping <= 1.0:
-        raise ParameterError(f"max_damping must be in (0, 1]; got {max_damping!r}")
-    keep = z < min(max_damping, 1.0 - 1e-9)
-    f, z = f[keep], z[keep]
+    f, z = ringing_modes(arm, pose, controller=controller, max_damping=max_damping)
     if f.size < modes:
-        raise DesignError(f"only {f.size} oscillatory mode(s) at pose {pose}; asked for {modes}")
+        where = "closed-loop mode(s) of the reference-to-tip response" if controller is not \
+            None else "free-joint flexible mode(s)"
+        raise DesignError(f"only {f.size} {where} ring at pose {tuple(_pose(pose))} (damping "
+                          f"ratio below {max_damping:g}); asked for {modes}")
     return f[:modes], z[:modes]
+
+
+def _nothing_rings(arm: FlexibleArm, where: str, controller: Any, max_damping: float,
+                   **metadata: Any) -> Shaper:
+    """The identity shaper, and a warning that says why."""
+    modes = "closed-loop mode of the reference-to-tip response" if controller is not None \
+        else "free-joint flexible mode"
+    note = (f"no {modes} rings {where} (damping ratio below {max_damping:g}"
+            + (f" with at least {100 * RINGING_SHARE:g} % of the step response" if controller
+               is not None else "") + "): the reference is left unchanged, since a shaper "
+            "would only delay it")
+    warnings.warn(note, FlexctlWarning, stacklevel=3)
+    return Shaper.identity(note, modes="closed_loop" if controller is not None else "free",
+                           n_elements=list(arm.params.n_elements), **metadata)
 
 
 def _pose(pose: Any) -> tuple[float, float]:
@@ -498,9 +621,9 @@ def design_shaper(
     modes: int = 1,
     controller: Any = None,
     vibration_tolerance: float = EI_TOLERANCE,
-    max_damping: float = 1.0,
+    max_damping: float = RINGING_DAMPING,
 ) -> Shaper:
-    """A shaper for the arm's lowest modes at a pose.
+    """A shaper for the arm's lowest modes that ring at a pose.
 
     Parameters
     ----------
@@ -509,25 +632,35 @@ def design_shaper(
         (phi, beta) in rad; only ``beta - phi`` matters.
     kind : {"zv", "zvd", "zvdd", "ei"}
     modes : int
-        How many modes, lowest first, to shape for (convolved).
+        How many modes that ring, lowest first, to shape for (convolved); fewer if fewer
+        ring.
     controller : Controller, optional
         A static state-feedback law (PD, LQR): shape for the closed-loop
-        modes it leaves instead of the free-joint modes.
+        modes of its reference-to-tip response instead of the free-joint modes.
     vibration_tolerance : float
         EI's tolerance.
     max_damping : float
-        Skip modes at least this damped (see :func:`shaper_modes`).
+        A mode rings below this damping ratio (:data:`RINGING_DAMPING`; see
+        :func:`ringing_modes`).
 
     Returns
     -------
     Shaper
         ``metadata`` holds the design pose and whether the modes are free or
-        closed-loop.
+        closed-loop. Where no mode rings, :meth:`Shaper.identity` (the reference
+        unchanged) with a :class:`~flexctl.errors.FlexctlWarning` and the reason in
+        ``metadata["note"]``.
     """
-    f, z = shaper_modes(arm, pose, modes=modes, controller=controller, max_damping=max_damping)
+    if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or modes < 1:
+        raise ParameterError(f"modes must be an integer >= 1; got {modes!r}")
+    f, z = ringing_modes(arm, pose, controller=controller, max_damping=max_damping)
+    if f.size == 0:
+        return _nothing_rings(arm, f"at pose {tuple(_pose(pose))}", controller, max_damping,
+                              pose=list(_pose(pose)))
+    f, z = f[:modes], z[:modes]
     s = shaper(kind, f, z, vibration_tolerance=vibration_tolerance)
     meta = {"pose": list(_pose(pose)), "modes": "closed_loop" if controller is not None
-            else "free", "n_elements": list(arm.params.n_elements)}
+            else "free", "n_elements": list(arm.params.n_elements), "rings": True}
     return Shaper(s.times, s.amplitudes, kind=s.kind, frequencies_hz=s.frequencies_hz,
                   damping=s.damping, vibration_tolerance=s.vibration_tolerance, metadata=meta)
 
@@ -552,9 +685,9 @@ def robust_shaper(
     mode: int = 1,
     vibration_tolerance: float = EI_TOLERANCE,
     n_poses: int = 9,
-    max_damping: float = 1.0,
+    max_damping: float = RINGING_DAMPING,
 ) -> Shaper:
-    """A shaper for one mode over the range of poses a maneuver crosses.
+    """A shaper for one mode that rings over the range of poses a maneuver crosses.
 
     The mode's frequency and damping are computed at every pose (for a
     :class:`Maneuver`, ``n_poses`` poses evenly along its straight joint-space
@@ -576,17 +709,25 @@ def robust_shaper(
     n_poses : int
         Poses sampled along a maneuver.
     max_damping : float
-        Skip modes at least this damped when counting ``mode`` (see :func:`shaper_modes`).
+        A mode rings below this damping ratio (:data:`RINGING_DAMPING`); ``mode`` counts
+        only modes that ring (see :func:`ringing_modes`).
 
     Returns
     -------
     Shaper
         ``metadata`` has the band (``band_hz``), ``worst_residual`` over the poses
-        and the poses' frequencies and damping ratios.
+        and the poses' frequencies and damping ratios. Where the mode rings at none of
+        the poses, :meth:`Shaper.identity` with a warning (see :func:`design_shaper`);
+        poses where it does not ring are left out of the band.
     """
     P = _poses_of(poses, n_poses)
-    fz = np.array([[v[mode - 1] for v in shaper_modes(arm, p, modes=mode, controller=controller,
-                                                       max_damping=max_damping)] for p in P])
+    found = [ringing_modes(arm, p, controller=controller, max_damping=max_damping) for p in P]
+    ringing = [k for k, (fk, _) in enumerate(found) if fk.size >= mode]
+    if not ringing:
+        return _nothing_rings(arm, f"at any of the {len(P)} poses", controller, max_damping,
+                              poses=P.tolist())
+    P = P[ringing]
+    fz = np.array([[found[k][0][mode - 1], found[k][1][mode - 1]] for k in ringing])
     f, z = fz[:, 0], fz[:, 1]
     zc = float(np.mean(z))
 
@@ -604,7 +745,7 @@ def robust_shaper(
     meta = {"poses": P.tolist(), "band_hz": [lo, hi], "pose_frequencies_hz": f.tolist(),
             "pose_damping": z.tolist(), "worst_residual": worst(fc),
             "modes": "closed_loop" if controller is not None else "free",
-            "n_elements": list(arm.params.n_elements)}
+            "n_elements": list(arm.params.n_elements), "rings": True}
     return Shaper(s.times, s.amplitudes, kind=s.kind, frequencies_hz=s.frequencies_hz,
                   damping=s.damping, vibration_tolerance=s.vibration_tolerance, metadata=meta)
 
@@ -618,7 +759,7 @@ def shaper_tradeoff(
     mode: int = 1,
     n_poses: int = 9,
     vibration_tolerance: float = EI_TOLERANCE,
-    max_damping: float = 1.0,
+    max_damping: float = RINGING_DAMPING,
 ) -> pd.DataFrame:
     """Residual vibration against added delay, for shapers designed at different poses.
 

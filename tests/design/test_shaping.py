@@ -250,3 +250,66 @@ def test_compare_runs_shaped_maneuvers_per_controller(small_arm):
     with pytest.raises(ParameterError, match="shaped"):
         compare(arm, {"PD": pd}, man, sm.t_end + 0.1, maneuvers={"PD": sm},
                 residual_window=0.3)
+
+
+# ------------------------------------------------------- shapers only where a mode rings
+def test_one_ringing_threshold_is_the_default_of_every_design():
+    import inspect
+
+    from flexctl.demo import shaping_designs
+    from flexctl.design import shaping
+
+    assert shaping.RINGING_DAMPING == 0.5
+    for fn in (shaping.ringing_modes, shaping.shaper_modes, design_shaper, robust_shaper,
+               shaper_tradeoff):
+        assert inspect.signature(fn).parameters["max_damping"].default == \
+            shaping.RINGING_DAMPING, fn.__name__
+    # shaping_designs defers to it (None), and says so instead of "any damping below 1"
+    assert inspect.signature(shaping_designs).parameters["max_damping"].default is None
+    assert "below 1" not in shaping_designs.__doc__
+
+
+def test_the_pd_s_ringing_mode_is_shaped_and_the_lqr_is_left_alone():
+    from flexctl.design.lqr import design_lqr
+    from flexctl.design.shaping import RINGING_SHARE, ringing_modes
+    from flexctl.model.modal import modal_analysis
+    from flexctl.paper import PAPER_END
+
+    arm = FlexibleArm()  # Table I, 4 + 4
+    pd = paper_pd(arm)
+    lqr = design_lqr(arm, pose=PAPER_END).controller()
+    f, z = ringing_modes(arm, PAPER_END, controller=pd)
+    assert f == pytest.approx([1.558], abs=1e-3) and z == pytest.approx([0.384], abs=1e-3)
+    # lightly damped closed-loop modes exist, but the reference hardly excites them
+    loop = modal_analysis(arm, *PAPER_END, joints="free", closed_loop=pd)
+    light = loop.frequencies[(loop.damping_ratios < 0.1) & (loop.eigenvalues.imag > 0)]
+    assert light.size >= 3 and RINGING_SHARE == 0.05
+    # the LQR's modes are all damped above 0.5 or hardly in the tip's response: nothing rings
+    assert ringing_modes(arm, PAPER_END, controller=lqr)[0].size == 0
+    s_pd = design_shaper(arm, PAPER_END, controller=pd)
+    assert s_pd.kind == "zvd" and s_pd.frequencies_hz == pytest.approx((1.558,), abs=1e-3)
+    with pytest.warns(flexctl.errors.FlexctlWarning, match="no closed-loop mode of the "
+                      "reference-to-tip response rings at pose .* the reference is left "
+                      "unchanged"):
+        s_lqr = design_shaper(arm, PAPER_END, controller=lqr)
+    assert s_lqr.kind == "none" and s_lqr.is_identity and s_lqr.duration == 0.0
+    assert s_lqr.metadata["rings"] is False and "left unchanged" in s_lqr.metadata["note"]
+    man = Maneuver(end=PAPER_END, duration=1.0)
+    assert s_lqr.shape(man) is man  # no delay for nothing
+    with pytest.warns(flexctl.errors.FlexctlWarning, match="at any of the 3 poses"):
+        assert robust_shaper(arm, man, kind="zvd", controller=lqr, n_poses=3).is_identity
+    # on the nonlinear arm the PD's shaper removes its residual vibration
+    shaped = s_pd.shape(man)
+    cmp = flexctl.compare(arm, {"PD": pd, "PD + ZVD": pd}, man, shaped.t_end + 1.0, 2e-3,
+                          maneuvers={"PD + ZVD": shaped})
+    rms = cmp.table.residual_tip_rms_m
+    assert rms["PD"] > 1e-3 and rms["PD + ZVD"] < 1e-2 * rms["PD"]
+
+
+def test_an_identity_shaper_round_trips_through_its_file(tmp_path):
+    from flexctl.io.shapers import load_shaper, save_shaper
+
+    s = Shaper.identity("nothing rings")
+    save_shaper(tmp_path / "none.json", s)
+    back = load_shaper(tmp_path / "none.json")
+    assert back.kind == "none" and back.is_identity and back.metadata["note"] == "nothing rings"
