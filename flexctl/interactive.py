@@ -216,9 +216,12 @@ class TuningPanel:
         for name, v in self.verdicts.items():
             word = "stable" if v["stable"] else "<b>NOT stable</b>"
             ld, pk = v["least_damped"], v["sensitivity_peak"]
+            # a peak bounds nothing for an unstable loop (and is null for an undamped one)
+            peak = (f"input sensitivity peak {pk['value']:.3g} at {pk['frequency_hz']:.1f} Hz"
+                    if v["stable"] and pk["value"] is not None else
+                    "sensitivity peaks and margins do not apply")
             rows.append(f"{name}: {word}, least damped mode {ld['frequency_hz']:.1f} Hz "
-                        f"(damping ratio {ld['damping']:.3g}), input sensitivity peak "
-                        f"{pk['value']:.3g} at {pk['frequency_hz']:.1f} Hz")
+                        f"(damping ratio {ld['damping']:.3g}), {peak}")
         self._verdict.value = "<br>".join(rows)
 
     def save(self, path: str | Path, design: str | None = None) -> Path:

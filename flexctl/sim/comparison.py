@@ -52,7 +52,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "Comparison", "compare", "metrics", "METRICS", "METRIC_INFO", "MetricInfo",
     "SETTLE_BAND", "JOINT_BAND", "RESIDUAL_WINDOW", "metric_header", "metric_definitions",
-    "round_metrics", "unbounded_reasons", "diverges",
+    "round_metrics", "unbounded_reasons", "diverges", "FLAG_INFO",
 ]
 
 #: Default settling band of the tip, in m (absolute distance to the target tip position).
@@ -126,9 +126,22 @@ _HORIZON = ("evaluation horizon: [0, t_end + residual_window], t_end the end of 
             "maneuver; samples are the simulation's output grid")
 
 
+#: The two columns of :attr:`Comparison.table` after the metrics: what the whole run did.
+FLAG_INFO: dict[str, MetricInfo] = {
+    "bounded": MetricInfo("bool", "the run stays finite and within the small-deflection range "
+                          "of the model over the whole simulated time [0, t_final], not only "
+                          "over the evaluation horizon", None),
+    "diverged": MetricInfo("bool", "the run is lost where the metrics do not look: the solver "
+                           "stopped, the state is not finite, or a link is beyond the "
+                           "small-deflection range after the evaluation horizon or at the end "
+                           "of the run; its metrics are left out (nan)", None),
+}
+
+
 def metric_header(*, settle_band: float = SETTLE_BAND, joint_band: float = JOINT_BAND,
                   residual_window: float = RESIDUAL_WINDOW, prefix: str = "# ") -> str:
-    """The definitions of :data:`METRICS` as comment lines (for a CSV header).
+    """The definitions of :data:`METRICS` and :data:`FLAG_INFO` as comment lines (for a CSV
+    header).
 
     Parameters
     ----------
@@ -140,21 +153,23 @@ def metric_header(*, settle_band: float = SETTLE_BAND, joint_band: float = JOINT
     Returns
     -------
     str
-        One line per metric plus the settings, each ending in a newline.
+        One line per column plus the settings, each ending in a newline.
     """
     lines = [f"metrics of flexctl.compare; settle_band = {settle_band:g} m, joint_band = "
              f"{joint_band:g} rad, residual_window = {residual_window:g} s; {_HORIZON}"]
-    lines += [f"{name} [{info.unit}]: {info.definition}" for name, info in METRIC_INFO.items()]
+    lines += [f"{name} [{info.unit}]: {info.definition}"
+              for name, info in {**METRIC_INFO, **FLAG_INFO}.items()]
     return "".join(f"{prefix}{line}\n" for line in lines)
 
 
 def metric_definitions(*, settle_band: float = SETTLE_BAND, joint_band: float = JOINT_BAND,
                        residual_window: float = RESIDUAL_WINDOW) -> dict[str, Any]:
-    """JSON-ready definitions: the settings and ``{name: {"unit", "definition"}}``."""
+    """JSON-ready definitions: the settings and ``{name: {"unit", "definition"}}`` of every
+    column of the table (the metrics, then ``bounded`` and ``diverged``)."""
     return {"settle_band_m": settle_band, "joint_band_rad": joint_band,
             "residual_window_s": residual_window, "horizon": _HORIZON,
             "metrics": {name: {"unit": i.unit, "definition": i.definition}
-                        for name, i in METRIC_INFO.items()}}
+                        for name, i in {**METRIC_INFO, **FLAG_INFO}.items()}}
 
 
 def _round(value: float, digits: int | None) -> float:
@@ -418,10 +433,6 @@ class Comparison:
         ``pandas.read_csv(path, comment="#", index_col=0)`` reads it back.
         """
         head = metric_header(**self._settings())
-        head += ("# bounded: the run stays finite and within the small-deflection range over "
-                 "the whole simulated time; diverged: it is lost where the metrics do not "
-                 "look (after the evaluation horizon or at its end), and its metrics are left "
-                 "empty\n")
         head += "".join(f"# {name} is not bounded: {why}\n"
                         for name, reasons in self.unbounded.items() for why in reasons)
         return head + round_metrics(self.table).to_csv()

@@ -207,8 +207,8 @@ def test_definitions_and_rounding(comparison):
     v = rounded["peak_tip_deflection_m"]
     assert float(f"{v:.4g}") == v and v != row["peak_tip_deflection_m"]  # 4 significant digits
     text = comparison.to_csv()
-    # the settings, one line per metric, one for the bounded and diverged columns
-    assert text.count("\n# ") + text.startswith("# ") == 2 + len(METRICS)
+    # the settings, then one line per column: the metrics, bounded and diverged
+    assert text.count("\n# ") + text.startswith("# ") == 3 + len(METRICS)
     doc = comparison.to_dict()
     assert doc["definitions"]["settle_band_m"] == 1e-3
     assert doc["table"]["lqr"]["residual_tip_rms_m"] == rounded["residual_tip_rms_m"]
