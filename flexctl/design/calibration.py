@@ -426,6 +426,10 @@ class CalibrationResult:
     def __repr__(self) -> str:
         """One line: the fitted values with their relative standard errors (``report()``
         has the rest; the dataclass default printed every prediction array)."""
+        if not self.success:  # no error is claimed for a fit that does not explain its data
+            fits = ", ".join(f"{p.name}={p.value:.4g}" for p in self.parameters)
+            return (f"CalibrationResult(FAILED FIT: {fits}; {len(self.experiments)} "
+                    f"experiment(s), {self.nfev} evaluations, success=False)")
         fits = ", ".join(f"{p.name}={p.value:.4g} (+-{100 * p.relative_error:.2g} %)"
                          if math.isfinite(p.std_error) else f"{p.name}={p.value:.4g} (+-inf)"
                          for p in self.parameters)
@@ -703,9 +707,16 @@ def calibrate(
         # fit runs, not on the linear loop's poles: a mode the linear loop leaves marginally
         # unstable (an undamped arm's highest, aliased) may grow by a few times over the record
         # and stay far below the data
-        runaway = _runaway(y, d, _channels(e))
+        # an open-loop replay drifts by design: only a non-finite one is refused here, the rest
+        # is the noise check's (which says why)
+        runaway = _runaway(y, d, _channels(e), loose=not e.closed_loop)
         pole = "" if radius is None else (f" (largest sampled loop pole of the linear model "
                                           f"|z| = {radius:.4f})")
+        if runaway and not e.closed_loop:
+            raise DesignError(
+                f"{e.source}: the open-loop replay of the record's torques on the start model "
+                f"diverges: {runaway}; give the reference (phi_ref, beta_ref) and the "
+                "controller that ran it, or fit a frequency response")
         if runaway:
             raise DesignError(
                 f"{e.source}: the re-simulation of the record with the start model diverges"
@@ -805,10 +816,20 @@ def calibrate(
 RUNAWAY = 10.0
 
 
-def _runaway(y: np.ndarray | None, d: np.ndarray, names: tuple[str, ...]) -> str:
-    """Why a start's re-simulation ``y`` has left the record ``d`` ("" if it has not)."""
+def _runaway(y: np.ndarray | None, d: np.ndarray, names: tuple[str, ...], *,
+             loose: bool = False) -> str:
+    """Why a start's re-simulation ``y`` has left the record ``d`` ("" if it has not).
+
+    ``loose`` (an open-loop replay): only a state that is not finite or beyond 1e6 times the
+    record's largest value counts.
+    """
     if y is None or not np.all(np.isfinite(y)):
         return "the simulated state does not stay finite over the record"
+    if loose:
+        big = float(np.max(np.abs(y)))
+        limit = 1e6 * max(float(np.max(np.abs(d))), 1e-12)
+        return "" if big <= limit else (f"it reaches {big:.3g}, beyond 1e6 times the record's "
+                                        "largest value")
     span = np.ptp(d, axis=0)
     allowed = RUNAWAY * np.maximum(span, 1e-12 * max(float(np.max(np.abs(d))), 1.0))
     excess = np.max(np.abs(y - d), axis=0) / allowed

@@ -84,6 +84,8 @@ def test_a_torque_record_replayed_open_loop_is_a_failed_fit_that_says_why(torque
     report = fit.report()
     assert "FAILED FIT: torques: RMS residual" in report and "std err" not in report
     assert "identified by the data" not in report
+    assert repr(fit).startswith("CalibrationResult(FAILED FIT: flexural_rigidity=")
+    assert "+-" not in repr(fit)
     doc = fit.to_dict()
     assert doc["success"] is False and doc["check"]["passed"] is False
     assert doc["check"]["rule"] == "rms <= 10 * noise per channel"
