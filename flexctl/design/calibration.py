@@ -45,7 +45,8 @@ Jacobian at the solution with each channel weighted by its residual variance:
           J_w = \operatorname{diag}(1/\sigma_c)\, J,
 
 which assumes white residuals (quantisation and model error make the standard errors somewhat
-optimistic).
+optimistic). A channel's weight is never above its data's noise (below), so a channel fitted
+below what its record resolves claims no precision it does not have.
 
 Parameters with no effect on the data, or pairs whose estimates are correlated beyond
 :data:`CORRELATION_LIMIT` with either standard error above :data:`SEPARATION_LIMIT`, are
@@ -781,15 +782,20 @@ def calibrate(
             scales = [np.maximum(ra, 1e-9 * s) for ra, s in zip(rms_a, scales)]
     rms_b = tuple(_rms(b, e, d) for b, e, d in zip(before, exps, data))
 
-    # covariance with each channel weighted by its own residual variance (scaled units)
-    J = np.asarray(sol.jac, dtype=float)
-    w = np.concatenate([np.tile(1.0 / np.maximum(ra / s, 1e-300), r)
-                        for ra, s, r in zip(rms_a, scales, rows)])
-    Jw = J * w[:, None]
-    parameters, corr, statements = _uncertainty(spec, params, fitted, Jw, sol.x, lo, hi)
     check = check_fit([(e.source, c, d, ra) for e, c, d, ra in
                        zip(exps, channels, data, rms_a) if isinstance(e, Experiment)],
                       stated_noise)
+    # covariance with each channel weighted by its residual variance (scaled units), but never
+    # by less than its data's noise: a residual below what the data resolve (a noiseless
+    # channel fitted to round-off) would claim a precision the record does not hold
+    floors = iter(c.noise for c in check.channels)
+    sigma = [ra if isinstance(e, FrequencyExperiment) else
+             np.maximum(ra, [next(floors) for _ in ra]) for e, ra in zip(exps, rms_a)]
+    J = np.asarray(sol.jac, dtype=float)
+    w = np.concatenate([np.tile(1.0 / np.maximum(sg / s, 1e-300), r)
+                        for sg, s, r in zip(sigma, scales, rows)])
+    Jw = J * w[:, None]
+    parameters, corr, statements = _uncertainty(spec, params, fitted, Jw, sol.x, lo, hi)
     # success is whether the fit explains its data, not whether the optimiser met its
     # tolerances: one stopped by max_nfev at the noise floor is a usable fit (its message says
     # so), one converged far above it is not
