@@ -684,13 +684,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.gains:
             raise ParameterError("--shaping builds its own designs; drop --gains")
         from .demo import shaping_comparison
+        from .design.shaping import RINGING_DAMPING
 
         arm = load_arm(args)
         maneuver = maneuver_from(args)
         cmp = shaping_comparison(arm, maneuver, dt_out=args.dt_out,
                                  settle=check_positive("--t-final", args.t_final),
                                  progress=None if args.quiet else _say("compare"))
-        return _compare_output(args, cmp, _verdicts(arm, cmp))
+        from .sim.maneuver import ShapedManeuver
+
+        # a shaped design whose shaper is the identity (nothing rings) ran the unshaped move
+        notes = [f"{name}: no mode rings (damping ratio below {RINGING_DAMPING:g} in the "
+                 "reference-to-tip response), so no shaper: the unshaped move"
+                 for name in cmp.results if " + " in name
+                 and not isinstance(cmp.results[name].maneuver, ShapedManeuver)]
+        return _compare_output(args, cmp, _verdicts(arm, cmp), notes)
     if args.gains:
         arm, controllers = _load_gains(args.gains, args)
         designs = {}
@@ -736,7 +744,8 @@ def _verdicts(arm, cmp) -> dict[str, Any]:
     return out
 
 
-def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any]) -> int:
+def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any],
+                    notes: Sequence[str] = ()) -> int:
     doc = cmp.to_dict()
     data: dict[str, Any] = {"table": doc["table"], "metric_definitions": doc["definitions"],
                             "warnings": {k: list(r.warnings) for k, r in cmp.results.items()},
@@ -753,7 +762,9 @@ def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any]) -> int
         data["files"] = [str(args.out / "comparison.csv"), str(args.out / "comparison.png")]
     verdicts = "\n".join(f"{name}: {'no linear model for analyze' if lp is None else lp.verdict}"
                          for name, lp in loops.items())
-    _emit(args, data, _table_text(cmp) + "\n\n" + verdicts)
+    if notes:
+        data["notes"] = list(notes)
+    _emit(args, data, _table_text(cmp) + "".join(f"\n{n}" for n in notes) + "\n\n" + verdicts)
     return EXIT_OK
 
 

@@ -87,3 +87,20 @@ def test_design_shaper_says_when_nothing_rings(tmp_path, capsys):
     text = capsys.readouterr().out
     assert text.startswith("No shaper: no closed-loop mode of the reference-to-tip response "
                            "rings at pose (0.768, 0.384) (damping ratio below 0.5")
+
+
+def test_compare_shaping_sees_the_fixed_lqr_diverge_and_shapes_only_what_rings(capsys):
+    """The issue's case: the LQR designed at the start pose diverges after its residual
+    window; the PD's ringing mode is shaped, the scheduled LQR has none to shape."""
+    assert main(["compare", "--shaping", "--end", "0,2.5", "--quiet", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    table = doc["table"]
+    assert table["LQR"]["diverged"] is True and table["LQR"]["residual_tip_rms_m"] is None
+    assert all(not table[k]["diverged"] for k in table if k != "LQR")
+    assert any("link 1 deflects" in w for w in doc["unbounded"]["LQR"])
+    assert doc["stability"]["LQR"]["stable"] is False and doc["stability"]["LQR"]["worst"] == \
+        "end"
+    assert table["PD + ZVD"]["residual_tip_rms_m"] < 0.1 * table["PD"]["residual_tip_rms_m"]
+    assert table["LQR scheduled + ZVD"]["shaper_delay_s"] == 0.0
+    assert doc["notes"] == ["LQR scheduled + ZVD: no mode rings (damping ratio below 0.5 in "
+                            "the reference-to-tip response), so no shaper: the unshaped move"]
