@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import __version__
-from .errors import FlexctlError, ParameterError, one_line
+from .errors import FlexctlError, FlexctlWarning, ParameterError, one_line
 from .io.files import atomic_write_text, check_writable, load_arm_parameters, strict_json_dumps
 from .model.parameters import ArmParameters, check_positive
 from .sim.controllers import PD, Controller
@@ -30,7 +30,8 @@ if TYPE_CHECKING:  # pragma: no cover - the model (scipy) loads when a command n
 __all__ = ["main", "build_parser"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
-#: Exit code of ``certify`` and ``design robust`` when the requirements are not met.
+#: Exit code of ``certify`` and ``design robust`` when the requirements are not met, and of
+#: ``calibrate`` when the fit does not explain its data.
 EXIT_NOT_MET = 3
 #: Shaper kinds of ``design shaper --kind`` (flexctl.design.shaping.KINDS, not imported
 #: here so that ``--help`` stays fast).
@@ -299,8 +300,12 @@ def _save_overview(res, path: Path) -> None:
 
 
 def _design_shaper(args: argparse.Namespace, arm: FlexibleArm) -> int:
-    from .design.shaping import design_shaper, robust_shaper
+    import warnings
 
+    from .design.shaping import RINGING_DAMPING, design_shaper, robust_shaper
+
+    if args.max_damping is None:
+        args.max_damping = RINGING_DAMPING
     pose = tuple(args.pose)
     closed = None
     if args.closed_loop == "pd":
@@ -309,17 +314,32 @@ def _design_shaper(args: argparse.Namespace, arm: FlexibleArm) -> int:
         closed = paper_pd(arm)
     elif args.closed_loop != "none":
         arm, (closed,) = _load_gains([Path(args.closed_loop)], args)
-    if args.to is not None:
-        if args.poses < 2:
-            raise ParameterError(f"--poses must be >= 2; got {args.poses}")
-        s = robust_shaper(arm, np.linspace(pose, tuple(args.to), args.poses),
-                          kind=args.shaper_kind,
-                          controller=closed, mode=args.modes,
-                          vibration_tolerance=args.tolerance, max_damping=args.max_damping)
-    else:
-        s = design_shaper(arm, pose, kind=args.shaper_kind, modes=args.modes,
-                          controller=closed, vibration_tolerance=args.tolerance,
-                          max_damping=args.max_damping)
+    with warnings.catch_warnings():  # "nothing rings" is said below, in the report
+        warnings.simplefilter("ignore", FlexctlWarning)
+        if args.to is not None:
+            if args.poses < 2:
+                raise ParameterError(f"--poses must be >= 2; got {args.poses}")
+            s = robust_shaper(arm, np.linspace(pose, tuple(args.to), args.poses),
+                              kind=args.shaper_kind,
+                              controller=closed, mode=args.modes,
+                              vibration_tolerance=args.tolerance, max_damping=args.max_damping)
+        else:
+            s = design_shaper(arm, pose, kind=args.shaper_kind, modes=args.modes,
+                              controller=closed, vibration_tolerance=args.tolerance,
+                              max_damping=args.max_damping)
+    if s.is_identity:
+        data = {"kind": "shaper", "shaper_kind": s.kind, "pose": list(pose), "rings": False,
+                "note": s.metadata["note"], "duration_s": 0.0, "times_s": s.times,
+                "amplitudes": s.amplitudes}
+        text = f"No shaper: {s.metadata['note']}"
+        if args.out is not None:
+            from .io.shapers import save_shaper
+
+            save_shaper(args.out, s, arm=arm)
+            data["shaper_file"] = str(args.out)
+            text += f"\nidentity shaper written to {args.out}"
+        _emit(args, data, text)
+        return EXIT_OK
     data: dict[str, Any] = {"kind": "shaper", "shaper_kind": s.kind, "pose": list(pose),
                             "n_elements": list(arm.params.n_elements),
                             "frequencies_hz": list(s.frequencies_hz),
@@ -676,18 +696,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.gains:
             raise ParameterError("--shaping builds its own designs; drop --gains")
         from .demo import shaping_comparison
+        from .design.shaping import RINGING_DAMPING
 
         arm = load_arm(args)
         maneuver = maneuver_from(args)
         cmp = shaping_comparison(arm, maneuver, dt_out=args.dt_out,
                                  settle=check_positive("--t-final", args.t_final),
                                  progress=None if args.quiet else _say("compare"))
-        return _compare_output(args, cmp, _verdicts(
-            arm, {name: r.controller for name, r in cmp.results.items()}, {}))
-    poses: dict[str, Any] = {}
-    if args.gains:
-        from .io.gains import load_gains
+        from .sim.maneuver import ShapedManeuver
 
+        # a shaped design whose shaper is the identity (nothing rings) ran the unshaped move
+        notes = [f"{name}: no mode rings (damping ratio below {RINGING_DAMPING:g} in the "
+                 "reference-to-tip response), so no shaper: the unshaped move"
+                 for name in cmp.results if " + " in name
+                 and not isinstance(cmp.results[name].maneuver, ShapedManeuver)]
+        return _compare_output(args, cmp, _verdicts(arm, cmp), notes)
+    if args.gains:
         arm, controllers = _load_gains(args.gains, args)
         designs = {}
         for path, ctrl in zip(args.gains, controllers):
@@ -695,14 +719,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
             while name in designs:
                 name += "_"
             designs[name] = ctrl
-            poses[name] = _design_pose_of(load_gains(path))
     else:
         from .demo import reference_designs
-        from .paper import PAPER_END
 
         arm = load_arm(args)
         designs = reference_designs(arm)
-        poses = {name: PAPER_END for name in designs}
     _check_output_dir(args.out, ("comparison.csv", "comparison.png"))
     maneuver = maneuver_from(args)
     t_final = check_positive("--t-final", args.t_final)
@@ -717,24 +738,30 @@ def cmd_compare(args: argparse.Namespace) -> int:
     cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit,
                   settle_band=band, residual_window=window,
                   progress=None if args.quiet else say)
-    return _compare_output(args, cmp, _verdicts(arm, designs, poses))
+    return _compare_output(args, cmp, _verdicts(arm, cmp))
 
 
-def _verdicts(arm, designs: dict[str, Any], poses: dict[str, Any]) -> dict[str, Any]:
-    """flexctl.analyze of each design at its design pose (None for a kind it cannot model)."""
+def _verdicts(arm, cmp) -> dict[str, Any]:
+    """The linear closed loop of each design at every pose its run's maneuver passes
+    through (:func:`flexctl.design.maneuver_analysis.analyze_maneuver`); None for a kind
+    analyze cannot model."""
+    from .design.maneuver_analysis import analyze_maneuver
+
     out = {}
-    for name, ctrl in designs.items():
+    for name, res in cmp.results.items():
         try:
-            out[name] = _analyze(arm, ctrl, poses.get(name))
+            out[name] = analyze_maneuver(arm, res.controller, res.maneuver)
         except ParameterError:
             out[name] = None
     return out
 
 
-def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any]) -> int:
+def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any],
+                    notes: Sequence[str] = ()) -> int:
     doc = cmp.to_dict()
     data: dict[str, Any] = {"table": doc["table"], "metric_definitions": doc["definitions"],
-                            "warnings": {k: list(r.warnings) for k, r in cmp.results.items()}}
+                            "warnings": {k: list(r.warnings) for k, r in cmp.results.items()},
+                            "unbounded": doc["unbounded"]}
     _warn("compare", cmp.results)
     data["stability"] = {name: None if lp is None else lp.summary()
                          for name, lp in loops.items()}
@@ -747,16 +774,20 @@ def _compare_output(args: argparse.Namespace, cmp, loops: dict[str, Any]) -> int
         data["files"] = [str(args.out / "comparison.csv"), str(args.out / "comparison.png")]
     verdicts = "\n".join(f"{name}: {'no linear model for analyze' if lp is None else lp.verdict}"
                          for name, lp in loops.items())
-    _emit(args, data, _table_text(cmp) + "\n\n" + verdicts)
+    if notes:
+        data["notes"] = list(notes)
+    _emit(args, data, _table_text(cmp) + "".join(f"\n{n}" for n in notes) + "\n\n" + verdicts)
     return EXIT_OK
 
 
-def _design_pose_of(gf) -> tuple[float, float] | None:
-    """The pose a gains file was designed at (its design section, else its operating point)."""
-    pose = getattr(gf, "design_pose", None)
-    if pose is None and gf.operating_point is not None:
-        pose = gf.operating_point.pose
-    return None if pose is None else (float(pose[0]), float(pose[1]))
+def _unbounded_text(cmp) -> str:
+    """One line per design whose run does not stay bounded, with why (empty if none)."""
+    end = float(cmp.options["t_final"])
+    lost = set(cmp.table.index[cmp.table["diverged"].astype(bool)])
+    return "".join(f"\n{name}: NOT bounded over the run (0 to {end:.4g} s): {'; '.join(why)}"
+                   + (" -- the run diverges, so its metrics are left out (nan) and not ranked"
+                      if name in lost else " -- its metrics lose accuracy and are not ranked")
+                   for name, why in cmp.unbounded.items())
 
 
 def _table_text(cmp) -> str:
@@ -770,7 +801,9 @@ def _table_text(cmp) -> str:
         table = round_metrics(cmp.table).T.to_string()
     return (f"{table}\n(times from the end of the maneuver; tip band {o['settle_band']:g} m, "
             f"joint band {o['joint_band']:g} rad, residual window {o['residual_window']:g} s; "
-            "definitions: flexctl.sim.comparison.METRIC_INFO, or the header of comparison.csv)")
+            "bounded: finite and within the small-deflection range up to the end of the run; "
+            "definitions: flexctl.sim.comparison.METRIC_INFO, or the header of comparison.csv)"
+            + _unbounded_text(cmp))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -887,9 +920,24 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                                 pose=None if args.pose is None else tuple(args.pose),
                                 initial_state=initial)
             for path in args.data]
-    res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev, init=args.init)
+    noise = None
+    if args.noise is not None:
+        noise = {}
+        for item in (i.strip() for i in args.noise.split(",") if i.strip()):
+            name, sep, value = item.partition("=")
+            try:
+                noise[name.strip()] = float(value)
+            except ValueError:
+                sep = ""
+            if not sep:
+                raise ParameterError(f"--noise takes NAME=STD pairs (phi=1e-4,tau1=1e-3); "
+                                     f"got {item!r}")
+    res = calibrate(start, exps, fit=args.fit, max_nfev=args.max_nfev, init=args.init,
+                    noise=noise)
     data = res.to_dict()
-    if args.out is not None:
+    # a failed fit's arm is not written unless asked: it does not explain its data
+    write = args.out is not None and (res.success or args.write_anyway)
+    if write:
         save_arm_parameters(args.out, res.params)
         data["out"] = str(args.out)
     if args.plot is not None:
@@ -901,9 +949,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         plots.save_figure(plots.plot_calibration(res), args.plot)
         data["plot"] = str(args.plot)
     text = res.report()
-    if args.out is not None:
-        text += f"\ncalibrated arm written to {args.out}"
+    if write:
+        text += (f"\ncalibrated arm written to {args.out}" if res.success else
+                 f"\narm of the FAILED fit written to {args.out} (--write-anyway)")
+    elif args.out is not None:
+        text += f"\nnothing written to {args.out}: the fit failed (--write-anyway writes it)"
     _emit(args, data, text)
+    if not res.success:
+        print(f"flexctl calibrate: the fit failed: {res.failure}", file=sys.stderr)
+        return EXIT_NOT_MET
     return EXIT_OK
 
 
@@ -929,8 +983,10 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
         g.add_argument("--closed-loop", default="none", metavar="none|pd|FILE",
                        help="shape for the closed-loop modes of the paper's PD or of a gains "
                        "file's static controller (default: free-joint modes)")
-        g.add_argument("--max-damping", type=float, default=1.0,
-                       help="skip modes at least this damped (default 1: only overdamped ones)")
+        g.add_argument("--max-damping", type=float, default=None,
+                       help="a mode rings, and is shaped, below this damping ratio (default: "
+                       "flexctl.design.shaping.RINGING_DAMPING, 0.5); where none rings the "
+                       "shaper is the identity and the command says so")
         g.add_argument("--to", type=_pair, metavar="PHI,BETA",
                        help="design robust over the poses from --pose to this pose")
         g.add_argument("--poses", type=int, default=9,
@@ -1108,7 +1164,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="compare controllers on the same maneuver",
                        description="Run controllers from gains files (default: the reference "
                        "PD, the tuned PD, LQR and LQG) on one maneuver (default: the paper's "
-                       "motion as a 1 s quintic, simulated for 2 s) and tabulate the metrics.")
+                       "motion as a 1 s quintic, simulated for 2 s) and tabulate the metrics. "
+                       "A run that does not stay bounded up to --t-final (a divergence, or a "
+                       "link deflecting beyond the small-deflection range) is marked and its "
+                       "metrics left out; each design's linear closed loop is checked at the "
+                       "start, the end and the largest relative angle of the maneuver.")
     _arm_args(p)
     _maneuver_args(p, profile="quintic", t_final=2.0)
     p.add_argument("--gains", type=Path, nargs="+", metavar="FILE",
@@ -1168,7 +1228,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "and OUTPUT_INPUT_re/_im or _mag/_phase (degrees) per channel, e.g. "
                        "tip_acceleration_tau1_mag, with a '# pose = phi, beta' line before the "
                        "header. Closed-loop records need the controller that ran them "
-                       "(--gains).")
+                       "(--gains). A fit whose RMS residual in any channel is more than 10 "
+                       "times that channel's noise does not explain its data: it is reported "
+                       "as failed, nothing is written (unless --write-anyway) and the exit "
+                       "code is 3.")
     _arm_args(p)
     p.add_argument("--data", type=Path, action="append", required=True, metavar="CSV",
                    help="experiment CSV file, time series or frequency response (repeat for "
@@ -1192,8 +1255,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start of the fit: the arm file, or first a match of the model's "
                    "natural frequencies to the measured resonance peaks (auto: modes when a "
                    "frequency response or open-loop record shows peaks)")
+    p.add_argument("--noise", metavar="NAME=STD,...",
+                   help="noise standard deviation of channels in SI units, e.g. "
+                   "phi=1e-4,tau1=1e-3 (default: estimated from each record, at least its "
+                   "quantisation step over sqrt(12))")
     p.add_argument("--out", type=Path, metavar="FILE",
-                   help="write the calibrated arm (.toml or .json)")
+                   help="write the calibrated arm (.toml or .json); not written for a failed "
+                   "fit")
+    p.add_argument("--write-anyway", action="store_true",
+                   help="write --out even when the fit fails")
     p.add_argument("--plot", type=Path, metavar="FILE",
                    help="write measured vs model before and after (PNG, PDF or SVG)")
     _json_arg(p)

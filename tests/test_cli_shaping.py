@@ -72,3 +72,35 @@ def test_shaper_file_errors_are_one_line(tmp_path, capsys):
     bad.write_text(json.dumps(doc))
     assert main(["simulate", "--shaper", str(bad)]) == 1
     assert "sum to 1" in capsys.readouterr().err
+
+
+def test_design_shaper_says_when_nothing_rings(tmp_path, capsys):
+    lqr = tmp_path / "lqr.json"
+    # a static state feedback (a rigid feedforward would make the law time-varying)
+    assert main(["design", "lqr", "--feedforward", "none", "--out", str(lqr)]) == 0
+    capsys.readouterr()
+    argv = ["design", "shaper", "--closed-loop", str(lqr), "--pose", "0.768,0.384"]
+    assert main(argv + ["--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["rings"] is False and doc["duration_s"] == 0.0 and doc["amplitudes"] == [1.0]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("No shaper: no closed-loop mode of the reference-to-tip response "
+                           "rings at pose (0.768, 0.384) (damping ratio below 0.5")
+
+
+def test_compare_shaping_sees_the_fixed_lqr_diverge_and_shapes_only_what_rings(capsys):
+    """The issue's case: the LQR designed at the start pose diverges after its residual
+    window; the PD's ringing mode is shaped, the scheduled LQR has none to shape."""
+    assert main(["compare", "--shaping", "--end", "0,2.5", "--quiet", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    table = doc["table"]
+    assert table["LQR"]["diverged"] is True and table["LQR"]["residual_tip_rms_m"] is None
+    assert all(not table[k]["diverged"] for k in table if k != "LQR")
+    assert any("link 1 deflects" in w for w in doc["unbounded"]["LQR"])
+    assert doc["stability"]["LQR"]["stable"] is False and doc["stability"]["LQR"]["worst"] == \
+        "end"
+    assert table["PD + ZVD"]["residual_tip_rms_m"] < 0.1 * table["PD"]["residual_tip_rms_m"]
+    assert table["LQR scheduled + ZVD"]["shaper_delay_s"] == 0.0
+    assert doc["notes"] == ["LQR scheduled + ZVD: no mode rings (damping ratio below 0.5 in "
+                            "the reference-to-tip response), so no shaper: the unshaped move"]
