@@ -583,6 +583,8 @@ def _steep(a: dict[str, Any], b: dict[str, Any]) -> bool:
 def _pattern(table, mask, cols) -> str:
     """Which values of which item fail at every point that has them: ', every point with ...'."""
     table = table.assign(pose=list(zip(table.phi_rad, table.beta_rad)))
+    if len(table) and bool(mask[table.index].all()):
+        return ", at every point of the grid"
     parts = []
     for c in [*cols, "delay_samples", "pose"]:
         if table[c].nunique() < 2:

@@ -50,7 +50,8 @@ def test_demo_lqg_is_unstable_on_the_issues_set_naming_delay_and_damping():
     cert = fc.certify(arm, lqg, u, fc.Requirements(disk_margin=0.1))
     assert cert.verdict == "unstable"
     text = str(cert)
-    assert "delay_samples 1" in text and "structural_damping 0.00025" in text
+    # it fails at every grid point; the only stable point is a midpoint the refinement added
+    assert "at every point of the grid" in text and "delay 1" in text
     t = cert.to_frame()
     # every point with a one-sample delay, and every one with structural damping, is unstable
     assert not t[t.delay_samples == 1].stable.any()
