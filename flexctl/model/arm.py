@@ -182,6 +182,10 @@ class FlexibleArm(ArmBase):
             k2 = np.block([[kp2, kv2[:, None]], [kv2[None, :], np.array([[ks2]])]])
         self.link_coordinates = (idx1, idx2)
         self.link_stiffness = (k1, k2)
+        self.geometric_stiffening = params.geometric_stiffening
+        self.shortening = None
+        if self.geometric_stiffening:
+            self.shortening = self._shortening_forms(ei1, ei2)
         K = np.zeros((nq, nq))
         K[np.ix_(idx1, idx1)] = k1
         K[np.ix_(idx2, idx2)] = k2
@@ -210,6 +214,98 @@ class FlexibleArm(ArmBase):
         self.friction = params.coulomb_friction
         self.friction_velocity = params.friction_velocity
         self._rubbing = bool(np.any(self.friction))
+
+    def _shortening_forms(self, ei1: float, ei2: float) -> tuple[np.ndarray, ...]:
+        """The four quadratic forms of the axial shortening, each (n_q, n_q), in kg and kg m.
+
+        ``S1``: sum of ``M_i X_i G_i`` over link 1's nodes (link 2's mass at its tip),
+        ``G1n``: ``G_n`` of link 1's tip, ``S2``: sum of ``M_j X_j G_j`` over link 2,
+        ``R2``: sum of ``M_j G_j`` over link 2 (``G`` of :func:`fem.shortening_matrices`,
+        ``delta_i = 1/2 u' G_i u``); see :meth:`shortening_energy`.
+        """
+        (idx1, idx2), nq = self.link_coordinates, self.n_q
+        g1 = fem.shortening_matrices(ei1, self.l1, self.n, self.i_s1 is not None)
+        g2 = fem.shortening_matrices(ei2, self.l2, self.m, self.i_s2 is not None)
+
+        def full(block):
+            out = np.zeros((nq, nq))
+            out[np.ix_(idx, idx)] = block
+            return out
+
+        idx = idx1
+        S1 = full(np.einsum("i,ijk->jk", self.M1_total * self.X1, g1))
+        G1n = full(g1[-1])
+        idx = idx2
+        S2 = full(np.einsum("i,ijk->jk", self.M2 * self.X2, g2))
+        R2 = full(np.einsum("i,ijk->jk", self.M2, g2))
+        return S1, G1n, S2, R2
+
+    def shortening_energy(self, q: np.ndarray) -> tuple[float, float]:
+        r"""Coefficients ``(a, b)`` of the stiffening kinetic energy ``-a dphi^2 - b dbeta^2``.
+
+        With the shortening ``delta`` of each node kept in its position,
+        ``p1_i = Q(phi) [X1_i - delta1_i, U1_i]`` and
+        ``p2_j = Q(phi) [l1 - delta1_n, U1_n] + Q(beta) [X2_j - delta2_j, U2_j]``,
+        the kinetic energy gains, to second order in the deflections and from the
+        centripetal accelerations,
+
+        .. math::
+
+            a = \sum_i M_i X1_i \delta1_i + \cos(\beta - \phi)\, l_1 \sum_j M_j \delta2_j,
+            \qquad
+            b = \sum_j M_j X2_j \delta2_j + \cos(\beta - \phi) \Big(\sum_j M_j X2_j\Big)
+            \delta1_n
+
+        (link 2's mass counted at link 1's tip in the first sum). Zero when
+        ``geometric_stiffening`` is off. See ``docs/geometric_stiffening.md``.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n_q,)
+
+        Returns
+        -------
+        a, b : float
+            In kg m^2.
+        """
+        if self.shortening is None:
+            return 0.0, 0.0
+        q = np.asarray(q, dtype=float)
+        S1, G1n, S2, R2 = self.shortening
+        c = np.cos(q[self.i_beta] - q[self.i_phi])
+        a = 0.5 * (q @ S1 @ q) + c * self.l1 * 0.5 * (q @ R2 @ q)
+        b = 0.5 * (q @ S2 @ q) + c * float(self.M2 @ self.X2) * 0.5 * (q @ G1n @ q)
+        return float(a), float(b)
+
+    def stiffening_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Velocity terms of the stiffening kinetic energy ``-a dphi^2 - b dbeta^2``, (n_q,).
+
+        Lagrange's equations of it: ``dphi^2 da/dq + dbeta^2 db/dq`` on every
+        coordinate, plus ``-2 dphi da/dt`` on phi and ``-2 dbeta db/dt`` on beta
+        (the ``-2 a``, ``-2 b`` on the mass matrix's diagonal are in
+        :meth:`mass_matrix`). On the deflections this is the geometric stiffness of
+        the centripetal axial loads, ``(dphi^2 (S1 + c l1 R2) + dbeta^2 (S2 + c sx2
+        G1n)) q``. Zero when ``geometric_stiffening`` is off.
+        """
+        h = np.zeros(self.n_q)
+        if self.shortening is None:
+            return h
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        S1, G1n, S2, R2 = self.shortening
+        ib, ip, l1, sx2 = self.i_beta, self.i_phi, self.l1, float(self.M2 @ self.X2)
+        d = q[ib] - q[ip]
+        c, s = np.cos(d), np.sin(d)
+        dphi, dbeta = dq[ip], dq[ib]
+        r2, g1 = R2 @ q, G1n @ q
+        e2, e1 = 0.5 * (q @ r2), 0.5 * (q @ g1)  # sum_j M_j delta2_j, delta1_n
+        # da/dq and db/dq on the deflections (dc/dphi = s, dc/dbeta = -s)
+        h += dphi**2 * (S1 @ q + c * l1 * r2) + dbeta**2 * (S2 @ q + c * sx2 * g1)
+        h[ip] += (dphi**2 * s * l1 * e2 + dbeta**2 * s * sx2 * e1
+                  - 2.0 * dphi * (q @ S1 @ dq + c * l1 * (r2 @ dq) - s * (dbeta - dphi) * l1 * e2))
+        h[ib] += (-(dphi**2) * s * l1 * e2 - dbeta**2 * s * sx2 * e1
+                  - 2.0 * dbeta * (q @ S2 @ dq + c * sx2 * (g1 @ dq)
+                                   - s * (dbeta - dphi) * sx2 * e1))
+        return h
 
     # ------------------------------------------------------------ bookkeeping
     def __repr__(self) -> str:
@@ -269,6 +365,10 @@ class FlexibleArm(ArmBase):
         A[2, 2] = M1 @ (X1 * X1 + u1 * u1) + self.Gamma * (l1 * l1 + u1[-1] ** 2) + self.J1
         A[1, 1] += self.Jp
         A[2, 2] += self.Jh2
+        if self.shortening is not None:  # kinetic energy -a dphi^2 - b dbeta^2
+            a, b = self.shortening_energy(q)
+            A[2, 2] -= 2.0 * a
+            A[1, 1] -= 2.0 * b
         return M1[:-1], M1[:-1] * X1[:-1], M2, C2, A
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -351,6 +451,8 @@ class FlexibleArm(ArmBase):
         h[self.i_beta] = fy @ X2 - fx @ u2
         h[self.i_phi] += w1 * fx.sum() + w2 * fy.sum()
         h[self.i_U1n] += s * fx.sum() + c * fy.sum()
+        if self.shortening is not None:
+            h += self.stiffening_terms(q, dq)
         return h
 
     def generalized_forces(self, tau: np.ndarray) -> np.ndarray:

@@ -21,6 +21,8 @@ __all__ = [
     "cantilever_flexibility",
     "node_positions",
     "lumped_masses",
+    "element_geometric_matrix",
+    "shortening_matrices",
 ]
 
 
@@ -162,3 +164,79 @@ def lumped_masses(p: ArmParameters) -> tuple[np.ndarray, np.ndarray]:
     m2 = np.full(m, r2 * l2 / m)
     m2[-1] = r2 * l2 / (2 * m) + p.payload_mass
     return m1, m2
+
+
+def element_geometric_matrix(length: float) -> np.ndarray:
+    """``G_e`` with ``integral of w'^2 dx = d^T G_e d`` over one cubic element.
+
+    Parameters
+    ----------
+    length : float
+        Element length in m.
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        DOFs (w1, theta1, w2, theta2), in 1/m, 1, m consistent with displacements
+        in m and rotations in rad: the geometric stiffness of the element under a
+        unit axial tension (N).
+    """
+    L = length
+    return np.array(
+        [
+            [36.0, 3 * L, -36.0, 3 * L],
+            [3 * L, 4 * L**2, -3 * L, -(L**2)],
+            [-36.0, -3 * L, 36.0, -3 * L],
+            [3 * L, -(L**2), -3 * L, 4 * L**2],
+        ]
+    ) / (30.0 * L)
+
+
+def shortening_matrices(ei: float, length: float, n: int, keep_slope: bool = False
+                        ) -> np.ndarray:
+    r"""Axial shortening of each node of a cantilever from its transverse deflection.
+
+    The node at ``X_i`` comes closer to the root by
+    :math:`\delta_i = \tfrac12 \int_0^{X_i} w'(x)^2\,dx = \tfrac12 u^T G_i u`,
+    with ``w`` the cubic interpolation of the element nodal values and the
+    rotations the model condenses recovered as the statics of the condensation
+    gives them (the rotations of the beam under the same nodal forces, no moment
+    at the tip unless its slope is kept), so the shape is the one the condensed
+    stiffness stores its strain energy in.
+
+    Parameters
+    ----------
+    ei : float
+        Flexural rigidity in N m^2 (sets the shape only; the result does not
+        depend on its value).
+    length : float
+        Link length in m.
+    n : int
+        Number of elements.
+    keep_slope : bool
+        ``u = (w_1..w_n, theta_n)`` (the tip slope is a coordinate) instead of
+        ``u = (w_1..w_n)``.
+
+    Returns
+    -------
+    ndarray, shape (n, k, k)
+        ``G_i`` for nodes 1..n, in 1/m on translations (``k = n`` or ``n + 1``).
+    """
+    full = cantilever_stiffness(ei, length, n)
+    keep = np.arange(0, 2 * n, 2)
+    if keep_slope:
+        keep = np.append(keep, 2 * n - 1)
+    drop = np.setdiff1d(np.arange(2 * n), keep)
+    # d = R u: kept DOFs as they are, the others from K_dd d_d + K_dk u = 0
+    R = np.zeros((2 * n, keep.size))
+    R[keep, np.arange(keep.size)] = 1.0
+    R[drop] = -np.linalg.solve(full[np.ix_(drop, drop)], full[np.ix_(drop, keep)])
+    R = np.vstack((np.zeros((2, keep.size)), R))  # the clamped root: w0 = theta0 = 0
+    ge = element_geometric_matrix(length / n)
+    out = np.empty((n, keep.size, keep.size))
+    acc = np.zeros((keep.size, keep.size))
+    for e in range(n):  # once per model
+        Re = R[2 * e : 2 * e + 4]
+        acc = acc + Re.T @ ge @ Re
+        out[e] = 0.5 * (acc + acc.T)
+    return out

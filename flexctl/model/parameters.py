@@ -190,6 +190,13 @@ class ArmParameters:
         the friction torque grows linearly with the rate, with slope
         ``coulomb_friction / friction_velocity`` (the viscous slope a linear
         model sees at rest). Default 0.01 rad/s.
+    geometric_stiffening : bool
+        Keep the axial shortening of each link from its transverse deflection in
+        the kinetic energy, so that the centripetal (centrifugal) axial loads along
+        the links stiffen them (``docs/geometric_stiffening.md``). Default
+        ``False``: the paper's model, which has the centrifugal softening of a
+        spinning link and none of the stiffening, so it diverges once a link spins
+        near its first clamped frequency.
     """
 
     length: tuple[float, float] = (0.3, 0.3)
@@ -209,9 +216,13 @@ class ArmParameters:
     gravity: float = 0.0
     coulomb_friction: tuple[float, float] = (0.0, 0.0)
     friction_velocity: float = 0.01
+    geometric_stiffening: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        if not isinstance(self.geometric_stiffening, bool):
+            raise ParameterError("geometric_stiffening must be True or False; got "
+                                 f"{self.geometric_stiffening!r}")
         for name in _PAIRS:
             a, b = _pair(name, getattr(self, name),
                          "joint" if name in ("joint_damping", "coulomb_friction") else "link")
