@@ -47,13 +47,17 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     -------
     P : ndarray, float64
         ``(l1, Gamma, J1, J2, a1, a2, c1, c2, M1, X1, M2, X2, bu, K1.ravel(),
-        K2.ravel(), Jh2, Jp, g, f1, f2, v_f, k_s1, k_s2, K_s1, K_s2)``: ``bu`` is
+        K2.ravel(), Jh2, Jp, g, f1, f2, v_f, k_s1, k_s2, K_s1, K_s2[, S1, G1n, S2,
+        R2])``: ``bu`` is
         the tau2 column on U1 (``K_slope / k_slope`` with link 1's slope
         condensed, else 0); ``K1``, ``K2`` are each link's stiffness on its
         deflections (K'' when the slope is condensed, K' when it is a
         coordinate, coupled to it through ``K_sk`` (n,) or (m,) and ``k_sk``).
+        With geometric stiffening the shortening forms of
+        :meth:`FlexibleArm.shortening_energy` follow, each on its link's
+        elastic coordinates (``link_coordinates``), raveled.
     dims : ndarray, int64
-        ``(kind = 0, n, m, has_s1, has_s2)``.
+        ``(kind = 0, n, m, has_s1, has_s2, stiffening)``.
     """
     p = arm.params
     (a1, a2), (c1, c2) = p.structural_damping, p.joint_damping
@@ -66,11 +70,78 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     parts = [np.asarray(head, float), arm.M1, arm.X1, arm.M2, arm.X2, bu,
              k1[:n, :n].ravel(), k2[:m, :m].ravel(), np.asarray(tail, float),
              k1[:n, n] if has1 else np.zeros(n), k2[:m, m] if has2 else np.zeros(m)]
+    stiff = arm.shortening is not None
+    if stiff:
+        (c1, c2), (S1, G1n, S2, R2) = arm.link_coordinates, arm.shortening
+        parts += [S1[np.ix_(c1, c1)].ravel(), G1n[np.ix_(c1, c1)].ravel(),
+                  S2[np.ix_(c2, c2)].ravel(), R2[np.ix_(c2, c2)].ravel()]
     return (np.ascontiguousarray(np.concatenate(parts)),
-            np.array([0, n, m, int(has1), int(has2)], np.int64))
+            np.array([0, n, m, int(has1), int(has2), int(stiff)], np.int64))
 
 
 # ----------------------------------------------------------------- kernels
+@njit(cache=True)
+def _shortening(P, dims, q, dq, h, rates):
+    """``(a, b)`` of FlexibleArm.shortening_energy; with ``rates``, adds
+    FlexibleArm.stiffening_terms to ``h`` (n_q,). Only for ``dims[5] = 1``."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
+    n1, m1 = n + has1, m + has2
+    ib = n + m + has1 + has2
+    ip = ib + 1
+    is1, is2 = n + m, n + m + has1
+    l1 = P[0]
+    o = _HEADER
+    sx2 = 0.0
+    for j in range(m):
+        sx2 += P[o + 2 * n + j] * P[o + 2 * n + m + j]
+    o += 4 * n + 3 * m + n * n + m * m + 8  # past M1, X1, M2, X2, bu, K1, K2, tail, K_s1, K_s2
+    S1 = P[o : o + n1 * n1].reshape((n1, n1))
+    G1 = P[o + n1 * n1 : o + 2 * n1 * n1].reshape((n1, n1))
+    o += 2 * n1 * n1
+    S2 = P[o : o + m1 * m1].reshape((m1, m1))
+    R2 = P[o + m1 * m1 : o + 2 * m1 * m1].reshape((m1, m1))
+    d = q[ib] - q[ip]
+    c, s = math.cos(d), math.sin(d)
+    dphi, dbeta = dq[ip], dq[ib]
+    # u'S u and u'S du of each form, adding dphi^2 da/du + dbeta^2 db/du to h
+    s1q, s1d, g1q, g1d = 0.0, 0.0, 0.0, 0.0
+    for i in range(n1):
+        ii = i if i < n else is1
+        si, gi = 0.0, 0.0
+        for k in range(n1):
+            qk = q[k] if k < n else q[is1]
+            si += S1[i, k] * qk
+            gi += G1[i, k] * qk
+        s1q += q[ii] * si
+        g1q += q[ii] * gi
+        if rates:
+            s1d += si * dq[ii]
+            g1d += gi * dq[ii]
+            h[ii] += dphi**2 * si + dbeta**2 * c * sx2 * gi
+    s2q, s2d, r2q, r2d = 0.0, 0.0, 0.0, 0.0
+    for j in range(m1):
+        jj = n + j if j < m else is2
+        si, ri = 0.0, 0.0
+        for k in range(m1):
+            qk = q[n + k] if k < m else q[is2]
+            si += S2[j, k] * qk
+            ri += R2[j, k] * qk
+        s2q += q[jj] * si
+        r2q += q[jj] * ri
+        if rates:
+            s2d += si * dq[jj]
+            r2d += ri * dq[jj]
+            h[jj] += dbeta**2 * si + dphi**2 * c * l1 * ri
+    e1, e2 = 0.5 * g1q, 0.5 * r2q  # delta1_n and sum_j M_j delta2_j
+    if rates:
+        w = dbeta - dphi
+        h[ip] += (dphi**2 * s * l1 * e2 + dbeta**2 * s * sx2 * e1
+                  - 2.0 * dphi * (s1d + c * l1 * r2d - s * w * l1 * e2))
+        h[ib] += (-(dphi**2) * s * l1 * e2 - dbeta**2 * s * sx2 * e1
+                  - 2.0 * dbeta * (s2d + c * sx2 * g1d - s * w * sx2 * e1))
+    return 0.5 * s1q + c * l1 * e2, 0.5 * s2q + c * sx2 * e1
+
+
 @njit(cache=True)
 def _h_full(P, dims, q, dq, h):
     """Velocity terms h(q, dq) into ``h`` (n_q,), as FlexibleArm.velocity_terms."""
@@ -104,6 +175,8 @@ def _h_full(P, dims, q, dq, h):
     h[n - 1] += s * fxs + c * fys
     for i in range(n + m, ib):  # tip inertias turn at constant inertia: no velocity terms
         h[i] = 0.0
+    if dims[5]:  # geometric stiffening
+        _shortening(P, dims, q, dq, h, True)
 
 
 @njit(cache=True)
@@ -143,6 +216,10 @@ def _solve_full(P, dims, q, rhs, out):
     s11 = uu2 + J2
     s12 = -w1 * su2
     s22 = mn * l1 * l1 + uu1 + gam * w1 * w1 + J1
+    if dims[5]:  # the stiffening kinetic energy -a dphi^2 - b dbeta^2
+        a, b = _shortening(P, dims, q, q, out, False)
+        s11 -= 2.0 * b
+        s22 -= 2.0 * a
     # rc = r_corner - C2^T D2^-1 r2 - e_phi b1^T D1^-1 r1
     r0, r1, r2 = rhs[n - 1], rhs[ib], rhs[ip]
     for j in range(m):
@@ -214,10 +291,10 @@ def accel_full(P, dims, q, dq, tau, W, out):
             acc += K2[j, k] * (q[n + k] + a2 * dq[n + k])
         acc2 += kv2[j] * (q[n + j] + a2 * dq[n + j])
         rhs[n + j] = -acc - rhs[n + j]
-    if has1:  # Q_s1 = -tau2
-        rhs[is1] = -t2 - acc1 - ks1 * e1
+    if has1:  # Q_s1 = -tau2; h on a slope is zero unless the links stiffen
+        rhs[is1] = -t2 - acc1 - ks1 * e1 - rhs[is1]
     if has2:
-        rhs[is2] = -acc2 - ks2 * e2
+        rhs[is2] = -acc2 - ks2 * e2 - rhs[is2]
     rhs[ib] = t2 - rhs[ib]
     rhs[ip] = t1 - t2 - c1 * dq[ip] - rhs[ip]
     if f1 != 0.0:  # smoothed Coulomb friction on dphi/dt
