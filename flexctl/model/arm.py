@@ -35,7 +35,7 @@ import scipy.linalg
 from ..errors import ConditioningWarning, ParameterError
 from . import fem
 from .base import ArmBase
-from .parameters import ArmParameters
+from .parameters import ArmParameters, check_real
 
 __all__ = ["FlexibleArm"]
 
@@ -185,7 +185,9 @@ class FlexibleArm(ArmBase):
         self.geometric_stiffening = params.geometric_stiffening
         self.shortening = None
         if self.geometric_stiffening:
-            self.shortening = self._shortening_forms(ei1, ei2)
+            self._g1 = fem.shortening_matrices(ei1, l1, n, self.i_s1 is not None)
+            self._g2 = fem.shortening_matrices(ei2, l2, m, self.i_s2 is not None)
+            self.shortening = self._shortening_forms()
         K = np.zeros((nq, nq))
         K[np.ix_(idx1, idx1)] = k1
         K[np.ix_(idx2, idx2)] = k2
@@ -215,49 +217,32 @@ class FlexibleArm(ArmBase):
         self.friction_velocity = params.friction_velocity
         self._rubbing = bool(np.any(self.friction))
 
-    def _shortening_forms(self, ei1: float, ei2: float) -> tuple[np.ndarray, ...]:
-        """The four quadratic forms of the axial shortening, each (n_q, n_q), in kg and kg m.
+    def _shortening_forms(self) -> tuple[np.ndarray, ...]:
+        """The quadratic forms of the shortening at spin, each (n_q, n_q), in kg and kg m.
 
         ``S1``: sum of ``M_i X_i G_i`` over link 1's nodes (link 2's mass at its tip),
         ``G1n``: ``G_n`` of link 1's tip, ``S2``: sum of ``M_j X_j G_j`` over link 2,
         ``R2``: sum of ``M_j G_j`` over link 2 (``G`` of :func:`fem.shortening_matrices`,
-        ``delta_i = 1/2 u' G_i u``); see :meth:`shortening_energy`.
+        ``delta_i = 1/2 u' G_i u``); they make the geometric stiffness of
+        :meth:`spin_matrices` and the modal kernel's.
         """
         (idx1, idx2), nq = self.link_coordinates, self.n_q
-        g1 = fem.shortening_matrices(ei1, self.l1, self.n, self.i_s1 is not None)
-        g2 = fem.shortening_matrices(ei2, self.l2, self.m, self.i_s2 is not None)
 
-        def full(block):
+        def full(block, idx):
             out = np.zeros((nq, nq))
             out[np.ix_(idx, idx)] = block
             return out
 
-        idx = idx1
-        S1 = full(np.einsum("i,ijk->jk", self.M1_total * self.X1, g1))
-        G1n = full(g1[-1])
-        idx = idx2
-        S2 = full(np.einsum("i,ijk->jk", self.M2 * self.X2, g2))
-        R2 = full(np.einsum("i,ijk->jk", self.M2, g2))
-        return S1, G1n, S2, R2
+        g1, g2 = self._g1, self._g2
+        return (full(np.einsum("i,ijk->jk", self.M1_total * self.X1, g1), idx1),
+                full(g1[-1], idx1), full(np.einsum("i,ijk->jk", self.M2 * self.X2, g2), idx2),
+                full(np.einsum("i,ijk->jk", self.M2, g2), idx2))
 
-    def shortening_energy(self, q: np.ndarray) -> tuple[float, float]:
-        r"""Coefficients ``(a, b)`` of the stiffening kinetic energy ``-a dphi^2 - b dbeta^2``.
+    def foreshortening(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Axial shortening ``delta`` of every node from its link's deflection, in m.
 
-        With the shortening ``delta`` of each node kept in its position,
-        ``p1_i = Q(phi) [X1_i - delta1_i, U1_i]`` and
-        ``p2_j = Q(phi) [l1 - delta1_n, U1_n] + Q(beta) [X2_j - delta2_j, U2_j]``,
-        the kinetic energy gains, to second order in the deflections and from the
-        centripetal accelerations,
-
-        .. math::
-
-            a = \sum_i M_i X1_i \delta1_i + \cos(\beta - \phi)\, l_1 \sum_j M_j \delta2_j,
-            \qquad
-            b = \sum_j M_j X2_j \delta2_j + \cos(\beta - \phi) \Big(\sum_j M_j X2_j\Big)
-            \delta1_n
-
-        (link 2's mass counted at link 1's tip in the first sum). Zero when
-        ``geometric_stiffening`` is off. See ``docs/geometric_stiffening.md``.
+        ``delta_i = 1/2 u' G_i u`` (:func:`fem.shortening_matrices`, ``u`` the link's
+        elastic coordinates); zero when ``geometric_stiffening`` is off.
 
         Parameters
         ----------
@@ -265,47 +250,69 @@ class FlexibleArm(ArmBase):
 
         Returns
         -------
-        a, b : float
-            In kg m^2.
+        delta1 : ndarray, shape (n,)
+        delta2 : ndarray, shape (m,)
         """
         if self.shortening is None:
-            return 0.0, 0.0
+            return np.zeros(self.n), np.zeros(self.m)
         q = np.asarray(q, dtype=float)
-        S1, G1n, S2, R2 = self.shortening
-        c = np.cos(q[self.i_beta] - q[self.i_phi])
-        a = 0.5 * (q @ S1 @ q) + c * self.l1 * 0.5 * (q @ R2 @ q)
-        b = 0.5 * (q @ S2 @ q) + c * float(self.M2 @ self.X2) * 0.5 * (q @ G1n @ q)
-        return float(a), float(b)
+        (c1, c2) = self.link_coordinates
+        u1, u2 = q[c1], q[c2]
+        return (0.5 * np.einsum("pij,i,j->p", self._g1, u1, u1),
+                0.5 * np.einsum("pij,i,j->p", self._g2, u2, u2))
 
-    def stiffening_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """Velocity terms of the stiffening kinetic energy ``-a dphi^2 - b dbeta^2``, (n_q,).
-
-        Lagrange's equations of it: ``dphi^2 da/dq + dbeta^2 db/dq`` on every
-        coordinate, plus ``-2 dphi da/dt`` on phi and ``-2 dbeta db/dt`` on beta
-        (the ``-2 a``, ``-2 b`` on the mass matrix's diagonal are in
-        :meth:`mass_matrix`). On the deflections this is the geometric stiffness of
-        the centripetal axial loads, ``(dphi^2 (S1 + c l1 R2) + dbeta^2 (S2 + c sx2
-        G1n)) q``. Zero when ``geometric_stiffening`` is off.
-        """
-        h = np.zeros(self.n_q)
+    def _lengths(self, q: np.ndarray):
+        """Node abscissae along each link and link 1's length, shortened when the links stiffen."""
         if self.shortening is None:
-            return h
-        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
-        S1, G1n, S2, R2 = self.shortening
-        ib, ip, l1, sx2 = self.i_beta, self.i_phi, self.l1, float(self.M2 @ self.X2)
+            return self.X1, self.X2, self.l1
+        d1, d2 = self.foreshortening(q)
+        X1 = self.X1 - d1
+        return X1, self.X2 - d2, X1[-1]
+
+    def _stiffening_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """What the shortening adds to ``h`` beyond the rigid terms at the shortened lengths.
+
+        The kinetic energy is the paper's with ``X -> X - delta(q)`` (the axial velocity
+        ``d delta/dt`` of the shortening left out), so Lagrange's equations gain
+        ``sum_p F_p G_p u - sum_p H_p d(delta_p)/dt``, with ``F_p = dT/dX_p`` and
+        ``H_p = d^2 T / (d dq dX_p)`` (``docs/geometric_stiffening.md``).
+        """
+        n, m, ip, ib = self.n, self.m, self.i_phi, self.i_beta
+        c1, c2 = self.link_coordinates
+        X1, X2, l1 = self._lengths(q)
+        M1, M2 = self.M1, self.M2
+        u1, u2 = q[:n], q[n : n + m]
+        du1, du2 = dq[:n], dq[n : n + m]
+        dphi, dbeta = dq[ip], dq[ib]
         d = q[ib] - q[ip]
         c, s = np.cos(d), np.sin(d)
-        dphi, dbeta = dq[ip], dq[ib]
-        r2, g1 = R2 @ q, G1n @ q
-        e2, e1 = 0.5 * (q @ r2), 0.5 * (q @ g1)  # sum_j M_j delta2_j, delta1_n
-        # da/dq and db/dq on the deflections (dc/dphi = s, dc/dbeta = -s)
-        h += dphi**2 * (S1 @ q + c * l1 * r2) + dbeta**2 * (S2 @ q + c * sx2 * g1)
-        h[ip] += (dphi**2 * s * l1 * e2 + dbeta**2 * s * sx2 * e1
-                  - 2.0 * dphi * (q @ S1 @ dq + c * l1 * (r2 @ dq) - s * (dbeta - dphi) * l1 * e2))
-        h[ib] += (-(dphi**2) * s * l1 * e2 - dbeta**2 * s * sx2 * e1
-                  - 2.0 * dbeta * (q @ S2 @ dq + c * sx2 * (g1 @ dq)
-                                   - s * (dbeta - dphi) * sx2 * e1))
-        return h
+        us, dus = u1[-1], du1[-1]
+        g1 = self._g1 @ q[c1]  # (n, n1): G_p u of each node
+        g2 = self._g2 @ q[c2]
+        r1, r2 = g1 @ dq[c1], g2 @ dq[c2]  # d(delta_p)/dt
+        vy1 = du1 + dphi * X1  # link 1's nodes across the link, in frame 1
+        v1y = dus + dphi * l1 - s * dbeta * u2 + c * (du2 + dbeta * X2)  # link 2's, frame 1
+        v2y = s * dphi * us + c * (dus + dphi * l1) + du2 + dbeta * X2  # link 2's, frame 2
+        F1 = M1 * dphi * vy1
+        F1[-1] += dphi * (M2 @ v1y)
+        F2 = M2 * dbeta * v2y
+        E = np.zeros(self.n_q)
+        E[c1] += g1.T @ F1
+        E[c2] += g2.T @ F2
+        # - sum_p H_p r_p: link 1's own masses
+        E[:n] -= M1 * dphi * r1
+        E[ip] -= (M1 * (du1 + 2.0 * dphi * X1)) @ r1
+        # link 2's masses through link 1's tip (X_n = l1)
+        E[ip] -= r1[-1] * (M2 @ (v1y + dphi * l1))
+        E[n - 1] -= r1[-1] * dphi * self.Gamma
+        E[n : n + m] -= r1[-1] * dphi * c * M2
+        E[ib] -= r1[-1] * dphi * (M2 @ (c * X2 - s * u2))
+        # link 2's masses through their own abscissae
+        E[ib] -= (M2 * (v2y + dbeta * X2)) @ r2
+        E[ip] -= dbeta * (s * us + c * l1) * (M2 @ r2)
+        E[n - 1] -= dbeta * c * (M2 @ r2)
+        E[n : n + m] -= M2 * dbeta * r2
+        return E
 
     # ------------------------------------------------------------ bookkeeping
     def __repr__(self) -> str:
@@ -330,12 +337,12 @@ class FlexibleArm(ArmBase):
         return x
 
     # ---------------------------------------------------------------- dynamics
-    def _link2_geometry(self, q: np.ndarray):
+    def _link2_geometry(self, q: np.ndarray, l1: float):
         """cos/sin of beta - phi and w = (S l1 - C U*, C l1 + S U*), U* = U1_n."""
         d = q[self.i_beta] - q[self.i_phi]
         c, s = np.cos(d), np.sin(d)
         us = q[self.i_U1n]
-        return c, s, s * self.l1 - c * us, c * self.l1 + s * us
+        return c, s, s * l1 - c * us, c * l1 + s * us
 
     def _arrow_blocks(self, q: np.ndarray):
         """Diagonal, coupling and 3x3 corner blocks of M(q), without the tip inertias.
@@ -349,8 +356,9 @@ class FlexibleArm(ArmBase):
         """
         n, m = self.n, self.m
         u1, u2 = q[:n], q[n : n + m]
-        c, s, w1, w2 = self._link2_geometry(q)
-        M1, M2, X1, X2, l1 = self.M1, self.M2, self.X1, self.X2, self.l1
+        X1, X2, l1 = self._lengths(q)
+        c, s, w1, w2 = self._link2_geometry(q, l1)
+        M1, M2 = self.M1, self.M2
         C2 = np.empty((m, 3))
         C2[:, 0] = M2 * c
         C2[:, 1] = M2 * X2
@@ -365,10 +373,6 @@ class FlexibleArm(ArmBase):
         A[2, 2] = M1 @ (X1 * X1 + u1 * u1) + self.Gamma * (l1 * l1 + u1[-1] ** 2) + self.J1
         A[1, 1] += self.Jp
         A[2, 2] += self.Jh2
-        if self.shortening is not None:  # kinetic energy -a dphi^2 - b dbeta^2
-            a, b = self.shortening_energy(q)
-            A[2, 2] -= 2.0 * a
-            A[1, 1] -= 2.0 * b
         return M1[:-1], M1[:-1] * X1[:-1], M2, C2, A
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -435,9 +439,10 @@ class FlexibleArm(ArmBase):
         u1, u2 = q[:n], q[n : n + m]
         du1, du2 = dq[:n], dq[n : n + m]
         dphi, dbeta = dq[self.i_phi], dq[self.i_beta]
-        c, s, w1, w2 = self._link2_geometry(q)
+        _, X2, l1 = self._lengths(q)
+        c, s, w1, w2 = self._link2_geometry(q, l1)
         dus = du1[-1]
-        M1, M2, X2 = self.M1, self.M2, self.X2
+        M1, M2 = self.M1, self.M2
         h = np.zeros(self.n_q)
         # link 1 nodes, in frame 1: acceleration at zero ddq is
         # (-2 dphi dU - dphi^2 X, -dphi^2 U)
@@ -452,7 +457,7 @@ class FlexibleArm(ArmBase):
         h[self.i_phi] += w1 * fx.sum() + w2 * fy.sum()
         h[self.i_U1n] += s * fx.sum() + c * fy.sum()
         if self.shortening is not None:
-            h += self.stiffening_terms(q, dq)
+            h += self._stiffening_terms(q, dq)
         return h
 
     def generalized_forces(self, tau: np.ndarray) -> np.ndarray:
@@ -740,17 +745,94 @@ class FlexibleArm(ArmBase):
         lam = scipy.linalg.eigh(K, M, eigvals_only=True, subset_by_index=(0, k - 1))
         return np.sqrt(lam) / (2 * np.pi)
 
+    def spin_matrices(self, spin: float, phi: float = 0.0, beta: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        r"""Stiffness and gyroscopic matrices of the deflections while both joints turn at ``spin``.
+
+        The velocity terms linearised about the undeformed arm with
+        ``dphi = dbeta = spin`` and the deflections at rest, on the elastic
+        coordinates (the first ``n_flex``):
+
+        .. math::
+
+            K_\Omega = \frac{\partial h}{\partial q} = \Omega^2 (K_G - M_u), \qquad
+            C_\Omega = \frac{\partial h}{\partial \dot q},
+
+        with ``M_u`` the deflections' block of ``M`` (the centrifugal softening; the
+        tip slopes carry none), ``K_G = S1 + c sx2 G1n + S2 + c l1 R2`` the
+        geometric stiffness of the centripetal axial loads (zero without
+        ``geometric_stiffening``; the forms of ``shortening``) and ``C_Omega`` the skew
+        Coriolis coupling ``2 s Omega M2`` between link 1's tip and link 2's
+        nodes (``c, s`` of ``beta - phi``).
+
+        Parameters
+        ----------
+        spin : float
+            Rate of both joints in rad/s.
+        phi, beta : float
+            Pose in rad.
+
+        Returns
+        -------
+        K_spin : ndarray, shape (n_flex, n_flex)
+            In N/m (on translations).
+        C_spin : ndarray, shape (n_flex, n_flex)
+            In N s/m, skew-symmetric.
+        """
+        spin, phi, beta = (check_real(k, v) for k, v in
+                           (("spin", spin), ("phi", phi), ("beta", beta)))
+        nf, n, m = self.n_flex, self.n, self.m
+        q0 = self.pose_state(phi, beta)[: self.n_q]
+        c, s = np.cos(beta - phi), np.sin(beta - phi)
+        Mu = self.mass_matrix(q0)[:nf, :nf].copy()
+        Mu[n + m :, :] = Mu[:, n + m :] = 0.0  # a tip inertia turns at constant inertia
+        K = -Mu
+        if self.shortening is not None:
+            S1, G1n, S2, R2 = self.shortening
+            K = K + (S1 + c * float(self.M2 @ self.X2) * G1n + S2 + c * self.l1 * R2)[:nf, :nf]
+        C = np.zeros((nf, nf))
+        C[n : n + m, self.i_U1n] = 2.0 * s * spin * self.M2
+        C[self.i_U1n, n : n + m] = -2.0 * s * spin * self.M2
+        return spin**2 * K, C
+
     def natural_frequencies(
         self,
         phi: float = 0.0,
         beta: float = 0.0,
         joints: Literal["free", "locked"] = "free",
+        *,
+        spin: float = 0.0,
     ) -> np.ndarray:
         """Natural frequencies in Hz at a pose, ascending, rigid zero modes left out.
 
-        See :meth:`modes`.
+        See :meth:`modes`. With ``spin`` (rad/s, ``joints="locked"`` only, the
+        horizontal plane) both joints are driven at that constant rate and the
+        deflections vibrate about the undeformed arm with :meth:`spin_matrices`
+        added: ``M_f ddq + C_spin dq + (K + K_spin) q = 0``, frequencies in the
+        rotating link frames. The undeformed arm is the steady state when
+        ``beta = phi``; otherwise the spin also bends link 2 statically, which
+        this leaves out. Without ``geometric_stiffening`` the first frequency
+        falls with the spin (``sqrt(w1^2 - spin^2)`` for one link) and reaches
+        zero at the first clamped frequency: the paper's model then diverges.
         """
-        return self.modes(phi, beta, joints)[0]
+        spin = check_real("spin", spin)
+        if spin == 0.0:
+            return self.modes(phi, beta, joints)[0]
+        if joints != "locked" or self.g != 0.0:
+            raise ParameterError("natural frequencies at a spin rate need joints='locked' and "
+                                 "no gravity (the joints are driven at the spin rate)")
+        nf = self.n_flex
+        Ks, Cs = self.spin_matrices(spin, phi, beta)
+        M = self.mass_matrix(self.pose_state(phi, beta)[: self.n_q])[:nf, :nf]
+        K = self.stiffness_matrix[:nf, :nf] + Ks
+        if not np.any(Cs):
+            lam = _scaled_eigh(K, M)[0]
+            return np.sqrt(np.clip(lam, 0.0, None)) / (2 * np.pi)
+        # gyroscopic: the eigenvalues i w of the first-order form come in conjugate pairs
+        Minv = np.linalg.inv(M)
+        A = np.block([[np.zeros((nf, nf)), np.eye(nf)], [-Minv @ K, -Minv @ Cs]])
+        w = np.sort(np.abs(np.linalg.eigvals(A).imag))[::2]
+        return w / (2 * np.pi)
 
     # ------------------------------------------------- linear and IO systems
     # Thin forwarding methods so that ``arm.linearize(...)`` reads naturally; the work

@@ -23,6 +23,7 @@ __all__ = [
     "lumped_masses",
     "element_geometric_matrix",
     "shortening_matrices",
+    "rotation_recovery",
 ]
 
 
@@ -192,6 +193,40 @@ def element_geometric_matrix(length: float) -> np.ndarray:
     ) / (30.0 * L)
 
 
+def rotation_recovery(ei: float, length: float, n: int, keep_slope: bool = False) -> np.ndarray:
+    """Nodal deflections and rotations of a cantilever from its condensed coordinates.
+
+    The condensed rotations follow from ``K_dd d_d + K_dk u = 0`` (no moment on them):
+    the shape under nodal forces, whose strain energy the condensed stiffness stores.
+
+    Parameters
+    ----------
+    ei : float
+        Flexural rigidity in N m^2 (the result does not depend on it).
+    length : float
+        Link length in m.
+    n : int
+        Number of elements.
+    keep_slope : bool
+        The tip slope is a coordinate: ``u = (w_1..w_n, theta_n)``, else ``(w_1..w_n)``.
+
+    Returns
+    -------
+    ndarray, shape (2n, n or n + 1)
+        ``(w_1, theta_1, ..., w_n, theta_n) = R u`` (1 on translations, 1/m on rotations).
+    """
+    full = cantilever_stiffness(ei, length, n)
+    keep = np.arange(0, 2 * n, 2)
+    if keep_slope:
+        keep = np.append(keep, 2 * n - 1)
+    drop = np.setdiff1d(np.arange(2 * n), keep)
+    R = np.zeros((2 * n, keep.size))
+    R[keep, np.arange(keep.size)] = 1.0
+    if drop.size:
+        R[drop] = -np.linalg.solve(full[np.ix_(drop, drop)], full[np.ix_(drop, keep)])
+    return R
+
+
 def shortening_matrices(ei: float, length: float, n: int, keep_slope: bool = False
                         ) -> np.ndarray:
     r"""Axial shortening of each node of a cantilever from its transverse deflection.
@@ -222,19 +257,11 @@ def shortening_matrices(ei: float, length: float, n: int, keep_slope: bool = Fal
     ndarray, shape (n, k, k)
         ``G_i`` for nodes 1..n, in 1/m on translations (``k = n`` or ``n + 1``).
     """
-    full = cantilever_stiffness(ei, length, n)
-    keep = np.arange(0, 2 * n, 2)
-    if keep_slope:
-        keep = np.append(keep, 2 * n - 1)
-    drop = np.setdiff1d(np.arange(2 * n), keep)
-    # d = R u: kept DOFs as they are, the others from K_dd d_d + K_dk u = 0
-    R = np.zeros((2 * n, keep.size))
-    R[keep, np.arange(keep.size)] = 1.0
-    R[drop] = -np.linalg.solve(full[np.ix_(drop, drop)], full[np.ix_(drop, keep)])
-    R = np.vstack((np.zeros((2, keep.size)), R))  # the clamped root: w0 = theta0 = 0
-    ge = element_geometric_matrix(length / n)
-    out = np.empty((n, keep.size, keep.size))
-    acc = np.zeros((keep.size, keep.size))
+    R = np.vstack((np.zeros((2, n + keep_slope)), rotation_recovery(ei, length, n, keep_slope)))
+    ge = element_geometric_matrix(length / n)  # the clamped root: w0 = theta0 = 0 above
+    k = R.shape[1]
+    out = np.empty((n, k, k))
+    acc = np.zeros((k, k))
     for e in range(n):  # once per model
         Re = R[2 * e : 2 * e + 4]
         acc = acc + Re.T @ ge @ Re

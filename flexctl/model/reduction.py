@@ -200,12 +200,13 @@ class ReducedArm:
         ``G1 = P1^T (diag M1 + Gamma e_n e_n^T) P1 + Jh2 t1 t1^T``,
         ``H1 = P1^T diag(M1) P1``, ``G2 = P2^T diag(M2) P2``, the projected K,
         D, B, then the tail ``(Jp, g, f1, f2, v_f, M1_total X1, t2, mu1 =
-        P1^T M1_total)``; the head's J1, J2 include Jh2 and Jp. With geometric
-        stiffening the shortening forms of :meth:`FlexibleArm.shortening_energy`
-        follow, projected on the modes: ``Phi1^T S1 Phi1``, ``Phi1^T G1n Phi1``,
-        ``Phi2^T S2 Phi2``, ``Phi2^T R2 Phi2``.
+        P1^T M1_total)``; the head's J1, J2 include Jh2 and Jp.
         """
         a = self.arm
+        if a.geometric_stiffening:
+            raise ParameterError("the compiled modal model does not carry geometric stiffening "
+                                 "(its terms depend on every node's shortening); simulate the "
+                                 "full model (modes=None), or use ReducedArm's own methods")
         e_n = np.zeros(a.n)
         e_n[-1] = 1.0
         P1, P2 = self.Phi1[: a.n], self.Phi2[: a.m]
@@ -222,14 +223,8 @@ class ReducedArm:
             P2.T @ (a.M2[:, None] * P2), self.stiffness_matrix, self.damping_matrix,
             self.input_matrix, np.asarray(tail), t2, P1.T @ a.M1_total,
         ]
-        stiff = a.shortening is not None
-        if stiff:
-            (c1, c2), (S1, G1n, S2, R2) = a.link_coordinates, a.shortening
-            f1 = [self.Phi1.T @ F[np.ix_(c1, c1)] @ self.Phi1 for F in (S1, G1n)]
-            f2 = [self.Phi2.T @ F[np.ix_(c2, c2)] @ self.Phi2 for F in (S2, R2)]
-            parts += f1 + f2
         P = np.ascontiguousarray(np.concatenate([np.ravel(v) for v in parts]), dtype=np.float64)
-        return P, np.array([1, self.k1, self.k2, int(stiff)], np.int64)
+        return P, np.array([1, self.k1, self.k2], np.int64)
 
 
 @njit(cache=True)
@@ -318,43 +313,6 @@ def accel_reduced(P, dims, q, dq, tau, W, out):
         rhs[k1 + a] = -(dbeta**2) * acc + ay * mu2[a]
     rhs[ib] = ay * sx2 + 2.0 * dbeta * e2gd + ax * su2
     rhs[ip] = 2.0 * dphi * e1hd + w1 * fx + w2 * fy
-    if dims[3]:  # geometric stiffening: kinetic energy -a dphi^2 - b dbeta^2
-        o2 = o + 6 + k2 + k1
-        S1 = P[o2 : o2 + k1 * k1].reshape((k1, k1))
-        N1 = P[o2 + k1 * k1 : o2 + 2 * k1 * k1].reshape((k1, k1))
-        o2 += 2 * k1 * k1
-        S2 = P[o2 : o2 + k2 * k2].reshape((k2, k2))
-        R2 = P[o2 + k2 * k2 : o2 + 2 * k2 * k2].reshape((k2, k2))
-        s1q, s1d, g1q, g1d = 0.0, 0.0, 0.0, 0.0
-        for a in range(k1):
-            si, gi = 0.0, 0.0
-            for b in range(k1):
-                si += S1[a, b] * q[b]
-                gi += N1[a, b] * q[b]
-            s1q += q[a] * si
-            g1q += q[a] * gi
-            s1d += si * dq[a]
-            g1d += gi * dq[a]
-            rhs[a] += dphi**2 * si + dbeta**2 * c * sx2 * gi
-        s2q, s2d, r2q, r2d = 0.0, 0.0, 0.0, 0.0
-        for a in range(k2):
-            si, ri = 0.0, 0.0
-            for b in range(k2):
-                si += S2[a, b] * q[k1 + b]
-                ri += R2[a, b] * q[k1 + b]
-            s2q += q[k1 + a] * si
-            r2q += q[k1 + a] * ri
-            s2d += si * dq[k1 + a]
-            r2d += ri * dq[k1 + a]
-            rhs[k1 + a] += dbeta**2 * si + dphi**2 * c * l1 * ri
-        e1, e2 = 0.5 * g1q, 0.5 * r2q
-        wr = dbeta - dphi
-        rhs[ip] += (dphi**2 * s * l1 * e2 + dbeta**2 * s * sx2 * e1
-                    - 2.0 * dphi * (s1d + c * l1 * r2d - s * wr * l1 * e2))
-        rhs[ib] += (-(dphi**2) * s * l1 * e2 - dbeta**2 * s * sx2 * e1
-                    - 2.0 * dbeta * (s2d + c * sx2 * g1d - s * wr * sx2 * e1))
-        M[ip, ip] -= 2.0 * (0.5 * s1q + c * l1 * e2)
-        M[ib, ib] -= 2.0 * (0.5 * s2q + c * sx2 * e1)
 
     # rhs = B tau - K p - D dp - h
     for a in range(r):

@@ -23,6 +23,7 @@ from numba import njit, types
 from numba.extending import overload
 
 from .. import kernels as _kernels
+from ..model import fem
 from ..model.arm import FlexibleArm
 from ..model.reduction import accel_reduced
 from .linear import gravity_constants, gravity_state, rigid_arm_constants
@@ -53,9 +54,10 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
         condensed, else 0); ``K1``, ``K2`` are each link's stiffness on its
         deflections (K'' when the slope is condensed, K' when it is a
         coordinate, coupled to it through ``K_sk`` (n,) or (m,) and ``k_sk``).
-        With geometric stiffening the shortening forms of
-        :meth:`FlexibleArm.shortening_energy` follow, each on its link's
-        elastic coordinates (``link_coordinates``), raveled.
+        With geometric stiffening ``R1`` (2n, n1), ``R2`` (2m, m1) (the nodal
+        deflections and rotations from each link's elastic coordinates,
+        :func:`flexctl.model.fem.rotation_recovery`) and each link's element
+        geometric matrix (4, 4) follow, raveled.
     dims : ndarray, int64
         ``(kind = 0, n, m, has_s1, has_s2, stiffening)``.
     """
@@ -72,85 +74,179 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
              k1[:n, n] if has1 else np.zeros(n), k2[:m, m] if has2 else np.zeros(m)]
     stiff = arm.shortening is not None
     if stiff:
-        (c1, c2), (S1, G1n, S2, R2) = arm.link_coordinates, arm.shortening
-        parts += [S1[np.ix_(c1, c1)].ravel(), G1n[np.ix_(c1, c1)].ravel(),
-                  S2[np.ix_(c2, c2)].ravel(), R2[np.ix_(c2, c2)].ravel()]
+        (ei1, ei2), (l1, l2) = p.flexural_rigidity, p.length
+        parts += [fem.rotation_recovery(ei1, l1, n, has1).ravel(),
+                  fem.rotation_recovery(ei2, l2, m, has2).ravel(),
+                  fem.element_geometric_matrix(l1 / n).ravel(),
+                  fem.element_geometric_matrix(l2 / m).ravel()]
     return (np.ascontiguousarray(np.concatenate(parts)),
             np.array([0, n, m, int(has1), int(has2), int(stiff)], np.int64))
 
 
 # ----------------------------------------------------------------- kernels
 @njit(cache=True)
-def _shortening(P, dims, q, dq, h, rates):
-    """``(a, b)`` of FlexibleArm.shortening_energy; with ``rates``, adds
-    FlexibleArm.stiffening_terms to ``h`` (n_q,). Only for ``dims[5] = 1``."""
+def _stiff_offsets(dims):
+    """Offsets in P of R1, R2, link 1's and link 2's element geometric matrices."""
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
-    n1, m1 = n + has1, m + has2
+    o = _HEADER + 4 * n + 3 * m + n * n + m * m + 8  # past M1..X2, bu, K1, K2, tail, K_s1, K_s2
+    o2 = o + 2 * n * (n + has1)
+    o3 = o2 + 2 * m * (m + has2)
+    return o, o2, o3, o3 + 16
+
+
+@njit(cache=True)
+def _link_shortening(R, Ge, q, dq, nn, off, extra, rates, d, dd, ge, delta, rate):
+    """One link: nodal DOFs ``d = R u`` (and ``dd = R du``), ``ge = G_e d_e`` per element,
+    the shortening ``delta`` of each node and (with ``rates``) its rate, as
+    FlexibleArm.foreshortening. ``u`` is ``q[off:off + nn]`` (and ``q[extra]``, the
+    tip slope, when ``R`` has one more column)."""
+    k = R.shape[1]
+    for r in range(2 * nn):
+        a, b = 0.0, 0.0
+        for j in range(k):
+            i = off + j if j < nn else extra
+            a += R[r, j] * q[i]
+            if rates:
+                b += R[r, j] * dq[i]
+        d[r], dd[r] = a, b
+    acc, accr = 0.0, 0.0
+    de, dde = np.zeros(4), np.zeros(4)
+    for e in range(nn):  # element e joins node e (the root for e = 0) and node e + 1
+        for i in range(4):
+            r = 2 * e - 2 + i
+            de[i] = d[r] if r >= 0 else 0.0
+            dde[i] = dd[r] if r >= 0 else 0.0
+        for i in range(4):
+            g = 0.0
+            for j in range(4):
+                g += Ge[i, j] * de[j]
+            ge[4 * e + i] = g
+            acc += 0.5 * de[i] * g
+            accr += dde[i] * g
+        delta[e] = acc
+        rate[e] = accr
+
+
+@njit(cache=True)
+def _link_force(R, ge, F, nn, off, extra, h):
+    """Adds ``sum_p F_p G_p u`` to ``h`` at the link's coordinates: the element forces
+    ``N_e G_e d_e``, ``N_e = sum_{p >= e} F_p``, carried back through ``R^T``."""
+    f = np.zeros(2 * nn)
+    N = 0.0
+    for e in range(nn - 1, -1, -1):
+        N += F[e]
+        for i in range(4):
+            r = 2 * e - 2 + i
+            if r >= 0:
+                f[r] += N * ge[4 * e + i]
+    for j in range(R.shape[1]):
+        acc = 0.0
+        for r in range(2 * nn):
+            acc += R[r, j] * f[r]
+        h[off + j if j < nn else extra] += acc
+
+
+@njit(cache=True)
+def _shortened(P, dims, q, dq, rates):
+    """Shortening of both links (:func:`_link_shortening`): (d1, ge1, delta1, rate1,
+    d2, ge2, delta2, rate2)."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
+    o1, o2, o3, o4 = _stiff_offsets(dims)
+    R1 = P[o1:o2].reshape((2 * n, n + has1))
+    R2 = P[o2:o3].reshape((2 * m, m + has2))
+    G1, G2 = P[o3:o4].reshape((4, 4)), P[o4 : o4 + 16].reshape((4, 4))
+    d1, dd1, ge1, de1, r1 = np.empty(2 * n), np.empty(2 * n), np.empty(4 * n), np.empty(n), \
+        np.empty(n)
+    d2, dd2, ge2, de2, r2 = np.empty(2 * m), np.empty(2 * m), np.empty(4 * m), np.empty(m), \
+        np.empty(m)
+    _link_shortening(R1, G1, q, dq, n, 0, n + m, rates, d1, dd1, ge1, de1, r1)
+    _link_shortening(R2, G2, q, dq, m, n, n + m + has1, rates, d2, dd2, ge2, de2, r2)
+    return R1, R2, ge1, de1, r1, ge2, de2, r2
+
+
+@njit(cache=True)
+def _lengths(P, dims, q):
+    """Node abscissae of both links and link 1's length, shortened (FlexibleArm._lengths)."""
+    n, m = dims[1], dims[2]
+    o = _HEADER
+    _, _, _, de1, _, _, de2, _ = _shortened(P, dims, q, q, False)
+    X1, X2 = np.empty(n), np.empty(m)
+    for i in range(n):
+        X1[i] = P[o + n + i] - de1[i]
+    for j in range(m):
+        X2[j] = P[o + 2 * n + m + j] - de2[j]
+    return X1, X2, X1[n - 1]
+
+
+@njit(cache=True)
+def _stiffening_terms(P, dims, q, dq, h, X1, X2, l1):
+    """Adds FlexibleArm._stiffening_terms to ``h`` (n_q,) at the shortened lengths."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
-    is1, is2 = n + m, n + m + has1
-    l1 = P[0]
     o = _HEADER
-    sx2 = 0.0
-    for j in range(m):
-        sx2 += P[o + 2 * n + j] * P[o + 2 * n + m + j]
-    o += 4 * n + 3 * m + n * n + m * m + 8  # past M1, X1, M2, X2, bu, K1, K2, tail, K_s1, K_s2
-    S1 = P[o : o + n1 * n1].reshape((n1, n1))
-    G1 = P[o + n1 * n1 : o + 2 * n1 * n1].reshape((n1, n1))
-    o += 2 * n1 * n1
-    S2 = P[o : o + m1 * m1].reshape((m1, m1))
-    R2 = P[o + m1 * m1 : o + 2 * m1 * m1].reshape((m1, m1))
+    M1, M2, gam = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[1]
+    R1, R2, ge1, _, r1, ge2, _, r2 = _shortened(P, dims, q, dq, True)
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     dphi, dbeta = dq[ip], dq[ib]
-    # u'S u and u'S du of each form, adding dphi^2 da/du + dbeta^2 db/du to h
-    s1q, s1d, g1q, g1d = 0.0, 0.0, 0.0, 0.0
-    for i in range(n1):
-        ii = i if i < n else is1
-        si, gi = 0.0, 0.0
-        for k in range(n1):
-            qk = q[k] if k < n else q[is1]
-            si += S1[i, k] * qk
-            gi += G1[i, k] * qk
-        s1q += q[ii] * si
-        g1q += q[ii] * gi
-        if rates:
-            s1d += si * dq[ii]
-            g1d += gi * dq[ii]
-            h[ii] += dphi**2 * si + dbeta**2 * c * sx2 * gi
-    s2q, s2d, r2q, r2d = 0.0, 0.0, 0.0, 0.0
-    for j in range(m1):
-        jj = n + j if j < m else is2
-        si, ri = 0.0, 0.0
-        for k in range(m1):
-            qk = q[n + k] if k < m else q[is2]
-            si += S2[j, k] * qk
-            ri += R2[j, k] * qk
-        s2q += q[jj] * si
-        r2q += q[jj] * ri
-        if rates:
-            s2d += si * dq[jj]
-            r2d += ri * dq[jj]
-            h[jj] += dbeta**2 * si + dphi**2 * c * l1 * ri
-    e1, e2 = 0.5 * g1q, 0.5 * r2q  # delta1_n and sum_j M_j delta2_j
-    if rates:
-        w = dbeta - dphi
-        h[ip] += (dphi**2 * s * l1 * e2 + dbeta**2 * s * sx2 * e1
-                  - 2.0 * dphi * (s1d + c * l1 * r2d - s * w * l1 * e2))
-        h[ib] += (-(dphi**2) * s * l1 * e2 - dbeta**2 * s * sx2 * e1
-                  - 2.0 * dbeta * (s2d + c * sx2 * g1d - s * w * sx2 * e1))
-    return 0.5 * s1q + c * l1 * e2, 0.5 * s2q + c * sx2 * e1
+    us, dus = q[n - 1], dq[n - 1]
+    F1, F2 = np.empty(n), np.empty(m)
+    s2v1, s2r2, s2x, s2v2 = 0.0, 0.0, 0.0, 0.0
+    hb, hp = 0.0, 0.0
+    for j in range(m):
+        u2, du2 = q[n + j], dq[n + j]
+        v1y = dus + dphi * l1 - s * dbeta * u2 + c * (du2 + dbeta * X2[j])  # in frame 1
+        v2y = s * dphi * us + c * (dus + dphi * l1) + du2 + dbeta * X2[j]  # in frame 2
+        F2[j] = M2[j] * dbeta * v2y
+        s2v1 += M2[j] * (v1y + dphi * l1)
+        s2r2 += M2[j] * r2[j]
+        s2x += M2[j] * (c * X2[j] - s * u2)
+        s2v2 += M2[j] * (v2y + dbeta * X2[j]) * r2[j]
+        h[n + j] -= M2[j] * dbeta * r2[j]
+    for i in range(n):
+        F1[i] = M1[i] * dphi * (dq[i] + dphi * X1[i])
+        h[i] -= M1[i] * dphi * r1[i]
+        hp -= M1[i] * (dq[i] + 2.0 * dphi * X1[i]) * r1[i]
+    f2 = 0.0
+    for j in range(m):
+        v1y = dus + dphi * l1 - s * dbeta * q[n + j] + c * (dq[n + j] + dbeta * X2[j])
+        f2 += M2[j] * v1y
+    F1[n - 1] += dphi * f2
+    rn = r1[n - 1]
+    # link 2's masses through link 1's tip, then through their own abscissae
+    hp -= rn * s2v1 + dbeta * (s * us + c * l1) * s2r2
+    h[n - 1] -= rn * dphi * gam + dbeta * c * s2r2
+    for j in range(m):
+        h[n + j] -= rn * dphi * c * M2[j]
+    hb -= rn * dphi * s2x + s2v2
+    h[ip] += hp
+    h[ib] += hb
+    _link_force(R1, ge1, F1, n, 0, n + m, h)
+    _link_force(R2, ge2, F2, m, n, n + m + has1, h)
 
 
 @njit(cache=True)
 def _h_full(P, dims, q, dq, h):
     """Velocity terms h(q, dq) into ``h`` (n_q,), as FlexibleArm.velocity_terms."""
     n, m = dims[1], dims[2]
+    o = _HEADER
+    if dims[5]:  # geometric stiffening: the shortened lengths, then the shortening's terms
+        X1e, X2e, l1e = _lengths(P, dims, q)
+        _h_core(P, dims, q, dq, h, l1e, X2e)
+        _stiffening_terms(P, dims, q, dq, h, X1e, X2e, l1e)
+    else:
+        _h_core(P, dims, q, dq, h, P[0], P[o + 2 * n + m : o + 2 * n + 2 * m])
+
+
+@njit(cache=True)
+def _h_core(P, dims, q, dq, h, l1, X2):
+    """:func:`_h_full` for link 1's length ``l1`` and link 2's node abscissae ``X2``."""
+    n, m = dims[1], dims[2]
     ib = n + m + dims[3] + dims[4]
     ip = ib + 1
-    l1 = P[0]
     o = _HEADER
-    M1, M2, X2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[o + 2 * n + m : o + 2 * n + 2 * m]
+    M1, M2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     us = q[n - 1]
@@ -175,8 +271,6 @@ def _h_full(P, dims, q, dq, h):
     h[n - 1] += s * fxs + c * fys
     for i in range(n + m, ib):  # tip inertias turn at constant inertia: no velocity terms
         h[i] = 0.0
-    if dims[5]:  # geometric stiffening
-        _shortening(P, dims, q, dq, h, True)
 
 
 @njit(cache=True)
@@ -187,17 +281,30 @@ def _solve_full(P, dims, q, rhs, out):
     entry (the housing or payload inertia J) coupled by J to phi (s1) or beta
     (s2): it adds J to that corner entry and the Schur complement removes it
     again, so S is unchanged and only the right-hand side and the
-    back-substitution see it.
+    back-substitution see it. With geometric stiffening ``M`` is the same at
+    the shortened lengths.
     """
+    n, m = dims[1], dims[2]
+    o = _HEADER
+    if dims[5]:
+        X1e, X2e, l1e = _lengths(P, dims, q)
+        _solve_core(P, dims, q, rhs, out, l1e, X1e, X2e)
+    else:
+        _solve_core(P, dims, q, rhs, out, P[0], P[o + n : o + 2 * n],
+                    P[o + 2 * n + m : o + 2 * n + 2 * m])
+
+
+@njit(cache=True)
+def _solve_core(P, dims, q, rhs, out, l1, X1, X2):
+    """:func:`_solve_full` for link 1's length ``l1`` and node abscissae ``X1``, ``X2``."""
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
-    l1, gam, J1, J2 = P[0], P[1], P[2], P[3]
+    gam, J1, J2 = P[1], P[2], P[3]
     jo = _HEADER + 3 * n + 2 * m + n * n + m * m
     Jh2, Jp = P[jo], P[jo + 1]
     o = _HEADER
-    M1, X1 = P[o : o + n], P[o + n : o + 2 * n]
-    M2, X2 = P[o + 2 * n : o + 2 * n + m], P[o + 2 * n + m : o + 2 * n + 2 * m]
+    M1, M2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     us = q[n - 1]
@@ -216,10 +323,6 @@ def _solve_full(P, dims, q, rhs, out):
     s11 = uu2 + J2
     s12 = -w1 * su2
     s22 = mn * l1 * l1 + uu1 + gam * w1 * w1 + J1
-    if dims[5]:  # the stiffening kinetic energy -a dphi^2 - b dbeta^2
-        a, b = _shortening(P, dims, q, q, out, False)
-        s11 -= 2.0 * b
-        s22 -= 2.0 * a
     # rc = r_corner - C2^T D2^-1 r2 - e_phi b1^T D1^-1 r1
     r0, r1, r2 = rhs[n - 1], rhs[ib], rhs[ip]
     for j in range(m):
