@@ -129,6 +129,9 @@ _EXPORTS: dict[str, str] = {
     "ShapedManeuver": ".sim.maneuver",
     "SimulationResult": ".sim.results",
     "simulate": ".sim.simulation",
+    "Prescribed": ".sim.prescribed",
+    "simulate_prescribed": ".sim.prescribed",
+    "spin_up": ".sim.prescribed",
     "CaseFailure": ".sim.workers",
 }
 
@@ -157,6 +160,9 @@ __all__ = [
     "OpenLoop",
     "Delayed",
     "simulate",
+    "Prescribed",
+    "simulate_prescribed",
+    "spin_up",
     "SimulationResult",
     "compare",
     "Comparison",

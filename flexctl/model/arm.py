@@ -526,8 +526,8 @@ class FlexibleArm(ArmBase):
         B = self.input_matrix
         return (B * (np.asarray(self.friction) / self.friction_velocity)) @ B.T
 
-    def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``ddq`` from ``M ddq = B tau - K q - D dq - h - G - F_c``, shape (n_q,)."""
+    def accelerations_rhs(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``B tau - K q - D dq - h - G - F_c``: what ``M(q) ddq`` equals, shape (n_q,), SI."""
         rhs = self.input_matrix @ tau - self.stiffness_matrix @ q - self.velocity_terms(q, dq)
         if self._damped:
             rhs -= self.damping_matrix @ dq
@@ -535,7 +535,11 @@ class FlexibleArm(ArmBase):
             rhs -= self.gravity_forces(q)
         if self._rubbing:
             rhs -= self.friction_forces(dq)
-        return self.solve_mass(q, rhs)
+        return rhs
+
+    def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``ddq`` from ``M ddq = B tau - K q - D dq - h - G - F_c``, shape (n_q,)."""
+        return self.solve_mass(q, self.accelerations_rhs(q, dq, tau))
 
     def dynamics(self, t: float, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """First-order dynamics ``dx/dt = f(x, tau)``.

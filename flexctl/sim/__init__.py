@@ -5,7 +5,8 @@ interface and the joint :class:`PD` (:mod:`.controllers`), the closed-loop simul
 the nonlinear plant (:mod:`.simulation`, with the scipy path and the compiled path of
 :mod:`.fast`; its Radau IIA integrator for stiff models in :mod:`.implicit`, and the
 default method's choice in :mod:`.methods`), the compiled one-sample motion the estimators
-use (:mod:`.propagation`), batch runs (:mod:`.batch`), results (:mod:`.results`) and
+use (:mod:`.propagation`), prescribed joint motion (a kinematic drive,
+:mod:`.prescribed`), batch runs (:mod:`.batch`), results (:mod:`.results`) and
 comparisons with their metrics (:mod:`.comparison`). It may import :mod:`flexctl.model` and
 :mod:`flexctl.errors` only.
 """
@@ -16,9 +17,12 @@ _EXPORTS = {
     "Delayed": ".controllers",
     "Maneuver": ".maneuver",
     "simulate": ".simulation",
+    "Prescribed": ".prescribed",
+    "simulate_prescribed": ".prescribed",
 }
 
-__all__ = ["Controller", "Delayed", "Maneuver", "PD", "simulate"]
+__all__ = ["Controller", "Delayed", "Maneuver", "PD", "Prescribed", "simulate",
+           "simulate_prescribed"]
 
 
 def __getattr__(name: str):

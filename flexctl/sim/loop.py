@@ -30,7 +30,7 @@ from .linear import gravity_constants, gravity_state, rigid_arm_constants
 
 __all__ = [
     "FAIL_STEP", "FAIL_NONFINITE", "FAIL_STOPPED", "FAIL_BUDGET",
-    "pack_arm", "velocity_terms", "solve_mass", "accelerations", "accel_full",
+    "pack_arm", "velocity_terms", "solve_mass", "accelerations", "accel_full", "solve_full_kernel",
     "measure", "law_torque", "law_state", "continuous_law", "rhs", "rms", "rhs_scratch",
     "ff_constants", "sag_constants", "rigid_feedforward",
 ]
@@ -435,6 +435,10 @@ def accel_full(P, dims, q, dq, tau, W, out):
         rhs[ib] -= grav * (cb * sx2 - sb * su2)
         rhs[ip] -= grav * (cp * sx1 - sp * su1)
     _solve_full(P, dims, q, rhs, out)
+
+
+#: the compiled mass solve ``(P, dims, q, rhs, out)`` for callers that keep ``pack_arm``'s arrays
+solve_full_kernel = _solve_full
 
 
 # --------------------------------------------------- Python-facing wrappers
