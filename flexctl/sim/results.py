@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "SimulationResult", "RunArguments", "check_run", "signal_unit", "validity_warnings",
-    "MAX_OUTPUT_POINTS", "MAX_SAMPLES", "SMALL_DEFLECTION_LIMIT",
+    "MAX_OUTPUT_POINTS", "MAX_SAMPLES", "SMALL_DEFLECTION_LIMIT", "SPIN_RATE_FRACTION",
 ]
 
 #: Largest output grid a run returns (t_final / dt_out).
@@ -41,18 +41,56 @@ MAX_NFEV = 100_000_000
 MIN_STEP = 1e-12
 #: Largest elastic deflection the model is trusted for, as a fraction of the link length.
 #: The FEM links are linear Euler-Bernoulli beams whose nodes move transversely to the
-#: undeformed link (small slopes, no axial shortening). At a tenth of the length the root
-#: slope is about 0.15 rad and the neglected terms reach about 1 %; they grow with the
-#: square of the deflection. (The paper's step maneuver bends link 1 by about 17 %.)
+#: undeformed link (small slopes; no axial shortening unless ``geometric_stiffening``).
+#: At a tenth of the length a tip-loaded cantilever's tip slope is 0.15 rad (1.5 times
+#: deflection / length; a clamped root has none) and its tip shortens by 0.6 % of the
+#: length (``delta / L = 0.6 (w / L)^2``); such neglected geometric terms grow with the
+#: square of the deflection. The missing stiffening of the paper's model is another
+#: matter: it grows with the deflection times the square of the spin rate, and this limit
+#: cannot catch it (:data:`SPIN_RATE_FRACTION` does). (The paper's step maneuver bends
+#: link 1 by about 17 %.)
 SMALL_DEFLECTION_LIMIT = 0.1
+#: Without geometric stiffening, a link turning at more than this fraction of its first
+#: clamped frequency is flagged: the model softens it as ``sqrt(w1^2 - rate^2)`` and
+#: diverges at ``rate = w1``, while a real link is stiffened by its tension.
+SPIN_RATE_FRACTION = 0.7
+
+
+def _when(t: np.ndarray | None, i: int) -> str:
+    return f"sample {i}" if t is None else f"t = {float(t[i]):.4g} s"
+
+
+def _first_clamped_rad_s(arm: FlexibleArm, link: int, bound: float) -> float:
+    """Link ``link``'s first clamped frequency in rad/s, or ``inf`` when Dunkerley's lower
+    bound already exceeds ``bound`` (rad/s) (no eigenproblem for the common slow run)."""
+    p = arm.params
+    length, ei, rho = (v[link - 1] for v in (p.length, p.flexural_rigidity, p.mass_per_length))
+    ne = p.n_elements[link - 1]
+    x = length * np.arange(1, ne + 1) / ne
+    masses = np.full(ne, rho * length / ne)
+    if link == 1:
+        m_tip = p.joint2_mass + p.mass_per_length[1] * p.length[1] + p.payload_mass
+        j_tip = (p.joint2_inertia + p.rotor_inertia + p.mass_per_length[1] * p.length[1] ** 3 / 3
+                 + p.payload_mass * p.length[1] ** 2 + p.payload_inertia)
+    else:
+        m_tip, j_tip = p.payload_mass, p.payload_inertia
+    masses[-1] = rho * length / (2 * ne) + m_tip
+    # Dunkerley: 1 / w1^2 <= sum of m_i F_ii (+ J over the tip's rotational stiffness)
+    flex = masses @ (x**3 / (3 * ei)) + j_tip * length / ei
+    if 1.0 / np.sqrt(flex) > bound:
+        return float("inf")
+    return 2 * np.pi * float(arm.clamped_link_frequencies(link, 1)[0])
 
 
 def validity_warnings(arm: FlexibleArm, x: np.ndarray, t: np.ndarray | None = None
                       ) -> tuple[str, ...]:
     """Sentences for every way a time history leaves the model's range of validity.
 
-    Today one check: the peak elastic deflection of each link against
-    :data:`SMALL_DEFLECTION_LIMIT` times its length.
+    Two checks, each saying when the limit was first crossed and where the largest
+    excursion was: the elastic deflection of each link against
+    :data:`SMALL_DEFLECTION_LIMIT` times its length, and, without
+    ``geometric_stiffening``, each link's rate (``dphi``, ``dbeta``) against
+    :data:`SPIN_RATE_FRACTION` of its first clamped frequency.
 
     Parameters
     ----------
@@ -75,14 +113,36 @@ def validity_warnings(arm: FlexibleArm, x: np.ndarray, t: np.ndarray | None = No
                                (2, slice(arm.n, arm.n + arm.m), arm.l2)):
         u = np.abs(x[:, cols])
         peak = float(np.nanmax(u)) if u.size else 0.0
-        if peak > SMALL_DEFLECTION_LIMIT * length:
+        limit = SMALL_DEFLECTION_LIMIT * length
+        if peak > limit:
             i_t, i_node = np.unravel_index(int(np.nanargmax(u)), u.shape)
-            when = f"sample {i_t}" if t is None else f"t = {float(t[i_t]):.4g} s"
+            worst = np.max(np.where(np.isnan(u), -np.inf, u), axis=1)  # NaN rows: no sample
+            over = np.nonzero(worst > limit)[0][0]
+            first_node = int(np.argmax(np.where(np.isnan(u[over]), -np.inf, u[over]))) + 1
             out.append(f"link {link} deflects by {peak:.3g} m ({100 * peak / length:.3g} % of its "
-                       f"{length:g} m length, node {i_node + 1}, {when}), beyond the "
+                       f"{length:g} m length, node {i_node + 1}, {_when(t, i_t)}), beyond the "
                        f"small-deflection range of the linear beam model ("
-                       f"{100 * SMALL_DEFLECTION_LIMIT:g} % of the length): its results lose "
-                       "accuracy there, and far beyond it describe no real arm")
+                       f"{100 * SMALL_DEFLECTION_LIMIT:g} % of the length), which it first left "
+                       f"at {_when(t, over)} (node {first_node}): its results lose accuracy "
+                       "from there on, and far beyond it describe no real arm")
+    if not arm.geometric_stiffening and x.size:
+        for link, col in ((1, arm.n_q + arm.i_phi), (2, arm.n_q + arm.i_beta)):
+            rate = np.abs(x[:, col])
+            rate[np.isnan(rate)] = 0.0
+            top = float(rate.max())
+            if not (top > 0.0 and np.isfinite(top)):
+                continue
+            w1 = _first_clamped_rad_s(arm, link, top / SPIN_RATE_FRACTION)
+            if top > SPIN_RATE_FRACTION * w1:
+                i_t = int(np.argmax(rate))
+                over = int(np.nonzero(rate > SPIN_RATE_FRACTION * w1)[0][0])
+                out.append(f"link {link} turns at up to {top:.3g} rad/s ({_when(t, i_t)}), "
+                           f"{top / w1:.2f} of its first clamped frequency {w1:.3g} rad/s, and "
+                           f"first above {SPIN_RATE_FRACTION:g} of it at {_when(t, over)}: "
+                           "without geometric stiffening the model softens a spinning link "
+                           "(sqrt(w1^2 - rate^2)) toward divergence at the clamped frequency; "
+                           "ArmParameters(geometric_stiffening=True) adds the stiffening of its "
+                           "tension")
     return tuple(out)
 
 
@@ -112,7 +172,9 @@ class SimulationResult:
     warnings : tuple of str
         Plain sentences for everything that makes the run untrustworthy though
         the solver succeeded: a link deflecting beyond the small-deflection
-        range (:data:`SMALL_DEFLECTION_LIMIT` of its length). Checked on
+        range (:data:`SMALL_DEFLECTION_LIMIT` of its length), or spinning near its
+        first clamped frequency without geometric stiffening
+        (:data:`SPIN_RATE_FRACTION`); each says when it started. Checked on
         construction, so every simulation path reports the same; empty when
         all is well.
     """

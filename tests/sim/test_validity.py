@@ -48,3 +48,27 @@ def test_cli_prints_the_warning_and_still_succeeds(capsys):
     captured = capsys.readouterr()
     assert "flexctl simulate: warning: pd: link 1 deflects" in captured.err
     assert any("small-deflection" in w for w in json.loads(captured.out)["warnings"])
+
+
+def test_deflection_warning_says_when_the_limit_was_first_crossed(arm):
+    t = np.linspace(0.0, 1.0, 11)
+    x = np.zeros((11, arm.n_x))
+    x[:, arm.n - 1] = 0.3 * arm.l1 * np.sin(np.pi * t)  # crosses 10 % at 0.2 s, peaks at 0.5 s
+    (w,) = validity_warnings(arm, x, t)
+    assert "t = 0.5 s" in w and "first left at t = 0.2 s" in w and "30 %" in w
+
+
+def test_spin_rate_warning_without_stiffening():
+    """A link turning near its first clamped frequency softens toward divergence."""
+    arm = FlexibleArm(ArmParameters(n_elements=(3, 2)))
+    w1 = 2 * np.pi * arm.clamped_link_frequencies(1, 1)[0]
+    t = np.linspace(0.0, 1.0, 11)
+    x = np.zeros((11, arm.n_x))
+    x[:, arm.n_q + arm.i_phi] = w1 * (t - 0.05)  # 0.7 w1 crossed at 0.75 s, sampled at 0.8 s
+    (w,) = validity_warnings(arm, x, t)
+    assert w.startswith("link 1 turns") and "first above 0.7" in w and "t = 0.8 s" in w
+    x[:, arm.n_q + arm.i_phi] *= 0.69
+    assert validity_warnings(arm, x, t) == ()
+    stiff = FlexibleArm(arm.params.replace(geometric_stiffening=True))
+    x[:, arm.n_q + arm.i_phi] /= 0.69
+    assert validity_warnings(stiff, x, t) == ()
