@@ -101,14 +101,15 @@ def _link_shortening(R, Ge, q, dq, nn, off, extra, rates, d, dd, ge, delta, rate
     FlexibleArm.foreshortening. ``u`` is ``q[off:off + nn]`` (and ``q[extra]``, the
     tip slope, when ``R`` has one more column)."""
     k = R.shape[1]
-    for r in range(2 * nn):
+    for r in range(nn):  # the deflections are coordinates: R's rows for them are the identity
+        d[2 * r], dd[2 * r] = q[off + r], dq[off + r]
         a, b = 0.0, 0.0
         for j in range(k):
             i = off + j if j < nn else extra
-            a += R[r, j] * q[i]
+            a += R[2 * r + 1, j] * q[i]
             if rates:
-                b += R[r, j] * dq[i]
-        d[r], dd[r] = a, b
+                b += R[2 * r + 1, j] * dq[i]
+        d[2 * r + 1], dd[2 * r + 1] = a, b
     acc, accr = 0.0, 0.0
     de, dde = np.zeros(4), np.zeros(4)
     for e in range(nn):  # element e joins node e (the root for e = 0) and node e + 1
@@ -140,9 +141,9 @@ def _link_force(R, ge, F, nn, off, extra, h):
             if r >= 0:
                 f[r] += N * ge[4 * e + i]
     for j in range(R.shape[1]):
-        acc = 0.0
-        for r in range(2 * nn):
-            acc += R[r, j] * f[r]
+        acc = f[2 * j] if j < nn else 0.0
+        for r in range(nn):
+            acc += R[2 * r + 1, j] * f[2 * r + 1]
         h[off + j if j < nn else extra] += acc
 
 
@@ -167,9 +168,15 @@ def _shortened(P, dims, q, dq, rates):
 @njit(cache=True)
 def _lengths(P, dims, q):
     """Node abscissae of both links and link 1's length, shortened (FlexibleArm._lengths)."""
+    _, _, _, de1, _, _, de2, _ = _shortened(P, dims, q, q, False)
+    return _abscissae(P, dims, de1, de2)
+
+
+@njit(cache=True)
+def _abscissae(P, dims, de1, de2):
+    """``X - delta`` of both links' nodes and link 1's shortened length."""
     n, m = dims[1], dims[2]
     o = _HEADER
-    _, _, _, de1, _, _, de2, _ = _shortened(P, dims, q, q, False)
     X1, X2 = np.empty(n), np.empty(m)
     for i in range(n):
         X1[i] = P[o + n + i] - de1[i]
@@ -181,12 +188,18 @@ def _lengths(P, dims, q):
 @njit(cache=True)
 def _stiffening_terms(P, dims, q, dq, h, X1, X2, l1):
     """Adds FlexibleArm._stiffening_terms to ``h`` (n_q,) at the shortened lengths."""
+    R1, R2, ge1, _, r1, ge2, _, r2 = _shortened(P, dims, q, dq, True)
+    _stiffening_forces(P, dims, q, dq, h, X1, X2, l1, R1, R2, ge1, r1, ge2, r2)
+
+
+@njit(cache=True)
+def _stiffening_forces(P, dims, q, dq, h, X1, X2, l1, R1, R2, ge1, r1, ge2, r2):
+    """:func:`_stiffening_terms` from the shortening already computed (:func:`_shortened`)."""
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
     o = _HEADER
     M1, M2, gam = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[1]
-    R1, R2, ge1, _, r1, ge2, _, r2 = _shortened(P, dims, q, dq, True)
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     dphi, dbeta = dq[ip], dq[ib]
@@ -363,6 +376,23 @@ def _solve_core(P, dims, q, rhs, out, l1, X1, X2):
 @njit(cache=True)
 def accel_full(P, dims, q, dq, tau, W, out):
     """ddq from M ddq = B tau - K q - D dq - h - G - F_c into ``out``; ``W`` scratch (>= n_q)."""
+    rhs = W[: dims[1] + dims[2] + dims[3] + dims[4] + 2]
+    if dims[5]:  # geometric stiffening: the shortening once, for h and for M
+        R1, R2, ge1, de1, r1, ge2, de2, r2 = _shortened(P, dims, q, dq, True)
+        X1e, X2e, l1e = _abscissae(P, dims, de1, de2)
+        _h_core(P, dims, q, dq, rhs, l1e, X2e)
+        _stiffening_forces(P, dims, q, dq, rhs, X1e, X2e, l1e, R1, R2, ge1, r1, ge2, r2)
+        _forces(P, dims, q, dq, tau, rhs)
+        _solve_core(P, dims, q, rhs, out, l1e, X1e, X2e)
+    else:
+        _h_full(P, dims, q, dq, rhs)
+        _forces(P, dims, q, dq, tau, rhs)
+        _solve_full(P, dims, q, rhs, out)
+
+
+@njit(cache=True)
+def _forces(P, dims, q, dq, tau, rhs):
+    """``rhs`` holding h becomes B tau - K q - D dq - h - G - F_c (n_q,)."""
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
@@ -375,8 +405,6 @@ def accel_full(P, dims, q, dq, tau, W, out):
     o += n + n * n + m * m
     grav, f1, f2, vf, ks1, ks2 = P[o + 2], P[o + 3], P[o + 4], P[o + 5], P[o + 6], P[o + 7]
     kv1, kv2 = P[o + 8 : o + 8 + n], P[o + 8 + n : o + 8 + n + m]
-    rhs = W[: ib + 2]
-    _h_full(P, dims, q, dq, rhs)
     t1, t2 = tau[0], tau[1]
     # slopes with stiffness and structural damping: e = s + a ds
     e1 = q[is1] + a1 * dq[is1] if has1 else 0.0
@@ -434,7 +462,6 @@ def accel_full(P, dims, q, dq, tau, W, out):
             su2 += M2[j] * q[n + j]
         rhs[ib] -= grav * (cb * sx2 - sb * su2)
         rhs[ip] -= grav * (cp * sx1 - sp * su1)
-    _solve_full(P, dims, q, rhs, out)
 
 
 #: the compiled mass solve ``(P, dims, q, rhs, out)`` for callers that keep ``pack_arm``'s arrays
