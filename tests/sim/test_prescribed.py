@@ -96,13 +96,23 @@ def test_vibration_after_a_slow_spin_up_has_the_stiffened_frequency():
     """Omega = 3 rad/s, below the first clamped frequency (3.94 rad/s): after T the beam
     vibrates at 4.15 rad/s in the rotating frame (sqrt(w1^2 - Omega^2) = 2.51 rad/s without
     the stiffening)."""
+    def residual(run):
+        u, t = run.joint2_deflection[run.t > PERIOD + 0.5], run.t[run.t > PERIOD + 0.5]
+        k = np.nonzero((u[:-1] < 0) & (u[1:] >= 0))[0]  # rising zero crossings, interpolated
+        tz = t[k] - u[k] * (t[k + 1] - t[k]) / (u[k + 1] - u[k])
+        return 2 * np.pi / np.mean(np.diff(tz))
+
     arm = beam(True)
     run = spin(arm, 3.0, 21.0)  # four periods after T
-    u, t = run.joint2_deflection[run.t > PERIOD + 0.5], run.t[run.t > PERIOD + 0.5]
-    # rising zero crossings, by linear interpolation
-    k = np.nonzero((u[:-1] < 0) & (u[1:] >= 0))[0]
-    tz = t[k] - u[k] * (t[k + 1] - t[k]) / (u[k + 1] - u[k])
-    w = 2 * np.pi / np.mean(np.diff(tz))
+    w = residual(run)
     assert w == pytest.approx(4.15, rel=0.01)
-    w_lin = 2 * np.pi * arm.natural_frequencies(joints="locked", spin=3.0)[0]
-    assert w == pytest.approx(w_lin, rel=2e-3)
+    assert w == pytest.approx(2 * np.pi * arm.natural_frequencies(joints="locked", spin=3.0)[0],
+                              rel=2e-3)
+    assert np.abs(run.joint2_deflection).max() == pytest.approx(0.283, rel=0.02)
+    assert not run.warnings
+    plain = beam(False)
+    run = spin(plain, 3.0, 23.0)  # the default model: softened, 30 % too large, and it warns
+    w1 = 2 * np.pi * plain.clamped_link_frequencies(1, 1)[0]
+    assert residual(run) == pytest.approx(np.sqrt(w1**2 - 9.0), rel=3e-3)
+    assert np.abs(run.joint2_deflection).max() == pytest.approx(0.368, rel=0.01)
+    assert [w for w in run.warnings if w.startswith("link 1 turns")]
