@@ -21,7 +21,8 @@ block of ``M``); the link-2 modes use link 2's nodal masses. A tip slope that
 is a coordinate (a housing or payload inertia rides on it) is part of its
 link's modes, with that inertia as its mass. Modes are scaled to unit tip
 deflection, so ``eta`` is in m. Gravity and the smoothed Coulomb friction are
-projected like every other force.
+projected like every other force, and so is geometric stiffening (the shortened
+abscissae make the kernel's sums depend on ``q``: O(n k^2) per call then).
 """
 
 from __future__ import annotations
@@ -101,7 +102,7 @@ class ReducedArm:
     This class is the plain NumPy reference: every term is the projection of
     :class:`~flexctl.model.arm.FlexibleArm`'s. The compiled kernel used by
     :func:`flexctl.sim.fast.simulate_fast` evaluates the same terms in O(k^2)
-    operations, independent of the element count.
+    operations, independent of the element count (O(n k^2) with geometric stiffening).
 
     Parameters
     ----------
@@ -200,13 +201,14 @@ class ReducedArm:
         ``G1 = P1^T (diag M1 + Gamma e_n e_n^T) P1 + Jh2 t1 t1^T``,
         ``H1 = P1^T diag(M1) P1``, ``G2 = P2^T diag(M2) P2``, the projected K,
         D, B, then the tail ``(Jp, g, f1, f2, v_f, M1_total X1, t2, mu1 =
-        P1^T M1_total)``; the head's J1, J2 include Jh2 and Jp.
+        P1^T M1_total)``; the head's J1, J2 include Jh2 and Jp. With geometric
+        stiffening ``P1``, ``P2``, the shortening forms of every node in the modes
+        (``Gm_p = Phi' G_p Phi``, (n, k1, k1) and (m, k2, k2)), ``M1, X1, M2, X2`` and
+        ``t1`` follow: the abscissae ``X - delta`` then change the sums above with
+        ``q``, which costs O(n k^2) per call instead of O(k^2). ``dims`` is ``(1, k1,
+        k2, stiffening, n, m)``.
         """
         a = self.arm
-        if a.geometric_stiffening:
-            raise ParameterError("the compiled modal model does not carry geometric stiffening "
-                                 "(its terms depend on every node's shortening); simulate the "
-                                 "full model (modes=None), or use ReducedArm's own methods")
         e_n = np.zeros(a.n)
         e_n[-1] = 1.0
         P1, P2 = self.Phi1[: a.n], self.Phi2[: a.m]
@@ -223,8 +225,64 @@ class ReducedArm:
             P2.T @ (a.M2[:, None] * P2), self.stiffness_matrix, self.damping_matrix,
             self.input_matrix, np.asarray(tail), t2, P1.T @ a.M1_total,
         ]
+        stiff = a.geometric_stiffening
+        if stiff:  # the shortening of every node, in the modes: delta_p = 1/2 eta' Gm_p eta
+            gm1 = np.einsum("ia,pij,jb->pab", self.Phi1, a._g1, self.Phi1)
+            gm2 = np.einsum("ia,pij,jb->pab", self.Phi2, a._g2, self.Phi2)
+            parts += [P1, P2, gm1, gm2, a.M1, a.X1, a.M2, a.X2, t1, [a.Jh2]]
         P = np.ascontiguousarray(np.concatenate([np.ravel(v) for v in parts]), dtype=np.float64)
-        return P, np.array([1, self.k1, self.k2], np.int64)
+        return P, np.array([1, self.k1, self.k2, int(stiff), a.n, a.m], np.int64)
+
+
+@njit(cache=True)
+def _modal_stiffening(q, dq, h, k1, k2, n, m, P1, P2, Y1, Y2, r1, r2, X1e, X2e, M1, M2, gam,
+                      l1, c, s, us, dus, dphi, dbeta):
+    """Adds ``T' E`` to ``h`` (r,), ``E`` the shortening's terms of the full model in node
+    space (:meth:`FlexibleArm._stiffening_terms`); ``Y`` holds ``Gm_p eta`` per node."""
+    U1, dU1, U2, dU2 = np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m)
+    for i in range(n):
+        for a in range(k1):
+            U1[i] += P1[i, a] * q[a]
+            dU1[i] += P1[i, a] * dq[a]
+    for j in range(m):
+        for a in range(k2):
+            U2[j] += P2[j, a] * q[k1 + a]
+            dU2[j] += P2[j, a] * dq[k1 + a]
+    F1, F2, e1, e2 = np.empty(n), np.empty(m), np.empty(n), np.empty(m)
+    rn = r1[n - 1]
+    s2v1, s2r2, s2x, s2v2, f2 = 0.0, 0.0, 0.0, 0.0, 0.0
+    for j in range(m):
+        v1y = dus + dphi * l1 - s * dbeta * U2[j] + c * (dU2[j] + dbeta * X2e[j])  # frame 1
+        v2y = s * dphi * us + c * (dus + dphi * l1) + dU2[j] + dbeta * X2e[j]  # frame 2
+        F2[j] = M2[j] * dbeta * v2y
+        f2 += M2[j] * v1y
+        s2v1 += M2[j] * (v1y + dphi * l1)
+        s2r2 += M2[j] * r2[j]
+        s2x += M2[j] * (c * X2e[j] - s * U2[j])
+        s2v2 += M2[j] * (v2y + dbeta * X2e[j]) * r2[j]
+    hp, hb = 0.0, 0.0
+    for i in range(n):
+        F1[i] = M1[i] * dphi * (dU1[i] + dphi * X1e[i])
+        e1[i] = -M1[i] * dphi * r1[i]
+        hp -= M1[i] * (dU1[i] + 2.0 * dphi * X1e[i]) * r1[i]
+    F1[n - 1] += dphi * f2
+    hp -= rn * s2v1 + dbeta * (s * us + c * l1) * s2r2
+    e1[n - 1] -= rn * dphi * gam + dbeta * c * s2r2
+    for j in range(m):
+        e2[j] = -rn * dphi * c * M2[j] - M2[j] * dbeta * r2[j]
+    hb -= rn * dphi * s2x + s2v2
+    for a in range(k1):
+        acc = 0.0
+        for i in range(n):
+            acc += P1[i, a] * e1[i] + F1[i] * Y1[i, a]
+        h[a] += acc
+    for a in range(k2):
+        acc = 0.0
+        for j in range(m):
+            acc += P2[j, a] * e2[j] + F2[j] * Y2[j, a]
+        h[k1 + a] += acc
+    h[k1 + k2] += hb
+    h[k1 + k2 + 1] += hp
 
 
 @njit(cache=True)
@@ -253,6 +311,62 @@ def accel_reduced(P, dims, q, dq, tau, W, out):
     mu1 = P[o + 6 + k2 : o + 6 + k2 + k1]
     rhs = W[:r]
     M = W[r : r + r * r].reshape((r, r))
+    stiff = dims[3] != 0
+    if stiff:  # shortened abscissae: the sums that hold X, l1 move with q
+        n, m = dims[4], dims[5]
+        o2 = o + 6 + k2 + k1
+        P1 = P[o2 : o2 + n * k1].reshape((n, k1))
+        o2 += n * k1
+        P2 = P[o2 : o2 + m * k2].reshape((m, k2))
+        o2 += m * k2
+        Gm1 = P[o2 : o2 + n * k1 * k1].reshape((n, k1, k1))
+        o2 += n * k1 * k1
+        Gm2 = P[o2 : o2 + m * k2 * k2].reshape((m, k2, k2))
+        o2 += m * k2 * k2
+        M1n, X1n = P[o2 : o2 + n], P[o2 + n : o2 + 2 * n]
+        M2n, X2n = P[o2 + 2 * n : o2 + 2 * n + m], P[o2 + 2 * n + m : o2 + 2 * n + 2 * m]
+        t1 = P[o2 + 2 * n + 2 * m : o2 + 2 * n + 2 * m + k1]
+        Jh2 = P[o2 + 2 * n + 2 * m + k1]
+        Y1, Y2 = np.empty((n, k1)), np.empty((m, k2))  # Gm_p eta of every node
+        X1e, X2e, r1, r2 = np.empty(n), np.empty(m), np.empty(n), np.empty(m)
+        for p_ in range(n):
+            dl, rt = 0.0, 0.0
+            for a in range(k1):
+                y = 0.0
+                for b in range(k1):
+                    y += Gm1[p_, a, b] * q[b]
+                Y1[p_, a] = y
+                dl += 0.5 * q[a] * y
+                rt += y * dq[a]
+            X1e[p_], r1[p_] = X1n[p_] - dl, rt
+        for p_ in range(m):
+            dl, rt = 0.0, 0.0
+            for a in range(k2):
+                y = 0.0
+                for b in range(k2):
+                    y += Gm2[p_, a, b] * q[k1 + b]
+                Y2[p_, a] = y
+                dl += 0.5 * q[k1 + a] * y
+                rt += y * dq[k1 + a]
+            X2e[p_], r2[p_] = X2n[p_] - dl, rt
+        l1 = X1e[n - 1]
+        sx2, sxx2, sxx1 = 0.0, 0.0, 0.0
+        for j in range(m):
+            sx2 += M2n[j] * X2e[j]
+            sxx2 += M2n[j] * X2e[j] ** 2
+        for i in range(n):
+            sxx1 += M1n[i] * X1e[i] ** 2
+        cphi, xi2 = np.empty(k1), np.empty(k2)
+        for a in range(k1):
+            v = gam * l1 * P1[n - 1, a] + Jh2 * t1[a]
+            for i in range(n):
+                v += P1[i, a] * M1n[i] * X1e[i]
+            cphi[a] = v
+        for a in range(k2):
+            v = 0.0
+            for j in range(m):
+                v += P2[j, a] * M2n[j] * X2e[j]
+            xi2[a] = v + Jp * t2[a]
 
     us, dus, su2, dsu2 = 0.0, 0.0, 0.0, 0.0
     for a in range(k1):
@@ -313,6 +427,9 @@ def accel_reduced(P, dims, q, dq, tau, W, out):
         rhs[k1 + a] = -(dbeta**2) * acc + ay * mu2[a]
     rhs[ib] = ay * sx2 + 2.0 * dbeta * e2gd + ax * su2
     rhs[ip] = 2.0 * dphi * e1hd + w1 * fx + w2 * fy
+    if stiff:  # FlexibleArm._stiffening_terms, projected on the modes
+        _modal_stiffening(q, dq, rhs, k1, k2, n, m, P1, P2, Y1, Y2, r1, r2, X1e, X2e, M1n, M2n,
+                          gam, l1, c, s, us, dus, dphi, dbeta)
 
     # rhs = B tau - K p - D dp - h
     for a in range(r):

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 from flexctl import ArmParameters, FlexibleArm, ParameterError
 from flexctl.model import fem
 from flexctl.model.linearization import linearize_numeric
-from flexctl.model.reduction import ReducedArm
+from flexctl.model.reduction import ReducedArm, accel_reduced
 from flexctl.sim import loop
 
 VARIANTS = [{}, {"joint2_inertia": 1e-3}, {"joint2_inertia": 2e-4, "payload_inertia": 1e-4},
@@ -105,8 +105,21 @@ def test_reduction_with_every_mode_is_the_full_model(kw):
     a = arm.accelerations(q, dq, tau)
     np.testing.assert_allclose(red.T @ red.accelerations(p, dp, tau), a, rtol=0,
                                atol=1e-9 * np.abs(a).max())
-    with pytest.raises(ParameterError, match="modal model"):
-        red.pack()
+
+
+@pytest.mark.parametrize("kw", [{}, {"joint2_inertia": 1e-3, "payload_inertia": 1e-4}])
+@pytest.mark.parametrize("modes", [(1, 1), (2, 3), None])
+def test_modal_kernel_matches_the_projection(kw, modes):
+    arm = stiff_arm((4, 3), **kw)
+    red = ReducedArm(arm, modes or tuple(c.size for c in arm.link_coordinates))
+    P, dims = red.pack()
+    rng = np.random.default_rng(6)
+    p, dp = random_state(red, rng, deflection=3e-3)
+    tau = rng.standard_normal(2)
+    out = np.empty(red.n_q)
+    accel_reduced(P, dims.astype(np.int32), p, dp, tau, np.empty(red.n_q + red.n_q**2), out)
+    a = red.accelerations(p, dp, tau)
+    np.testing.assert_allclose(out, a, rtol=0, atol=1e-11 * np.abs(a).max())
 
 
 def test_mass_matrix_stays_positive_definite_at_large_curved_deflections():
