@@ -225,3 +225,24 @@ def test_radau_starts_each_piece_afresh_as_scipy_does():
     a, b = (flexctl.simulate(arm, flexctl.PD(), man, 0.03, method="Radau", backend=be)
             for be in ("compiled", "scipy"))
     assert np.abs(a.x - b.x).max() <= 1e-12 * np.abs(b.x).max()
+
+
+@pytest.mark.parametrize("method", ["RK45", "Radau"])
+def test_geometric_stiffening_runs_on_the_compiled_path(method):
+    """A fast hub maneuver with stiffening: compiled and scipy paths agree, and the
+    stiffening changes the run (the links are spun at several rad/s)."""
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2), geometric_stiffening=True,
+                                                    structural_damping=1e-4))
+    man = flexctl.Maneuver(end=(2.0, 1.0), duration=0.3)
+    run = {b: flexctl.simulate(arm, flexctl.PD(), man, 0.4, backend=b, method=method,
+                               rtol=1e-9, atol=1e-12) for b in ("compiled", "scipy")}
+    assert run["compiled"].info["backend"] == "compiled"
+    scale = np.abs(run["scipy"].x).max(axis=0) + 1e-12
+    assert (np.abs(run["compiled"].x - run["scipy"].x) / scale).max() < 1e-5
+    plain = flexctl.FlexibleArm(arm.params.replace(geometric_stiffening=False))
+    other = flexctl.simulate(plain, flexctl.PD(), man, 0.4, method=method, rtol=1e-9, atol=1e-12)
+    u1, u1_plain = run["compiled"].x[:, : arm.n], other.x[:, : arm.n]
+    assert np.abs(u1 - u1_plain).max() > 1e-4 * np.abs(u1_plain).max()
+    modal = flexctl.simulate(arm, flexctl.PD(), man, 0.4, modes=2, method=method, rtol=1e-9,
+                             atol=1e-12)  # every mode of a 2 + 2 arm: the full model again
+    assert (np.abs(modal.x - run["compiled"].x) / scale).max() < 1e-5
