@@ -118,6 +118,12 @@ class FlexibleArm(ArmBase):
     stiffness_matrix, damping_matrix : ndarray, shape (n_q, n_q)
     input_matrix : ndarray, shape (n_q, 2)
         Generalized forces of (tau1, tau2): ``Q = input_matrix @ tau``.
+    geometric_stiffening : bool
+        Whether the links' axial shortening is in the kinetic energy (the
+        parameter of the same name; ``docs/geometric_stiffening.md``).
+    shortening : tuple of ndarray or None
+        With stiffening, the forms ``(S1, G1n, S2, R2)`` (n_q, n_q) of the geometric
+        stiffness at a spin rate (:meth:`spin_matrices`); ``None`` without.
     """
 
     def __init__(self, params: ArmParameters | None = None) -> None:
