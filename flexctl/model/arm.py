@@ -35,7 +35,7 @@ import scipy.linalg
 from ..errors import ConditioningWarning, ParameterError
 from . import fem
 from .base import ArmBase
-from .parameters import ArmParameters
+from .parameters import ArmParameters, check_real
 
 __all__ = ["FlexibleArm"]
 
@@ -118,6 +118,12 @@ class FlexibleArm(ArmBase):
     stiffness_matrix, damping_matrix : ndarray, shape (n_q, n_q)
     input_matrix : ndarray, shape (n_q, 2)
         Generalized forces of (tau1, tau2): ``Q = input_matrix @ tau``.
+    geometric_stiffening : bool
+        Whether the links' axial shortening is in the kinetic energy (the
+        parameter of the same name; ``docs/geometric_stiffening.md``).
+    shortening : tuple of ndarray or None
+        With stiffening, the forms ``(S1, G1n, S2, R2)`` (n_q, n_q) of the geometric
+        stiffness at a spin rate (:meth:`spin_matrices`); ``None`` without.
     """
 
     def __init__(self, params: ArmParameters | None = None) -> None:
@@ -182,6 +188,12 @@ class FlexibleArm(ArmBase):
             k2 = np.block([[kp2, kv2[:, None]], [kv2[None, :], np.array([[ks2]])]])
         self.link_coordinates = (idx1, idx2)
         self.link_stiffness = (k1, k2)
+        self.geometric_stiffening = params.geometric_stiffening
+        self.shortening = None
+        if self.geometric_stiffening:
+            self._g1 = fem.shortening_matrices(ei1, l1, n, self.i_s1 is not None)
+            self._g2 = fem.shortening_matrices(ei2, l2, m, self.i_s2 is not None)
+            self.shortening = self._shortening_forms()
         K = np.zeros((nq, nq))
         K[np.ix_(idx1, idx1)] = k1
         K[np.ix_(idx2, idx2)] = k2
@@ -211,6 +223,103 @@ class FlexibleArm(ArmBase):
         self.friction_velocity = params.friction_velocity
         self._rubbing = bool(np.any(self.friction))
 
+    def _shortening_forms(self) -> tuple[np.ndarray, ...]:
+        """The quadratic forms of the shortening at spin, each (n_q, n_q), in kg and kg m.
+
+        ``S1``: sum of ``M_i X_i G_i`` over link 1's nodes (link 2's mass at its tip),
+        ``G1n``: ``G_n`` of link 1's tip, ``S2``: sum of ``M_j X_j G_j`` over link 2,
+        ``R2``: sum of ``M_j G_j`` over link 2 (``G`` of :func:`fem.shortening_matrices`,
+        ``delta_i = 1/2 u' G_i u``); they make the geometric stiffness of
+        :meth:`spin_matrices` and the modal kernel's.
+        """
+        (idx1, idx2), nq = self.link_coordinates, self.n_q
+
+        def full(block, idx):
+            out = np.zeros((nq, nq))
+            out[np.ix_(idx, idx)] = block
+            return out
+
+        g1, g2 = self._g1, self._g2
+        return (full(np.einsum("i,ijk->jk", self.M1_total * self.X1, g1), idx1),
+                full(g1[-1], idx1), full(np.einsum("i,ijk->jk", self.M2 * self.X2, g2), idx2),
+                full(np.einsum("i,ijk->jk", self.M2, g2), idx2))
+
+    def foreshortening(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Axial shortening ``delta`` of every node from its link's deflection, in m.
+
+        ``delta_i = 1/2 u' G_i u`` (:func:`fem.shortening_matrices`, ``u`` the link's
+        elastic coordinates); zero when ``geometric_stiffening`` is off.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n_q,)
+
+        Returns
+        -------
+        delta1 : ndarray, shape (n,)
+        delta2 : ndarray, shape (m,)
+        """
+        if self.shortening is None:
+            return np.zeros(self.n), np.zeros(self.m)
+        q = np.asarray(q, dtype=float)
+        (c1, c2) = self.link_coordinates
+        u1, u2 = q[c1], q[c2]
+        return (0.5 * np.einsum("pij,i,j->p", self._g1, u1, u1),
+                0.5 * np.einsum("pij,i,j->p", self._g2, u2, u2))
+
+    def _lengths(self, q: np.ndarray):
+        """Node abscissae along each link and link 1's length, shortened when the links stiffen."""
+        if self.shortening is None:
+            return self.X1, self.X2, self.l1
+        d1, d2 = self.foreshortening(q)
+        X1 = self.X1 - d1
+        return X1, self.X2 - d2, X1[-1]
+
+    def _stiffening_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """What the shortening adds to ``h`` beyond the rigid terms at the shortened lengths.
+
+        The kinetic energy is the paper's with ``X -> X - delta(q)`` (the axial velocity
+        ``d delta/dt`` of the shortening left out), so Lagrange's equations gain
+        ``sum_p F_p G_p u - sum_p H_p d(delta_p)/dt``, with ``F_p = dT/dX_p`` and
+        ``H_p = d^2 T / (d dq dX_p)`` (``docs/geometric_stiffening.md``).
+        """
+        n, m, ip, ib = self.n, self.m, self.i_phi, self.i_beta
+        c1, c2 = self.link_coordinates
+        X1, X2, l1 = self._lengths(q)
+        M1, M2 = self.M1, self.M2
+        u1, u2 = q[:n], q[n : n + m]
+        du1, du2 = dq[:n], dq[n : n + m]
+        dphi, dbeta = dq[ip], dq[ib]
+        d = q[ib] - q[ip]
+        c, s = np.cos(d), np.sin(d)
+        us, dus = u1[-1], du1[-1]
+        g1 = self._g1 @ q[c1]  # (n, n1): G_p u of each node
+        g2 = self._g2 @ q[c2]
+        r1, r2 = g1 @ dq[c1], g2 @ dq[c2]  # d(delta_p)/dt
+        vy1 = du1 + dphi * X1  # link 1's nodes across the link, in frame 1
+        v1y = dus + dphi * l1 - s * dbeta * u2 + c * (du2 + dbeta * X2)  # link 2's, frame 1
+        v2y = s * dphi * us + c * (dus + dphi * l1) + du2 + dbeta * X2  # link 2's, frame 2
+        F1 = M1 * dphi * vy1
+        F1[-1] += dphi * (M2 @ v1y)
+        F2 = M2 * dbeta * v2y
+        E = np.zeros(self.n_q)
+        E[c1] += g1.T @ F1
+        E[c2] += g2.T @ F2
+        # - sum_p H_p r_p: link 1's own masses
+        E[:n] -= M1 * dphi * r1
+        E[ip] -= (M1 * (du1 + 2.0 * dphi * X1)) @ r1
+        # link 2's masses through link 1's tip (X_n = l1)
+        E[ip] -= r1[-1] * (M2 @ (v1y + dphi * l1))
+        E[n - 1] -= r1[-1] * dphi * self.Gamma
+        E[n : n + m] -= r1[-1] * dphi * c * M2
+        E[ib] -= r1[-1] * dphi * (M2 @ (c * X2 - s * u2))
+        # link 2's masses through their own abscissae
+        E[ib] -= (M2 * (v2y + dbeta * X2)) @ r2
+        E[ip] -= dbeta * (s * us + c * l1) * (M2 @ r2)
+        E[n - 1] -= dbeta * c * (M2 @ r2)
+        E[n : n + m] -= M2 * dbeta * r2
+        return E
+
     # ------------------------------------------------------------ bookkeeping
     def __repr__(self) -> str:
         return f"FlexibleArm(n_elements=({self.n}, {self.m}))"
@@ -234,12 +343,12 @@ class FlexibleArm(ArmBase):
         return x
 
     # ---------------------------------------------------------------- dynamics
-    def _link2_geometry(self, q: np.ndarray):
+    def _link2_geometry(self, q: np.ndarray, l1: float):
         """cos/sin of beta - phi and w = (S l1 - C U*, C l1 + S U*), U* = U1_n."""
         d = q[self.i_beta] - q[self.i_phi]
         c, s = np.cos(d), np.sin(d)
         us = q[self.i_U1n]
-        return c, s, s * self.l1 - c * us, c * self.l1 + s * us
+        return c, s, s * l1 - c * us, c * l1 + s * us
 
     def _arrow_blocks(self, q: np.ndarray):
         """Diagonal, coupling and 3x3 corner blocks of M(q), without the tip inertias.
@@ -253,8 +362,9 @@ class FlexibleArm(ArmBase):
         """
         n, m = self.n, self.m
         u1, u2 = q[:n], q[n : n + m]
-        c, s, w1, w2 = self._link2_geometry(q)
-        M1, M2, X1, X2, l1 = self.M1, self.M2, self.X1, self.X2, self.l1
+        X1, X2, l1 = self._lengths(q)
+        c, s, w1, w2 = self._link2_geometry(q, l1)
+        M1, M2 = self.M1, self.M2
         C2 = np.empty((m, 3))
         C2[:, 0] = M2 * c
         C2[:, 1] = M2 * X2
@@ -335,9 +445,10 @@ class FlexibleArm(ArmBase):
         u1, u2 = q[:n], q[n : n + m]
         du1, du2 = dq[:n], dq[n : n + m]
         dphi, dbeta = dq[self.i_phi], dq[self.i_beta]
-        c, s, w1, w2 = self._link2_geometry(q)
+        _, X2, l1 = self._lengths(q)
+        c, s, w1, w2 = self._link2_geometry(q, l1)
         dus = du1[-1]
-        M1, M2, X2 = self.M1, self.M2, self.X2
+        M1, M2 = self.M1, self.M2
         h = np.zeros(self.n_q)
         # link 1 nodes, in frame 1: acceleration at zero ddq is
         # (-2 dphi dU - dphi^2 X, -dphi^2 U)
@@ -351,6 +462,8 @@ class FlexibleArm(ArmBase):
         h[self.i_beta] = fy @ X2 - fx @ u2
         h[self.i_phi] += w1 * fx.sum() + w2 * fy.sum()
         h[self.i_U1n] += s * fx.sum() + c * fy.sum()
+        if self.shortening is not None:
+            h += self._stiffening_terms(q, dq)
         return h
 
     def generalized_forces(self, tau: np.ndarray) -> np.ndarray:
@@ -419,8 +532,8 @@ class FlexibleArm(ArmBase):
         B = self.input_matrix
         return (B * (np.asarray(self.friction) / self.friction_velocity)) @ B.T
 
-    def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``ddq`` from ``M ddq = B tau - K q - D dq - h - G - F_c``, shape (n_q,)."""
+    def accelerations_rhs(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``B tau - K q - D dq - h - G - F_c``: what ``M(q) ddq`` equals, shape (n_q,), SI."""
         rhs = self.input_matrix @ tau - self.stiffness_matrix @ q - self.velocity_terms(q, dq)
         if self._damped:
             rhs -= self.damping_matrix @ dq
@@ -428,7 +541,11 @@ class FlexibleArm(ArmBase):
             rhs -= self.gravity_forces(q)
         if self._rubbing:
             rhs -= self.friction_forces(dq)
-        return self.solve_mass(q, rhs)
+        return rhs
+
+    def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``ddq`` from ``M ddq = B tau - K q - D dq - h - G - F_c``, shape (n_q,)."""
+        return self.solve_mass(q, self.accelerations_rhs(q, dq, tau))
 
     def dynamics(self, t: float, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """First-order dynamics ``dx/dt = f(x, tau)``.
@@ -638,17 +755,94 @@ class FlexibleArm(ArmBase):
         lam = scipy.linalg.eigh(K, M, eigvals_only=True, subset_by_index=(0, k - 1))
         return np.sqrt(lam) / (2 * np.pi)
 
+    def spin_matrices(self, spin: float, phi: float = 0.0, beta: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        r"""Stiffness and gyroscopic matrices of the deflections while both joints turn at ``spin``.
+
+        The velocity terms linearised about the undeformed arm with
+        ``dphi = dbeta = spin`` and the deflections at rest, on the elastic
+        coordinates (the first ``n_flex``):
+
+        .. math::
+
+            K_\Omega = \frac{\partial h}{\partial q} = \Omega^2 (K_G - M_u), \qquad
+            C_\Omega = \frac{\partial h}{\partial \dot q},
+
+        with ``M_u`` the deflections' block of ``M`` (the centrifugal softening; the
+        tip slopes carry none), ``K_G = S1 + c sx2 G1n + S2 + c l1 R2`` the
+        geometric stiffness of the centripetal axial loads (zero without
+        ``geometric_stiffening``; the forms of ``shortening``) and ``C_Omega`` the skew
+        Coriolis coupling ``2 s Omega M2`` between link 1's tip and link 2's
+        nodes (``c, s`` of ``beta - phi``).
+
+        Parameters
+        ----------
+        spin : float
+            Rate of both joints in rad/s.
+        phi, beta : float
+            Pose in rad.
+
+        Returns
+        -------
+        K_spin : ndarray, shape (n_flex, n_flex)
+            In N/m (on translations).
+        C_spin : ndarray, shape (n_flex, n_flex)
+            In N s/m, skew-symmetric.
+        """
+        spin, phi, beta = (check_real(k, v) for k, v in
+                           (("spin", spin), ("phi", phi), ("beta", beta)))
+        nf, n, m = self.n_flex, self.n, self.m
+        q0 = self.pose_state(phi, beta)[: self.n_q]
+        c, s = np.cos(beta - phi), np.sin(beta - phi)
+        Mu = self.mass_matrix(q0)[:nf, :nf].copy()
+        Mu[n + m :, :] = Mu[:, n + m :] = 0.0  # a tip inertia turns at constant inertia
+        K = -Mu
+        if self.shortening is not None:
+            S1, G1n, S2, R2 = self.shortening
+            K = K + (S1 + c * float(self.M2 @ self.X2) * G1n + S2 + c * self.l1 * R2)[:nf, :nf]
+        C = np.zeros((nf, nf))
+        C[n : n + m, self.i_U1n] = 2.0 * s * spin * self.M2
+        C[self.i_U1n, n : n + m] = -2.0 * s * spin * self.M2
+        return spin**2 * K, C
+
     def natural_frequencies(
         self,
         phi: float = 0.0,
         beta: float = 0.0,
         joints: Literal["free", "locked"] = "free",
+        *,
+        spin: float = 0.0,
     ) -> np.ndarray:
         """Natural frequencies in Hz at a pose, ascending, rigid zero modes left out.
 
-        See :meth:`modes`.
+        See :meth:`modes`. With ``spin`` (rad/s, ``joints="locked"`` only, the
+        horizontal plane) both joints are driven at that constant rate and the
+        deflections vibrate about the undeformed arm with :meth:`spin_matrices`
+        added: ``M_f ddq + C_spin dq + (K + K_spin) q = 0``, frequencies in the
+        rotating link frames. The undeformed arm is the steady state when
+        ``beta = phi``; otherwise the spin also bends link 2 statically, which
+        this leaves out. Without ``geometric_stiffening`` the first frequency
+        falls with the spin (``sqrt(w1^2 - spin^2)`` for one link) and reaches
+        zero at the first clamped frequency: the paper's model then diverges.
         """
-        return self.modes(phi, beta, joints)[0]
+        spin = check_real("spin", spin)
+        if spin == 0.0:
+            return self.modes(phi, beta, joints)[0]
+        if joints != "locked" or self.g != 0.0:
+            raise ParameterError("natural frequencies at a spin rate need joints='locked' and "
+                                 "no gravity (the joints are driven at the spin rate)")
+        nf = self.n_flex
+        Ks, Cs = self.spin_matrices(spin, phi, beta)
+        M = self.mass_matrix(self.pose_state(phi, beta)[: self.n_q])[:nf, :nf]
+        K = self.stiffness_matrix[:nf, :nf] + Ks
+        if not np.any(Cs):
+            lam = _scaled_eigh(K, M)[0]
+            return np.sqrt(np.clip(lam, 0.0, None)) / (2 * np.pi)
+        # gyroscopic: the eigenvalues i w of the first-order form come in conjugate pairs
+        Minv = np.linalg.inv(M)
+        A = np.block([[np.zeros((nf, nf)), np.eye(nf)], [-Minv @ K, -Minv @ Cs]])
+        w = np.sort(np.abs(np.linalg.eigvals(A).imag))[::2]
+        return w / (2 * np.pi)
 
     # ------------------------------------------------- linear and IO systems
     # Thin forwarding methods so that ``arm.linearize(...)`` reads naturally; the work

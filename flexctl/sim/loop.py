@@ -23,13 +23,14 @@ from numba import njit, types
 from numba.extending import overload
 
 from .. import kernels as _kernels
+from ..model import fem
 from ..model.arm import FlexibleArm
 from ..model.reduction import accel_reduced
 from .linear import gravity_constants, gravity_state, rigid_arm_constants
 
 __all__ = [
     "FAIL_STEP", "FAIL_NONFINITE", "FAIL_STOPPED", "FAIL_BUDGET",
-    "pack_arm", "velocity_terms", "solve_mass", "accelerations", "accel_full",
+    "pack_arm", "velocity_terms", "solve_mass", "accelerations", "accel_full", "solve_full_kernel",
     "measure", "law_torque", "law_state", "continuous_law", "rhs", "rms", "rhs_scratch",
     "ff_constants", "sag_constants", "rigid_feedforward",
 ]
@@ -47,13 +48,18 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     -------
     P : ndarray, float64
         ``(l1, Gamma, J1, J2, a1, a2, c1, c2, M1, X1, M2, X2, bu, K1.ravel(),
-        K2.ravel(), Jh2, Jp, g, f1, f2, v_f, k_s1, k_s2, K_s1, K_s2)``: ``bu`` is
+        K2.ravel(), Jh2, Jp, g, f1, f2, v_f, k_s1, k_s2, K_s1, K_s2[, S1, G1n, S2,
+        R2])``: ``bu`` is
         the tau2 column on U1 (``K_slope / k_slope`` with link 1's slope
         condensed, else 0); ``K1``, ``K2`` are each link's stiffness on its
         deflections (K'' when the slope is condensed, K' when it is a
         coordinate, coupled to it through ``K_sk`` (n,) or (m,) and ``k_sk``).
+        With geometric stiffening ``R1`` (2n, n1), ``R2`` (2m, m1) (the nodal
+        deflections and rotations from each link's elastic coordinates,
+        :func:`flexctl.model.fem.rotation_recovery`) and each link's element
+        geometric matrix (4, 4) follow, raveled.
     dims : ndarray, int64
-        ``(kind = 0, n, m, has_s1, has_s2)``.
+        ``(kind = 0, n, m, has_s1, has_s2, stiffening)``.
     """
     p = arm.params
     (a1, a2), (c1, c2) = p.structural_damping, p.joint_damping
@@ -66,20 +72,194 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     parts = [np.asarray(head, float), arm.M1, arm.X1, arm.M2, arm.X2, bu,
              k1[:n, :n].ravel(), k2[:m, :m].ravel(), np.asarray(tail, float),
              k1[:n, n] if has1 else np.zeros(n), k2[:m, m] if has2 else np.zeros(m)]
+    stiff = arm.shortening is not None
+    if stiff:
+        (ei1, ei2), (l1, l2) = p.flexural_rigidity, p.length
+        parts += [fem.rotation_recovery(ei1, l1, n, has1).ravel(),
+                  fem.rotation_recovery(ei2, l2, m, has2).ravel(),
+                  fem.element_geometric_matrix(l1 / n).ravel(),
+                  fem.element_geometric_matrix(l2 / m).ravel()]
     return (np.ascontiguousarray(np.concatenate(parts)),
-            np.array([0, n, m, int(has1), int(has2)], np.int64))
+            np.array([0, n, m, int(has1), int(has2), int(stiff)], np.int64))
 
 
 # ----------------------------------------------------------------- kernels
 @njit(cache=True)
+def _stiff_offsets(dims):
+    """Offsets in P of R1, R2, link 1's and link 2's element geometric matrices."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
+    o = _HEADER + 4 * n + 3 * m + n * n + m * m + 8  # past M1..X2, bu, K1, K2, tail, K_s1, K_s2
+    o2 = o + 2 * n * (n + has1)
+    o3 = o2 + 2 * m * (m + has2)
+    return o, o2, o3, o3 + 16
+
+
+@njit(cache=True)
+def _link_shortening(R, Ge, q, dq, nn, off, extra, rates, d, dd, ge, delta, rate):
+    """One link: nodal DOFs ``d = R u`` (and ``dd = R du``), ``ge = G_e d_e`` per element,
+    the shortening ``delta`` of each node and (with ``rates``) its rate, as
+    FlexibleArm.foreshortening. ``u`` is ``q[off:off + nn]`` (and ``q[extra]``, the
+    tip slope, when ``R`` has one more column)."""
+    k = R.shape[1]
+    for r in range(nn):  # the deflections are coordinates: R's rows for them are the identity
+        d[2 * r], dd[2 * r] = q[off + r], dq[off + r]
+        a, b = 0.0, 0.0
+        for j in range(k):
+            i = off + j if j < nn else extra
+            a += R[2 * r + 1, j] * q[i]
+            if rates:
+                b += R[2 * r + 1, j] * dq[i]
+        d[2 * r + 1], dd[2 * r + 1] = a, b
+    acc, accr = 0.0, 0.0
+    de, dde = np.zeros(4), np.zeros(4)
+    for e in range(nn):  # element e joins node e (the root for e = 0) and node e + 1
+        for i in range(4):
+            r = 2 * e - 2 + i
+            de[i] = d[r] if r >= 0 else 0.0
+            dde[i] = dd[r] if r >= 0 else 0.0
+        for i in range(4):
+            g = 0.0
+            for j in range(4):
+                g += Ge[i, j] * de[j]
+            ge[4 * e + i] = g
+            acc += 0.5 * de[i] * g
+            accr += dde[i] * g
+        delta[e] = acc
+        rate[e] = accr
+
+
+@njit(cache=True)
+def _link_force(R, ge, F, nn, off, extra, h):
+    """Adds ``sum_p F_p G_p u`` to ``h`` at the link's coordinates: the element forces
+    ``N_e G_e d_e``, ``N_e = sum_{p >= e} F_p``, carried back through ``R^T``."""
+    f = np.zeros(2 * nn)
+    N = 0.0
+    for e in range(nn - 1, -1, -1):
+        N += F[e]
+        for i in range(4):
+            r = 2 * e - 2 + i
+            if r >= 0:
+                f[r] += N * ge[4 * e + i]
+    for j in range(R.shape[1]):
+        acc = f[2 * j] if j < nn else 0.0
+        for r in range(nn):
+            acc += R[2 * r + 1, j] * f[2 * r + 1]
+        h[off + j if j < nn else extra] += acc
+
+
+@njit(cache=True)
+def _shortened(P, dims, q, dq, rates):
+    """Shortening of both links (:func:`_link_shortening`): (d1, ge1, delta1, rate1,
+    d2, ge2, delta2, rate2)."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
+    o1, o2, o3, o4 = _stiff_offsets(dims)
+    R1 = P[o1:o2].reshape((2 * n, n + has1))
+    R2 = P[o2:o3].reshape((2 * m, m + has2))
+    G1, G2 = P[o3:o4].reshape((4, 4)), P[o4 : o4 + 16].reshape((4, 4))
+    d1, dd1, ge1, de1, r1 = np.empty(2 * n), np.empty(2 * n), np.empty(4 * n), np.empty(n), \
+        np.empty(n)
+    d2, dd2, ge2, de2, r2 = np.empty(2 * m), np.empty(2 * m), np.empty(4 * m), np.empty(m), \
+        np.empty(m)
+    _link_shortening(R1, G1, q, dq, n, 0, n + m, rates, d1, dd1, ge1, de1, r1)
+    _link_shortening(R2, G2, q, dq, m, n, n + m + has1, rates, d2, dd2, ge2, de2, r2)
+    return R1, R2, ge1, de1, r1, ge2, de2, r2
+
+
+@njit(cache=True)
+def _lengths(P, dims, q):
+    """Node abscissae of both links and link 1's length, shortened (FlexibleArm._lengths)."""
+    _, _, _, de1, _, _, de2, _ = _shortened(P, dims, q, q, False)
+    return _abscissae(P, dims, de1, de2)
+
+
+@njit(cache=True)
+def _abscissae(P, dims, de1, de2):
+    """``X - delta`` of both links' nodes and link 1's shortened length."""
+    n, m = dims[1], dims[2]
+    o = _HEADER
+    X1, X2 = np.empty(n), np.empty(m)
+    for i in range(n):
+        X1[i] = P[o + n + i] - de1[i]
+    for j in range(m):
+        X2[j] = P[o + 2 * n + m + j] - de2[j]
+    return X1, X2, X1[n - 1]
+
+
+@njit(cache=True)
+def _stiffening_terms(P, dims, q, dq, h, X1, X2, l1):
+    """Adds FlexibleArm._stiffening_terms to ``h`` (n_q,) at the shortened lengths."""
+    R1, R2, ge1, _, r1, ge2, _, r2 = _shortened(P, dims, q, dq, True)
+    _stiffening_forces(P, dims, q, dq, h, X1, X2, l1, R1, R2, ge1, r1, ge2, r2)
+
+
+@njit(cache=True)
+def _stiffening_forces(P, dims, q, dq, h, X1, X2, l1, R1, R2, ge1, r1, ge2, r2):
+    """:func:`_stiffening_terms` from the shortening already computed (:func:`_shortened`)."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
+    ib = n + m + has1 + has2
+    ip = ib + 1
+    o = _HEADER
+    M1, M2, gam = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[1]
+    d = q[ib] - q[ip]
+    c, s = math.cos(d), math.sin(d)
+    dphi, dbeta = dq[ip], dq[ib]
+    us, dus = q[n - 1], dq[n - 1]
+    F1, F2 = np.empty(n), np.empty(m)
+    s2v1, s2r2, s2x, s2v2 = 0.0, 0.0, 0.0, 0.0
+    hb, hp = 0.0, 0.0
+    for j in range(m):
+        u2, du2 = q[n + j], dq[n + j]
+        v1y = dus + dphi * l1 - s * dbeta * u2 + c * (du2 + dbeta * X2[j])  # in frame 1
+        v2y = s * dphi * us + c * (dus + dphi * l1) + du2 + dbeta * X2[j]  # in frame 2
+        F2[j] = M2[j] * dbeta * v2y
+        s2v1 += M2[j] * (v1y + dphi * l1)
+        s2r2 += M2[j] * r2[j]
+        s2x += M2[j] * (c * X2[j] - s * u2)
+        s2v2 += M2[j] * (v2y + dbeta * X2[j]) * r2[j]
+        h[n + j] -= M2[j] * dbeta * r2[j]
+    for i in range(n):
+        F1[i] = M1[i] * dphi * (dq[i] + dphi * X1[i])
+        h[i] -= M1[i] * dphi * r1[i]
+        hp -= M1[i] * (dq[i] + 2.0 * dphi * X1[i]) * r1[i]
+    f2 = 0.0
+    for j in range(m):
+        v1y = dus + dphi * l1 - s * dbeta * q[n + j] + c * (dq[n + j] + dbeta * X2[j])
+        f2 += M2[j] * v1y
+    F1[n - 1] += dphi * f2
+    rn = r1[n - 1]
+    # link 2's masses through link 1's tip, then through their own abscissae
+    hp -= rn * s2v1 + dbeta * (s * us + c * l1) * s2r2
+    h[n - 1] -= rn * dphi * gam + dbeta * c * s2r2
+    for j in range(m):
+        h[n + j] -= rn * dphi * c * M2[j]
+    hb -= rn * dphi * s2x + s2v2
+    h[ip] += hp
+    h[ib] += hb
+    _link_force(R1, ge1, F1, n, 0, n + m, h)
+    _link_force(R2, ge2, F2, m, n, n + m + has1, h)
+
+
+@njit(cache=True)
 def _h_full(P, dims, q, dq, h):
     """Velocity terms h(q, dq) into ``h`` (n_q,), as FlexibleArm.velocity_terms."""
     n, m = dims[1], dims[2]
+    o = _HEADER
+    if dims[5]:  # geometric stiffening: the shortened lengths, then the shortening's terms
+        X1e, X2e, l1e = _lengths(P, dims, q)
+        _h_core(P, dims, q, dq, h, l1e, X2e)
+        _stiffening_terms(P, dims, q, dq, h, X1e, X2e, l1e)
+    else:
+        _h_core(P, dims, q, dq, h, P[0], P[o + 2 * n + m : o + 2 * n + 2 * m])
+
+
+@njit(cache=True)
+def _h_core(P, dims, q, dq, h, l1, X2):
+    """:func:`_h_full` for link 1's length ``l1`` and link 2's node abscissae ``X2``."""
+    n, m = dims[1], dims[2]
     ib = n + m + dims[3] + dims[4]
     ip = ib + 1
-    l1 = P[0]
     o = _HEADER
-    M1, M2, X2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[o + 2 * n + m : o + 2 * n + 2 * m]
+    M1, M2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     us = q[n - 1]
@@ -114,17 +294,30 @@ def _solve_full(P, dims, q, rhs, out):
     entry (the housing or payload inertia J) coupled by J to phi (s1) or beta
     (s2): it adds J to that corner entry and the Schur complement removes it
     again, so S is unchanged and only the right-hand side and the
-    back-substitution see it.
+    back-substitution see it. With geometric stiffening ``M`` is the same at
+    the shortened lengths.
     """
+    n, m = dims[1], dims[2]
+    o = _HEADER
+    if dims[5]:
+        X1e, X2e, l1e = _lengths(P, dims, q)
+        _solve_core(P, dims, q, rhs, out, l1e, X1e, X2e)
+    else:
+        _solve_core(P, dims, q, rhs, out, P[0], P[o + n : o + 2 * n],
+                    P[o + 2 * n + m : o + 2 * n + 2 * m])
+
+
+@njit(cache=True)
+def _solve_core(P, dims, q, rhs, out, l1, X1, X2):
+    """:func:`_solve_full` for link 1's length ``l1`` and node abscissae ``X1``, ``X2``."""
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
-    l1, gam, J1, J2 = P[0], P[1], P[2], P[3]
+    gam, J1, J2 = P[1], P[2], P[3]
     jo = _HEADER + 3 * n + 2 * m + n * n + m * m
     Jh2, Jp = P[jo], P[jo + 1]
     o = _HEADER
-    M1, X1 = P[o : o + n], P[o + n : o + 2 * n]
-    M2, X2 = P[o + 2 * n : o + 2 * n + m], P[o + 2 * n + m : o + 2 * n + 2 * m]
+    M1, M2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     us = q[n - 1]
@@ -183,6 +376,23 @@ def _solve_full(P, dims, q, rhs, out):
 @njit(cache=True)
 def accel_full(P, dims, q, dq, tau, W, out):
     """ddq from M ddq = B tau - K q - D dq - h - G - F_c into ``out``; ``W`` scratch (>= n_q)."""
+    rhs = W[: dims[1] + dims[2] + dims[3] + dims[4] + 2]
+    if dims[5]:  # geometric stiffening: the shortening once, for h and for M
+        R1, R2, ge1, de1, r1, ge2, de2, r2 = _shortened(P, dims, q, dq, True)
+        X1e, X2e, l1e = _abscissae(P, dims, de1, de2)
+        _h_core(P, dims, q, dq, rhs, l1e, X2e)
+        _stiffening_forces(P, dims, q, dq, rhs, X1e, X2e, l1e, R1, R2, ge1, r1, ge2, r2)
+        _forces(P, dims, q, dq, tau, rhs)
+        _solve_core(P, dims, q, rhs, out, l1e, X1e, X2e)
+    else:
+        _h_full(P, dims, q, dq, rhs)
+        _forces(P, dims, q, dq, tau, rhs)
+        _solve_full(P, dims, q, rhs, out)
+
+
+@njit(cache=True)
+def _forces(P, dims, q, dq, tau, rhs):
+    """``rhs`` holding h becomes B tau - K q - D dq - h - G - F_c (n_q,)."""
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
@@ -195,8 +405,6 @@ def accel_full(P, dims, q, dq, tau, W, out):
     o += n + n * n + m * m
     grav, f1, f2, vf, ks1, ks2 = P[o + 2], P[o + 3], P[o + 4], P[o + 5], P[o + 6], P[o + 7]
     kv1, kv2 = P[o + 8 : o + 8 + n], P[o + 8 + n : o + 8 + n + m]
-    rhs = W[: ib + 2]
-    _h_full(P, dims, q, dq, rhs)
     t1, t2 = tau[0], tau[1]
     # slopes with stiffness and structural damping: e = s + a ds
     e1 = q[is1] + a1 * dq[is1] if has1 else 0.0
@@ -214,10 +422,10 @@ def accel_full(P, dims, q, dq, tau, W, out):
             acc += K2[j, k] * (q[n + k] + a2 * dq[n + k])
         acc2 += kv2[j] * (q[n + j] + a2 * dq[n + j])
         rhs[n + j] = -acc - rhs[n + j]
-    if has1:  # Q_s1 = -tau2
-        rhs[is1] = -t2 - acc1 - ks1 * e1
+    if has1:  # Q_s1 = -tau2; h on a slope is zero unless the links stiffen
+        rhs[is1] = -t2 - acc1 - ks1 * e1 - rhs[is1]
     if has2:
-        rhs[is2] = -acc2 - ks2 * e2
+        rhs[is2] = -acc2 - ks2 * e2 - rhs[is2]
     rhs[ib] = t2 - rhs[ib]
     rhs[ip] = t1 - t2 - c1 * dq[ip] - rhs[ip]
     if f1 != 0.0:  # smoothed Coulomb friction on dphi/dt
@@ -254,7 +462,10 @@ def accel_full(P, dims, q, dq, tau, W, out):
             su2 += M2[j] * q[n + j]
         rhs[ib] -= grav * (cb * sx2 - sb * su2)
         rhs[ip] -= grav * (cp * sx1 - sp * su1)
-    _solve_full(P, dims, q, rhs, out)
+
+
+#: the compiled mass solve ``(P, dims, q, rhs, out)`` for callers that keep ``pack_arm``'s arrays
+solve_full_kernel = _solve_full
 
 
 # --------------------------------------------------- Python-facing wrappers
