@@ -567,8 +567,10 @@ def cmd_design_robust(args: argparse.Namespace) -> int:
     if args.out is not None and d.certified:
         from .io.gains import save_gains
 
-        save_gains(args.out, d.controller, arm=arm, certificate=d.certificate,
-                   metadata={"robust_design": {"route": d.route, "knobs": d.knobs}})
+        meta: dict[str, Any] = {"robust_design": {"route": d.route, "knobs": d.knobs}}
+        if d.mesh_certificate is not None:
+            meta["mesh_certificate"] = d.mesh_certificate.to_dict()
+        save_gains(args.out, d.controller, arm=arm, certificate=d.certificate, metadata=meta)
         data["gains_file"] = str(args.out)
         text += f"\ngains written to {args.out}"
     elif args.out is not None:

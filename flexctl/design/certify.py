@@ -326,6 +326,8 @@ class Certificate:
     requirements : Requirements
     elapsed_s : float
         Wall time in s.
+    mesh : (int, int) or None
+        Elements per link of the arms checked (None: the design arm's mesh).
     """
 
     verdict: str
@@ -335,6 +337,7 @@ class Certificate:
     uncertainty: Uncertainty
     requirements: Requirements
     elapsed_s: float = field(default=0.0)
+    mesh: tuple[int, int] | None = None
 
     def to_frame(self) -> pd.DataFrame:
         """The table of every point (a copy)."""
@@ -350,7 +353,8 @@ class Certificate:
                 "worst": {k: clean(v) for k, v in self.worst.items()},
                 "requirements": dataclasses.asdict(self.requirements),
                 "uncertainty": self.uncertainty.to_dict(), "points": int(len(self.table)),
-                "refined_points": int(self.table.refined.sum()), "elapsed_s": self.elapsed_s}
+                "refined_points": int(self.table.refined.sum()), "elapsed_s": self.elapsed_s,
+                "mesh": None if self.mesh is None else list(self.mesh)}
 
     def figure(self):
         """Least damping ratio (and the required margins) at every point, failures marked.
@@ -369,7 +373,9 @@ class Certificate:
                 "unstable": "The controller is NOT robustly stable"}[self.verdict]
         req = self.requirements
         text = (f"{head} over {n} points ({int(self.table.refined.sum())} refined between "
-                f"neighbours) of {_describe(self.uncertainty)}; stable means every mode damped "
+                f"neighbours) of {_describe(self.uncertainty)}"
+                + ("" if self.mesh is None else f", on arms of {self.mesh[0]}+{self.mesh[1]} "
+                   "elements") + f"; stable means every mode damped "
                 f"more than {req.damping_floor:g}" + (
                     f" and every sampled pole inside |z| < 1 - {req.stability_radius:g}"))
         if self.failures:
@@ -530,7 +536,7 @@ def certify(
             "where", "error"]
     return Certificate(verdict=verdict, table=table[cols], worst=worst,
                        failures=tuple(failures), uncertainty=uncertainty, requirements=req,
-                       elapsed_s=time.perf_counter() - t0)
+                       elapsed_s=time.perf_counter() - t0, mesh=mesh)
 
 
 def _pose_of(arm, controller) -> tuple[float, float]:

@@ -161,7 +161,9 @@ class RobustDesign:
     route : str
     knobs : dict
     certificate : Certificate or None
-        The chosen candidate's certificate on the full grid (on ``mesh`` when given).
+        The chosen candidate's certificate on the full grid, on the design mesh.
+    mesh_certificate : Certificate or None
+        The same on the finer ``mesh`` when one was given (and the design mesh passed).
     candidates : tuple of Candidate
         Everything tried, in order.
     sample_time : float
@@ -180,6 +182,7 @@ class RobustDesign:
     requirements: Requirements
     uncertainty: Uncertainty
     elapsed_s: float = field(default=0.0)
+    mesh_certificate: Certificate | None = None
 
     def to_frame(self) -> pd.DataFrame:
         """One row per candidate: route, knobs, screening verdict, worst disk margin,
@@ -204,6 +207,8 @@ class RobustDesign:
         return {"certified": self.certified, "route": self.route, "knobs": dict(self.knobs),
                 "sample_time": self.sample_time,
                 "certificate": None if self.certificate is None else self.certificate.to_dict(),
+                "mesh_certificate": None if self.mesh_certificate is None
+                else self.mesh_certificate.to_dict(),
                 "candidates": table.to_dict(orient="records"), "elapsed_s": self.elapsed_s}
 
     def __str__(self) -> str:
@@ -219,7 +224,10 @@ class RobustDesign:
         else:
             head = (f"NO candidate meets the requirements at T = {self.sample_time:g} s "
                     f"({n} tried); the closest is {self.route} ({knobs}). ")
-        return head + (str(self.certificate) if self.certificate is not None else "")
+        text = head + (str(self.certificate) if self.certificate is not None else "")
+        if self.mesh_certificate is not None:
+            text += " " + str(self.mesh_certificate)
+        return text
 
 
 def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, dict]:
@@ -370,13 +378,15 @@ def design_robust(
 
     passing = sorted((c for c in results if c.passed), key=lambda c: c.residual_tip_rms_m)
     chosen, cert, certified = None, None, False
+    fine = None
     for c in passing:  # the best performer that also holds on the full grid (and mesh)
         cert = certify(arm, c.controller, uncertainty, req, n_per_range=n_per_range,
                        executor=executor)
+        fine = None
         if cert.verdict == "robust" and mesh is not None:
-            cert = certify(arm, c.controller, uncertainty, req, n_per_range=n_per_range,
+            fine = certify(arm, c.controller, uncertainty, req, n_per_range=n_per_range,
                            mesh=mesh, executor=executor)
-        if cert.verdict == "robust":
+        if cert.verdict == "robust" and (fine is None or fine.verdict == "robust"):
             chosen, certified = c, True
             break
     if chosen is None:
@@ -390,5 +400,6 @@ def design_robust(
         return RobustDesign(None, False, "", {}, None, tuple(results), T, req, uncertainty,
                             time.perf_counter() - t0)
     return RobustDesign(chosen.controller, certified, chosen.route, dict(chosen.knobs), cert,
-                        tuple(results), T, req, uncertainty, time.perf_counter() - t0)
+                        tuple(results), T, req, uncertainty, time.perf_counter() - t0,
+                        mesh_certificate=fine)
 
