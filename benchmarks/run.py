@@ -550,7 +550,34 @@ def print_table(rows):
 
 
 SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "design",
-            "analysis", "filters")
+            "analysis", "filters", "robust")
+
+
+def robust(rows, quick):
+    """Robust design: a certificate over the default set (270 points) and one design_robust."""
+    from flexctl.demo import reference_designs
+
+    arm = arm_of(4)
+    lqg = reference_designs(arm)["LQG"]
+    nan = float("nan")
+    tc, cert = timed(lambda: flexctl.certify(arm, lqg, flexctl.DEFAULT_UNCERTAINTY,
+                                             flexctl.Requirements(disk_margin=0.3)), 1)
+    rows.append(("certify", 4, f"demo LQG over the default set ({len(cert.table)} points, "
+                 "serial)", tc, nan, 0, nan))
+    u = flexctl.Uncertainty(payload_mass=(0, 0.01), structural_damping=(1e-4, 1e-3),
+                            flexural_rigidity_scale=(0.9, 1.1), delay_samples=(0, 1),
+                            poses=[(0.768, 0.384), (0, 1.5), (0.3, 0.3)])
+    # quick: the winning route alone, certified on the design mesh; else every route and 8+8
+    cands = [("hinf", {"bandwidth": 0.5, "rolloff": 5.0, "delay": 3e-3,
+                       "design_damping": 1e-4})] if quick else None
+    td, d = timed(lambda: flexctl.design_robust(
+        arm, u, flexctl.Requirements(disk_margin=0.3), sample_time=2e-3, candidates=cands,
+        mesh=None if quick else (8, 8)), 1)
+    rows.append(("design_robust", 4, f"{len(d.candidates)} candidate(s), issue set"
+                 + ("" if quick else ", certified on 8+8"), td, nan, 0, nan))
+    return [f"certify: demo LQG {cert.verdict} over {len(cert.table)} points; design_robust: "
+            f"{d.route} {'certified' if d.certified else 'NOT certified'}, worst disk margin "
+            f"{d.certificate.table.disk_margin.min():.3g}"]
 
 
 def main(argv=None) -> int:
@@ -588,6 +615,8 @@ def main(argv=None) -> int:
         notes += analysis(rows, repeat)
     if "filters" in only:
         notes += filters(rows, repeat, args.quick)
+    if "robust" in only:
+        notes += robust(rows, args.quick)
     print(f"flexctl benchmarks, {os.cpu_count()} cores, rtol {TOL['rtol']:g}, atol {TOL['atol']:g};"
           f" converged reference: compiled RK45 at rtol {TIGHT['rtol']:g}")
     print()
