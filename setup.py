@@ -6,6 +6,9 @@ runs into ``flexctl/_kernels`` of the build, so the first run after ``pip instal
 compiles nothing (see :mod:`flexctl.kernels`). The kernels are an optimisation: if they
 cannot be built, the package is built without them and says so, and runs compile on
 first use as before. ``FLEXCTL_BUILD_KERNELS=0`` skips them; editable installs skip them.
+A build is kept in ``~/.cache/flexctl/kernels`` (``FLEXCTL_KERNEL_CACHE``; empty: no cache)
+and copied by the next install of the same sources on the same Python, numba and CPU
+(:func:`flexctl.kernels_build.build_cached`).
 """
 
 import os
@@ -24,8 +27,9 @@ class build_py_with_kernels(build_py):
             return
         target = os.path.join(self.build_lib, "flexctl", "_kernels")
         code = ("import sys; sys.path.insert(0, sys.argv[1]); import flexctl.kernels_build as k; "
-                "print(f'flexctl: {len(k.build(sys.argv[2], quiet=True))} kernels compiled "
-                "into the package')")
+                "names, how = k.build_cached(sys.argv[2], quiet=True); "
+                "print(f'flexctl: {len(names)} kernels {how} into the package' + "
+                "(f' (from {k.cache_directory()})' if how == 'cached' else ''))")
         run = subprocess.run([sys.executable, "-c", code, self.build_lib, target],
                              capture_output=True, text=True)
         if run.returncode == 0:

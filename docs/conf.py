@@ -1,8 +1,9 @@
 """Sphinx configuration of the flexctl documentation.
 
 Build: ``pip install '.[docs]' && sphinx-build -W -b html docs docs/_build/html``.
-The notebooks are executed at build time with the small settings of the test
-suite (``FLEXCTL_FAST=1``); ``FLEXCTL_DOCS_EXECUTE=off`` renders them without
+The notebooks are executed at build time at their full settings, so the pages show the
+numbers and figures their prose describes (``FLEXCTL_FAST=1`` runs them with the test
+suite's small settings instead); ``FLEXCTL_DOCS_EXECUTE=off`` renders them without
 running them (the test suite does, since it executes them on its own).
 """
 
@@ -19,8 +20,12 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("FLEXCTL_FAST", "1")
-os.environ.setdefault("MPLBACKEND", "Agg")
+# the notebooks run in copies under _generated/: they find the example arms through this
+os.environ.setdefault("FLEXCTL_EXAMPLES", str(ROOT / "examples"))
+# the kernels that execute the notebooks inherit this environment: a non-interactive backend
+# (Agg, as a test run or CI sets) would leave the rendered pages without their figures
+if os.environ.get("MPLBACKEND", "").lower() in ("", "agg"):
+    os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
 
 import flexctl  # noqa: E402
 
@@ -102,8 +107,9 @@ def _write_generated() -> None:
         "# Guide\n\nThe README, section by section.\n\n```{toctree}\n:maxdepth: 1\n\n"
         + "\n".join(toc) + "\n```\n", encoding="utf-8")
     (GENERATED / "notebooks.md").write_text(
-        "# Notebooks\n\nExecuted when the documentation is built, with the small settings "
-        "of the test suite.\n\n```{toctree}\n:maxdepth: 1\n\n"
+        "# Notebooks\n\nExecuted when the documentation is built"
+        + (", with the small settings of the test suite" if os.environ.get("FLEXCTL_FAST") == "1"
+           else ", at their full settings") + ".\n\n```{toctree}\n:maxdepth: 1\n\n"
         + "\n".join(f"notebooks/{nb.stem}" for nb in
                      sorted((ROOT / "notebooks").glob("*.ipynb"))) + "\n```\n",
         encoding="utf-8")

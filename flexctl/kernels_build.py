@@ -9,7 +9,13 @@ front ends, and :mod:`flexctl.kernels`, which every stage imports, imports none 
 
 from __future__ import annotations
 
+import hashlib
 import os
+import platform
+import shutil
+import sys
+import tempfile
+from pathlib import Path
 
 from . import kernels
 
@@ -67,3 +73,83 @@ def build(directory: str | os.PathLike, *, quiet: bool = False) -> list[str]:
         If the build fails; the message ends with the interpreter's last error line.
     """
     return kernels.build(directory, quiet=quiet, workload=WORKLOAD)
+
+
+def cache_key() -> str:
+    """What a build's machine code depends on: the kernel sources (:func:`flexctl.kernels.
+    source_stamp`), the Python and numba versions and the host CPU that numba compiles for."""
+    import numba
+    from llvmlite import binding
+
+    digest = hashlib.sha256(kernels.source_stamp())
+    for part in (sys.version, numba.__version__, platform.machine(),
+                 binding.get_host_cpu_name(), binding.get_host_cpu_features().flatten()):
+        digest.update(str(part).encode())
+    return digest.hexdigest()[:32]
+
+
+def cache_directory() -> Path | None:
+    """Where builds are kept for the next install: ``FLEXCTL_KERNEL_CACHE`` (empty: none), else
+    ``$XDG_CACHE_HOME/flexctl/kernels`` (``~/.cache/flexctl/kernels``)."""
+    value = os.environ.get("FLEXCTL_KERNEL_CACHE")
+    if value is not None:
+        return Path(value) if value else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "flexctl" / "kernels"
+
+
+def build_cached(directory: str | os.PathLike, *, quiet: bool = False,
+                 workload: str = WORKLOAD) -> tuple[list[str], str]:
+    """:func:`build`, or a copy of the same build kept by an earlier install.
+
+    ``pip install .``, ``pip install '.[test]'`` and ``pip install '.[docs]'`` each build the
+    package afresh; the kernels of the same sources, Python, numba and CPU are the same
+    machine code, so the first build is kept under :func:`cache_directory` (by
+    :func:`cache_key`) and later builds copy it instead of compiling for a minute. A cache
+    that cannot be read or written is skipped.
+
+    Parameters
+    ----------
+    directory : path-like
+        Where the kernels go (a previous build there is replaced).
+    quiet : bool
+        Hide the compiler's output.
+    workload : str
+        ``"module:function"`` that compiles them (:data:`WORKLOAD`); part of the key.
+
+    Returns
+    -------
+    (list of str, str)
+        The kernels, and ``"compiled"`` or ``"cached"``.
+    """
+    target = Path(directory)
+    root = cache_directory()
+    key = hashlib.sha256(f"{cache_key()} {workload}".encode()).hexdigest()[:32]
+    entry = None if root is None else root / key
+    if entry is not None and entry.is_dir() and any(entry.rglob("*.nbi")):
+        try:
+            work = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=target.parent))
+            shutil.rmtree(work)
+            shutil.copytree(entry, work)
+            if target.exists():
+                shutil.rmtree(target)
+            work.rename(target)
+            names = sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
+                           for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
+            return names, "cached"
+        except OSError:
+            pass  # an unreadable cache: compile
+    names = kernels.build(target, quiet=quiet, workload=workload)
+    if entry is not None:
+        try:  # kept aside and renamed in whole, so a concurrent install never reads half
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=".kernels-", dir=entry.parent))
+            shutil.rmtree(tmp)
+            shutil.copytree(target, tmp)
+            try:
+                tmp.rename(entry)
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)  # another install kept it first
+        except OSError:
+            pass
+    return names, "compiled"

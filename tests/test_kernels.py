@@ -170,3 +170,25 @@ def test_the_installation_ships_usable_kernels(tmp_path):
     where, total, usable = json.loads(out.stdout.splitlines()[-1])
     assert Path(where).resolve().parent == package.resolve()
     assert total >= 30 and usable == total, (total, usable)
+
+
+def test_a_second_build_of_the_same_sources_copies_the_first(shipped, tmp_path, monkeypatch):
+    from flexctl import kernels_build
+
+    monkeypatch.setenv("FLEXCTL_KERNEL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("PYTHONPATH", str(shipped.parent))  # where tiny_workload lives
+    first, how = kernels_build.build_cached(tmp_path / "a", quiet=True,
+                                            workload="tiny_workload:run")
+    assert how == "compiled" and first == ["flexctl.sim.loop.rms"]
+    again, how = kernels_build.build_cached(tmp_path / "b", quiet=True,
+                                            workload="tiny_workload:run")
+    assert how == "cached" and again == first
+    names = sorted(p.name for p in (tmp_path / "b").rglob("*") if p.is_file())
+    assert names == sorted(p.name for p in (tmp_path / "a").rglob("*") if p.is_file())
+    # the copy is what a fresh process loads
+    got = _probe(tmp_path, FLEXCTL_KERNELS=str(tmp_path / "b"))
+    assert got["hits"] == 1 and got["compiled"] == 0
+    # another key (here: no cache at all) compiles
+    monkeypatch.setenv("FLEXCTL_KERNEL_CACHE", "")
+    assert kernels_build.build_cached(tmp_path / "c", quiet=True,
+                                      workload="tiny_workload:run")[1] == "compiled"
