@@ -632,6 +632,23 @@ def cmd_export_c(args: argparse.Namespace) -> int:
             raise ParameterError(f"--reduce needs the arm: {args.gains} stores none")
         reduced = reduce_lqg(ctrl, args.reduce, arm=gf.arm)
         ctrl = reduced.controller
+    existing = [str(args.out / f"{args.name}{ext}") for ext in (".h", ".c")
+                if (args.out / f"{args.name}{ext}").exists()]
+    if existing and not args.force:
+        raise ParameterError(f"{', '.join(existing)} exist(s); --force replaces them")
+    # code for hardware: refuse a law whose closed loop is known to be unstable
+    if reduced is not None:
+        verdict = reduced.stability.get("verdict", "")
+        what = f"reduced to {reduced.order} states"
+    elif gf.arm is not None:
+        verdict = "stable" if _analyze(gf.arm, ctrl, gf.design_pose or (0.0, 0.0)).stable \
+            else "unstable"
+        what = f"at its design pose {tuple(gf.design_pose or (0.0, 0.0))}"
+    else:
+        verdict, what = "", ""
+    if verdict.startswith("unstable") and not args.force:
+        raise ParameterError(f"the closed loop of {args.gains} {what} is NOT stable: no code "
+                             "written (--force writes it anyway)")
     ex = export_c(ctrl, args.out, name=args.name, real=args.real, arm=gf.arm,
                   torque_limit=limit, source=str(args.gains), force=args.force)
     ops = ex.operations
@@ -1204,7 +1221,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="torque limits in N m (default: the gains file's)")
     p.add_argument("--reduce", type=int, metavar="K",
                    help="export an LQG reduced to K states (balanced truncation)")
-    p.add_argument("--force", action="store_true", help="replace existing files")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing files, and write the code of a law whose closed loop "
+                   "is not stable")
     _json_arg(p)
     p.set_defaults(func=cmd_export_c)
 

@@ -510,8 +510,7 @@ def export_c(
     paths = (directory / f"{name}.h", directory / f"{name}.c")
     existing = [str(p) for p in paths if p.exists()]
     if existing and not force:
-        raise ParameterError(f"{', '.join(existing)} exist(s); pass force=True (--force) to "
-                             f"replace")
+        raise ParameterError(f"{', '.join(existing)} exist(s); force=True replaces them")
     if directory.exists() and not directory.is_dir():
         raise ParameterError(f"{directory} is not a folder")
 

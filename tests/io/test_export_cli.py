@@ -70,3 +70,22 @@ def test_export_c_of_a_reduced_lqg(tmp_path, capsys):
     pd = save_gains(tmp_path / "lqr.json", design_lqr(arm, sample_time=0.01), arm=arm)
     assert main(["export-c", str(pd), "--out", str(tmp_path / "x"), "--reduce", "4"]) == 1
     assert "--reduce applies to an lqg" in capsys.readouterr().err
+
+
+def test_export_c_refuses_a_law_whose_loop_is_unstable_unless_forced(tmp_path, capsys):
+    gains = tmp_path / "pd.json"
+    # the paper's PD on beta, sampled: its 325 Hz mode grows on the undamped Table I arm
+    assert main(["design", "pd", "--sample-time", "1e-3", "--out", str(gains)]) == 0
+    assert "NOT stable" in capsys.readouterr().out
+    out = tmp_path / "c"
+    assert main(["export-c", str(gains), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "is NOT stable: no code written (--force writes it anyway)" in err
+    assert not out.exists()
+    assert main(["export-c", str(gains), "--out", str(out), "--force"]) == 0
+    capsys.readouterr()
+    assert main(["export-c", str(gains), "--out", str(out), "--force"]) == 0  # replaces
+    capsys.readouterr()
+    assert main(["export-c", str(gains), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "exist(s); --force replaces them" in err and "force=True" not in err
