@@ -146,3 +146,29 @@ def test_a_fit_that_does_not_explain_its_data_fails_and_writes_nothing(tmp_path,
     capsys.readouterr()
     assert main(args + ["--noise", "phi"]) == 1
     assert "--noise takes NAME=STD pairs" in capsys.readouterr().err
+
+
+def test_a_simulate_csv_is_calibration_data_as_it_is(tmp_path, capsys):
+    # the round trip: flexctl simulate --csv writes unit-suffixed columns (t_s, phi_rad, ...)
+    # and the reference rates; flexctl calibrate --data reads that file unchanged
+    truth, start = tmp_path / "truth.toml", tmp_path / "start.toml"
+    truth.write_text("n_elements = [2, 2]\nstructural_damping = [1e-4, 1e-4]\n")
+    start.write_text("n_elements = [2, 2]\nstructural_damping = [1e-4, 1e-4]\n"
+                     "flexural_rigidity = [0.35, 0.35]\n")
+    pd, run = tmp_path / "pd.json", tmp_path / "run.csv"
+    assert main(["design", "pd", "--arm", str(truth), "--joint2", "motor", "--out", str(pd)]) == 0
+    assert main(["simulate", "--arm", str(truth), "--gains", str(pd), "--profile", "quintic",
+                 "--end", "0.05,0.02", "--t-final", "1.0", "--csv", str(run)]) == 0
+    header = [line for line in run.read_text().splitlines() if not line.startswith("#")][0]
+    assert header.startswith("t_s,") and "dphi_ref_rad_per_s" in header
+    capsys.readouterr()
+    code = main(["calibrate", "--arm", str(start), "--data", str(run), "--fit",
+                 "flexural_rigidity", "--gains", str(pd), "--outputs", "phi,gamma,tip_y",
+                 "--json"])
+    out = capsys.readouterr()
+    assert "column" not in out.err  # every column understood
+    par = {p["name"]: p for p in json.loads(out.out)["parameters"]}
+    fitted = par["flexural_rigidity"]["value"]
+    # the linear replay of a 0.05 rad move: EI within 1 % of the truth (0.39 N m^2)
+    assert abs(np.mean(fitted) - 0.39) < 0.01 * 0.39
+    assert code in (0, 3)  # 3: the noise check says the linear model cannot follow exactly

@@ -85,6 +85,26 @@ def _numbers(path: Path, df, name: str) -> np.ndarray:
     return values
 
 
+def _without_units(columns: list[str]) -> dict[str, str]:
+    """Column names with their SI unit appended (``t_s``, ``phi_rad``, ``tau1_Nm``, as
+    ``flexctl simulate --csv`` writes them) -> the plain names, where the unit is the
+    signal's own (:func:`flexctl.sim.results.signal_unit`)."""
+    from ..sim.results import signal_unit
+
+    out = {}
+    for c in columns:
+        for unit in ("rad_per_s", "m_per_s", "Nm", "rad", "m", "s"):
+            base = c[: -len(unit) - 1]
+            if c.endswith("_" + unit) and base:
+                try:
+                    if signal_unit(base) == unit:
+                        out[c] = base
+                        break
+                except ParameterError:  # not a signal name: the column stays as it is
+                    continue
+    return out
+
+
 def load_experiment(
     path: str | os.PathLike,
     *,
@@ -125,6 +145,7 @@ def load_experiment(
     """
     path = Path(path)
     df = _read(path)
+    df = df.rename(columns=_without_units(list(df.columns)))
     cols = list(df.columns)
     for name in REQUIRED_COLUMNS:
         if name not in cols:

@@ -275,6 +275,10 @@ class SimulationResult:
         cols.update({name: self.x[:, k] for k, name in enumerate(self.arm.state_names)})
         cols.update(tau1=self.tau[:, 0], tau2=self.tau[:, 1])
         cols.update(phi_ref=self.theta_ref[:, 0], beta_ref=self.theta_ref[:, 1])
+        if self.maneuver is not None:  # the rates a law with a derivative on the reference read
+            t = np.asarray(self.t, dtype=float)
+            dref = np.asarray(self.maneuver(t)[1], dtype=float).reshape(t.size, 2)
+            cols.update(dphi_ref=dref[:, 0], dbeta_ref=dref[:, 1])
         cols.update(gamma=self.gamma, tip_x=self.tip[:, 0], tip_y=self.tip[:, 1])
         cols.update(tip_deflection=self.tip_deflection, joint2_deflection=self.joint2_deflection)
         if units:
@@ -283,6 +287,7 @@ class SimulationResult:
 
 
 _ANGLES = ("phi", "beta", "gamma", "phi_ref", "beta_ref")
+_RATES = ("dphi", "dbeta", "dphi_ref", "dbeta_ref")
 
 
 def signal_unit(name: str) -> str:
@@ -298,7 +303,7 @@ def signal_unit(name: str) -> str:
         return "Nm"
     if name in _ANGLES:
         return "rad"
-    if name in ("dphi", "dbeta"):
+    if name in _RATES:
         return "rad_per_s"
     if name.startswith(("dU1_", "dU2_")):
         return "m_per_s"
