@@ -369,6 +369,8 @@ def _design_scheduled_lqr(args: argparse.Namespace, arm: FlexibleArm, weights) -
 
     if args.schedule < 2:
         raise ParameterError(f"--schedule must be >= 2 grid angles; got {args.schedule}")
+    if args.certify:
+        raise ParameterError("--certify is not available with --schedule")
     if args.integral:
         raise ParameterError("--integral is not available with --schedule")
     lo, hi = args.schedule_range
@@ -462,6 +464,18 @@ def cmd_design(args: argparse.Namespace) -> int:
     # the stability gate: the linear closed loop at the design pose, in the report and the file
     loop = analysis.loop if args.kind == "pd" else _analyze(arm, ctrl, pose)
     data["stability"] = loop.summary()
+    cert = None
+    if args.certify:  # the design over the uncertainty set, printed and kept in the file
+        from .design.certify import certify
+
+        uncertainty, from_file = _load_uncertainty(args.uncertainty)
+        delays = uncertainty.values()["delay_samples"]
+        if max(delays) > 0 and ctrl.sample_time is None:
+            raise ParameterError("--certify with a delay of samples needs a sampled design "
+                                 "(--sample-time), or an --uncertainty file with "
+                                 "delay_samples = [0]")
+        cert = certify(arm, ctrl, uncertainty, _requirements(args, from_file))
+        data["certificate"] = cert.to_dict()
     if args.out is not None:
         from .io.gains import save_gains
 
@@ -469,7 +483,8 @@ def cmd_design(args: argparse.Namespace) -> int:
             from .model.linearization import linearize
 
             operating_point = linearize(arm, *pose, outputs=("phi",)).operating_point
-        save_gains(args.out, ctrl, arm=arm, weights=weights, operating_point=operating_point)
+        save_gains(args.out, ctrl, arm=arm, weights=weights, operating_point=operating_point,
+                   certificate=cert)
         data["gains_file"] = str(args.out)
     if args.kind == "pd":
         text = (f"PD at pose {pose}: kp = {ctrl.kp[0]:.4g}, {ctrl.kp[1]:.4g} N m/rad, "
@@ -485,6 +500,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         text = (f"{args.kind.upper()} at pose {pose}: K is {np.shape(data['K'])}, "
                 f"{len(data['poles'])} closed-loop poles")
     text += f"\n{_verdict_text(loop)}"
+    if cert is not None:
+        text += f"\n{cert}"
     if args.out is not None:
         text += f"\ngains written to {args.out}"
     _emit(args, data, text)
@@ -1017,6 +1034,13 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
                "lqg": "sample time of the digital estimator and LQR in s (default 2e-3)"}
     p.add_argument("--sample-time", type=float, help=ts_help[kind])
     p.add_argument("--out", type=Path, metavar="FILE", help="write the gains as JSON")
+    p.add_argument("--certify", action="store_true",
+                   help="also certify the design over an uncertainty set (the default set, "
+                   "or --uncertainty) and keep the certificate in the gains file")
+    p.add_argument("--uncertainty", type=Path, metavar="FILE",
+                   help="the set for --certify, as for 'flexctl certify'")
+    p.add_argument("--disk-margin", type=float, metavar="ALPHA",
+                   help="the disk margin --certify requires (default 0.3)")
     if kind == "pd":
         g = p.add_argument_group("pd")
         g.add_argument("--omega-hz", type=float, default=2.0,

@@ -91,3 +91,15 @@ def test_design_robust_writes_a_certified_law_or_nothing(files, capsys):
     text = capsys.readouterr().out
     assert code == EXIT_NOT_MET and text.startswith("NO candidate meets the requirements")
     assert not none.exists()
+
+
+def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
+    tmp, _ = files
+    out = tmp / "lqg_cert.json"
+    code = main(["design", "lqg", "--elements", "2", "--certify", "--uncertainty",
+                 str(tmp / "set.toml"), "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0 and "The controller is NOT robustly stable over" in text
+    assert load_gains(out).certificate["requirements"]["disk_margin"] == 0.2
+    assert main(["design", "lqr", "--elements", "2", "--certify"]) == 1  # continuous, delays
+    assert "needs a sampled design" in capsys.readouterr().err
