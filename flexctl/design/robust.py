@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import FlexctlError, ParameterError
+from ..errors import FlexctlError, ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.linearization import linearize
 from ..model.parameters import check_positive
@@ -267,7 +267,10 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
 def _performance(arm: FlexibleArm, controller, pose, t_final: float = 2.0) -> float:
     """Residual tip RMS in m after the 1 s quintic from rest at (0, 0) to ``pose``."""
     man = Maneuver(start=(0.0, 0.0), end=tuple(pose), duration=1.0, profile="quintic")
-    res = simulate(arm, controller, man, t_final)
+    try:
+        res = simulate(arm, controller, man, t_final)
+    except SimulationError:  # the implicit path can stall where the explicit one runs
+        res = simulate(arm, controller, man, t_final, method="RK45")
     value = metrics(res)["residual_tip_rms_m"]
     return value if np.isfinite(value) else math.inf
 
@@ -329,8 +332,7 @@ def design_robust(
     Raises
     ------
     ParameterError
-        For arguments of the wrong type, an unknown route, or a set with a delay and no
-        sampling.
+        For arguments of the wrong type or an unknown route.
     """
     t0 = time.perf_counter()
     if not isinstance(arm, FlexibleArm):

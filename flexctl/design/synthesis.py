@@ -17,12 +17,18 @@ below ``A`` at low frequency, its peak below ``M``); ``W_2`` bounds the control 
 rising by ``c`` above the roll-off ``omega_r``, makes the controller's gain fall off where
 the model is least trusted (the high flexible modes, what a coarse mesh places wrongly).
 
+A sampled design is synthesised on the plant the law actually sees (:func:`sampled_plant`:
+the zero-order hold, aliasing, ``gamma`` read while the last torque is held, optionally a
+computation delay), mapped to the w-plane (:func:`from_tustin`); the controller mapped back
+by Tustin closes exactly the sampled loop that was designed. ``W_3`` on the complementary
+sensitivity (:attr:`HinfWeights.delay`) asks for tolerance of a delay.
+
 The arm's rigid modes (double integrators) and undamped flexible modes lie on the
 imaginary axis, where the H-infinity Riccati equations have no solution: the synthesis
-plant is shifted by ``shift`` (``A - shift I``), a standard device; the controller is then
-checked on the true plant, reduced by balanced truncation (unstable part kept),
-discretised (Tustin) and checked again. Every number that decides is in the returned
-:class:`HinfDesign`.
+plant is shifted by ``shift`` (``A - shift I``), a standard device. The controller is the
+suboptimal one at ``relax`` times the optimal level (SLICOT ``sb10ad``), reduced by
+balanced truncation when asked (unstable part kept), and checked on the true plant. Every
+number that decides is in the returned :class:`HinfDesign`.
 """
 
 from __future__ import annotations
