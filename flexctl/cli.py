@@ -526,7 +526,10 @@ def _load_uncertainty(path: Path | None):
         if path.suffix.lower() == ".json":
             data = json.loads(text)
         else:
-            import tomllib
+            try:
+                import tomllib
+            except ImportError:  # Python 3.10
+                import tomli as tomllib
 
             data = tomllib.loads(text)
     except ValueError as exc:
@@ -560,10 +563,6 @@ def _requirements(args: argparse.Namespace, from_file: dict[str, Any]):
         return Requirements(**req)
     except TypeError as exc:
         raise ParameterError(f"requirements: {one_line(exc)}") from exc
-
-
-def _mesh(text: str | None) -> tuple[int, int] | None:
-    return None if text is None else _elements(text)
 
 
 def cmd_design_robust(args: argparse.Namespace) -> int:
