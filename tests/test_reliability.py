@@ -94,6 +94,9 @@ def test_a_compiled_run_stops_on_ctrl_c(tmp_path):
     # compile in progress cannot be interrupted) when the signal comes.
     script = tmp_path / "long.py"
     script.write_text(
+        # Ctrl-C as in a terminal: a shell without job control starts background commands
+        # with SIGINT ignored, and the child of such a test run would inherit that
+        "import signal\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "import contextlib, io, sys\n"
         "from flexctl.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()):  # imports, and the same kernels\n"
