@@ -104,10 +104,7 @@ def test_a_compiled_run_stops_on_ctrl_c(tmp_path):
         "print('started', flush=True)\n"
         "sys.exit(main(['simulate', '--elements', '24', '--t-final', '400', "
         "'--dt-out', '0.1']))\n")
-    # a numba cache of its own: another process of the suite writing the shared cache while
-    # this child reads it would make the child compile again, uninterruptibly, mid-run
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path),
-               NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     try:
@@ -213,10 +210,7 @@ def test_a_kill_during_a_save_leaves_no_temporary_behind_after_the_next_save(tmp
             "    open(tmp, 'w').write('half')\n"
             "    os.kill(os.getpid(), 9)\n"
             f"f.atomic_write({str(target)!r}, w)\n")
-    # a numba cache of its own: another process of the suite writing the shared cache while
-    # this child reads it would make the child compile again, uninterruptibly, mid-run
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path),
-               NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     for _ in range(2):
         assert subprocess.run([sys.executable, "-c", code], env=env).returncode == -9
     # each killed write removed its predecessor's leftover: one is left, the last one
