@@ -19,7 +19,13 @@ import numpy as np
 
 from . import __version__
 from .errors import FlexctlError, FlexctlWarning, ParameterError, one_line
-from .io.files import atomic_write_text, check_writable, load_arm_parameters, strict_json_dumps
+from .io.files import (
+    atomic_write_text,
+    check_writable,
+    load_arm_parameters,
+    load_table,
+    strict_json_dumps,
+)
 from .model.parameters import ArmParameters, check_positive
 from .sim.controllers import PD, Controller
 from .sim.maneuver import PROFILES, Maneuver
@@ -512,30 +518,12 @@ def _load_uncertainty(path: Path | None):
     """The uncertainty set of a TOML or JSON file (its items as in Uncertainty.to_dict, an
     optional ``[requirements]`` table), or the default set; returns (set, requirements)."""
     import dataclasses
-    import json
 
     from .design.certify import DEFAULT_UNCERTAINTY, Requirements, Uncertainty
 
     if path is None:
         return DEFAULT_UNCERTAINTY, {}
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ParameterError(f"--uncertainty {path}: cannot read it ({exc.strerror})") from exc
-    try:
-        if path.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            try:
-                import tomllib
-            except ImportError:  # Python 3.10
-                import tomli as tomllib
-
-            data = tomllib.loads(text)
-    except ValueError as exc:
-        raise ParameterError(f"--uncertainty {path}: not valid "
-                             f"{'JSON' if path.suffix.lower() == '.json' else 'TOML'} "
-                             f"({one_line(exc)})") from exc
+    data = load_table(path, "uncertainty file")
     if not isinstance(data, dict):
         raise ParameterError(f"--uncertainty {path}: expected a table of items")
     req = data.pop("requirements", {})

@@ -212,8 +212,13 @@ def build(directory: str | os.PathLike, *, quiet: bool = False,
     finally:
         shutil.rmtree(work, ignore_errors=True)
     _shipped.cache_clear()  # the package's folder may exist now
+    return kernel_names(target)
+
+
+def kernel_names(directory: str | os.PathLike) -> list[str]:
+    """The kernels of a build folder, as ``module.function`` (from their numba index files)."""
     return sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
-                  for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
+                  for d in Path(directory).iterdir() if d.is_dir() for p in d.glob("*.nbi"))
 
 
 def _compile_into(target: Path, quiet: bool, code: str) -> None:

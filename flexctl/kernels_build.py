@@ -134,9 +134,7 @@ def build_cached(directory: str | os.PathLike, *, quiet: bool = False,
             if target.exists():
                 shutil.rmtree(target)
             work.rename(target)
-            names = sorted(f"{d.name}.{p.name.split('-')[0].split('.', 1)[1]}"
-                           for d in target.iterdir() if d.is_dir() for p in d.glob("*.nbi"))
-            return names, "cached"
+            return kernels.kernel_names(target), "cached"
         except OSError:
             pass  # an unreadable cache: compile
     names = kernels.build(target, quiet=quiet, workload=workload)

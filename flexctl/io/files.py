@@ -46,27 +46,44 @@ def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
         message names the file and the problem.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ParameterError(f"cannot read arm file {path}: {exc.strerror or exc}") from exc
-    kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
-    try:
-        text = raw.decode("utf-8")
-        if kind == "TOML":
-            data: Any = tomllib.loads(text)
-        else:
-            data = strict_json_loads(text, f"arm file {path}")
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ParameterError(f"arm file {path} is not valid {kind}: {exc}") from None
-    except RecursionError:
-        raise ParameterError(f"arm file {path}: {kind} nested too deeply") from None
+    data = load_table(path, "arm file")
     if isinstance(data, dict) and isinstance(data.get("arm"), dict):
         data = data["arm"]
     try:
         return ArmParameters.from_dict(data)
     except (ParameterError, TypeError) as exc:
         raise ParameterError(f"arm file {path}: {exc}") from exc
+
+
+def load_table(path: str | os.PathLike, what: str) -> Any:
+    """The contents of a TOML (``.toml``) or strict JSON file, with one-line errors.
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        How the messages name the file (``"arm file"``, ``"uncertainty file"``).
+
+    Raises
+    ------
+    ParameterError
+        If the file cannot be read or parsed; the message names it.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ParameterError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
+    kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
+    try:
+        text = raw.decode("utf-8")
+        if kind == "TOML":
+            return tomllib.loads(text)
+        return strict_json_loads(text, f"{what} {path}")
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ParameterError(f"{what} {path} is not valid {kind}: {exc}") from None
+    except RecursionError:
+        raise ParameterError(f"{what} {path}: {kind} nested too deeply") from None
 
 
 def check_writable(path: str | os.PathLike, *, overwrite: bool = True) -> Path:
