@@ -383,15 +383,14 @@ def _design_scheduled_lqr(args: argparse.Namespace, arm: FlexibleArm, weights) -
     design = design_lqr(arm, weights, schedule=np.linspace(lo, hi, args.schedule),
                         sample_time=args.sample_time)
     ctrl = design.controller(feedforward=args.feedforward)
-    worst = design.check_stability(arm)
-    stable = bool(np.all(worst < (1.0 if args.sample_time is not None else 0.0)))
+    check = design.stability_over(arm)
     data: dict[str, Any] = {"kind": "lqr_scheduled", "schedule_rad": design.points,
                             "n_elements": list(arm.params.n_elements),
-                            "sample_time": args.sample_time, "stable_between_points": stable,
-                            "worst_pole": float(np.max(worst))}
+                            "sample_time": args.sample_time, "stable_over_span": check.stable,
+                            "unstable_ranges_rad": [list(r) for r in check.unstable],
+                            "worst_pole": check.worst[1], "worst_theta2_rad": check.worst[0]}
     text = (f"LQR scheduled on theta2 = beta - phi at {args.schedule} angles from {lo:g} to "
-            f"{hi:g} rad; frozen closed loops at the grid and midpoints "
-            f"{'all stable' if stable else 'NOT all stable'}")
+            f"{hi:g} rad; {check}")
     if args.out is not None:
         from .io.gains import save_gains
 

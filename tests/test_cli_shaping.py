@@ -52,7 +52,8 @@ def test_design_scheduled_lqr_file(tmp_path, capsys):
             "--feedforward", "none", "--out", str(out), "--json"]
     assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["stable_between_points"] and doc["schedule_rad"] == [0.0, 1.25, 2.5]
+    assert doc["stable_over_span"] and doc["schedule_rad"] == [0.0, 1.25, 2.5]
+    assert doc["unstable_ranges_rad"] == []
     gf = load_gains(out)
     assert gf.kind == "lqr_scheduled"
     np.testing.assert_array_equal(gf.controller.points, [0.0, 1.25, 2.5])

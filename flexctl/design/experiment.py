@@ -16,11 +16,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
-from ..model.linearization import linearize, output_names
+from ..model.linearization import linearize, output_names, zoh
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, OpenLoop
 from ..sim.maneuver import Maneuver
@@ -290,15 +289,6 @@ def state_feedback_law(exp: Experiment, arm: FlexibleArm) -> tuple[np.ndarray, n
             "single set-point step; record one, or fit the plant's frequency response "
             "(inputs tau1, tau2)")
     return np.asarray(fb[0], dtype=float), np.asarray(fb[1], dtype=float)
-
-
-def zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation: ``exp([[A, B], [0, 0]] ts) = [[Ad, Bd], [0, I]]``."""
-    n, m = A.shape[0], B.shape[1]
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A * ts, B * ts
-    E = scipy.linalg.expm(M)
-    return E[:n, :n], E[:n, n:]
 
 
 def f64(a: np.ndarray) -> np.ndarray:

@@ -48,7 +48,7 @@ import scipy.linalg
 
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
-from ..model.linearization import linearize, output_names
+from ..model.linearization import linearize, output_names, zoh
 from ..model.parameters import ArmParameters, check_positive
 from ..sim.controllers import Controller, OpenLoop
 
@@ -280,14 +280,6 @@ def _resolvent(A: np.ndarray, B: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("ij,kjm->kim", Q, X)
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = A.shape[0], B.shape[1]
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A * ts, B * ts
-    E = scipy.linalg.expm(M)
-    return E[:n, :n], E[:n, n:]
-
-
 def _state_feedback(exp: FrequencyExperiment, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     fb = exp.controller.state_feedback(arm)  # type: ignore[union-attr]
     if fb is None:
@@ -328,7 +320,7 @@ def model_frequency_response(params: ArmParameters | FlexibleArm,
     closed_cols = [j for j in range(len(exp.channels)) if j not in open_cols]
     points = np.exp(1j * w * ts) if ts is not None else 1j * w
     if open_cols:
-        Ao, Bo = (A, B) if ts is None else _zoh(A, B, ts)
+        Ao, Bo = (A, B) if ts is None else zoh(A, B, ts)
         X = _resolvent(Ao, Bo, points)                 # (k, n, 2)
         Y = np.einsum("pi,kim->kpm", C, X) + D[None]   # G = C (pI - A)^-1 B + D
         for j in open_cols:
@@ -342,12 +334,12 @@ def model_frequency_response(params: ArmParameters | FlexibleArm,
         E[0, 0] = E[1, 1] = 1.0
         digital = exp.controller.sample_time is not None  # type: ignore[union-attr]
         if digital:
-            Ad, Bd = _zoh(A, B, ts)
+            Ad, Bd = zoh(A, B, ts)
             Acl, Bcl = Ad - Bd @ K, Bd                  # x+ = Ad x + Bd (F r - K x + d)
         elif ts is None:
             Acl, Bcl = A - B @ K, B
         else:  # a continuous loop sampled by the data: hold the input
-            Acl, Bcl = _zoh(A - B @ K, B, ts)
+            Acl, Bcl = zoh(A - B @ K, B, ts)
         # per input: the torque it adds (2,) as the loop's input, at each frequency
         U = np.zeros((exp.n_frequencies, 2, 4), dtype=complex)
         U[:, :, 0] = E[:, 0]

@@ -21,9 +21,12 @@ angle, and the end gain outside the grid (no extrapolation). The *gains*
 are interpolated, not the Riccati solutions: the gain is what the controller
 applies, and it is a smooth (analytic) function of the model where the
 Riccati equation has its stabilising solution, so a grid that resolves the
-gain's variation keeps every frozen closed loop stable;
-:meth:`ScheduledLQRDesign.check_stability` verifies that at the grid points
-and between them. This is python-control's ``gainsched_method="linear"``:
+gain's variation keeps every frozen closed loop stable. Whether a given grid does
+is checked over the continuum of the angle, not at a few of them:
+:meth:`ScheduledLQRDesign.stability_over` walks the angle with steps that bracket
+every crossing of the stability boundary and names the unstable ranges (a coarse
+grid over a full turn has whole ranges between its points where the frozen loop
+grows). This is python-control's ``gainsched_method="linear"``:
 :meth:`ScheduledLQRDesign.statefbk_iosystem` builds the same controller with
 :func:`control.create_statefbk_iosystem`.
 """
@@ -40,10 +43,11 @@ import numpy as np
 
 from ..errors import DesignError, ParameterError
 from ..model.arm import FlexibleArm
-from ..model.linearization import INPUT_NAMES, linearize
+from ..model.linearization import INPUT_NAMES, linearize, zoh
 from ..sim.controllers import Controller, check_sample_time
 from ..sim.linear import N_REF, CompiledLaw, ObserverSchedule
 from .lqg import LQGController, design_lqg
+from .schedule_check import ScheduleStability, stability_over
 from .state_feedback import (
     DESIGN_OUTPUTS,
     FEEDFORWARDS,
@@ -141,7 +145,10 @@ class ScheduledLQRDesign:
 
     def check_stability(self, arm: FlexibleArm, theta2: Sequence[float] | np.ndarray | None = None
                         ) -> np.ndarray:
-        """Largest closed-loop pole real part (or ``|z|``) of the frozen linear loops.
+        """Largest closed-loop pole real part (or ``|z|``) of the frozen loops at given angles.
+
+        A few angles can miss a whole unstable range between them: for a verdict over
+        the continuum use :meth:`stability_over`.
 
         Parameters
         ----------
@@ -161,14 +168,54 @@ class ScheduledLQRDesign:
             theta2 = np.sort(np.concatenate((self.points, mids)))
         out = []
         for th in np.atleast_1d(np.asarray(theta2, dtype=float)):
-            sys = linearize(arm, 0.0, float(th), outputs=("phi",))
-            if self.sample_time is not None:
-                sys = ct.c2d(sys, self.sample_time, method="zoh")
-            A = np.asarray(sys.A) - np.asarray(sys.B) @ self.gain(th)
-            lam = np.linalg.eigvals(A)
+            lam = np.linalg.eigvals(self.frozen_loop(arm, float(th)))
             out.append(np.max(np.abs(lam)) if self.sample_time is not None
                        else np.max(lam.real))
         return np.array(out)
+
+    def frozen_loop(self, arm: FlexibleArm, theta2: float) -> np.ndarray:
+        """Closed-loop state matrix at the pose ``(0, theta2)`` with the interpolated gain.
+
+        Shape (n_x, n_x): ``A - B K(theta2)``, of the ZOH model when sampled.
+        """
+        sys = linearize(arm, 0.0, float(theta2), outputs=("phi",))
+        A, B = np.asarray(sys.A), np.asarray(sys.B)
+        if self.sample_time is not None:
+            A, B = zoh(A, B, self.sample_time)
+        return A - B @ self.gain(theta2)
+
+    def stability_over(self, arm: FlexibleArm, span: tuple[float, float] | None = None, *,
+                       margin: float = 1e-4, resolution: float = 1e-4,
+                       max_step: float = 0.01) -> ScheduleStability:
+        """Stability of the frozen loops over the continuum of the joint-2 angle.
+
+        Unlike :meth:`check_stability` at chosen angles, this walks ``span`` with steps
+        that bracket every crossing of the stability boundary
+        (:func:`flexctl.design.schedule_check.stability_over`) and names the ranges where
+        the frozen loop is not stable.
+
+        Parameters
+        ----------
+        arm : FlexibleArm
+        span : (float, float), optional
+            Joint-2 angles in rad; the grid's span by default (outside it the end gains
+            apply).
+        margin : float
+            Smallest damping ratio (continuous) or distance to ``|z| = 1`` (sampled)
+            counted as stable.
+        resolution : float
+            Width in rad to which the ends of unstable ranges are located.
+        max_step : float
+            Largest step in rad (see :func:`~flexctl.design.schedule_check.stability_over`).
+
+        Returns
+        -------
+        ScheduleStability
+        """
+        span = (float(self.points[0]), float(self.points[-1])) if span is None else span
+        return stability_over(lambda th: self.frozen_loop(arm, th), span,
+                              sampled=self.sample_time is not None, kinks=self.points,
+                              margin=margin, resolution=resolution, max_step=max_step)
 
     def statefbk_iosystem(self, arm: FlexibleArm, pose: tuple[float, float] = (0.0, 0.0)):
         """The same gain schedule built by :func:`control.create_statefbk_iosystem`.

@@ -64,6 +64,7 @@ from typing import Literal
 
 import control as ct
 import numpy as np
+import scipy.linalg
 
 from ..errors import ParameterError
 from .base import ArmBase, check_arm
@@ -82,6 +83,7 @@ __all__ = [
     "output_matrices",
     "output_names",
     "to_iosystem",
+    "zoh",
 ]
 
 #: Inputs of every system built here: joint torques in N m.
@@ -561,3 +563,26 @@ def to_iosystem(
 
     return ct.nlsys(updfcn, outfcn, states=list(arm.state_names), inputs=list(INPUT_NAMES),
                     outputs=list(outputs), name=name or "arm")
+
+
+def zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation: ``exp([[A, B], [0, 0]] ts) = [[Ad, Bd], [0, I]]``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    ts : float
+        Sample time in s.
+
+    Returns
+    -------
+    Ad : ndarray, shape (n, n)
+    Bd : ndarray, shape (n, m)
+    """
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    n, m = A.shape[0], B.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A * ts, B * ts
+    E = scipy.linalg.expm(M)
+    return E[:n, :n], E[:n, n:]

@@ -192,3 +192,26 @@ def test_scheduled_designs_refuse_an_arm_under_gravity():
     for design in (design_scheduled_lqr, design_scheduled_lqg):
         with pytest.raises(ParameterError, match="gravity"):
             design(vertical, schedule=(0.0, 0.5))
+
+
+def test_unstable_ranges_between_the_points_of_a_coarse_schedule_are_found():
+    # five points over a full turn on the 4+4 arm: the grid and its midpoints are stable,
+    # yet whole ranges of the angle between them are not (a 324 Hz mode grows)
+    arm44 = FlexibleArm(ArmParameters())
+    coarse = design_lqr(arm44, schedule=np.linspace(-np.pi, np.pi, 5))
+    assert np.all(coarse.check_stability(arm44) < 0)
+    r = coarse.stability_over(arm44, (0.0, np.pi), margin=0.0, resolution=1e-5)
+    assert not r.stable
+    (lo, hi), = r.unstable
+    # a dense scan agrees: unstable inside, stable outside, the ends where it changes
+    th = np.linspace(0.7, 1.3, 601)
+    w = coarse.check_stability(arm44, th)
+    inside = (th > lo + 1e-4) & (th < hi - 1e-4)
+    outside = (th < lo - 1e-4) | (th > hi + 1e-4)
+    assert np.all(w[inside] > 0) and np.all(w[outside] < 0)
+    assert 0.80 < lo < 0.83 and 1.15 < hi < 1.18
+    assert np.max(w) == pytest.approx(r.worst[1], rel=0.05)
+    # with the default damping margin the ranges only grow
+    strict = coarse.stability_over(arm44, (0.0, np.pi))
+    (slo, shi), = strict.unstable
+    assert slo < lo and shi > hi
