@@ -507,6 +507,10 @@ def cmd_design(args: argparse.Namespace) -> int:
     text += f"\n{_verdict_text(loop)}"
     if cert is not None:
         text += f"\n{cert}"
+    elif args.kind == "lqg":  # the law most often taken to hardware: say what it is not
+        text += ("\nnote: not certified over any uncertainty set; this LQG rests on an exact "
+                 "model of the flexible modes (--certify checks it over the default set, "
+                 "'flexctl design robust' designs a law certified over it)")
     if args.out is not None:
         text += f"\ngains written to {args.out}"
     _emit(args, data, text)
@@ -840,15 +844,27 @@ def cmd_demo(args: argparse.Namespace) -> int:
         doc = res.comparison.to_dict()
         print(strict_json_dumps({"files": {k: str(v) for k, v in res.files.items()},
                                  "table": doc["table"], "metric_definitions": doc["definitions"],
-                                 "stability": {k: v.summary() for k, v in res.stability.items()}},
+                                 "stability": {k: v.summary() for k, v in res.stability.items()},
+                                 "certificates": {k: c.to_dict()
+                                                  for k, c in res.certificates.items()},
+                                 "notes": list(res.notes)},
                                 indent=2))
         return EXIT_OK
     print(f"The paper's maneuver with the reference PD: {res.paper_summary}\n")
-    print("PD, tuned PD, LQR and LQG on the nonlinear plant (quintic maneuver, 1 s):")
+    names = list(res.comparison.results)
+    print(f"{', '.join(names[:-1])} and {names[-1]} on the nonlinear plant (quintic maneuver, "
+          "1 s):")
     print(_table_text(res.comparison))
     print("\nLinear closed loop of each exported design at the design pose:")
     for name, loop in res.stability.items():
         print(f"  {name}: {loop.verdict}")
+    if res.certificates:
+        print("\nOutput-feedback designs over the default uncertainty set (the corners; "
+              "'flexctl certify GAINS' checks the full grid):")
+        for name, cert in res.certificates.items():
+            print(f"  {name}: {cert}")
+    for note in res.notes:
+        print(f"\nnote: {note}")
     print(f"\nwritten to {Path(args.out).resolve()}:")
     for path in res.files.values():
         print(f"  {path.name}")

@@ -1,8 +1,10 @@
-"""The main job: the paper's maneuver with its PD, then PD, tuned PD, LQR and LQG compared.
+"""The main job: the paper's maneuver with its PD, then PD, tuned PD, LQR, LQG and H-inf compared.
 
-:func:`reference_designs` builds the three controllers the project uses as a
-baseline comparison, and :func:`run_demo` runs everything the ``flexctl demo``
-command promises, writing figures, the table and the gains into a folder.
+:func:`reference_designs` builds the controllers the project uses as a baseline
+comparison, :func:`robust_design` the certified output-feedback law that replaces the
+LQG as the one to take to hardware, and :func:`run_demo` runs everything the
+``flexctl demo`` command promises, writing figures, the table, the gains and their
+certificates into a folder.
 """
 
 from __future__ import annotations
@@ -16,11 +18,14 @@ from typing import Any
 import numpy as np
 
 from .design.analysis import analyze
+from .design.certify import DEFAULT_UNCERTAINTY, Certificate, Requirements, certify
 from .design.lqg import design_lqg
 from .design.lqr import DESIGN_OUTPUTS, design_lqr
+from .design.lti import LTIController
 from .design.pd import tune_pd
 from .design.sensors import Sensors
-from .errors import ParameterError
+from .design.synthesis import HinfWeights, design_hinf
+from .errors import DesignError, ParameterError
 from .io.files import atomic_write_text, strict_json_dumps
 from .io.gains import save_gains
 from .model.arm import FlexibleArm
@@ -37,13 +42,28 @@ from .sim.comparison import Comparison, compare
 from .sim.controllers import Controller
 from .sim.maneuver import Maneuver
 
-__all__ = ["reference_designs", "run_demo", "DemoResult", "DEMO_SENSORS", "DEMO_SAMPLE_TIME",
+__all__ = ["reference_designs", "robust_design", "run_demo", "DemoResult", "DEMO_SENSORS",
+           "DEMO_SAMPLE_TIME", "ROBUST_POSE", "ROBUST_WEIGHTS", "DEMO_REQUIREMENTS",
            "LARGE_START", "LARGE_END", "large_maneuver", "shaping_designs", "shaping_comparison"]
 
 #: Hub encoders of the demo's LQG: 14-bit encoders with 1e-4 rad of noise.
 DEMO_SENSORS = Sensors(noise_std=1e-4, quantization=2 * np.pi / 2**14, seed=1)
 #: Sample time of the demo's digital LQG, in s (500 Hz).
 DEMO_SAMPLE_TIME = 2e-3
+#: Where the demo's H-infinity law is synthesised: theta2 = -0.9 rad, between the paper's
+#: target and the folded pose (1.2, -1) of :data:`~flexctl.DEFAULT_UNCERTAINTY`. Designed at
+#: the paper's target, the same weights keep a disk margin of only 0.03 at the folded pose
+#: with one sample of delay; designed at the folded pose, 0.87 over the whole set but 0.63 mm
+#: of residual tip RMS on the paper's maneuver; designed here, 0.45 and 0.45 mm.
+ROBUST_POSE = (0.3, -0.6)
+#: Weights of the demo's H-infinity law: 0.5 Hz bandwidth, roll-off from 3 Hz, tolerance
+#: of 3 ms of delay (the hold's half sample and one sample of computation).
+ROBUST_WEIGHTS = HinfWeights(bandwidth=0.5, rolloff=3.0, delay=3e-3)
+#: What the demo certifies its output-feedback laws against (over DEFAULT_UNCERTAINTY).
+DEMO_REQUIREMENTS = Requirements(disk_margin=0.3)
+#: Structural damping (s) of the model the H-infinity law is synthesised on (the law is
+#: certified on the set's arms; see :data:`flexctl.design.robust.DESIGN_DAMPING`).
+_DESIGN_DAMPING = 1e-4
 
 
 def reference_designs(
@@ -98,12 +118,43 @@ def reference_designs(
     return {"PD": pd, "PD tuned": tuned, "LQR": lqr, "LQG": lqg}
 
 
+def robust_design(arm: FlexibleArm, *, sample_time: float = DEMO_SAMPLE_TIME) -> LTIController:
+    """The demo's certified output-feedback law: H-infinity from the hub encoders.
+
+    :func:`flexctl.design_hinf` on the encoders ``phi`` and ``gamma`` at
+    :data:`ROBUST_POSE` with :data:`ROBUST_WEIGHTS`, synthesised on the sampled plant at
+    ``sample_time`` on the arm with a structural damping of at least 1e-4 s (the weights of
+    :func:`flexctl.design_robust`'s first H-infinity candidate, with the roll-off lowered
+    from 5 to 3 Hz). :func:`run_demo` certifies the law it gets, on whatever arm it is
+    given: the settings are the Table I arm's.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    sample_time : float
+        In s.
+
+    Raises
+    ------
+    DesignError
+        Without slycot (``pip install 'flexctl[robust]'``), or when the synthesis fails.
+    """
+    damp = tuple(max(_DESIGN_DAMPING, d) for d in arm.params.structural_damping)
+    design_arm = FlexibleArm(arm.params.replace(structural_damping=damp,
+                                                coulomb_friction=(0.0, 0.0)))
+    return design_hinf(design_arm, ROBUST_POSE, sample_time=sample_time,
+                       measured=("phi", "gamma"), weights=ROBUST_WEIGHTS).controller
+
+
 @dataclass(frozen=True, eq=False)
 class DemoResult:
     """What :func:`run_demo` made: the comparison and the files it wrote.
 
     ``paper_warnings`` are the paper maneuver's :attr:`SimulationResult.warnings`
-    (its step bends link 1 beyond the small-deflection range).
+    (its step bends link 1 beyond the small-deflection range). ``certificates`` holds the
+    output-feedback laws' :func:`flexctl.certify` verdicts over the corners of
+    :data:`~flexctl.DEFAULT_UNCERTAINTY`; ``notes`` what the demo left out and why (the
+    H-infinity law without slycot).
     """
 
     comparison: Comparison
@@ -112,6 +163,8 @@ class DemoResult:
     #: :func:`flexctl.analyze` of each design at the design pose (the verdict in its file)
     stability: dict[str, Any] = field(default_factory=dict)
     paper_warnings: tuple[str, ...] = ()
+    certificates: dict[str, Certificate] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 def run_demo(
@@ -126,12 +179,17 @@ def run_demo(
     1. The paper's maneuver (step references, 1.5 s) with the reference PD:
        Figures 3 and 4 of the paper and the deformed arm.
     2. :func:`reference_designs` at the paper's target pose.
-    3. PD, tuned PD, LQR and LQG on the nonlinear plant, on the paper's maneuver
-       as a 1 s quintic rest-to-rest motion simulated for ``t_final`` s.
+    3. :func:`robust_design` (with slycot), and the LQG and it certified over the corners of
+       :data:`~flexctl.DEFAULT_UNCERTAINTY` (payload, damping, EI, delay, five poses)
+       against :data:`DEMO_REQUIREMENTS`: the LQG is not robust there, the H-infinity law is
+       (``flexctl certify`` checks the full grid).
+    4. All of them on the nonlinear plant, on the paper's maneuver as a 1 s quintic
+       rest-to-rest motion simulated for ``t_final`` s.
 
     Files: ``fig3_tip_vibrations.png``, ``fig4_joint_angles.png``,
     ``arm_shapes.png``, ``comparison.png``, ``comparison.csv``,
     ``gains_pd.json``, ``gains_pd_tuned.json``, ``gains_lqr.json``, ``gains_lqg.json``,
+    ``gains_hinf.json`` (with slycot; these two carry their certificates),
     ``summary.json``.
 
     Parameters
@@ -160,7 +218,31 @@ def run_demo(
     summary = summarize(res)
     say("tuning a PD and designing LQR and LQG at the target pose")
     designs = reference_designs(arm)
+    notes: list[str] = []
+    say("designing the H-infinity law on the hub encoders")
+    try:
+        designs["H-inf"] = robust_design(arm)
+    except DesignError as exc:
+        notes.append(f"no H-inf design: {exc}")
+        say(f"  {notes[-1]}")
+    certificates = {}
+    for name in ("LQG", "H-inf"):
+        if name in designs:
+            say(f"certifying the {name} over the corners of the default uncertainty set")
+            certificates[name] = certify(arm, designs[name], DEFAULT_UNCERTAINTY,
+                                         DEMO_REQUIREMENTS, n_per_range=2, refine=False)
+            say(f"  {name}: {certificates[name].verdict}")
     stability = {name: analyze(arm, ctrl, PAPER_END) for name, ctrl in designs.items()}
+    low = min(DEFAULT_UNCERTAINTY.values(2)["structural_damping"])
+    for name, cert in certificates.items():
+        if (cert.verdict == "robust" and not stability[name].stable
+                and max(arm.params.structural_damping) < low):
+            notes.append(f"the {name} law is certified over structural damping from {low:g} s; "
+                         f"on this arm, which has "
+                         f"{max(arm.params.structural_damping):g} s, it is not stable "
+                         f"({stability[name].verdict.split(': ', 1)[-1].split(';')[0]}): "
+                         "a mode the law barely acts on takes the sign of the law's phase lag "
+                         "there as its damping, and only the arm's own damping outweighs it")
     design_op = linearize(arm, *PAPER_END, outputs=("phi",)).operating_point  # the PDs' pose
     for name, loop in stability.items():
         say(f"  {name}: {loop.verdict}")
@@ -182,12 +264,13 @@ def run_demo(
     files["table"] = out / "comparison.csv"
     atomic_write_text(files["table"], cmp.to_csv())
     for name, ctrl in designs.items():
-        key = "gains_" + name.lower().replace(" ", "_")
+        key = "gains_" + name.lower().replace(" ", "_").replace("-", "")
         files[key] = out / f"{key}.json"
         # the file's stability section is flexctl.analyze's verdict at the design pose
         save_gains(files[key], ctrl, arm=arm,
                    operating_point=None if getattr(ctrl, "operating_point", None) is not None
-                   or hasattr(ctrl, "observer") else design_op)
+                   or hasattr(ctrl, "observer") or isinstance(ctrl, LTIController)
+                   else design_op, certificate=certificates.get(name))
     files["summary"] = out / "summary.json"
     cmp_doc = cmp.to_dict()
     doc = {
@@ -195,12 +278,15 @@ def run_demo(
         "warnings": {"paper maneuver": list(res.warnings),
                      **{k: list(r.warnings) for k, r in cmp.results.items()}},
         "comparison": cmp_doc["table"],
+        "certificates": {k: c.to_dict() for k, c in certificates.items()},
+        "notes": notes,
         "metric_definitions": cmp_doc["definitions"],
         "files": {k: str(v) for k, v in files.items() if k != "summary"},
     }
     atomic_write_text(files["summary"], strict_json_dumps(doc, indent=2) + "\n")
     return DemoResult(comparison=cmp, paper_summary=summary, files=files, stability=stability,
-                      paper_warnings=res.warnings)
+                      paper_warnings=res.warnings, certificates=certificates,
+                      notes=tuple(notes))
 
 
 # ------------------------------------------- shaping and scheduling comparison

@@ -15,8 +15,9 @@ from flexctl.paper import paper_pd
 DEMO_FILES = {
     "fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png", "comparison.png",
     "comparison.csv", "gains_pd.json", "gains_pd_tuned.json", "gains_lqr.json", "gains_lqg.json",
-    "summary.json",
+    "gains_hinf.json", "summary.json",
 }
+DEMO_DESIGNS = {"PD", "PD tuned", "LQR", "LQG", "H-inf"}
 
 
 def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
@@ -33,7 +34,7 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert "(17.1 % of link 1's length, beyond the small-deflection range" in readme_text
     summary = json.loads((out / "summary.json").read_text())
     table = summary["comparison"]
-    assert set(table) == {"PD", "PD tuned", "LQR", "LQG"}
+    assert set(table) == DEMO_DESIGNS
     residual = {k: v["residual_tip_rms_m"] for k, v in table.items()}
     assert residual["LQR"] < residual["PD tuned"] < residual["PD"]
     units = ("_m", "_rad", "_Nm", "_hz")
@@ -81,13 +82,26 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
         state = "is stable" if v["verdict"] == "stable" else "is NOT stable"
         assert any(line.strip().startswith(f"{name}: linear closed loop") and state in line
                    for line in printed.out.splitlines())
+    # the output-feedback laws over the default set: the LQG is not robust, the H-inf law is,
+    # and both files carry the certificate stdout states
+    certs = {name: load_gains(out / f"gains_{name}.json").certificate for name in ("lqg", "hinf")}
+    assert certs["lqg"]["verdict"] == "unstable" and certs["hinf"]["verdict"] == "robust"
+    assert certs["hinf"]["worst"]["disk_margin"]["disk_margin"] >= 0.3
+    assert summary["certificates"]["H-inf"]["verdict"] == "robust"
+    lines = printed.out.splitlines()
+    assert any(line.strip().startswith("H-inf: The controller is robust") for line in lines)
+    assert any(line.strip().startswith("LQG: The controller is NOT robustly stable")
+               for line in lines)
+    # the nominal arm is undamped, outside the certified range: said, not hidden
+    assert "certified over structural damping from 0.0001 s" in printed.out
+    assert residual["H-inf"] < residual["LQG"]
 
 
 def test_demo_json_on_a_small_arm(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--elements", "2", "--json", "--quiet"]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
-    assert set(doc["table"]) == {"PD", "PD tuned", "LQR", "LQG"}
+    assert set(doc["table"]) == DEMO_DESIGNS
     # quiet: no progress; warnings are not progress (the paper's step bends link 1 by 17 %)
     lines = captured.err.splitlines()
     assert lines and all(line.startswith("flexctl demo: warning: ") for line in lines)

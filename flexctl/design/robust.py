@@ -19,8 +19,11 @@ set, undamped ones included.
 Every candidate is screened by :func:`~flexctl.certify` on the corners of the set; the
 ones that pass are ranked by nominal performance (the residual tip RMS after a 1 s quintic
 to the design pose, simulated on the nonlinear arm) and the best is certified again on the
-full grid (and on a finer mesh when asked). When none passes, the result says so: the
-candidate that came closest, its certificate and why every candidate failed. No candidate
+full grid (and on a finer mesh when asked). When none passes the screening, the
+model-based routes are designed once more at the pose where the closest candidate fails
+worst (a law designed where the arm is hardest to control, typically with the elbow
+folded, often holds at the easier poses too). When still none passes, the result says so:
+the candidate that came closest, its certificate and why every candidate failed. No candidate
 is reported as certified that was not.
 """
 
@@ -91,6 +94,15 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
     for qn in (1e-3, 0.1, 1.0):
         out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
     return out
+
+
+def _knob_text(knobs: dict[str, Any]) -> str:
+    """``bandwidth=0.5, pose=(1.2, -1)``: numbers with ``g``, poses as pairs."""
+    def one(v: Any) -> str:
+        if isinstance(v, (tuple, list)):
+            return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+        return f"{v:g}"
+    return ", ".join(f"{k}={one(v)}" for k, v in knobs.items())
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,7 +204,7 @@ class RobustDesign:
         rows = []
         for c in self.candidates:
             rows.append({"route": c.route,
-                         "knobs": ", ".join(f"{k}={v:g}" for k, v in c.knobs.items()),
+                         "knobs": _knob_text(c.knobs),
                          "verdict": c.screening.verdict if c.screening is not None else "error",
                          "worst_disk_margin": c.worst_disk_margin,
                          "unstable_share": c.unstable_fraction,
@@ -212,7 +224,7 @@ class RobustDesign:
                 "candidates": table.to_dict(orient="records"), "elapsed_s": self.elapsed_s}
 
     def __str__(self) -> str:
-        knobs = ", ".join(f"{k}={v:g}" for k, v in self.knobs.items())
+        knobs = _knob_text(self.knobs)
         n = len(self.candidates)
         if self.controller is None:
             return (f"No candidate could be built at T = {self.sample_time:g} s ({n} tried): "
@@ -243,6 +255,8 @@ def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, d
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
            measured: tuple[str, ...], torque_limit) -> LTIController:
     arm, knobs = _design_arm(arm, knobs)
+    if "pose" in knobs:  # a candidate designed at a pose of its own
+        pose = tuple(float(v) for v in knobs.pop("pose"))
     if route == "collocated_pd":
         if tuple(measured) != ("phi", "gamma"):
             raise ParameterError("the collocated PD reads phi and gamma")
@@ -273,6 +287,29 @@ def _performance(arm: FlexibleArm, controller, pose, t_final: float = 2.0) -> fl
         res = simulate(arm, controller, man, t_final, method="RK45")
     value = metrics(res)["residual_tip_rms_m"]
     return value if np.isfinite(value) else math.inf
+
+
+def _redesign_at_worst_pose(results: list[Candidate], pose) -> list[tuple[str, dict]]:
+    """When no candidate passed: the model-based routes again, designed at the pose where the
+    closest one fails worst (a law designed where the arm is hardest to control, typically
+    the folded elbow, often holds at the easier poses too, while the converse fails)."""
+    if any(c.passed for c in results):
+        return []
+    built = [c for c in results if c.screening is not None and "pose" not in c.knobs]
+    if not built:
+        return []
+    closest = min(built, key=lambda c: (c.unstable_fraction,
+                                        -np.nan_to_num(c.worst_disk_margin, nan=-1.0)))
+    worst = closest.screening.worst
+    row = worst.get("stability") if closest.screening.verdict == "unstable" else None
+    if row is None:
+        row = next(iter(worst.values()), None)
+    if row is None or "phi_rad" not in row:
+        return []
+    where = (float(row["phi_rad"]), float(row["beta_rad"]))
+    if np.allclose(where, pose):
+        return []
+    return [(c.route, {**c.knobs, "pose": where}) for c in built if c.route != "collocated_pd"]
 
 
 def design_robust(
@@ -363,20 +400,27 @@ def design_robust(
                                  f"{ROUTES}; got {(route, knobs)!r}")
 
     results: list[Candidate] = []
-    for route, knobs in tried:
-        if progress is not None:
-            progress(f"{route} {knobs}")
-        try:
-            ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
-        except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
-            results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
-            continue
-        screen = certify(arm, ctrl, uncertainty, req, n_per_range=2, refine=False,
-                         executor=executor)
-        perf = math.nan
-        if screen.verdict == "robust":
-            perf = _performance(arm, ctrl, pose)
-        results.append(Candidate(route, dict(knobs), ctrl, screen, perf))
+
+    def screen_all(settings) -> None:
+        for route, knobs in settings:
+            if progress is not None:
+                progress(f"{route} {_knob_text(knobs)}")
+            try:
+                ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
+            except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
+                results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
+                continue
+            screen = certify(arm, ctrl, uncertainty, req, n_per_range=2, refine=False,
+                             executor=executor)
+            perf = math.nan
+            if screen.verdict == "robust":
+                perf = _performance(arm, ctrl, pose)
+            results.append(Candidate(route, dict(knobs), ctrl, screen, perf))
+
+    screen_all(tried)
+    again = _redesign_at_worst_pose(results, pose) if candidates is None else []
+    if again:
+        screen_all(again)
 
     passing = sorted((c for c in results if c.passed), key=lambda c: c.residual_tip_rms_m)
     chosen, cert, certified = None, None, False

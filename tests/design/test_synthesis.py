@@ -164,3 +164,28 @@ def test_a_sampled_hinf_law_has_no_ringing_pole_at_half_the_sample_rate(small, h
     tolerant = fc.design_hinf(small, POSE, sample_time=T, weights={"delay": 1.5 * T})
     late = fc.analyze(small, fc.Delayed(tolerant.controller), POSE)
     assert late.stable
+
+
+def test_a_second_round_is_designed_where_the_closest_candidate_fails_worst():
+    import pandas as pd
+    from types import SimpleNamespace
+
+    from flexctl.design.robust import Candidate, _redesign_at_worst_pose
+
+    def screened(verdict, margin, where):
+        row = {"phi_rad": where[0], "beta_rad": where[1], "disk_margin": margin}
+        return SimpleNamespace(verdict=verdict, worst={"disk_margin": row},
+                               table=pd.DataFrame({"stable": [True], "disk_margin": [margin]}))
+
+    hinf = Candidate("hinf", {"bandwidth": 0.5}, None, screened("fragile", 0.2, (1.2, -1.0)))
+    worse = Candidate("hinf", {"bandwidth": 1.0}, None, screened("fragile", 0.1, (0.0, 1.5)))
+    pd_ = Candidate("collocated_pd", {"bandwidth": 0.5}, None, screened("fragile", 0.05,
+                                                                       (0.0, 0.0)))
+    again = _redesign_at_worst_pose([hinf, worse, pd_], (0.768, 0.384))
+    # the model-based routes again, at the closest candidate's worst pose
+    assert again == [("hinf", {"bandwidth": 0.5, "pose": (1.2, -1.0)}),
+                     ("hinf", {"bandwidth": 1.0, "pose": (1.2, -1.0)})]
+    # nothing again when a candidate passed, or when the worst point is the design pose
+    ok = Candidate("hinf", {}, None, screened("robust", 0.5, (1.2, -1.0)))
+    assert _redesign_at_worst_pose([hinf, ok], (0.768, 0.384)) == []
+    assert _redesign_at_worst_pose([hinf], (1.2, -1.0)) == []
