@@ -24,7 +24,7 @@ WORKLOAD = "flexctl.kernels_build:workloads"
 
 
 def workloads() -> None:
-    """Short runs that compile the kernels of the common paths: the demo's four designs
+    """Short runs that compile the kernels of the common paths: the demo's designs
     (continuous and sampled laws, feedforward, an observer) on the full model with RK45
     and Radau, the modal model, torque limits, and the compiled EKF and UKF. Signatures
     do not depend on the mesh or the gains, so a 2+2 arm and short runs serve."""
@@ -33,6 +33,7 @@ def workloads() -> None:
     from .demo import reference_designs
     from .design.estimation import estimate, nonlinear_filter
     from .design.sensors import Sensors
+    from .design.synthesis import collocated_pd
     from .model.arm import FlexibleArm
     from .model.parameters import ArmParameters
     from .sim.maneuver import Maneuver
@@ -41,6 +42,8 @@ def workloads() -> None:
     arm = FlexibleArm(ArmParameters(n_elements=(2, 2)))
     man = Maneuver(end=(0.2, 0.1), duration=0.02)
     designs = reference_designs(arm)
+    # an LTI law on named signals (the demo's H-infinity law is one; this one needs no slycot)
+    designs["LTI"] = collocated_pd(arm, (0.2, 0.1), sample_time=2e-3)
     for ctrl in designs.values():
         simulate(arm, ctrl, man, 0.02)
     for method in ("RK45", "Radau"):
