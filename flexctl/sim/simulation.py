@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -124,7 +126,9 @@ def simulate(
         highest mode overdamped), where the L-stable Radau IIA takes steps set
         by the motion instead of the highest frequency (:mod:`flexctl.sim.methods`).
         The paper's 4 + 4 arm runs RK45 as before. The chosen method is in
-        ``result.info["method"]``.
+        ``result.info["method"]``. Should the compiled Radau's step size collapse under
+        ``"auto"``, the run is repeated with RK45 (slower on a stiff model) and
+        ``result.warnings`` and ``result.info["fallback_from"]`` say so.
     rtol, atol : float
         Solver tolerances.
     max_step : float
@@ -167,6 +171,7 @@ def simulate(
         raise ParameterError(f"method must be one of {METHODS}; got {method!r}")
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
                     max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
+    chosen = method
     method = resolve_method(method, arm, controller, maneuver, x0, modes)
     if backend not in ("auto", "scipy", "compiled"):
         raise ParameterError(f"backend must be 'auto', 'scipy' or 'compiled'; got {backend!r}")
@@ -180,10 +185,26 @@ def simulate(
         if method not in COMPILED_METHODS:
             raise ParameterError("the compiled backend (and modes=) integrates with "
                                  f"{' or '.join(COMPILED_METHODS)} only; got method={method!r}")
-        return fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
-                                  rtol=rtol, atol=atol, max_step=max_step,
-                                  torque_limit=torque_limit, modes=modes, max_nfev=max_nfev,
-                                  method=method)
+        try:
+            return fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
+                                      rtol=rtol, atol=atol, max_step=max_step,
+                                      torque_limit=torque_limit, modes=modes,
+                                      max_nfev=max_nfev, method=method)
+        except SimulationError as exc:
+            # "auto" picked the implicit method for a stiff model; where its step size
+            # collapses (seen with sampled laws of many states on fine meshes) the explicit
+            # one still runs: taken, and said in the result, never silently
+            if chosen != "auto" or method != "Radau" or "step size fell" not in str(exc):
+                raise
+            res = fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
+                                     rtol=rtol, atol=atol, max_step=max_step,
+                                     torque_limit=torque_limit, modes=modes,
+                                     max_nfev=max_nfev, method="RK45")
+            note = (f"method 'auto': Radau stopped ({exc}); the run was repeated with RK45, "
+                    "whose result this is")
+            return dataclasses.replace(res, warnings=(note, *res.warnings),
+                                       info={**res.info, "method": "RK45",
+                                             "fallback_from": "Radau"})
 
     t_out, x0, limit = run.t_out, run.x0, run.limit
     xc0 = np.asarray(controller.initial_state(arm, x0), dtype=float)

@@ -177,3 +177,30 @@ def test_the_stop_flag_ends_the_interval(arm3):
             1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
             np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q), guard)
         assert status == code and t_end == (0.0 if stop else 0.4)
+
+
+def test_a_collapsed_radau_step_under_auto_is_repeated_with_rk45_and_said(monkeypatch):
+    fine, pd = _arm(8), flexctl.PD()
+    assert resolve_method("auto", fine, pd, QUINTIC) == "Radau"
+    real, calls = fast.simulate_fast, []
+
+    def stalling(*args, method, **kw):
+        calls.append(method)
+        if method == "Radau":  # what the compiled Radau reports when its step collapses
+            raise flexctl.SimulationError("Radau (compiled) failed at t = 0.01 s: the step "
+                                          "size fell below 1e-12 s")
+        return real(*args, method=method, **kw)
+
+    monkeypatch.setattr(fast, "simulate_fast", stalling)
+    res = flexctl.simulate(fine, pd, QUINTIC, 0.02)
+    assert calls == ["Radau", "RK45"]
+    assert res.info["method"] == "RK45" and res.info["fallback_from"] == "Radau"
+    assert res.warnings[0].startswith("method 'auto': Radau stopped (Radau (compiled) failed")
+    # the same run asked for by name keeps its failure
+    with pytest.raises(flexctl.SimulationError, match="step size fell"):
+        flexctl.simulate(fine, pd, QUINTIC, 0.02, method="Radau")
+    # other failures are not retried
+    monkeypatch.setattr(fast, "simulate_fast", lambda *a, **k: (_ for _ in ()).throw(
+        flexctl.SimulationError("Radau (compiled) failed at t = 0 s: max_nfev = 3 used up")))
+    with pytest.raises(flexctl.SimulationError, match="max_nfev"):
+        flexctl.simulate(fine, pd, QUINTIC, 0.02)
