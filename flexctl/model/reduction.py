@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from numbers import Integral
 
+import control as ct
 import numpy as np
 import scipy.linalg
 from numba import njit
@@ -36,8 +37,11 @@ from numba import njit
 from .. import kernels as _kernels
 from ..errors import ParameterError
 from .arm import FlexibleArm
+from .linearization import OperatingPoint, operating_point
 
 __all__ = ["ReducedArm", "link_modes", "check_modes"]
+
+
 
 
 def check_modes(arm: FlexibleArm, modes) -> tuple[int, int]:
@@ -150,6 +154,69 @@ class ReducedArm:
 
     def __repr__(self) -> str:
         return f"ReducedArm(n_elements=({self.arm.n}, {self.arm.m}), modes=({self.k1}, {self.k2}))"
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        """``eta1_1 .. eta1_k1, eta2_1 .. eta2_k2, beta, phi``: modal amplitudes (m, scaled
+        as the mode shapes) and the joint angles (rad)."""
+        return (tuple(f"eta1_{i + 1}" for i in range(self.k1))
+                + tuple(f"eta2_{i + 1}" for i in range(self.k2)) + ("beta", "phi"))
+
+    def project_linear(self, sys: ct.StateSpace) -> ct.StateSpace:
+        r"""The full arm's linear model projected onto the kept modes (Galerkin).
+
+        From ``sys`` (:func:`~flexctl.model.linearization.linearize` of :attr:`arm`, states
+        ``(q, dq)``), with the mass matrix :math:`M` at its pose:
+        :math:`K = -M A_{21}`, :math:`D = -M A_{22}`, :math:`B_q = M B_2`, and with
+        ``q = T p``: :math:`M_r = T^T M T`, :math:`K_r = T^T K T`, :math:`D_r = T^T D T`,
+        :math:`B_r = T^T B_q`; the outputs :math:`C\,\mathrm{diag}(T, T)`. The rigid
+        motion is kept exactly (the joint angles are coordinates of both), and the
+        operating point carries over (``p0 = (T^T M T)^{-1} T^T M q0``).
+
+        Parameters
+        ----------
+        sys : control.StateSpace
+            Continuous linear model of :attr:`arm` with its operating point.
+
+        Returns
+        -------
+        control.StateSpace
+            States ``coordinate_names`` and their rates (``d`` prefixed), the inputs and
+            outputs of ``sys``, with an operating point.
+
+        Raises
+        ------
+        ParameterError
+            If ``sys`` is not a continuous model of this arm with an operating point.
+        """
+        op = operating_point(sys)
+        n, r = self.arm.n_q, self.n_q
+        A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+        if A.shape != (2 * n, 2 * n) or not sys.isctime():
+            raise ParameterError(f"sys must be the continuous linear model of this arm "
+                                 f"({2 * n} states); got {A.shape[0]} states")
+        M = self.arm.mass_matrix(op.x0[:n])
+        K, Dm, Bq = -M @ A[n:, :n], -M @ A[n:, n:], M @ B[n:]
+        T = self.T
+        Mr = T.T @ M @ T
+        Ar = np.zeros((2 * r, 2 * r))
+        Ar[:r, r:] = np.eye(r)
+        Ar[r:, :r] = -np.linalg.solve(Mr, T.T @ K @ T)
+        Ar[r:, r:] = -np.linalg.solve(Mr, T.T @ Dm @ T)
+        Br = np.zeros((2 * r, B.shape[1]))
+        Br[r:] = np.linalg.solve(Mr, T.T @ Bq)
+        Tx = scipy.linalg.block_diag(T, T)
+        left = np.linalg.solve(Mr, T.T @ M)
+        names = self.coordinate_names
+        out = ct.ss(Ar, Br, C @ Tx, D, states=list(names) + [f"d{s}" for s in names],
+                    inputs=list(sys.input_labels), outputs=list(sys.output_labels),
+                    name=f"{sys.name}_modes")
+        x0 = np.concatenate((left @ op.x0[:n], left @ op.x0[n:]))
+        # a pose at rest lies in the span of T exactly: round-off is not a deflection
+        x0[np.abs(x0) < 1e-12 * max(1.0, float(np.max(np.abs(op.x0))))] = 0.0
+        out.operating_point = OperatingPoint(x0=x0, u0=op.u0, pose=op.pose, y0=op.y0,
+                                             dx0=None if op.dx0 is None else np.zeros(2 * r))
+        return out
 
     # ----------------------------------------------------------- coordinates
     def expand(self, x: np.ndarray) -> np.ndarray:
