@@ -21,10 +21,8 @@ computes (:mod:`flexctl.io.sil` checks it in the loop).
 from __future__ import annotations
 
 import dataclasses
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -34,19 +32,16 @@ from ..design.lti import REFERENCE_ROWS, LTIController
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..sim.controllers import PD, Controller, as_pair
-from .files import atomic_write_text
+from .c_text import C_KEYWORDS, check_literals, check_name, comment_text, literal, stamp
+from .files import atomic_write_texts, check_writable
 from .schema import REFERENCE_SIGNALS, describe, describe_signal
 
 __all__ = ["export_c", "ExportedC", "REALS", "C_KEYWORDS"]
 
 #: Real types of the generated code.
 REALS = ("double", "float")
-#: C99 keywords (and names the generated code defines itself), refused as names.
-C_KEYWORDS = frozenset(
-    "auto break case char const continue default do double else enum extern float for goto "
-    "if inline int long register restrict return short signed sizeof static struct switch "
-    "typedef union unsigned void volatile while _Bool _Complex _Imaginary main".split())
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,30}$")
+#: Largest count ``fault[1]`` holds (exact in float too).
+FAULT_COUNT_MAX = 16_777_216
 
 
 @dataclass(frozen=True)
@@ -67,7 +62,13 @@ class ExportedC:
     measured : tuple of str
         Names of ``y``'s entries, in order.
     state_size : int
-        Number of reals in ``NAME_state``; ``tau_prev`` (2) comes first.
+        Number of reals in ``NAME_state``; ``tau_prev`` (2) comes first, ``fault``
+        (2) last.
+    state_fields : tuple of (str, int)
+        The fields of ``NAME_state`` in order, with their sizes.
+    stamp : str
+        The hexadecimal stamp both files carry (``NAME_STAMP``); the source refuses
+        to compile with a header of another export.
     torque_limit : ndarray or None
         Torque limits in N m applied inside ``NAME_step``.
     operations : dict of str to int
@@ -88,6 +89,8 @@ class ExportedC:
     torque_limit: np.ndarray | None
     operations: dict[str, int]
     controller: Controller = field(repr=False)
+    state_fields: tuple[tuple[str, int], ...] = ()
+    stamp: str = ""
 
 
 class _Code:
@@ -99,20 +102,25 @@ class _Code:
         self.body: list[str] = []
         self.ops = dict(mul=0, add=0, div=0, cmp=0, trig=0)
 
-    def lit(self, v: float) -> str:
-        v = float(v)
+    def lit(self, v: float, what: str = "a constant of the law") -> str:
+        return literal(v, self.real, what)
+
+    def _entry(self, v: float) -> str:
+        """A matrix entry checked by :func:`check_literals` (a negligible one may be 0)."""
         if self.real == "float":
-            return repr(float(np.float32(v))) + "f"
-        return repr(v)
+            with np.errstate(under="ignore"):
+                return repr(float(np.float32(v))) + "f"
+        return repr(float(v))
 
     def const(self, cname: str, M: np.ndarray) -> str:
         M = np.asarray(M, dtype=float)
         full = f"{self.name}_{cname}"
+        check_literals(M, self.real, full)
         if M.ndim == 1:
-            vals = ", ".join(self.lit(v) for v in M)
+            vals = ", ".join(self._entry(v) for v in M)
             self.consts.append(f"static const {self.name}_real {full}[{M.size}] = {{{vals}}};")
         else:
-            rows = ",\n    ".join("{" + ", ".join(self.lit(v) for v in r) + "}" for r in M)
+            rows = ",\n    ".join("{" + ", ".join(self._entry(v) for v in r) + "}" for r in M)
             self.consts.append(f"static const {self.name}_real {full}[{M.shape[0]}]"
                                f"[{M.shape[1]}] = {{\n    {rows}}};")
         return full
@@ -157,15 +165,9 @@ def _undelay(controller: Controller) -> Controller:
                          f"an lqr or lqg (or design for the delay: design_lqr(..., delay=1))")
 
 
-def _check_name(name: Any) -> str:
-    if not isinstance(name, str) or not _IDENT.match(name) or name in C_KEYWORDS:
-        raise ParameterError(f"name must be a C identifier (letters, digits, '_', not starting "
-                             f"with a digit, at most 31 characters, not a C keyword); got "
-                             f"{name!r}")
-    return name
-
-
 def _saturate(code: _Code, limit: np.ndarray | None) -> None:
+    code.line(f"ok = ok && {code.name}_finite(tau, 2);  /* the command, before the limit */")
+    code.count(cmp=2)
     if limit is None:
         return
     lim = code.const("TAU_LIMIT", limit)
@@ -177,7 +179,8 @@ def _saturate(code: _Code, limit: np.ndarray | None) -> None:
 
 
 def _pd(code: _Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], list[str]]:
-    kp, kd = (code.lit(v) for v in c.kp), (code.lit(v) for v in c.kd)
+    kp = (code.lit(v, f"kp[{i}]") for i, v in enumerate(c.kp))
+    kd = (code.lit(v, f"kd[{i}]") for i, v in enumerate(c.kd))
     (kp1, kp2), (kd1, kd2) = kp, kd
     code.line(f"tau[0] = {kp1} * (ref[0] - y[0]) + {kd1} * (ref[2] - y[2]);")
     code.count(mul=2, add=3)
@@ -192,7 +195,7 @@ def _pd(code: _Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], l
         code.line(f"tau[1] = {kp2} * (ref[1] - ref[0] - y[1]) + {kd2} * (ref[3] - ref[2] - y[3]);")
         code.count(mul=2, add=5)
         return ("phi", "gamma", "dphi", "dgamma"), []
-    k = code.lit(arm.k_slope)
+    k = code.lit(arm.k_slope, "the arm's k_slope")
     code.line(f"g0 = y[1] - s->tau_prev[1] / {k};  /* motor angle at zero torque */")
     code.line(f"tau[1] = ({kp2} * (ref[1] - ref[0] - g0) + {kd2} * (ref[3] - ref[2] - y[3]))"
               f" / (({code.lit(1.0)}) + {kp2} / {k});")
@@ -207,10 +210,10 @@ def _reference_state(code: _Code, arm_names: tuple[str, ...], target) -> None:
     code.line(f"for (i = 0; i < {n}; ++i) xr[i] = 0;")
     if target is None:
         for k, i in enumerate(idx):
-            code.line(f"xr[{i}] = ref[{k}];  /* {arm_names[i]}_ref */")
+            code.line(f"xr[{i}] = ref[{k}];  /* {comment_text(arm_names[i])}_ref */")
     else:
-        code.line(f"xr[{idx[0]}] = {code.lit(target[0])};  /* target phi */")
-        code.line(f"xr[{idx[1]}] = {code.lit(target[1])};  /* target beta */")
+        code.line(f"xr[{idx[0]}] = {code.lit(target[0], 'target phi')};  /* target phi */")
+        code.line(f"xr[{idx[1]}] = {code.lit(target[1], 'target beta')};  /* target beta */")
 
 
 def _delayed_output(code: _Code, limit) -> None:
@@ -265,7 +268,7 @@ def _lqr_integrator(code: _Code, c: LQRController, ip: int, ib: int,
                     excess: str | None = None) -> None:
     th = ("ref[0]", "ref[1]") if c.target is None else (code.lit(c.target[0]),
                                                          code.lit(c.target[1]))
-    T = code.lit(c.sample_time)
+    T = code.lit(c.sample_time, "sample_time")
     code.line(f"s->z[0] += {T} * (y[{ip}] - {th[0]});  /* z = z + T (phi - phi_ref) */")
     code.line(f"s->z[1] += {T} * (y[{ib}] - {th[1]});  /* z = z + T (beta - beta_ref) */")
     code.count(mul=2, add=4)
@@ -333,16 +336,17 @@ def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
     y0, r0 = iter(c.y0), iter(c.r0)
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
-            code.line(f"v[{j}] = 0;  /* {s} applied: set after the limit */")
+            code.line(f"v[{j}] = 0;  /* {comment_text(s)} applied: set after the limit */")
             continue
         if s in measured:
-            code.line(f"v[{j}] = y[{measured.index(s)}] - {code.lit(next(y0))};  /* {s} */")
+            code.line(f"v[{j}] = y[{measured.index(s)}] - {code.lit(next(y0))};  "
+                      f"/* {comment_text(s)} */")
             code.count(add=1)
             continue
         row = REFERENCE_ROWS[s]
         terms = " ".join(f"{'+' if w > 0 else '-'} ref[{i}]" for i, w in enumerate(row) if w)
         terms = terms[2:] if terms.startswith("+ ") else terms
-        code.line(f"v[{j}] = {terms} - {code.lit(next(r0))};  /* {s} */")
+        code.line(f"v[{j}] = {terms} - {code.lit(next(r0))};  /* {comment_text(s)} */")
         code.count(add=int(np.count_nonzero(row)))
     for i in range(2):
         code.line(f"tau[{i}] = {code.lit(c.u0[i])};")
@@ -353,7 +357,7 @@ def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
             i = ("tau1", "tau2").index(s)
-            code.line(f"v[{j}] = tau[{i}] - {code.lit(c.u0[i])};  /* {s} applied */")
+            code.line(f"v[{j}] = tau[{i}] - {code.lit(c.u0[i])};  /* {comment_text(s)} applied */")
             code.count(add=1)
     if k:
         code.matvec("xn", A, "A", "s->xi", "=")
@@ -403,12 +407,26 @@ def _header_comment(name, kind, form, T, measured, law, limit, ops, source, vers
                      f"starts from the design pose)".replace("NAME", name))
     lines.append("")
     if limit is None:
-        lines.append("Torque limits: none (saturate in the drive if it has limits).")
+        lines.append("Torque limits: none (saturate in the drive if it has limits); tau is "
+                     "always finite.")
     else:
         lines.append(f"Torque limits: |tau1| <= {float(limit[0])!r} N m, |tau2| <= "
                      f"{float(limit[1])!r} N m; "
                      "tau is clipped before it is returned, and the clipped torque is the one "
-                     "the integrator and the estimator use.")
+                     "the integrator and the estimator use. tau is always finite and within "
+                     "the limits, whatever y and ref hold.")
+    lines += ["Faults: if an entry of y or ref is not finite (NaN, inf), or the command or "
+              "the new state is not finite (a huge measurement overflowed), NAME_step holds "
+              "the last good torque (tau = tau_prev, the torque it returned at the last "
+              "sample), resets the law's state as NAME_init does (the integrator, estimate "
+              "and pending torque start again; tau_prev and the pending torque keep the held "
+              "torque), and sets s->fault[0] = 1 and counts the sample in s->fault[1] (up "
+              f"to {FAULT_COUNT_MAX}; NAME_fault(s) returns s->fault[0]). The next sample with "
+              "finite data runs the law again and clears s->fault[0]. The check uses isfinite "
+              "(math.h): do not compile with -ffast-math or -ffinite-math-only, which remove "
+              "it.".replace("NAME", name),
+              f"Stamp: {name.upper()}_STAMP = STAMP_PLACEHOLDER in {name}.h and {name}.c; the "
+              "source does not compile with a header of another export."]
     if law.get("state") and "z" in law["state"]:
         aw = antiwindup
         if aw and limit is not None:
@@ -423,7 +441,7 @@ def _header_comment(name, kind, form, T, measured, law, limit, ops, source, vers
     lines.append(f"Operations per sample: {ops['flops']} floating-point ({ops['mul']} mul, "
                  f"{ops['add']} add, {ops['div']} div), {ops['cmp']} comparisons, "
                  f"{ops['trig']} sin/cos.")
-    return "/*\n" + "\n".join((" * " + s).rstrip() for s in lines) + "\n */\n"
+    return "/*\n" + "\n".join((" * " + comment_text(s)).rstrip() for s in lines) + "\n */\n"
 
 
 def export_c(
@@ -477,7 +495,7 @@ def export_c(
     """
     from .. import __version__
 
-    name = _check_name(name)
+    name = check_name(name)
     if real not in REALS:
         raise ParameterError(f"real must be one of {REALS}; got {real!r}")
     if not isinstance(controller, Controller):
@@ -498,8 +516,11 @@ def export_c(
                                  f"reduced_lqg)")
         lti = controller.lti()
     limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
-    if limit is not None and np.any(limit <= 0):
-        raise ParameterError(f"torque_limit must be > 0; got {torque_limit!r}")
+    if limit is not None and not np.all(limit > 0):  # NaN fails too
+        raise ParameterError(f"torque_limit must be > 0; got {[float(v) for v in limit]}")
+    if limit is not None:
+        for i, v in enumerate(limit):
+            literal(v, real, f"torque_limit[{i}]")
     if arm is not None and hasattr(controller, "initial_state"):
         controller.initial_state(arm, arm.pose_state())  # refuses a controller of another arm
     if arm is not None and arm.g != 0.0:
@@ -508,11 +529,14 @@ def export_c(
                              "generate; export for the horizontal arm")
     directory = Path(directory)
     paths = (directory / f"{name}.h", directory / f"{name}.c")
-    existing = [str(p) for p in paths if p.exists()]
+    existing = [str(p) for p in paths if p.exists() or p.is_symlink()]
     if existing and not force:
         raise ParameterError(f"{', '.join(existing)} exist(s); force=True replaces them")
     if directory.exists() and not directory.is_dir():
         raise ParameterError(f"{directory} is not a folder")
+    if directory.is_dir():
+        for p in paths:
+            check_writable(p)
 
     code = _Code(name, real)
     form = ""
@@ -584,6 +608,10 @@ def export_c(
         u0 = obs.u0
     code.line("s->tau_prev[0] = tau[0];")
     code.line("s->tau_prev[1] = tau[1];")
+    state.append(("fault", 2, "[0]: 1 if the last step faulted, else 0; [1]: faulted steps "
+                              "since init"))
+    checked = [(f, k) for f, k, _ in state if f not in ("tau_prev", "fault")]
+    code.count(cmp=len(measured) + 6 + 2 + sum(k for _, k in checked))
     ops = dict(code.ops)
     ops["flops"] = ops["mul"] + ops["add"] + ops["div"]
 
@@ -595,17 +623,19 @@ def export_c(
     comment = _header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
                               __version__, real, arm, counts,
                               antiwindup=bool(getattr(controller, "antiwindup", False)))
-    R = f"{name}_real"
+    R, N = f"{name}_real", name.upper()
     fields = "\n".join(f"    {R} {s}[{k}];  /* {what} */" for s, k, what in state)
-    guard = f"{name.upper()}_H"
-    macros = [f"#define {name.upper()}_SAMPLE_TIME {float(T)!r}",
-              f"#define {name.upper()}_N_Y {len(measured)}",
-              f"#define {name.upper()}_N_REF 6"]
+    guard = f"{N}_H"
+    macros = [f"#define {N}_STAMP STAMP_PLACEHOLDER",
+              f"#define {N}_SAMPLE_TIME {float(T)!r}",
+              f"#define {N}_N_Y {len(measured)}",
+              f"#define {N}_N_REF 6"]
     if limit is not None:
-        macros += [f"#define {name.upper()}_TAU1_LIMIT {float(limit[0])!r}",
-                   f"#define {name.upper()}_TAU2_LIMIT {float(limit[1])!r}"]
+        macros += [f"#define {N}_TAU1_LIMIT {float(limit[0])!r}",
+                   f"#define {N}_TAU2_LIMIT {float(limit[1])!r}"]
     for s, q in counts.items():
-        macros.append(f"#define {name.upper()}_{s.upper()}_RAD_PER_COUNT {float(q)!r}")
+        if s.isidentifier() and s.isascii():
+            macros.append(f"#define {N}_{s.upper()}_RAD_PER_COUNT {literal(q, 'double')}")
     header = (comment + f"#ifndef {guard}\n#define {guard}\n\n"
               f"typedef {real} {R};\n\n" + "\n".join(macros) + "\n\n"
               f"typedef struct {{\n{fields}\n}} {name}_state;\n\n"
@@ -613,8 +643,10 @@ def export_c(
               f"void {name}_init({name}_state *s);\n"
               f"/* Start from the first reading y of the sensors, at rest. */\n"
               f"void {name}_init_measured({name}_state *s, const {R} *y);\n"
-              f"/* One sample: y[{name.upper()}_N_Y], ref[6] in, tau[2] out (N m). */\n"
-              f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau);\n\n"
+              f"/* One sample: y[{N}_N_Y], ref[6] in, tau[2] out (N m); see Faults above. */\n"
+              f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau);\n"
+              f"/* 1 if the last {name}_step faulted (held the last good torque), else 0. */\n"
+              f"int {name}_fault(const {name}_state *s);\n\n"
               f"#endif /* {guard} */\n")
 
     init = ["    memset(s, 0, sizeof *s);",
@@ -647,7 +679,7 @@ def export_c(
     uses_i_in_init = any("i = 0" in s for s in init_measured)
     loops = any("for (i" in s for s in code.body)
     loops_j = any("for (j" in s for s in code.body)
-    decl = []
+    decl = ["    int ok = 1;"]
     if loops:
         decl.append("    int i;")
     if loops_j:
@@ -659,33 +691,75 @@ def export_c(
         fn = ("cos", "sin") if real == "double" else ("cosf", "sinf")
         trig = (f"#define {name}_COS(v) {fn[0]}(v)\n#define {name}_SIN(v) {fn[1]}(v)\n\n")
     src_text = (
-        f"/* {name}.c: generated by flexctl {__version__} from {src}; see {name}.h. */\n"
-        f"#include <math.h>\n#include <string.h>\n\n#include \"{name}.h\"\n\n" + trig
+        f"/* {name}.c: generated by flexctl {__version__} from {comment_text(src)}; see "
+        f"{name}.h. */\n"
+        f"#include <math.h>\n#include <string.h>\n\n#include \"{name}.h\"\n\n"
+        f"#if !defined({N}_STAMP) || {N}_STAMP != STAMP_PLACEHOLDER\n"
+        f"#error \"{name}.h is not the header of this {name}.c (another export): export both "
+        f"again\"\n#endif\n\n" + trig
         + "\n".join(code.consts) + ("\n\n" if code.consts else "")
+        + _finite_function(name, R)
         + f"void {name}_init({name}_state *s)\n{{\n" + "\n".join(init) + "\n}\n\n"
         + f"void {name}_init_measured({name}_state *s, const {R} *y)\n{{\n"
         + ("    int i;\n" if uses_i_in_init else "")
         + ("" if uses_y_in_init else "    (void)y;\n")
         + "\n".join(init_measured) + "\n}\n\n"
-        + f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau)\n{{\n"
-        + "\n".join(decl) + ("\n" if decl else "")
+        + "/* The law; 0 if its command before the limit was not finite. */\n"
+        + f"static int {name}_law({name}_state *s, const {R} *y, const {R} *ref, {R} *tau)"
+        + "\n{\n" + "\n".join(decl) + "\n"
         + ("    (void)ref;\n" if not any("ref[" in b for b in code.body) else "")
-        + "\n".join(code.body) + "\n}\n")
+        + "\n".join(code.body) + "\n    return ok;\n}\n\n"
+        + _step_function(name, R, checked, limit is not None, any(f[0] == "w" for f in state))
+        + f"int {name}_fault(const {name}_state *s)\n{{\n    return s->fault[0] != 0;\n}}\n")
     if "memcpy" not in src_text and "memset" not in src_text:  # pragma: no cover
         raise AssertionError("generated code lost its string.h use")
+    tag = stamp(header, src_text)
+    header = header.replace("STAMP_PLACEHOLDER", tag)
+    src_text = src_text.replace("STAMP_PLACEHOLDER", tag)
 
     directory.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    try:
-        for path, text in zip(paths, (header, src_text)):
-            atomic_write_text(path, text)
-            written.append(path)
-    except BaseException:
-        for path in written:
-            if str(path) not in existing:
-                path.unlink(missing_ok=True)
-        raise
+    atomic_write_texts({paths[0]: header, paths[1]: src_text})  # both, or neither
     n_state = sum(k for _, k, _ in state)
     return ExportedC(header=paths[0], source=paths[1], name=name, real=real, kind=kind,
                      sample_time=float(T), measured=tuple(measured), state_size=n_state,
-                     torque_limit=limit, operations=ops, controller=controller)
+                     torque_limit=limit, operations=ops, controller=controller,
+                     state_fields=tuple((f, k) for f, k, _ in state), stamp=tag)
+
+
+def _finite_function(name: str, R: str) -> str:
+    """``NAME_finite(v, n)``: 1 if the n reals at v are all finite."""
+    return (f"static int {name}_finite(const {R} *v, int n)\n{{\n    int i;\n"
+            f"    for (i = 0; i < n; ++i)\n        if (!isfinite(v[i])) return 0;\n"
+            f"    return 1;\n}}\n\n")
+
+
+def _step_function(name: str, R: str, checked: list[tuple[str, int]], limited: bool,
+                   pending: bool) -> str:
+    """``NAME_step``: the law if y, ref, the command and the new state are finite; else a fault.
+
+    The fault holds the last good torque (``tau_prev``, finite and within the limits),
+    resets the law's state as ``NAME_init`` does, with ``tau_prev`` (and the pending
+    torque ``w``) kept at the held torque, and raises ``fault``.
+    """
+    N = name.upper()
+    cond = [f"{name}_finite(y, {N}_N_Y)", f"{name}_finite(ref, {N}_N_REF)",
+            f"{name}_law(s, y, ref, tau)", f"{name}_finite(tau, 2)"]
+    cond += [f"{name}_finite(s->{f}, {k})" for f, k in checked]
+    joined = "\n            && ".join(cond)
+    lines = [f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau)", "{",
+             f"    {R} held[2], faults;", "    held[0] = s->tau_prev[0];",
+             "    held[1] = s->tau_prev[1];", "    faults = s->fault[1];",
+             f"    if ({joined}) {{", "        s->fault[0] = 0;", "        return;", "    }",
+             "    /* fault: hold the last good torque, reset the law's state */",
+             f"    {name}_init(s);"]
+    if limited:  # the held torque is within the limits already; u0 of init might not be
+        lines += [f"    if (held[0] > {N}_TAU1_LIMIT) held[0] = {N}_TAU1_LIMIT;",
+                  f"    else if (held[0] < -{N}_TAU1_LIMIT) held[0] = -{N}_TAU1_LIMIT;",
+                  f"    if (held[1] > {N}_TAU2_LIMIT) held[1] = {N}_TAU2_LIMIT;",
+                  f"    else if (held[1] < -{N}_TAU2_LIMIT) held[1] = -{N}_TAU2_LIMIT;"]
+    lines += ["    tau[0] = s->tau_prev[0] = held[0];", "    tau[1] = s->tau_prev[1] = held[1];"]
+    if pending:
+        lines += ["    s->w[0] = held[0];", "    s->w[1] = held[1];"]
+    lines += ["    s->fault[0] = 1;",
+              f"    s->fault[1] = faults < {FAULT_COUNT_MAX}.0 ? faults + 1 : faults;", "}", ""]
+    return "\n".join(lines) + "\n"

@@ -26,6 +26,7 @@ __all__ = [
     "save_arm_parameters",
     "atomic_write",
     "atomic_write_text",
+    "atomic_write_texts",
     "check_writable",
     "strict_json_dumps",
     "strict_json_loads",
@@ -95,16 +96,37 @@ def check_writable(path: str | os.PathLike, *, overwrite: bool = True) -> Path:
     Raises
     ------
     FileWriteError
-        If the folder does not exist or is not writable, ``path`` is a folder, or
-        it exists and ``overwrite`` is false. The message names ``path``.
+        If the folder does not exist or is not writable, ``path`` is a folder, a
+        named pipe, a device or a socket, a symbolic link that loops, a name too
+        long for the folder once the temporary suffix of the atomic write is added,
+        or it exists and ``overwrite`` is false. The message names ``path``.
     """
     path = Path(path)
-    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    try:
+        target = Path(os.path.realpath(path, strict=path.is_symlink())) if path.is_symlink() \
+            else path
+    except (OSError, RuntimeError) as exc:  # a symbolic link loop
+        if not path.exists() and not isinstance(exc, FileNotFoundError):
+            raise FileWriteError(f"cannot write {path}: symbolic link loop") from None
+        target = Path(os.path.realpath(path))
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise FileWriteError(f"cannot write {path}: folder {folder} does not exist")
     if target.is_dir():
         raise FileWriteError(f"cannot write {path}: it is a folder")
+    if target.exists() and not target.is_file():
+        raise FileWriteError(f"cannot write {path}: not a regular file (a named pipe, a "
+                             f"device or a socket is not replaced by a file)")
+    try:
+        name_max = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    longest = len(os.fsencode(_temporary_prefix(target))) + len(_TEMPORARY_TAIL)
+    if longest > name_max:
+        raise FileWriteError(f"cannot write {path}: its name is too long ({len(target.name)} "
+                             f"characters; at most {name_max - longest + len(target.name)} "
+                             f"here, leaving room for the temporary name of the atomic "
+                             f"write)")
     if not overwrite and (target.exists() or path.is_symlink()):
         raise FileWriteError(f"{path} exists; refusing to overwrite it")
     if not os.access(folder, os.W_OK | os.X_OK):
@@ -116,6 +138,11 @@ def check_writable(path: str | os.PathLike, *, overwrite: bool = True) -> Path:
 
 def _temporary_prefix(target: Path) -> str:
     return f".{target.name}-{os.getpid()}-"
+
+
+#: Longest tail of a temporary name after :func:`_temporary_prefix` (mkstemp's 8
+#: random characters and ``.tmp``).
+_TEMPORARY_TAIL = "xxxxxxxx.tmp"
 
 
 def _remove_stale_temporaries(target: Path) -> None:
@@ -200,6 +227,105 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
             os.fsync(fh.fileno())
 
     return atomic_write(path, write)
+
+
+def atomic_write_texts(files: dict[str | os.PathLike, str]) -> list[Path]:
+    """Write several text files (UTF-8) as one: all are replaced, or none is.
+
+    Every text is first written and synced to a temporary file beside its
+    destination; only when all are on disk are they renamed over their
+    destinations, one after the other. Should a rename fail, the files already
+    renamed are put back as they were (the previous versions, or no file), so a
+    failure leaves the previous set or none, never a mix. A crash between two
+    renames can still leave a mix: files that must match (a C header and its
+    source) should also carry a shared stamp they check.
+
+    Parameters
+    ----------
+    files : dict of path-like to str
+        Destination -> text.
+
+    Returns
+    -------
+    list of Path
+        The destinations, in the order given.
+
+    Raises
+    ------
+    FileWriteError
+        If a destination cannot be written; the message names it. Nothing is
+        changed then.
+    """
+    plan = []
+    for path, text in files.items():
+        if not isinstance(text, str):
+            raise TypeError(f"text must be a str; got {type(text).__name__}")
+        path = Path(path)
+        target = check_writable(path)
+        plan.append((path, target, text))
+    temporaries: list[Path] = []
+    backups: list[tuple[Path, Path | None]] = []  # (target, hard link to the old file)
+    done: list[tuple[Path, Path | None]] = []
+    try:
+        for path, target, text in plan:
+            folder = target.parent if str(target.parent) else Path(".")
+            _remove_stale_temporaries(target)
+            try:
+                fd, name = tempfile.mkstemp(dir=folder, prefix=_temporary_prefix(target),
+                                            suffix=".tmp")
+            except OSError as exc:
+                raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+            tmp = Path(name)
+            temporaries.append(tmp)
+            try:
+                with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                    fh.write(text)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                try:
+                    mode = stat.S_IMODE(os.stat(target).st_mode)
+                except FileNotFoundError:
+                    umask = os.umask(0)
+                    os.umask(umask)
+                    mode = 0o666 & ~umask
+                os.chmod(tmp, mode)
+            except OSError as exc:
+                raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+        for _path, target, _ in plan:  # keep each old file reachable until all are renamed
+            old = None
+            if target.exists():
+                old = target.with_name(f"{_temporary_prefix(target)}old.tmp")
+                old.unlink(missing_ok=True)
+                try:
+                    os.link(target, old)
+                except OSError:
+                    old = None
+            backups.append((target, old))
+        for (path, target, _), tmp, backup in zip(plan, temporaries, backups):
+            try:
+                os.replace(tmp, target)
+            except OSError as exc:
+                raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+            done.append(backup)
+    except BaseException:
+        for target, old in reversed(done):  # put back what was replaced
+            try:
+                if old is not None:
+                    os.replace(old, target)
+                else:
+                    target.unlink(missing_ok=True)
+            except OSError:  # pragma: no cover - the stamp check still refuses the mix
+                pass
+        for tmp in temporaries:
+            tmp.unlink(missing_ok=True)
+        for _, old in backups:
+            if old is not None:
+                old.unlink(missing_ok=True)
+        raise
+    for _, old in backups:
+        if old is not None:
+            old.unlink(missing_ok=True)
+    return [p for p, _, _ in plan]
 
 
 def _toml_value(v: Any) -> str:

@@ -136,7 +136,7 @@ def test_generated_c_is_the_python_law_over_10000_samples(arm, ctrl, tmp_path):
         worst = max(worst, np.abs(tau_c - tau).max() / max(1.0, np.abs(tau).max()))
     assert worst <= 1e-12, worst
     assert saturated > 100  # the limit is exercised
-    assert np.allclose(s[2:], xi, rtol=1e-12, atol=1e-12)  # state struct: tau_prev, xi
+    assert np.allclose(s[2:-2], xi, rtol=1e-12, atol=1e-12)  # tau_prev, xi, fault
 
 
 @needs_cc

@@ -108,7 +108,7 @@ def test_generated_code_is_self_contained_c99(exports, arm):
         assert ("Torque limits: none" in h) == (ex.torque_limit is None)
         assert ex.operations["flops"] > 0 and f"{ex.operations['flops']} floating-point" in h
     lqg = exports["lqg_current", "double"]
-    assert lqg.measured == ("phi", "gamma") and lqg.state_size == 2 + arm.n_x
+    assert lqg.measured == ("phi", "gamma") and lqg.state_size == 2 + arm.n_x + 2  # tau_prev, xp, fault
     assert "U1_1" in exports["lqr", "double"].header.read_text()
 
 
@@ -117,7 +117,8 @@ def test_operation_count_follows_the_matrices(exports, arm):
     n, p = arm.n_x, 2
     ops = exports["lqg_current", "double"].operations
     assert ops["mul"] == p * n + p * 2 + n * p + 2 * n + n * n + n * 2
-    assert exports["pd", "float"].operations == {"mul": 4, "add": 6, "div": 0, "cmp": 0,
+    # comparisons: the finite checks of y (4), ref (6), the command and the torque (2 + 2)
+    assert exports["pd", "float"].operations == {"mul": 4, "add": 6, "div": 0, "cmp": 14,
                                                 "trig": 0, "flops": 10}
 
 
@@ -190,7 +191,7 @@ def test_delayed_wrapper_exports_as_the_same_law(arm, controllers, tmp_path):
     # Delayed(c, 1) of an LQR runs the law of c one sample late: the Kw = 0 form of c
     late = fc.Delayed(controllers["lqr_integral"], 1)
     ex = export_c(late, tmp_path, name="late", arm=arm)
-    assert ex.state_size == 6 and "w[2]" in ex.header.read_text()
+    assert ex.state_size == 8 and "w[2]" in ex.header.read_text()
     man = MANEUVER
     a = fc.simulate(arm, late, man, 0.2, TS)
     b = fc.simulate(arm, ex.controller, man, 0.2, TS)

@@ -60,7 +60,7 @@ def test_export_c_of_a_reduced_lqg(tmp_path, capsys):
     assert main(["export-c", str(gains), "--out", str(tmp_path / "c"), "--reduce", "8",
                  "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["kind"] == "reduced_lqg" and doc["state_size"] == 2 + 8
+    assert doc["kind"] == "reduced_lqg" and doc["state_size"] == 2 + 8 + 2
     assert doc["reduction"]["stability"]["verdict"] == "stable"
     assert doc["reduction"]["full_order"] == arm.n_x + 2
     full = json.loads(json.dumps(doc))  # the full controller costs more per sample
