@@ -108,7 +108,8 @@ def test_generated_code_is_self_contained_c99(exports, arm):
         assert ("Torque limits: none" in h) == (ex.torque_limit is None)
         assert ex.operations["flops"] > 0 and f"{ex.operations['flops']} floating-point" in h
     lqg = exports["lqg_current", "double"]
-    assert lqg.measured == ("phi", "gamma") and lqg.state_size == 2 + arm.n_x + 2  # tau_prev, xp, fault
+    # tau_prev, xp, fault
+    assert lqg.measured == ("phi", "gamma") and lqg.state_size == 2 + arm.n_x + 2
     assert "U1_1" in exports["lqr", "double"].header.read_text()
 
 
@@ -198,3 +199,91 @@ def test_delayed_wrapper_exports_as_the_same_law(arm, controllers, tmp_path):
     assert np.array_equal(a.tau, b.tau)
     with pytest.raises(ParameterError, match="no C export for a 2-sample delay"):
         export_c(fc.Delayed(controllers["lqr"], 2), tmp_path, name="late2")
+
+
+# ------------------------------------------------ faults: NaN, inf and 1e308 bursts
+LIMIT_ALL = (0.3, 0.08)
+BURSTS = (np.nan, np.inf, -np.inf, 1e308)
+
+
+@pytest.fixture(scope="module")
+def limited(arm, controllers, tmp_path_factory):
+    """Every kind with torque limits, in double and float, compiled."""
+    if CC is None:
+        pytest.skip("no C compiler found (cc, gcc or clang): the fault tests need one")
+    out = tmp_path_factory.mktemp("limited")
+    return {(k, real): compile_c(export_c(controllers[k], out, name=f"l_{k}_{real}",
+                                          real=real, arm=arm, torque_limit=LIMIT_ALL),
+                                 workdir=out)
+            for k in KINDS for real in ("double", "float")}
+
+
+def _run_with_burst(cc, value, where, n=60, start=20, length=5):
+    """Step the compiled law on small seeded measurements; ``value`` in y (or ref) meanwhile.
+
+    Returns the torques (n, 2), the fault flags (n,) and the states after each step.
+    """
+    ex = cc.exported
+    dt = np.float64 if ex.real == "double" else np.float32
+    rng = np.random.default_rng(5)
+    s = np.zeros(ex.state_size, dtype=dt)
+    cc._init(cc._p(s))
+    taus, faults, states = [], [], []
+    for k in range(n):
+        y = np.ascontiguousarray(rng.normal(0.0, 1e-2, len(ex.measured)), dtype=dt)
+        ref = np.ascontiguousarray(np.r_[0.05, 0.02, np.zeros(4)], dtype=dt)
+        if start <= k < start + length:
+            with np.errstate(over="ignore"):  # 1e308 is inf in float
+                (y if where == "y" else ref)[k % (y.size if where == "y" else 6)] = value
+        tau = np.zeros(2, dtype=dt)
+        cc._step(cc._p(s), cc._p(y), cc._p(ref), cc._p(tau))
+        taus.append(tau.astype(float))
+        faults.append(float(s[-2]))
+        states.append(s.astype(float))
+    return np.array(taus), np.array(faults), np.array(states)
+
+
+@needs_cc
+@pytest.mark.parametrize("where", ["y", "ref"])
+@pytest.mark.parametrize("value", BURSTS, ids=["nan", "inf", "-inf", "1e308"])
+@pytest.mark.parametrize("real", ["double", "float"])
+@pytest.mark.parametrize("kind", KINDS)
+def test_torques_stay_finite_and_within_the_limits_through_a_burst(limited, kind, real, value,
+                                                                  where):
+    cc = limited[kind, real]
+    taus, faults, states = _run_with_burst(cc, value, where)
+    lim = np.asarray(LIMIT_ALL, dtype=np.float32 if real == "float" else float).astype(float)
+    assert np.all(np.isfinite(taus)) and np.all(np.abs(taus) <= lim), (kind, real, value)
+    assert np.all(np.isfinite(states))
+    assert np.all(faults[:20] == 0) and np.all(faults[26:] == 0)
+    with np.errstate(over="ignore"):
+        finite = np.isfinite(np.asarray(value, dtype=np.float32 if real == "float" else float))
+    if not finite:
+        # a non-finite entry: every burst sample faults and holds the last good torque
+        assert np.all(faults[20:25] == 1) and states[-1][-1] == 5
+        assert np.array_equal(taus[20:25], np.repeat(taus[19:20], 5, axis=0))
+
+
+@needs_cc
+@pytest.mark.parametrize("kind", ["lqr_integral", "lqg_current", "lqg_delay", "lqg_reduced"])
+def test_a_fault_resets_the_state_as_init_does(limited, kind):
+    cc = limited[kind, "double"]
+    ex = cc.exported
+    fresh = np.zeros(ex.state_size)
+    cc._init(cc._p(fresh))
+    _, faults, states = _run_with_burst(cc, np.nan, "y", n=21)
+    assert faults[-1] == 1
+    start = 0
+    for field_name, size in ex.state_fields:  # tau_prev, w: the held torque; fault: counted
+        if field_name not in ("tau_prev", "w", "fault"):
+            assert np.array_equal(states[-1][start:start + size], fresh[start:start + size])
+        start += size
+    assert np.array_equal(states[-1][:2], states[-2][:2])  # tau_prev: the held torque
+
+
+@needs_cc
+def test_without_limits_the_torque_is_still_finite(compiled):
+    for kind in ("lqr", "lqg_current", "pd_motor"):
+        for value in BURSTS:
+            taus, faults, states = _run_with_burst(compiled[kind, "float"], value, "y")
+            assert np.all(np.isfinite(taus)) and np.all(np.isfinite(states)), (kind, value)
