@@ -59,7 +59,8 @@ def compile_c(exported: ExportedC, *, compiler: str | None = None,
     compiler : str, optional
         C compiler; :func:`find_c_compiler` by default.
     workdir : path-like, optional
-        Folder for the library; a new temporary folder by default.
+        Folder for the library; by default a temporary folder, removed once the
+        library is loaded (nothing is left behind).
 
     Raises
     ------
@@ -69,12 +70,21 @@ def compile_c(exported: ExportedC, *, compiler: str | None = None,
     cc = compiler or find_c_compiler()
     if cc is None:
         raise CompilerError("no C compiler found (set CC or install cc, gcc or clang)")
-    out = Path(workdir or tempfile.mkdtemp(prefix="flexctl-sil-")) / f"lib{exported.name}.so"
-    cmd = [cc, *CFLAGS, "-shared", "-fPIC", "-o", str(out), str(exported.source), "-lm"]
-    run = subprocess.run(cmd, capture_output=True, text=True)
-    if run.returncode != 0:
-        raise CompilerError(f"{' '.join(cmd)} failed: {run.stderr.strip()}")
-    return CompiledController(exported, ctypes.CDLL(str(out)))
+    temporary = None if workdir is not None else tempfile.mkdtemp(prefix="flexctl-sil-")
+    out = Path(workdir or temporary) / f"lib{exported.name}.so"
+    try:
+        cmd = [cc, *CFLAGS, "-shared", "-fPIC", "-o", str(out), str(exported.source), "-lm"]
+        try:
+            run = subprocess.run(cmd, capture_output=True, text=True)
+        except OSError as exc:
+            raise CompilerError(f"cannot run {cc}: {exc.strerror or exc}") from None
+        if run.returncode != 0:
+            raise CompilerError(f"{' '.join(cmd)} failed: {run.stderr.strip()}")
+        lib = ctypes.CDLL(str(out))
+    finally:
+        if temporary is not None:  # a loaded library stays mapped once its file is gone
+            shutil.rmtree(temporary, ignore_errors=True)
+    return CompiledController(exported, lib)
 
 
 class CompiledController(Controller):

@@ -185,3 +185,18 @@ def test_output_paths_are_checked_before_any_work(tmp_path, arm, laws):
     with pytest.raises(FileWriteError, match="it is a folder"):
         export_c(laws["pd"], tmp_path, name="ctl", arm=arm, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ctl.h"]
+
+
+@needs_cc
+def test_compile_c_leaves_no_temporary_folder(tmp_path, arm, laws, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    ex = export_c(laws["pd"], tmp_path / "c", name="ctl", arm=arm)
+    cc = compile_c(ex)
+    tau = np.zeros(2)
+    s = np.zeros(ex.state_size)
+    cc._init(cc._p(s))
+    cc._step(cc._p(s), cc._p(np.zeros(4)), cc._p(np.zeros(6)), cc._p(tau))
+    assert list((tmp_path / "tmp").iterdir()) == []
