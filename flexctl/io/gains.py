@@ -61,6 +61,7 @@ from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
 from ..sim.controllers import PD, Controller
 from .files import atomic_write_text, strict_json_loads
+from .verdicts import VERDICT_CHOICES, check_stored_verdict, stability_section
 
 __all__ = ["SCHEMA_VERSION", "GainsFile", "save_gains", "load_gains", "register_kind", "KINDS"]
 
@@ -467,29 +468,6 @@ def _attach_design(controller: Controller, op: Any, weights: Any) -> Controller:
     return dataclasses.replace(controller, **change) if change else controller
 
 
-def _stability(controller: Controller, arm: FlexibleArm | None,
-               pose: list[float]) -> dict[str, Any]:
-    """The stability section: closed-loop eigenvalues, and :func:`flexctl.analyze`'s summary."""
-    if arm is None:
-        return {"verdict": "unknown", "reason": "no arm stored with the gains"}
-    from ..design.analysis import analyze
-    from ..design.closed_loop import stability_verdict
-
-    try:
-        out = stability_verdict(arm, controller, tuple(pose))
-    except (ParameterError, ValueError, np.linalg.LinAlgError) as exc:
-        raise GainsFileError(f"cannot check the closed loop on the given arm: {exc}") from exc
-    try:
-        summary = analyze(arm, controller, tuple(pose)).summary()
-    except ParameterError:  # a kind analyze does not model: the eigenvalues alone
-        return out
-    out["verdict"] = "stable" if summary["stable"] else (
-        "marginal" if out["verdict"] == "marginal" else "unstable")
-    out.update({k: summary[k] for k in ("delay", "least_damped", "sensitivity_peak",
-                                        "disk_margin", "warnings")})
-    return out
-
-
 def save_gains(
     path: str | os.PathLike,
     design: Controller | LQRDesign,
@@ -597,20 +575,30 @@ def save_gains(
     try:
         text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
         _parse(json.loads(text), os.fspath(path))  # refuse to write what cannot be read back
-        doc["stability"] = _jsonable(_stability(design, fa, pose))  # after the arm is checked
+        # after the arm is checked
+        doc["stability"] = _jsonable(stability_section(design, fa, pose))
         text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     except (TypeError, ValueError) as exc:
         raise GainsFileError(f"cannot write {os.fspath(path)}: {exc}") from exc
     return atomic_write_text(path, text)
 
 
-def load_gains(path: str | os.PathLike) -> GainsFile:
+def load_gains(path: str | os.PathLike, *, verdict: str = "check") -> GainsFile:
     """Read a gains file written by :func:`save_gains`.
+
+    The stored stability verdict is not trusted: with an arm stored, the closed-loop
+    eigenvalues are recomputed from the file's matrices and arm at the design pose
+    (:func:`flexctl.io.verdicts.check_stored_verdict`).
 
     Parameters
     ----------
     path : path-like
         The JSON file.
+    verdict : {"check", "recompute"}
+        ``"check"`` refuses a file whose stored verdict the recomputed eigenvalues
+        contradict (a file edited after it was written); ``"recompute"`` loads it
+        anyway, :attr:`GainsFile.stability` then being the recomputed section with
+        the stored one under ``"stored"``.
 
     Returns
     -------
@@ -625,9 +613,11 @@ def load_gains(path: str | os.PathLike) -> GainsFile:
         If the file is unreadable, not JSON, truncated, has missing, unknown or
         mistyped keys, non-finite numbers, matrices whose shape does not
         match their signal names, gains that do not match the stored arm, an
-        unknown kind or an unsupported schema version. The message names the
-        file and what is wrong.
+        unknown kind, an unsupported schema version or a stored stability verdict
+        that its matrices contradict. The message names the file and what is wrong.
     """
+    if verdict not in VERDICT_CHOICES:
+        raise ParameterError(f"verdict must be one of {VERDICT_CHOICES}; got {verdict!r}")
     where = os.fspath(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -637,7 +627,10 @@ def load_gains(path: str | os.PathLike) -> GainsFile:
         raise GainsFileError(f"{where}: file is empty")
     doc = strict_json_loads(text, where, GainsFileError)
     try:
-        return _parse(doc, where)
+        gf = _parse(doc, where)
+        stability = check_stored_verdict(gf.controller, gf.arm, gf.stability, gf.design_pose,
+                                         where, verdict)
+        return dataclasses.replace(gf, stability=stability)
     except GainsFileError as exc:
         if str(exc).startswith(where):
             raise
