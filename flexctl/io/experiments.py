@@ -43,11 +43,16 @@ from ..design.frf import FRF_INPUTS, FrequencyExperiment
 from ..errors import ParameterError
 from ..model.linearization import DERIVED_OUTPUTS
 from ..sim.controllers import Controller
-from .files import atomic_write_text
+from .files import DATA_MAX_BYTES, atomic_write_text, read_capped
 
 __all__ = ["load_experiment", "save_experiment", "load_frequency_experiment",
-           "save_frequency_experiment", "load_any_experiment", "REQUIRED_COLUMNS"]
+           "save_frequency_experiment", "load_any_experiment", "REQUIRED_COLUMNS",
+           "MAX_LINE_CHARS", "MAX_FIELDS"]
 
+#: Longest line of an experiment file, in characters.
+MAX_LINE_CHARS = 1 << 16
+#: Most columns of an experiment file.
+MAX_FIELDS = 1000
 #: Columns every experiment file has.
 REQUIRED_COLUMNS = ("t", "tau1", "tau2")
 _JOINTS = ("phi", "beta", "dphi", "dbeta")
@@ -58,19 +63,72 @@ def _is_output(name: str) -> bool:
     return name in DERIVED_OUTPUTS or name in _JOINTS or bool(_FEM.match(name))
 
 
+def _text(path: Path) -> str:
+    """The file's text, read within the caps (bytes, line length), UTF-8 without a BOM."""
+    raw = read_capped(path, DATA_MAX_BYTES, "experiment file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"cannot read experiment file {path}: not UTF-8 text "
+                             f"({exc.reason} at byte {exc.start})") from None
+    if text.startswith("\ufeff"):  # as arm and gains files: plain UTF-8
+        raise ParameterError(f"experiment file {path} starts with a UTF-8 byte-order mark; "
+                             "save it as plain UTF-8")
+    return text
+
+
+def _check_fields(path: Path, text: str) -> list[str]:
+    """The header's column names, stripped; every line within the caps, every row as wide."""
+    import csv
+
+    header: list[str] | None = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        if len(line) > MAX_LINE_CHARS:
+            raise ParameterError(f"{path}: line {number} has {len(line)} characters; at most "
+                                 f"{MAX_LINE_CHARS}")
+        body = line.split("#", 1)[0]
+        if not body.strip():
+            continue
+        fields = next(csv.reader([body]))
+        if header is None:
+            if len(fields) > MAX_FIELDS:
+                raise ParameterError(f"{path}: the header has {len(fields)} columns; at most "
+                                     f"{MAX_FIELDS}")
+            header = [f.strip() for f in fields]
+            seen: set[str] = set()
+            for name in header:
+                if name in seen:
+                    raise ParameterError(f"{path}: column {name!r} appears twice")
+                seen.add(name)
+        elif len(fields) != len(header):
+            raise ParameterError(f"{path}: line {number} has {len(fields)} fields, the header "
+                                 f"{len(header)}")
+    if header is None:
+        raise ParameterError(f"cannot read experiment file {path}: no header line")
+    return header
+
+
 def _read(path: Path):
-    """The CSV as a DataFrame with stripped column names (comment lines skipped)."""
+    """The CSV as a DataFrame with stripped column names (comment lines skipped).
+
+    Refused before pandas parses it: a file beyond :data:`DATA_MAX_BYTES`, a line
+    beyond :data:`MAX_LINE_CHARS`, a header beyond :data:`MAX_FIELDS` columns or
+    with a repeated name, a row with another number of fields than the header.
+    """
+    import io
+
     import pandas as pd
 
+    text = _text(path)
+    header = _check_fields(path, text)
     try:
-        df = pd.read_csv(path, comment="#")
-    except FileNotFoundError as exc:
-        raise ParameterError(f"cannot read experiment file {path}: no such file") from exc
-    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        df = pd.read_csv(io.StringIO(text), comment="#", index_col=False, dtype=str,
+                         keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise ParameterError(f"cannot read experiment file {path}: "
                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-                             ) from exc
-    df.columns = [str(c).strip() for c in df.columns]
+                             ) from None
+    df.columns = header
     return df
 
 

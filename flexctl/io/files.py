@@ -24,6 +24,10 @@ else:  # pragma: no cover
 __all__ = [
     "load_arm_parameters",
     "save_arm_parameters",
+    "read_capped",
+    "TABLE_MAX_BYTES",
+    "GAINS_MAX_BYTES",
+    "DATA_MAX_BYTES",
     "atomic_write",
     "atomic_write_text",
     "atomic_write_texts",
@@ -31,6 +35,52 @@ __all__ = [
     "strict_json_dumps",
     "strict_json_loads",
 ]
+
+
+#: Most bytes read from an arm, uncertainty or shaper file (they are kilobytes).
+TABLE_MAX_BYTES = 1 << 20
+#: Most bytes read from a gains file (an LQG of a 40-element arm is about a megabyte).
+GAINS_MAX_BYTES = 32 << 20
+#: Most bytes read from an experiment (CSV) file (a million samples of a few channels).
+DATA_MAX_BYTES = 256 << 20
+
+
+def read_capped(path: str | os.PathLike, limit: int, what: str,
+                error: type[Exception] = ParameterError) -> bytes:
+    """The bytes of ``path``, refused beyond ``limit`` bytes before they are all read.
+
+    At most ``limit + 1`` bytes are read, so an endless source (``/dev/zero``, a pipe)
+    costs no more memory than a file at the cap.
+
+    Parameters
+    ----------
+    path : path-like
+    limit : int
+        In bytes.
+    what : str
+        How the message names the file (``"gains file"``).
+    error : type
+        The exception class raised (a :class:`~flexctl.FlexctlError` subclass).
+
+    Raises
+    ------
+    error
+        One line naming the file: unreadable, a folder, or larger than ``limit``.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(limit + 1)
+    except IsADirectoryError:
+        raise error(f"cannot read {what} {path}: it is a folder") from None
+    except FileNotFoundError:
+        raise error(f"cannot read {what} {path}: no such file") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    if len(raw) > limit:
+        raise error(f"{what} {path} is larger than {limit // (1 << 20)} MiB, the most a "
+                    f"{what} may hold")
+    return raw
 
 
 def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
@@ -71,10 +121,7 @@ def load_table(path: str | os.PathLike, what: str) -> Any:
         If the file cannot be read or parsed; the message names it.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ParameterError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
+    raw = read_capped(path, TABLE_MAX_BYTES, what)
     kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
     try:
         text = raw.decode("utf-8")

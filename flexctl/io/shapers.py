@@ -26,16 +26,45 @@ from pathlib import Path
 from typing import Any
 
 from ..design.shaping import Shaper
-from ..errors import GainsFileError, ParameterError
+from ..errors import GainsFileError, ParameterError, one_line
 from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
-from .files import atomic_write_text
+from .files import TABLE_MAX_BYTES, atomic_write_text, read_capped, strict_json_loads
 
-__all__ = ["SHAPER_SCHEMA_VERSION", "save_shaper", "load_shaper"]
+__all__ = ["SHAPER_SCHEMA_VERSION", "MAX_IMPULSES", "save_shaper", "load_shaper"]
 
 #: Version of the layout written by :func:`save_shaper`.
 SHAPER_SCHEMA_VERSION = 1
+#: Most impulses a shaper file may hold (a shaper of every mode up to 1 kHz has tens; each
+#: impulse is a copy of the reference the simulation evaluates at every step).
+MAX_IMPULSES = 1000
 _KEYS = ("schema_version", "flexctl_version", "kind", "shaper", "arm")
+_NUMBER_LISTS = ("times", "amplitudes", "frequencies_hz", "damping")
+
+
+def _check_shaper_section(d: Any, where: str) -> None:
+    """Types, lengths and values of the ``shaper`` section, before :meth:`Shaper.from_dict`."""
+    if not isinstance(d, dict):
+        raise GainsFileError(f"{where}: shaper must be a JSON object; got "
+                             f"{type(d).__name__}")
+    for key in _NUMBER_LISTS:
+        if key not in d:
+            continue
+        v = d[key]
+        if not isinstance(v, list) or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            raise GainsFileError(f"{where}: shaper.{key} must be a list of numbers")
+        if len(v) > MAX_IMPULSES:
+            raise GainsFileError(f"{where}: shaper.{key} has {len(v)} entries; at most "
+                                 f"{MAX_IMPULSES}")
+    for key in ("kind", "type"):
+        if key in d and not isinstance(d[key], str):
+            raise GainsFileError(f"{where}: shaper.{key} must be a string")
+    vt = d.get("vibration_tolerance")
+    if vt is not None and (isinstance(vt, bool) or not isinstance(vt, (int, float))):
+        raise GainsFileError(f"{where}: shaper.vibration_tolerance must be null or a number")
+    if d.get("metadata") is not None and not isinstance(d["metadata"], dict):
+        raise GainsFileError(f"{where}: shaper.metadata must be null or a JSON object")
 
 
 def _parse(doc: Any, where: str) -> tuple[Shaper, ArmParameters | None]:
@@ -49,16 +78,27 @@ def _parse(doc: Any, where: str) -> tuple[Shaper, ArmParameters | None]:
                               f"unknown key(s) {', '.join(unknown)}" if unknown else "")
             if part))
     if doc["kind"] != "shaper":
-        raise GainsFileError(f"{where}: kind must be 'shaper'; got {doc['kind']!r} (a gains "
-                             "file goes to --gains)")
-    if doc["schema_version"] != SHAPER_SCHEMA_VERSION:
-        raise GainsFileError(f"{where}: unsupported schema_version {doc['schema_version']!r} "
-                             f"(this flexctl reads {SHAPER_SCHEMA_VERSION})")
+        raise GainsFileError(f"{where}: kind must be 'shaper'; got "
+                             f"{one_line(repr(doc['kind']))[:60]} (a gains file goes to "
+                             "--gains)")
+    sv = doc["schema_version"]
+    if isinstance(sv, bool) or not isinstance(sv, int):
+        raise GainsFileError(f"{where}: schema_version must be an integer; got "
+                             f"{one_line(repr(sv))[:60]}")
+    if sv != SHAPER_SCHEMA_VERSION:
+        raise GainsFileError(f"{where}: unsupported schema_version {sv} (this flexctl reads "
+                             f"{SHAPER_SCHEMA_VERSION})")
+    if not isinstance(doc["flexctl_version"], str):
+        raise GainsFileError(f"{where}: flexctl_version must be a string")
+    if doc["arm"] is not None and not isinstance(doc["arm"], dict):
+        raise GainsFileError(f"{where}: arm must be null or a JSON object")
+    _check_shaper_section(doc["shaper"], where)
     try:
         shaper = Shaper.from_dict(doc["shaper"])
         params = None if doc["arm"] is None else ArmParameters.from_dict(doc["arm"])
-    except (ParameterError, TypeError) as exc:
-        raise GainsFileError(f"{where}: invalid shaper file: {exc}") from exc
+    except (ParameterError, TypeError, ValueError, KeyError, AttributeError,
+            ArithmeticError) as exc:  # whatever a validator let through still names the file
+        raise GainsFileError(f"{where}: invalid shaper file: {one_line(exc)}") from None
     return shaper, params
 
 
@@ -97,17 +137,25 @@ def save_shaper(path: str | os.PathLike, shaper: Shaper, *,
 def load_shaper(path: str | os.PathLike) -> Shaper:
     """Read a shaper file written by :func:`save_shaper`.
 
+    The file is read as strictly as a gains file: duplicate keys, NaN or infinite
+    numbers, a ``schema_version`` that is not an integer, mistyped sections and more
+    than :data:`MAX_IMPULSES` impulses are refused, and so is a file larger than
+    :data:`~flexctl.io.files.TABLE_MAX_BYTES` (1 MiB).
+
     Raises
     ------
     GainsFileError
-        If the file is unreadable, not JSON or not a valid shaper file (the
-        message names the file).
+        If the file is unreadable, not JSON or not a valid shaper file; one line
+        naming the file. No other exception class leaves this function.
     """
     where = os.fspath(path)
+    raw = read_capped(path, TABLE_MAX_BYTES, "shaper file", GainsFileError)
     try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise GainsFileError(f"{where}: cannot read shaper file: {exc}") from exc
-    except (ValueError, RecursionError) as exc:
-        raise GainsFileError(f"{where}: not valid JSON: {exc}") from exc
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise GainsFileError(f"{where}: cannot read shaper file: not UTF-8 text ({exc.reason} "
+                             f"at byte {exc.start})") from None
+    if not text.strip():
+        raise GainsFileError(f"{where}: file is empty")
+    doc = strict_json_loads(text, where, GainsFileError)
     return _parse(doc, where)[0]

@@ -66,7 +66,7 @@ def _write(tmp_path, text):
     ("t,tau1,phi\n0,0,0\n0.001,0,0\n0.002,0,0\n", r"lab\.csv: no column 'tau2'"),
     ("t,tau1,tau2\n0,0,0\n0.001,0,0\n0.002,0,0\n", r"lab\.csv: no measured column"),
     ("t,tau1,tau2,phi,phi\n0,0,0,0,0\n0.001,0,0,0,0\n0.002,0,0,0,0\n",
-     r"lab\.csv: unknown column 'phi\.1'"),
+     r"lab\.csv: column 'phi' appears twice"),
     ("t,tau1,tau2,phi\n0,0,0,0\n0.001,0,0,0\n0.003,0,0,0\n",
      r"lab\.csv: column 't' is not uniformly spaced"),
     ("t,tau1,tau2,phi,phi_ref\n0,0,0,0,0\n0.001,0,0,0,0\n0.002,0,0,0,0\n",
