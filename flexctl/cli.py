@@ -8,7 +8,6 @@ and return a non-zero exit code; nothing is left half-written.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from . import __version__
 from .errors import FlexctlError, FlexctlWarning, ParameterError, one_line
 from .io.files import (
     atomic_write_text,
+    check_output_folder,
     check_writable,
     load_arm_parameters,
     load_table,
@@ -36,6 +36,9 @@ if TYPE_CHECKING:  # pragma: no cover - the model (scipy) loads when a command n
 __all__ = ["main", "build_parser"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
+#: Exit code when the reader of stdout went away (``| head``): 128 + SIGPIPE, as a shell
+#: reports ``cat`` killed by the signal; nothing is printed.
+EXIT_PIPE = 141
 #: Exit code of ``certify`` and ``design robust`` when the requirements are not met, and of
 #: ``calibrate`` when the fit does not explain its data.
 EXIT_NOT_MET = 3
@@ -44,6 +47,14 @@ EXIT_NOT_MET = 3
 SHAPER_KINDS = ("zv", "zvd", "zvdd", "ei")
 #: Most joint-2 angles `modes --sweep` computes (each is an eigenproblem of the arm).
 MAX_SWEEP = 10_000
+#: Most grid angles of `design lqr --schedule` (one per degree; each is an LQR design).
+MAX_SCHEDULE = 360
+#: Elements of both links together beyond which a command asks for --force: the linear
+#: algebra of a design grows as the cube of the states (4 per element and link, plus 4).
+ELEMENTS_GUARD = 64
+#: (states, seconds) of one sampled LQR design measured on a 2-core machine (32 + 32
+#: elements): the reference of the time estimate beyond ELEMENTS_GUARD.
+_DESIGN_TIME = (132, 12.0)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,6 +75,21 @@ def _pair(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(f"expected two numbers 'A,B'; got {text!r}") from exc
 
 
+#: Largest |phi|, |beta| in rad of a pose option (ten turns; beyond it is not a pose).
+MAX_POSE = 20 * np.pi
+#: Shortest cubic or quintic move in s (the model's fastest mode is far slower).
+MIN_DURATION = 1e-6
+
+
+def _pose(text: str) -> tuple[float, float]:
+    """A pose 'PHI,BETA' in rad: finite and within +-MAX_POSE."""
+    phi, beta = _pair(text)
+    if not (abs(phi) <= MAX_POSE and abs(beta) <= MAX_POSE):  # NaN fails too
+        raise argparse.ArgumentTypeError(f"a pose is two angles within +-{MAX_POSE:.4g} rad; "
+                                         f"got {text!r}")
+    return phi, beta
+
+
 def _elements(text: str) -> tuple[int, int]:
     parts = text.replace(",", " ").split()
     try:
@@ -82,6 +108,8 @@ def _arm_args(p: argparse.ArgumentParser) -> None:
                    help="arm parameters as JSON or TOML (default: the paper's Table I)")
     p.add_argument("--elements", metavar="N[,M]", type=_elements,
                    help="elements per link (overrides the arm file)")
+    p.add_argument("--force", action="store_true",
+                   help=f"run even with more than {ELEMENTS_GUARD} elements in all (slow)")
 
 
 #: Pose (phi, beta) in rad at which ``design`` and ``modes`` work by default: the
@@ -92,9 +120,9 @@ DEFAULT_POSE = (0.768, 0.384)
 def _maneuver_args(p: argparse.ArgumentParser, *, profile: str = "step",
                    t_final: float = 1.5) -> None:
     note = ", as in the paper" if profile == "step" else ""
-    p.add_argument("--start", type=_pair, default=(0.0, 0.0), metavar="PHI,BETA",
+    p.add_argument("--start", type=_pose, default=(0.0, 0.0), metavar="PHI,BETA",
                    help="start pose in rad (default 0,0)")
-    p.add_argument("--end", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
+    p.add_argument("--end", type=_pose, default=DEFAULT_POSE, metavar="PHI,BETA",
                    help="target pose in rad (default: the paper's 0.768,0.384)")
     p.add_argument("--profile", choices=PROFILES, default=profile,
                    help=f"reference profile (default: {profile}{note})")
@@ -126,7 +154,23 @@ def load_arm(args: argparse.Namespace, default: ArmParameters | None = None) -> 
         params = default if default is not None else ArmParameters()
     if getattr(args, "elements", None) is not None:
         params = params.replace(n_elements=args.elements)
+    _check_size(params, getattr(args, "force", False))
     return FlexibleArm(params)
+
+
+def _check_size(params: ArmParameters, force: bool) -> None:
+    """Refuse, unless forced, an arm whose design would take minutes: say how long."""
+    n1, n2 = params.n_elements
+    if n1 + n2 <= ELEMENTS_GUARD or force:
+        return
+    states = 4 * (n1 + n2) + 4
+    ref_states, ref_s = _DESIGN_TIME
+    seconds = ref_s * (states / ref_states) ** 3
+    took = f"{seconds / 60:.0f} min" if seconds < 7200 else f"{seconds / 3600:.0f} h"
+    raise ParameterError(f"n_elements {n1} + {n2} ({states} states) exceeds {ELEMENTS_GUARD} "
+                         f"elements in all: one linear design would take about {took} (the time "
+                         f"grows as the cube of the states; {ref_s:g} s at {ref_states}), a "
+                         f"simulation longer; --force runs it anyway")
 
 
 def maneuver_from(args: argparse.Namespace) -> Maneuver:
@@ -137,6 +181,9 @@ def maneuver_from(args: argparse.Namespace) -> Maneuver:
         duration = 0.0
     else:
         duration = 1.0 if args.duration is None else args.duration
+        if not duration >= MIN_DURATION:  # NaN fails too
+            raise ParameterError(f"--duration must be at least {MIN_DURATION:g} s; got "
+                                 f"{duration:g}")
     return Maneuver(start=args.start, end=args.end, duration=duration, profile=args.profile)
 
 
@@ -237,18 +284,8 @@ def _check_output(path: Path | None, suffixes: tuple[str, ...]) -> None:
 
 def _check_output_dir(folder: Path | None, names: Sequence[str]) -> None:
     """Refuse an output folder before any work: it must be (or become) a writable folder."""
-    if folder is None:
-        return
-    if folder.exists() and not folder.is_dir():
-        raise ParameterError(f"--out {folder}: exists and is not a folder")
-    existing = folder
-    while not existing.exists():  # the folder is created later: its first existing parent
-        existing = existing.parent
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise ParameterError(f"--out {folder}: folder {existing} is not writable")
-    if folder.is_dir():
-        for name in names:
-            check_writable(folder / name)
+    if folder is not None:
+        check_output_folder(folder, tuple(names))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -373,8 +410,9 @@ def _design_shaper(args: argparse.Namespace, arm: FlexibleArm) -> int:
 def _design_scheduled_lqr(args: argparse.Namespace, arm: FlexibleArm, weights) -> int:
     from .design.lqr import design_lqr
 
-    if args.schedule < 2:
-        raise ParameterError(f"--schedule must be >= 2 grid angles; got {args.schedule}")
+    if not 2 <= args.schedule <= MAX_SCHEDULE:
+        raise ParameterError(f"--schedule must be from 2 to {MAX_SCHEDULE} grid angles; got "
+                             f"{args.schedule}")
     if args.certify:
         raise ParameterError("--certify is not available with --schedule")
     if args.integral:
@@ -992,7 +1030,7 @@ def _say(command: str):
 def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
     """The options of ``flexctl design KIND``: common ones, then that kind's own."""
     _arm_args(p)
-    p.add_argument("--pose", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
+    p.add_argument("--pose", type=_pose, default=DEFAULT_POSE, metavar="PHI,BETA",
                    help="design pose in rad (default: the paper's target 0.768,0.384)")
     if kind == "shaper":
         p.add_argument("--out", type=Path, metavar="FILE", help="write the shaper as JSON")
@@ -1010,7 +1048,7 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
                        help="a mode rings, and is shaped, below this damping ratio (default: "
                        "flexctl.design.shaping.RINGING_DAMPING, 0.5); where none rings the "
                        "shaper is the identity and the command says so")
-        g.add_argument("--to", type=_pair, metavar="PHI,BETA",
+        g.add_argument("--to", type=_pose, metavar="PHI,BETA",
                        help="design robust over the poses from --pose to this pose")
         g.add_argument("--poses", type=int, default=9,
                        help="poses sampled from --pose to --to (default 9)")
@@ -1161,7 +1199,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "candidate meets the requirements (the closest is reported, nothing "
                          "is written).")
     _arm_args(k)
-    k.add_argument("--pose", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
+    k.add_argument("--pose", type=_pose, default=DEFAULT_POSE, metavar="PHI,BETA",
                    help="design pose in rad (default: the paper's target 0.768,0.384)")
     k.add_argument("--sample-time", type=float, default=2e-3, help="sample time in s (2e-3)")
     _certify_args(k)
@@ -1241,7 +1279,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("modes", help="natural frequencies at a pose (and across the workspace)",
                        description="Natural frequencies with the joints free and locked.")
     _arm_args(p)
-    p.add_argument("--pose", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
+    p.add_argument("--pose", type=_pose, default=DEFAULT_POSE, metavar="PHI,BETA",
                    help="pose in rad (default: the paper's target 0.768,0.384, as for design)")
     p.add_argument("--count", type=int, default=6, help="number of modes to list (default 6)")
     p.add_argument("--sweep", type=int, default=0, metavar="N",
@@ -1276,7 +1314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--outputs", metavar="NAMES",
                    help="comma-separated measured columns of time series to fit (default: all "
                    "in the file)")
-    p.add_argument("--pose", type=_pair, metavar="PHI,BETA",
+    p.add_argument("--pose", type=_pose, metavar="PHI,BETA",
                    help="pose in rad at the first sample (default: read from the data)")
     p.add_argument("--sample-time", type=float, help="sample time in s (checked against t)")
     p.add_argument("--initial-state", metavar="NAME=VALUE,...",
@@ -1313,6 +1351,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush does not fail."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - no real stdout
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 on success)."""
     parser = build_parser()
@@ -1325,7 +1374,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # results they concern are checked (stability, solver status) and reported instead
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
-            return int(args.func(args))
+            code = int(args.func(args))
+        sys.stdout.flush()  # a closed pipe shows here, not at the interpreter's exit
+        return code
+    except BrokenPipeError:  # `flexctl ... | head`: the reader is gone; end as cat does
+        _silence_stdout()
+        return EXIT_PIPE
     except (FlexctlError, OSError, ValueError, ArithmeticError) as exc:
         print(f"flexctl {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_ERROR

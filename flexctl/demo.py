@@ -21,7 +21,7 @@ from .design.lqr import DESIGN_OUTPUTS, design_lqr
 from .design.pd import tune_pd
 from .design.sensors import Sensors
 from .errors import ParameterError
-from .io.files import atomic_write_text, strict_json_dumps
+from .io.files import atomic_write_text, check_output_folder, strict_json_dumps
 from .io.gains import save_gains
 from .model.arm import FlexibleArm
 from .model.linearization import linearize
@@ -114,6 +114,11 @@ class DemoResult:
     paper_warnings: tuple[str, ...] = ()
 
 
+#: Files the demo writes whatever its designs are called (the gains files add one each).
+OUTPUT_NAMES = ("fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png",
+                "comparison.png", "comparison.csv", "summary.json")
+
+
 def run_demo(
     out: str | os.PathLike = "flexctl-out",
     *,
@@ -152,6 +157,7 @@ def run_demo(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"cannot write into {out}: it is a file, not a folder")
+    check_output_folder(out, OUTPUT_NAMES, what="output folder")  # before any work
     files: dict[str, Path] = {}
 
     # compute everything first: a failing design leaves no partial set of files behind

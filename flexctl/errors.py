@@ -6,6 +6,8 @@ and of the matching builtin, so ``except ValueError`` keeps working.
 
 from __future__ import annotations
 
+import re
+
 __all__ = [
     "FlexctlError",
     "ParameterError",
@@ -61,10 +63,17 @@ def one_line(text: object) -> str:
     """``text`` as one printable line: newlines and other control characters escaped.
 
     Error messages quote user input (file names, signal names); a name holding a
-    newline or an escape sequence must not break the one-line error rule.
+    newline or an escape sequence must not break the one-line error rule. A numpy
+    scalar's repr (``np.float64(0.5)``) is printed as the number (``0.5``).
     """
-    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
-                   for c in str(text))
+    out = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                  for c in str(text))
+    return _NUMPY_SCALAR.sub(r"\2", out)  # np.float64(0.5) -> 0.5: numbers as numbers
+
+
+#: The repr of a numpy scalar (``np.float64(0.5)``, ``np.int64(3)``), as numpy 2 prints it.
+_NUMPY_SCALAR = re.compile(r"\bnp\.(float|int|uint|complex|bool|longdouble|clongdouble)"
+                           r"\d*_?\(([^()]*)\)")
 
 
 class StabilityWarning(FlexctlWarning):

@@ -53,6 +53,11 @@ __all__ = ["load_experiment", "save_experiment", "load_frequency_experiment",
 MAX_LINE_CHARS = 1 << 16
 #: Most columns of an experiment file.
 MAX_FIELDS = 1000
+#: Largest |phi|, |beta| in rad of a pose setting (ten turns: anything beyond is not a pose).
+MAX_POSE = 20 * np.pi
+#: Smallest (and inverse of the largest) magnitude of a measured response: normal doubles
+#: whose logarithm the fit compares.
+_TINY = 1e-150
 #: Columns every experiment file has.
 REQUIRED_COLUMNS = ("t", "tau1", "tau2")
 _JOINTS = ("phi", "beta", "dphi", "dbeta")
@@ -299,6 +304,9 @@ def _setting_pose(path: Path, text: str) -> tuple[float, float]:
     except ValueError as exc:
         raise ParameterError(f"{path}: setting 'pose' must be two numbers (phi, beta in rad); "
                              f"got {text!r}") from exc
+    if not (abs(phi) <= MAX_POSE and abs(beta) <= MAX_POSE):  # NaN fails too
+        raise ParameterError(f"{path}: setting 'pose' must be two angles within +-{MAX_POSE:g} "
+                             f"rad; got {phi!r}, {beta!r}")
     return phi, beta
 
 
@@ -367,20 +375,37 @@ def load_frequency_experiment(
         if {"re", "im"} <= p.keys() and not {"mag", "phase"} & p.keys():
             G = _numbers(path, df, p["re"]) + 1j * _numbers(path, df, p["im"])
         elif {"mag", "phase"} <= p.keys() and not {"re", "im"} & p.keys():
-            G = _numbers(path, df, p["mag"]) * np.exp(1j * np.deg2rad(
-                _numbers(path, df, p["phase"])))
+            mag = _numbers(path, df, p["mag"])
+            neg = np.flatnonzero(mag < 0)
+            if neg.size:
+                raise ParameterError(f"{path}: column {p['mag']!r} has a negative magnitude "
+                                     f"({float(mag[neg[0]])!r}) at data row {neg[0] + 1}; a "
+                                     "magnitude is >= 0 (a sign belongs in the phase)")
+            G = mag * np.exp(1j * np.deg2rad(_numbers(path, df, p["phase"])))
         else:
             have = ", ".join(p[k] for k in ("re", "im", "mag", "phase") if k in p) or "only coh"
             raise ParameterError(f"{path}: channel {stem!r} needs columns {stem}_re and "
                                  f"{stem}_im, or {stem}_mag and {stem}_phase; got {have}")
+        col = p.get("mag", p.get("re"))
         bad = np.flatnonzero(G == 0)
         if bad.size:
-            col = p.get("mag", p.get("re"))
             raise ParameterError(f"{path}: column {col!r} is a zero response at data row "
                                  f"{bad[0] + 1}; the fit compares logarithms")
+        with np.errstate(over="ignore", invalid="ignore"):
+            size = np.abs(G)
+        bad = np.flatnonzero(~np.isfinite(size) | (size < _TINY) | (size > 1.0 / _TINY))
+        if bad.size:
+            raise ParameterError(f"{path}: channel {stem!r} has a response of magnitude "
+                                 f"{float(size[bad[0]]):.3g} at data row {bad[0] + 1}, outside "
+                                 f"[{_TINY:.3g}, {1.0 / _TINY:.3g}]: not a measured response")
         responses[key] = G
         if "coh" in p:
-            coherence[key] = _numbers(path, df, p["coh"])
+            coh = _numbers(path, df, p["coh"])
+            bad = np.flatnonzero((coh < 0) | (coh > 1))
+            if bad.size:
+                raise ParameterError(f"{path}: column {p['coh']!r} is a coherence, from 0 to "
+                                     f"1; data row {bad[0] + 1} holds {float(coh[bad[0]])!r}")
+            coherence[key] = coh
     if pose is None:
         if "pose" not in settings:
             raise ParameterError(f"{path}: no pose; give pose=(phi, beta) or a '# pose = phi, "
@@ -388,8 +413,9 @@ def load_frequency_experiment(
         pose = _setting_pose(path, settings["pose"])
     elif "pose" in settings:
         filed = _setting_pose(path, settings["pose"])
-        if not np.allclose(filed, [float(v) for v in pose], rtol=0, atol=1e-12):
-            raise ParameterError(f"{path}: pose {tuple(pose)} disagrees with the file's "
+        given = tuple(float(v) for v in pose)
+        if not np.allclose(filed, given, rtol=0, atol=1e-12):
+            raise ParameterError(f"{path}: pose {given} disagrees with the file's "
                                  f"setting {filed}")
     if "sample_time" in settings:
         try:

@@ -32,6 +32,7 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_texts",
     "check_writable",
+    "check_output_folder",
     "strict_json_dumps",
     "strict_json_loads",
 ]
@@ -181,6 +182,34 @@ def check_writable(path: str | os.PathLike, *, overwrite: bool = True) -> Path:
     if target.exists() and not os.access(target, os.W_OK):
         raise FileWriteError(f"cannot write {path}: the file is read-only")
     return target
+
+
+def check_output_folder(folder: str | os.PathLike, names: list[str] | tuple[str, ...] = (),
+                        *, what: str = "--out") -> Path:
+    """Check, before any work, that files ``names`` can be written into ``folder``.
+
+    The folder must be a folder or not exist yet (its first existing parent must then
+    be writable); each name must be writable in it (:func:`check_writable`).
+
+    Raises
+    ------
+    FileWriteError
+        One line naming ``what`` and the folder.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise FileWriteError(f"{what} {folder}: exists and is not a folder")
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent  # the folder is created later: its first existing parent
+    if not existing.is_dir():
+        raise FileWriteError(f"{what} {folder}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise FileWriteError(f"{what} {folder}: folder {existing} is not writable")
+    if folder.is_dir():
+        for name in names:
+            check_writable(folder / name)
+    return folder
 
 
 def _temporary_prefix(target: Path) -> str:
