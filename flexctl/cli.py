@@ -28,7 +28,7 @@ from .io.files import (
 )
 from .model.parameters import ArmParameters, check_positive
 from .sim.controllers import PD, Controller
-from .sim.maneuver import PROFILES, Maneuver
+from .sim.maneuver import MAX_ANGLE, PROFILES, Maneuver
 
 if TYPE_CHECKING:  # pragma: no cover - the model (scipy) loads when a command needs it
     from .model.arm import FlexibleArm
@@ -75,8 +75,8 @@ def _pair(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(f"expected two numbers 'A,B'; got {text!r}") from exc
 
 
-#: Largest |phi|, |beta| in rad of a pose option (ten turns; beyond it is not a pose).
-MAX_POSE = 20 * np.pi
+#: Largest |phi|, |beta| in rad of a pose option (as of a maneuver's angles).
+MAX_POSE = MAX_ANGLE
 #: Shortest cubic or quintic move in s (the model's fastest mode is far slower).
 MIN_DURATION = 1e-6
 
@@ -85,7 +85,7 @@ def _pose(text: str) -> tuple[float, float]:
     """A pose 'PHI,BETA' in rad: finite and within +-MAX_POSE."""
     phi, beta = _pair(text)
     if not (abs(phi) <= MAX_POSE and abs(beta) <= MAX_POSE):  # NaN fails too
-        raise argparse.ArgumentTypeError(f"a pose is two angles within +-{MAX_POSE:.4g} rad; "
+        raise argparse.ArgumentTypeError(f"a pose is two angles within +-{MAX_POSE:g} rad; "
                                          f"got {text!r}")
     return phi, beta
 
@@ -120,9 +120,9 @@ DEFAULT_POSE = (0.768, 0.384)
 def _maneuver_args(p: argparse.ArgumentParser, *, profile: str = "step",
                    t_final: float = 1.5) -> None:
     note = ", as in the paper" if profile == "step" else ""
-    p.add_argument("--start", type=_pose, default=(0.0, 0.0), metavar="PHI,BETA",
+    p.add_argument("--start", type=_pair, default=(0.0, 0.0), metavar="PHI,BETA",
                    help="start pose in rad (default 0,0)")
-    p.add_argument("--end", type=_pose, default=DEFAULT_POSE, metavar="PHI,BETA",
+    p.add_argument("--end", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
                    help="target pose in rad (default: the paper's 0.768,0.384)")
     p.add_argument("--profile", choices=PROFILES, default=profile,
                    help=f"reference profile (default: {profile}{note})")
@@ -181,7 +181,7 @@ def maneuver_from(args: argparse.Namespace) -> Maneuver:
         duration = 0.0
     else:
         duration = 1.0 if args.duration is None else args.duration
-        if not duration >= MIN_DURATION:  # NaN fails too
+        if 0 < duration < MIN_DURATION:  # (NaN, inf, <= 0: the maneuver's own message)
             raise ParameterError(f"--duration must be at least {MIN_DURATION:g} s; got "
                                  f"{duration:g}")
     return Maneuver(start=args.start, end=args.end, duration=duration, profile=args.profile)

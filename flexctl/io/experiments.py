@@ -43,6 +43,7 @@ from ..design.frf import FRF_INPUTS, FrequencyExperiment
 from ..errors import ParameterError
 from ..model.linearization import DERIVED_OUTPUTS
 from ..sim.controllers import Controller
+from ..sim.maneuver import MAX_ANGLE
 from .files import DATA_MAX_BYTES, atomic_write_text, read_capped
 
 __all__ = ["load_experiment", "save_experiment", "load_frequency_experiment",
@@ -53,8 +54,8 @@ __all__ = ["load_experiment", "save_experiment", "load_frequency_experiment",
 MAX_LINE_CHARS = 1 << 16
 #: Most columns of an experiment file.
 MAX_FIELDS = 1000
-#: Largest |phi|, |beta| in rad of a pose setting (ten turns: anything beyond is not a pose).
-MAX_POSE = 20 * np.pi
+#: Largest |phi|, |beta| in rad of a pose setting (as of a maneuver's angles).
+MAX_POSE = MAX_ANGLE
 #: Smallest (and inverse of the largest) magnitude of a measured response: normal doubles
 #: whose logarithm the fit compares.
 _TINY = 1e-150
