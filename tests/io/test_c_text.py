@@ -200,3 +200,45 @@ def test_compile_c_leaves_no_temporary_folder(tmp_path, arm, laws, monkeypatch):
     cc._init(cc._p(s))
     cc._step(cc._p(s), cc._p(np.zeros(4)), cc._p(np.zeros(6)), cc._p(tau))
     assert list((tmp_path / "tmp").iterdir()) == []
+
+
+# ------------------------------------------------------------------- fuzz
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
+                 suppress_health_check=[HealthCheck.function_scoped_fixture])
+_IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,30}")
+
+
+@_FUZZ
+@given(name=st.one_of(st.text(max_size=12), st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,34}",
+                                                           fullmatch=True)),
+       source=st.text(max_size=40),
+       limit=st.tuples(st.floats(allow_nan=True, allow_infinity=True),
+                       st.floats(min_value=1e-3, max_value=10.0)),
+       real=st.sampled_from(["double", "float"]))
+def test_fuzz_export_c_names_paths_and_values(tmp_path_factory, laws, name, source, limit,
+                                               real):
+    out = tmp_path_factory.mktemp("fuzz")
+    try:
+        ex = export_c(laws["lqr"], out, name=name, real=real, source=source,
+                      torque_limit=limit)
+    except ParameterError as exc:
+        assert "\n" not in str(exc)
+        assert list(out.iterdir()) == []  # refused: nothing written
+        hypothesis.event("refused")
+        return
+    hypothesis.event("written")
+    assert _IDENTIFIER.fullmatch(name) and "__" not in name
+    h, c = ex.header.read_text(), ex.source.read_text()
+    ref = export_c(laws["lqr"], out / "ref", name=name, real=real, source="x",
+                   torque_limit=limit)
+    # what the source string says changes comments only
+    assert _code(h) == _code(ref.header.read_text()) and _code(c) == _code(ref.source.read_text())
+    for text in (h, c):  # every comment is closed where it should be
+        assert text.count("/*") == text.count("*/")
+    values = re.findall(r"TAU_LIMIT\[2\] = \{([^}]*)\}", c)[0].split(",")
+    lims = [float(v.strip().rstrip("f")) for v in values]
+    assert all(np.isfinite(v) and v > 0 for v in lims)
