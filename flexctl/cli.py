@@ -1380,7 +1380,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # `flexctl ... | head`: the reader is gone; end as cat does
         _silence_stdout()
         return EXIT_PIPE
-    except (FlexctlError, OSError, ValueError, ArithmeticError) as exc:
+    except ArithmeticError as exc:  # an overflow or a division by zero deep down
+        what = exc.args[-1] if exc.args else type(exc).__name__
+        print(f"flexctl {args.command}: error: a number went out of range in the computation "
+              f"({type(exc).__name__}: {one_line(what)}); an input is beyond what the model "
+              "computes", file=sys.stderr)
+        return EXIT_ERROR
+    except (FlexctlError, OSError, ValueError) as exc:
         print(f"flexctl {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

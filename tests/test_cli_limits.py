@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from flexctl.cli import ELEMENTS_GUARD, EXIT_PIPE, MAX_SCHEDULE, main
 from flexctl.errors import one_line
@@ -80,3 +79,16 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
 def test_messages_print_numbers_as_numbers():
     text = f"pose {(np.float64(0.5), np.float64(-1e-3))} count {np.int64(3)!r}"
     assert one_line(text) == "pose (0.5, -0.001) count 3"
+
+
+def test_an_overflow_deep_down_is_one_plain_line(monkeypatch, capsys):
+    import flexctl.cli as cli
+
+    def overflow(args):
+        raise OverflowError(34, "Numerical result out of range")
+
+    monkeypatch.setattr(cli, "cmd_modes", overflow)
+    assert main(["modes"]) == 1
+    err = _one_line_error(capsys, "a number went out of range in the computation "
+                                  "(OverflowError: Numerical result out of range)")
+    assert "(34," not in err

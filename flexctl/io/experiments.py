@@ -204,8 +204,10 @@ def load_experiment(
     Raises
     ------
     ParameterError
-        For an unreadable file, a missing or unknown column, NaN samples, a sample time that
-        disagrees with ``t``; the message names the file and the column.
+        For an unreadable file, a missing, unknown or repeated column, NaN samples, a sample
+        time that disagrees with ``t``, a file beyond the caps (``DATA_MAX_BYTES``, 128 MiB;
+        :data:`MAX_LINE_CHARS` per line; :data:`MAX_FIELDS` columns) or a row of another
+        width than the header; the message names the file and the column.
     """
     path = Path(path)
     df = _read(path)

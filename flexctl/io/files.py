@@ -43,7 +43,7 @@ TABLE_MAX_BYTES = 1 << 20
 #: Most bytes read from a gains file (an LQG of a 40-element arm is about a megabyte).
 GAINS_MAX_BYTES = 32 << 20
 #: Most bytes read from an experiment (CSV) file (a million samples of a few channels).
-DATA_MAX_BYTES = 256 << 20
+DATA_MAX_BYTES = 128 << 20
 
 
 def read_capped(path: str | os.PathLike, limit: int, what: str,
@@ -94,8 +94,9 @@ def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
     Raises
     ------
     ParameterError
-        If the file cannot be read or parsed, or a field is invalid; the
-        message names the file and the problem.
+        If the file cannot be read or parsed, holds more than
+        :data:`TABLE_MAX_BYTES` (1 MiB), or a field is invalid; the message names
+        the file and the problem.
     """
     path = Path(path)
     data = load_table(path, "arm file")

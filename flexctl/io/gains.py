@@ -613,8 +613,10 @@ def load_gains(path: str | os.PathLike, *, verdict: str = "check") -> GainsFile:
         If the file is unreadable, not JSON, truncated, has missing, unknown or
         mistyped keys, non-finite numbers, matrices whose shape does not
         match their signal names, gains that do not match the stored arm, an
-        unknown kind, an unsupported schema version or a stored stability verdict
-        that its matrices contradict. The message names the file and what is wrong.
+        unknown kind, an unsupported schema version, a stored stability verdict
+        that its matrices contradict, or more than
+        :data:`~flexctl.io.files.GAINS_MAX_BYTES` (32 MiB). The message names the
+        file and what is wrong.
     """
     if verdict not in VERDICT_CHOICES:
         raise ParameterError(f"verdict must be one of {VERDICT_CHOICES}; got {verdict!r}")
