@@ -422,7 +422,9 @@ def _header_comment(name, kind, form, T, measured, law, limit, ops, source, vers
               "and pending torque start again; tau_prev and the pending torque keep the held "
               "torque), and sets s->fault[0] = 1 and counts the sample in s->fault[1] (up "
               f"to {FAULT_COUNT_MAX}; NAME_fault(s) returns s->fault[0]). The next sample with "
-              "finite data runs the law again and clears s->fault[0]. The check uses isfinite "
+              "finite data runs the law again and clears s->fault[0]. A finite measurement, "
+              "however large (1e308), is data: the law runs on it and its torque is clipped, "
+              "unless the command or the state it gives overflows. The check uses isfinite "
               "(math.h): do not compile with -ffast-math or -ffinite-math-only, which remove "
               "it.".replace("NAME", name),
               f"Stamp: {name.upper()}_STAMP = STAMP_PLACEHOLDER in {name}.h and {name}.c; the "
