@@ -32,6 +32,7 @@ from ..design.lti import REFERENCE_ROWS, LTIController
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..sim.controllers import PD, Controller, as_pair
+from .c_fault import fault_paragraph, finite_function, step_function
 from .c_text import C_KEYWORDS, check_literals, check_name, comment_text, literal, stamp
 from .files import atomic_write_texts, check_writable
 from .schema import REFERENCE_SIGNALS, describe, describe_signal
@@ -40,8 +41,6 @@ __all__ = ["export_c", "ExportedC", "REALS", "C_KEYWORDS"]
 
 #: Real types of the generated code.
 REALS = ("double", "float")
-#: Largest count ``fault[1]`` holds (exact in float too).
-FAULT_COUNT_MAX = 16_777_216
 
 
 @dataclass(frozen=True)
@@ -415,18 +414,7 @@ def _header_comment(name, kind, form, T, measured, law, limit, ops, source, vers
                      "tau is clipped before it is returned, and the clipped torque is the one "
                      "the integrator and the estimator use. tau is always finite and within "
                      "the limits, whatever y and ref hold.")
-    lines += ["Faults: if an entry of y or ref is not finite (NaN, inf), or the command or "
-              "the new state is not finite (a huge measurement overflowed), NAME_step holds "
-              "the last good torque (tau = tau_prev, the torque it returned at the last "
-              "sample), resets the law's state as NAME_init does (the integrator, estimate "
-              "and pending torque start again; tau_prev and the pending torque keep the held "
-              "torque), and sets s->fault[0] = 1 and counts the sample in s->fault[1] (up "
-              f"to {FAULT_COUNT_MAX}; NAME_fault(s) returns s->fault[0]). The next sample with "
-              "finite data runs the law again and clears s->fault[0]. A finite measurement, "
-              "however large (1e308), is data: the law runs on it and its torque is clipped, "
-              "unless the command or the state it gives overflows. The check uses isfinite "
-              "(math.h): do not compile with -ffast-math or -ffinite-math-only, which remove "
-              "it.".replace("NAME", name),
+    lines += [fault_paragraph(name),
               f"Stamp: {name.upper()}_STAMP = STAMP_PLACEHOLDER in {name}.h and {name}.c; the "
               "source does not compile with a header of another export."]
     if law.get("state") and "z" in law["state"]:
@@ -700,7 +688,7 @@ def export_c(
         f"#error \"{name}.h is not the header of this {name}.c (another export): export both "
         f"again\"\n#endif\n\n" + trig
         + "\n".join(code.consts) + ("\n\n" if code.consts else "")
-        + _finite_function(name, R)
+        + finite_function(name, R)
         + f"void {name}_init({name}_state *s)\n{{\n" + "\n".join(init) + "\n}\n\n"
         + f"void {name}_init_measured({name}_state *s, const {R} *y)\n{{\n"
         + ("    int i;\n" if uses_i_in_init else "")
@@ -711,7 +699,7 @@ def export_c(
         + "\n{\n" + "\n".join(decl) + "\n"
         + ("    (void)ref;\n" if not any("ref[" in b for b in code.body) else "")
         + "\n".join(code.body) + "\n    return ok;\n}\n\n"
-        + _step_function(name, R, checked, limit is not None, any(f[0] == "w" for f in state))
+        + step_function(name, R, checked, limit is not None, any(f[0] == "w" for f in state))
         + f"int {name}_fault(const {name}_state *s)\n{{\n    return s->fault[0] != 0;\n}}\n")
     if "memcpy" not in src_text and "memset" not in src_text:  # pragma: no cover
         raise AssertionError("generated code lost its string.h use")
@@ -726,42 +714,3 @@ def export_c(
                      sample_time=float(T), measured=tuple(measured), state_size=n_state,
                      torque_limit=limit, operations=ops, controller=controller,
                      state_fields=tuple((f, k) for f, k, _ in state), stamp=tag)
-
-
-def _finite_function(name: str, R: str) -> str:
-    """``NAME_finite(v, n)``: 1 if the n reals at v are all finite."""
-    return (f"static int {name}_finite(const {R} *v, int n)\n{{\n    int i;\n"
-            f"    for (i = 0; i < n; ++i)\n        if (!isfinite(v[i])) return 0;\n"
-            f"    return 1;\n}}\n\n")
-
-
-def _step_function(name: str, R: str, checked: list[tuple[str, int]], limited: bool,
-                   pending: bool) -> str:
-    """``NAME_step``: the law if y, ref, the command and the new state are finite; else a fault.
-
-    The fault holds the last good torque (``tau_prev``, finite and within the limits),
-    resets the law's state as ``NAME_init`` does, with ``tau_prev`` (and the pending
-    torque ``w``) kept at the held torque, and raises ``fault``.
-    """
-    N = name.upper()
-    cond = [f"{name}_finite(y, {N}_N_Y)", f"{name}_finite(ref, {N}_N_REF)",
-            f"{name}_law(s, y, ref, tau)", f"{name}_finite(tau, 2)"]
-    cond += [f"{name}_finite(s->{f}, {k})" for f, k in checked]
-    joined = "\n            && ".join(cond)
-    lines = [f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau)", "{",
-             f"    {R} held[2], faults;", "    held[0] = s->tau_prev[0];",
-             "    held[1] = s->tau_prev[1];", "    faults = s->fault[1];",
-             f"    if ({joined}) {{", "        s->fault[0] = 0;", "        return;", "    }",
-             "    /* fault: hold the last good torque, reset the law's state */",
-             f"    {name}_init(s);"]
-    if limited:  # the held torque is within the limits already; u0 of init might not be
-        lines += [f"    if (held[0] > {N}_TAU1_LIMIT) held[0] = {N}_TAU1_LIMIT;",
-                  f"    else if (held[0] < -{N}_TAU1_LIMIT) held[0] = -{N}_TAU1_LIMIT;",
-                  f"    if (held[1] > {N}_TAU2_LIMIT) held[1] = {N}_TAU2_LIMIT;",
-                  f"    else if (held[1] < -{N}_TAU2_LIMIT) held[1] = -{N}_TAU2_LIMIT;"]
-    lines += ["    tau[0] = s->tau_prev[0] = held[0];", "    tau[1] = s->tau_prev[1] = held[1];"]
-    if pending:
-        lines += ["    s->w[0] = held[0];", "    s->w[1] = held[1];"]
-    lines += ["    s->fault[0] = 1;",
-              f"    s->fault[1] = faults < {FAULT_COUNT_MAX}.0 ? faults + 1 : faults;", "}", ""]
-    return "\n".join(lines) + "\n"
