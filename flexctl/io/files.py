@@ -6,6 +6,7 @@ import glob
 import json
 import math
 import os
+import shutil
 import stat
 import sys
 import tempfile
@@ -368,15 +369,20 @@ def atomic_write_texts(files: dict[str | os.PathLike, str]) -> list[Path]:
                 os.chmod(tmp, mode)
             except OSError as exc:
                 raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
-        for _path, target, _ in plan:  # keep each old file reachable until all are renamed
+        for path, target, _ in plan:  # keep each old file reachable until all are renamed
             old = None
             if target.exists():
                 old = target.with_name(f"{_temporary_prefix(target)}old.tmp")
                 old.unlink(missing_ok=True)
                 try:
                     os.link(target, old)
-                except OSError:
-                    old = None
+                except OSError:  # no hard links here: a copy keeps it as well
+                    try:
+                        shutil.copy2(target, old)
+                    except OSError as exc:
+                        raise FileWriteError(f"cannot write {path}: cannot keep the previous "
+                                             f"file while replacing it: "
+                                             f"{exc.strerror or exc}") from None
             backups.append((target, old))
         for (path, target, _), tmp, backup in zip(plan, temporaries, backups):
             try:

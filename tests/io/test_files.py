@@ -1,4 +1,5 @@
 import json
+import os
 
 import pytest
 
@@ -61,3 +62,42 @@ def test_written_files_get_the_usual_mode_and_missing_folders_are_named(tmp_path
     assert path.stat().st_mode & 0o777 == 0o644
     with pytest.raises(ParameterError, match="folder .*nope does not exist"):
         atomic_write_text(tmp_path / "nope" / "a.json", "{}")
+
+
+def test_endless_sources_are_cut_off_at_the_cap(capsys):
+    from flexctl.cli import main
+
+    for argv in (["modes", "--arm", "/dev/zero"],
+                 ["simulate", "--gains", "/dev/zero"],
+                 ["simulate", "--elements", "2", "--shaper", "/dev/zero"]):
+        assert main(argv) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "/dev/zero is larger than" in err, err
+
+
+def test_a_pair_replaced_without_hard_links_still_rolls_back(tmp_path, monkeypatch):
+    from flexctl.errors import FileWriteError
+    from flexctl.io import files
+
+    a, b = tmp_path / "x.h", tmp_path / "x.c"
+    files.atomic_write_texts({a: "old h", b: "old c"})
+    real_replace, calls = os.replace, []
+
+    def no_link(src, dst):
+        raise OSError(1, "Operation not permitted")
+
+    def second_fails(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(files.os, "link", no_link)
+    monkeypatch.setattr(files.os, "replace", second_fails)
+    with pytest.raises(FileWriteError, match="x.c: No space left"):
+        files.atomic_write_texts({a: "new h", b: "new c"})
+    monkeypatch.undo()
+    assert (a.read_text(), b.read_text()) == ("old h", "old c")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.c", "x.h"]
+    files.atomic_write_texts({a: "new h", b: "new c"})
+    assert (a.read_text(), b.read_text()) == ("new h", "new c")
