@@ -26,7 +26,7 @@ from .design.pd import tune_pd
 from .design.sensors import Sensors
 from .design.synthesis import HinfWeights, design_hinf
 from .errors import DesignError, ParameterError
-from .io.files import atomic_write_text, strict_json_dumps
+from .io.files import atomic_write_text, check_output_folder, strict_json_dumps
 from .io.gains import save_gains
 from .model.arm import FlexibleArm
 from .model.linearization import linearize
@@ -167,6 +167,12 @@ class DemoResult:
     notes: tuple[str, ...] = ()
 
 
+#: Files the demo writes whatever its designs are called (the gains files add one each).
+OUTPUT_NAMES = ("fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png",
+                "comparison.png", "comparison.csv", "summary.json", "gains_pd.json",
+                "gains_pd_tuned.json", "gains_lqr.json", "gains_lqg.json", "gains_hinf.json")
+
+
 def run_demo(
     out: str | os.PathLike = "flexctl-out",
     *,
@@ -210,6 +216,7 @@ def run_demo(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"cannot write into {out}: it is a file, not a folder")
+    check_output_folder(out, OUTPUT_NAMES, what="output folder")  # before any work
     files: dict[str, Path] = {}
 
     # compute everything first: a failing design leaves no partial set of files behind

@@ -43,11 +43,22 @@ from ..design.frf import FRF_INPUTS, FrequencyExperiment
 from ..errors import ParameterError
 from ..model.linearization import DERIVED_OUTPUTS
 from ..sim.controllers import Controller
-from .files import atomic_write_text
+from ..sim.maneuver import MAX_ANGLE
+from .files import DATA_MAX_BYTES, atomic_write_text, read_capped
 
 __all__ = ["load_experiment", "save_experiment", "load_frequency_experiment",
-           "save_frequency_experiment", "load_any_experiment", "REQUIRED_COLUMNS"]
+           "save_frequency_experiment", "load_any_experiment", "REQUIRED_COLUMNS",
+           "MAX_LINE_CHARS", "MAX_FIELDS"]
 
+#: Longest line of an experiment file, in characters.
+MAX_LINE_CHARS = 1 << 16
+#: Most columns of an experiment file.
+MAX_FIELDS = 1000
+#: Largest |phi|, |beta| in rad of a pose setting (as of a maneuver's angles).
+MAX_POSE = MAX_ANGLE
+#: Smallest (and inverse of the largest) magnitude of a measured response: normal doubles
+#: whose logarithm the fit compares.
+_TINY = 1e-150
 #: Columns every experiment file has.
 REQUIRED_COLUMNS = ("t", "tau1", "tau2")
 _JOINTS = ("phi", "beta", "dphi", "dbeta")
@@ -58,19 +69,72 @@ def _is_output(name: str) -> bool:
     return name in DERIVED_OUTPUTS or name in _JOINTS or bool(_FEM.match(name))
 
 
+def _text(path: Path) -> str:
+    """The file's text, read within the caps (bytes, line length), UTF-8 without a BOM."""
+    raw = read_capped(path, DATA_MAX_BYTES, "experiment file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"cannot read experiment file {path}: not UTF-8 text "
+                             f"({exc.reason} at byte {exc.start})") from None
+    if text.startswith("\ufeff"):  # as arm and gains files: plain UTF-8
+        raise ParameterError(f"experiment file {path} starts with a UTF-8 byte-order mark; "
+                             "save it as plain UTF-8")
+    return text
+
+
+def _check_fields(path: Path, text: str) -> list[str]:
+    """The header's column names, stripped; every line within the caps, every row as wide."""
+    import csv
+
+    header: list[str] | None = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        if len(line) > MAX_LINE_CHARS:
+            raise ParameterError(f"{path}: line {number} has {len(line)} characters; at most "
+                                 f"{MAX_LINE_CHARS}")
+        body = line.split("#", 1)[0]
+        if not body.strip():
+            continue
+        fields = next(csv.reader([body]))
+        if header is None:
+            if len(fields) > MAX_FIELDS:
+                raise ParameterError(f"{path}: the header has {len(fields)} columns; at most "
+                                     f"{MAX_FIELDS}")
+            header = [f.strip() for f in fields]
+            seen: set[str] = set()
+            for name in header:
+                if name in seen:
+                    raise ParameterError(f"{path}: column {name!r} appears twice")
+                seen.add(name)
+        elif len(fields) != len(header):
+            raise ParameterError(f"{path}: line {number} has {len(fields)} fields, the header "
+                                 f"{len(header)}")
+    if header is None:
+        raise ParameterError(f"cannot read experiment file {path}: no header line")
+    return header
+
+
 def _read(path: Path):
-    """The CSV as a DataFrame with stripped column names (comment lines skipped)."""
+    """The CSV as a DataFrame with stripped column names (comment lines skipped).
+
+    Refused before pandas parses it: a file beyond :data:`DATA_MAX_BYTES`, a line
+    beyond :data:`MAX_LINE_CHARS`, a header beyond :data:`MAX_FIELDS` columns or
+    with a repeated name, a row with another number of fields than the header.
+    """
+    import io
+
     import pandas as pd
 
+    text = _text(path)
+    header = _check_fields(path, text)
     try:
-        df = pd.read_csv(path, comment="#")
-    except FileNotFoundError as exc:
-        raise ParameterError(f"cannot read experiment file {path}: no such file") from exc
-    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        df = pd.read_csv(io.StringIO(text), comment="#", index_col=False, dtype=str,
+                         keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise ParameterError(f"cannot read experiment file {path}: "
                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-                             ) from exc
-    df.columns = [str(c).strip() for c in df.columns]
+                             ) from None
+    df.columns = header
     return df
 
 
@@ -140,8 +204,10 @@ def load_experiment(
     Raises
     ------
     ParameterError
-        For an unreadable file, a missing or unknown column, NaN samples, a sample time that
-        disagrees with ``t``; the message names the file and the column.
+        For an unreadable file, a missing, unknown or repeated column, NaN samples, a sample
+        time that disagrees with ``t``, a file beyond the caps (``DATA_MAX_BYTES``, 128 MiB;
+        :data:`MAX_LINE_CHARS` per line; :data:`MAX_FIELDS` columns) or a row of another
+        width than the header; the message names the file and the column.
     """
     path = Path(path)
     df = _read(path)
@@ -241,6 +307,9 @@ def _setting_pose(path: Path, text: str) -> tuple[float, float]:
     except ValueError as exc:
         raise ParameterError(f"{path}: setting 'pose' must be two numbers (phi, beta in rad); "
                              f"got {text!r}") from exc
+    if not (abs(phi) <= MAX_POSE and abs(beta) <= MAX_POSE):  # NaN fails too
+        raise ParameterError(f"{path}: setting 'pose' must be two angles within +-{MAX_POSE:g} "
+                             f"rad; got {phi!r}, {beta!r}")
     return phi, beta
 
 
@@ -309,20 +378,37 @@ def load_frequency_experiment(
         if {"re", "im"} <= p.keys() and not {"mag", "phase"} & p.keys():
             G = _numbers(path, df, p["re"]) + 1j * _numbers(path, df, p["im"])
         elif {"mag", "phase"} <= p.keys() and not {"re", "im"} & p.keys():
-            G = _numbers(path, df, p["mag"]) * np.exp(1j * np.deg2rad(
-                _numbers(path, df, p["phase"])))
+            mag = _numbers(path, df, p["mag"])
+            neg = np.flatnonzero(mag < 0)
+            if neg.size:
+                raise ParameterError(f"{path}: column {p['mag']!r} has a negative magnitude "
+                                     f"({float(mag[neg[0]])!r}) at data row {neg[0] + 1}; a "
+                                     "magnitude is >= 0 (a sign belongs in the phase)")
+            G = mag * np.exp(1j * np.deg2rad(_numbers(path, df, p["phase"])))
         else:
             have = ", ".join(p[k] for k in ("re", "im", "mag", "phase") if k in p) or "only coh"
             raise ParameterError(f"{path}: channel {stem!r} needs columns {stem}_re and "
                                  f"{stem}_im, or {stem}_mag and {stem}_phase; got {have}")
+        col = p.get("mag", p.get("re"))
         bad = np.flatnonzero(G == 0)
         if bad.size:
-            col = p.get("mag", p.get("re"))
             raise ParameterError(f"{path}: column {col!r} is a zero response at data row "
                                  f"{bad[0] + 1}; the fit compares logarithms")
+        with np.errstate(over="ignore", invalid="ignore"):
+            size = np.abs(G)
+        bad = np.flatnonzero(~np.isfinite(size) | (size < _TINY) | (size > 1.0 / _TINY))
+        if bad.size:
+            raise ParameterError(f"{path}: channel {stem!r} has a response of magnitude "
+                                 f"{float(size[bad[0]]):.3g} at data row {bad[0] + 1}, outside "
+                                 f"[{_TINY:.3g}, {1.0 / _TINY:.3g}]: not a measured response")
         responses[key] = G
         if "coh" in p:
-            coherence[key] = _numbers(path, df, p["coh"])
+            coh = _numbers(path, df, p["coh"])
+            bad = np.flatnonzero((coh < 0) | (coh > 1))
+            if bad.size:
+                raise ParameterError(f"{path}: column {p['coh']!r} is a coherence, from 0 to "
+                                     f"1; data row {bad[0] + 1} holds {float(coh[bad[0]])!r}")
+            coherence[key] = coh
     if pose is None:
         if "pose" not in settings:
             raise ParameterError(f"{path}: no pose; give pose=(phi, beta) or a '# pose = phi, "
@@ -330,8 +416,9 @@ def load_frequency_experiment(
         pose = _setting_pose(path, settings["pose"])
     elif "pose" in settings:
         filed = _setting_pose(path, settings["pose"])
-        if not np.allclose(filed, [float(v) for v in pose], rtol=0, atol=1e-12):
-            raise ParameterError(f"{path}: pose {tuple(pose)} disagrees with the file's "
+        given = tuple(float(v) for v in pose)
+        if not np.allclose(filed, given, rtol=0, atol=1e-12):
+            raise ParameterError(f"{path}: pose {given} disagrees with the file's "
                                  f"setting {filed}")
     if "sample_time" in settings:
         try:

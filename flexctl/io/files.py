@@ -6,6 +6,7 @@ import glob
 import json
 import math
 import os
+import shutil
 import stat
 import sys
 import tempfile
@@ -24,12 +25,64 @@ else:  # pragma: no cover
 __all__ = [
     "load_arm_parameters",
     "save_arm_parameters",
+    "read_capped",
+    "TABLE_MAX_BYTES",
+    "GAINS_MAX_BYTES",
+    "DATA_MAX_BYTES",
     "atomic_write",
     "atomic_write_text",
+    "atomic_write_texts",
     "check_writable",
+    "check_output_folder",
     "strict_json_dumps",
     "strict_json_loads",
 ]
+
+
+#: Most bytes read from an arm, uncertainty or shaper file (they are kilobytes).
+TABLE_MAX_BYTES = 1 << 20
+#: Most bytes read from a gains file (an LQG of a 40-element arm is about a megabyte).
+GAINS_MAX_BYTES = 32 << 20
+#: Most bytes read from an experiment (CSV) file (a million samples of a few channels).
+DATA_MAX_BYTES = 128 << 20
+
+
+def read_capped(path: str | os.PathLike, limit: int, what: str,
+                error: type[Exception] = ParameterError) -> bytes:
+    """The bytes of ``path``, refused beyond ``limit`` bytes before they are all read.
+
+    At most ``limit + 1`` bytes are read, so an endless source (``/dev/zero``, a pipe)
+    costs no more memory than a file at the cap.
+
+    Parameters
+    ----------
+    path : path-like
+    limit : int
+        In bytes.
+    what : str
+        How the message names the file (``"gains file"``).
+    error : type
+        The exception class raised (a :class:`~flexctl.FlexctlError` subclass).
+
+    Raises
+    ------
+    error
+        One line naming the file: unreadable, a folder, or larger than ``limit``.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(limit + 1)
+    except IsADirectoryError:
+        raise error(f"cannot read {what} {path}: it is a folder") from None
+    except FileNotFoundError:
+        raise error(f"cannot read {what} {path}: no such file") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    if len(raw) > limit:
+        raise error(f"{what} {path} is larger than {limit // (1 << 20)} MiB, the most a "
+                    f"{what} may hold")
+    return raw
 
 
 def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
@@ -42,8 +95,9 @@ def load_arm_parameters(path: str | os.PathLike) -> ArmParameters:
     Raises
     ------
     ParameterError
-        If the file cannot be read or parsed, or a field is invalid; the
-        message names the file and the problem.
+        If the file cannot be read or parsed, holds more than
+        :data:`TABLE_MAX_BYTES` (1 MiB), or a field is invalid; the message names
+        the file and the problem.
     """
     path = Path(path)
     data = load_table(path, "arm file")
@@ -70,10 +124,7 @@ def load_table(path: str | os.PathLike, what: str) -> Any:
         If the file cannot be read or parsed; the message names it.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ParameterError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
+    raw = read_capped(path, TABLE_MAX_BYTES, what)
     kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
     try:
         text = raw.decode("utf-8")
@@ -95,16 +146,37 @@ def check_writable(path: str | os.PathLike, *, overwrite: bool = True) -> Path:
     Raises
     ------
     FileWriteError
-        If the folder does not exist or is not writable, ``path`` is a folder, or
-        it exists and ``overwrite`` is false. The message names ``path``.
+        If the folder does not exist or is not writable, ``path`` is a folder, a
+        named pipe, a device or a socket, a symbolic link that loops, a name too
+        long for the folder once the temporary suffix of the atomic write is added,
+        or it exists and ``overwrite`` is false. The message names ``path``.
     """
     path = Path(path)
-    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    try:
+        target = Path(os.path.realpath(path, strict=path.is_symlink())) if path.is_symlink() \
+            else path
+    except (OSError, RuntimeError) as exc:  # a symbolic link loop
+        if not path.exists() and not isinstance(exc, FileNotFoundError):
+            raise FileWriteError(f"cannot write {path}: symbolic link loop") from None
+        target = Path(os.path.realpath(path))
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise FileWriteError(f"cannot write {path}: folder {folder} does not exist")
     if target.is_dir():
         raise FileWriteError(f"cannot write {path}: it is a folder")
+    if target.exists() and not target.is_file():
+        raise FileWriteError(f"cannot write {path}: not a regular file (a named pipe, a "
+                             f"device or a socket is not replaced by a file)")
+    try:
+        name_max = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    longest = len(os.fsencode(_temporary_prefix(target))) + len(_TEMPORARY_TAIL)
+    if longest > name_max:
+        raise FileWriteError(f"cannot write {path}: its name is too long ({len(target.name)} "
+                             f"characters; at most {name_max - longest + len(target.name)} "
+                             f"here, leaving room for the temporary name of the atomic "
+                             f"write)")
     if not overwrite and (target.exists() or path.is_symlink()):
         raise FileWriteError(f"{path} exists; refusing to overwrite it")
     if not os.access(folder, os.W_OK | os.X_OK):
@@ -114,8 +186,41 @@ def check_writable(path: str | os.PathLike, *, overwrite: bool = True) -> Path:
     return target
 
 
+def check_output_folder(folder: str | os.PathLike, names: list[str] | tuple[str, ...] = (),
+                        *, what: str = "--out") -> Path:
+    """Check, before any work, that files ``names`` can be written into ``folder``.
+
+    The folder must be a folder or not exist yet (its first existing parent must then
+    be writable); each name must be writable in it (:func:`check_writable`).
+
+    Raises
+    ------
+    FileWriteError
+        One line naming ``what`` and the folder.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise FileWriteError(f"{what} {folder}: exists and is not a folder")
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent  # the folder is created later: its first existing parent
+    if not existing.is_dir():
+        raise FileWriteError(f"{what} {folder}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise FileWriteError(f"{what} {folder}: folder {existing} is not writable")
+    if folder.is_dir():
+        for name in names:
+            check_writable(folder / name)
+    return folder
+
+
 def _temporary_prefix(target: Path) -> str:
     return f".{target.name}-{os.getpid()}-"
+
+
+#: Longest tail of a temporary name after :func:`_temporary_prefix` (mkstemp's 8
+#: random characters and ``.tmp``).
+_TEMPORARY_TAIL = "xxxxxxxx.tmp"
 
 
 def _remove_stale_temporaries(target: Path) -> None:
@@ -200,6 +305,110 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
             os.fsync(fh.fileno())
 
     return atomic_write(path, write)
+
+
+def atomic_write_texts(files: dict[str | os.PathLike, str]) -> list[Path]:
+    """Write several text files (UTF-8) as one: all are replaced, or none is.
+
+    Every text is first written and synced to a temporary file beside its
+    destination; only when all are on disk are they renamed over their
+    destinations, one after the other. Should a rename fail, the files already
+    renamed are put back as they were (the previous versions, or no file), so a
+    failure leaves the previous set or none, never a mix. A crash between two
+    renames can still leave a mix: files that must match (a C header and its
+    source) should also carry a shared stamp they check.
+
+    Parameters
+    ----------
+    files : dict of path-like to str
+        Destination -> text.
+
+    Returns
+    -------
+    list of Path
+        The destinations, in the order given.
+
+    Raises
+    ------
+    FileWriteError
+        If a destination cannot be written; the message names it. Nothing is
+        changed then.
+    """
+    plan = []
+    for path, text in files.items():
+        if not isinstance(text, str):
+            raise TypeError(f"text must be a str; got {type(text).__name__}")
+        path = Path(path)
+        target = check_writable(path)
+        plan.append((path, target, text))
+    temporaries: list[Path] = []
+    backups: list[tuple[Path, Path | None]] = []  # (target, hard link to the old file)
+    done: list[tuple[Path, Path | None]] = []
+    try:
+        for path, target, text in plan:
+            folder = target.parent if str(target.parent) else Path(".")
+            _remove_stale_temporaries(target)
+            try:
+                fd, name = tempfile.mkstemp(dir=folder, prefix=_temporary_prefix(target),
+                                            suffix=".tmp")
+            except OSError as exc:
+                raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+            tmp = Path(name)
+            temporaries.append(tmp)
+            try:
+                with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                    fh.write(text)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                try:
+                    mode = stat.S_IMODE(os.stat(target).st_mode)
+                except FileNotFoundError:
+                    umask = os.umask(0)
+                    os.umask(umask)
+                    mode = 0o666 & ~umask
+                os.chmod(tmp, mode)
+            except OSError as exc:
+                raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+        for path, target, _ in plan:  # keep each old file reachable until all are renamed
+            old = None
+            if target.exists():
+                old = target.with_name(f"{_temporary_prefix(target)}old.tmp")
+                old.unlink(missing_ok=True)
+                try:
+                    os.link(target, old)
+                except OSError:  # no hard links here: a copy keeps it as well
+                    try:
+                        shutil.copy2(target, old)
+                    except OSError as exc:
+                        raise FileWriteError(f"cannot write {path}: cannot keep the previous "
+                                             f"file while replacing it: "
+                                             f"{exc.strerror or exc}") from None
+            backups.append((target, old))
+        for (path, target, _), tmp, backup in zip(plan, temporaries, backups):
+            try:
+                os.replace(tmp, target)
+            except OSError as exc:
+                raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+            done.append(backup)
+    except BaseException:
+        for target, old in reversed(done):  # put back what was replaced
+            try:
+                if old is not None:
+                    os.replace(old, target)
+                else:
+                    target.unlink(missing_ok=True)
+            except OSError:  # pragma: no cover - the stamp check still refuses the mix
+                pass
+        for tmp in temporaries:
+            tmp.unlink(missing_ok=True)
+        for _, old in backups:
+            if old is not None:
+                old.unlink(missing_ok=True)
+        raise
+    for _, old in backups:
+        if old is not None:
+            old.unlink(missing_ok=True)
+    return [p for p, _, _ in plan]
 
 
 def _toml_value(v: Any) -> str:

@@ -167,8 +167,9 @@ def test_a_sampled_hinf_law_has_no_ringing_pole_at_half_the_sample_rate(small, h
 
 
 def test_a_second_round_is_designed_where_the_closest_candidate_fails_worst():
-    import pandas as pd
     from types import SimpleNamespace
+
+    import pandas as pd
 
     from flexctl.design.robust import Candidate, _redesign_at_worst_pose
 
