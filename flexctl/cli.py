@@ -1209,7 +1209,8 @@ def build_parser() -> argparse.ArgumentParser:
     k = kinds.add_parser("robust", help="the best certified output-feedback law over an "
                          "uncertainty set (exit 3 if none)",
                          description="Try the synthesis routes (collocated PD, H-infinity, "
-                         "LQG on the encoders phi and gamma), certify each over the uncertainty "
+                         "LQG on the encoders phi and gamma, LQG on a reduced model), certify "
+                         "each over the uncertainty "
                          "set and write the best-performing certified one. Exit code 3 when no "
                          "candidate meets the requirements (the closest is reported, nothing "
                          "is written).")
@@ -1219,7 +1220,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--sample-time", type=float, default=2e-3, help="sample time in s (2e-3)")
     _certify_args(k)
     k.add_argument("--routes", metavar="R1,R2",
-                   help="restrict the routes (collocated_pd, hinf, lqg; default all)")
+                   help="restrict the routes (collocated_pd, hinf, lqg, lqg_reduced; default all)")
     k.add_argument("--out", type=Path, metavar="FILE",
                    help="write the certified law's gains (with its certificate) as JSON")
     k.add_argument("--quiet", action="store_true", help="no progress output")

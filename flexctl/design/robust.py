@@ -10,7 +10,9 @@ is analysed, saved and exported to C like any other law):
   roll-off weight (knobs: bandwidth, roll-off, ``order``; needs slycot, ``flexctl[robust]``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
   (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
-  ``Qn``, which trades the estimator's bandwidth for its robustness).
+  ``Qn``, which trades the estimator's bandwidth for its robustness);
+* ``"lqg_reduced"``: the same on the rigid motion and ``design_modes`` modes per link
+  (:func:`~flexctl.design_lqg_reduced`; knobs: ``design_modes``, ``Qn``, ``ltr``).
 
 The model-based routes design on the arm with at least ``design_damping`` structural
 damping (:data:`DESIGN_DAMPING` by default): the law is then certified on the arms of the
@@ -48,6 +50,7 @@ from ..sim.simulation import simulate
 from .certify import DEFAULT_UNCERTAINTY, Certificate, Requirements, Uncertainty, certify
 from .lqg import design_lqg
 from .lti import LTIController
+from .modal_lqg import design_lqg_reduced
 from .sensors import Sensors
 from .state_feedback import DESIGN_OUTPUTS, design_lqr_at_pose
 from .synthesis import HinfWeights, collocated_pd, design_hinf
@@ -58,7 +61,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_candidates"]
 
 #: The synthesis routes :func:`design_robust` knows.
-ROUTES = ("collocated_pd", "hinf", "lqg")
+ROUTES = ("collocated_pd", "hinf", "lqg", "lqg_reduced")
 #: Structural damping in s the model-based routes assume at least (knob ``design_damping``):
 #: synthesis on exactly undamped flexible modes is ill-conditioned (the H-infinity
 #: controller of the undamped Table I arm does not even close a stable loop on it).
@@ -93,6 +96,9 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
                                               "derivative_filter": fd}))
     for qn in (1e-3, 0.1, 1.0):
         out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
+    for ltr in (None, 1.0):  # rigid motion and two modes per link, with and without LTR
+        knobs = {"design_modes": 2, "Qn": 0.1, "design_damping": DESIGN_DAMPING}
+        out.append(("lqg_reduced", knobs if ltr is None else {**knobs, "ltr": ltr}))
     return out
 
 
@@ -275,6 +281,8 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
                           quantization=2 * np.pi / 2**14)
         return design_lqg(sys, lqr.K, sensors=sensors, sample_time=T,
                           Qn=float(knobs.get("Qn", 1e-3))).lti()
+    if route == "lqg_reduced":
+        return design_lqg_reduced(arm, pose, sample_time=T, measured=measured, **knobs)
     raise ParameterError(f"unknown route {route!r}; known: {', '.join(ROUTES)}")
 
 
