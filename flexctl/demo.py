@@ -52,9 +52,10 @@ DEMO_SENSORS = Sensors(noise_std=1e-4, quantization=2 * np.pi / 2**14, seed=1)
 DEMO_SAMPLE_TIME = 2e-3
 #: Where the demo's H-infinity law is synthesised: theta2 = -0.9 rad, between the paper's
 #: target and the folded pose (1.2, -1) of :data:`~flexctl.DEFAULT_UNCERTAINTY`. Designed at
-#: the paper's target, the same weights keep a disk margin of only 0.03 at the folded pose
-#: with one sample of delay; designed at the folded pose, 0.87 over the whole set but 0.63 mm
-#: of residual tip RMS on the paper's maneuver; designed here, 0.45 and 0.45 mm.
+#: the paper's target, the same weights keep a disk margin of only 0.19 at the folded pose
+#: with one sample of delay (0.03 with the roll-off at 5 Hz); designed at the folded pose,
+#: 0.87 over the whole set but 0.63 mm of residual tip RMS on the paper's maneuver; designed
+#: here, 0.45 and 0.45 mm (the set's grid of three values per range).
 ROBUST_POSE = (0.3, -0.6)
 #: Weights of the demo's H-infinity law: 0.5 Hz bandwidth, roll-off from 3 Hz, tolerance
 #: of 3 ms of delay (the hold's half sample and one sample of computation).
