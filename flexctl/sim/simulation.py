@@ -127,8 +127,9 @@ def simulate(
         by the motion instead of the highest frequency (:mod:`flexctl.sim.methods`).
         The paper's 4 + 4 arm runs RK45 as before. The chosen method is in
         ``result.info["method"]``. Should the compiled Radau's step size collapse under
-        ``"auto"``, the run is repeated with RK45 (slower on a stiff model) and
-        ``result.warnings`` and ``result.info["fallback_from"]`` say so.
+        ``"auto"``, the run is repeated with Radau at a tenth and a hundredth of ``atol``,
+        then with RK45 (slower on a stiff model), and ``result.warnings`` and
+        ``result.info`` (``"fallback_from"``, ``"atol"``) say which run it is.
     rtol, atol : float
         Solver tolerances.
     max_step : float
@@ -192,19 +193,29 @@ def simulate(
                                       max_nfev=max_nfev, method=method)
         except SimulationError as exc:
             # "auto" picked the implicit method for a stiff model; where its step size
-            # collapses (seen with sampled laws of many states on fine meshes) the explicit
-            # one still runs: taken, and said in the result, never silently
+            # collapses (seen with sampled laws of many states on fine meshes, at the default
+            # absolute tolerance) a tighter tolerance, or else the explicit method, still
+            # runs: taken, and said in the result, never silently
             if chosen != "auto" or method != "Radau" or "step size fell" not in str(exc):
                 raise
-            res = fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
-                                     rtol=rtol, atol=atol, max_step=max_step,
-                                     torque_limit=torque_limit, modes=modes,
-                                     max_nfev=max_nfev, method="RK45")
-            note = (f"method 'auto': Radau stopped ({exc}); the run was repeated with RK45, "
-                    "whose result this is")
-            return dataclasses.replace(res, warnings=(note, *res.warnings),
-                                       info={**res.info, "method": "RK45",
-                                             "fallback_from": "Radau"})
+            first = str(exc)
+            for retry, tol in (("Radau", run.atol / 10), ("Radau", run.atol / 100),
+                               ("RK45", run.atol)):
+                try:
+                    res = fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
+                                             rtol=rtol, atol=tol, max_step=max_step,
+                                             torque_limit=torque_limit, modes=modes,
+                                             max_nfev=max_nfev, method=retry)
+                except SimulationError as again:
+                    if "step size fell" not in str(again):
+                        raise
+                    continue
+                note = (f"method 'auto': Radau stopped ({first}); the run was repeated with "
+                        f"{retry} at atol = {tol:g}, whose result this is")
+                return dataclasses.replace(res, warnings=(note, *res.warnings),
+                                           info={**res.info, "method": retry, "atol": tol,
+                                                 "fallback_from": "Radau"})
+            raise
 
     t_out, x0, limit = run.t_out, run.x0, run.limit
     xc0 = np.asarray(controller.initial_state(arm, x0), dtype=float)

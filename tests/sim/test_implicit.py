@@ -179,23 +179,32 @@ def test_the_stop_flag_ends_the_interval(arm3):
         assert status == code and t_end == (0.0 if stop else 0.4)
 
 
-def test_a_collapsed_radau_step_under_auto_is_repeated_with_rk45_and_said(monkeypatch):
+def test_a_collapsed_radau_step_under_auto_is_repeated_and_said(monkeypatch):
     fine, pd = _arm(8), flexctl.PD()
     assert resolve_method("auto", fine, pd, QUINTIC) == "Radau"
     real, calls = fast.simulate_fast, []
 
-    def stalling(*args, method, **kw):
-        calls.append(method)
-        if method == "Radau":  # what the compiled Radau reports when its step collapses
+    def stalling(*args, method, atol, below=0.0, **kw):
+        calls.append((method, atol))
+        if method == "Radau" and atol > below:  # what the compiled Radau reports
             raise flexctl.SimulationError("Radau (compiled) failed at t = 0.01 s: the step "
                                           "size fell below 1e-12 s")
-        return real(*args, method=method, **kw)
+        return real(*args, method=method, atol=atol, **kw)
 
+    # a tighter tolerance gets through: the run is Radau's, at that tolerance
+    monkeypatch.setattr(fast, "simulate_fast", lambda *a, **k: stalling(*a, below=5e-10, **k))
+    res = flexctl.simulate(fine, pd, QUINTIC, 0.02)
+    assert calls == [("Radau", 1e-9), ("Radau", 1e-10)]
+    assert res.info["method"] == "Radau" and res.info["atol"] == 1e-10
+    assert res.info["fallback_from"] == "Radau"
+    assert res.warnings[0].startswith("method 'auto': Radau stopped (Radau (compiled) failed")
+    assert "repeated with Radau at atol = 1e-10" in res.warnings[0]
+    # none does: the explicit method at the tolerance asked for
+    calls.clear()
     monkeypatch.setattr(fast, "simulate_fast", stalling)
     res = flexctl.simulate(fine, pd, QUINTIC, 0.02)
-    assert calls == ["Radau", "RK45"]
-    assert res.info["method"] == "RK45" and res.info["fallback_from"] == "Radau"
-    assert res.warnings[0].startswith("method 'auto': Radau stopped (Radau (compiled) failed")
+    assert [c[0] for c in calls] == ["Radau", "Radau", "Radau", "RK45"]
+    assert res.info["method"] == "RK45" and res.info["atol"] == 1e-9
     # the same run asked for by name keeps its failure
     with pytest.raises(flexctl.SimulationError, match="step size fell"):
         flexctl.simulate(fine, pd, QUINTIC, 0.02, method="Radau")
