@@ -71,6 +71,24 @@ def test_hinf_law_runs_compiled_to_the_target(small, hinf):
     assert abs(res.phi[-1] - POSE[0]) < 5e-3 and abs(res.beta[-1] - POSE[1]) < 5e-3
 
 
+def test_hinf_law_on_a_perturbed_fine_arm_runs_on_the_default_path():
+    # the default path on a stiff 6+6 arm is Radau; with this sampled 28-state law its step
+    # size once collapsed at t = 2.73 s: whichever run "auto" ends with, it is accurate
+    design = fc.FlexibleArm(fc.ArmParameters(structural_damping=(1e-4, 1e-4)))
+    law = fc.design_hinf(design, POSE, sample_time=2e-3,
+                         weights=dict(bandwidth=0.5, rolloff=5.0, delay=3e-3)).controller
+    base = fc.ArmParameters(n_elements=(6, 6))
+    arm = fc.FlexibleArm(base.replace(payload_mass=0.01, structural_damping=(1e-3, 1e-3),
+                                      flexural_rigidity=tuple(0.9 * x for x in
+                                                              base.flexural_rigidity)))
+    law = law.on_arm(arm)
+    man = fc.Maneuver(end=POSE)
+    res = fc.simulate(arm, law, man, 3.0)
+    tight = fc.simulate(arm, law, man, 3.0, method="Radau", atol=1e-12)
+    err = np.max(np.abs(res.tip_deflection - tight.tip_deflection))
+    assert err < 1e-6 * np.max(np.abs(tight.tip_deflection))
+
+
 def test_hinf_reduction_keeps_the_order_asked_and_refuses_bad_weights(small, hinf):
     red = fc.design_hinf(small, POSE, sample_time=T, order=hinf.full_order - 2)
     assert red.order == hinf.full_order - 2 < hinf.full_order
