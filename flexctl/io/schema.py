@@ -25,14 +25,28 @@ __all__ = ["REFERENCE_SIGNALS", "describe_signal", "signal_table", "describe"]
 REFERENCE_SIGNALS = ("phi_ref", "beta_ref", "dphi_ref", "dbeta_ref", "ddphi_ref", "ddbeta_ref")
 
 _NODE = re.compile(r"^(d?)U([12])_(\d+)$")
+_XI = re.compile(r"^xi_(\d+)$")
+#: The unit of a controller state that is a combination of signals of several units.
+NO_UNIT = "-"
 _FIXED = {
     "phi": ("rad", "hub angle: absolute angle of link 1's root tangent from the base x axis "
                    "(motor 1's encoder)"),
     "beta": ("rad", "absolute angle of link 2's root tangent from the base x axis"),
-    "gamma": ("rad", "joint-2 motor angle (motor 2's encoder): gamma = beta - phi - s, s the "
-                     "slope of link 1's tip, s = -(tau2 + K_slope . U1) / k_slope"),
+    "gamma": ("rad", "joint-2 motor angle (motor 2's encoder): gamma = beta - phi - s1, s1 the "
+                     "slope of link 1's tip (the state s1 when joint2_inertia > 0, else "
+                     "s1 = -(tau2 + K_slope . U1) / k_slope)"),
+    "s1": ("rad", "slope of link 1's tip: rotation of its tip tangent from its root tangent, "
+                  "the angle the joint-2 housing (inertia joint2_inertia) turns by beyond phi; "
+                  "a state of arms with joint2_inertia > 0"),
+    "s2": ("rad", "slope of link 2's tip: rotation of its tip tangent from its root tangent, "
+                  "the angle the payload (inertia payload_inertia) turns by beyond beta; "
+                  "a state of arms with payload_inertia > 0"),
     "tau1": ("N m", "torque of motor 1, between ground and hub"),
     "tau2": ("N m", "torque of motor 2, between link 1's tip (stator) and link 2's root"),
+    "tau1_pending": ("N m", "torque of motor 1 computed at the previous sample and applied at "
+                            "this one (a law designed for a one-sample computation delay)"),
+    "tau2_pending": ("N m", "torque of motor 2 computed at the previous sample and applied at "
+                            "this one (a law designed for a one-sample computation delay)"),
     "int_phi": ("rad s", "integral of phi - phi_ref"),
     "int_beta": ("rad s", "integral of beta - beta_ref"),
     "tip_x": ("m", "x of link 2's tip in the base frame"),
@@ -76,6 +90,15 @@ def describe_signal(name: str, arm: FlexibleArm | None = None) -> dict[str, str]
         unit, meaning = _FIXED[name[1:]]
         return {"unit": _RATE_UNIT.get(unit, unit + "/s"), "meaning": f"rate of {name[1:]} "
                 f"({meaning})"}
+    m = _XI.match(name)
+    if m:
+        return {"unit": NO_UNIT, "meaning": f"state {m.group(1)} of the controller's own state "
+                "xi: a linear combination of estimated arm states of several units (a "
+                "balanced or synthesised coordinate), so it has no physical unit"}
+    if name.endswith("_dev"):
+        d = describe_signal(name[:-4], arm)
+        return {"unit": d["unit"], "meaning": f"{name[:-4]} minus its value at the design "
+                f"operating point (y0 or r0): {d['meaning']}"}
     return {"unit": "", "meaning": "signal named by the controller kind"}
 
 

@@ -125,3 +125,33 @@ def test_docs_describe_every_section():
     for word in ("law", "steps", "counts_to_rad", "tau_prev", "x_ref", "I1", "Ki",
                  "schema_version 1"):
         assert word in text
+
+
+def test_every_signal_has_a_unit_and_a_meaning_with_tip_slopes(tmp_path):
+    """Arms with joint-2 housing and payload inertias carry s1, s2 as states; a reduced LQG
+    names its own states xi_k and its inputs *_dev: each is described, none by the fallback."""
+    from flexctl.io.c_export import export_c
+    from flexctl.io.schema import describe_signal
+
+    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2), joint2_inertia=1e-4,
+                                          payload_inertia=1e-5))
+    assert {"s1", "s2", "ds1", "ds2"} <= set(arm.state_names)
+    sys = fc.linearize(arm, 0.2, 0.1, outputs=DESIGN_OUTPUTS + ("gamma",))
+    lqr = fc.design_lqr(sys, sample_time=0.01)
+    sensors = fc.Sensors(noise_std=1e-4, quantization=2 * np.pi / 2**14)
+    lqg = fc.design_lqg(sys, lqr, sensors=sensors, sample_time=0.01, Qn=1e-3)
+    reduced = fc.reduce_lqg(lqg, 4, arm=arm).controller
+    fallback = describe_signal("no_such_signal")["meaning"]
+    delayed = fc.design_lqr(sys, sample_time=0.01, delay=1).controller()
+    for name, ctrl in (("lqr", lqr.controller()), ("lqg", lqg), ("reduced", reduced),
+                       ("delayed", delayed)):
+        doc = json.loads(save_gains(tmp_path / f"{name}.json", ctrl, arm=arm).read_text())
+        for signal, d in doc["signals"].items():
+            assert d["unit"] and d["meaning"] != fallback, (name, signal, d)
+        header = export_c(ctrl, tmp_path / name, arm=arm).header.read_text()
+        assert "[]" not in header and fallback not in header, name
+        if name == "lqr":
+            assert "s1 [rad]: slope of link 1's tip" in header
+    assert describe_signal("s1")["unit"] == "rad" and describe_signal("ds2")["unit"] == "rad/s"
+    assert "joint-2 housing" in describe_signal("s1")["meaning"]
+    assert describe_signal("gamma_dev")["unit"] == "rad"
