@@ -158,24 +158,66 @@ def _jsonable(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------ commands
+def _arm_mismatch(design: ArmParameters, arm: ArmParameters) -> str:
+    """``"name design (arm: value), ..."`` for every parameter in which two arms differ."""
+    mine, theirs = arm.to_dict(), design.to_dict()
+    return ", ".join(f"{k} {theirs[k]} (arm: {mine[k]})" for k in mine if mine[k] != theirs[k])
+
+
 def _load_gains(paths: Sequence[Path], args: argparse.Namespace):
     """The arm and the controllers of gains files.
 
     Without ``--arm`` / ``--elements`` the arm is the one the files were designed
-    for; every file must be for the same arm.
+    for; every file must be for the same arm, unless ``--on-arm`` asks to run the
+    designs on the given one (:func:`_on_arm`).
     """
     from .io.gains import load_gains
 
     files = [(path, load_gains(path)) for path in paths]
     stored = [gf.params for _, gf in files if gf.params is not None]
     arm = load_arm(args, default=stored[0] if stored else None)
+    on_arm = getattr(args, "on_arm", False)
+    ctrls = []
     for path, gf in files:
+        ctrl = gf.controller
         if gf.params is not None and gf.params != arm.params:
-            mine, theirs = arm.params.to_dict(), gf.params.to_dict()
-            diff = ", ".join(f"{k} {theirs[k]} (arm: {mine[k]})" for k in mine
-                             if mine[k] != theirs[k])
-            raise ParameterError(f"gains file {path} is for another arm: {diff}")
-    return arm, [gf.controller for _, gf in files]
+            diff = _arm_mismatch(gf.params, arm.params)
+            if not on_arm:
+                raise ParameterError(f"gains file {path} is for another arm: {diff}; add "
+                                     "--on-arm to run its design on this arm")
+            ctrl = _on_arm(ctrl, arm, path, gf.params)
+            print(f"flexctl: running the design of {path} on another arm: {diff}",
+                  file=sys.stderr)
+            args.design_arm_mismatch = diff
+        ctrls.append(ctrl)
+    return arm, ctrls
+
+
+def _on_arm(ctrl: Controller, arm: FlexibleArm, path: Path, design: ArmParameters):
+    """The controller of gains file ``path`` (designed for ``design``) to run on ``arm``.
+
+    A PD runs on any arm; an output-feedback law through its ``on_arm(arm)``; a
+    full-state law only on an arm with the same states (node counts and tip slopes).
+    """
+    from .model.arm import FlexibleArm
+
+    own = getattr(ctrl, "on_arm", None)
+    if isinstance(ctrl, PD):
+        return ctrl
+    if callable(own):
+        return own(arm)
+    states = FlexibleArm(design).state_names
+    if tuple(arm.state_names) != tuple(states):
+        slopes = [s for s in ("s1", "s2") if s in states]
+        same = (f"--elements {design.n_elements[0]},{design.n_elements[1]}"
+                + (f" and the tip slope state(s) {', '.join(slopes)} (joint2_inertia, "
+                   "payload_inertia > 0)" if slopes else ""))
+        raise ParameterError(
+            f"gains file {path}: a {ctrl.kind} law feeds back every state of the arm it was "
+            f"designed for ({design.n_elements[0]} + {design.n_elements[1]} elements, "
+            f"{len(states)} states); this arm has {arm.n} + {arm.m} elements, {arm.n_x} "
+            f"states: --on-arm runs it only on an arm with {same}, or design for this arm")
+    return ctrl
 
 
 def _controller_from(args: argparse.Namespace) -> tuple[FlexibleArm, Controller]:
@@ -187,6 +229,8 @@ def _controller_from(args: argparse.Namespace) -> tuple[FlexibleArm, Controller]
                                  f"{', '.join(given)}")
         arm, (ctrl,) = _load_gains([args.gains], args)
         return arm, ctrl
+    if getattr(args, "on_arm", False):
+        raise ParameterError("--on-arm runs a gains file's design on another arm: give --gains")
     from .paper import paper_pd
 
     arm = load_arm(args)
@@ -265,6 +309,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                  f"({maneuver.t_end:g} s); got {args.t_final:g}")
     res = _simulate(args, arm, ctrl, maneuver)
     data = _result_summary(res)
+    if getattr(args, "design_arm_mismatch", None):
+        data["design_arm_mismatch"] = args.design_arm_mismatch
     if args.shaper is not None:
         data.update(shaper=str(args.shaper), shaper_delay_s=maneuver.shaper_delay)
     _warn("simulate", {res.controller.kind: res})
@@ -1121,6 +1167,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kp", type=_pair, metavar="KP1,KP2", help="PD gains in N m/rad")
     p.add_argument("--kd", type=_pair, metavar="KD1,KD2", help="PD gains in N m s/rad")
     p.add_argument("--sample-time", type=float, help="digital PD sample time in s")
+    p.add_argument("--on-arm", action="store_true",
+                   help="run the gains file's design on the arm of --arm / --elements even "
+                   "though it was designed for another (the mismatch is printed); a "
+                   "full-state law needs the same states")
     p.add_argument("--shaper", type=Path, metavar="FILE",
                    help="shape the reference with a shaper file (flexctl design shaper --out)")
     _sim_args(p)

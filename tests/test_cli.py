@@ -188,6 +188,38 @@ def test_gains_files_bring_their_arm_and_another_arm_is_refused(tmp_path, capsys
                     "drop --kp")
 
 
+def test_on_arm_runs_a_design_on_another_arm_and_prints_the_mismatch(tmp_path, capsys):
+    lqr, lqg = tmp_path / "lqr.json", tmp_path / "lqg.json"
+    assert main(["design", "lqr", "--elements", "2", "--out", str(lqr)]) == 0
+    assert main(["design", "lqg", "--elements", "2", "--sample-time", "2e-3",
+                 "--out", str(lqg)]) == 0
+    capsys.readouterr()
+    truth = tmp_path / "truth.toml"
+    truth.write_text("n_elements = [2, 2]\npayload_mass = 0.02\n")
+    _one_line_error(capsys, ["simulate", "--arm", str(truth), "--gains", str(lqr)], 1,
+                    "add --on-arm")
+    argv = ["simulate", "--arm", str(truth), "--gains", str(lqr), "--on-arm",
+            "--t-final", "1", "--json"]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert "payload_mass 0.002 (arm: 0.02)" in doc["design_arm_mismatch"]
+    assert "on another arm: payload_mass 0.002 (arm: 0.02)" in captured.err
+    assert doc["final_phi_rad"] == pytest.approx(0.768, abs=0.05)
+    # a full-state law needs the arm's states: a clear refusal naming the CLI option
+    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(lqr), "--on-arm"],
+                    1, "feeds back every state")
+    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(lqr), "--on-arm"],
+                    1, "--elements 2,2")
+    # an LQG reads only the encoders: it runs on a finer mesh
+    assert main(["simulate", "--elements", "3", "--gains", str(lqg), "--on-arm",
+                 "--t-final", "1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["n_elements"] == [3, 3] and "n_elements [2, 2] (arm: [3, 3])" in \
+        doc["design_arm_mismatch"]
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--on-arm"], 1, "give --gains")
+
+
 def test_numeric_edge_cases_are_one_line_errors(tmp_path, capsys):
     _one_line_error(capsys, ["design", "lqr", "--elements", "2", "--joint-angle", "1e-300"], 1,
                     "joint_angle must be a positive number")

@@ -550,6 +550,20 @@ class LQGController(Controller):
         return CompiledLaw(n_c=nc, Cc=Cc, Ac=Ac, By=By, Bu=Bu, b0=b0, Br=Br, Bg=Bg, Cy=Cy,
                            Dyc=Dyc, **common)
 
+    def on_arm(self, arm: FlexibleArm) -> Controller:
+        """This law, to run on ``arm``: itself on an arm with the design model's states, else
+        its :meth:`lti` form, which reads only the sensors (another mesh or payload).
+
+        Raises
+        ------
+        ParameterError
+            When the arm's states differ and the law has no state-space form (see
+            :meth:`lti`), or the arm lacks a measured signal.
+        """
+        if tuple(arm.state_names) == self.observer.states:
+            return self
+        return self.lti().on_arm(arm)
+
     def lti(self) -> LTIController:
         r"""The law on named signals: an :class:`~flexctl.LTIController` that runs on any arm.
 

@@ -203,6 +203,11 @@ class ReducedLQG(Controller):
                 "notes": f"balanced truncation of a sampled LQG to {self.order} states; y is "
                          "read while tau_prev is applied"}
 
+    def on_arm(self, arm: FlexibleArm) -> ReducedLQG:
+        """This law, checked to run on ``arm`` (it reads only its sensors, so it is unchanged)."""
+        self.lti().on_arm(arm)
+        return self
+
     def initial_state(self, arm, x0):
         return np.concatenate((np.zeros(self.order), self.u0))
 

@@ -105,8 +105,16 @@ def test_mesh_refuses_state_feedback_and_calls_on_arm(small):
         fc.certify(small, lqr, u, mesh=(3, 3))
     lqg = fc.design_lqg(fc.linearize(small, *POSE, outputs=DESIGN_OUTPUTS + ("gamma",)),
                         fc.design_lqr(sys).K, sensors=fc.Sensors(noise_std=1e-4), Qn=1e-3)
+    # an LQG reads only its sensors: on another mesh it runs as its state-space form
+    assert fc.certify(small, lqg, u, mesh=(3, 3)).verdict in ("robust", "unstable")
+    import dataclasses
+
+    class Tied(type(lqg)):  # a law with no on_arm(arm) is refused
+        on_arm = None
+
+    tied = Tied(**{f.name: getattr(lqg, f.name) for f in dataclasses.fields(lqg)})
     with pytest.raises(fc.ParameterError, match="on_arm"):
-        fc.certify(small, lqg, u, mesh=(3, 3))
+        fc.certify(small, tied, u, mesh=(3, 3))
     with pytest.raises(fc.ParameterError, match="sampled controller"):
         fc.certify(small, lqr, fc.Uncertainty(delay_samples=(0, 1)))
     # the hook: a controller with on_arm(arm) is rebuilt on each arm (same mesh here)
@@ -116,8 +124,6 @@ def test_mesh_refuses_state_feedback_and_calls_on_arm(small):
         def on_arm(self, arm):
             calls.append(arm.params.n_elements)
             return lqg
-
-    import dataclasses
 
     meshed = Meshed(**{f.name: getattr(lqg, f.name) for f in dataclasses.fields(lqg)})
     cert = fc.certify(small, meshed, u, mesh=(2, 2))
