@@ -1363,6 +1363,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli_message(text: str, args: argparse.Namespace) -> str:
+    """``text`` with the Python keywords of this command's options named as options.
+
+    A library error says ``t_final must be > 0`` or ``force=True replaces them``; on the
+    command line that is ``--t-final must be > 0``, ``--force replaces them``. Keywords
+    with an underscore are renamed wherever they stand alone, one-word ones only as
+    ``name=True``.
+    """
+    import re
+
+    for dest, value in vars(args).items():
+        if dest in ("func", "command") or value is None:
+            continue
+        option = "--" + dest.replace("_", "-")
+        text = re.sub(rf"(?<![\w.-]){dest}=True\b", option, text)
+        if "_" in dest:
+            text = re.sub(rf"(?<![\w./-]){dest}(?=[\s,;:)]|$)", option, text)
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 on success)."""
     parser = build_parser()
@@ -1377,14 +1397,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             warnings.simplefilter("ignore")
             return int(args.func(args))
     except (FlexctlError, OSError, ValueError, ArithmeticError) as exc:
-        print(f"flexctl {args.command}: error: {one_line(exc)}", file=sys.stderr)
+        print(f"flexctl {args.command}: error: {cli_message(one_line(exc), args)}",
+              file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("flexctl: interrupted", file=sys.stderr)
         return 130
     except (Exception, MemoryError) as exc:  # a failure deeper down: still one line
-        print(f"flexctl {args.command}: error: {type(exc).__name__}: {one_line(exc)}",
-              file=sys.stderr)
+        print(f"flexctl {args.command}: error: {type(exc).__name__}: "
+              f"{cli_message(one_line(exc), args)}", file=sys.stderr)
         return EXIT_ERROR
 
 

@@ -168,7 +168,7 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, capsys):
     bad.write_text('{"hub_inertia": 0}')
     _one_line_error(capsys, ["modes", "--arm", str(bad)], 1, "hub_inertia (J1) must be > 0")
     _one_line_error(capsys, ["simulate", "--elements", "2", "--t-final", "-1"], 1,
-                    "t_final must be > 0")
+                    "--t-final must be > 0")
     _one_line_error(capsys, ["simulate", "--elements", "0"], 1, "n_elements[link 1]")
     trunc = tmp_path / "trunc.json"
     trunc.write_text('{"schema_version": 1, "kind": "pd", "gai')
@@ -222,13 +222,13 @@ def test_on_arm_runs_a_design_on_another_arm_and_prints_the_mismatch(tmp_path, c
 
 def test_numeric_edge_cases_are_one_line_errors(tmp_path, capsys):
     _one_line_error(capsys, ["design", "lqr", "--elements", "2", "--joint-angle", "1e-300"], 1,
-                    "joint_angle must be a positive number")
+                    "--joint-angle must be a positive number")
     _one_line_error(capsys, ["design", "lqg", "--elements", "2", "--sample-time", "2e-3",
                              "--encoder-bits", "2000"], 1, "--encoder-bits must be from 1 to 32")
     _one_line_error(capsys, ["modes", "--count", "0"], 1, "--count must be >= 1")
     _one_line_error(capsys, ["modes", "--sweep", "-1"], 1, "--sweep must be from 0 to 10000")
     _one_line_error(capsys, ["simulate", "--elements", "2", "--t-final", "0.5", "--dt-out", "1"],
-                    1, "dt_out must be <= t_final")
+                    1, "--dt-out must be <= --t-final")
     huge = tmp_path / "huge.json"
     huge.write_text('{"payload_mass": 1' + "0" * 400 + "}")
     _one_line_error(capsys, ["modes", "--arm", str(huge)], 1, "payload_mass must be finite")
@@ -370,3 +370,16 @@ def test_compare_marks_a_design_that_diverges_after_the_window(tmp_path, capsys)
     assert "lqr: NOT bounded over the run (0 to 4 s): link 1 deflects" in text
     assert "the run diverges, so its metrics are left out (nan) and not ranked" in text
     assert "lqr: NOT stable at 1 of the 2 poses the maneuver passes through (end)" in text
+
+
+def test_errors_name_command_line_options_not_python_keywords(tmp_path, capsys):
+    from flexctl.cli import build_parser, cli_message
+
+    args = build_parser().parse_args(["export-c", "g.json", "--out", "x", "--force"])
+    assert cli_message("x.h exist(s); force=True replaces them", args) == \
+        "x.h exist(s); --force replaces them"
+    args = build_parser().parse_args(["simulate"])
+    assert cli_message("dt_out must be <= t_final; 1/t_final^2, arm.t_final", args) == \
+        "--dt-out must be <= --t-final; 1/t_final^2, arm.t_final"
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--torque-limit", "0,1"], 1,
+                    "--torque-limit")

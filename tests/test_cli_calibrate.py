@@ -75,7 +75,7 @@ def test_calibrate_json_and_one_line_errors(lab, capsys):
     assert "--initial-state takes NAME=VALUE pairs" in capsys.readouterr().err
     assert main(common + ["--initial-state", "dphi=0,dU9_9=1"]) == 1
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "initial_state names 'dU9_9', not a state of the arm" in err
+    assert err.count("\n") == 0 and "--initial-state names 'dU9_9', not a state of the arm" in err
 
 
 def test_calibrate_fits_a_frequency_response_file(tmp_path, capsys):

@@ -490,7 +490,7 @@ def certify(
     delays = uncertainty.values()["delay_samples"]
     if max(delays) > 0 and controller.sample_time is None:
         raise ParameterError("delay_samples above 0 needs a sampled controller; this one is "
-                             "continuous (give delay_samples=[0])")
+                             "continuous (give delay_samples [0] in the uncertainty set)")
     mesh = _check_mesh(arm, controller, mesh)
     base = arm.params if mesh is None else arm.params.replace(n_elements=mesh)
     names = [k for k, _ in uncertainty.ranges]

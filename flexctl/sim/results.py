@@ -141,8 +141,8 @@ def validity_warnings(arm: FlexibleArm, x: np.ndarray, t: np.ndarray | None = No
                            f"first above {SPIN_RATE_FRACTION:g} of it at {_when(t, over)}: "
                            "without geometric stiffening the model softens a spinning link "
                            "(sqrt(w1^2 - rate^2)) toward divergence at the clamped frequency; "
-                           "ArmParameters(geometric_stiffening=True) adds the stiffening of its "
-                           "tension")
+                           "geometric_stiffening = true (in the arm file or ArmParameters) adds "
+                           "the stiffening of its tension")
     return tuple(out)
 
 
