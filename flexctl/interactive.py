@@ -33,7 +33,7 @@ from .model.arm import FlexibleArm
 from .model.linearization import linearize
 from .sim.comparison import RESIDUAL_WINDOW, compare
 from .sim.controllers import PD, Controller
-from .sim.maneuver import Maneuver
+from .sim.maneuver import Maneuver, maneuver_text
 
 __all__ = ["tune", "TuningPanel", "DESIGNS", "SHAPERS"]
 
@@ -116,7 +116,7 @@ class TuningPanel:
         for widget in s.values():
             widget.observe(lambda change: self.update(), names="value")
 
-        self.figure, self._axes = plt.subplots(3, 1, sharex=True, figsize=(8.5, 7),
+        self.figure, self._axes = plt.subplots(4, 1, sharex=True, figsize=(8.5, 8.5),
                                                layout="constrained")
         plt.close(self.figure)  # shown through the Output widget
         self._plot_out = w.Output()
@@ -189,26 +189,30 @@ class TuningPanel:
             axes[0].plot(r.t, r.phi, label=f"{name}: phi", **style)
             axes[0].plot(r.t, r.beta, ls="--", label=f"{name}: beta", **style)
             axes[1].plot(r.t, 1e3 * r.tip_deflection, label=name, **style)
-            axes[2].plot(r.t, r.tau[:, 0], label=f"{name}: tau1", **style)
-            axes[2].plot(r.t, r.tau[:, 1], ls="--", label=f"{name}: tau2", **style)
+            axes[2].plot(r.t, r.tau[:, 0], label=name, **style)
+            axes[3].plot(r.t, r.tau[:, 1], label=name, **style)
         r = next(iter(self.comparison.results.values()))
         axes[0].plot(r.t, r.theta_ref[:, 0], "k:", lw=1, label="phi reference")
         axes[0].plot(r.t, r.theta_ref[:, 1], color="k", ls=(0, (6, 2, 1, 2)), lw=1,
                      label="beta reference")
         for ax, ylabel in zip(axes, ("joint angle (rad)", "tip deflection (mm)",
-                                     "torque (N m)")):
+                                     "tau1, joint 1 (N m)", "tau2, joint 2 (N m)")):
             ax.set_ylabel(ylabel)
             ax.grid(True, alpha=0.3)
             ax.axvline(self.comparison.maneuver.t_end, color="0.6", lw=0.8)
             ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-        axes[2].set_xlabel("time (s)")
+        axes[-1].set_xlabel("time (s)")
+        axes[0].set_title(f"{', '.join(self.comparison.results)} on "
+                          f"{maneuver_text(self.comparison.maneuver)}", fontsize="medium")
 
     def _show(self) -> None:
+        from IPython import get_ipython
         from IPython.display import clear_output, display
 
-        with self._plot_out:
-            clear_output(wait=True)
-            display(self.figure)
+        if getattr(get_ipython(), "kernel", None) is not None:  # headless: no figure repr
+            with self._plot_out:
+                clear_output(wait=True)
+                display(self.figure)
         shown = self.table[["settling_time_s", "phi_overshoot_pct", "peak_tip_deflection_m",
                             "residual_tip_rms_m", "peak_tau1_Nm", "peak_tau2_Nm"]]
         self._table.value = shown.to_html(float_format=lambda v: f"{v:.4g}")

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..sim.maneuver import maneuver_text
 from ..sim.results import SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -18,7 +19,16 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
 __all__ = ["plot_deflections", "plot_joint_angles", "plot_torques", "plot_arm_shapes",
-           "save_figure"]
+           "save_figure", "maneuver_text", "run_text"]
+
+
+def run_text(res: SimulationResult) -> str:
+    """What a run was, for a title: its controller kind and its maneuver."""
+    c = res.controller
+    kind = "open loop" if c is None else str(getattr(c, "kind", type(c).__name__)).upper()
+    if getattr(res, "maneuver", None) is None:
+        return kind
+    return f"{kind}, {maneuver_text(res.maneuver)}"
 
 
 def _axes(ax: Axes | None, figsize=(7.0, 3.8)) -> tuple[Figure, Axes]:
@@ -31,14 +41,18 @@ def _axes(ax: Axes | None, figsize=(7.0, 3.8)) -> tuple[Figure, Axes]:
 
 
 def plot_deflections(res: SimulationResult, ax: Axes | None = None, *, label: str = "") -> Figure:
-    """The paper's Figure 3: tip deflection (dashed) and joint-2 deflection vs time, in mm."""
+    """The paper's Figure 3: tip deflection (dashed, on top) and joint-2 deflection (wide,
+    under it) vs time, in mm; the title names the controller and the maneuver."""
     fig, ax = _axes(ax)
     pre = f"{label}: " if label else ""
-    ax.plot(res.t, 1e3 * res.tip_deflection, "--", label=f"{pre}tip (end point)")
-    ax.plot(res.t, 1e3 * res.joint2_deflection, label=f"{pre}joint 2 (link 1 free end)")
+    # joint 2 wide and under, the tip dashed and on top: where they coincide both show
+    ax.plot(res.t, 1e3 * res.joint2_deflection, color="C1", lw=2.6, alpha=0.8,
+            label=f"{pre}joint 2 (link 1 free end)", zorder=2)
+    ax.plot(res.t, 1e3 * res.tip_deflection, "--", color="C0", lw=1.4,
+            label=f"{pre}tip (end point)", zorder=3)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("deflection (mm)")
-    ax.set_title("Tip vibrations")
+    ax.set_title(f"Tip vibrations: {run_text(res)}", fontsize="medium")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return fig
@@ -55,7 +69,7 @@ def plot_joint_angles(res: SimulationResult, ax: Axes | None = None, *, label: s
                 label=f"{name} reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("angle (rad)")
-    ax.set_title("Joint angles")
+    ax.set_title(f"Joint angles: {run_text(res)}", fontsize="medium")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return fig
@@ -69,6 +83,7 @@ def plot_torques(res: SimulationResult, ax: Axes | None = None, *, label: str = 
     ax.plot(res.t, res.tau[:, 1], label=f"{pre}tau2")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("torque (N m)")
+    ax.set_title(f"Joint torques: {run_text(res)}", fontsize="medium")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return fig
@@ -91,12 +106,13 @@ def plot_arm_shapes(
     exaggeration : float
         Factor applied to the deflections to make them visible (1 = true scale).
     """
-    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    fig, ax = _axes(ax, figsize=(6.0, 5.0))
+    fig, ax = _axes(ax, figsize=(7.0, 5.0))
     if times is None:
         times = np.linspace(0.0, res.t[-1], 5)
-    colors = plt.cm.viridis(np.linspace(0.0, 0.9, len(times)))
+    # qualitative colours, far apart (a sequential map puts neighbouring snapshots close)
+    colors = [f"C{k % 10}" for k in range(len(times))]
     n = res.arm.n
     for t, c in zip(times, colors):
         k = int(np.argmin(np.abs(res.t - t)))
@@ -109,12 +125,16 @@ def plot_arm_shapes(
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    title = "Deformed arm"
+    title = f"Deformed arm: {run_text(res)}"
     if exaggeration != 1.0:
-        title += f" (deflections x{exaggeration:g})"
-    ax.set_title(title)
+        title += f"\n(deflections x{exaggeration:g})"
+    ax.set_title(title, fontsize="medium")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], ls="", marker="o", color="0.4", ms=3, label="FEM node"),
+                Line2D([], [], ls="", marker="s", color="0.4", ms=6, label="joint 2"),
+                Line2D([], [], ls="", marker="^", color="k", ms=10, label="base (joint 1)")]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     return fig
 
 

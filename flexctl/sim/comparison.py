@@ -41,7 +41,7 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import check_positive
 from .controllers import Controller
-from .maneuver import Maneuver
+from .maneuver import Maneuver, maneuver_text
 from .progress import progress_bar
 from .results import SMALL_DEFLECTION_LIMIT, SimulationResult, validity_warnings
 from .simulation import simulate
@@ -460,6 +460,40 @@ class Comparison:
 
         return animate_comparison(self.results, **kwargs)
 
+    def _clip_unbounded(self, axes) -> None:
+        """Keep the bounded runs readable: an axis a run that is not bounded would stretch
+        is limited to the bounded runs' range (padded), with a note naming what is off
+        scale (its peak), instead of flattening every other curve."""
+        bounded = [n for n in self.results if bool(self.table.loc[n, "bounded"])]
+        lost = [n for n in self.results if n not in bounded]
+        if not bounded or not lost:
+            return
+        for ax, signal, unit in zip(axes, ("angles", "tip", "tau1", "tau2"),
+                                    ("rad", "mm", "N m", "N m")):
+            def data(name, signal=signal):
+                r = self.results[name]
+                return {"angles": np.concatenate((r.phi, r.beta, r.theta_ref.ravel())),
+                        "tip": 1e3 * r.tip_deflection, "tau1": r.tau[:, 0],
+                        "tau2": r.tau[:, 1]}[signal]
+
+            keep = np.concatenate([data(n) for n in bounded])
+            keep = keep[np.isfinite(keep)]
+            lo, hi = float(keep.min()), float(keep.max())
+            pad = 0.15 * max(hi - lo, 1e-12)
+            lo, hi = lo - pad, hi + pad
+            off = []
+            for name in lost:
+                y = data(name)
+                y = y[np.isfinite(y)]
+                if y.size and (y.min() < lo or y.max() > hi):
+                    peak = float(y[np.argmax(np.abs(y))])
+                    off.append(f"{name} off scale (peak {peak:.3g} {unit})")
+            if off:
+                ax.set_ylim(lo, hi)
+                ax.text(0.01, 0.97, "clipped: " + "; ".join(off) + " -- not bounded",
+                        transform=ax.transAxes, va="top", ha="left", fontsize="x-small",
+                        color="0.25", bbox=dict(boxstyle="round", fc="w", ec="0.7", alpha=0.85))
+
     def figure(self, *, figsize: tuple[float, float] = (9.5, 9.0)):
         """Overlay of the joint angles (with references), tip deflections and torques.
 
@@ -467,7 +501,9 @@ class Comparison:
         to the last, so a curve lying on another one still shows (an LQG on
         the LQR it approximates). Joint angles: phi solid, beta dashed, the
         references in black. The legends sit to the right of the axes, off
-        the data; the grey line marks the end of the maneuver.
+        the data; the grey line marks the end of the maneuver. A run that is not bounded
+        (``table["bounded"]`` False) does not set the scale: an axis it would stretch is
+        limited to the other runs' range, with a note giving its peak.
 
         Returns
         -------
@@ -500,6 +536,7 @@ class Comparison:
         for ax in axes:
             ax.axvline(t_end, color="0.6", lw=0.9, zorder=1)
             ax.grid(True, alpha=0.3)
+        self._clip_unbounded(axes)
         end_line = Line2D([], [], color="0.6", lw=0.9,
                           label=f"end of maneuver ({t_end:g} s)")
         joints = [Line2D([], [], color="0.3", ls="-", label="phi"),
@@ -510,12 +547,13 @@ class Comparison:
         named = [ln for ln in axes[1].get_lines() if not ln.get_label().startswith("_")]
         axes[1].legend(handles=named, fontsize="small", loc="upper left",
                        bbox_to_anchor=(1.01, 1.0), title="controller")
-        m = self.maneuver
-        profile = getattr(m, "profile", type(m).__name__)
-        timing = "" if profile == "step" else f" in {getattr(m, 'duration', 0.0):g} s"
-        fig.suptitle(f"{profile} maneuver (phi, beta) {tuple(map(float, m.start))} -> "
-                     f"{tuple(map(float, m.end))} rad{timing}, simulated to "
-                     f"{float(first.t[-1]):g} s")
+        t_final = float(self.options.get("t_final", max(float(r.t[-1])
+                                                         for r in self.results.values())))
+        stopped = [f"{name} stopped at {float(r.t[-1]):.3g} s"
+                   for name, r in self.results.items() if float(r.t[-1]) < t_final - 1e-9]
+        fig.suptitle(f"{', '.join(self.results)} on {maneuver_text(self.maneuver)}, "
+                     f"simulated to {t_final:.3g} s" + "".join(f"; {s}" for s in stopped),
+                     fontsize="medium")
         return fig
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.parameters import check_nonnegative
 
-__all__ = ["Maneuver", "ShapedManeuver", "PROFILES", "segments"]
+__all__ = ["Maneuver", "ShapedManeuver", "PROFILES", "segments", "maneuver_text"]
 
 PROFILES = ("step", "cubic", "quintic")
 
@@ -225,3 +225,24 @@ def segments(maneuver, t_final: float) -> np.ndarray:
     inner = {float(b) for b in getattr(maneuver, "breakpoints", ())
              if 1e-12 < b < t_final - 1e-12}
     return np.array([0.0, *sorted(inner), float(t_final)])
+
+
+def _pose_text(p) -> str:
+    return f"({p[0]:.3g}, {p[1]:.3g})"
+
+
+def maneuver_text(maneuver) -> str:
+    """A maneuver in words for a title: ``"quintic 1 s move (0, 0) -> (0.768, 0.384) rad"``.
+
+    A shaped maneuver adds its shaper delay (s); another kind of reference is named by its
+    type.
+    """
+    if not hasattr(maneuver, "profile"):
+        return type(maneuver).__name__
+    move = "step" if maneuver.profile == "step" else (
+        f"{maneuver.profile} {maneuver.duration:g} s move")
+    text = f"{move} {_pose_text(maneuver.start)} -> {_pose_text(maneuver.end)} rad"
+    delay = getattr(maneuver, "shaper_delay", None)
+    if delay is not None:
+        text += f", shaped (+{delay:.3g} s)"
+    return text
