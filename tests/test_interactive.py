@@ -68,3 +68,12 @@ def test_without_ipywidgets_the_message_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "ipywidgets", None)
     with pytest.raises(ImportError, match=r"pip install 'flexctl\[jupyter\]'"):
         tune(flexctl.FlexibleArm(), paper_maneuver("quintic", 0.5))
+
+
+def test_headless_updates_print_nothing_and_torques_have_their_own_axes(panel, capfd):
+    panel.sliders["pd_zeta"].value = 0.8
+    out = capfd.readouterr().out
+    assert "Figure(" not in out and "\x1b[2K" not in out, repr(out[:80])
+    axes = panel.figure.axes
+    assert len(axes) == 4 and "tau1" in axes[2].get_ylabel() and "tau2" in axes[3].get_ylabel()
+    assert "on quintic 0.5 s move" in axes[0].get_title()

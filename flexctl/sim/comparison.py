@@ -485,12 +485,29 @@ class Comparison:
             for name in lost:
                 y = data(name)
                 y = y[np.isfinite(y)]
-                if y.size and (y.min() < lo or y.max() > hi):
-                    peak = float(y[np.argmax(np.abs(y))])
-                    off.append(f"{name} off scale (peak {peak:.3g} {unit})")
+                if not (y.size and (y.min() < lo or y.max() > hi)):
+                    continue
+                peak = float(y[np.argmax(np.abs(y))])
+                first = np.inf
+                for line in ax.get_lines():  # drawn up to where it leaves the axis
+                    if line.get_label() != name and not line.get_label().startswith(
+                            f"{name}: "):
+                        continue
+                    t, v = (np.asarray(a, dtype=float) for a in line.get_data())
+                    out = np.nonzero(~np.isfinite(v) | (v < lo) | (v > hi))[0]
+                    if out.size:
+                        k = int(out[0])
+                        first = min(first, float(t[k]))
+                        v = v.copy()
+                        v[k + 1:] = np.nan
+                        line.set_ydata(v)
+                        ax.plot(t[k], np.clip(v[k], lo, hi), "x", color=line.get_color(),
+                                ms=7, mew=2, zorder=6)
+                off.append(f"{name} leaves the axis at {first:.3g} s (x; peak {peak:.3g} "
+                           f"{unit})")
             if off:
                 ax.set_ylim(lo, hi)
-                ax.text(0.01, 0.97, "clipped: " + "; ".join(off) + " -- not bounded",
+                ax.text(0.01, 0.97, "clipped, not bounded: " + "; ".join(off),
                         transform=ax.transAxes, va="top", ha="left", fontsize="x-small",
                         color="0.25", bbox=dict(boxstyle="round", fc="w", ec="0.7", alpha=0.85))
 

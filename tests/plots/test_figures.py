@@ -59,7 +59,7 @@ def test_comparison_figure(comparison):
     assert labels.count("phi reference") == 1 and labels.count("beta reference") == 1
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "end of maneuver (1 s)" in legend
-    assert "quintic maneuver" in fig._suptitle.get_text()
+    assert "PD, LQR, LQR 1 ms on quintic 1 s move" in fig._suptitle.get_text()
     for name in comparison.results:               # every controller in every panel
         for ax in fig.axes[1:]:
             assert name in [ln.get_label() for ax_ in [ax] for ln in ax_.get_lines()]
@@ -92,4 +92,37 @@ def test_root_locus_shows_its_direction(arm):
     fig = plot_root_locus(flexctl.root_locus(arm, paper_pd(arm), joint=1), f_max=40)
     arrows = [c for c in fig.axes[0].texts if getattr(c, "arrow_patch", None) is not None]
     assert len(arrows) >= 2
+    _clean(fig)
+
+
+def test_a_run_that_is_not_bounded_is_clipped_with_a_note(arm):
+    pd = paper_pd(arm)
+    lost = flexctl.PD(kp=(30 * pd.kp[0], 30 * pd.kp[1]), kd=(30 * pd.kd[0], 30 * pd.kd[1]),
+                      sample_time=0.01)  # a sampled PD far too stiff for its sample time
+    cmp = flexctl.compare(arm, {"PD": pd, "stiff PD": lost}, paper_maneuver("quintic", 1.0),
+                          2.0, 2e-3)
+    assert not cmp.table.loc["stiff PD", "bounded"]
+    fig = cmp.figure()
+    tip = fig.axes[1]
+    peak = 1e3 * np.max(np.abs(cmp.results["PD"].tip_deflection))
+    lo, hi = tip.get_ylim()
+    assert hi < 2 * peak and lo > -2 * peak  # the bounded run sets the scale
+    notes = [t.get_text() for t in tip.texts]
+    assert any("stiff PD leaves the axis at" in n for n in notes), notes
+    assert "simulated to 2 s" in fig._suptitle.get_text()
+    plt.close(fig)
+
+
+def test_time_response_figures_say_what_was_run(arm):
+    res = flexctl.simulate(arm, paper_pd(arm), paper_maneuver("step"), 1.0)
+    for plot in (flexctl.plots.plot_deflections, flexctl.plots.plot_joint_angles,
+                 flexctl.plots.plot_torques):
+        fig = plot(res)
+        assert "PD, step (0, 0) -> (0.768, 0.384) rad" in fig.axes[0].get_title()
+        _clean(fig)
+    fig = flexctl.plots.plot_arm_shapes(res, [0.0, 0.1, 0.5])
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert {"joint 2", "base (joint 1)", "FEM node"} <= set(legend)
+    colours = {ln.get_color() for ln in fig.axes[0].get_lines() if ln.get_label().startswith("t =")}
+    assert len(colours) == 3
     _clean(fig)
