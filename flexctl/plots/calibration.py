@@ -65,9 +65,11 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
     idx = list(range(len(result.experiments))) if experiments is None else (
         [experiments] if isinstance(experiments, int) else list(experiments))
     rows = max(_panels(result, i) for i in idx)
-    # a frequency response's labels (|output/input| [dB re 1 unit]) need taller rows
+    # a frequency response's labels (|output/input| (dB re 1 unit)) need taller rows, but
+    # the whole figure stays within a screen (about 10 in): many channels get lower rows
     height = 2.3 if any(isinstance(result.experiments[i], FrequencyExperiment)
                         for i in idx) else 1.9
+    height = min(height, 9.4 / rows)
     fig, axes = plt.subplots(rows, len(idx), squeeze=False, layout="constrained",
                              figsize=figsize or (5.0 * len(idx) + 1.5, height * rows + 0.6))
     # measured as a wide light band under the model's thin lines, so it stays visible
@@ -95,12 +97,12 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
                     ax_m.semilogx(f, 20 * np.log10(np.abs(G)), **style)
                     ax_p.semilogx(f, np.rad2deg(phase + (np.angle(G / G_meas) if j else 0.0)),
                                   **style)
-                ax_m.set_ylabel(f"|{name}| [dB re 1 {channel_unit(name)}]", fontsize="small")
-                ax_p.set_ylabel(f"phase {name} [deg]", fontsize="small")
+                ax_m.set_ylabel(f"|{name}| (dB re 1 {channel_unit(name)})", fontsize="small")
+                ax_p.set_ylabel(f"phase {name} (deg)", fontsize="small")
                 ax_p.sharex(ax_m)
                 for ax in (ax_m, ax_p):
                     ax.grid(alpha=0.3, which="both")
-            axes[n_used - 1, c].set_xlabel("frequency [Hz]")
+            axes[n_used - 1, c].set_xlabel("frequency (Hz)")
         else:
             data = np.hstack((exp.y, exp.tau)) if exp.closed_loop else exp.y
             t = exp.t - exp.t[0]
@@ -109,11 +111,11 @@ def plot_calibration(result: CalibrationResult, *, experiments: int | list[int] 
                 curves = (data[:, r], result.before[i][:, r], result.after[i][:, r])
                 for y, style in zip(curves, styles):
                     ax.plot(t, y, **style)
-                ax.set_ylabel(f"{name} [{channel_unit(name)}]")
+                ax.set_ylabel(f"{name} ({channel_unit(name)})")
                 ax.grid(alpha=0.3)
                 if r:
                     ax.sharex(axes[0, c])
-            axes[n_used - 1, c].set_xlabel("time [s]")
+            axes[n_used - 1, c].set_xlabel("time (s)")
         axes[0, c].set_title(exp.source, fontsize="medium")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=3, frameon=False)
