@@ -147,19 +147,31 @@ def plot_frequency_map(
 
 
 def plain_log_ticks(axis) -> None:
-    """Log-axis tick labels as plain numbers (30, 40, 60), not ``3x10^1``.
+    """Log-axis tick labels as plain numbers (30, 40, 60), not ``3x10^1``, and enough of them.
 
-    Over less than a decade matplotlib labels the minor ticks in scientific
-    notation; plain numbers read faster and match the linear axes.
+    Over less than a decade every minor tick is labelled; up to about two and a half
+    decades the 2 and 5 of each decade too (a span of 20 to 300 Hz would otherwise show
+    one label, 100); wider spans label the decades only.
     """
+    import math
+
     from matplotlib.ticker import FuncFormatter, LogLocator
 
     fmt = FuncFormatter(lambda v, _: f"{v:g}")
     axis.set_major_formatter(fmt)
     lo, hi = sorted(axis.get_view_interval())
-    if lo > 0 and hi / lo < 10:  # less than a decade: label the minor ticks too
+    decades = math.log10(hi / lo) if lo > 0 else math.inf
+    if decades < 1:  # less than a decade: label the minor ticks too
         axis.set_minor_locator(LogLocator(subs=(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)))
         axis.set_minor_formatter(fmt)
+    elif decades < 2.5:
+        axis.set_minor_locator(LogLocator(subs=tuple(float(k) for k in range(2, 10))))
+
+        def two_and_five(v, _):
+            mantissa = v / 10 ** math.floor(math.log10(v) + 1e-9)
+            whole = abs(mantissa - round(mantissa)) < 1e-6
+            return f"{v:g}" if whole and round(mantissa) in (2, 5) else ""
+        axis.set_minor_formatter(FuncFormatter(two_and_five))
     else:
         axis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
 
