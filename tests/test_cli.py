@@ -12,6 +12,14 @@ from flexctl.cli import main
 from flexctl.io.files import load_arm_parameters
 from flexctl.paper import paper_pd
 
+
+def _documentation() -> str:
+    """The README and the docs pages it moved its long sections into."""
+    root = Path(__file__).parent.parent
+    return "\n".join(p.read_text() for p in [root / "README.md",
+                                             *sorted((root / "docs").glob("*.md"))])
+
+
 DEMO_FILES = {
     "fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png", "comparison.png",
     "comparison.csv", "gains_pd.json", "gains_pd_tuned.json", "gains_lqr.json", "gains_lqg.json",
@@ -29,13 +37,14 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert "[flexctl demo]" in printed.err  # progress feedback
     warning = "flexctl demo: warning: the paper's maneuver: link 1 deflects by 0.0513 m (17.1 %"
     assert warning in printed.err  # the paper's step leaves the small-deflection range
-    readme_text = " ".join((Path(__file__).parent.parent / "README.md").read_text().split())
+    readme_text = " ".join(_documentation().split())
     assert "(17.1 % of link 1's length, beyond the small-deflection range" in readme_text
     summary = json.loads((out / "summary.json").read_text())
     table = summary["comparison"]
     assert set(table) == {"PD", "PD tuned", "LQR", "LQG"}
     residual = {k: v["residual_tip_rms_m"] for k, v in table.items()}
     assert residual["LQR"] < residual["PD tuned"] < residual["PD"]
+    assert residual["LQR"] < residual["LQG"] < residual["PD tuned"]  # as the README says
     units = ("_m", "_rad", "_Nm", "_hz")
     assert all(k.endswith(units) for k in summary["paper_maneuver"]), summary["paper_maneuver"]
     assert set(summary["metric_definitions"]["metrics"]) == set(table["LQR"])
@@ -49,8 +58,8 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert frame.loc["LQR", "residual_tip_rms_m"] == residual["LQR"]
     for kind in ("pd", "lqr", "lqg"):
         assert load_gains(out / f"gains_{kind}.json").kind == kind
-    # the numbers the README states about this comparison are this run's
-    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    # the numbers the README's pages state about this comparison are this run's
+    readme = _documentation()
     said = re.search(r"the LQR leaves ([\d.]+) mm RMS residual.*?against the PD's ([\d.]+) mm "
                      r"\(([\d.]+) mm once tuned.*?with (\d+) % less peak torque.*?leaves\s+"
                      r"([\d.]+) mm\. The LQR's tip settles within 1 mm of its target ([\d.]+) s "

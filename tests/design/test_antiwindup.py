@@ -43,7 +43,9 @@ def test_the_integral_lqr_under_a_tight_torque_limit_overshoots_no_more_and_sett
     r = runs["integral"]
     assert abs(r.phi[-1] - TARGET[0]) < 1e-3 and abs(r.beta[-1] - TARGET[1]) < 1e-3
     # what the README says of this case
-    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    root = Path(__file__).parents[2]  # the README and the docs pages it points to
+    readme = "\n".join(p.read_text() for p in [root / "README.md",
+                                               *sorted((root / "docs").glob("*.md"))])
     said = (f"keeps phi's overshoot at {m['integral']['phi_overshoot_pct']:.0f} %, below the "
             f"{m['plain']['phi_overshoot_pct']:.0f} % of the same LQR")
     assert said in " ".join(readme.split()), said

@@ -239,7 +239,9 @@ def _spin(_):
 def test_readme_states_the_time_limit_and_its_message():
     from flexctl.sim import workers
 
-    text = " ".join((Path(__file__).parents[2] / "README.md").read_text().split())
+    root = Path(__file__).parents[2]  # the README and the docs pages it points to
+    text = " ".join("\n".join(p.read_text() for p in [
+        root / "README.md", *sorted((root / "docs").glob("*.md"))]).split())
     assert f"time limit, `time_limit=` seconds of wall time per case, " \
            f"{workers.DEFAULT_TIME_LIMIT:g} s by default" in text
     assert workers.grace(100.0) == workers.GRACE + 10.0
