@@ -1363,20 +1363,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def cli_message(text: str, args: argparse.Namespace) -> str:
+def _option_names(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """``dest -> --option`` of every option of a parser and its subcommands."""
+    out: dict[str, str] = {}
+    for action in parser._actions:
+        longs = [o for o in action.option_strings if o.startswith("--")]
+        if longs and action.dest not in out:
+            out[action.dest] = longs[0]
+        if isinstance(action, argparse._SubParsersAction):  # the subcommands' options
+            for sub in action.choices.values():
+                for dest, option in _option_names(sub).items():
+                    out.setdefault(dest, option)
+    return out
+
+
+def cli_message(text: str, args: argparse.Namespace,
+                options: dict[str, str] | None = None) -> str:
     """``text`` with the Python keywords of this command's options named as options.
 
     A library error says ``t_final must be > 0`` or ``force=True replaces them``; on the
     command line that is ``--t-final must be > 0``, ``--force replaces them``. Keywords
     with an underscore are renamed wherever they stand alone, one-word ones only as
-    ``name=True``.
+    ``name=True``; ``options`` maps a keyword to its option (default: the parser's).
     """
     import re
 
+    options = _option_names(build_parser()) if options is None else options
     for dest, value in vars(args).items():
-        if dest in ("func", "command") or value is None:
+        option = options.get(dest)
+        if option is None or value is None:
             continue
-        option = "--" + dest.replace("_", "-")
         text = re.sub(rf"(?<![\w.-]){dest}=True\b", option, text)
         if "_" in dest:
             text = re.sub(rf"(?<![\w./-]){dest}(?=[\s,;:)]|$)", option, text)

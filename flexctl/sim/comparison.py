@@ -531,7 +531,8 @@ class Comparison:
 
         fig, axes = plt.subplots(4, 1, sharex=True, figsize=figsize, layout="constrained")
         n = len(self.results)
-        widths = np.maximum(0.9, 4.0 - 1.0 * np.arange(n)) if n > 1 else np.array([1.5])
+        # 0.8 pt apart from the last (0.9 pt) up: a curve on another one still shows
+        widths = 0.9 + 0.8 * (n - 1 - np.arange(n)) if n > 1 else np.array([1.5])
         first = next(iter(self.results.values()))
         axes[0].plot(first.t, first.theta_ref[:, 0], color="k", ls=":", lw=1.2,
                      label="phi reference", zorder=5)
