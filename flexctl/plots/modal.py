@@ -162,7 +162,7 @@ def plain_log_ticks(axis) -> None:
     lo, hi = sorted(axis.get_view_interval())
     decades = math.log10(hi / lo) if lo > 0 else math.inf
     if decades < 1:  # less than a decade: label the minor ticks too
-        axis.set_minor_locator(LogLocator(subs=(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)))
+        axis.set_minor_locator(LogLocator(subs=(1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0)))
         axis.set_minor_formatter(fmt)
     elif decades < 2.5:
         axis.set_minor_locator(LogLocator(subs=tuple(float(k) for k in range(2, 10))))

@@ -126,3 +126,21 @@ def test_time_response_figures_say_what_was_run(arm):
     colours = {ln.get_color() for ln in fig.axes[0].get_lines() if ln.get_label().startswith("t =")}
     assert len(colours) == 3
     _clean(fig)
+
+
+@pytest.mark.parametrize("lo, hi, wanted", [(20.0, 300.0, {"20", "50", "100", "200"}),
+                                            (23.0, 65.0, {"25", "30", "40", "50", "60"})])
+def test_log_axes_have_enough_plain_tick_labels(lo, hi, wanted):
+    from flexctl.plots.modal import plain_log_ticks
+
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
+    ax.plot([0, 1], [lo, hi])
+    ax.set_yscale("log")
+    plain_log_ticks(ax.yaxis)
+    fig.canvas.draw()
+    shown = {t.get_text() for minor in (False, True)
+             for t, v in zip(ax.yaxis.get_ticklabels(minor=minor),
+                             ax.yaxis.get_ticklocs(minor=minor))
+             if t.get_text() and lo * 0.9 <= v <= hi * 1.1}
+    assert wanted <= shown, shown
+    plt.close(fig)
