@@ -515,8 +515,9 @@ class Comparison:
         """Overlay of the joint angles (with references), tip deflections and torques.
 
         Each controller has its colour; its curves get thinner from the first
-        to the last, so a curve lying on another one still shows (an LQG on
-        the LQR it approximates). Joint angles: phi solid, beta dashed, the
+        to the last and, after the first, carry a marker of their own at staggered
+        places, so a curve lying on another one still shows (an LQG on the LQR it
+        approximates). Joint angles: phi solid, beta dashed, the
         references in black. The legends sit to the right of the axes, off
         the data; the grey line marks the end of the maneuver. A run that is not bounded
         (``table["bounded"]`` False) does not set the scale: an axis it would stretch is
@@ -538,8 +539,12 @@ class Comparison:
                      label="phi reference", zorder=5)
         axes[0].plot(first.t, first.theta_ref[:, 1], color="k", ls=(0, (6, 2, 1, 2, 1, 2)), lw=1.2,
                      label="beta reference", zorder=5)
+        markers = ("", "o", "s", "^", "v", "D", "P", "X")
         for k, (name, r) in enumerate(self.results.items()):
             style = dict(color=f"C{k % 10}", lw=widths[k], zorder=2 + k / n)
+            if k:  # and a marker of its own, staggered: it shows where the lines coincide
+                style.update(marker=markers[k % len(markers)], ms=5, mfc="white",
+                             mec=f"C{k % 10}", mew=1.2, markevery=(0.1 * k / n, 0.1))
             axes[0].plot(r.t, r.phi, ls="-", label=f"{name}: phi", **style)
             axes[0].plot(r.t, r.beta, ls="--", label=f"{name}: beta", **style)
             axes[1].plot(r.t, 1e3 * r.tip_deflection, label=name, **style)

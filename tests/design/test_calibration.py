@@ -201,10 +201,10 @@ def test_figure_shows_measured_start_and_fitted_for_every_channel(fitted):
     axes = [ax for ax in fig.axes if ax.get_visible()]
     assert len(axes) == sum(len(c) for c in fitted.channels)
     for ax in axes:
-        assert len(ax.get_lines()) == 3 and "[" in ax.get_ylabel()
+        assert len(ax.get_lines()) == 3 and "(" in ax.get_ylabel() and "[" not in ax.get_ylabel()
     assert {t.get_text() for t in fig.legends[0].get_texts()} == {
         "measured", "model, start", "model, fitted"}
-    assert axes[0].get_ylabel() == "phi [rad]" and "tau1 [N m]" in [a.get_ylabel() for a in axes]
+    assert axes[0].get_ylabel() == "phi (rad)" and "tau1 (N m)" in [a.get_ylabel() for a in axes]
     plt.close(fig)
 
 

@@ -186,7 +186,10 @@ def test_figure_draws_magnitude_and_phase_of_every_channel(swept_sine):
     fig = plot_calibration(res)
     axes = [ax for ax in fig.axes if ax.get_visible()]
     assert len(axes) == 6 and all(len(ax.get_lines()) == 3 for ax in axes)
-    assert axes[0].get_ylabel() == "|phi/tau1| [dB re 1 rad / N m]"
-    assert axes[1].get_ylabel() == "phase phi/tau1 [deg]"
-    assert axes[-1].get_xlabel() == "frequency [Hz]" and axes[0].get_xscale() == "log"
+    assert axes[0].get_ylabel() == "magnitude (dB re 1 rad / N m)"
+    assert axes[0].get_title().endswith("|phi/tau1|")
+    assert axes[1].get_title().endswith("phase of phi/tau1")  # beside its magnitude
+    assert axes[1].get_ylabel() == "phase (deg)"
+    assert axes[-1].get_xlabel() == "frequency (Hz)" and axes[0].get_xscale() == "log"
+    assert fig.get_size_inches()[1] <= 10.0  # one row per channel, within a screen
     plt.close(fig)
