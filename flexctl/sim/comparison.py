@@ -543,8 +543,9 @@ class Comparison:
         for k, (name, r) in enumerate(self.results.items()):
             style = dict(color=f"C{k % 10}", lw=widths[k], zorder=2 + k / n)
             if k:  # and a marker of its own, staggered: it shows where the lines coincide
+                every = max(1, r.t.size // 10)  # ten per run, evenly in time
                 style.update(marker=markers[k % len(markers)], ms=5, mfc="white",
-                             mec=f"C{k % 10}", mew=1.2, markevery=(0.1 * k / n, 0.1))
+                             mec=f"C{k % 10}", mew=1.2, markevery=(k * every // n, every))
             axes[0].plot(r.t, r.phi, ls="-", label=f"{name}: phi", **style)
             axes[0].plot(r.t, r.beta, ls="--", label=f"{name}: beta", **style)
             axes[1].plot(r.t, 1e3 * r.tip_deflection, label=name, **style)
