@@ -213,8 +213,9 @@ def _on_arm(ctrl: Controller, arm: FlexibleArm, path: Path, design: ArmParameter
                 + (f" and the tip slope state(s) {', '.join(slopes)} (joint2_inertia, "
                    "payload_inertia > 0)" if slopes else ""))
         raise ParameterError(
-            f"gains file {path}: a {ctrl.kind} law feeds back every state of the arm it was "
-            f"designed for ({design.n_elements[0]} + {design.n_elements[1]} elements, "
+            f"gains file {path}: the {ctrl.kind} law is tied to every state of the arm it was "
+            f"designed for (it feeds them back, or estimates them with no form that reads only "
+            f"its sensors; {design.n_elements[0]} + {design.n_elements[1]} elements, "
             f"{len(states)} states); this arm has {arm.n} + {arm.m} elements, {arm.n_x} "
             f"states: --on-arm runs it only on an arm with {same}, or design for this arm")
     return ctrl

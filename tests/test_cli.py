@@ -217,7 +217,7 @@ def test_on_arm_runs_a_design_on_another_arm_and_prints_the_mismatch(tmp_path, c
     assert doc["final_phi_rad"] == pytest.approx(0.768, abs=0.05)
     # a full-state law needs the arm's states: a clear refusal naming the CLI option
     _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(lqr), "--on-arm"],
-                    1, "feeds back every state")
+                    1, "is tied to every state of the arm")
     _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(lqr), "--on-arm"],
                     1, "--elements 2,2")
     # an LQG reads only the encoders: it runs on a finer mesh
