@@ -52,7 +52,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "Comparison", "compare", "metrics", "METRICS", "METRIC_INFO", "MetricInfo",
     "SETTLE_BAND", "JOINT_BAND", "RESIDUAL_WINDOW", "metric_header", "metric_definitions",
-    "round_metrics", "unbounded_reasons", "diverges", "FLAG_INFO",
+    "round_metrics", "unbounded_reasons", "diverges", "FLAG_INFO", "clip_runs",
 ]
 
 #: Default settling band of the tip, in m (absolute distance to the target tip position).
@@ -366,6 +366,72 @@ def diverges(result: SimulationResult, *, residual_window: float = RESIDUAL_WIND
                 or np.any(np.abs(x[:, arm.n: arm.n + arm.m]) > SMALL_DEFLECTION_LIMIT * arm.l2))
 
 
+
+def clip_runs(ax, lost: Sequence[str], unit: str, *, pad: float = 0.15) -> list[str]:
+    """Limit an axis to the curves of the runs that stay bounded; clip and note the others.
+
+    A run that diverges would set the scale and flatten every other curve. The axis is
+    limited to the range of the other data lines (padded by ``pad`` of it); each line of a
+    ``lost`` run (label ``name`` or ``"name: ..."``) is drawn up to where it leaves that
+    range, marked there with an x, and a note in the axis gives the time and its peak.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    lost : sequence of str
+        Names of the runs to clip (for :meth:`Comparison.figure`, those not bounded).
+    unit : str
+        Unit of the axis's data, for the note.
+    pad : float
+        Margin above and below the kept range, as a fraction of it.
+
+    Returns
+    -------
+    list of str
+        The notes written (empty when nothing left the range; the axis is then unchanged).
+    """
+    def owner(line):
+        label = line.get_label()
+        return next((n for n in lost if label == n or label.startswith(f"{n}: ")), None)
+
+    data = [ln for ln in ax.get_lines() if ln.get_transform() == ax.transData]
+    keep = [np.asarray(ln.get_ydata(), dtype=float) for ln in data if owner(ln) is None]
+    keep = np.concatenate(keep) if keep else np.zeros(0)
+    keep = keep[np.isfinite(keep)]
+    if not keep.size:
+        return []
+    lo, hi = float(keep.min()), float(keep.max())
+    margin = pad * max(hi - lo, 1e-12)
+    lo, hi = lo - margin, hi + margin
+    first: dict[str, float] = {}
+    peaks: dict[str, float] = {}
+    for line in data:
+        name = owner(line)
+        if name is None:
+            continue
+        t, v = (np.asarray(a, dtype=float) for a in line.get_data())
+        finite = v[np.isfinite(v)]
+        if finite.size:
+            p = float(finite[np.argmax(np.abs(finite))])
+            peaks[name] = p if abs(p) > abs(peaks.get(name, 0.0)) else peaks[name]
+        out = np.nonzero(~np.isfinite(v) | (v < lo) | (v > hi))[0]
+        if out.size:  # drawn up to where it leaves the axis, an x there
+            k = int(out[0])
+            first[name] = min(first.get(name, np.inf), float(t[k]))
+            v = v.copy()
+            v[k + 1:] = np.nan
+            line.set_ydata(v)
+            ax.plot(t[k], np.clip(v[k], lo, hi) if np.isfinite(v[k]) else hi, "x",
+                    color=line.get_color(), ms=7, mew=2, zorder=6)
+    notes = [f"{n} leaves the axis at {first[n]:.3g} s (x; peak {peaks.get(n, np.nan):.3g} "
+             f"{unit})" for n in lost if n in first]
+    if notes:
+        ax.set_ylim(lo, hi)
+        ax.text(0.01, 0.97, "clipped, not bounded: " + "; ".join(notes),
+                transform=ax.transAxes, va="top", ha="left", fontsize="x-small",
+                color="0.25", bbox=dict(boxstyle="round", fc="w", ec="0.7", alpha=0.85))
+    return notes
+
 @dataclass(frozen=True, eq=False)
 class Comparison:
     """Result of :func:`compare`.
@@ -461,55 +527,11 @@ class Comparison:
         return animate_comparison(self.results, **kwargs)
 
     def _clip_unbounded(self, axes) -> None:
-        """Keep the bounded runs readable: an axis a run that is not bounded would stretch
-        is limited to the bounded runs' range (padded), with a note naming what is off
-        scale (its peak), instead of flattening every other curve."""
-        bounded = [n for n in self.results if bool(self.table.loc[n, "bounded"])]
-        lost = [n for n in self.results if n not in bounded]
-        if not bounded or not lost:
-            return
-        for ax, signal, unit in zip(axes, ("angles", "tip", "tau1", "tau2"),
-                                    ("rad", "mm", "N m", "N m")):
-            def data(name, signal=signal):
-                r = self.results[name]
-                return {"angles": np.concatenate((r.phi, r.beta, r.theta_ref.ravel())),
-                        "tip": 1e3 * r.tip_deflection, "tau1": r.tau[:, 0],
-                        "tau2": r.tau[:, 1]}[signal]
-
-            keep = np.concatenate([data(n) for n in bounded])
-            keep = keep[np.isfinite(keep)]
-            lo, hi = float(keep.min()), float(keep.max())
-            pad = 0.15 * max(hi - lo, 1e-12)
-            lo, hi = lo - pad, hi + pad
-            off = []
-            for name in lost:
-                y = data(name)
-                y = y[np.isfinite(y)]
-                if not (y.size and (y.min() < lo or y.max() > hi)):
-                    continue
-                peak = float(y[np.argmax(np.abs(y))])
-                first = np.inf
-                for line in ax.get_lines():  # drawn up to where it leaves the axis
-                    if line.get_label() != name and not line.get_label().startswith(
-                            f"{name}: "):
-                        continue
-                    t, v = (np.asarray(a, dtype=float) for a in line.get_data())
-                    out = np.nonzero(~np.isfinite(v) | (v < lo) | (v > hi))[0]
-                    if out.size:
-                        k = int(out[0])
-                        first = min(first, float(t[k]))
-                        v = v.copy()
-                        v[k + 1:] = np.nan
-                        line.set_ydata(v)
-                        ax.plot(t[k], np.clip(v[k], lo, hi), "x", color=line.get_color(),
-                                ms=7, mew=2, zorder=6)
-                off.append(f"{name} leaves the axis at {first:.3g} s (x; peak {peak:.3g} "
-                           f"{unit})")
-            if off:
-                ax.set_ylim(lo, hi)
-                ax.text(0.01, 0.97, "clipped, not bounded: " + "; ".join(off),
-                        transform=ax.transAxes, va="top", ha="left", fontsize="x-small",
-                        color="0.25", bbox=dict(boxstyle="round", fc="w", ec="0.7", alpha=0.85))
+        """Keep the bounded runs readable: see :func:`clip_runs`."""
+        lost = [n for n in self.results if not bool(self.table.loc[n, "bounded"])]
+        if lost and len(lost) < len(self.results):
+            for ax, unit in zip(axes, ("rad", "mm", "N m", "N m")):
+                clip_runs(ax, lost, unit)
 
     def figure(self, *, figsize: tuple[float, float] = (9.5, 9.0)):
         """Overlay of the joint angles (with references), tip deflections and torques.
