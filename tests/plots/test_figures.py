@@ -144,3 +144,19 @@ def test_log_axes_have_enough_plain_tick_labels(lo, hi, wanted):
              if t.get_text() and lo * 0.9 <= v <= hi * 1.1}
     assert wanted <= shown, shown
     plt.close(fig)
+
+
+def test_clip_runs_keeps_the_bounded_scale_and_notes_the_lost_run():
+    from flexctl.sim.comparison import clip_runs
+
+    fig, ax = plt.subplots()
+    t = np.linspace(0.0, 1.0, 101)
+    ax.plot(t, np.sin(6 * t), label="PD")
+    ax.plot(t, np.exp(8 * t) - 1, label="LQR")
+    ax.axvline(0.5)  # in axes coordinates: not data, ignored
+    notes = clip_runs(ax, ["LQR"], "mm")
+    lo, hi = ax.get_ylim()
+    assert -1.4 < lo < -0.9 and 0.9 < hi < 1.4
+    assert len(notes) == 1 and notes[0].startswith("LQR leaves the axis at 0.")
+    assert np.isnan(ax.get_lines()[1].get_ydata()[-1])       # not drawn beyond the axis
+    plt.close(fig)
