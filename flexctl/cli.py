@@ -1260,6 +1260,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--residual-window", type=float, default=1.0, metavar="S",
                    help="residual window after the maneuver in s (default 1; --t-final must "
                    "cover it)")
+    p.add_argument("--on-arm", action="store_true",
+                   help="run the gains files' designs on the arm of --arm / --elements even "
+                   "though they were designed for another (the mismatch is printed)")
     p.add_argument("--shaping", action="store_true",
                    help="compare PD, PD + ZVD, fixed LQR, scheduled LQR and scheduled LQR + "
                    "ZVD (shapers robust over the poses crossed; e.g. --end 0,2.5); "

@@ -227,6 +227,9 @@ def test_on_arm_runs_a_design_on_another_arm_and_prints_the_mismatch(tmp_path, c
     assert doc["n_elements"] == [3, 3] and "n_elements [2, 2] (arm: [3, 3])" in \
         doc["design_arm_mismatch"]
     _one_line_error(capsys, ["simulate", "--elements", "2", "--on-arm"], 1, "give --gains")
+    assert main(["compare", "--arm", str(truth), "--gains", str(lqr), "--on-arm",
+                 "--json"]) == 0  # compare takes it too
+    assert "on another arm: payload_mass" in capsys.readouterr().err
 
 
 def test_numeric_edge_cases_are_one_line_errors(tmp_path, capsys):
