@@ -23,7 +23,18 @@ __all__ = ["plot_deflections", "plot_joint_angles", "plot_torques", "plot_arm_sh
 
 
 def run_text(res: SimulationResult) -> str:
-    """What a run was, for a title: its controller kind and its maneuver."""
+    """What a run was, for a title: ``"PD, step (0, 0) -> (0.768, 0.384) rad"``.
+
+    Parameters
+    ----------
+    res : SimulationResult
+        Its controller's kind (``"open loop"`` without one) and its maneuver
+        (:func:`flexctl.sim.maneuver.maneuver_text`).
+
+    Returns
+    -------
+    str
+    """
     c = res.controller
     kind = "open loop" if c is None else str(getattr(c, "kind", type(c).__name__)).upper()
     if getattr(res, "maneuver", None) is None:

@@ -234,8 +234,15 @@ def _pose_text(p) -> str:
 def maneuver_text(maneuver) -> str:
     """A maneuver in words for a title: ``"quintic 1 s move (0, 0) -> (0.768, 0.384) rad"``.
 
-    A shaped maneuver adds its shaper delay (s); another kind of reference is named by its
-    type.
+    Parameters
+    ----------
+    maneuver : Maneuver or ShapedManeuver
+        Poses in rad, duration in s; a shaped maneuver adds its shaper delay (s), another
+        kind of reference is named by its type.
+
+    Returns
+    -------
+    str
     """
     if not hasattr(maneuver, "profile"):
         return type(maneuver).__name__
