@@ -10,7 +10,9 @@ is analysed, saved and exported to C like any other law):
   roll-off weight (knobs: bandwidth, roll-off, ``order``; needs slycot, ``flexctl[robust]``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
   (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
-  ``Qn``, which trades the estimator's bandwidth for its robustness).
+  ``Qn``, which trades the estimator's bandwidth for its robustness);
+* ``"lqg_reduced"``: the same on the rigid motion and ``design_modes`` modes per link
+  (:func:`~flexctl.design_lqg_reduced`; knobs: ``design_modes``, ``Qn``, ``ltr``).
 
 The model-based routes design on the arm with at least ``design_damping`` structural
 damping (:data:`DESIGN_DAMPING` by default): the law is then certified on the arms of the
@@ -19,8 +21,11 @@ set, undamped ones included.
 Every candidate is screened by :func:`~flexctl.certify` on the corners of the set; the
 ones that pass are ranked by nominal performance (the residual tip RMS after a 1 s quintic
 to the design pose, simulated on the nonlinear arm) and the best is certified again on the
-full grid (and on a finer mesh when asked). When none passes, the result says so: the
-candidate that came closest, its certificate and why every candidate failed. No candidate
+full grid (and on a finer mesh when asked). When none passes the screening, the
+model-based routes are designed once more at the pose where the closest candidate fails
+worst (a law designed where the arm is hardest to control, typically with the elbow
+folded, often holds at the easier poses too). When still none passes, the result says so:
+the candidate that came closest, its certificate and why every candidate failed. No candidate
 is reported as certified that was not.
 """
 
@@ -45,6 +50,7 @@ from ..sim.simulation import simulate
 from .certify import DEFAULT_UNCERTAINTY, Certificate, Requirements, Uncertainty, certify
 from .lqg import design_lqg
 from .lti import LTIController
+from .modal_lqg import design_lqg_reduced
 from .sensors import Sensors
 from .state_feedback import DESIGN_OUTPUTS, design_lqr_at_pose
 from .synthesis import HinfWeights, collocated_pd, design_hinf
@@ -55,7 +61,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_candidates"]
 
 #: The synthesis routes :func:`design_robust` knows.
-ROUTES = ("collocated_pd", "hinf", "lqg")
+ROUTES = ("collocated_pd", "hinf", "lqg", "lqg_reduced")
 #: Structural damping in s the model-based routes assume at least (knob ``design_damping``):
 #: synthesis on exactly undamped flexible modes is ill-conditioned (the H-infinity
 #: controller of the undamped Table I arm does not even close a stable loop on it).
@@ -90,7 +96,19 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
                                               "derivative_filter": fd}))
     for qn in (1e-3, 0.1, 1.0):
         out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
+    for ltr in (None, 1.0):  # rigid motion and two modes per link, with and without LTR
+        knobs = {"design_modes": 2, "Qn": 0.1, "design_damping": DESIGN_DAMPING}
+        out.append(("lqg_reduced", knobs if ltr is None else {**knobs, "ltr": ltr}))
     return out
+
+
+def _knob_text(knobs: dict[str, Any]) -> str:
+    """``bandwidth=0.5, pose=(1.2, -1)``: numbers with ``g``, poses as pairs."""
+    def one(v: Any) -> str:
+        if isinstance(v, (tuple, list)):
+            return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+        return f"{v:g}"
+    return ", ".join(f"{k}={one(v)}" for k, v in knobs.items())
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,7 +210,7 @@ class RobustDesign:
         rows = []
         for c in self.candidates:
             rows.append({"route": c.route,
-                         "knobs": ", ".join(f"{k}={v:g}" for k, v in c.knobs.items()),
+                         "knobs": _knob_text(c.knobs),
                          "verdict": c.screening.verdict if c.screening is not None else "error",
                          "worst_disk_margin": c.worst_disk_margin,
                          "unstable_share": c.unstable_fraction,
@@ -212,7 +230,7 @@ class RobustDesign:
                 "candidates": table.to_dict(orient="records"), "elapsed_s": self.elapsed_s}
 
     def __str__(self) -> str:
-        knobs = ", ".join(f"{k}={v:g}" for k, v in self.knobs.items())
+        knobs = _knob_text(self.knobs)
         n = len(self.candidates)
         if self.controller is None:
             return (f"No candidate could be built at T = {self.sample_time:g} s ({n} tried): "
@@ -243,6 +261,8 @@ def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, d
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
            measured: tuple[str, ...], torque_limit) -> LTIController:
     arm, knobs = _design_arm(arm, knobs)
+    if "pose" in knobs:  # a candidate designed at a pose of its own
+        pose = tuple(float(v) for v in knobs.pop("pose"))
     if route == "collocated_pd":
         if tuple(measured) != ("phi", "gamma"):
             raise ParameterError("the collocated PD reads phi and gamma")
@@ -261,6 +281,8 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
                           quantization=2 * np.pi / 2**14)
         return design_lqg(sys, lqr.K, sensors=sensors, sample_time=T,
                           Qn=float(knobs.get("Qn", 1e-3))).lti()
+    if route == "lqg_reduced":
+        return design_lqg_reduced(arm, pose, sample_time=T, measured=measured, **knobs)
     raise ParameterError(f"unknown route {route!r}; known: {', '.join(ROUTES)}")
 
 
@@ -273,6 +295,29 @@ def _performance(arm: FlexibleArm, controller, pose, t_final: float = 2.0) -> fl
         res = simulate(arm, controller, man, t_final, method="RK45")
     value = metrics(res)["residual_tip_rms_m"]
     return value if np.isfinite(value) else math.inf
+
+
+def _redesign_at_worst_pose(results: list[Candidate], pose) -> list[tuple[str, dict]]:
+    """When no candidate passed: the model-based routes again, designed at the pose where the
+    closest one fails worst (a law designed where the arm is hardest to control, typically
+    the folded elbow, often holds at the easier poses too, while the converse fails)."""
+    if any(c.passed for c in results):
+        return []
+    built = [c for c in results if c.screening is not None and "pose" not in c.knobs]
+    if not built:
+        return []
+    closest = min(built, key=lambda c: (c.unstable_fraction,
+                                        -np.nan_to_num(c.worst_disk_margin, nan=-1.0)))
+    worst = closest.screening.worst
+    row = worst.get("stability") if closest.screening.verdict == "unstable" else None
+    if row is None:
+        row = next(iter(worst.values()), None)
+    if row is None or "phi_rad" not in row:
+        return []
+    where = (float(row["phi_rad"]), float(row["beta_rad"]))
+    if np.allclose(where, pose):
+        return []
+    return [(c.route, {**c.knobs, "pose": where}) for c in built if c.route != "collocated_pd"]
 
 
 def design_robust(
@@ -363,20 +408,27 @@ def design_robust(
                                  f"{ROUTES}; got {(route, knobs)!r}")
 
     results: list[Candidate] = []
-    for route, knobs in tried:
-        if progress is not None:
-            progress(f"{route} {knobs}")
-        try:
-            ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
-        except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
-            results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
-            continue
-        screen = certify(arm, ctrl, uncertainty, req, n_per_range=2, refine=False,
-                         executor=executor)
-        perf = math.nan
-        if screen.verdict == "robust":
-            perf = _performance(arm, ctrl, pose)
-        results.append(Candidate(route, dict(knobs), ctrl, screen, perf))
+
+    def screen_all(settings) -> None:
+        for route, knobs in settings:
+            if progress is not None:
+                progress(f"{route} {_knob_text(knobs)}")
+            try:
+                ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
+            except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
+                results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
+                continue
+            screen = certify(arm, ctrl, uncertainty, req, n_per_range=2, refine=False,
+                             executor=executor)
+            perf = math.nan
+            if screen.verdict == "robust":
+                perf = _performance(arm, ctrl, pose)
+            results.append(Candidate(route, dict(knobs), ctrl, screen, perf))
+
+    screen_all(tried)
+    again = _redesign_at_worst_pose(results, pose) if candidates is None else []
+    if again:
+        screen_all(again)
 
     passing = sorted((c for c in results if c.passed), key=lambda c: c.residual_tip_rms_m)
     chosen, cert, certified = None, None, False
