@@ -45,7 +45,8 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert set(table) == DEMO_DESIGNS
     residual = {k: v["residual_tip_rms_m"] for k, v in table.items()}
     assert residual["LQR"] < residual["PD tuned"] < residual["PD"]
-    assert residual["LQR"] < residual["LQG"] < residual["PD tuned"]  # as the README says
+    # as the README says: the LQR, then H-inf and LQG (the encoders only), then the PDs
+    assert residual["LQR"] < residual["H-inf"] < residual["LQG"] < residual["PD tuned"]
     units = ("_m", "_rad", "_Nm", "_hz")
     assert all(k.endswith(units) for k in summary["paper_maneuver"]), summary["paper_maneuver"]
     assert set(summary["metric_definitions"]["metrics"]) == set(table["LQR"])
@@ -66,6 +67,8 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
                      r"([\d.]+) mm\. The LQR's tip settles within 1 mm of its target ([\d.]+) s "
                      r"after the reference stops,\s+the PD's after ([\d.]+) s", readme, re.S)
     assert said is not None
+    hinf = f"The H-infinity law on the same two encoders leaves {1e3 * residual['H-inf']:.2f} mm."
+    assert hinf in " ".join(readme.split()), hinf
     lqr, pd_ = table["LQR"], table["PD"]
     assert said.groups() == (
         f"{1e3 * residual['LQR']:.2f}", f"{1e3 * residual['PD']:.2f}",
