@@ -12,6 +12,14 @@ from flexctl.cli import main
 from flexctl.io.files import load_arm_parameters
 from flexctl.paper import paper_pd
 
+
+def _documentation() -> str:
+    """The README and the docs pages it moved its long sections into."""
+    root = Path(__file__).parent.parent
+    return "\n".join(p.read_text() for p in [root / "README.md",
+                                             *sorted((root / "docs").glob("*.md"))])
+
+
 DEMO_FILES = {
     "fig3_tip_vibrations.png", "fig4_joint_angles.png", "arm_shapes.png", "comparison.png",
     "comparison.csv", "gains_pd.json", "gains_pd_tuned.json", "gains_lqr.json", "gains_lqg.json",
@@ -30,13 +38,15 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert "[flexctl demo]" in printed.err  # progress feedback
     warning = "flexctl demo: warning: the paper's maneuver: link 1 deflects by 0.0513 m (17.1 %"
     assert warning in printed.err  # the paper's step leaves the small-deflection range
-    readme_text = " ".join((Path(__file__).parent.parent / "README.md").read_text().split())
+    readme_text = " ".join(_documentation().split())
     assert "(17.1 % of link 1's length, beyond the small-deflection range" in readme_text
     summary = json.loads((out / "summary.json").read_text())
     table = summary["comparison"]
     assert set(table) == DEMO_DESIGNS
     residual = {k: v["residual_tip_rms_m"] for k, v in table.items()}
     assert residual["LQR"] < residual["PD tuned"] < residual["PD"]
+    # as the README says: the LQR, then H-inf and LQG (the encoders only), then the PDs
+    assert residual["LQR"] < residual["H-inf"] < residual["LQG"] < residual["PD tuned"]
     units = ("_m", "_rad", "_Nm", "_hz")
     assert all(k.endswith(units) for k in summary["paper_maneuver"]), summary["paper_maneuver"]
     assert set(summary["metric_definitions"]["metrics"]) == set(table["LQR"])
@@ -50,13 +60,15 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert frame.loc["LQR", "residual_tip_rms_m"] == residual["LQR"]
     for kind in ("pd", "lqr", "lqg"):
         assert load_gains(out / f"gains_{kind}.json").kind == kind
-    # the numbers the README states about this comparison are this run's
-    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    # the numbers the README's pages state about this comparison are this run's
+    readme = _documentation()
     said = re.search(r"the LQR leaves ([\d.]+) mm RMS residual.*?against the PD's ([\d.]+) mm "
                      r"\(([\d.]+) mm once tuned.*?with (\d+) % less peak torque.*?leaves\s+"
                      r"([\d.]+) mm\. The LQR's tip settles within 1 mm of its target ([\d.]+) s "
                      r"after the reference stops,\s+the PD's after ([\d.]+) s", readme, re.S)
     assert said is not None
+    hinf = f"The H-infinity law on the same two encoders leaves {1e3 * residual['H-inf']:.2f} mm."
+    assert hinf in " ".join(readme.split()), hinf
     lqr, pd_ = table["LQR"], table["PD"]
     assert said.groups() == (
         f"{1e3 * residual['LQR']:.2f}", f"{1e3 * residual['PD']:.2f}",
@@ -182,7 +194,7 @@ def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path, capsys):
     bad.write_text('{"hub_inertia": 0}')
     _one_line_error(capsys, ["modes", "--arm", str(bad)], 1, "hub_inertia (J1) must be > 0")
     _one_line_error(capsys, ["simulate", "--elements", "2", "--t-final", "-1"], 1,
-                    "t_final must be > 0")
+                    "--t-final must be > 0")
     _one_line_error(capsys, ["simulate", "--elements", "0"], 1, "n_elements[link 1]")
     trunc = tmp_path / "trunc.json"
     trunc.write_text('{"schema_version": 1, "kind": "pd", "gai')
@@ -202,15 +214,50 @@ def test_gains_files_bring_their_arm_and_another_arm_is_refused(tmp_path, capsys
                     "drop --kp")
 
 
+def test_on_arm_runs_a_design_on_another_arm_and_prints_the_mismatch(tmp_path, capsys):
+    lqr, lqg = tmp_path / "lqr.json", tmp_path / "lqg.json"
+    assert main(["design", "lqr", "--elements", "2", "--out", str(lqr)]) == 0
+    assert main(["design", "lqg", "--elements", "2", "--sample-time", "2e-3",
+                 "--out", str(lqg)]) == 0
+    capsys.readouterr()
+    truth = tmp_path / "truth.toml"
+    truth.write_text("n_elements = [2, 2]\npayload_mass = 0.02\n")
+    _one_line_error(capsys, ["simulate", "--arm", str(truth), "--gains", str(lqr)], 1,
+                    "add --on-arm")
+    argv = ["simulate", "--arm", str(truth), "--gains", str(lqr), "--on-arm",
+            "--t-final", "1", "--json"]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert "payload_mass 0.002 (arm: 0.02)" in doc["design_arm_mismatch"]
+    assert "on another arm: payload_mass 0.002 (arm: 0.02)" in captured.err
+    assert doc["final_phi_rad"] == pytest.approx(0.768, abs=0.05)
+    # a full-state law needs the arm's states: a clear refusal naming the CLI option
+    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(lqr), "--on-arm"],
+                    1, "is tied to every state of the arm")
+    _one_line_error(capsys, ["simulate", "--elements", "3", "--gains", str(lqr), "--on-arm"],
+                    1, "--elements 2,2")
+    # an LQG reads only the encoders: it runs on a finer mesh
+    assert main(["simulate", "--elements", "3", "--gains", str(lqg), "--on-arm",
+                 "--t-final", "1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["n_elements"] == [3, 3] and "n_elements [2, 2] (arm: [3, 3])" in \
+        doc["design_arm_mismatch"]
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--on-arm"], 1, "give --gains")
+    assert main(["compare", "--arm", str(truth), "--gains", str(lqr), "--on-arm",
+                 "--json"]) == 0  # compare takes it too
+    assert "on another arm: payload_mass" in capsys.readouterr().err
+
+
 def test_numeric_edge_cases_are_one_line_errors(tmp_path, capsys):
     _one_line_error(capsys, ["design", "lqr", "--elements", "2", "--joint-angle", "1e-300"], 1,
-                    "joint_angle must be a positive number")
+                    "--joint-angle must be a positive number")
     _one_line_error(capsys, ["design", "lqg", "--elements", "2", "--sample-time", "2e-3",
                              "--encoder-bits", "2000"], 1, "--encoder-bits must be from 1 to 32")
     _one_line_error(capsys, ["modes", "--count", "0"], 1, "--count must be >= 1")
     _one_line_error(capsys, ["modes", "--sweep", "-1"], 1, "--sweep must be from 0 to 10000")
     _one_line_error(capsys, ["simulate", "--elements", "2", "--t-final", "0.5", "--dt-out", "1"],
-                    1, "dt_out must be <= t_final")
+                    1, "--dt-out must be <= --t-final")
     huge = tmp_path / "huge.json"
     huge.write_text('{"payload_mass": 1' + "0" * 400 + "}")
     _one_line_error(capsys, ["modes", "--arm", str(huge)], 1, "payload_mass must be finite")
@@ -352,3 +399,16 @@ def test_compare_marks_a_design_that_diverges_after_the_window(tmp_path, capsys)
     assert "lqr: NOT bounded over the run (0 to 4 s): link 1 deflects" in text
     assert "the run diverges, so its metrics are left out (nan) and not ranked" in text
     assert "lqr: NOT stable at 1 of the 2 poses the maneuver passes through (end)" in text
+
+
+def test_errors_name_command_line_options_not_python_keywords(tmp_path, capsys):
+    from flexctl.cli import build_parser, cli_message
+
+    args = build_parser().parse_args(["export-c", "g.json", "--out", "x", "--force"])
+    assert cli_message("x.h exist(s); force=True replaces them", args) == \
+        "x.h exist(s); --force replaces them"
+    args = build_parser().parse_args(["simulate"])
+    assert cli_message("dt_out must be <= t_final; 1/t_final^2, arm.t_final", args) == \
+        "--dt-out must be <= --t-final; 1/t_final^2, arm.t_final"
+    _one_line_error(capsys, ["simulate", "--elements", "2", "--torque-limit", "0,1"], 1,
+                    "--torque-limit")

@@ -41,7 +41,7 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import check_positive
 from .controllers import Controller
-from .maneuver import Maneuver
+from .maneuver import Maneuver, maneuver_text
 from .progress import progress_bar
 from .results import SMALL_DEFLECTION_LIMIT, SimulationResult, validity_warnings
 from .simulation import simulate
@@ -52,7 +52,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "Comparison", "compare", "metrics", "METRICS", "METRIC_INFO", "MetricInfo",
     "SETTLE_BAND", "JOINT_BAND", "RESIDUAL_WINDOW", "metric_header", "metric_definitions",
-    "round_metrics", "unbounded_reasons", "diverges", "FLAG_INFO",
+    "round_metrics", "unbounded_reasons", "diverges", "FLAG_INFO", "clip_runs",
 ]
 
 #: Default settling band of the tip, in m (absolute distance to the target tip position).
@@ -366,6 +366,72 @@ def diverges(result: SimulationResult, *, residual_window: float = RESIDUAL_WIND
                 or np.any(np.abs(x[:, arm.n: arm.n + arm.m]) > SMALL_DEFLECTION_LIMIT * arm.l2))
 
 
+
+def clip_runs(ax, lost: Sequence[str], unit: str, *, pad: float = 0.15) -> list[str]:
+    """Limit an axis to the curves of the runs that stay bounded; clip and note the others.
+
+    A run that diverges would set the scale and flatten every other curve. The axis is
+    limited to the range of the other data lines (padded by ``pad`` of it); each line of a
+    ``lost`` run (label ``name`` or ``"name: ..."``) is drawn up to where it leaves that
+    range, marked there with an x, and a note in the axis gives the time and its peak.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    lost : sequence of str
+        Names of the runs to clip (for :meth:`Comparison.figure`, those not bounded).
+    unit : str
+        Unit of the axis's data, for the note.
+    pad : float
+        Margin above and below the kept range, as a fraction of it.
+
+    Returns
+    -------
+    list of str
+        The notes written (empty when nothing left the range; the axis is then unchanged).
+    """
+    def owner(line):
+        label = line.get_label()
+        return next((n for n in lost if label == n or label.startswith(f"{n}: ")), None)
+
+    data = [ln for ln in ax.get_lines() if ln.get_transform() == ax.transData]
+    keep = [np.asarray(ln.get_ydata(), dtype=float) for ln in data if owner(ln) is None]
+    keep = np.concatenate(keep) if keep else np.zeros(0)
+    keep = keep[np.isfinite(keep)]
+    if not keep.size:
+        return []
+    lo, hi = float(keep.min()), float(keep.max())
+    margin = pad * max(hi - lo, 1e-12)
+    lo, hi = lo - margin, hi + margin
+    first: dict[str, float] = {}
+    peaks: dict[str, float] = {}
+    for line in data:
+        name = owner(line)
+        if name is None:
+            continue
+        t, v = (np.asarray(a, dtype=float) for a in line.get_data())
+        finite = v[np.isfinite(v)]
+        if finite.size:
+            p = float(finite[np.argmax(np.abs(finite))])
+            peaks[name] = p if abs(p) > abs(peaks.get(name, 0.0)) else peaks[name]
+        out = np.nonzero(~np.isfinite(v) | (v < lo) | (v > hi))[0]
+        if out.size:  # drawn up to where it leaves the axis, an x there
+            k = int(out[0])
+            first[name] = min(first.get(name, np.inf), float(t[k]))
+            v = v.copy()
+            v[k + 1:] = np.nan
+            line.set_ydata(v)
+            ax.plot(t[k], np.clip(v[k], lo, hi) if np.isfinite(v[k]) else hi, "x",
+                    color=line.get_color(), ms=7, mew=2, zorder=6)
+    notes = [f"{n} leaves the axis at {first[n]:.3g} s (x; peak {peaks.get(n, np.nan):.3g} "
+             f"{unit})" for n in lost if n in first]
+    if notes:
+        ax.set_ylim(lo, hi)
+        ax.text(0.01, 0.97, "clipped, not bounded: " + "; ".join(notes),
+                transform=ax.transAxes, va="top", ha="left", fontsize="x-small",
+                color="0.25", bbox=dict(boxstyle="round", fc="w", ec="0.7", alpha=0.85))
+    return notes
+
 @dataclass(frozen=True, eq=False)
 class Comparison:
     """Result of :func:`compare`.
@@ -460,14 +526,24 @@ class Comparison:
 
         return animate_comparison(self.results, **kwargs)
 
+    def _clip_unbounded(self, axes) -> None:
+        """Keep the bounded runs readable: see :func:`clip_runs`."""
+        lost = [n for n in self.results if not bool(self.table.loc[n, "bounded"])]
+        if lost and len(lost) < len(self.results):
+            for ax, unit in zip(axes, ("rad", "mm", "N m", "N m")):
+                clip_runs(ax, lost, unit)
+
     def figure(self, *, figsize: tuple[float, float] = (9.5, 9.0)):
         """Overlay of the joint angles (with references), tip deflections and torques.
 
         Each controller has its colour; its curves get thinner from the first
-        to the last, so a curve lying on another one still shows (an LQG on
-        the LQR it approximates). Joint angles: phi solid, beta dashed, the
+        to the last and, after the first, carry a marker of their own at staggered
+        places, so a curve lying on another one still shows (an LQG on the LQR it
+        approximates). Joint angles: phi solid, beta dashed, the
         references in black. The legends sit to the right of the axes, off
-        the data; the grey line marks the end of the maneuver.
+        the data; the grey line marks the end of the maneuver. A run that is not bounded
+        (``table["bounded"]`` False) does not set the scale: an axis it would stretch is
+        limited to the other runs' range, with a note giving its peak.
 
         Returns
         -------
@@ -478,14 +554,20 @@ class Comparison:
 
         fig, axes = plt.subplots(4, 1, sharex=True, figsize=figsize, layout="constrained")
         n = len(self.results)
-        widths = np.maximum(0.8, 3.4 - 0.8 * np.arange(n)) if n > 1 else np.array([1.5])
+        # 0.8 pt apart from the last (0.9 pt) up: a curve on another one still shows
+        widths = 0.9 + 0.8 * (n - 1 - np.arange(n)) if n > 1 else np.array([1.5])
         first = next(iter(self.results.values()))
         axes[0].plot(first.t, first.theta_ref[:, 0], color="k", ls=":", lw=1.2,
                      label="phi reference", zorder=5)
         axes[0].plot(first.t, first.theta_ref[:, 1], color="k", ls=(0, (6, 2, 1, 2, 1, 2)), lw=1.2,
                      label="beta reference", zorder=5)
+        markers = ("", "o", "s", "^", "v", "D", "P", "X")
         for k, (name, r) in enumerate(self.results.items()):
             style = dict(color=f"C{k % 10}", lw=widths[k], zorder=2 + k / n)
+            if k:  # and a marker of its own, staggered: it shows where the lines coincide
+                every = max(1, r.t.size // 10)  # ten per run, evenly in time
+                style.update(marker=markers[k % len(markers)], ms=5, mfc="white",
+                             mec=f"C{k % 10}", mew=1.2, markevery=(k * every // n, every))
             axes[0].plot(r.t, r.phi, ls="-", label=f"{name}: phi", **style)
             axes[0].plot(r.t, r.beta, ls="--", label=f"{name}: beta", **style)
             axes[1].plot(r.t, 1e3 * r.tip_deflection, label=name, **style)
@@ -500,6 +582,7 @@ class Comparison:
         for ax in axes:
             ax.axvline(t_end, color="0.6", lw=0.9, zorder=1)
             ax.grid(True, alpha=0.3)
+        self._clip_unbounded(axes)
         end_line = Line2D([], [], color="0.6", lw=0.9,
                           label=f"end of maneuver ({t_end:g} s)")
         joints = [Line2D([], [], color="0.3", ls="-", label="phi"),
@@ -510,12 +593,13 @@ class Comparison:
         named = [ln for ln in axes[1].get_lines() if not ln.get_label().startswith("_")]
         axes[1].legend(handles=named, fontsize="small", loc="upper left",
                        bbox_to_anchor=(1.01, 1.0), title="controller")
-        m = self.maneuver
-        profile = getattr(m, "profile", type(m).__name__)
-        timing = "" if profile == "step" else f" in {getattr(m, 'duration', 0.0):g} s"
-        fig.suptitle(f"{profile} maneuver (phi, beta) {tuple(map(float, m.start))} -> "
-                     f"{tuple(map(float, m.end))} rad{timing}, simulated to "
-                     f"{float(first.t[-1]):g} s")
+        t_final = float(self.options.get("t_final", max(float(r.t[-1])
+                                                         for r in self.results.values())))
+        stopped = [f"{name} stopped at {float(r.t[-1]):.3g} s"
+                   for name, r in self.results.items() if float(r.t[-1]) < t_final - 1e-9]
+        fig.suptitle(f"{', '.join(self.results)} on {maneuver_text(self.maneuver)}, "
+                     f"simulated to {t_final:.3g} s" + "".join(f"; {s}" for s in stopped),
+                     fontsize="medium")
         return fig
 
 

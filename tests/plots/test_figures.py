@@ -59,7 +59,7 @@ def test_comparison_figure(comparison):
     assert labels.count("phi reference") == 1 and labels.count("beta reference") == 1
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "end of maneuver (1 s)" in legend
-    assert "quintic maneuver" in fig._suptitle.get_text()
+    assert "PD, LQR, LQR 1 ms on quintic 1 s move" in fig._suptitle.get_text()
     for name in comparison.results:               # every controller in every panel
         for ax in fig.axes[1:]:
             assert name in [ln.get_label() for ax_ in [ax] for ln in ax_.get_lines()]
@@ -93,3 +93,70 @@ def test_root_locus_shows_its_direction(arm):
     arrows = [c for c in fig.axes[0].texts if getattr(c, "arrow_patch", None) is not None]
     assert len(arrows) >= 2
     _clean(fig)
+
+
+def test_a_run_that_is_not_bounded_is_clipped_with_a_note(arm):
+    pd = paper_pd(arm)
+    lost = flexctl.PD(kp=(30 * pd.kp[0], 30 * pd.kp[1]), kd=(30 * pd.kd[0], 30 * pd.kd[1]),
+                      sample_time=0.01)  # a sampled PD far too stiff for its sample time
+    cmp = flexctl.compare(arm, {"PD": pd, "stiff PD": lost}, paper_maneuver("quintic", 1.0),
+                          2.0, 2e-3)
+    assert not cmp.table.loc["stiff PD", "bounded"]
+    fig = cmp.figure()
+    tip = fig.axes[1]
+    peak = 1e3 * np.max(np.abs(cmp.results["PD"].tip_deflection))
+    lo, hi = tip.get_ylim()
+    assert hi < 2 * peak and lo > -2 * peak  # the bounded run sets the scale
+    notes = [t.get_text() for t in tip.texts]
+    assert any("stiff PD leaves the axis at" in n for n in notes), notes
+    assert "simulated to 2 s" in fig._suptitle.get_text()
+    plt.close(fig)
+
+
+def test_time_response_figures_say_what_was_run(arm):
+    res = flexctl.simulate(arm, paper_pd(arm), paper_maneuver("step"), 1.0)
+    for plot in (flexctl.plots.plot_deflections, flexctl.plots.plot_joint_angles,
+                 flexctl.plots.plot_torques):
+        fig = plot(res)
+        assert "PD, step (0, 0) -> (0.768, 0.384) rad" in fig.axes[0].get_title()
+        _clean(fig)
+    fig = flexctl.plots.plot_arm_shapes(res, [0.0, 0.1, 0.5])
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert {"joint 2", "base (joint 1)", "FEM node"} <= set(legend)
+    colours = {ln.get_color() for ln in fig.axes[0].get_lines() if ln.get_label().startswith("t =")}
+    assert len(colours) == 3
+    _clean(fig)
+
+
+@pytest.mark.parametrize("lo, hi, wanted", [(20.0, 300.0, {"20", "50", "100", "200"}),
+                                            (23.0, 65.0, {"25", "30", "40", "50", "60"})])
+def test_log_axes_have_enough_plain_tick_labels(lo, hi, wanted):
+    from flexctl.plots.modal import plain_log_ticks
+
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
+    ax.plot([0, 1], [lo, hi])
+    ax.set_yscale("log")
+    plain_log_ticks(ax.yaxis)
+    fig.canvas.draw()
+    shown = {t.get_text() for minor in (False, True)
+             for t, v in zip(ax.yaxis.get_ticklabels(minor=minor),
+                             ax.yaxis.get_ticklocs(minor=minor))
+             if t.get_text() and lo * 0.9 <= v <= hi * 1.1}
+    assert wanted <= shown, shown
+    plt.close(fig)
+
+
+def test_clip_runs_keeps_the_bounded_scale_and_notes_the_lost_run():
+    from flexctl.sim.comparison import clip_runs
+
+    fig, ax = plt.subplots()
+    t = np.linspace(0.0, 1.0, 101)
+    ax.plot(t, np.sin(6 * t), label="PD")
+    ax.plot(t, np.exp(8 * t) - 1, label="LQR")
+    ax.axvline(0.5)  # in axes coordinates: not data, ignored
+    notes = clip_runs(ax, ["LQR"], "mm")
+    lo, hi = ax.get_ylim()
+    assert -1.4 < lo < -0.9 and 0.9 < hi < 1.4
+    assert len(notes) == 1 and notes[0].startswith("LQR leaves the axis at 0.")
+    assert np.isnan(ax.get_lines()[1].get_ydata()[-1])       # not drawn beyond the axis
+    plt.close(fig)
