@@ -40,6 +40,8 @@ _EXPORTS: dict[str, str] = {
     "measured_modes": ".design.identification",
     "mode_table": ".design.identification",
     "LQGController": ".design.lqg",
+    "MPCController": ".design.mpc",
+    "design_mpc": ".design.mpc",
     "LTIController": ".design.lti",
     "design_hinf": ".design.synthesis",
     "HinfWeights": ".design.synthesis",
@@ -82,6 +84,7 @@ _EXPORTS: dict[str, str] = {
     "FlexctlError": ".errors",
     "FlexctlWarning": ".errors",
     "GainsFileError": ".errors",
+    "MissingExtraError": ".errors",
     "ParameterError": ".errors",
     "SimulationError": ".errors",
     "StabilityWarning": ".errors",
@@ -202,6 +205,8 @@ __all__ = [
     "in_series",
     "design_lqg",
     "design_observer",
+    "design_mpc",
+    "MPCController",
     "save_gains",
     "export_c",
     "reduce_lqg",
@@ -251,6 +256,7 @@ __all__ = [
     "FlexctlWarning",
     "ConditioningWarning",
     "FileWriteError",
+    "MissingExtraError",
     "__version__",
 ]
 

@@ -17,6 +17,7 @@ __all__ = [
 
 
     "FileWriteError",
+    "MissingExtraError",
     "one_line",
     "StabilityWarning",
 ]
@@ -55,6 +56,10 @@ class FileWriteError(ParameterError, OSError):
 
     A :class:`ParameterError` (the path is a bad argument) and an :class:`OSError`.
     """
+
+
+class MissingExtraError(FlexctlError, ImportError):
+    """An optional dependency is not installed; the message names the extra to install."""
 
 
 def one_line(text: object) -> str:

@@ -163,6 +163,7 @@ register_kind("reduced_lqg", "flexctl.design.reduced:ReducedLQG")
 register_kind("lti", "flexctl.design.lti:LTIController")
 register_kind("lqr_scheduled", "flexctl.design.scheduling:ScheduledLQRController")
 register_kind("lqg_scheduled", "flexctl.design.scheduling:ScheduledLQGController")
+register_kind("mpc", "flexctl.design.mpc:MPCController")
 
 
 # ------------------------------------------------------------------ helpers

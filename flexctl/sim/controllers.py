@@ -98,6 +98,10 @@ class Controller(ABC):
     sample_time: float | None = None
     #: Short name of the controller kind, used in reports and gains files.
     kind: str = "controller"
+    #: A sampled controller without a compiled law (an MPC) sets this: the scipy path
+    #: then integrates the plant between samples on the compiled model kernels (the
+    #: model of :meth:`FlexibleArm.dynamics`, agreeing to rounding) instead of NumPy.
+    compiled_plant: bool = False
 
     def initial_state(self, arm: FlexibleArm, x0: np.ndarray) -> np.ndarray:
         """Internal state at t = 0 given the plant's initial state; empty by default."""
@@ -161,6 +165,14 @@ class Controller(ABC):
         back from, whatever its kind.
         """
         return np.asarray(self.output(arm, t, xc, x, ref), dtype=float) - np.asarray(tau, float)
+
+    def run_info(self, xc: np.ndarray) -> dict[str, Any]:
+        """What a sampled run reports about the controller, from its final internal state.
+
+        :func:`flexctl.simulate` merges it into ``result.info`` (an MPC's solver
+        iterations and fallbacks); empty by default.
+        """
+        return {}
 
     def state_feedback(self, arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray] | None:
         """``(K, F)`` if the law is ``tau = F @ theta_ref_full - K @ x`` (static), else ``None``.

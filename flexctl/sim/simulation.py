@@ -190,6 +190,7 @@ def simulate(
     nx = arm.n_x
     solver_opts = dict(method=method, rtol=run.rtol, atol=run.atol, max_step=run.max_step)
     guard = _Guard(method, max_nfev)
+    info = {"method": method}
 
     if controller.sample_time is None:
         def rhs(t, z):
@@ -223,23 +224,48 @@ def simulate(
         ])
         status, message = sol.status, sol.message
     else:
-        X, XC, tau, nfev = _simulate_sampled(
+        X, XC, tau, nfev, xc_end = _simulate_sampled(
             arm, controller, maneuver, t_out, x0, xc0, limit, solver_opts, guard
         )
         status, message = 0, "sampled simulation reached t_final"
+        info.update(controller.run_info(xc_end))
 
     theta_ref = maneuver(t_out)[0]
     return SimulationResult(
         t=t_out, x=X, tau=tau, theta_ref=theta_ref, xc=XC, arm=arm, controller=controller,
         maneuver=maneuver, success=True, status=int(status), message=str(message),
-        nfev=int(nfev), info={"method": method},
+        nfev=int(nfev), info=info,
     )
 
 
+def _compiled_dynamics(arm: FlexibleArm):
+    """``dx/dt = f(t, x, tau)`` of the arm on the compiled model kernels (the model of
+    :meth:`FlexibleArm.dynamics`, to rounding), for the scipy path's sampled loop."""
+    from .loop import accel_full, pack_arm
+
+    P, dims = pack_arm(arm)
+    nq = arm.n_q
+    W = np.empty(nq)
+
+    def f(t, x, tau):
+        dx = np.empty(2 * nq)
+        dx[:nq] = x[nq:]
+        accel_full(P, dims, np.ascontiguousarray(x[:nq]), np.ascontiguousarray(x[nq:]),
+                   np.ascontiguousarray(tau, dtype=np.float64), W, dx[nq:])
+        return dx
+
+    return f
+
+
 def _simulate_sampled(arm, controller, maneuver, t_out, x0, xc0, limit, solver_opts, guard):
-    """Zero-order-hold loop: torque computed at each sample, held until the next."""
+    """Zero-order-hold loop: torque computed at each sample, held until the next.
+
+    Returns the states, controller states and torques on the output grid, the
+    evaluation count and the controller state after the last sample's update.
+    """
     Ts = controller.sample_time
     t_final = t_out[-1]
+    dynamics = _compiled_dynamics(arm) if controller.compiled_plant else arm.dynamics
     n_samples = int(np.ceil(t_final / Ts - 1e-9))
     X = np.empty((t_out.size, arm.n_x))
     XC = np.empty((t_out.size, xc0.size))
@@ -253,7 +279,7 @@ def _simulate_sampled(arm, controller, maneuver, t_out, x0, xc0, limit, solver_o
         sel = (t_out >= t0 - 1e-12) & (t_out < t1 - 1e-12)
         if t1 - t0 > 1e-14:
             t_eval = np.append(np.clip(t_out[sel], t0, t1), t1)  # t1 last: the next sample
-            sol = guard.solve(lambda t, y, tau=tau: arm.dynamics(t, y, tau), (t0, t1), x,
+            sol = guard.solve(lambda t, y, tau=tau: dynamics(t, y, tau), (t0, t1), x,
                               t_eval=t_eval, **solver_opts)
             if sol.status < 0:
                 raise SimulationError(
@@ -272,5 +298,5 @@ def _simulate_sampled(arm, controller, maneuver, t_out, x0, xc0, limit, solver_o
             XC[-1], TAU[-1] = xc, tau
         xc = controller.update(arm, t0, xc, x, ref, tau)
         x = x_next
-    return X, XC, TAU, nfev
+    return X, XC, TAU, nfev, xc
 
