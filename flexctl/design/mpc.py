@@ -45,14 +45,18 @@ import numpy as np
 from ..errors import DesignError, MissingExtraError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES, linearize
-from ..sim.controllers import Controller, Reference, as_pair, check_sample_time, \
-    reference_state
+from ..sim.controllers import Controller, Reference, as_pair, check_sample_time, reference_state
 from .laws import LinearLaw
 from .lqg import LQGController, checked_matrix, design_lqg
 from .riccati import check_detectable, solve_riccati
 from .sensors import Sensors
-from .state_feedback import DESIGN_OUTPUTS, LQRController, LQRWeights, named_matrix, \
-    read_named_matrix
+from .state_feedback import (
+    DESIGN_OUTPUTS,
+    LQRController,
+    LQRWeights,
+    named_matrix,
+    read_named_matrix,
+)
 
 __all__ = ["MPCController", "design_mpc", "SOLVERS", "FALLBACK",
            "TERMINALS", "RUN_COUNTERS"]
@@ -499,8 +503,8 @@ class MPCController(Controller):
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MPCController:
         """Inverse of :meth:`to_dict`; missing, unknown or mismatched entries raise."""
-        keys = {"kind", "sample_time", "gains", "horizon", "hold", "torque_limit", "rate_limit", "u0",
-                "pose", "solver", "terminal"}
+        keys = {"kind", "sample_time", "gains", "horizon", "hold", "torque_limit",
+                "rate_limit", "u0", "pose", "solver", "terminal"}
         if not isinstance(data, dict):
             raise ParameterError(f"MPC description must be a mapping; got {type(data).__name__}")
         if data.get("kind") != "mpc":
