@@ -178,12 +178,12 @@ class _QP:
             self.model = self.module.OSQP()
             Ac = sp.csc_matrix(np.vstack((np.eye(self.nv), self.D)))
             self.model.setup(sp.triu(sp.csc_matrix(self.H), format="csc"), f, Ac, lo, hi,
-                             verbose=False, warm_start=True, eps_abs=1e-7, eps_rel=1e-7,
+                             verbose=False, warm_starting=True, eps_abs=1e-7, eps_rel=1e-7,
                              polishing=True, max_iter=20000)
             self._setup = True
         else:
             self.model.update(q=f, l=lo, u=hi)
-        res = self.model.solve()
+        res = self.model.solve(raise_error=False)
         ok = res.info.status_val == 1  # OSQP_SOLVED (inaccurate solves fall back)
         return (np.array(res.x) if ok else None), int(res.info.iter)
 
