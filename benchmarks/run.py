@@ -550,7 +550,61 @@ def print_table(rows):
 
 
 SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "design",
-            "analysis", "filters", "robust")
+            "analysis", "filters", "robust", "mpc")
+
+
+def mpc(rows, quick, elements=4):
+    """Torque limit 0.03 N m, 2 ms: the MPC (20 moves, LOOKAHEAD_HOLD) on the nonlinear arm
+    against the integral LQR with anti-windup, and the time of one MPC step."""
+    from flexctl.design.mpc import LOOKAHEAD_HOLD
+    from flexctl.sim.comparison import metrics
+
+    arm, end, lim, ts = arm_of(elements), (0.768, 0.384), 0.03, 2e-3
+    nan, notes, t_final = float("nan"), [], 4.0
+    for prof in ("quintic", "step"):
+        man = flexctl.Maneuver(end=end, profile=prof, duration=1.0)
+        lqr = flexctl.design_lqr(arm, pose=end, sample_time=ts, integral=True).controller()
+        tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 6.0,
+                                                              torque_limit=lim), 1)
+        m = metrics(r)
+        rows.append((f"limit {lim:g} N m, {prof}", elements, "integral LQR, anti-windup", tl,
+                     nan, r.nfev, nan))
+        notes.append(f"integral LQR with anti-windup, {prof}: tip within 1 mm from "
+                     f"{m['settling_time_s'] + man.t_end:.3f} s after the start, phi overshoot "
+                     f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
+                     f"{m['beta_overshoot_pct']:.1f} %")
+    man = flexctl.Maneuver(end=end, profile="step")
+    for label, kw in (("full state", {}), ("Kalman filter on phi, gamma",
+                                           {"measured": ("phi", "gamma")})):
+        c = flexctl.design_mpc(arm, end, sample_time=ts, horizon=20, weights=None,
+                               torque_limit=lim, hold=LOOKAHEAD_HOLD, **kw)
+        tm, r = timed(lambda c=c: flexctl.simulate(arm, c, man, t_final, torque_limit=lim), 1)
+        m, info = metrics(r), r.info["mpc"]
+        rows.append((f"limit {lim:g} N m, step", elements, f"MPC, 20 moves, {label}", tm, nan,
+                     r.nfev, nan))
+        # one step (estimate, QP, torque) at the samples of the run, timed alone
+        ks = np.arange(0, r.t.size - 1, 2 if quick else 1)
+        ks = ks[np.isclose(r.t[ks] / ts, np.round(r.t[ks] / ts))]
+        times = []
+        for k in ks:
+            x, xc, ref = r.x[k], r.xc[k], man(r.t[k])
+            c.__dict__["_last"] = None
+            t0 = time.perf_counter()
+            c.step(arm, float(r.t[k]), xc, x, ref)
+            times.append(time.perf_counter() - t0)
+        times = np.array(times)
+        notes.append(f"MPC ({label}, {c.solver}), step: tip within 1 mm from "
+                     f"{m['settling_time_s']:.3f} s after the start, phi overshoot "
+                     f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
+                     f"{m['beta_overshoot_pct']:.1f} %, largest |tau| "
+                     f"{np.abs(r.tau).max(axis=0).round(6).tolist()} N m (limit {lim:g}); "
+                     f"{info['solves']} solves, {info['mean_iterations']:.2f} iterations on "
+                     f"average, at most {info['max_iterations']}, {info['fallbacks']} fallbacks; "
+                     f"one step median {np.median(times) * 1e3:.3f} ms, 99th percentile "
+                     f"{np.percentile(times, 99) * 1e3:.3f} ms, largest {times.max() * 1e3:.3f} "
+                     f"ms over {times.size} samples; solver time of the run "
+                     f"{times.sum() * (2 if quick else 1):.3f} s for {t_final:g} s")
+    return notes
 
 
 def robust(rows, quick):
@@ -617,6 +671,8 @@ def main(argv=None) -> int:
         notes += filters(rows, repeat, args.quick)
     if "robust" in only:
         notes += robust(rows, args.quick)
+    if "mpc" in only:
+        notes += mpc(rows, args.quick)
     print(f"flexctl benchmarks, {os.cpu_count()} cores, rtol {TOL['rtol']:g}, atol {TOL['atol']:g};"
           f" converged reference: compiled RK45 at rtol {TIGHT['rtol']:g}")
     print()

@@ -407,6 +407,8 @@ def cmd_design(args: argparse.Namespace) -> int:
     arm = load_arm(args)
     if args.kind == "shaper":
         return _design_shaper(args, arm)
+    if args.kind == "mpc":
+        return _design_mpc(args, arm)
     pose = tuple(args.pose)
     data: dict[str, Any] = {"kind": args.kind, "pose": list(pose),
                             "n_elements": list(arm.params.n_elements),
@@ -508,6 +510,65 @@ def cmd_design(args: argparse.Namespace) -> int:
     text += f"\n{_verdict_text(loop)}"
     if cert is not None:
         text += f"\n{cert}"
+    if args.out is not None:
+        text += f"\ngains written to {args.out}"
+    _emit(args, data, text)
+    return EXIT_OK
+
+
+def _hold(text: str) -> Any:
+    """``--hold``: "lookahead", one integer, or one integer per move (comma separated)."""
+    if text == "lookahead":
+        return text
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'lookahead', N or N1,N2,...; got {text!r}")
+    return values[0] if len(values) == 1 else values
+
+
+def _design_mpc(args: argparse.Namespace, arm) -> int:
+    """``flexctl design mpc``: the MPC, its unconstrained law's verdict, the gains file."""
+    from .design.lqr import LQRWeights
+    from .design.mpc import LOOKAHEAD_HOLD, design_mpc
+
+    pose = tuple(args.pose)
+    weights = LQRWeights(tip_error=args.tip_error, joint_angle=args.joint_angle,
+                         deflection=args.deflection, joint_rate=args.joint_rate,
+                         torque=args.torque)
+    hold = args.hold
+    if hold == "lookahead":
+        if args.horizon != len(LOOKAHEAD_HOLD):
+            raise ParameterError(f"--hold lookahead has {len(LOOKAHEAD_HOLD)} moves; give "
+                                 f"--horizon {len(LOOKAHEAD_HOLD)} or another --hold")
+        hold = LOOKAHEAD_HOLD
+    measured = None if args.measured is None else tuple(args.measured.split(","))
+    ctrl = design_mpc(arm, pose, sample_time=args.sample_time, horizon=args.horizon,
+                      weights=weights, torque_limit=args.torque_limit,
+                      rate_limit=args.rate_limit, design_modes=args.design_modes,
+                      measured=measured, hold=hold, solver=args.solver)
+    loop = _analyze(arm, ctrl, pose)
+    data: dict[str, Any] = {
+        "kind": "mpc", "pose": list(pose), "n_elements": list(arm.params.n_elements),
+        "sample_time": ctrl.sample_time, "horizon": ctrl.horizon, "hold": list(ctrl.hold),
+        "prediction_s": sum(ctrl.hold) * ctrl.sample_time,
+        "torque_limit": ctrl.torque_limit.tolist(),
+        "rate_limit": None if ctrl.rate_limit is None else ctrl.rate_limit.tolist(),
+        "design_states": len(ctrl.design_states), "solver": ctrl.solver,
+        "measured": None if ctrl.estimator is None else list(ctrl.estimator.sensors.outputs),
+        "K": ctrl.K_full, "stability_of": "the unconstrained law (no limit active)",
+        "stability": loop.summary()}
+    if args.out is not None:
+        from .io.gains import save_gains
+
+        save_gains(args.out, ctrl, arm=arm, weights=weights)
+        data["gains_file"] = str(args.out)
+    est = "full state" if ctrl.estimator is None else (
+        "Kalman filter on " + ", ".join(ctrl.estimator.sensors.outputs))
+    text = (f"MPC at pose {pose}: {ctrl.horizon} moves over {data['prediction_s']:.3g} s, "
+            f"{len(ctrl.design_states)} design states, {est}, torque limit "
+            f"{', '.join(f'{v:g}' for v in ctrl.torque_limit)} N m, solver {ctrl.solver}"
+            f"\nunconstrained law (no limit active): {_verdict_text(loop)}")
     if args.out is not None:
         text += f"\ngains written to {args.out}"
     _emit(args, data, text)
@@ -1018,9 +1079,31 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
         return
     ts_help = {"pd": "digital PD sample time in s (default: continuous)",
                "lqr": "sampled design's sample time in s (default: continuous)",
-               "lqg": "sample time of the digital estimator and LQR in s (default 2e-3)"}
-    p.add_argument("--sample-time", type=float, help=ts_help[kind])
+               "lqg": "sample time of the digital estimator and LQR in s (default 2e-3)",
+               "mpc": "sample time in s (default 2e-3)"}
+    p.add_argument("--sample-time", type=float, default=2e-3 if kind == "mpc" else None,
+                   help=ts_help[kind])
     p.add_argument("--out", type=Path, metavar="FILE", help="write the gains as JSON")
+    if kind == "mpc":
+        _weight_args(p)
+        g = p.add_argument_group("mpc")
+        g.add_argument("--torque-limit", type=float, default=0.03,
+                       help="|tau| limit of both joints in N m (default 0.03)")
+        g.add_argument("--rate-limit", type=float, help="|dtau/dt| limit in N m/s (default none)")
+        g.add_argument("--horizon", type=int, default=20, help="torque moves (default 20)")
+        g.add_argument("--hold", type=_hold, default="lookahead", metavar="lookahead|N|N1,..",
+                       help="samples each move is held over the prediction (default lookahead: "
+                       "20 moves over 0.512 s at 2 ms)")
+        g.add_argument("--design-modes", type=int,
+                       help="design on a modal truncation keeping about this many flexible "
+                       "modes per link (default: the full model)")
+        g.add_argument("--measured", metavar="phi,gamma",
+                       help="estimate the state with a Kalman filter on these encoders "
+                       "(default: full state)")
+        g.add_argument("--solver", choices=("daqp", "osqp"),
+                       help="QP solver (default: daqp if installed)")
+        _json_arg(p)
+        return
     p.add_argument("--certify", action="store_true",
                    help="also certify the design over an uncertainty set (the default set, "
                    "or --uncertainty) and keep the certificate in the gains file")
@@ -1040,16 +1123,7 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
                        help="joint 2 feeds back beta (the paper, default) or the motor angle "
                        "gamma")
     else:
-        g = p.add_argument_group("weights (Bryson: the acceptable size of each signal)")
-        g.add_argument("--tip-error", type=float, default=0.01,
-                       help="tip position error in m (default 0.01)")
-        g.add_argument("--joint-angle", type=float, default=0.1,
-                       help="joint angle error in rad (default 0.1)")
-        g.add_argument("--deflection", type=float, default=0.01,
-                       help="link deflection in m (default 0.01)")
-        g.add_argument("--joint-rate", type=float, default=1.0,
-                       help="joint rate in rad/s (default 1)")
-        g.add_argument("--torque", type=float, default=0.05, help="torque in N m (default 0.05)")
+        g = _weight_args(p)
         g.add_argument("--cost", choices=("per-sample", "sampled"), default="per-sample",
                        help="sampled designs: weights applied per sample (default) or the "
                        "continuous cost integrated over each sample")
@@ -1078,6 +1152,20 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
                        help="Kalman process noise intensity (default 1e-3)")
         g.add_argument("--seed", type=int, default=1, help="seed of the encoder noise (default 1)")
     _json_arg(p)
+
+
+def _weight_args(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
+    g = p.add_argument_group("weights (Bryson: the acceptable size of each signal)")
+    g.add_argument("--tip-error", type=float, default=0.01,
+                   help="tip position error in m (default 0.01)")
+    g.add_argument("--joint-angle", type=float, default=0.1,
+                   help="joint angle error in rad (default 0.1)")
+    g.add_argument("--deflection", type=float, default=0.01,
+                   help="link deflection in m (default 0.01)")
+    g.add_argument("--joint-rate", type=float, default=1.0,
+                   help="joint rate in rad/s (default 1)")
+    g.add_argument("--torque", type=float, default=0.05, help="torque in N m (default 0.05)")
+    return g
 
 
 def _certify_args(p: argparse.ArgumentParser) -> None:
@@ -1144,6 +1232,10 @@ def build_parser() -> argparse.ArgumentParser:
         ("lqg", "LQR on a Kalman estimate from the hub encoders (sampled)",
          "LQR state feedback on a Kalman filter that reads the two motor encoders only; "
          "sampled (2 ms unless --sample-time is given)."),
+        ("mpc", "model predictive control with torque (and rate) limits (sampled)",
+         "Linear MPC on the arm's linearisation at --pose: torque limits as a design input, "
+         "the LQR's Riccati solution as terminal cost, solved by DAQP or OSQP each sample "
+         "(pip install 'flexctl[mpc]'); the verdict is that of its unconstrained law."),
         ("shaper", "input shaper (ZV, ZVD, ZVDD, EI) for the arm's modes at a pose",
          "An input shaper for the lowest modes at --pose (free joints, or the closed loop "
          "of --closed-loop), or robust over the poses from --pose to --to; --out writes a "

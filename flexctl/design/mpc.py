@@ -59,7 +59,7 @@ from .state_feedback import (
 )
 
 __all__ = ["MPCController", "design_mpc", "SOLVERS", "FALLBACK",
-           "TERMINALS", "RUN_COUNTERS"]
+           "TERMINALS", "RUN_COUNTERS", "LOOKAHEAD_HOLD"]
 
 #: QP solvers, in the order tried when none is named.
 SOLVERS = ("daqp", "osqp")
@@ -69,6 +69,9 @@ TERMINALS = ("lqr", "none")
 FALLBACK = "lqr_clipped"
 #: The run counters at the end of the MPC's internal state.
 RUN_COUNTERS = ("mpc_solves", "mpc_iterations", "mpc_max_iterations", "mpc_fallbacks")
+#: A 20-move blocking that looks 0.512 s ahead at 2 ms: four moves each held 1, 2, 6, 15
+#: and 40 samples (the fine moves first, where the receding horizon applies them).
+LOOKAHEAD_HOLD = (1,) * 4 + (2,) * 4 + (6,) * 4 + (15,) * 4 + (40,) * 4
 #: Default measurement noise variance (rad^2) of the Kalman filter for noiseless sensors.
 DEFAULT_RN = 1e-8
 
