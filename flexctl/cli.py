@@ -523,7 +523,8 @@ def _hold(text: str) -> Any:
     try:
         values = tuple(int(v) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'lookahead', N or N1,N2,...; got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected 'lookahead', N or N1,N2,...; got {text!r}") from None
     return values[0] if len(values) == 1 else values
 
 
