@@ -585,14 +585,15 @@ def mpc(rows, quick, elements=4):
         # one step (estimate, QP, torque) at the samples of the run, timed alone
         ks = np.arange(0, r.t.size - 1, 2 if quick else 1)
         ks = ks[np.isclose(r.t[ks] / ts, np.round(r.t[ks] / ts))]
-        times = []
+        times, cpu = [], []
         for k in ks:
             x, xc, ref = r.x[k], r.xc[k], man(r.t[k])
             c.__dict__["_last"] = None
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             c.step(arm, float(r.t[k]), xc, x, ref)
+            cpu.append(time.thread_time() - c0)  # CPU time: without preemption by other jobs
             times.append(time.perf_counter() - t0)
-        times = np.array(times)
+        times, cpu = np.array(times), np.array(cpu)
         notes.append(f"MPC ({label}, {c.solver}), step: tip within 1 mm from "
                      f"{m['settling_time_s']:.3f} s after the start, phi overshoot "
                      f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
@@ -600,9 +601,11 @@ def mpc(rows, quick, elements=4):
                      f"{np.abs(r.tau).max(axis=0).round(6).tolist()} N m (limit {lim:g}); "
                      f"{info['solves']} solves, {info['mean_iterations']:.2f} iterations on "
                      f"average, at most {info['max_iterations']}, {info['fallbacks']} fallbacks; "
-                     f"one step median {np.median(times) * 1e3:.3f} ms, 99th percentile "
-                     f"{np.percentile(times, 99) * 1e3:.3f} ms, largest {times.max() * 1e3:.3f} "
-                     f"ms over {times.size} samples; solver time of the run "
+                     f"one step (wall) median {np.median(times) * 1e3:.3f} ms, 99th percentile "
+                     f"{np.percentile(times, 99) * 1e3:.3f} ms, {np.mean(times < 5e-4):.1%} "
+                     f"under 0.5 ms; CPU time largest {cpu.max() * 1e3:.3f} ms over "
+                     f"{times.size} samples (load average {os.getloadavg()[0]:.1f} on "
+                     f"{os.cpu_count()} cores); controller time of the run "
                      f"{times.sum() * (2 if quick else 1):.3f} s for {t_final:g} s")
     return notes
 
