@@ -335,12 +335,12 @@ class MPCController(Controller):
                                  f"{type(self.weights).__name__}")
 
     def __repr__(self) -> str:
-        rate = "" if self.rate_limit is None else f", rate limit {list(self.rate_limit)} N m/s"
+        rate = "" if self.rate_limit is None else f", rate limit {self.rate_limit.tolist()} N m/s"
         est = "full state" if self.estimator is None else (
             f"Kalman filter on {self.estimator.sensors.outputs}")
         return (f"MPCController({len(self.design_states)} design states, horizon "
                 f"{self.horizon}, sample_time={self.sample_time:g} s, torque limit "
-                f"{list(self.torque_limit)} N m{rate}, {est}, {self.solver})")
+                f"{self.torque_limit.tolist()} N m{rate}, {est}, {self.solver})")
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, MPCController) and self.to_dict() == other.to_dict()
