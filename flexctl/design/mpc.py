@@ -531,7 +531,7 @@ class MPCController(Controller):
                    solver=data["solver"], terminal=data["terminal"])
 
 
-def _design_model(sys: ct.StateSpace, design_modes: int | None
+def design_model(sys: ct.StateSpace, design_modes: int | None
                   ) -> tuple[ct.StateSpace, np.ndarray, np.ndarray]:
     """``(model, T, V)``: the (modally truncated) continuous model, e = T x, x ~ V e."""
     n = sys.nstates
@@ -643,7 +643,7 @@ def design_mpc(
         s for s in measured.outputs if s not in DESIGN_OUTPUTS))
     sys = linearize(arm, *pose, outputs=outputs)
     Q, R, N = weights.matrices(sys)
-    red, T, V = _design_model(sys, design_modes)
+    red, T, V = design_model(sys, design_modes)
     Qd, Nd = V.T @ Q @ V, V.T @ N
     Qd = 0.5 * (Qd + Qd.T)
     plant = ct.c2d(red, ts, method="zoh")

@@ -520,6 +520,9 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
 
 def _maneuver_array(maneuver: Maneuver) -> np.ndarray:
     """The layout :func:`_reference` reads; a shaped maneuver brings its impulses."""
+    if not getattr(maneuver, "compiled", True):
+        raise ParameterError(f"the compiled simulation does not evaluate a "
+                             f"{type(maneuver).__name__}; run it with flexctl.simulate")
     times = getattr(maneuver, "impulse_times", (0.0,))
     amps = getattr(maneuver, "impulse_amplitudes", (1.0,))
     return np.array([float(PROFILES.index(maneuver.profile)), maneuver.t_start, maneuver.duration,

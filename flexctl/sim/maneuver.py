@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.parameters import check_nonnegative
 
-__all__ = ["Maneuver", "ShapedManeuver", "PROFILES", "segments"]
+__all__ = ["Maneuver", "ShapedManeuver", "PlannedManeuver", "PROFILES", "segments"]
 
 PROFILES = ("step", "cubic", "quintic")
 
@@ -57,6 +57,9 @@ class Maneuver:
     duration: float = 1.0
     profile: Literal["step", "cubic", "quintic"] = "quintic"
     t_start: float = 0.0
+
+    #: The compiled simulation evaluates this reference itself (a tabulated one it does not).
+    compiled = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", _pose("start", self.start))
@@ -214,6 +217,114 @@ class ShapedManeuver(Maneuver):
                 out[1] = out[1] + ai * dth
                 out[2] = out[2] + ai * ddth
         return out[0], out[1], out[2]
+
+
+def _table(name: str, value, shape: tuple[int, int]) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name} must be a finite array of shape {shape}; got "
+                             f"{arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PlannedManeuver(Maneuver):
+    """A tabulated rest-to-rest reference with its feedforward torque (a planned motion).
+
+    The motion starts at t = 0 and is sampled every ``sample_time``: node ``k`` at
+    ``t_k = k T`` holds the planned state and the torque held over ``[t_k, t_k+1)``. The
+    reference angles and rates are interpolated linearly between nodes, the acceleration
+    is the interval's mean (exact at the nodes a sampled controller reads); before 0 the
+    reference rests at ``start``, after ``t_end`` at ``end``. Every controller tracks its
+    angles; a tracker of the planned state and torque (:func:`flexctl.plan_maneuver`'s
+    ``tracker``) also uses the feedforward. The compiled simulation does not evaluate
+    tabulated references: runs with one take the scipy path.
+
+    Parameters
+    ----------
+    start, end : (float, float)
+        Poses (phi, beta) in rad.
+    sample_time : float
+        Node spacing ``T`` in s.
+    states : ndarray, shape (N + 1, n_x)
+        The planned state of the arm at the nodes.
+    torque : ndarray, shape (N, 2)
+        Feedforward torque (tau1, tau2) in N m held over each interval.
+    theta_index : (int, int)
+        Indices of phi and beta in the state (their rates are ``n_x / 2`` further).
+    rigid_minimum_time : float, optional
+        The rigid arm's minimum time under the same limit in s, reported beside the plan.
+    torque_limit : ndarray, shape (2,), optional
+        The limit the plan was made for, N m.
+    """
+
+    sample_time: float = 1e-3
+    states: np.ndarray = None  # type: ignore[assignment]
+    torque: np.ndarray = None  # type: ignore[assignment]
+    theta_index: tuple[int, int] = (0, 1)
+    rigid_minimum_time: float | None = None
+    torque_limit: np.ndarray | None = None
+    compiled = False
+
+    def __post_init__(self) -> None:
+        from ..model.parameters import check_positive
+
+        object.__setattr__(self, "sample_time", check_positive("sample_time", self.sample_time))
+        tau = np.array(self.torque, dtype=float)
+        if tau.ndim != 2 or tau.shape[1] != 2 or tau.shape[0] < 1:
+            raise ParameterError(f"torque must have shape (N, 2); got {tau.shape}")
+        n = tau.shape[0]
+        X = np.array(self.states, dtype=float)
+        if X.ndim != 2 or X.shape[0] != n + 1 or X.shape[1] % 2:
+            raise ParameterError(f"states must have shape ({n + 1}, n_x) with n_x even; got "
+                                 f"{X.shape}")
+        object.__setattr__(self, "torque", _table("torque", tau, (n, 2)))
+        object.__setattr__(self, "states", _table("states", X, X.shape))
+        object.__setattr__(self, "duration", n * self.sample_time)
+        object.__setattr__(self, "profile", "quintic")
+        object.__setattr__(self, "t_start", 0.0)
+        super().__post_init__()
+        if self.torque_limit is not None:
+            object.__setattr__(self, "torque_limit",
+                               _table("torque_limit", np.broadcast_to(
+                                   np.asarray(self.torque_limit, float), (2,))[None], (1, 2))[0])
+
+    @property
+    def n_intervals(self) -> int:
+        """Number of planned intervals N."""
+        return self.torque.shape[0]
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Every node: the held torque (and the acceleration) changes there."""
+        return tuple(float(k * self.sample_time) for k in range(self.n_intervals + 1))
+
+    def feedforward(self, t: float) -> np.ndarray:
+        """Planned torque (tau1, tau2) in N m at ``t`` (zero outside the motion)."""
+        k = int(np.floor(t / self.sample_time + 1e-9))
+        return self.torque[k].copy() if 0 <= k < self.n_intervals else np.zeros(2)
+
+    def state(self, t: float) -> np.ndarray:
+        """Planned state at ``t`` (the node at or before it; the end node after it)."""
+        k = int(np.clip(np.floor(t / self.sample_time + 1e-9), 0, self.n_intervals))
+        return self.states[k].copy()
+
+    def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        X, h, n = self.states, self.sample_time, self.n_intervals
+        i, half = list(self.theta_index), X.shape[1] // 2
+        th_nodes, dth_nodes = X[:, i], X[:, [half + j for j in i]]
+        s = np.clip(t / h, 0.0, float(n))
+        k = np.minimum(np.floor(s + 1e-9).astype(int), n - 1)
+        w = np.clip(s - k, 0.0, 1.0)[..., None]
+        theta = th_nodes[k] * (1 - w) + th_nodes[k + 1] * w
+        dtheta = dth_nodes[k] * (1 - w) + dth_nodes[k + 1] * w
+        ddtheta = (dth_nodes[k + 1] - dth_nodes[k]) / h
+        moving = ((t >= 0.0) & (t < n * h))[..., None]
+        theta = np.where(t[..., None] < 0.0, np.asarray(self.start), theta)
+        theta = np.where(t[..., None] >= n * h, np.asarray(self.end), theta)
+        return theta, np.where(moving, dtheta, 0.0), np.where(moving, ddtheta, 0.0)
 
 
 def segments(maneuver, t_final: float) -> np.ndarray:

@@ -173,8 +173,11 @@ def simulate(
     if arm.g != 0.0 and modes is not None:
         raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
                              "(arm.params.gravity > 0) simulate the full model (modes=None)")
+    if not maneuver.compiled and (backend == "compiled" or modes is not None):
+        raise ParameterError(f"the compiled backend (and modes=) does not evaluate a "
+                             f"{type(maneuver).__name__}; use backend='scipy' or 'auto'")
     if backend == "compiled" or modes is not None or (
-        backend == "auto" and method in COMPILED_METHODS
+        backend == "auto" and method in COMPILED_METHODS and maneuver.compiled
         and _compiled(controller, arm, run.t_out[-1])
     ):
         if method not in COMPILED_METHODS:
