@@ -576,6 +576,48 @@ def _design_mpc(args: argparse.Namespace, arm) -> int:
     return EXIT_OK
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    """``flexctl plan``: a minimum-time maneuver under the limit, optionally tracked."""
+    from .design.planning import plan_maneuver
+
+    _check_output(args.out, (".csv",))
+    arm = load_arm(args)
+    start, end = tuple(args.start), tuple(args.end)
+    plan, tracker, report = plan_maneuver(
+        arm, start, end, torque_limit=args.torque_limit, residual_tip=args.residual_tip,
+        design_modes=args.design_modes, sample_time=args.sample_time, margin=args.margin)
+    data: dict[str, Any] = {"kind": "plan", "start": list(start), "end": list(end),
+                            "n_elements": list(arm.params.n_elements),
+                            "torque_limit": plan.torque_limit.tolist(), **report}
+    text = (f"plan from {start} to {end} under {', '.join(f'{v:g}' for v in plan.torque_limit)}"
+            f" N m: {report['duration_s']:.3f} s (the rigid arm's minimum time "
+            f"{report['rigid_minimum_time_s']:.3f} s, ratio {report['ratio_to_rigid']:.3f}), "
+            f"{report['design_states']} design states, planned in "
+            f"{report['planning_time_s']:.1f} s")
+    if args.simulate:
+        from .sim.simulation import simulate
+
+        res = simulate(arm, tracker, plan, plan.t_end + args.settle, dt_out=args.sample_time,
+                       torque_limit=plan.torque_limit)
+        err = np.linalg.norm(res.tip - arm.rigid_tip_position(*end), axis=1)
+        worst = float(err[res.t >= plan.t_end - 1e-9].max())
+        data.update(tracked_tip_error_after_end_m=worst,
+                    tracked_largest_torque_Nm=np.abs(res.tau).max(axis=0).tolist())
+        text += (f"\ntracked by the LQR on the nonlinear arm: tip within {worst * 1e3:.3g} mm "
+                 f"of the target from the planned end on ({args.settle:g} s simulated after it)")
+    if args.out is not None:
+        t = np.arange(plan.n_intervals) * plan.sample_time
+        th = plan(t)[0]
+        table = np.column_stack((t, plan.torque, th))
+        rows = "".join(",".join(repr(float(v)) for v in row) + "\n" for row in table)
+        atomic_write_text(args.out, "# flexctl plan: feedforward torque held from t on\n"
+                          "t_s,tau1_Nm,tau2_Nm,phi_ref_rad,beta_ref_rad\n" + rows)
+        data["csv"] = str(args.out)
+        text += f"\nfeedforward written to {args.out}"
+    _emit(args, data, text)
+    return EXIT_OK
+
+
 def _load_uncertainty(path: Path | None):
     """The uncertainty set of a TOML or JSON file (its items as in Uncertainty.to_dict, an
     optional ``[requirements]`` table), or the default set; returns (set, requirements)."""
@@ -1330,6 +1372,34 @@ def build_parser() -> argparse.ArgumentParser:
                    "is not stable")
     _json_arg(p)
     p.set_defaults(func=cmd_export_c)
+
+    p = sub.add_parser("plan", help="minimum-time rest-to-rest maneuver under a torque limit",
+                       description="Plan the minimum-time motion from --start to --end under "
+                       "the torque limit that leaves the kept flexible modes at rest (linear "
+                       "programs on the reduced sampled model), report the rigid arm's minimum "
+                       "time beside it, optionally track it on the nonlinear arm.")
+    _arm_args(p)
+    p.add_argument("--start", type=_pair, default=(0.0, 0.0), metavar="PHI,BETA",
+                   help="start pose in rad (default 0,0)")
+    p.add_argument("--end", type=_pair, default=DEFAULT_POSE, metavar="PHI,BETA",
+                   help="end pose in rad (default 0.768,0.384)")
+    p.add_argument("--torque-limit", type=float, default=0.03,
+                   help="|tau| limit of both joints in N m (default 0.03)")
+    p.add_argument("--residual-tip", type=float, default=1e-3,
+                   help="tip distance in m the plan may leave at its end (default 1e-3)")
+    p.add_argument("--design-modes", type=int, default=2,
+                   help="flexible modes kept per link (default 2)")
+    p.add_argument("--sample-time", type=float, default=2e-3,
+                   help="torque hold and tracker sample time in s (default 2e-3)")
+    p.add_argument("--margin", type=float, default=0.9,
+                   help="share of the limit the plan uses (default 0.9)")
+    p.add_argument("--simulate", action="store_true",
+                   help="track the plan with the LQR on the nonlinear arm and report the tip")
+    p.add_argument("--settle", type=float, default=1.0,
+                   help="with --simulate: seconds simulated after the planned end (default 1)")
+    p.add_argument("--out", type=Path, metavar="FILE.csv", help="write the feedforward as CSV")
+    _json_arg(p)
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("modes", help="natural frequencies at a pose (and across the workspace)",
                        description="Natural frequencies with the joints free and locked.")

@@ -33,3 +33,16 @@ def test_design_mpc_then_simulate_with_it(tmp_path, capsys):
 def test_design_mpc_refuses_a_short_lookahead(capsys):
     assert main(["design", "mpc", "--elements", "2", "--horizon", "5"]) != 0
     assert "--hold lookahead has 20 moves" in capsys.readouterr().err
+
+
+def test_plan_then_track(tmp_path, capsys):
+    out = tmp_path / "plan.csv"
+    argv = ["plan", "--elements", "2", "--simulate", "--settle", "0.2", "--out", str(out),
+            "--json"]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["rigid_minimum_time_s"] <= doc["duration_s"] <= 1.2 * doc["rigid_minimum_time_s"]
+    assert doc["tracked_tip_error_after_end_m"] <= 1e-3
+    table = np.loadtxt(out, delimiter=",", skiprows=2)
+    assert table.shape == (round(doc["duration_s"] / 2e-3), 5)
+    assert np.all(np.abs(table[:, 1:3]) <= 0.9 * 0.03 + 1e-15)
