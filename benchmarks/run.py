@@ -553,35 +553,55 @@ SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "des
             "analysis", "filters", "robust", "mpc")
 
 
-def mpc(rows, quick, elements=4):
-    """Torque limit 0.03 N m, 2 ms: the MPC (20 moves, LOOKAHEAD_HOLD) on the nonlinear arm
-    against the integral LQR with anti-windup, and the time of one MPC step."""
+def mpc(rows, quick):
+    """Torque limits: the MPC and the planned maneuver on the Table I arm at 4+4 (and, unless
+    quick, 8+8 and the De Luca & Siciliano arm)."""
+    from flexctl.io.files import load_arm_parameters
+
+    cases = [("Table I", arm_of(4), 0.03)]
+    if not quick:
+        deluca = load_arm_parameters(Path(__file__).resolve().parents[1] / "examples" / "arms"
+                                     / "deluca_siciliano_1991.toml")
+        cases += [("Table I", arm_of(8), 0.03),
+                  ("De Luca & Siciliano", flexctl.FlexibleArm(deluca), 0.3)]
+    notes = []
+    for name, arm, lim in cases:
+        notes += _mpc_case(rows, quick, name, arm, lim, estimator=arm is cases[0][1])
+    return notes
+
+
+def _mpc_case(rows, quick, name, arm, lim, *, estimator):
+    """One arm: the integral LQR baseline, the MPC (20 moves, LOOKAHEAD_HOLD; the time of one
+    step), the plan and its tracking, on the nonlinear arm, to (0.768, 0.384) rad at 2 ms."""
     from flexctl.design.mpc import LOOKAHEAD_HOLD
     from flexctl.sim.comparison import metrics
 
-    arm, end, lim, ts = arm_of(elements), (0.768, 0.384), 0.03, 2e-3
+    end, ts = (0.768, 0.384), 2e-3
     nan, notes, t_final = float("nan"), [], 4.0
+    elements = "+".join(map(str, arm.params.n_elements))
+    tag = f"{name} {elements}, limit {lim:g} N m"
     for prof in ("quintic", "step"):
         man = flexctl.Maneuver(end=end, profile=prof, duration=1.0)
         lqr = flexctl.design_lqr(arm, pose=end, sample_time=ts, integral=True).controller()
-        tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 6.0,
+        tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 8.0,
                                                               torque_limit=lim), 1)
         m = metrics(r)
-        rows.append((f"limit {lim:g} N m, {prof}", elements, "integral LQR, anti-windup", tl,
-                     nan, r.nfev, nan))
-        notes.append(f"integral LQR with anti-windup, {prof}: tip within 1 mm from "
+        rows.append((f"{tag}, {prof}", elements, "integral LQR, anti-windup", tl, nan, r.nfev,
+                     nan))
+        notes.append(f"{tag}: integral LQR with anti-windup, {prof}: tip within 1 mm from "
                      f"{m['settling_time_s'] + man.t_end:.3f} s after the start, phi overshoot "
                      f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
                      f"{m['beta_overshoot_pct']:.1f} %")
     man = flexctl.Maneuver(end=end, profile="step")
-    for label, kw in (("full state", {}), ("Kalman filter on phi, gamma",
-                                           {"measured": ("phi", "gamma")})):
+    kinds = [("full state", {})]
+    if estimator:
+        kinds.append(("Kalman filter on phi, gamma", {"measured": ("phi", "gamma")}))
+    for label, kw in kinds:
         c = flexctl.design_mpc(arm, end, sample_time=ts, horizon=20, weights=None,
                                torque_limit=lim, hold=LOOKAHEAD_HOLD, **kw)
         tm, r = timed(lambda c=c: flexctl.simulate(arm, c, man, t_final, torque_limit=lim), 1)
         m, info = metrics(r), r.info["mpc"]
-        rows.append((f"limit {lim:g} N m, step", elements, f"MPC, 20 moves, {label}", tm, nan,
-                     r.nfev, nan))
+        rows.append((f"{tag}, step", elements, f"MPC, 20 moves, {label}", tm, nan, r.nfev, nan))
         # one step (estimate, QP, torque) at the samples of the run, timed alone
         ks = np.arange(0, r.t.size - 1, 2 if quick else 1)
         ks = ks[np.isclose(r.t[ks] / ts, np.round(r.t[ks] / ts))]
@@ -594,19 +614,33 @@ def mpc(rows, quick, elements=4):
             cpu.append(time.thread_time() - c0)  # CPU time: without preemption by other jobs
             times.append(time.perf_counter() - t0)
         times, cpu = np.array(times), np.array(cpu)
-        notes.append(f"MPC ({label}, {c.solver}), step: tip within 1 mm from "
+        notes.append(f"{tag}: MPC ({label}, {c.solver}), step: tip within 1 mm from "
                      f"{m['settling_time_s']:.3f} s after the start, phi overshoot "
                      f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
                      f"{m['beta_overshoot_pct']:.1f} %, largest |tau| "
-                     f"{np.abs(r.tau).max(axis=0).round(6).tolist()} N m (limit {lim:g}); "
+                     f"{np.abs(r.tau).max(axis=0).round(6).tolist()} N m; "
                      f"{info['solves']} solves, {info['mean_iterations']:.2f} iterations on "
                      f"average, at most {info['max_iterations']}, {info['fallbacks']} fallbacks; "
                      f"one step (wall) median {np.median(times) * 1e3:.3f} ms, 99th percentile "
                      f"{np.percentile(times, 99) * 1e3:.3f} ms, {np.mean(times < 5e-4):.1%} "
-                     f"under 0.5 ms; CPU time largest {cpu.max() * 1e3:.3f} ms over "
-                     f"{times.size} samples (load average {os.getloadavg()[0]:.1f} on "
-                     f"{os.cpu_count()} cores); controller time of the run "
-                     f"{times.sum() * (2 if quick else 1):.3f} s for {t_final:g} s")
+                     f"under 0.5 ms; CPU time median {np.median(cpu) * 1e3:.3f} ms, largest "
+                     f"{cpu.max() * 1e3:.3f} ms over {times.size} samples (load average "
+                     f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); controller time "
+                     f"of the run {times.sum() * (2 if quick else 1):.3f} s for {t_final:g} s")
+    tp, (plan, tracker, rep) = timed(lambda: flexctl.plan_maneuver(
+        arm, (0.0, 0.0), end, torque_limit=lim), 1)
+    rows.append((f"{tag}, plan", elements, "plan_maneuver (bisection of LPs)", tp, nan, 0, nan))
+    tt, r = timed(lambda: flexctl.simulate(arm, tracker, plan, plan.t_end + 1.0,
+                                           torque_limit=lim), 1)
+    rows.append((f"{tag}, plan", elements, "planned maneuver tracked by the LQR", tt, nan,
+                 r.nfev, nan))
+    err = np.linalg.norm(r.tip - arm.rigid_tip_position(*end), axis=1)
+    notes.append(f"{tag}: planned maneuver {rep['duration_s']:.3f} s, the rigid arm's minimum "
+                 f"time {rep['rigid_minimum_time_s']:.3f} s (ratio {rep['ratio_to_rigid']:.3f}),"
+                 f" planned in {tp:.1f} s; tracked by the LQR with its feedforward on the "
+                 f"nonlinear arm: tip within {err[r.t >= plan.t_end - 1e-9].max() * 1e3:.3f} mm "
+                 f"of the target from the planned end on (1 s simulated after it), largest "
+                 f"|tau| {np.abs(r.tau).max(axis=0).round(6).tolist()} N m")
     return notes
 
 
