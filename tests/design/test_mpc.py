@@ -200,3 +200,16 @@ def test_missing_solver_names_the_extra(arm, weights, monkeypatch):
     assert "\n" not in str(info.value)
     with pytest.raises(flexctl.MissingExtraError, match=r"flexctl\[mpc\].*osqp"):
         mpc_mod.import_solver("osqp")
+
+
+def test_compare_and_robustness_map(arm, weights):
+    c = flexctl.design_mpc(arm, END, sample_time=TS, horizon=4, weights=weights,
+                           torque_limit=0.03)
+    lqr = flexctl.design_lqr(arm, weights, pose=END, sample_time=TS).controller()
+    cmp = flexctl.compare(arm, {"mpc": c, "lqr": lqr}, flexctl.Maneuver(profile="step"), 0.3,
+                          torque_limit=0.03, residual_window=0.3)
+    assert list(cmp.table.index) == ["mpc", "lqr"]
+    rm = flexctl.robustness_map(arm, c, payload_mass=[0.0, 0.005], poses=[END], max_workers=1)
+    ref = flexctl.robustness_map(arm, lqr, payload_mass=[0.0, 0.005], poses=[END],
+                                 max_workers=1)
+    np.testing.assert_allclose(rm.table["sensitivity_peak_hz"], ref.table["sensitivity_peak_hz"])
