@@ -169,7 +169,7 @@ def test_malformed_json_is_refused(tmp_path):
     (lambda d: d.update(schema_version=3), "schema version 3, newer than this flexctl"),
     (lambda d: d.update(schema_version=0), "unsupported schema_version 0"),
     (lambda d: d.update(schema_version="1"), "schema_version must be an integer"),
-    (lambda d: d.update(kind="mpc"), "unknown controller kind 'mpc'"),
+    (lambda d: d.update(kind="nmpc"), "unknown controller kind 'nmpc'"),
     (lambda d: d.update(sample_time="fast"), "sample_time"),
     (lambda d: d.update(sample_time=-1.0), "sample_time"),
     (lambda d: d.update(gains=[1, 2]), "gains has the wrong type"),
