@@ -558,29 +558,33 @@ def mpc(rows, quick):
     quick, 8+8 and the De Luca & Siciliano arm)."""
     from flexctl.io.files import load_arm_parameters
 
-    cases = [("Table I", arm_of(4), 0.03)]
+    # (name, arm, limit in N m, MPC run in s, plan design modes): the De Luca arm is heavier
+    # (0.3 N m, a rigid minimum time of 2.4 s) and its low modes need four modes per link
+    cases = [("Table I", arm_of(4), 0.03, 4.0, 2)]
     if not quick:
         deluca = load_arm_parameters(Path(__file__).resolve().parents[1] / "examples" / "arms"
                                      / "deluca_siciliano_1991.toml")
-        cases += [("Table I", arm_of(8), 0.03),
-                  ("De Luca & Siciliano", flexctl.FlexibleArm(deluca), 0.3)]
+        cases += [("Table I", arm_of(8), 0.03, 4.0, 2),
+                  ("De Luca & Siciliano", flexctl.FlexibleArm(deluca), 0.3, 8.0, 2),
+                  ("De Luca & Siciliano", flexctl.FlexibleArm(deluca), 0.3, None, 4)]
     notes = []
-    for name, arm, lim in cases:
-        notes += _mpc_case(rows, quick, name, arm, lim, estimator=arm is cases[0][1])
+    for k, (name, arm, lim, t_final, modes) in enumerate(cases):
+        notes += _mpc_case(rows, quick, name, arm, lim, estimator=k == 0, t_final=t_final,
+                           design_modes=modes)
     return notes
 
 
-def _mpc_case(rows, quick, name, arm, lim, *, estimator):
+def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes):
     """One arm: the integral LQR baseline, the MPC (20 moves, LOOKAHEAD_HOLD; the time of one
     step), the plan and its tracking, on the nonlinear arm, to (0.768, 0.384) rad at 2 ms."""
     from flexctl.design.mpc import LOOKAHEAD_HOLD
     from flexctl.sim.comparison import metrics
 
     end, ts = (0.768, 0.384), 2e-3
-    nan, notes, t_final = float("nan"), [], 4.0
+    nan, notes = float("nan"), []
     elements = "+".join(map(str, arm.params.n_elements))
     tag = f"{name} {elements}, limit {lim:g} N m"
-    for prof in ("quintic", "step"):
+    for prof in ("quintic", "step") if t_final is not None else ():
         man = flexctl.Maneuver(end=end, profile=prof, duration=1.0)
         lqr = flexctl.design_lqr(arm, pose=end, sample_time=ts, integral=True).controller()
         tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 8.0,
@@ -593,7 +597,7 @@ def _mpc_case(rows, quick, name, arm, lim, *, estimator):
                      f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
                      f"{m['beta_overshoot_pct']:.1f} %")
     man = flexctl.Maneuver(end=end, profile="step")
-    kinds = [("full state", {})]
+    kinds = [("full state", {})] if t_final is not None else []
     if estimator:
         kinds.append(("Kalman filter on phi, gamma", {"measured": ("phi", "gamma")}))
     for label, kw in kinds:
@@ -628,7 +632,8 @@ def _mpc_case(rows, quick, name, arm, lim, *, estimator):
                      f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); controller time "
                      f"of the run {times.sum() * (2 if quick else 1):.3f} s for {t_final:g} s")
     tp, (plan, tracker, rep) = timed(lambda: flexctl.plan_maneuver(
-        arm, (0.0, 0.0), end, torque_limit=lim), 1)
+        arm, (0.0, 0.0), end, torque_limit=lim, design_modes=design_modes), 1)
+    tag += f", design_modes={design_modes}"
     rows.append((f"{tag}, plan", elements, "plan_maneuver (bisection of LPs)", tp, nan, 0, nan))
     tt, r = timed(lambda: flexctl.simulate(arm, tracker, plan, plan.t_end + 1.0,
                                            torque_limit=lim), 1)

@@ -74,7 +74,7 @@ def _feasible(A, B, e0, n, lim) -> bool:
 
 
 def minimum_time(A: np.ndarray, B: np.ndarray, e0: np.ndarray, lim: np.ndarray,
-                 sample_time: float, *, n_max: int = 100_000) -> int:
+                 sample_time: float, *, lower: int = 0, n_max: int = 100_000) -> int:
     """Least number of samples ``N`` that bring ``e0`` to rest at 0 with ``|u| <= lim``.
 
     Parameters
@@ -87,6 +87,10 @@ def minimum_time(A: np.ndarray, B: np.ndarray, e0: np.ndarray, lim: np.ndarray,
         Torque bound in N m.
     sample_time : float
         In s (only for the messages).
+    lower : int
+        Where the search starts: a count believed feasible at the earliest, e.g. the
+        minimum of a relaxation (``lower - 1`` is checked to be infeasible; if it is not,
+        the search starts from 0).
     n_max : int
         Give up beyond this many samples.
 
@@ -95,15 +99,16 @@ def minimum_time(A: np.ndarray, B: np.ndarray, e0: np.ndarray, lim: np.ndarray,
     DesignError
         If no ``N <= n_max`` is feasible.
     """
-    hi = 8
-    while not _feasible(A, B, e0, hi, lim):
-        hi *= 2
+    lo, step = max(int(lower), 1) - 1, 4  # lo: infeasible (or 0)
+    if lo > 0 and _feasible(A, B, e0, lo, lim):  # not a bound after all: search from 0
+        lo = 0
+    hi = lo + step
+    while not _feasible(A, B, e0, hi, lim):  # grow the bracket: lo stays infeasible
+        lo, step = hi, 2 * step
+        hi = lo + step
         if hi > n_max:
             raise DesignError(f"no rest-to-rest motion within {n_max * sample_time:g} s under "
                               f"the limit {lim.tolist()} N m")
-    lo = hi // 2  # infeasible (or 4 for hi = 8: checked below)
-    if hi == 8:
-        lo = 0
     while hi - lo > 1:
         mid = (lo + hi) // 2
         if _feasible(A, B, e0, mid, lim):
@@ -255,10 +260,14 @@ def plan_maneuver(
         return np.asarray(d.A), np.asarray(d.B), T, V
 
     Ar, Br, Tr, _ = model(0)
-    n_rigid = minimum_time(Ar, Br, Tr @ (x_start - x_end), lim, ts)
+    er = Tr @ (x_start - x_end)
+    n_rigid = minimum_time(Ar, Br, er, lim, ts)
+    # the rigid modes are a block of the modal model: their minimum under the plan's limit
+    # is a lower bound of the flexible plan's, where its search starts
+    n_low = minimum_time(Ar, Br, er, margin * lim, ts, lower=n_rigid)
     A, B, T, V = model(design_modes)
     e0 = T @ (x_start - x_end)
-    n = minimum_time(A, B, e0, margin * lim, ts)
+    n = minimum_time(A, B, e0, margin * lim, ts, lower=n_low)
     U = _least_variation(A, B, e0, n, margin * lim)
     E = np.empty((n + 1, e0.size))
     E[0] = e0

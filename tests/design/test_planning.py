@@ -60,3 +60,14 @@ def test_validation():
         flexctl.plan_maneuver(arm, (0, 0), END, torque_limit=0.03, margin=1.5)
     with pytest.raises(flexctl.ParameterError, match="torque_limit"):
         flexctl.plan_maneuver(arm, (0, 0), END, torque_limit=-0.03)
+
+
+def test_minimum_time_ignores_a_wrong_lower_bound():
+    h = 1e-3
+    A = np.array([[1.0, h], [0.0, 1.0]])
+    B = np.array([[0.5 * h * h, 0.0], [h, 0.0]])
+    e0 = np.array([-0.3, 0.0])
+    lim = np.array([0.5, 0.5])
+    n = minimum_time(A, B, e0, lim, h)
+    assert minimum_time(A, B, e0, lim, h, lower=n + 50) == n
+    assert minimum_time(A, B, e0, lim, h, lower=n) == n
