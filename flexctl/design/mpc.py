@@ -244,6 +244,10 @@ class MPCController(Controller):
 
     Notes
     -----
+    The program and the solver's workspace are built once per controller object, on the
+    first run, and warm-start each solve from the last: run one simulation at a time per
+    object (a pickled copy, as a process pool makes, builds its own).
+
     Internal state ``xc``: with an estimator ``(xhat[k|k-1], tau[k-1])`` as the LQG's,
     else ``tau[k-1]``; then :data:`RUN_COUNTERS` (solves, total and largest solver
     iterations, fallbacks so far).
@@ -346,6 +350,13 @@ class MPCController(Controller):
         return isinstance(other, MPCController) and self.to_dict() == other.to_dict()
 
     __hash__ = None  # type: ignore[assignment]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The fields without the solver workspace (rebuilt on first use), for pickling."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_qp_cache", "_last")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
 
     # --------------------------------------------------------------- the law
     @property

@@ -213,3 +213,15 @@ def test_compare_and_robustness_map(arm, weights):
     ref = flexctl.robustness_map(arm, lqr, payload_mass=[0.0, 0.005], poses=[END],
                                  max_workers=1)
     np.testing.assert_allclose(rm.table["sensitivity_peak_hz"], ref.table["sensitivity_peak_hz"])
+
+
+def test_pickles_without_its_solver_workspace(arm, weights):
+    import pickle
+
+    c = flexctl.design_mpc(arm, END, sample_time=TS, horizon=4, weights=weights,
+                           torque_limit=0.03)
+    a = flexctl.simulate(arm, c, flexctl.Maneuver(profile="step"), 0.02, dt_out=TS)
+    back = pickle.loads(pickle.dumps(c))
+    assert back == c and "_qp_cache" not in back.__dict__
+    b = flexctl.simulate(arm, back, flexctl.Maneuver(profile="step"), 0.02, dt_out=TS)
+    np.testing.assert_allclose(b.tau, a.tau, rtol=1e-9, atol=1e-15)
