@@ -290,6 +290,12 @@ class PlannedManeuver(Maneuver):
                                _table("torque_limit", np.broadcast_to(
                                    np.asarray(self.torque_limit, float), (2,))[None], (1, 2))[0])
 
+    def __repr__(self) -> str:
+        rigid = ("" if self.rigid_minimum_time is None
+                 else f", rigid minimum time {self.rigid_minimum_time:g} s")
+        return (f"PlannedManeuver({self.start} -> {self.end} in {self.duration:g} s, "
+                f"{self.n_intervals} samples of {self.sample_time:g} s{rigid})")
+
     @property
     def n_intervals(self) -> int:
         """Number of planned intervals N."""
