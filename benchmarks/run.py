@@ -556,53 +556,64 @@ SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "des
 def mpc(rows, quick):
     """Torque limits: the MPC and the planned maneuver on the Table I arm at 4+4 (and, unless
     quick, 8+8 and the De Luca & Siciliano arm)."""
+    from flexctl.design.mpc import LOOKAHEAD_HOLD
     from flexctl.io.files import load_arm_parameters
 
-    # (name, arm, limit in N m, MPC run in s, plan design modes): the De Luca arm is heavier
-    # (0.3 N m, a rigid minimum time of 2.4 s) and its low modes need four modes per link
-    cases = [("Table I", arm_of(4), 0.03, 4.0, 2)]
+    # (name, arm, limit in N m, MPC run in s, plan design modes, MPC weights and hold): the
+    # De Luca arm is heavier (0.3 N m, a rigid minimum time of 2.4 s): its MPC looks 1.19 s
+    # ahead with weights for its torque and tip, and its low modes need four modes per link
+    table = {"weights": None, "hold": LOOKAHEAD_HOLD}
+    cases = [("Table I", arm_of(4), 0.03, 4.0, 2, table)]
     if not quick:
-        deluca = load_arm_parameters(Path(__file__).resolve().parents[1] / "examples" / "arms"
-                                     / "deluca_siciliano_1991.toml")
-        cases += [("Table I", arm_of(8), 0.03, 4.0, 2),
-                  ("De Luca & Siciliano", flexctl.FlexibleArm(deluca), 0.3, 8.0, 2),
-                  ("De Luca & Siciliano", flexctl.FlexibleArm(deluca), 0.3, None, 4)]
+        deluca = flexctl.FlexibleArm(load_arm_parameters(
+            Path(__file__).resolve().parents[1] / "examples" / "arms"
+            / "deluca_siciliano_1991.toml"))
+        long_hold = (1,) * 4 + (2,) * 4 + (6,) * 4 + (20,) * 4 + (120,) * 4
+        cases += [("Table I", arm_of(8), 0.03, 4.0, 2, table),
+                  ("De Luca & Siciliano", deluca, 0.3, 8.0, 2, table),
+                  ("De Luca & Siciliano", deluca, 0.3, 8.0, 4, {
+                      "weights": flexctl.LQRWeights(torque=0.3, tip_error=0.003),
+                      "hold": long_hold})]
     notes = []
-    for k, (name, arm, lim, t_final, modes) in enumerate(cases):
+    for k, (name, arm, lim, t_final, modes, mpc_kw) in enumerate(cases):
         notes += _mpc_case(rows, quick, name, arm, lim, estimator=k == 0, t_final=t_final,
-                           design_modes=modes)
+                           design_modes=modes, mpc_kw=mpc_kw)
     return notes
 
 
-def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes):
-    """One arm: the integral LQR baseline, the MPC (20 moves, LOOKAHEAD_HOLD; the time of one
-    step), the plan and its tracking, on the nonlinear arm, to (0.768, 0.384) rad at 2 ms."""
-    from flexctl.design.mpc import LOOKAHEAD_HOLD
+def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes, mpc_kw):
+    """One arm: the integral LQR baseline (with the MPC's weights too when they are not the
+    presets), the MPC (20 moves; the time of one step), the plan and its tracking, on the
+    nonlinear arm, to (0.768, 0.384) rad at 2 ms."""
     from flexctl.sim.comparison import metrics
 
     end, ts = (0.768, 0.384), 2e-3
     nan, notes = float("nan"), []
     elements = "+".join(map(str, arm.params.n_elements))
     tag = f"{name} {elements}, limit {lim:g} N m"
-    for prof in ("quintic", "step") if t_final is not None else ():
+    w = mpc_kw["weights"]
+    for prof, weights in (("quintic", None), ("step", None)) + ((("step", w),) if w else ()):
         man = flexctl.Maneuver(end=end, profile=prof, duration=1.0)
-        lqr = flexctl.design_lqr(arm, pose=end, sample_time=ts, integral=True).controller()
-        tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 8.0,
+        lqr = flexctl.design_lqr(arm, weights, pose=end, sample_time=ts,
+                                 integral=True).controller()
+        tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 10.0,
                                                               torque_limit=lim), 1)
         m = metrics(r)
-        rows.append((f"{tag}, {prof}", elements, "integral LQR, anti-windup", tl, nan, r.nfev,
-                     nan))
-        notes.append(f"{tag}: integral LQR with anti-windup, {prof}: tip within 1 mm from "
+        wtag = "" if weights is None else f" ({weights!r})"
+        rows.append((f"{tag}, {prof}", elements, "integral LQR, anti-windup" + wtag, tl, nan,
+                     r.nfev, nan))
+        notes.append(f"{tag}: integral LQR with anti-windup{wtag}, {prof}: tip within 1 mm from "
                      f"{m['settling_time_s'] + man.t_end:.3f} s after the start, phi overshoot "
                      f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
                      f"{m['beta_overshoot_pct']:.1f} %")
     man = flexctl.Maneuver(end=end, profile="step")
-    kinds = [("full state", {})] if t_final is not None else []
+    kinds = [("full state", {})]
     if estimator:
         kinds.append(("Kalman filter on phi, gamma", {"measured": ("phi", "gamma")}))
     for label, kw in kinds:
-        c = flexctl.design_mpc(arm, end, sample_time=ts, horizon=20, weights=None,
-                               torque_limit=lim, hold=LOOKAHEAD_HOLD, **kw)
+        c = flexctl.design_mpc(arm, end, sample_time=ts, horizon=20, torque_limit=lim,
+                               **mpc_kw, **kw)
+        label += f", {sum(c.hold) * ts:.3g} s ahead" + ("" if w is None else f", {w!r}")
         tm, r = timed(lambda c=c: flexctl.simulate(arm, c, man, t_final, torque_limit=lim), 1)
         m, info = metrics(r), r.info["mpc"]
         rows.append((f"{tag}, step", elements, f"MPC, 20 moves, {label}", tm, nan, r.nfev, nan))
