@@ -618,8 +618,8 @@ def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes, 
         m, info = metrics(r), r.info["mpc"]
         rows.append((f"{tag}, step", elements, f"MPC, 20 moves, {label}", tm, nan, r.nfev, nan))
         # one step (estimate, QP, torque) at the samples of the run, timed alone
-        ks = np.arange(0, r.t.size - 1, 2 if quick else 1)
-        ks = ks[np.isclose(r.t[ks] / ts, np.round(r.t[ks] / ts))]
+        ks = np.arange(r.t.size - 1)
+        ks = ks[np.isclose(r.t[ks] / ts, np.round(r.t[ks] / ts))]  # the sample instants
         times, cpu = [], []
         for k in ks:
             x, xc, ref = r.x[k], r.xc[k], man(r.t[k])
@@ -637,11 +637,12 @@ def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes, 
                      f"{info['solves']} solves, {info['mean_iterations']:.2f} iterations on "
                      f"average, at most {info['max_iterations']}, {info['fallbacks']} fallbacks; "
                      f"one step (wall) median {np.median(times) * 1e3:.3f} ms, 99th percentile "
-                     f"{np.percentile(times, 99) * 1e3:.3f} ms, {np.mean(times < 5e-4):.1%} "
-                     f"under 0.5 ms; CPU time median {np.median(cpu) * 1e3:.3f} ms, largest "
+                     f"{np.percentile(times, 99) * 1e3:.3f} ms, largest "
+                     f"{times.max() * 1e3:.3f} ms, {int(np.sum(times >= 5e-4))} over 0.5 ms; "
+                     f"CPU time median {np.median(cpu) * 1e3:.3f} ms, largest "
                      f"{cpu.max() * 1e3:.3f} ms over {times.size} samples (load average "
                      f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); controller time "
-                     f"of the run {times.sum() * (2 if quick else 1):.3f} s for {t_final:g} s")
+                     f"of the run {times.sum():.3f} s for {t_final:g} s")
     tp, (plan, tracker, rep) = timed(lambda: flexctl.plan_maneuver(
         arm, (0.0, 0.0), end, torque_limit=lim, design_modes=design_modes), 1)
     tag += f", design_modes={design_modes}"
