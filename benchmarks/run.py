@@ -550,7 +550,115 @@ def print_table(rows):
 
 
 SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "design",
-            "analysis", "filters", "robust")
+            "analysis", "filters", "robust", "mpc")
+
+
+def mpc(rows, quick):
+    """Torque limits: the MPC and the planned maneuver on the Table I arm at 4+4 (and, unless
+    quick, 8+8 and the De Luca & Siciliano arm)."""
+    from flexctl.design.mpc import LOOKAHEAD_HOLD
+    from flexctl.io.files import load_arm_parameters
+
+    # (name, arm, limit in N m, MPC run in s, plan design modes, MPC weights and hold): the
+    # De Luca arm is heavier (0.3 N m, a rigid minimum time of 2.4 s): its MPC looks 1.19 s
+    # ahead with weights for its torque and tip, and its low modes need four modes per link
+    table = {"weights": None, "hold": LOOKAHEAD_HOLD}
+    cases = [("Table I", arm_of(4), 0.03, 4.0, 2, table)]
+    if not quick:
+        deluca = flexctl.FlexibleArm(load_arm_parameters(
+            Path(__file__).resolve().parents[1] / "examples" / "arms"
+            / "deluca_siciliano_1991.toml"))
+        long_hold = (1,) * 4 + (2,) * 4 + (6,) * 4 + (20,) * 4 + (120,) * 4
+        cases += [("Table I", arm_of(8), 0.03, 4.0, 2, table),
+                  ("De Luca & Siciliano", deluca, 0.3, 8.0, 2, table),
+                  ("De Luca & Siciliano", deluca, 0.3, 8.0, 4, {
+                      "weights": flexctl.LQRWeights(torque=0.3, tip_error=0.003),
+                      "hold": long_hold})]
+    notes = []
+    for k, (name, arm, lim, t_final, modes, mpc_kw) in enumerate(cases):
+        notes += _mpc_case(rows, quick, name, arm, lim, estimator=k == 0, t_final=t_final,
+                           design_modes=modes, mpc_kw=mpc_kw)
+    return notes
+
+
+def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes, mpc_kw):
+    """One arm: the integral LQR baseline (with the MPC's weights too when they are not the
+    presets), the MPC (20 moves; the time of one step), the plan and its tracking, on the
+    nonlinear arm, to (0.768, 0.384) rad at 2 ms."""
+    from flexctl.sim.comparison import metrics
+
+    end, ts = (0.768, 0.384), 2e-3
+    nan, notes = float("nan"), []
+    elements = "+".join(map(str, arm.params.n_elements))
+    tag = f"{name} {elements}, limit {lim:g} N m"
+    w = mpc_kw["weights"]
+    for prof, weights in (("quintic", None), ("step", None)) + ((("step", w),) if w else ()):
+        man = flexctl.Maneuver(end=end, profile=prof, duration=1.0)
+        lqr = flexctl.design_lqr(arm, weights, pose=end, sample_time=ts,
+                                 integral=True).controller()
+        tl, r = timed(lambda man=man, lqr=lqr: flexctl.simulate(arm, lqr, man, 10.0,
+                                                              torque_limit=lim), 1)
+        m = metrics(r)
+        wtag = "" if weights is None else f" ({weights!r})"
+        rows.append((f"{tag}, {prof}", elements, "integral LQR, anti-windup" + wtag, tl, nan,
+                     r.nfev, nan))
+        notes.append(f"{tag}: integral LQR with anti-windup{wtag}, {prof}: tip within 1 mm from "
+                     f"{m['settling_time_s'] + man.t_end:.3f} s after the start, phi overshoot "
+                     f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
+                     f"{m['beta_overshoot_pct']:.1f} %")
+    man = flexctl.Maneuver(end=end, profile="step")
+    kinds = [("full state", {})]
+    if estimator:
+        kinds.append(("Kalman filter on phi, gamma", {"measured": ("phi", "gamma")}))
+    for label, kw in kinds:
+        c = flexctl.design_mpc(arm, end, sample_time=ts, horizon=20, torque_limit=lim,
+                               **mpc_kw, **kw)
+        label += f", {sum(c.hold) * ts:.3g} s ahead" + ("" if w is None else f", {w!r}")
+        tm, r = timed(lambda c=c: flexctl.simulate(arm, c, man, t_final, torque_limit=lim), 1)
+        m, info = metrics(r), r.info["mpc"]
+        rows.append((f"{tag}, step", elements, f"MPC, 20 moves, {label}", tm, nan, r.nfev, nan))
+        # one step (estimate, QP, torque) at the samples of the run, timed alone
+        ks = np.arange(r.t.size - 1)
+        ks = ks[np.isclose(r.t[ks] / ts, np.round(r.t[ks] / ts))]  # the sample instants
+        times, cpu = [], []
+        for k in ks:
+            x, xc, ref = r.x[k], r.xc[k], man(r.t[k])
+            c.__dict__["_last"] = None
+            t0, c0 = time.perf_counter(), time.thread_time()
+            c.step(arm, float(r.t[k]), xc, x, ref)
+            cpu.append(time.thread_time() - c0)  # CPU time: without preemption by other jobs
+            times.append(time.perf_counter() - t0)
+        times, cpu = np.array(times), np.array(cpu)
+        notes.append(f"{tag}: MPC ({label}, {c.solver}), step: tip within 1 mm from "
+                     f"{m['settling_time_s']:.3f} s after the start, phi overshoot "
+                     f"{m['phi_overshoot_pct']:.1f} %, beta overshoot "
+                     f"{m['beta_overshoot_pct']:.1f} %, largest |tau| "
+                     f"{np.abs(r.tau).max(axis=0).round(6).tolist()} N m; "
+                     f"{info['solves']} solves, {info['mean_iterations']:.2f} iterations on "
+                     f"average, at most {info['max_iterations']}, {info['fallbacks']} fallbacks; "
+                     f"one step (wall) median {np.median(times) * 1e3:.3f} ms, 99th percentile "
+                     f"{np.percentile(times, 99) * 1e3:.3f} ms, largest "
+                     f"{times.max() * 1e3:.3f} ms, {int(np.sum(times >= 5e-4))} over 0.5 ms; "
+                     f"CPU time median {np.median(cpu) * 1e3:.3f} ms, largest "
+                     f"{cpu.max() * 1e3:.3f} ms over {times.size} samples (load average "
+                     f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); controller time "
+                     f"of the run {times.sum():.3f} s for {t_final:g} s")
+    tp, (plan, tracker, rep) = timed(lambda: flexctl.plan_maneuver(
+        arm, (0.0, 0.0), end, torque_limit=lim, design_modes=design_modes), 1)
+    tag += f", design_modes={design_modes}"
+    rows.append((f"{tag}, plan", elements, "plan_maneuver (bisection of LPs)", tp, nan, 0, nan))
+    tt, r = timed(lambda: flexctl.simulate(arm, tracker, plan, plan.t_end + 1.0,
+                                           torque_limit=lim), 1)
+    rows.append((f"{tag}, plan", elements, "planned maneuver tracked by the LQR", tt, nan,
+                 r.nfev, nan))
+    err = np.linalg.norm(r.tip - arm.rigid_tip_position(*end), axis=1)
+    notes.append(f"{tag}: planned maneuver {rep['duration_s']:.3f} s, the rigid arm's minimum "
+                 f"time {rep['rigid_minimum_time_s']:.3f} s (ratio {rep['ratio_to_rigid']:.3f}),"
+                 f" planned in {tp:.1f} s; tracked by the LQR with its feedforward on the "
+                 f"nonlinear arm: tip within {err[r.t >= plan.t_end - 1e-9].max() * 1e3:.3f} mm "
+                 f"of the target from the planned end on (1 s simulated after it), largest "
+                 f"|tau| {np.abs(r.tau).max(axis=0).round(6).tolist()} N m")
+    return notes
 
 
 def robust(rows, quick):
@@ -617,6 +725,8 @@ def main(argv=None) -> int:
         notes += filters(rows, repeat, args.quick)
     if "robust" in only:
         notes += robust(rows, args.quick)
+    if "mpc" in only:
+        notes += mpc(rows, args.quick)
     print(f"flexctl benchmarks, {os.cpu_count()} cores, rtol {TOL['rtol']:g}, atol {TOL['atol']:g};"
           f" converged reference: compiled RK45 at rtol {TIGHT['rtol']:g}")
     print()
