@@ -23,6 +23,13 @@ from typing import Any
 import numpy as np
 
 from .design.analysis import analyze
+from .design.certify import (
+    DEFAULT_UNCERTAINTY,
+    Certificate,
+    Requirements,
+    Uncertainty,
+    certify,
+)
 from .design.lqg import design_lqg
 from .design.lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
 from .design.sensors import Sensors
@@ -130,8 +137,14 @@ class TuningPanel:
         self._save = w.Button(description="save gains", icon="save")
         self._status = w.HTML()
         self._save.on_click(lambda _: self._on_save())
+        # a certificate takes seconds to a minute: on request, not on every slider move
+        self._certify = w.Button(description="certify", icon="check")
+        self._certify.on_click(lambda _: self._on_certify())
+        self._cert = w.HTML()
+        self.certificates: dict[str, Certificate] = {}
         controls = w.VBox(list(s.values()))
-        saving = w.HBox([self._which, self._file, self._save, self._status])
+        saving = w.VBox([w.HBox([self._which, self._file, self._save, self._certify,
+                                 self._status]), self._cert])
         self.widget = w.VBox([controls, self._verdict, self._timing, self._plot_out, self._table,
                               saving])
         self.update()
@@ -168,6 +181,9 @@ class TuningPanel:
         """Redesign from the sliders, re-simulate, redraw the responses, table and verdict."""
         t0 = time.perf_counter()
         self.controllers = self._design()
+        self.certificates = {}  # of the designs the sliders just replaced
+        if hasattr(self, "_cert"):
+            self._cert.value = ""
         maneuver = self._maneuver()
         # a shaper delays the end of the maneuver: keep the residual window after it
         t_final = max(self.t_final, float(maneuver.t_end) + RESIDUAL_WINDOW)
@@ -242,8 +258,42 @@ class TuningPanel:
         if name != "PD":
             extra["weights"] = self._weights()
             extra["operating_point"] = self._lin.operating_point
-        save_gains(path, ctrl, arm=self.arm, **extra)
+        save_gains(path, ctrl, arm=self.arm, certificate=self.certificates.get(name), **extra)
         return path
+
+    def certify(self, design: str | None = None) -> Certificate:
+        """Certify the current ``design`` over the corners of the default uncertainty set.
+
+        :func:`flexctl.certify` against a disk margin of 0.3 over the corners of
+        :data:`~flexctl.DEFAULT_UNCERTAINTY` (payload, damping, EI, delay of a sampled law,
+        five poses: 80 points, 40 for a continuous law); the
+        certificate is shown under the buttons, kept until the next slider move and saved
+        with the design's gains. ``flexctl certify GAINS`` checks the full grid.
+
+        Parameters
+        ----------
+        design : str, optional
+            ``"PD"``, ``"LQR"`` or ``"LQG"``; the one chosen in the panel by default.
+        """
+        name = (design or self._which.value).upper()
+        if name not in self.controllers:
+            raise ParameterError(f"design must be one of {list(self.controllers)}; got {design!r}")
+        uncertainty = DEFAULT_UNCERTAINTY
+        if self.controllers[name].sample_time is None:  # delays are samples of a sampled law
+            uncertainty = Uncertainty.from_dict({**uncertainty.to_dict(),
+                                                 "delay_samples": [0, 0]})
+        cert = certify(self.arm, self.controllers[name], uncertainty,
+                       Requirements(disk_margin=0.3), n_per_range=2, refine=False)
+        self.certificates[name] = cert
+        color = "#070" if cert.verdict == "robust" else "#b00"
+        self._cert.value = f"<span style='color:{color}'>{name}: {cert}</span>"
+        return cert
+
+    def _on_certify(self) -> None:
+        try:
+            self.certify()
+        except Exception as exc:  # shown in the panel, not raised into the event loop
+            self._cert.value = f"<span style='color:#b00'>not certified: {exc}</span>"
 
     def _on_save(self) -> None:
         try:

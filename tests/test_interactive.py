@@ -77,3 +77,19 @@ def test_headless_updates_print_nothing_and_torques_have_their_own_axes(panel, c
     axes = panel.figure.axes
     assert len(axes) == 4 and "tau1" in axes[2].get_ylabel() and "tau2" in axes[3].get_ylabel()
     assert "on quintic 0.5 s move" in axes[0].get_title()
+
+
+def test_certify_button_checks_the_chosen_design_and_saves_its_certificate(panel):
+    cert = panel.certify("LQR")
+    # the same verdict as flexctl.certify over the corners (continuous law: no delay items)
+    again = flexctl.certify(panel.arm, panel.controllers["LQR"], flexctl.Uncertainty.from_dict(
+        {**flexctl.DEFAULT_UNCERTAINTY.to_dict(), "delay_samples": [0, 0]}),
+        flexctl.Requirements(disk_margin=0.3), n_per_range=2, refine=False)
+    assert cert.verdict == again.verdict and len(cert.table) == len(again.table) == 8 * 5
+    assert "LQR:" in panel._cert.value and cert.verdict in panel._cert.value
+    path = panel.save("certified.json", "LQR")
+    assert flexctl.load_gains(path).certificate["verdict"] == cert.verdict
+    panel.sliders["torque"].value = panel.sliders["torque"].value * 2  # a new design
+    assert panel.certificates == {} and panel._cert.value == ""
+    with pytest.raises(flexctl.ParameterError, match="design must be one of"):
+        panel.certify("MPC")
