@@ -662,7 +662,8 @@ def _mpc_case(rows, quick, name, arm, lim, *, estimator, t_final, design_modes, 
 
 
 def robust(rows, quick):
-    """Robust design: a certificate over the default set (270 points) and one design_robust."""
+    """Robust design: a certificate over the default set, one design_robust, and a gain
+    schedule checked over the continuum."""
     from flexctl.demo import reference_designs
 
     arm = arm_of(4)
@@ -683,9 +684,22 @@ def robust(rows, quick):
         mesh=None if quick else (8, 8)), 1)
     rows.append(("design_robust", 4, f"{len(d.candidates)} candidate(s), issue set"
                  + ("" if quick else ", certified on 8+8"), td, nan, 0, nan))
+    # a gain schedule over the continuum of theta2, against frozen loops at the same count of
+    # evenly spaced angles (the baseline in this process: what the walk costs per loop)
+    sched = flexctl.design_lqr(arm, schedule=np.linspace(-np.pi, np.pi, 5))
+    tw, walk = timed(lambda: sched.stability_over(arm), 1)
+    grid = np.linspace(-np.pi, np.pi, walk.n_evaluations)
+    tg, _ = timed(lambda: sched.check_stability(arm, grid), 1)
+    rows.append(("schedule check", 4, f"5 LQR over +-pi, continuum walk ({walk.n_evaluations} "
+                 "loops)", tw, nan, 0, nan))
+    rows.append(("schedule check", 4, "the same number of evenly spaced frozen loops", tg, nan,
+                 0, nan))
     return [f"certify: demo LQG {cert.verdict} over {len(cert.table)} points; design_robust: "
             f"{d.route} {'certified' if d.certified else 'NOT certified'}, worst disk margin "
-            f"{d.certificate.table.disk_margin.min():.3g}"]
+            f"{d.certificate.table.disk_margin.min():.3g}",
+            f"schedule check: {len(walk.unstable)} unstable range(s) "
+            + ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in walk.unstable)
+            + f" rad; walk / grid of as many loops: x{tw / tg:.2f}"]
 
 
 def main(argv=None) -> int:
