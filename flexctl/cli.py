@@ -221,6 +221,9 @@ def _load_gains(paths: Sequence[Path], args: argparse.Namespace):
     from .io.gains import load_gains
 
     files = [(path, load_gains(path)) for path in paths]
+    # the certificates the files carry, for the report (stored, not re-checked)
+    args.certificates = {path: gf.certificate for path, gf in files
+                         if gf.certificate is not None}
     stored = [gf.params for _, gf in files if gf.params is not None]
     arm = load_arm(args, default=stored[0] if stored else None)
     on_arm = getattr(args, "on_arm", False)
@@ -953,7 +956,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     cmp = compare(arm, designs, maneuver, t_final, args.dt_out, torque_limit=args.torque_limit,
                   settle_band=band, residual_window=window,
                   progress=None if args.quiet else say)
-    return _compare_output(args, cmp, _verdicts(arm, cmp))
+    return _compare_output(args, cmp, _verdicts(arm, cmp), _certificate_notes(args))
+
+
+def _certificate_notes(args: argparse.Namespace) -> list[str]:
+    """One line per gains file that carries a certificate: its stored verdict, said as
+    stored (``flexctl certify`` re-checks it)."""
+    out = []
+    for path, cert in getattr(args, "certificates", {}).items():
+        n = cert.get("points", "?")
+        head = (f"{path.stem}: certificate stored in {path} (not re-checked here; 'flexctl "
+                f"certify {path}' re-checks it): {cert.get('verdict', '?')} over {n} point(s)")
+        failures = cert.get("failures") or []
+        out.append(head + (f"; {failures[0]}" if failures else ""))
+    return out
 
 
 def _verdicts(arm, cmp) -> dict[str, Any]:

@@ -103,3 +103,19 @@ def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
     assert load_gains(out).certificate["requirements"]["disk_margin"] == 0.2
     assert main(["design", "lqr", "--elements", "2", "--certify"]) == 1  # continuous, delays
     assert "needs a sampled design" in capsys.readouterr().err
+
+
+def test_compare_reports_the_certificates_gains_files_carry(files, capsys):
+    tmp, plain = files
+    certified = tmp / "lqg_cert.json"
+    assert main(["design", "lqg", "--elements", "2", "--certify", "--uncertainty",
+                 str(tmp / "set.toml"), "--out", str(certified)]) == 0
+    stored = load_gains(certified).certificate
+    capsys.readouterr()
+    assert main(["compare", "--gains", str(certified), str(plain), "--quiet"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    said = [line for line in lines if "certificate stored in" in line]
+    assert len(said) == 1  # the file without one says nothing of it
+    assert said[0].startswith(f"lqg_cert: certificate stored in {certified}")
+    assert f"{stored['verdict']} over {stored['points']} point(s)" in said[0]
+    assert "not re-checked here" in said[0] and stored["failures"][0] in said[0]
