@@ -210,14 +210,17 @@ def stability_over(
             seen[th] = A
         return seen[th]
 
-    def worst_margin(th: float) -> float:
-        return float(np.min(_margins(np.linalg.eigvals(eig(th)), sampled, margin)))
-
-    def abscissa(th: float) -> float:
+    def assess(th: float) -> tuple[float, float]:
+        """The least signed margin (> 0: stable) and max |z| or max Re(s), one eigensolve."""
         lam = np.linalg.eigvals(eig(th))
-        return float(np.max(np.abs(lam)) if sampled else np.max(lam.real))
+        return (float(np.min(_margins(lam, sampled, margin))),
+                float(np.max(np.abs(lam)) if sampled else np.max(lam.real)))
 
-    theta, marg, absc = [lo], [worst_margin(lo)], [abscissa(lo)]
+    def worst_margin(th: float) -> float:
+        return assess(th)[0]
+
+    m0, a0 = assess(lo)
+    theta, marg, absc = [lo], [m0], [a0]
     crossings: list[float] = []
     h = max_step
     for a, b in zip(stops[:-1], stops[1:]):
@@ -239,14 +242,14 @@ def stability_over(
                        for t in (0.5 * (th0 + th1), th1)):
                     break
                 h *= 0.5
-            m1 = worst_margin(th1)
+            m1, a1 = assess(th1)
             if (m1 > 0) != (marg[-1] > 0):
                 f = worst_margin
                 crossings.append(brentq(f, th0, th1, xtol=resolution)
                                  if th1 - th0 > resolution else 0.5 * (th0 + th1))
             theta.append(th1)
             marg.append(m1)
-            absc.append(abscissa(th1))
+            absc.append(a1)
             h = 2.0 * (th1 - th0)
             th0 = th1
             for t in [t for t in seen if t != th0]:  # keep memory flat on long walks

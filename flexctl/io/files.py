@@ -26,6 +26,7 @@ __all__ = [
     "load_arm_parameters",
     "save_arm_parameters",
     "read_capped",
+    "read_json_file",
     "TABLE_MAX_BYTES",
     "GAINS_MAX_BYTES",
     "DATA_MAX_BYTES",
@@ -509,3 +510,19 @@ def strict_json_loads(text: str, source: str, error: type[Exception] = Parameter
                     f"{exc.msg}") from None
     except ValueError as exc:  # e.g. an integer literal too long to convert
         raise error(f"{source}: not valid JSON: {exc}") from None
+
+
+def read_json_file(path: str | os.PathLike, limit: int, what: str,
+                   error: type[Exception] = ParameterError) -> Any:
+    """A JSON file read as gains and shaper files are: at most ``limit`` bytes, UTF-8, not
+    empty, parsed by :func:`strict_json_loads`; every failure is ``error`` naming the file."""
+    where = os.fspath(path)
+    raw = read_capped(path, limit, what, error)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{where}: cannot read {what}: not UTF-8 text ({exc.reason} "
+                    f"at byte {exc.start})") from None
+    if not text.strip():
+        raise error(f"{where}: file is empty")
+    return strict_json_loads(text, where, error)

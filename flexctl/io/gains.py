@@ -60,7 +60,11 @@ from ..errors import GainsFileError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
 from ..sim.controllers import PD, Controller
-from .files import GAINS_MAX_BYTES, atomic_write_text, read_capped, strict_json_loads
+from .files import (
+    GAINS_MAX_BYTES,
+    atomic_write_text,
+    read_json_file,
+)
 from .verdicts import VERDICT_CHOICES, check_stored_verdict, stability_section
 
 __all__ = ["SCHEMA_VERSION", "GainsFile", "save_gains", "load_gains", "register_kind", "KINDS"]
@@ -622,15 +626,7 @@ def load_gains(path: str | os.PathLike, *, verdict: str = "check") -> GainsFile:
     if verdict not in VERDICT_CHOICES:
         raise ParameterError(f"verdict must be one of {VERDICT_CHOICES}; got {verdict!r}")
     where = os.fspath(path)
-    raw = read_capped(path, GAINS_MAX_BYTES, "gains file", GainsFileError)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise GainsFileError(f"{where}: cannot read gains file: not UTF-8 text ({exc.reason} "
-                             f"at byte {exc.start})") from None
-    if not text.strip():
-        raise GainsFileError(f"{where}: file is empty")
-    doc = strict_json_loads(text, where, GainsFileError)
+    doc = read_json_file(path, GAINS_MAX_BYTES, "gains file", GainsFileError)
     try:
         gf = _parse(doc, where)
         stability = check_stored_verdict(gf.controller, gf.arm, gf.stability, gf.design_pose,

@@ -29,7 +29,11 @@ from ..design.shaping import Shaper
 from ..errors import GainsFileError, ParameterError, one_line
 from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
-from .files import TABLE_MAX_BYTES, atomic_write_text, read_capped, strict_json_loads
+from .files import (
+    TABLE_MAX_BYTES,
+    atomic_write_text,
+    read_json_file,
+)
 
 __all__ = ["SHAPER_SCHEMA_VERSION", "MAX_IMPULSES", "save_shaper", "load_shaper"]
 
@@ -149,13 +153,5 @@ def load_shaper(path: str | os.PathLike) -> Shaper:
         naming the file. No other exception class leaves this function.
     """
     where = os.fspath(path)
-    raw = read_capped(path, TABLE_MAX_BYTES, "shaper file", GainsFileError)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise GainsFileError(f"{where}: cannot read shaper file: not UTF-8 text ({exc.reason} "
-                             f"at byte {exc.start})") from None
-    if not text.strip():
-        raise GainsFileError(f"{where}: file is empty")
-    doc = strict_json_loads(text, where, GainsFileError)
+    doc = read_json_file(path, TABLE_MAX_BYTES, "shaper file", GainsFileError)
     return _parse(doc, where)[0]
