@@ -17,9 +17,10 @@ STAGES = {
              "reduction; imports no other stage",
     "sim": "the arm in closed loop over time: maneuvers, the Controller interface and PD, "
            "simulation (scipy and compiled), batch runs, results, comparison; imports model",
-    "design": "controllers, estimators and their analysis from the linear model, and the "
-              "identification stage (experiments, frequency responses, calibration); imports "
-              "model and sim",
+    "design": "controllers, estimators and their analysis from the linear model, shaping, "
+              "scheduling, synthesis, MPC, planning and certification; imports model and sim",
+    "identify": "the arm read back from records: experiments, frequency responses, "
+                "excitations, calibration and its fit check; imports model, sim and design",
     "io": "what goes to and comes from disk: gains, arm and shaper files, atomic writes, C "
           "export; imports the stages above",
     "plots": "matplotlib figures, imported lazily; imports the stages above",
@@ -55,8 +56,9 @@ def section() -> str:
     lines += ["", "Every public name is re-exported flat (`flexctl.simulate`, "
               "`flexctl.design_lqr`,", "...); the subpackages are where the code lives, "
               "`flexctl.X` is how to reach it. The", "tests mirror the folders (`tests/model/`, "
-              "`tests/sim/`, `tests/design/`, `tests/io/`,", "`tests/plots/`, and the command "
-              "line, README, notebook and layout tests at the top)."]
+              "`tests/sim/`, `tests/design/`, `tests/identify/`,",
+              "`tests/io/`, `tests/plots/`, and the command line, README, notebook and layout "
+              "tests at the top)."]
     return "\n".join(lines) + "\n"
 
 

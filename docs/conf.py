@@ -59,7 +59,7 @@ suppress_warnings = ["mystnb.unknown_mime_type", "misc.highlighting_failure"]
 
 # ------------------------------------------------ generated pages (never committed)
 GENERATED = HERE / "_generated"
-STAGES = ("model", "sim", "design", "io", "plots")
+STAGES = ("model", "sim", "design", "identify", "io", "plots")
 
 
 def _modules() -> dict[str, list[str]]:

@@ -1132,7 +1132,7 @@ def cmd_kernels(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .design.calibration import calibrate
+    from .identify.calibration import calibrate
     from .io.experiments import load_any_experiment
     from .io.files import save_arm_parameters
 

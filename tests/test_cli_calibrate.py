@@ -80,7 +80,7 @@ def test_calibrate_json_and_one_line_errors(lab, capsys):
 
 def test_calibrate_fits_a_frequency_response_file(tmp_path, capsys):
     """A swept sine's plant FRF (torque 1 to a tip accelerometer and the hub encoder)."""
-    from flexctl.design.frf import FrequencyExperiment, model_frequency_response
+    from flexctl.identify.frf import FrequencyExperiment, model_frequency_response
     from flexctl.io.experiments import save_frequency_experiment
 
     start = fc.ArmParameters(n_elements=(2, 2))

@@ -10,15 +10,16 @@ from typing import NamedTuple
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "flexctl"
-STAGES = ("model", "sim", "design", "io", "plots")
+STAGES = ("model", "sim", "design", "identify", "io", "plots")
 # What each stage may import (besides itself, flexctl.errors and flexctl.kernels, the
 # errors and the compiled-kernel store every stage shares).
 ALLOWED = {
     "model": set(),
     "sim": {"model"},
     "design": {"model", "sim"},
-    "io": {"model", "sim", "design"},
-    "plots": {"model", "sim", "design", "io"},
+    "identify": {"model", "sim", "design"},
+    "io": {"model", "sim", "design", "identify"},
+    "plots": {"model", "sim", "design", "identify", "io"},
 }
 TOP = {"errors", "kernels", "kernels_build", "paper", "demo", "interactive", "cli", "__init__",
        "__main__"}

@@ -6,7 +6,9 @@ the nonlinear arm (:mod:`.estimation`, the only module that imports filterpy), l
 closed loops (:mod:`.closed_loop`) and their robustness (:mod:`.analysis`, on the laws
 as linear systems of :mod:`.laws`, the frequency-response margin reader of :mod:`.margins`
 and the grids of :mod:`.robustness`);
-the shaping, scheduling and calibration modules join it. It may import
+input shaping, gain scheduling, H-infinity and robust synthesis, MPC and planned
+maneuvers, and certification over an uncertainty set join it (identification and calibration
+are the next stage, :mod:`flexctl.identify`). It may import
 :mod:`flexctl.model`, :mod:`flexctl.sim` and :mod:`flexctl.errors`; design code sees the
 linear model, not the model's internals.
 """

@@ -14,7 +14,7 @@ channel ``OUTPUT_INPUT_re`` and ``OUTPUT_INPUT_im`` (the complex response), or
 and ``OUTPUT_INPUT_phase`` (degrees), and optionally ``OUTPUT_INPUT_coh`` (coherence,
 0 .. 1). ``INPUT`` is ``tau1`` or ``tau2`` (the plant's response), ``d1``, ``d2`` (a torque
 added to the controller's command) or ``phi_ref``, ``beta_ref`` (the loop's reference); see
-:mod:`flexctl.design.frf`. For example ``tip_acceleration_tau1_mag``. Comment lines before
+:mod:`flexctl.identify.frf`. For example ``tip_acceleration_tau1_mag``. Comment lines before
 the header give the record's settings, ``key = value``::
 
     # pose = 0.3, 0.5          (phi, beta) in rad; required unless given on load
@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from ..design.calibration import REFERENCE_COLUMNS, Experiment
-from ..design.frf import FRF_INPUTS, FrequencyExperiment
 from ..errors import ParameterError
+from ..identify.calibration import REFERENCE_COLUMNS, Experiment
+from ..identify.frf import FRF_INPUTS, FrequencyExperiment
 from ..model.linearization import DERIVED_OUTPUTS
 from ..sim.controllers import Controller
 from ..sim.maneuver import MAX_ANGLE
@@ -178,7 +178,7 @@ def load_experiment(
     pose: tuple[float, float] | None = None,
     initial_state: dict[str, float] | None = None,
 ) -> Experiment:
-    """Read an :class:`~flexctl.design.calibration.Experiment` from a CSV file.
+    """Read an :class:`~flexctl.identify.calibration.Experiment` from a CSV file.
 
     Parameters
     ----------
@@ -194,7 +194,7 @@ def load_experiment(
         (phi, beta) in rad at ``t[0]`` if the measured columns do not give it.
     initial_state : mapping of str to float, optional
         States at ``t[0]`` other than rest at the pose (``dphi``, ``dU1_3``, ...); see
-        :class:`~flexctl.design.calibration.Experiment`. By default the arm starts at rest.
+        :class:`~flexctl.identify.calibration.Experiment`. By default the arm starts at rest.
 
     Returns
     -------
@@ -320,7 +320,7 @@ def load_frequency_experiment(
     pose: tuple[float, float] | None = None,
     sample_time: float | None = None,
 ) -> FrequencyExperiment:
-    """Read a :class:`~flexctl.design.frf.FrequencyExperiment` from a CSV file.
+    """Read a :class:`~flexctl.identify.frf.FrequencyExperiment` from a CSV file.
 
     Parameters
     ----------

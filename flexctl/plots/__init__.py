@@ -1,9 +1,9 @@
-"""Stage 5, figures: matplotlib views of results, modes and designs.
+"""Stage 6, figures: matplotlib views of results, modes and designs.
 
 Owns time-response figures (:mod:`.responses`), modal and frequency-response plots
 (:mod:`.modal`), design plots (:mod:`.design`) and calibration figures
 (:mod:`.calibration`). matplotlib is imported only when a figure is drawn. It may import
-every stage below it (model, sim, design, io); only :mod:`flexctl.paper`,
+every stage below it (model, sim, design, identify, io); only :mod:`flexctl.paper`,
 :mod:`flexctl.demo`, :mod:`flexctl.cli` and methods that draw lazily import it.
 """
 

@@ -6,8 +6,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..design.calibration import CalibrationResult
-from ..design.frf import FrequencyExperiment
+from ..identify.calibration import CalibrationResult
+from ..identify.frf import FrequencyExperiment
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import flexctl as fc
-from flexctl.design.calibration import Experiment
-from flexctl.design.frf import FrequencyExperiment
 from flexctl.errors import ParameterError
+from flexctl.identify.calibration import Experiment
+from flexctl.identify.frf import FrequencyExperiment
 from flexctl.io.experiments import (
     load_any_experiment,
     load_experiment,

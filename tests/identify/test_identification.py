@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 
 import flexctl as fc
-from flexctl.design.calibration import Experiment
-from flexctl.design.experiment import dlsim, f64, zoh
-from flexctl.design.identification import (
+from flexctl.errors import ParameterError
+from flexctl.identify.calibration import Experiment
+from flexctl.identify.experiment import dlsim, f64, zoh
+from flexctl.identify.identification import (
     design_excitation,
     frequency_response,
     measured_modes,
     mode_table,
 )
-from flexctl.errors import ParameterError
 
 TS = 1e-3
 PARAMS = fc.ArmParameters(n_elements=(3, 3), hub_inertia=3e-4, structural_damping=(2e-4, 2e-4))
@@ -86,7 +86,7 @@ def test_excitation_keeps_the_nonlinear_arm_within_the_deflection_bound():
     assert 0.9 * 2e-3 < peak < 1.1 * 2e-3
     assert exc.peak_rotation[0] > 0
     multi = design_excitation(arm, (10.0, 80.0), duration=0.25, kind="multisine")
-    assert multi.peak_deflection == pytest.approx(fc.design.identification.SMALL_DEFLECTION * 0.3)
+    assert multi.peak_deflection == pytest.approx(fc.identify.identification.SMALL_DEFLECTION * 0.3)
 
 
 def test_bands_the_record_cannot_resolve_are_refused(random_torque):
@@ -109,7 +109,7 @@ def test_a_stabilisation_diagram_keeps_the_modes_that_persist_across_orders(rand
     est = measured_modes(exp, band=(5.0, 200.0), order=(12, 16, 20), markov=200)
     orders, single, _ = zip(*est.info["stabilisation"])
     assert orders == (12, 16, 20) and 4 <= len(est) < len(single[-1])
-    model = np.sort(fc.design.identification.model_peak_frequencies(
+    model = np.sort(fc.identify.identification.model_peak_frequencies(
         PARAMS, fc.FrequencyExperiment(np.array([1.0, 2.0, 3.0]), {("phi", "tau1"): np.ones(3)},
                                        (0.3, 0.5))))
 

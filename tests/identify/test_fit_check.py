@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 import flexctl as fc
-from flexctl.design.calibration import Experiment, calibrate
-from flexctl.design.fit_check import (
+from flexctl.errors import ParameterError
+from flexctl.identify.calibration import Experiment, calibrate
+from flexctl.identify.fit_check import (
     NOISE_FACTOR,
     check_fit,
     noise_level,
     quantization_step,
 )
-from flexctl.errors import ParameterError
 
 TS = 1e-3
 COUNT = 2 * np.pi / 2**14  # one count of a 14-bit encoder, rad

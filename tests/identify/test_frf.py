@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import flexctl as fc
-from flexctl.design.calibration import Experiment, calibrate
-from flexctl.design.frf import FrequencyExperiment, model_frequency_response
-from flexctl.design.identification import frequency_experiment, model_peak_frequencies
 from flexctl.errors import ParameterError
+from flexctl.identify.calibration import Experiment, calibrate
+from flexctl.identify.frf import FrequencyExperiment, model_frequency_response
+from flexctl.identify.identification import frequency_experiment, model_peak_frequencies
 
 TS = 1e-3
 COUNT = 2 * np.pi / 2**14  # one count of a 14-bit encoder, rad

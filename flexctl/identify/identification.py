@@ -6,7 +6,7 @@ Non-parametric tools that need no model, to check data before :func:`flexctl.cal
   estimated from time data by Welch's averaged (cross) spectra (:func:`scipy.signal.csd`):
   :math:`\hat G = \hat S_{u y} / \hat S_{u u}` (the H1 estimator) with its coherence.
   :func:`frequency_experiment` makes such estimates a
-  :class:`~flexctl.design.frf.FrequencyExperiment` that :func:`flexctl.calibrate` fits: from
+  :class:`~flexctl.identify.frf.FrequencyExperiment` that :func:`flexctl.calibrate` fits: from
   a torque in an open-loop record, or from the reference of a closed-loop record (the loop's
   response: the reference is noise-free and uncorrelated with the sensor noise, so the H1
   estimate is unbiased).

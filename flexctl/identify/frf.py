@@ -1,7 +1,7 @@
 r"""Measured frequency responses as calibration data: :class:`FrequencyExperiment`.
 
 A frequency response (FRF) is a complex gain per frequency from one input to one measured
-signal, from a swept sine or a Welch/CSD estimate (:func:`flexctl.design.identification.
+signal, from a swept sine or a Welch/CSD estimate (:func:`flexctl.identify.identification.
 frequency_experiment`). The model's prediction is the linearisation of the arm at the
 experiment's pose (:func:`flexctl.linearize`); what the record means is set by each channel's
 **input**:
@@ -78,7 +78,7 @@ def finite_column(src: str, label: str, values: Any, n: int | None, *, per: str 
                    against: str = "f", complex_: bool = False) -> np.ndarray:
     """A read-only 1-D array of finite numbers, ``n`` long unless None.
 
-    The one check of a record's columns (here and in :mod:`flexctl.design.calibration`):
+    The one check of a record's columns (here and in :mod:`flexctl.identify.calibration`):
     errors name the source, ``label`` and the first bad row; ``per`` is what one entry
     is (a value, a sample), ``against`` the column whose length ``n`` is.
     """

@@ -18,10 +18,10 @@ wrong parameter), so the fit here re-simulates the experiment the way it was run
   large residuals and correlated, unidentifiable estimates. Start such a fit from the modes of
   :func:`flexctl.measured_modes`, or record in closed loop.
 
-A **measured frequency response** (:class:`~flexctl.design.frf.FrequencyExperiment`, from a
-swept sine or :func:`flexctl.design.identification.frequency_experiment`) is compared with the
+A **measured frequency response** (:class:`~flexctl.identify.frf.FrequencyExperiment`, from a
+swept sine or :func:`flexctl.identify.identification.frequency_experiment`) is compared with the
 linearisation's response at its pose by the logarithm of their ratio (log-magnitude and
-phase, :func:`flexctl.design.frf.frf_residual`); its channels are plant responses (torque
+phase, :func:`flexctl.identify.frf.frf_residual`); its channels are plant responses (torque
 inputs) or, under a recorded controller, the loop's. It mixes freely with time series.
 
 With ``model="nonlinear"`` (the default ``"auto"`` takes it whenever it applies) a closed-loop
@@ -52,7 +52,7 @@ Parameters with no effect on the data, or pairs whose estimates are correlated b
 :data:`CORRELATION_LIMIT` with either standard error above :data:`SEPARATION_LIMIT`, are
 reported as not (separately) identifiable.
 
-Every fit is then checked against the data's own noise (:mod:`flexctl.design.fit_check`):
+Every fit is then checked against the data's own noise (:mod:`flexctl.identify.fit_check`):
 it passes when every time-series channel's RMS residual is at most :data:`NOISE_FACTOR` (10)
 times the noise its data allow (a stated ``noise``, else the larger of the quantisation step
 over sqrt(12) and the white noise estimated from the record). A fit that does not is a failed
@@ -71,6 +71,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
+from ..design.sensors import Sensors
 from ..errors import DesignError, ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.linearization import linearize, output_function
@@ -88,7 +89,6 @@ from .experiment import (
 )
 from .fit_check import NOISE_FACTOR, FitCheck, check_fit, check_noise
 from .frf import FrequencyExperiment, frf_residual, model_frequency_response
-from .sensors import Sensors
 
 __all__ = [
     "Experiment",
@@ -227,7 +227,7 @@ def predict(params: ArmParameters, experiment: Experiment | FrequencyExperiment,
         The arm to simulate.
     experiment : Experiment or FrequencyExperiment
         A frequency response is predicted by the linearisation at its pose
-        (:func:`flexctl.design.frf.model_frequency_response`; ``model`` is ignored).
+        (:func:`flexctl.identify.frf.model_frequency_response`; ``model`` is ignored).
     model : {"auto", "linear", "nonlinear"}
         ``"linear"``: the linearised plant at the experiment's pose (see the module
         docstring). ``"nonlinear"``: :func:`flexctl.simulate` of the nonlinear arm in closed
@@ -389,7 +389,7 @@ class CalibrationResult:
         parameters carry no standard error (nan) and are not identified.
     check : FitCheck or None
         Each time-series channel's residual against its noise
-        (:func:`flexctl.design.fit_check.check_fit`).
+        (:func:`flexctl.identify.fit_check.check_fit`).
     failure : str
         Why the fit failed and what to try next ("" for a fit that passed).
     warnings : tuple of str
@@ -599,7 +599,7 @@ def calibrate(
         and the mesh (``n_elements``) is the model's.
     experiments : Experiment, FrequencyExperiment, or a sequence of them
         One or several experiments, at the same or different poses: time series and
-        measured frequency responses (:class:`~flexctl.design.frf.FrequencyExperiment`,
+        measured frequency responses (:class:`~flexctl.identify.frf.FrequencyExperiment`,
         compared by log-magnitude and phase with the linearisation at its pose) mixed freely.
     fit : sequence of str or comma-separated str
         Parameters to fit, from :func:`fit_names`: any float field of
@@ -623,7 +623,7 @@ def calibrate(
     init : {"auto", "start", "modes"}
         Where the fit starts. ``"start"``: at ``params``. ``"modes"``: first match the
         model's natural frequencies to the resonance peaks of the frequency responses and
-        open-loop records (:func:`flexctl.design.identification.modal_start`; damping and
+        open-loop records (:func:`flexctl.identify.identification.modal_start`; damping and
         friction stay at their start; a structural damping fitted from zero starts at 1 %
         damping of the lowest measured mode), then fit everything from there. Far from the arm a
         response fit can stop in a wrong minimum (a model resonance locked onto the wrong
@@ -634,7 +634,7 @@ def calibrate(
     noise : mapping of str to float, optional
         Noise standard deviation per channel name (``phi``, ``tau1``, ...; SI units) that
         replaces the one estimated from the records in the check of the fit (see the module
-        docstring and :mod:`flexctl.design.fit_check`).
+        docstring and :mod:`flexctl.identify.fit_check`).
 
     Returns
     -------

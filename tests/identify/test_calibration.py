@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import flexctl as fc
-from flexctl.design.calibration import (
+from flexctl.errors import DesignError, ParameterError
+from flexctl.identify.calibration import (
     Experiment,
     _Param,
     _uncertainty,
@@ -14,7 +15,6 @@ from flexctl.design.calibration import (
     fit_names,
     predict,
 )
-from flexctl.errors import DesignError, ParameterError
 
 TS = 1e-3
 COUNT = 2 * np.pi / 2**14  # one count of a 14-bit encoder, rad
@@ -305,7 +305,7 @@ def test_a_marginal_linear_loop_whose_record_re_simulates_finite_is_fitted_with_
     theta, dtheta, _ = man(res.t)
     exp = Experiment(res.t, res.tau, {"phi": enc[:, 0], "beta": enc[:, 1]}, controller=pd,
                      reference=np.hstack((theta, dtheta)), source="undamped")
-    from flexctl.design.experiment import closed_loop_matrix
+    from flexctl.identify.experiment import closed_loop_matrix
 
     radius = np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(fc.FlexibleArm(start), exp))))
     assert radius > 1.0  # the linear loop of the start is not stable

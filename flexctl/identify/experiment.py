@@ -1,8 +1,8 @@
 """A time-series record of the arm, and the sampled linear loop it is replayed on.
 
 :class:`Experiment` (a record: time, inputs, readings, the controller and pose of the
-run) and :func:`closed_loop_matrix` are shared by calibration (:mod:`flexctl.design.calibration`,
-which re-exports them) and identification (:mod:`flexctl.design.identification`), with the
+run) and :func:`closed_loop_matrix` are shared by calibration (:mod:`flexctl.identify.calibration`,
+which re-exports them) and identification (:mod:`flexctl.identify.identification`), with the
 sampled-data helpers both use: :func:`zoh`, :func:`dlsim`, :func:`f64` and
 :func:`state_feedback_law`. Both of those modules import this one; it imports neither.
 """
