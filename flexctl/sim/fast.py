@@ -58,6 +58,8 @@ from .loop import (
     FAIL_NONFINITE,
     FAIL_STEP,
     FAIL_STOPPED,
+    LawArrays,
+    LawConstants,
     accelerations,
     continuous_law,
     ff_constants,
@@ -75,7 +77,7 @@ from .loop import (
 )
 from .maneuver import PROFILES, Maneuver, segments
 from .methods import COMPILED_METHODS, resolve_method
-from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
+from .results import MAX_NFEV, MIN_STEP, RunArguments, SimulationResult, check_run
 from .workers import watch_kernel
 
 __all__ = [
@@ -87,6 +89,8 @@ __all__ = [
     "checked_law",
     "rigid_feedforward",
     "simulate_fast",
+    "run_compiled",
+    "law_arrays",
 ]
 
 
@@ -151,8 +155,8 @@ _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 
 
 @njit(cache=True)
-def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
-              nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD, guard):
+def _interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
+              nx, LW, LS, man, lim, hold, tau, guard):
     """Integrate from t0 to t1 as solve_ivp(RK45) does; y becomes y(t1) (dense output).
 
     Writes y(tev[k]) into Yev[k]. Returns (nfev, status, t): status 0 on
@@ -160,12 +164,13 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     stop the run (Ctrl-C); ``guard[1]`` is the budget of right-hand-side calls left;
     ``guard[2]`` the smallest step in s.
     """
+    A, B, C, E, PD = _A, _B, _C, _E, _PD  # the tableau: constants of the compiled code
     ny = y.size
     S, W = rhs_scratch(nx, ny, LW)
     K = np.empty((7, ny))
     ynew, ytmp, scale, Q = np.empty(ny), np.empty(ny), np.empty(ny), np.empty((ny, 4))
     f = np.empty(ny)
-    rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
+    rhs(P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
     nfev = 1
     for i in range(ny):  # a non-finite start would make every step size NaN
         if not math.isfinite(f[i]):
@@ -181,7 +186,7 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         return nfev, FAIL_NONFINITE if not math.isfinite(d1) else FAIL_STEP, t0
     for i in range(ny):
         ytmp[i] = y[i] + h0 * f[i]
-    rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, K[1])
+    rhs(P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, K[1])
     nfev += 1
     for i in range(ny):
         ynew[i] = K[1, i] - f[i]
@@ -222,14 +227,14 @@ def _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     for j in range(s):
                         acc += K[j, i] * A[s, j]
                     ytmp[i] = y[i] + acc * h
-                rhs(kind, P, dims, t + C[s] * h, ytmp, nx, LW, LS, man, lim, hold, tau, S, W,
+                rhs(P, dims, t + C[s] * h, ytmp, nx, LW, LS, man, lim, hold, tau, S, W,
                      K[s])
             for i in range(ny):
                 acc = 0.0
                 for j in range(6):
                     acc += K[j, i] * B[j]
                 ynew[i] = y[i] + h * acc
-            rhs(kind, P, dims, t + h, ynew, nx, LW, LS, man, lim, hold, tau, S, W, K[6])
+            rhs(P, dims, t + h, ynew, nx, LW, LS, man, lim, hold, tau, S, W, K[6])
             nfev += 6
             err = 0.0
             for i in range(ny):
@@ -286,8 +291,8 @@ def _copy(src, dst):
         dst[i] = src[i]
 
 
-def _integrate(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man, lim,
-               hold, tau, A, B, C, E, PD, ws, guard):
+def _integrate(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man, lim,
+               hold, tau, ws, guard):
     """One interval with the integrator that ``ws`` names: RK45 for an integer, Radau IIA
     for Radau's workspace (:func:`flexctl.sim.implicit.workspace`, a tuple).
 
@@ -299,19 +304,19 @@ def _integrate(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW,
 
 
 @overload(_integrate)
-def _integrate_by_type(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
-                       man, lim, hold, tau, A, B, C, E, PD, ws, guard):
+def _integrate_by_type(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
+                       man, lim, hold, tau, ws, guard):
     if isinstance(ws, types.BaseTuple):
-        def radau(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
-                  lim, hold, tau, A, B, C, E, PD, ws, guard):
-            return implicit.radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol,
+        def radau(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man,
+                  lim, hold, tau, ws, guard):
+            return implicit.radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol,
                                            max_step, nx, LW, LS, man, lim, hold, tau, ws, guard)
         return radau
 
-    def rk45(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man, lim,
-             hold, tau, A, B, C, E, PD, ws, guard):
-        return _interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
-                         man, lim, hold, tau, A, B, C, E, PD, guard)
+    def rk45(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS, man, lim,
+             hold, tau, ws, guard):
+        return _interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step, nx, LW, LS,
+                         man, lim, hold, tau, guard)
     return rk45
 
 
@@ -334,8 +339,8 @@ def _restart_by_type(ws):
 
 
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
-def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, lim,
-         A, B, C, E, PD, Y, XC, TAU, ws, guard):
+def _run(P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, lim,
+         Y, XC, TAU, ws, guard):
     """Whole closed loop on the grid t_out; returns (nfev, status, t_fail).
 
     Continuous laws integrate z = (x, x_c) together, as solve_ivp does in
@@ -346,7 +351,7 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
     (:func:`flexctl.sim.implicit.radau_interval`), which keeps its Jacobian, factors and
     step size there from one sample to the next.
     """
-    nx, nc, ny = x0.size, xc0.size, LW[8].shape[0]
+    nx, nc, ny = x0.size, xc0.size, LW.Cm.shape[0]
     nw = nx + ny + 12
     tau, w, v = np.zeros(2), np.zeros(nw), np.zeros(2)
     N = t_out.size
@@ -373,9 +378,8 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
                 tev[i - i0] = min(max(t_out[i], t0), t1)
             if k > 0:  # past a kink of the reference: a new solve, as on the scipy path
                 _restart(ws)
-            nf, status, t = _integrate(kind, P, dims, z, t0, t1, tev, Z[i0:i1], rtol, atol,
-                                       max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E,
-                                       PD, ws, guard)
+            nf, status, t = _integrate(P, dims, z, t0, t1, tev, Z[i0:i1], rtol, atol,
+                                       max_step, nx, LW, LS, man, lim, hold, tau, ws, guard)
             nfev += nf
             guard[1] -= nf
             if status < 0:
@@ -412,9 +416,8 @@ def _run(kind, P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS,
             tev = np.empty(i1 - i0)
             for i in range(i0, i1):
                 tev[i - i0] = min(max(t_out[i], t0), t1)
-            nf, status, t = _integrate(kind, P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
-                                       max_step, nx, LW, LS, man, lim, hold, tau, A, B, C, E, PD,
-                                       ws, guard)
+            nf, status, t = _integrate(P, dims, x, t0, t1, tev, Y[i0:i1], rtol, atol,
+                                       max_step, nx, LW, LS, man, lim, hold, tau, ws, guard)
             nfev += nf
             guard[1] -= nf
             if status < 0:
@@ -487,8 +490,9 @@ def supports(controller: Controller, arm: FlexibleArm | None = None) -> bool:
     return checked_law(controller, probe)[0] is not None
 
 
-def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndarray):
-    """The tuple of arrays and the scalars the kernels read for ``law``."""
+def law_arrays(law: CompiledLaw, arm: FlexibleArm,
+               t_final: float) -> tuple[LawArrays, LawConstants]:
+    """The named arrays and constants the kernels read for ``law`` (``LW``, ``LS``)."""
     p = law.n_y
     Df = np.eye(2) if law.feedforward else np.zeros((2, 2))
     Dw = np.hstack((law.Dx, law.Dy, law.Dr, Df, law.Dg))  # w = (x, y, r, tau_ff, g(r))
@@ -509,12 +513,16 @@ def _law_arrays(law: CompiledLaw, arm: FlexibleArm, t_final: float, lim: np.ndar
         flat = np.concatenate([np.array([G, n, p, form, 0.0, 0.0, 0.0, 0.0])] + [
             np.ravel(a) for a in (obs.points, obs.selector, obs.A, obs.B, obs.C, obs.D, obs.L,
                                   obs.M, obs.K, obs.x0, obs.u0, obs.y0, obs.Pr)])
-    LW = tuple(_f64(a) for a in (law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm,
-                                  NT, law.limit, law.schedule_points, law.schedule_selector,
-                                  law.schedule_gains)) + (flat if obs is None else _f64(flat),)
-    LS = _f64([interval, law.quantization, law.n_quantized, float(law.uses_feedforward),
-               *ff_constants(arm), float(law.uses_gravity), *gravity_constants(arm),
-               float(law.uses_feedforward and arm.g != 0.0), *sag_constants(arm)])
+    LW = LawArrays(*(_f64(a) for a in (
+        law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm, NT, law.limit,
+        law.schedule_points, law.schedule_selector, law.schedule_gains)),
+        observer=flat if obs is None else _f64(flat))
+    LS = LawConstants(
+        noise_interval=float(interval), quantization=float(law.quantization),
+        n_quantized=int(law.n_quantized), feedforward=bool(law.uses_feedforward),
+        feedforward_constants=_f64(ff_constants(arm)), gravity=bool(law.uses_gravity),
+        gravity_constants=_f64(gravity_constants(arm)),
+        sag=bool(law.uses_feedforward and arm.g != 0.0), sag_constants=_f64(sag_constants(arm)))
     return LW, LS
 
 
@@ -602,15 +610,23 @@ def simulate_fast(
         raise ParameterError(f"the compiled path integrates with {' or '.join(COMPILED_METHODS)}"
                              f" (or 'auto') only; got method={method!r}")
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
-                    max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
+                    max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev,
+                    modes=modes)
     method = resolve_method(method, arm, controller, maneuver, x0, modes)
-    if arm.g != 0.0 and modes is not None:
-        raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
-                             "simulate the full model (modes=None)")
     law, why = checked_law(controller, arm, run.t_out[-1])
     if law is None:
         raise ParameterError(f"the compiled path cannot run {type(controller).__name__} (neither "
                              f"static state-feedback nor a checked compiled_law): {why}")
+    return run_compiled(arm, controller, law, maneuver, run, modes=modes, max_nfev=max_nfev,
+                        method=method)
+
+
+def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
+                 maneuver: Maneuver, run: RunArguments, *, modes: int | tuple[int, int] | None,
+                 max_nfev: int, method: str) -> SimulationResult:
+    """The compiled run of arguments already checked (:func:`~flexctl.sim.results.check_run`)
+    with the law :func:`checked_law` returned and a resolved ``method``; what
+    :func:`simulate_fast` and :func:`flexctl.simulate` share, so neither checks twice."""
     rtol, atol, max_step, x0, t_out = run.rtol, run.atol, run.max_step, run.x0, run.t_out
     n_out = t_out.size
     lim = np.full(2, np.inf) if run.limit is None else run.limit
@@ -624,7 +640,7 @@ def simulate_fast(
         dims = dims.astype(np.int32)  # int32: the modal kernel (see _accel)
         y0 = red.reduce(x0)
         law = law.reduced(np.kron(np.eye(2), red.T))  # x = blockdiag(T, T) y
-    LW, LS = _law_arrays(law, arm, float(t_out[-1]), lim)
+    LW, LS = law_arrays(law, arm, float(t_out[-1]))
     Y, XC, tau = np.zeros((n_out, y0.size)), np.zeros((n_out, xc0.size)), np.zeros((n_out, 2))
     Ts = -1.0 if controller.sample_time is None else float(controller.sample_time)
     guard = np.array([0.0, float(max_nfev), MIN_STEP])
@@ -633,9 +649,9 @@ def simulate_fast(
     nz = y0.size + (xc0.size if Ts <= 0.0 else 0)
     ws = implicit.workspace(nz, y0.size // 2) if method == "Radau" else 0
     nfev, status, t_fail = _interruptible(
-        _run, int(dims[0]), P, dims, _f64(y0), _f64(xc0), t_out,
+        _run, P, dims, _f64(y0), _f64(xc0), t_out,
         segments(maneuver, float(t_out[-1])), Ts, rtol, atol,
-        float(max_step), LW, LS, _maneuver_array(maneuver), lim, _A, _B, _C, _E, _PD, Y, XC,
+        float(max_step), LW, LS, _maneuver_array(maneuver), lim, Y, XC,
         tau, ws, guard,  # the guard last: _interruptible sets it
     )
     if status < 0:

@@ -163,7 +163,7 @@ def _solve(Jb, LU, piv, mu, nq, r, out, u):
 
 # ------------------------------------------------------------------ kernels
 @njit(cache=True)
-def _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, ytmp, ftmp):
+def _jacobian(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, ytmp, ftmp):
     """Forward-difference rows below dq/dt = v of the Jacobian at (t, y) into ``Jb``."""
     ny, nq = y.size, nx // 2
     for j in range(ny):
@@ -172,7 +172,7 @@ def _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
         d = math.sqrt(_EPS) * max(abs(y[j]), 1.0)
         ytmp[j] = y[j] + d
         d = ytmp[j] - y[j]  # the step actually taken
-        loop.rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
+        loop.rhs(P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
         for k in range(ny - nq):
             Jb[k, j] = (ftmp[nq + k] - f[nq + k]) / d
         ytmp[j] = y[j]
@@ -211,7 +211,7 @@ def restart(ws):
 
 
 @njit(cache=True)
-def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
+def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                    nx, LW, LS, man, lim, hold, tau, ws, guard):
     """Integrate from t0 to t1 as solve_ivp(Radau) does; y becomes y(t1).
 
@@ -234,7 +234,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     Z, Z0, Wt, F, dW = (np.zeros((3, ny)), np.zeros((3, ny)), np.zeros((3, ny)),
                         np.zeros((3, ny)), np.zeros((3, ny)))
     Q, ynew, y_old = np.zeros((ny, 3)), np.empty(ny), np.empty(ny)
-    loop.rhs(kind, P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
+    loop.rhs(P, dims, t0, y, nx, LW, LS, man, lim, hold, tau, S, W, f)
     nfev = 1
     for i in range(ny):
         if not math.isfinite(f[i]):
@@ -251,7 +251,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             return nfev, loop.FAIL_NONFINITE if not math.isfinite(d1) else loop.FAIL_STEP, t0
         for i in range(ny):
             ytmp[i] = y[i] + h0 * f[i]
-        loop.rhs(kind, P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
+        loop.rhs(P, dims, t0 + h0, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, ftmp)
         nfev += 1
         for i in range(ny):
             err[i] = ftmp[i] - f[i]
@@ -266,7 +266,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         st[_HAVE_J] = 0.0
     st[_H_OLD], st[_ERR_OLD] = -1.0, -1.0  # the torque may have jumped: no history
     if st[_HAVE_J] == 0.0:
-        nfev += _jacobian(kind, P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
+        nfev += _jacobian(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
                           ytmp, ftmp)
         st[_NJEV] += 1
         st[_HAVE_J], st[_CURRENT_JAC], st[_HAVE_LU] = 1.0, 1.0, 0.0
@@ -334,7 +334,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     for s in range(3):
                         for i in range(ny):
                             ytmp[i] = y[i] + Z[s, i]
-                        loop.rhs(kind, P, dims, t + h * C[s], ytmp, nx, LW, LS, man, lim, hold,
+                        loop.rhs(P, dims, t + h * C[s], ytmp, nx, LW, LS, man, lim, hold,
                                   tau, S, W, F[s])
                     nfev += 3
                     for s in range(3):
@@ -377,7 +377,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 if not converged:
                     if st[_CURRENT_JAC] != 0.0:
                         break
-                    nfev += _jacobian(kind, P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau,
+                    nfev += _jacobian(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau,
                                       S, W, Jb, ytmp, ftmp)
                     st[_NJEV] += 1
                     st[_CURRENT_JAC] = 1.0
@@ -400,7 +400,7 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             if rejected and err_norm > 1.0:
                 for i in range(ny):
                     ytmp[i] = y[i] + err[i]
-                loop.rhs(kind, P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+                loop.rhs(P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
                 nfev += 1
                 for i in range(ny):
                     ytmp[i] = fnew[i] + ftmp[i]
@@ -423,10 +423,10 @@ def radau_interval(kind, P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             factor = 1.0
         else:
             h_lu = -1.0
-        loop.rhs(kind, P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+        loop.rhs(P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
         nfev += 1
         if recompute_jac:
-            nfev += _jacobian(kind, P, dims, t_new, ynew, fnew, nx, LW, LS, man, lim, hold, tau,
+            nfev += _jacobian(P, dims, t_new, ynew, fnew, nx, LW, LS, man, lim, hold, tau,
                               S, W, Jb, ytmp, ftmp)
             st[_NJEV] += 1
             st[_CURRENT_JAC] = 1.0

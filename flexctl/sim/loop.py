@@ -17,6 +17,7 @@ neither imports the other's module for them.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, types
@@ -32,10 +33,58 @@ __all__ = [
     "FAIL_STEP", "FAIL_NONFINITE", "FAIL_STOPPED", "FAIL_BUDGET",
     "pack_arm", "velocity_terms", "solve_mass", "accelerations", "accel_full", "solve_full_kernel",
     "measure", "law_torque", "law_state", "continuous_law", "rhs", "rms", "rhs_scratch",
-    "ff_constants", "sag_constants", "rigid_feedforward",
+    "ff_constants", "sag_constants", "rigid_feedforward", "LawArrays", "LawConstants",
+    "ARM_PARTS",
 ]
 
 _HEADER = 8  # l1, Gamma, J1, J2, a1, a2, c1, c2
+
+#: The parts of ``P`` after its header, in order (:func:`pack_arm`); ``dims`` holds the sizes
+#: (kind, n, m, has_s1, has_s2, stiffening) and then the offset in ``P`` of each part, read
+#: by the kernels through the names below, so no kernel counts the layout itself.
+ARM_PARTS = ("M1", "X1", "M2", "X2", "bu", "K1", "K2", "tail", "Ks1", "Ks2", "R1", "R2", "G1",
+             "G2")
+_N_SIZES = 6
+(O_M1, O_X1, O_M2, O_X2, O_BU, O_K1, O_K2, O_TAIL, O_KS1, O_KS2, O_R1, O_R2, O_G1,
+ O_G2) = range(_N_SIZES, _N_SIZES + len(ARM_PARTS))
+
+class LawArrays(NamedTuple):
+    """The arrays of a :class:`~flexctl.sim.linear.CompiledLaw` as the kernels read them
+    (``LW``; built by :func:`flexctl.sim.fast.law_arrays`). ``w = (x, y, r, tau_ff, g(r))``
+    is the law's input: state, readings, reference (6,), rigid feedforward (2,) and gravity
+    features (4,)."""
+
+    Cc: np.ndarray  #: (2, n_c) torque from the law's state
+    Dw: np.ndarray  #: (2, n_w) torque from w
+    d0: np.ndarray  #: (2,) constant torque
+    Ac: np.ndarray  #: (n_c, n_c) law state from itself
+    Bw: np.ndarray  #: (n_c, n_w) law state from w
+    Bu: np.ndarray  #: (n_c, 2) law state from the applied (limited) torque
+    Bv: np.ndarray  #: (n_c, 2) law state from the commanded torque
+    b0: np.ndarray  #: (n_c,) constant
+    Cm: np.ndarray  #: (n_y, n_x + n_c + 2) readings from (x, x_c, applied torque)
+    noise: np.ndarray  #: (K, n_y) reading noise, one row per noise interval
+    limit: np.ndarray  #: (2,) the law's own torque limit in N m
+    schedule_points: np.ndarray  #: (G,) scheduling values of a gain schedule (G = 0: none)
+    schedule_selector: np.ndarray  #: (n_x,) sigma = selector . x
+    schedule_gains: np.ndarray  #: (G, 2, n_x + 6) gains on (x, r) at the points
+    observer: np.ndarray  #: a scheduled observer, flat (:func:`_obs_offsets`); int64 if none
+
+
+class LawConstants(NamedTuple):
+    """The law's scalars and the arm's constants it reads (``LS``;
+    :func:`flexctl.sim.fast.law_arrays`)."""
+
+    noise_interval: float  #: s, the interval the noise rows hold
+    quantization: float  #: encoder step in rad (0: none)
+    n_quantized: int  #: the first readings quantised
+    feedforward: bool  #: the rigid-arm computed torque is added
+    feedforward_constants: np.ndarray  #: (4,) :func:`ff_constants`
+    gravity: bool  #: the law reads gravity features
+    gravity_constants: np.ndarray  #: (6,) :func:`flexctl.sim.linear.gravity_constants`
+    sag: bool  #: the feedforward under gravity, at the reference's static deflection
+    sag_constants: np.ndarray  #: (46,) :func:`sag_constants`
+
 
 # Failure codes of the compiled integrator (status < 0).
 FAIL_STEP, FAIL_NONFINITE, FAIL_STOPPED, FAIL_BUDGET = -1, -2, -3, -4
@@ -59,7 +108,9 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
         :func:`flexctl.model.fem.rotation_recovery`) and each link's element
         geometric matrix (4, 4) follow, raveled.
     dims : ndarray, int64
-        ``(kind = 0, n, m, has_s1, has_s2, stiffening)``.
+        ``(kind = 0, n, m, has_s1, has_s2, stiffening)``, then the offset in ``P`` of
+        each of :data:`ARM_PARTS` (``dims[O_M1]``, ...; the parts of geometric
+        stiffening start at the end of ``P`` without it).
     """
     p = arm.params
     (a1, a2), (c1, c2) = p.structural_damping, p.joint_damping
@@ -69,29 +120,25 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
     bu = np.zeros(n) if has1 else arm.K_slope / arm.k_slope
     tail = [arm.Jh2, arm.Jp, arm.g, *arm.friction, arm.friction_velocity,
             k1[n, n] if has1 else 0.0, k2[m, m] if has2 else 0.0]
-    parts = [np.asarray(head, float), arm.M1, arm.X1, arm.M2, arm.X2, bu,
-             k1[:n, :n].ravel(), k2[:m, :m].ravel(), np.asarray(tail, float),
+    parts = [arm.M1, arm.X1, arm.M2, arm.X2, bu, k1[:n, :n], k2[:m, :m], tail,
              k1[:n, n] if has1 else np.zeros(n), k2[:m, m] if has2 else np.zeros(m)]
     stiff = arm.shortening is not None
     if stiff:
         (ei1, ei2), (l1, l2) = p.flexural_rigidity, p.length
-        parts += [fem.rotation_recovery(ei1, l1, n, has1).ravel(),
-                  fem.rotation_recovery(ei2, l2, m, has2).ravel(),
-                  fem.element_geometric_matrix(l1 / n).ravel(),
-                  fem.element_geometric_matrix(l2 / m).ravel()]
-    return (np.ascontiguousarray(np.concatenate(parts)),
-            np.array([0, n, m, int(has1), int(has2), int(stiff)], np.int64))
+        parts += [fem.rotation_recovery(ei1, l1, n, has1), fem.rotation_recovery(ei2, l2, m, has2),
+                  fem.element_geometric_matrix(l1 / n), fem.element_geometric_matrix(l2 / m)]
+    flat = [np.ravel(np.asarray(a, float)) for a in parts]
+    flat += [np.zeros(0)] * (len(ARM_PARTS) - len(flat))  # no stiffening: empty parts
+    offsets = _HEADER + np.concatenate(([0], np.cumsum([a.size for a in flat])[:-1]))
+    return (np.ascontiguousarray(np.concatenate([np.asarray(head, float), *flat])),
+            np.concatenate(([0, n, m, int(has1), int(has2), int(stiff)], offsets)).astype(np.int64))
 
 
 # ----------------------------------------------------------------- kernels
 @njit(cache=True)
 def _stiff_offsets(dims):
     """Offsets in P of R1, R2, link 1's and link 2's element geometric matrices."""
-    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
-    o = _HEADER + 4 * n + 3 * m + n * n + m * m + 8  # past M1..X2, bu, K1, K2, tail, K_s1, K_s2
-    o2 = o + 2 * n * (n + has1)
-    o3 = o2 + 2 * m * (m + has2)
-    return o, o2, o3, o3 + 16
+    return dims[O_R1], dims[O_R2], dims[O_G1], dims[O_G2]
 
 
 @njit(cache=True)
@@ -176,12 +223,12 @@ def _lengths(P, dims, q):
 def _abscissae(P, dims, de1, de2):
     """``X - delta`` of both links' nodes and link 1's shortened length."""
     n, m = dims[1], dims[2]
-    o = _HEADER
+    o1, o2 = dims[O_X1], dims[O_X2]
     X1, X2 = np.empty(n), np.empty(m)
     for i in range(n):
-        X1[i] = P[o + n + i] - de1[i]
+        X1[i] = P[o1 + i] - de1[i]
     for j in range(m):
-        X2[j] = P[o + 2 * n + m + j] - de2[j]
+        X2[j] = P[o2 + j] - de2[j]
     return X1, X2, X1[n - 1]
 
 
@@ -198,8 +245,7 @@ def _stiffening_forces(P, dims, q, dq, h, X1, X2, l1, R1, R2, ge1, r1, ge2, r2):
     n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
     ib = n + m + has1 + has2
     ip = ib + 1
-    o = _HEADER
-    M1, M2, gam = P[o : o + n], P[o + 2 * n : o + 2 * n + m], P[1]
+    M1, M2, gam = P[dims[O_M1] : dims[O_M1] + n], P[dims[O_M2] : dims[O_M2] + m], P[1]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     dphi, dbeta = dq[ip], dq[ib]
@@ -242,14 +288,12 @@ def _stiffening_forces(P, dims, q, dq, h, X1, X2, l1, R1, R2, ge1, r1, ge2, r2):
 @njit(cache=True)
 def _h_full(P, dims, q, dq, h):
     """Velocity terms h(q, dq) into ``h`` (n_q,), as FlexibleArm.velocity_terms."""
-    n, m = dims[1], dims[2]
-    o = _HEADER
     if dims[5]:  # geometric stiffening: the shortened lengths, then the shortening's terms
         X1e, X2e, l1e = _lengths(P, dims, q)
         _h_core(P, dims, q, dq, h, l1e, X2e)
         _stiffening_terms(P, dims, q, dq, h, X1e, X2e, l1e)
     else:
-        _h_core(P, dims, q, dq, h, P[0], P[o + 2 * n + m : o + 2 * n + 2 * m])
+        _h_core(P, dims, q, dq, h, P[0], P[dims[O_X2] : dims[O_X2] + dims[2]])
 
 
 @njit(cache=True)
@@ -258,8 +302,7 @@ def _h_core(P, dims, q, dq, h, l1, X2):
     n, m = dims[1], dims[2]
     ib = n + m + dims[3] + dims[4]
     ip = ib + 1
-    o = _HEADER
-    M1, M2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m]
+    M1, M2 = P[dims[O_M1] : dims[O_M1] + n], P[dims[O_M2] : dims[O_M2] + m]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     us = q[n - 1]
@@ -298,13 +341,12 @@ def _solve_full(P, dims, q, rhs, out):
     the shortened lengths.
     """
     n, m = dims[1], dims[2]
-    o = _HEADER
     if dims[5]:
         X1e, X2e, l1e = _lengths(P, dims, q)
         _solve_core(P, dims, q, rhs, out, l1e, X1e, X2e)
     else:
-        _solve_core(P, dims, q, rhs, out, P[0], P[o + n : o + 2 * n],
-                    P[o + 2 * n + m : o + 2 * n + 2 * m])
+        _solve_core(P, dims, q, rhs, out, P[0], P[dims[O_X1] : dims[O_X1] + n],
+                    P[dims[O_X2] : dims[O_X2] + m])
 
 
 @njit(cache=True)
@@ -314,10 +356,9 @@ def _solve_core(P, dims, q, rhs, out, l1, X1, X2):
     ib = n + m + has1 + has2
     ip = ib + 1
     gam, J1, J2 = P[1], P[2], P[3]
-    jo = _HEADER + 3 * n + 2 * m + n * n + m * m
+    jo = dims[O_TAIL]
     Jh2, Jp = P[jo], P[jo + 1]
-    o = _HEADER
-    M1, M2 = P[o : o + n], P[o + 2 * n : o + 2 * n + m]
+    M1, M2 = P[dims[O_M1] : dims[O_M1] + n], P[dims[O_M2] : dims[O_M2] + m]
     d = q[ib] - q[ip]
     c, s = math.cos(d), math.sin(d)
     us = q[n - 1]
@@ -398,13 +439,12 @@ def _forces(P, dims, q, dq, tau, rhs):
     ip = ib + 1
     is1, is2 = n + m, n + m + has1
     a1, a2, c1, c2 = P[4], P[5], P[6], P[7]
-    o = _HEADER + 2 * n + 2 * m
-    bu = P[o : o + n]
-    K1 = P[o + n : o + n + n * n].reshape((n, n))
-    K2 = P[o + n + n * n : o + n + n * n + m * m].reshape((m, m))
-    o += n + n * n + m * m
+    bu = P[dims[O_BU] : dims[O_BU] + n]
+    K1 = P[dims[O_K1] : dims[O_K1] + n * n].reshape((n, n))
+    K2 = P[dims[O_K2] : dims[O_K2] + m * m].reshape((m, m))
+    o = dims[O_TAIL]  # Jh2, Jp, g, f1, f2, v_f, k_s1, k_s2
     grav, f1, f2, vf, ks1, ks2 = P[o + 2], P[o + 3], P[o + 4], P[o + 5], P[o + 6], P[o + 7]
-    kv1, kv2 = P[o + 8 : o + 8 + n], P[o + 8 + n : o + 8 + n + m]
+    kv1, kv2 = P[dims[O_KS1] : dims[O_KS1] + n], P[dims[O_KS2] : dims[O_KS2] + m]
     t1, t2 = tau[0], tau[1]
     # slopes with stiffness and structural damping: e = s + a ds
     e1 = q[is1] + a1 * dq[is1] if has1 else 0.0
@@ -444,9 +484,8 @@ def _forces(P, dims, q, dq, tau, rhs):
         rhs[ib] -= tq
         rhs[ip] += tq
     if grav != 0.0:  # G(q) = dV_g/dq, V_g = g sum M_k y_k
-        M1, X1 = P[_HEADER : _HEADER + n], P[_HEADER + n : _HEADER + 2 * n]
-        M2 = P[_HEADER + 2 * n : _HEADER + 2 * n + m]
-        X2 = P[_HEADER + 2 * n + m : _HEADER + 2 * n + 2 * m]
+        M1, X1 = P[dims[O_M1] : dims[O_M1] + n], P[dims[O_X1] : dims[O_X1] + n]
+        M2, X2 = P[dims[O_M2] : dims[O_M2] + m], P[dims[O_X2] : dims[O_X2] + m]
         gam = P[1]
         cp, sp = math.cos(q[ip]), math.sin(q[ip])
         cb, sb = math.cos(q[ib]), math.sin(q[ib])
@@ -588,9 +627,9 @@ def _rigid_ff_sag(C, r, g, out):
 @njit(cache=True)
 def measure(t, x, xc, tau, LW, LS, y):
     """y = quantise(Cy x + Dyc xc + Dyt tau + noise(t)) (see flexctl.sim.linear)."""
-    Cm, NT = LW[8], LW[9]
+    Cm, NT = LW.Cm, LW.noise
     nx, nc = x.size, xc.size
-    interval, quant, nquant = LS[0], LS[1], int(LS[2])
+    interval, quant, nquant = LS.noise_interval, LS.quantization, LS.n_quantized
     k = 0
     if NT.shape[0] > 1:
         k = min(max(int(math.floor(t / interval + 1e-6)), 0), NT.shape[0] - 1)
@@ -618,7 +657,7 @@ def _gravity_features(GC, r, out):
     out[3] = g * cb
 
 
-# An observer schedule (a scheduled LQG) is one flat array, LW[14] (none: an empty integer
+# An observer schedule (a scheduled LQG) is one flat array, ``LW.observer`` (none: an empty integer
 # placeholder, see _observer_torque), so that the law's tuple stays short (it is passed
 # along every right-hand-side call):
 # (G, n, p, form, s, j0, j1, 0, points (G), selector (n_c), A (G n n), B (G n 2), C (G p n),
@@ -793,22 +832,22 @@ def law_torque(t, x, xc, man, LW, LS, w, v, u):
 
     The y part of w is already set.
     """
-    Cc, Dw, d0, lim_c = LW[0], LW[1], LW[2], LW[10]
-    SP, SC, SG = LW[11], LW[12], LW[13]
+    Cc, Dw, d0, lim_c = LW.Cc, LW.Dw, LW.d0, LW.limit
+    SP, SC, SG = LW.schedule_points, LW.schedule_selector, LW.schedule_gains
     nx, nw = x.size, w.size
     for i in range(nx):
         w[i] = x[i]
     ir = nw - 12  # r at w[ir : ir + 6], tau_ff at w[ir + 6 : ir + 8], g(r) at w[ir + 8 :]
     _reference(man, t, w[ir : ir + 6])
-    if LS[8] != 0.0 or LS[15] != 0.0:
-        _gravity_features(LS[9:15], w[ir : ir + 6], w[ir + 8 :])
+    if LS.gravity or LS.sag:
+        _gravity_features(LS.gravity_constants, w[ir : ir + 6], w[ir + 8 :])
     else:
         for i in range(4):
             w[ir + 8 + i] = 0.0
-    if LS[15] != 0.0:  # under gravity: at the reference's static deflection
-        _rigid_ff_sag(LS[16:62], w[ir : ir + 6], w[ir + 8 :], w[ir + 6 : ir + 8])
-    elif LS[3] != 0.0:
-        _rigid_ff(LS[4:8], w[ir : ir + 6], w[ir + 6 : ir + 8])
+    if LS.sag:  # under gravity: at the reference's static deflection
+        _rigid_ff_sag(LS.sag_constants, w[ir : ir + 6], w[ir + 8 :], w[ir + 6 : ir + 8])
+    elif LS.feedforward:
+        _rigid_ff(LS.feedforward_constants, w[ir : ir + 6], w[ir + 6 : ir + 8])
     else:
         w[ir + 6], w[ir + 7] = 0.0, 0.0
     for j in range(2):
@@ -838,7 +877,7 @@ def law_torque(t, x, xc, man, LW, LS, w, v, u):
             for i in range(6):
                 acc += ((1.0 - s) * SG[j0, j, nx + i] + s * SG[j1, j, nx + i]) * w[ir + i]
             v[j] += acc
-    _observer_torque(LW[14], xc, w, v)  # a scheduled LQG (no code for other laws)
+    _observer_torque(LW.observer, xc, w, v)  # a scheduled LQG (no code for other laws)
     for j in range(2):
         u[j] = min(max(v[j], -lim_c[j]), lim_c[j])
 
@@ -846,7 +885,7 @@ def law_torque(t, x, xc, man, LW, LS, w, v, u):
 @njit(cache=True)
 def law_state(xc, w, tau, v, LW, out):
     """x_c' (or x_c at the next sample) = Ac xc + Bw w + Bu tau + Bv v + b0 into ``out``."""
-    Ac, Bw, Bu, Bv, b0 = LW[3], LW[4], LW[5], LW[6], LW[7]
+    Ac, Bw, Bu, Bv, b0 = LW.Ac, LW.Bw, LW.Bu, LW.Bv, LW.b0
     for i in range(xc.size):
         acc = b0[i] + Bu[i, 0] * tau[0] + Bu[i, 1] * tau[1] + Bv[i, 0] * v[0] + Bv[i, 1] * v[1]
         for j in range(xc.size):
@@ -854,13 +893,13 @@ def law_state(xc, w, tau, v, LW, out):
         for j in range(w.size):
             acc += Bw[i, j] * w[j]
         out[i] = acc
-    _observer_state(LW[14], xc, w, tau, LW[8].shape[0], out)  # weights set with the torque
+    _observer_state(LW.observer, xc, w, tau, LW.Cm.shape[0], out)  # weights set with the torque
 
 
 @njit(cache=True)
 def continuous_law(t, x, xc, man, LW, LS, lim, w, v, tau, dxc):
     """Torque of a continuous law into ``tau`` (actuator-limited) and, if dxc.size, dxc/dt."""
-    nx, ny = x.size, LW[8].shape[0]
+    nx, ny = x.size, LW.Cm.shape[0]
     law_torque(t, x, xc, man, LW, LS, w, v, tau)
     for j in range(2):
         tau[j] = min(max(tau[j], -lim[j]), lim[j])
@@ -870,11 +909,11 @@ def continuous_law(t, x, xc, man, LW, LS, lim, w, v, tau, dxc):
 
 
 @njit(cache=True)
-def rhs(kind, P, dims, t, z, nx, LW, LS, man, lim, hold, tau, S, W, dz):
+def rhs(P, dims, t, z, nx, LW, LS, man, lim, hold, tau, S, W, dz):
     """dz/dt of z = (x, x_c); with ``hold`` the torque ``tau`` is held (sampled law)."""
     nq = nx // 2
     if not hold:
-        nw = nx + LW[8].shape[0] + 12
+        nw = nx + LW.Cm.shape[0] + 12
         continuous_law(t, z[:nx], z[nx:], man, LW, LS, lim, S[:nw], S[nw : nw + 2], tau,
                         dz[nx:])
     for i in range(nq):
@@ -916,7 +955,7 @@ def rhs_scratch(nx, ny, LW):
     readings' columns of ``Dw`` are zero), and 0 times a NaN left in fresh memory
     would poison the torque.
     """
-    return np.zeros(nx + LW[8].shape[0] + 14), np.zeros(ny + ny * ny // 4 + 16)
+    return np.zeros(nx + LW.Cm.shape[0] + 14), np.zeros(ny + ny * ny // 4 + 16)
 
 
 # ------------------------------------------------------- the rigid feedforward

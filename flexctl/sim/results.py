@@ -338,6 +338,7 @@ def check_run(
     torque_limit: float | tuple[float, float] | None = None,
     x0: np.ndarray | None = None,
     max_nfev: int = MAX_NFEV,
+    modes: int | tuple[int, int] | None = None,
 ) -> RunArguments:
     """Validate the arguments shared by every simulation path; errors name the argument."""
     if not isinstance(arm, FlexibleArm):
@@ -362,6 +363,9 @@ def check_run(
     ):
         raise ParameterError(f"torque_limit must be a number or a pair of numbers in N m; "
                              f"got {torque_limit!r}")
+    if arm.g != 0.0 and modes is not None:
+        raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
+                             "(arm.params.gravity > 0) simulate the full model (modes=None)")
     limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
     if limit is not None and np.any(limit <= 0):
         raise ParameterError(f"torque_limit must be > 0; got {torque_limit!r}")

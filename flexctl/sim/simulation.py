@@ -18,13 +18,12 @@ from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 __all__ = ["simulate", "METHODS"]
 
 
-def _compiled(controller: Controller, arm: FlexibleArm, t_final: float) -> bool:
-    """True if the compiled path runs ``controller`` (it has a checked linear form)."""
-    if controller.compiled_law(arm) is None:  # cheap: no compiled code loaded
-        return False
-    from . import fast
-
-    return fast.checked_law(controller, arm, t_final)[0] is not None
+def _compiled_law(controller: Controller, arm: FlexibleArm, t_final: float):
+    """The checked linear form the compiled path runs (:func:`flexctl.sim.fast.checked_law`),
+    or ``None``; a controller without a linear form costs no compiled code."""
+    if controller.compiled_law(arm) is None:
+        return None
+    return fast.checked_law(controller, arm, t_final)[0]
 
 
 def _saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
@@ -171,29 +170,31 @@ def simulate(
     if method not in METHODS:
         raise ParameterError(f"method must be one of {METHODS}; got {method!r}")
     run = check_run(arm, controller, maneuver, t_final, dt_out, rtol=rtol, atol=atol,
-                    max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev)
+                    max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev,
+                    modes=modes)
     chosen = method
     method = resolve_method(method, arm, controller, maneuver, x0, modes)
     if backend not in ("auto", "scipy", "compiled"):
         raise ParameterError(f"backend must be 'auto', 'scipy' or 'compiled'; got {backend!r}")
-    if arm.g != 0.0 and modes is not None:
-        raise ParameterError("modes= reduces the arm in the horizontal plane only; under gravity "
-                             "(arm.params.gravity > 0) simulate the full model (modes=None)")
     if not maneuver.compiled and (backend == "compiled" or modes is not None):
         raise ParameterError(f"the compiled backend (and modes=) does not evaluate a "
                              f"{type(maneuver).__name__}; use backend='scipy' or 'auto'")
-    if backend == "compiled" or modes is not None or (
-        backend == "auto" and method in COMPILED_METHODS and maneuver.compiled
-        and _compiled(controller, arm, run.t_out[-1])
-    ):
-        if method not in COMPILED_METHODS:
-            raise ParameterError("the compiled backend (and modes=) integrates with "
-                                 f"{' or '.join(COMPILED_METHODS)} only; got method={method!r}")
+    wanted = backend == "compiled" or modes is not None
+    if wanted and method not in COMPILED_METHODS:
+        raise ParameterError("the compiled backend (and modes=) integrates with "
+                             f"{' or '.join(COMPILED_METHODS)} only; got method={method!r}")
+    law = None
+    if wanted or (backend == "auto" and method in COMPILED_METHODS and maneuver.compiled):
+        law = _compiled_law(controller, arm, run.t_out[-1])
+    if wanted or law is not None:
+        if law is None:
+            why = fast.checked_law(controller, arm, run.t_out[-1])[1]
+            raise ParameterError(f"the compiled path cannot run {type(controller).__name__} "
+                                 f"(neither static state-feedback nor a checked compiled_law): "
+                                 f"{why}")
         try:
-            return fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
-                                      rtol=rtol, atol=atol, max_step=max_step,
-                                      torque_limit=torque_limit, modes=modes,
-                                      max_nfev=max_nfev, method=method)
+            return fast.run_compiled(arm, controller, law, maneuver, run, modes=modes,
+                                     max_nfev=max_nfev, method=method)
         except SimulationError as exc:
             # "auto" picked the implicit method for a stiff model; where its step size
             # collapses (seen with sampled laws of many states on fine meshes, at the default
@@ -205,10 +206,9 @@ def simulate(
             for retry, tol in (("Radau", run.atol / 10), ("Radau", run.atol / 100),
                                ("RK45", run.atol)):
                 try:
-                    res = fast.simulate_fast(arm, controller, maneuver, t_final, dt_out, x0=x0,
-                                             rtol=rtol, atol=tol, max_step=max_step,
-                                             torque_limit=torque_limit, modes=modes,
-                                             max_nfev=max_nfev, method=retry)
+                    res = fast.run_compiled(arm, controller, law, maneuver,
+                                            dataclasses.replace(run, atol=tol), modes=modes,
+                                            max_nfev=max_nfev, method=retry)
                 except SimulationError as again:
                     if "step size fell" not in str(again):
                         raise
@@ -225,7 +225,7 @@ def simulate(
     nx = arm.n_x
     solver_opts = dict(method=method, rtol=run.rtol, atol=run.atol, max_step=run.max_step)
     guard = _Guard(method, max_nfev)
-    info = {"method": method}
+    info = {"backend": "scipy", "method": method, "modes": None}
 
     if controller.sample_time is None:
         def rhs(t, z):

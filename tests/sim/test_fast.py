@@ -65,7 +65,7 @@ def _pd_like(arm, rng):
 
 def _compare(arm, ctrl, man, t_final, **kw):
     ref = flexctl.simulate(arm, ctrl, man, t_final, 2e-3, backend="scipy", **kw)
-    assert ref.info.get("backend") != "compiled"
+    assert ref.info["backend"] == "scipy"
     out = fast.simulate_fast(arm, ctrl, man, t_final, 2e-3, **kw)
     assert out.x.shape == ref.x.shape and out.tau.shape == ref.tau.shape
     np.testing.assert_allclose(out.t, ref.t)
@@ -75,6 +75,8 @@ def _compare(arm, ctrl, man, t_final, **kw):
     np.testing.assert_allclose(out.theta_ref, ref.theta_ref)
     assert abs(out.nfev - ref.nfev) <= 0.01 * ref.nfev  # same step-size control as RK45
     assert out.info["backend"] == "compiled"
+    assert out.info.keys() == ref.info.keys()  # one record of the run, whichever backend
+    assert out.info["method"] == ref.info["method"] and out.info["modes"] is ref.info["modes"]
     return ref, out
 
 
@@ -170,10 +172,10 @@ def test_the_right_hand_side_scratch_starts_at_zero():
     law, why = fast.checked_law(c, arm, 1.0)
     assert law is not None, why
     lim = np.full(2, np.inf)
-    LW, LS = fast._law_arrays(law, arm, 1.0, lim)
+    LW, LS = fast.law_arrays(law, arm, 1.0)
     man = fast._maneuver_array(flexctl.Maneuver(duration=1.0))
     x, xc = arm.pose_state(0.1, 0.05), np.zeros(arm.n_x)
-    nw = arm.n_x + LW[8].shape[0] + 12
+    nw = arm.n_x + LW.Cm.shape[0] + 12
     torques = []
     for fill in (0.0, np.nan):
         w, tau = np.full(nw, fill), np.zeros(2)

@@ -72,7 +72,7 @@ def test_agrees_with_rk45_and_scipy_radau(arm3, reference3):
     assert _err(radau, reference3) < 1e-5  # rtol 1e-6
     plain = flexctl.simulate(arm3, flexctl.PD(), QUINTIC, 0.35, dt_out=0.01, method="Radau",
                              backend="scipy")
-    assert plain.info == {"method": "Radau"}
+    assert plain.info == {"backend": "scipy", "method": "Radau", "modes": None}
     assert _err(plain, reference3) < 1e-5 and _err(radau, plain) < 1e-5
 
 
@@ -168,12 +168,12 @@ def test_the_stop_flag_ends_the_interval(arm3):
     law, _ = fast.checked_law(flexctl.PD(), arm3, 0.4)
     P, dims = fast.pack_arm(arm3)
     lim = np.full(2, np.inf)
-    LW, LS = fast._law_arrays(law, arm3, 0.4, lim)
+    LW, LS = fast.law_arrays(law, arm3, 0.4)
     t = np.linspace(0.0, 0.4, 5)
     for stop, code in ((1.0, loop.FAIL_STOPPED), (0.0, 0)):
         guard = np.array([stop, 1e8, 1e-12])
         nfev, status, t_end = implicit.radau_interval(
-            0, P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
+            P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
             1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
             np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q), guard)
         assert status == code and t_end == (0.0 if stop else 0.4)
@@ -182,17 +182,17 @@ def test_the_stop_flag_ends_the_interval(arm3):
 def test_a_collapsed_radau_step_under_auto_is_repeated_and_said(monkeypatch):
     fine, pd = _arm(8), flexctl.PD()
     assert resolve_method("auto", fine, pd, QUINTIC) == "Radau"
-    real, calls = fast.simulate_fast, []
+    real, calls = fast.run_compiled, []
 
-    def stalling(*args, method, atol, below=0.0, **kw):
-        calls.append((method, atol))
-        if method == "Radau" and atol > below:  # what the compiled Radau reports
+    def stalling(arm, controller, law, maneuver, run, *, method, below=0.0, **kw):
+        calls.append((method, run.atol))
+        if method == "Radau" and run.atol > below:  # what the compiled Radau reports
             raise flexctl.SimulationError("Radau (compiled) failed at t = 0.01 s: the step "
                                           "size fell below 1e-12 s")
-        return real(*args, method=method, atol=atol, **kw)
+        return real(arm, controller, law, maneuver, run, method=method, **kw)
 
     # a tighter tolerance gets through: the run is Radau's, at that tolerance
-    monkeypatch.setattr(fast, "simulate_fast", lambda *a, **k: stalling(*a, below=5e-10, **k))
+    monkeypatch.setattr(fast, "run_compiled", lambda *a, **k: stalling(*a, below=5e-10, **k))
     res = flexctl.simulate(fine, pd, QUINTIC, 0.02)
     assert calls == [("Radau", 1e-9), ("Radau", 1e-10)]
     assert res.info["method"] == "Radau" and res.info["atol"] == 1e-10
@@ -201,7 +201,7 @@ def test_a_collapsed_radau_step_under_auto_is_repeated_and_said(monkeypatch):
     assert "repeated with Radau at atol = 1e-10" in res.warnings[0]
     # none does: the explicit method at the tolerance asked for
     calls.clear()
-    monkeypatch.setattr(fast, "simulate_fast", stalling)
+    monkeypatch.setattr(fast, "run_compiled", stalling)
     res = flexctl.simulate(fine, pd, QUINTIC, 0.02)
     assert [c[0] for c in calls] == ["Radau", "Radau", "Radau", "RK45"]
     assert res.info["method"] == "RK45" and res.info["atol"] == 1e-9
@@ -209,7 +209,7 @@ def test_a_collapsed_radau_step_under_auto_is_repeated_and_said(monkeypatch):
     with pytest.raises(flexctl.SimulationError, match="step size fell"):
         flexctl.simulate(fine, pd, QUINTIC, 0.02, method="Radau")
     # other failures are not retried
-    monkeypatch.setattr(fast, "simulate_fast", lambda *a, **k: (_ for _ in ()).throw(
+    monkeypatch.setattr(fast, "run_compiled", lambda *a, **k: (_ for _ in ()).throw(
         flexctl.SimulationError("Radau (compiled) failed at t = 0 s: max_nfev = 3 used up")))
     with pytest.raises(flexctl.SimulationError, match="max_nfev"):
         flexctl.simulate(fine, pd, QUINTIC, 0.02)

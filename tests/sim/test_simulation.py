@@ -162,7 +162,7 @@ def test_backends_agree_and_compiled_is_chosen_for_static_laws(small_arm):
     ref = Maneuver(end=(0.5, 0.2), duration=0.3, profile="quintic")
     auto = simulate(small_arm, PD(), ref, 0.4, dt_out=0.01)
     plain = simulate(small_arm, PD(), ref, 0.4, dt_out=0.01, backend="scipy")
-    assert auto.info.get("backend") == "compiled" and plain.info.get("backend") is None
+    assert auto.info["backend"] == "compiled" and plain.info["backend"] == "scipy"
     np.testing.assert_allclose(auto.x, plain.x, rtol=0, atol=1e-7 * np.abs(plain.x).max())
     # the same steps, give or take one where the error norm rounds the other way at the threshold
     assert abs(auto.nfev - plain.nfev) <= max(12, 0.01 * plain.nfev)
