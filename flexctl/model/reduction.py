@@ -273,7 +273,8 @@ class ReducedArm:
         (``Gm_p = Phi' G_p Phi``, (n, k1, k1) and (m, k2, k2)), ``M1, X1, M2, X2`` and
         ``t1`` follow: the abscissae ``X - delta`` then change the sums above with
         ``q``, which costs O(n k^2) per call instead of O(k^2). ``dims`` is ``(1, k1,
-        k2, stiffening, n, m)``.
+        k2, stiffening, n, m)`` and then the offset in ``P`` of each of
+        :data:`REDUCED_PARTS` (``dims[R_G1]``, ...), which the kernel reads by name.
         """
         a = self.arm
         e_n = np.zeros(a.n)
@@ -287,7 +288,7 @@ class ReducedArm:
               + a.Jh2 * np.outer(t1, t1))
         tail = [a.Jp, a.g, *a.friction, a.friction_velocity, a.M1_total @ a.X1]
         parts = [
-            np.asarray(head), P1[-1], P1.T @ (a.M1 * a.X1 + a.Gamma * a.l1 * e_n) + a.Jh2 * t1,
+            P1[-1], P1.T @ (a.M1 * a.X1 + a.Gamma * a.l1 * e_n) + a.Jh2 * t1,
             P2.T @ a.M2, P2.T @ (a.M2 * a.X2) + a.Jp * t2, G1, P1.T @ (a.M1[:, None] * P1),
             P2.T @ (a.M2[:, None] * P2), self.stiffness_matrix, self.damping_matrix,
             self.input_matrix, np.asarray(tail), t2, P1.T @ a.M1_total,
@@ -297,8 +298,26 @@ class ReducedArm:
             gm1 = np.einsum("ia,pij,jb->pab", self.Phi1, a._g1, self.Phi1)
             gm2 = np.einsum("ia,pij,jb->pab", self.Phi2, a._g2, self.Phi2)
             parts += [P1, P2, gm1, gm2, a.M1, a.X1, a.M2, a.X2, t1, [a.Jh2]]
-        P = np.ascontiguousarray(np.concatenate([np.ravel(v) for v in parts]), dtype=np.float64)
-        return P, np.array([1, self.k1, self.k2, int(stiff), a.n, a.m], np.int64)
+        flat = [np.ravel(np.asarray(v, float)) for v in parts]
+        flat += [np.zeros(0)] * (len(REDUCED_PARTS) - len(flat))  # no stiffening: empty parts
+        offsets = len(head) + np.concatenate(([0], np.cumsum([v.size for v in flat])[:-1]))
+        P = np.ascontiguousarray(np.concatenate([np.asarray(head, float), *flat]))
+        sizes = [1, self.k1, self.k2, int(stiff), a.n, a.m]
+        return P, np.concatenate((sizes, offsets)).astype(np.int64)
+
+
+#: The parts of the reduced model's ``P`` after its 7-value head, in order
+#: (:meth:`ReducedArm.pack`); ``dims`` holds 6 sizes and then their offsets, read by name.
+REDUCED_PARTS = ("phin", "cphi", "mu2", "xi2", "G1", "H1", "G2", "K", "D", "B", "tail", "t2",
+                 "mu1", "P1", "P2", "Gm1", "Gm2", "M1", "X1", "M2", "X2", "t1", "Jh2")
+(R_PHIN, R_CPHI, R_MU2, R_XI2, R_G1, R_H1, R_G2, R_K, R_D, R_B, R_TAIL, R_T2, R_MU1, R_P1,
+ R_P2, R_GM1, R_GM2, R_M1, R_X1, R_M2, R_X2, R_T1, R_JH2) = range(6, 6 + len(REDUCED_PARTS))
+
+
+@njit(cache=True)
+def _part(P, dims, k, size):
+    """The part of ``P`` whose offset ``dims[k]`` holds, ``size`` values long."""
+    return P[dims[k] : dims[k] + size]
 
 
 @njit(cache=True)
@@ -359,41 +378,30 @@ def accel_reduced(P, dims, q, dq, tau, W, out):
     r = k1 + k2 + 2
     ib, ip = k1 + k2, k1 + k2 + 1
     l1, gam, J1, J2, sx2, sxx2, sxx1 = P[0], P[1], P[2], P[3], P[4], P[5], P[6]
-    o = 7
-    phin, cphi = P[o : o + k1], P[o + k1 : o + 2 * k1]
-    o += 2 * k1
-    mu2, xi2 = P[o : o + k2], P[o + k2 : o + 2 * k2]
-    o += 2 * k2
-    G1 = P[o : o + k1 * k1].reshape((k1, k1))
-    H1 = P[o + k1 * k1 : o + 2 * k1 * k1].reshape((k1, k1))
-    o += 2 * k1 * k1
-    G2 = P[o : o + k2 * k2].reshape((k2, k2))
-    o += k2 * k2
-    Kr = P[o : o + r * r].reshape((r, r))
-    Dr = P[o + r * r : o + 2 * r * r].reshape((r, r))
-    Br = P[o + 2 * r * r : o + 2 * r * r + 2 * r].reshape((r, 2))
-    o += 2 * r * r + 2 * r
+    phin, cphi = _part(P, dims, R_PHIN, k1), _part(P, dims, R_CPHI, k1)
+    mu2, xi2 = _part(P, dims, R_MU2, k2), _part(P, dims, R_XI2, k2)
+    G1 = _part(P, dims, R_G1, k1 * k1).reshape((k1, k1))
+    H1 = _part(P, dims, R_H1, k1 * k1).reshape((k1, k1))
+    G2 = _part(P, dims, R_G2, k2 * k2).reshape((k2, k2))
+    Kr = _part(P, dims, R_K, r * r).reshape((r, r))
+    Dr = _part(P, dims, R_D, r * r).reshape((r, r))
+    Br = _part(P, dims, R_B, 2 * r).reshape((r, 2))
+    o = dims[R_TAIL]  # Jp, g, f1, f2, v_f, M1_total X1
     Jp, grav, f1, f2, vf, sxt1 = P[o], P[o + 1], P[o + 2], P[o + 3], P[o + 4], P[o + 5]
-    t2 = P[o + 6 : o + 6 + k2]
-    mu1 = P[o + 6 + k2 : o + 6 + k2 + k1]
+    t2, mu1 = _part(P, dims, R_T2, k2), _part(P, dims, R_MU1, k1)
     rhs = W[:r]
     M = W[r : r + r * r].reshape((r, r))
     stiff = dims[3] != 0
     if stiff:  # shortened abscissae: the sums that hold X, l1 move with q
         n, m = dims[4], dims[5]
-        o2 = o + 6 + k2 + k1
-        P1 = P[o2 : o2 + n * k1].reshape((n, k1))
-        o2 += n * k1
-        P2 = P[o2 : o2 + m * k2].reshape((m, k2))
-        o2 += m * k2
-        Gm1 = P[o2 : o2 + n * k1 * k1].reshape((n, k1, k1))
-        o2 += n * k1 * k1
-        Gm2 = P[o2 : o2 + m * k2 * k2].reshape((m, k2, k2))
-        o2 += m * k2 * k2
-        M1n, X1n = P[o2 : o2 + n], P[o2 + n : o2 + 2 * n]
-        M2n, X2n = P[o2 + 2 * n : o2 + 2 * n + m], P[o2 + 2 * n + m : o2 + 2 * n + 2 * m]
-        t1 = P[o2 + 2 * n + 2 * m : o2 + 2 * n + 2 * m + k1]
-        Jh2 = P[o2 + 2 * n + 2 * m + k1]
+        P1 = _part(P, dims, R_P1, n * k1).reshape((n, k1))
+        P2 = _part(P, dims, R_P2, m * k2).reshape((m, k2))
+        Gm1 = _part(P, dims, R_GM1, n * k1 * k1).reshape((n, k1, k1))
+        Gm2 = _part(P, dims, R_GM2, m * k2 * k2).reshape((m, k2, k2))
+        M1n, X1n = _part(P, dims, R_M1, n), _part(P, dims, R_X1, n)
+        M2n, X2n = _part(P, dims, R_M2, m), _part(P, dims, R_X2, m)
+        t1 = _part(P, dims, R_T1, k1)
+        Jh2 = P[dims[R_JH2]]
         Y1, Y2 = np.empty((n, k1)), np.empty((m, k2))  # Gm_p eta of every node
         X1e, X2e, r1, r2 = np.empty(n), np.empty(m), np.empty(n), np.empty(m)
         for p_ in range(n):

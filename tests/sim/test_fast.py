@@ -248,3 +248,26 @@ def test_geometric_stiffening_runs_on_the_compiled_path(method):
     modal = flexctl.simulate(arm, flexctl.PD(), man, 0.4, modes=2, method=method, rtol=1e-9,
                              atol=1e-12)  # every mode of a 2 + 2 arm: the full model again
     assert (np.abs(modal.x - run["compiled"].x) / scale).max() < 1e-5
+
+
+@pytest.mark.parametrize("stiff", [False, True])
+def test_the_packed_arm_names_where_each_part_is(stiff):
+    """The kernels read P through the offsets pack_arm stores in dims, by part name."""
+    p = flexctl.ArmParameters(n_elements=(3, 2), joint2_inertia=1e-4, payload_inertia=2e-5,
+                              geometric_stiffening=stiff)
+    arm = flexctl.FlexibleArm(p)
+    P, dims = fast.pack_arm(arm)
+    n, m = arm.n, arm.m
+    assert dims.size == 6 + len(loop.ARM_PARTS) and tuple(dims[1:6]) == (n, m, 1, 1, int(stiff))
+
+    def part(k, size):
+        return P[dims[k] : dims[k] + size]
+
+    np.testing.assert_array_equal(part(loop.O_M1, n), arm.M1)
+    np.testing.assert_array_equal(part(loop.O_X2, m), arm.X2)
+    k1, k2 = arm.link_stiffness
+    np.testing.assert_array_equal(part(loop.O_K2, m * m), k2[:m, :m].ravel())
+    np.testing.assert_array_equal(part(loop.O_KS1, n), k1[:n, n])
+    assert tuple(part(loop.O_TAIL, 2)) == (arm.Jh2, arm.Jp)
+    # the stiffening's parts fill P to its end, or are empty
+    assert (dims[loop.O_G2] + 16 if stiff else dims[loop.O_R1]) == P.size
