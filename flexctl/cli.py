@@ -1347,6 +1347,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"flexctl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
+    _add_demo(sub)
+    _add_simulate(sub)
+    _add_design(sub)
+    _add_certify(sub)
+    _add_compare(sub)
+    _add_export_c(sub)
+    _add_plan(sub)
+    _add_modes(sub)
+    _add_calibrate(sub)
+    _add_kernels(sub)
+    return parser
+
+
+def _add_demo(sub) -> None:
+    """The ``flexctl demo`` command."""
     p = sub.add_parser("demo", help="the main job: paper maneuver, PD vs LQR vs LQG, files",
                        description="Simulate the paper's maneuver with the reference PD, tune "
                        "a PD against the flexibility, design an LQR and an LQG (hub encoders "
@@ -1359,6 +1374,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_demo)
 
+
+def _add_simulate(sub) -> None:
+    """The ``flexctl simulate`` command."""
     p = sub.add_parser("simulate", help="closed-loop simulation on the nonlinear arm",
                        description="Simulate a maneuver with the reference PD, your PD gains "
                        "or a controller from a gains file.")
@@ -1380,6 +1398,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_simulate)
 
+
+def _add_design(sub) -> None:
+    """The ``flexctl design`` command."""
     p = sub.add_parser("design", help="design a PD, LQR or LQG and write its gains",
                        description="Design a controller on the linear model at a pose; "
                        "'flexctl design KIND --help' lists the options of that kind.")
@@ -1429,6 +1450,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(k)
     k.set_defaults(func=cmd_design_robust)
 
+
+def _add_certify(sub) -> None:
+    """The ``flexctl certify`` command."""
     p = sub.add_parser("certify", help="check a controller over an uncertainty set (exit 3 if "
                        "not robust)",
                        description="Check the controller of a gains file at every point of an "
@@ -1447,6 +1471,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_certify)
 
+
+def _add_compare(sub) -> None:
+    """The ``flexctl compare`` command."""
     p = sub.add_parser("compare", help="compare controllers on the same maneuver",
                        description="Run controllers from gains files (default: the reference "
                        "PD, the tuned PD, LQR and LQG) on one maneuver (default: the paper's "
@@ -1477,6 +1504,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_compare)
 
+
+def _add_export_c(sub) -> None:
+    """The ``flexctl export-c`` command."""
     p = sub.add_parser("export-c", help="write C99 code of a sampled controller",
                        description="Write NAME.h and NAME.c (C99, no dynamic memory, only "
                        "<math.h> and <string.h>) of the controller in a gains file, and print "
@@ -1497,6 +1527,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_export_c)
 
+
+def _add_plan(sub) -> None:
+    """The ``flexctl plan`` command."""
     p = sub.add_parser("plan", help="minimum-time rest-to-rest maneuver under a torque limit",
                        description="Plan the minimum-time motion from --start to --end under "
                        "the torque limit that leaves the kept flexible modes at rest (linear "
@@ -1525,6 +1558,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_plan)
 
+
+def _add_modes(sub) -> None:
+    """The ``flexctl modes`` command."""
     p = sub.add_parser("modes", help="natural frequencies at a pose (and across the workspace)",
                        description="Natural frequencies with the joints free and locked.")
     _arm_args(p)
@@ -1539,6 +1575,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_arg(p)
     p.set_defaults(func=cmd_modes)
 
+
+def _add_calibrate(sub) -> None:
+    """The ``flexctl calibrate`` command."""
     p = sub.add_parser("calibrate", help="fit arm parameters to measured experiments",
                        description="Fit parameters of the arm file to experiment CSV files "
                        "and write the calibrated arm (every field). A time series has columns "
@@ -1587,6 +1626,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write measured vs model before and after (PNG, PDF or SVG)")
     _json_arg(p)
     p.set_defaults(func=cmd_calibrate)
+
+
+def _add_kernels(sub) -> None:
+    """The ``flexctl kernels`` command."""
     p = sub.add_parser("kernels", help="the compiled kernels shipped with the package",
                        description="Say which kernels compiled at install this installation "
                        "uses (pip install . compiles them, so that a first run compiles "
@@ -1597,7 +1640,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     _json_arg(p)
     p.set_defaults(func=cmd_kernels)
-    return parser
 
 
 def _option_names(parser: argparse.ArgumentParser) -> dict[str, str]:

@@ -613,12 +613,17 @@ def simulate_fast(
                     max_step=max_step, torque_limit=torque_limit, x0=x0, max_nfev=max_nfev,
                     modes=modes)
     method = resolve_method(method, arm, controller, maneuver, x0, modes)
-    law, why = checked_law(controller, arm, run.t_out[-1])
+    return run_compiled(arm, controller, required_law(controller, arm, run.t_out[-1]), maneuver,
+                        run, modes=modes, max_nfev=max_nfev, method=method)
+
+
+def required_law(controller: Controller, arm: FlexibleArm, t_final: float) -> CompiledLaw:
+    """The law :func:`checked_law` returns, or a :class:`ParameterError` saying why not."""
+    law, why = checked_law(controller, arm, t_final)
     if law is None:
         raise ParameterError(f"the compiled path cannot run {type(controller).__name__} (neither "
                              f"static state-feedback nor a checked compiled_law): {why}")
-    return run_compiled(arm, controller, law, maneuver, run, modes=modes, max_nfev=max_nfev,
-                        method=method)
+    return law
 
 
 def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,

@@ -183,43 +183,52 @@ def simulate(
     if wanted and method not in COMPILED_METHODS:
         raise ParameterError("the compiled backend (and modes=) integrates with "
                              f"{' or '.join(COMPILED_METHODS)} only; got method={method!r}")
-    law = None
-    if wanted or (backend == "auto" and method in COMPILED_METHODS and maneuver.compiled):
+    if wanted:
+        law = fast.required_law(controller, arm, run.t_out[-1])
+    elif backend == "auto" and method in COMPILED_METHODS and maneuver.compiled:
         law = _compiled_law(controller, arm, run.t_out[-1])
-    if wanted or law is not None:
-        if law is None:
-            why = fast.checked_law(controller, arm, run.t_out[-1])[1]
-            raise ParameterError(f"the compiled path cannot run {type(controller).__name__} "
-                                 f"(neither static state-feedback nor a checked compiled_law): "
-                                 f"{why}")
-        try:
-            return fast.run_compiled(arm, controller, law, maneuver, run, modes=modes,
-                                     max_nfev=max_nfev, method=method)
-        except SimulationError as exc:
-            # "auto" picked the implicit method for a stiff model; where its step size
-            # collapses (seen with sampled laws of many states on fine meshes, at the default
-            # absolute tolerance) a tighter tolerance, or else the explicit method, still
-            # runs: taken, and said in the result, never silently
-            if chosen != "auto" or method != "Radau" or "step size fell" not in str(exc):
-                raise
-            first = str(exc)
-            for retry, tol in (("Radau", run.atol / 10), ("Radau", run.atol / 100),
-                               ("RK45", run.atol)):
-                try:
-                    res = fast.run_compiled(arm, controller, law, maneuver,
-                                            dataclasses.replace(run, atol=tol), modes=modes,
-                                            max_nfev=max_nfev, method=retry)
-                except SimulationError as again:
-                    if "step size fell" not in str(again):
-                        raise
-                    continue
-                note = (f"method 'auto': Radau stopped ({first}); the run was repeated with "
-                        f"{retry} at atol = {tol:g}, whose result this is")
-                return dataclasses.replace(res, warnings=(note, *res.warnings),
-                                           info={**res.info, "method": retry, "atol": tol,
-                                                 "fallback_from": "Radau"})
-            raise
+    else:
+        law = None
+    if law is not None:
+        return _run_compiled(arm, controller, law, maneuver, run, modes=modes,
+                             max_nfev=max_nfev, method=method, chosen=chosen)
+    return _run_scipy(arm, controller, maneuver, run, method=method, max_nfev=max_nfev)
 
+
+def _run_compiled(arm, controller, law, maneuver, run, *, modes, max_nfev, method, chosen):
+    """The compiled run; under ``method="auto"`` a collapsed Radau is repeated (see simulate)."""
+    try:
+        return fast.run_compiled(arm, controller, law, maneuver, run, modes=modes,
+                                 max_nfev=max_nfev, method=method)
+    except SimulationError as exc:
+        # "auto" picked the implicit method for a stiff model; where its step size
+        # collapses (seen with sampled laws of many states on fine meshes, at the default
+        # absolute tolerance) a tighter tolerance, or else the explicit method, still
+        # runs: taken, and said in the result, never silently
+        if chosen != "auto" or method != "Radau" or "step size fell" not in str(exc):
+            raise
+        first = str(exc)
+        for retry, tol in (("Radau", run.atol / 10), ("Radau", run.atol / 100),
+                           ("RK45", run.atol)):
+            try:
+                res = fast.run_compiled(arm, controller, law, maneuver,
+                                        dataclasses.replace(run, atol=tol), modes=modes,
+                                        max_nfev=max_nfev, method=retry)
+            except SimulationError as again:
+                if "step size fell" not in str(again):
+                    raise
+                continue
+            note = (f"method 'auto': Radau stopped ({first}); the run was repeated with "
+                    f"{retry} at atol = {tol:g}, whose result this is")
+            return dataclasses.replace(res, warnings=(note, *res.warnings),
+                                       info={**res.info, "method": retry, "atol": tol,
+                                             "fallback_from": "Radau"})
+        raise
+
+
+def _run_scipy(arm, controller, maneuver, run, *, method, max_nfev):
+    """The run on scipy's solve_ivp (continuous: one solve per smooth piece of the reference;
+    sampled: one per sample)."""
     t_out, x0, limit = run.t_out, run.x0, run.limit
     xc0 = np.asarray(controller.initial_state(arm, x0), dtype=float)
     nx = arm.n_x
