@@ -688,77 +688,15 @@ def calibrate(
             continue
         s = d.std(axis=0)
         scales.append(np.where(s > 0, s, np.maximum(np.abs(d).max(axis=0), 1.0)))
-    before, warned = [], []
-    start_arm = FlexibleArm(start_params)
-    for e, m, d in zip(exps, models, data):
-        radius = None
-        if isinstance(e, Experiment) and e.closed_loop and \
-                e.controller.state_feedback(start_arm) is not None:  # type: ignore[union-attr]
-            radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(start_arm, e)))))
-        try:
-            with np.errstate(all="ignore"):
-                y = predict(start_params, e, model=m)
-        except SimulationError:
-            y = None  # the start's re-simulation diverged: refused below
-        if isinstance(e, FrequencyExperiment):
-            before.append(y)
-            continue
-        # the output-error fit needs a start whose re-simulation of the record stays finite
-        # (a diverging one has no useful gradient); that is decided on the re-simulation the
-        # fit runs, not on the linear loop's poles: a mode the linear loop leaves marginally
-        # unstable (an undamped arm's highest, aliased) may grow by a few times over the record
-        # and stay far below the data
-        # an open-loop replay drifts by design: only a non-finite one is refused here, the rest
-        # is the noise check's (which says why)
-        runaway = _runaway(y, d, _channels(e), loose=not e.closed_loop)
-        pole = "" if radius is None else (f" (largest sampled loop pole of the linear model "
-                                          f"|z| = {radius:.4f})")
-        if runaway and not e.closed_loop:
-            raise DesignError(
-                f"{e.source}: the open-loop replay of the record's torques on the start model "
-                f"diverges: {runaway}; give the reference (phi_ref, beta_ref) and the "
-                "controller that ran it, or fit a frequency response")
-        if runaway:
-            raise DesignError(
-                f"{e.source}: the re-simulation of the record with the start model diverges"
-                f"{pole}: {runaway}; the experiment's controller does not stabilise the start "
-                f"model at the pose ({e.pose[0]:.3g}, {e.pose[1]:.3g}); start closer to the "
-                "arm (e.g. a larger hub_inertia, or some structural_damping), or fit a "
-                "frequency response or another experiment first")
-        if radius is not None and radius > 1.0 + 1e-9:
-            growth = radius ** e.n_samples
-            warned.append(
-                f"{e.source}: the linear loop of the start model at the pose ({e.pose[0]:.3g}, "
-                f"{e.pose[1]:.3g}) is not stable (largest sampled loop pole |z| = "
-                f"{radius:.4f}, a growth of {growth:.3g} times over the record), but its "
-                f"{m} re-simulation of the record stays finite and near it: the fit goes on; "
-                "if it fails, add some structural_damping to the start")
-        before.append(y)
+    before, warned = _replay_start(exps, models, data, start_params)
     rows = [_rows(e) for e in exps]
     n_res = sum(r * d.shape[1] for r, d in zip(rows, data))
     penalty = np.full(n_res, 1e3)
     lo, hi = _bounds(spec, params, bounds, span)
-    z, nfev = np.zeros(len(spec)), 0
     if init not in ("auto", "start", "modes"):
         raise ParameterError(f"init must be 'auto', 'start' or 'modes'; got {init!r}")
-    modes_info = None
-    if init != "start":
-        from .identification import modal_start
-
-        free = [k for k, p in enumerate(spec) if p.field not in _NO_FREQUENCY]
-        try:
-            z, modes_info = modal_start(exps, lambda zz: _apply(params, spec, zz), free, lo, hi)
-        except ParameterError:
-            if init == "modes":
-                raise
-        if modes_info is not None:
-            # a structural damping fitted from zero has no effect to follow at its floor:
-            # start it at 1 % damping of the lowest measured mode (zeta = c w / 2)
-            f1 = min(float(m[0]) for m in modes_info["measured"] if m.size)
-            for k, p in enumerate(spec):
-                if p.field == "structural_damping" and _value(p, params) == 0.0:
-                    c = 2 * 0.01 / (2 * math.pi * f1)
-                    z[k] = float(np.clip(math.log(c / ZERO_START[p.field]), lo[k], hi[k]))
+    nfev = 0
+    z, modes_info = _initial_guess(init, exps, params, spec, lo, hi)
     # Pass 1 weighs each channel by its signal's spread; pass 2 by its residual (its noise,
     # estimated), so a noisy sensor cannot outweigh a clean one: maximum likelihood for white
     # noise of unknown level per channel.
@@ -814,6 +752,83 @@ def calibrate(
                              "modes": modes_info, "optimizer_success": bool(sol.success)},
         check=check, failure=failure, warnings=tuple(warned),
     )
+
+
+def _replay_start(exps, models, data, start_params):
+    """Each record re-simulated on the start model: the predictions before the fit and the
+    warnings of a start whose linear loop is unstable; a start whose replay diverges is
+    refused (:class:`DesignError`, saying what to change)."""
+    before, warned = [], []
+    start_arm = FlexibleArm(start_params)
+    for e, m, d in zip(exps, models, data):
+        radius = None
+        if isinstance(e, Experiment) and e.closed_loop and \
+                e.controller.state_feedback(start_arm) is not None:  # type: ignore[union-attr]
+            radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(start_arm, e)))))
+        try:
+            with np.errstate(all="ignore"):
+                y = predict(start_params, e, model=m)
+        except SimulationError:
+            y = None  # the start's re-simulation diverged: refused below
+        if isinstance(e, FrequencyExperiment):
+            before.append(y)
+            continue
+        # the output-error fit needs a start whose re-simulation of the record stays finite
+        # (a diverging one has no useful gradient); that is decided on the re-simulation the
+        # fit runs, not on the linear loop's poles: a mode the linear loop leaves marginally
+        # unstable (an undamped arm's highest, aliased) may grow by a few times over the record
+        # and stay far below the data
+        # an open-loop replay drifts by design: only a non-finite one is refused here, the rest
+        # is the noise check's (which says why)
+        runaway = _runaway(y, d, _channels(e), loose=not e.closed_loop)
+        pole = "" if radius is None else (f" (largest sampled loop pole of the linear model "
+                                          f"|z| = {radius:.4f})")
+        if runaway and not e.closed_loop:
+            raise DesignError(
+                f"{e.source}: the open-loop replay of the record's torques on the start model "
+                f"diverges: {runaway}; give the reference (phi_ref, beta_ref) and the "
+                "controller that ran it, or fit a frequency response")
+        if runaway:
+            raise DesignError(
+                f"{e.source}: the re-simulation of the record with the start model diverges"
+                f"{pole}: {runaway}; the experiment's controller does not stabilise the start "
+                f"model at the pose ({e.pose[0]:.3g}, {e.pose[1]:.3g}); start closer to the "
+                "arm (e.g. a larger hub_inertia, or some structural_damping), or fit a "
+                "frequency response or another experiment first")
+        if radius is not None and radius > 1.0 + 1e-9:
+            growth = radius ** e.n_samples
+            warned.append(
+                f"{e.source}: the linear loop of the start model at the pose ({e.pose[0]:.3g}, "
+                f"{e.pose[1]:.3g}) is not stable (largest sampled loop pole |z| = "
+                f"{radius:.4f}, a growth of {growth:.3g} times over the record), but its "
+                f"{m} re-simulation of the record stays finite and near it: the fit goes on; "
+                "if it fails, add some structural_damping to the start")
+        before.append(y)
+    return before, warned
+
+
+def _initial_guess(init, exps, params, spec, lo, hi):
+    """The log-parameter start ``z`` and the modal start's record (``None`` without one):
+    zero (the given parameters) for ``init="start"``, else fitted to the measured modes."""
+    z, modes_info = np.zeros(len(spec)), None
+    if init != "start":
+        from .identification import modal_start
+
+        free = [k for k, p in enumerate(spec) if p.field not in _NO_FREQUENCY]
+        try:
+            z, modes_info = modal_start(exps, lambda zz: _apply(params, spec, zz), free, lo, hi)
+        except ParameterError:
+            if init == "modes":
+                raise
+        if modes_info is not None:
+            # a structural damping fitted from zero has no effect to follow at its floor:
+            # start it at 1 % damping of the lowest measured mode (zeta = c w / 2)
+            f1 = min(float(m[0]) for m in modes_info["measured"] if m.size)
+            for k, p in enumerate(spec):
+                if p.field == "structural_damping" and _value(p, params) == 0.0:
+                    c = 2 * 0.01 / (2 * math.pi * f1)
+                    z[k] = float(np.clip(math.log(c / ZERO_START[p.field]), lo[k], hi[k]))
+    return z, modes_info
 
 
 #: A start's re-simulation that strays from the record by more than this many times the
