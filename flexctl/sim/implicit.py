@@ -67,7 +67,7 @@ _MIN_FACTOR, _MAX_FACTOR = 0.2, 10.0
 _EPS = np.finfo(float).eps
 
 # slots of the persistent scalar state st (kept across the intervals of a sampled run)
-_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _HAVE_LU, _NLU, _NJEV = range(8)
+_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _HAVE_LU, _NLU, _NJEV, _H_LU = range(9)
 
 
 def tableau() -> dict[str, np.ndarray | complex]:
@@ -195,7 +195,7 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 def workspace(ny, nq):
     """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates."""
     nr = ny - nq
-    st = np.zeros(8)
+    st = np.zeros(9)
     st[_H] = -1.0
     return (np.zeros((nr, ny)), np.zeros((nr, nr)), np.zeros((nr, nr), np.complex128),
             np.zeros(nr, np.int64), np.zeros(nr, np.int64), st)
@@ -271,9 +271,13 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         st[_NJEV] += 1
         st[_HAVE_J], st[_CURRENT_JAC], st[_HAVE_LU] = 1.0, 1.0, 0.0
     have_sol, t_old, h_prev = False, t0, 1.0
+    # h_lu: the step size of the factors the current step uses (-1: none chosen yet); lu_h:
+    # the step size the factors held in LUr, LUc were made with for the current Jacobian
+    # (-1: none). A step of that very size reuses them, also across sample instants, where
+    # every step of a sampled law is cut to the sample time: factorising the same matrix
+    # again at each sample was most of such a run's cost on a fine mesh.
     h_lu = -1.0
-    if st[_HAVE_LU] != 0.0 and st[_H] <= span:
-        h_lu = st[_H]
+    lu_h = st[_H_LU] if st[_HAVE_LU] != 0.0 else -1.0
     st[_H] = min(st[_H], span)
     t, k_out, n_out = t0, 0, tev.size
     while t != t1:
@@ -295,8 +299,12 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             if h_abs < min_step or ((rejected or shrunk) and h_abs < guard[2]
                                     and h_abs < t1 - t):
                 return nfev, loop.FAIL_NONFINITE if nonfinite else loop.FAIL_STEP, t
+            if hold and h_abs < t1 - t:
+                # a sampled law: split what is left of the sample evenly, so that the steps
+                # of every sample have one size and the factors of the last are reused
+                h_abs = (t1 - t) / math.ceil((t1 - t) / h_abs - 1e-9)
             t_new = t + h_abs
-            if t_new - t1 > 0:
+            if t_new - t1 > 0 or (hold and t1 - t_new < 1e-9 * h_abs):
                 t_new = t1
             h = t_new - t
             h_abs = abs(h)
@@ -312,7 +320,9 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 scale[i] = atol + abs(y[i]) * rtol
             converged = False
             while not converged:
-                if h_lu < 0.0:
+                if h_lu < 0.0 and lu_h > 0.0 and abs(h - lu_h) <= 1e-9 * h:
+                    h_lu = lu_h  # the factors of this step size are at hand
+                elif h_lu < 0.0:
                     _form(Jb, MU_REAL / h, nq, LUr)
                     ok = _lu_factor(LUr, pr)
                     _form(Jb, MU_COMPLEX / h, nq, LUc)
@@ -320,7 +330,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     st[_NLU] += 1
                     if not ok:
                         return nfev, loop.FAIL_NONFINITE, t
-                    h_lu = h
+                    h_lu, lu_h = h, h
                 # solve_collocation_system (residuals use this step's h)
                 hr, hc = MU_REAL / h, MU_COMPLEX / h
                 for s in range(3):
@@ -381,7 +391,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                                       S, W, Jb, ytmp, ftmp)
                     st[_NJEV] += 1
                     st[_CURRENT_JAC] = 1.0
-                    h_lu = -1.0
+                    h_lu, lu_h = -1.0, -1.0
             if not converged:
                 h_abs *= 0.5
                 h_lu = -1.0
@@ -430,6 +440,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                               S, W, Jb, ytmp, ftmp)
             st[_NJEV] += 1
             st[_CURRENT_JAC] = 1.0
+            lu_h = -1.0
         else:
             st[_CURRENT_JAC] = 0.0
         st[_H_OLD], st[_ERR_OLD], st[_H] = h_abs, err_norm, h_abs * factor
@@ -448,7 +459,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         for i in range(ny):
             y[i] = ynew[i]
             f[i] = fnew[i]
-    st[_HAVE_LU] = 1.0 if h_lu > 0.0 and h_lu == st[_H] else 0.0
+    st[_HAVE_LU], st[_H_LU] = (1.0, lu_h) if lu_h > 0.0 else (0.0, -1.0)
     return nfev, 0, t
 
 
