@@ -537,6 +537,83 @@ def exudyn(rows, repeat, elements=(4, 32)):
     return notes
 
 
+def _old_update(panel, axes):
+    """What one slider move cost before the panel kept its runs: every design redesigned and
+    re-simulated, ``analyze`` of each, the figure (``axes``, not the panel's) replotted."""
+    from flexctl.sim.comparison import RESIDUAL_WINDOW
+
+    ctrls = {name: panel._design_one(name) for name in panel._keys()}
+    man = panel._maneuver()
+    t_final = max(panel.t_final, float(man.t_end) + RESIDUAL_WINDOW)
+    cmp = flexctl.compare(panel.arm, ctrls, man, t_final, panel.dt_out)
+    verdicts = {n: flexctl.analyze(panel.arm, c, panel.pose).summary() for n, c in ctrls.items()}
+    for ax in axes:
+        ax.clear()
+    for k, (name, r) in enumerate(cmp.results.items()):
+        style = dict(color=f"C{k}", lw=max(0.8, 2.6 - 0.8 * k))
+        axes[0].plot(r.t, r.phi, label=f"{name}: phi", **style)
+        axes[0].plot(r.t, r.beta, ls="--", label=f"{name}: beta", **style)
+        axes[1].plot(r.t, 1e3 * r.tip_deflection, label=name, **style)
+        axes[2].plot(r.t, r.tau[:, 0], label=name, **style)
+        axes[3].plot(r.t, r.tau[:, 1], label=name, **style)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.axvline(cmp.maneuver.t_end, color="0.6", lw=0.8)
+        ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return verdicts
+
+
+def panel(rows, repeat):
+    """The tuning panel at 4 + 4 elements, headless: one slider move, by part.
+
+    Each move changes one slider (back and forth between two values); the time is the
+    median of ``panel.latency`` over ``2 x repeat`` moves. The baseline, in this process, is
+    what a move cost before the panel kept its runs (:func:`_old_update`: every design
+    redesigned and re-simulated, ``analyze`` of each, the figure replotted), on the same
+    panel. The figure's PNG, what a notebook adds to show it, is timed apart.
+    """
+    import io
+
+    import matplotlib.pyplot as plt
+
+    from flexctl.interactive import tune
+    from flexctl.paper import paper_maneuver
+
+    arm, man = arm_of(4), paper_maneuver("quintic", 1.0)
+    nan, notes = float("nan"), []
+    groups = ((("pd", "lqr"), ("pd_hz", "torque")),
+              (("pd", "lqr", "lqg"), ("pd_hz", "torque", "noise_ratio")))
+    for designs, moves in groups:
+        p = tune(arm, man, designs=designs, save_dir=tempfile.gettempdir())
+        tag = "panel " + "+".join(d.upper() for d in designs)
+        fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8.5, 8.5), layout="constrained")
+        plt.close(fig)
+        tb, _ = timed(lambda p=p, axes=axes: _old_update(p, axes), repeat)
+        rows.append((tag, 4, "before: every design re-run, analyze, figure replotted", tb, 1.0,
+                     0, nan))
+        for key in moves + ("shaper",):
+            w = p.sliders[key]
+            values = ("none", "zv") if key == "shaper" else (w.value, w.value * 1.5)
+            lat = []
+            for k in range(2 * repeat):
+                w.value = values[(k + 1) % 2]
+                lat.append(p.latency)
+            w.value = values[0]
+            med = {part: statistics.median(getattr(x, part) for x in lat)
+                   for part in ("design", "simulate", "analyze", "draw", "total")}
+            parts = ", ".join(f"{part} {1e3 * med[part]:.1f}" for part in
+                              ("design", "simulate", "analyze", "draw"))
+            rows.append((tag, 4, f"move {key} (redoes {'+'.join(lat[-1].changed)}): {parts} ms",
+                         med["total"], tb / med["total"], 0, nan))
+        tr, _ = timed(lambda p=p: p.figure.savefig(io.BytesIO(), format="png"), repeat)
+        ta, _ = timed(lambda p=p: p.analyze(), 1)
+        notes.append(f"{tag} (4 + 4, quintic 1 s, simulated 2 s): a move before "
+                     f"{tb * 1e3:.0f} ms; the figure as PNG (what a notebook adds to show it, "
+                     f"not in the headless times) {tr * 1e3:.0f} ms; the full analyze verdict "
+                     f"of every design, on request, {ta * 1e3:.0f} ms")
+    return notes
+
+
 def print_table(rows):
     head = ("case", "elements", "method", "wall [s]", "x baseline", "RHS calls",
             "tip error / peak")
@@ -550,7 +627,7 @@ def print_table(rows):
 
 
 SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "design",
-            "analysis", "filters", "robust", "mpc")
+            "analysis", "filters", "robust", "mpc", "panel")
 
 
 def mpc(rows, quick):
@@ -741,6 +818,8 @@ def main(argv=None) -> int:
         notes += robust(rows, args.quick)
     if "mpc" in only:
         notes += mpc(rows, args.quick)
+    if "panel" in only:
+        notes += panel(rows, repeat)
     print(f"flexctl benchmarks, {os.cpu_count()} cores, rtol {TOL['rtol']:g}, atol {TOL['atol']:g};"
           f" converged reference: compiled RK45 at rtol {TIGHT['rtol']:g}")
     print()

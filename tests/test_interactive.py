@@ -7,6 +7,7 @@ import pytest
 
 import flexctl
 from flexctl.paper import paper_maneuver
+from flexctl.sim.comparison import METRICS
 
 pytest.importorskip("ipywidgets", reason="the tuning panel needs ipywidgets (flexctl[jupyter])")
 from flexctl.interactive import tune  # noqa: E402
@@ -26,17 +27,49 @@ def _tip(panel, k):
 
 def test_sliders_redesign_resimulate_and_redraw(panel):
     before_pd, before_lqr = _tip(panel, 0), _tip(panel, 1)
+    lines = panel.figure.axes[1].get_lines()
+    lqr_run = panel.comparison.results["LQR"]
     table = panel.table.copy()
     panel.sliders["pd_hz"].value = 3.0
     assert panel.controllers["PD"] == flexctl.PD.from_rigid_spec(panel.arm, 2 * np.pi * 3.0, 0.7)
     assert not np.allclose(_tip(panel, 0), before_pd)          # the PD curve moved ...
-    assert np.allclose(_tip(panel, 1), before_lqr)             # ... the LQR's did not
+    assert np.allclose(_tip(panel, 1), before_lqr)             # ... the LQR's did not:
+    assert panel.latency.changed == ("PD",)                    # only the PD was re-run
+    assert panel.comparison.results["LQR"] is lqr_run
     assert panel.table.loc["PD", "peak_tip_deflection_m"] != table.loc["PD",
                                                                        "peak_tip_deflection_m"]
     panel.sliders["torque"].value = 0.2                        # cheaper torque: a livelier LQR
     assert not np.allclose(_tip(panel, 1), before_lqr)
-    assert "PD: stable" in panel._verdict.value and "sensitivity peak" in panel._verdict.value
-    assert panel.latency > 0 and "<table" in panel._table.value
+    assert panel.latency.changed == ("LQR",)
+    # the same line objects, new data: the figure is updated, not rebuilt
+    assert all(a is b for a, b in zip(panel.figure.axes[1].get_lines(), lines))
+    ylim = panel.figure.axes[1].get_ylim()                     # the limits follow the data
+    tip = _tip(panel, 0), _tip(panel, 1)
+    assert ylim[0] <= min(t.min() for t in tip) and ylim[1] >= max(t.max() for t in tip)
+    assert "PD: stable" in panel._verdict.value and "press analyze" in panel._verdict.value
+    assert "<table" in panel._table.value
+
+
+def test_latency_reports_its_parts(panel):
+    panel.sliders["joint_rate"].value = 2.0
+    lat = panel.latency
+    parts = lat.to_dict()
+    assert set(parts) == {"design", "simulate", "analyze", "draw", "render", "total"}
+    assert all(v >= 0 for v in parts.values()) and lat.total > 0 and float(lat) == lat.total
+    assert sum(v for k, v in parts.items() if k != "total") <= lat.total * (1 + 1e-9)
+    assert lat.render == 0.0                                   # headless: nothing rasterised
+    assert lat.changed == ("LQR",) and str(lat) in panel._timing.value
+    assert "simulate" in panel._timing.value and "redone: LQR" in panel._timing.value
+
+
+def test_the_table_is_that_of_comparing_every_design_at_once(panel):
+    panel.sliders["pd_zeta"].value = 0.9                       # PD re-run, LQR kept
+    cmp = flexctl.compare(panel.arm, panel.controllers, panel.comparison.maneuver,
+                          panel.comparison.options["t_final"], panel.dt_out)
+    assert list(panel.table.index) == ["PD", "LQR"]
+    assert np.allclose(panel.table[list(METRICS)].to_numpy(float),
+                       cmp.table[list(METRICS)].to_numpy(float), equal_nan=True)
+    assert (panel.table.bounded == cmp.table.bounded).all()
 
 
 def test_shaper_choice_reshapes_the_maneuver(panel):
@@ -58,10 +91,41 @@ def test_save_button_writes_a_gains_file_that_loads(panel):
     assert "not saved" in panel._status.value
 
 
-def test_verdict_is_the_loop_analysis(panel):
+def test_check_on_moves_and_verdict_on_request_are_the_loop_analysis(panel):
+    panel.sliders["joint_angle"].value = 0.2                   # a new LQR: its verdict dropped
+    assert "LQR" not in panel.verdicts
+    for name, c in panel.controllers.items():
+        an = flexctl.analyze(panel.arm, c, panel.pose)
+        check = panel.checks[name]
+        assert check["stable"] == an.stable
+        assert np.allclose([check["least_damped"]["frequency_hz"],
+                            check["least_damped"]["damping"]], an.least_damped, rtol=1e-5)
+    panel._analyze.click()                                     # the full verdict, on request
     for name, c in panel.controllers.items():
         assert panel.verdicts[name] == flexctl.analyze(panel.arm, c, panel.pose).summary()
-    assert panel.verdicts["LQR"]["stable"]
+    assert panel.verdicts["LQR"]["stable"] and "input disk margin" in panel._verdict.value
+    assert "press analyze" not in panel._verdict.value
+    panel.sliders["pd_hz"].value = 2.5                         # the PD's verdict goes ...
+    assert set(panel.verdicts) == {"LQR"}                      # ... the LQR's stays
+    with pytest.raises(flexctl.ParameterError, match="design must be one of"):
+        panel.analyze("MPC")
+
+
+def test_lqg_panel_reruns_only_what_the_noise_ratio_changes(tmp_path):
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2),
+                                                    structural_damping=(1e-4, 1e-4)))
+    p = tune(arm, paper_maneuver("quintic", 0.5), designs=("lqr", "lqg"), t_final=1.5,
+             dt_out=4e-3, save_dir=tmp_path)
+    lqr_run, lqg_run = p.comparison.results["LQR"], p.comparison.results["LQG"]
+    p.sliders["noise_ratio"].value = 1e4
+    assert p.latency.changed == ("LQG",) and p.comparison.results["LQR"] is lqr_run
+    assert not np.allclose(p.comparison.results["LQG"].tip, lqg_run.tip)
+    an = flexctl.analyze(arm, p.controllers["LQG"], p.pose)
+    assert p.checks["LQG"]["stable"] == an.stable
+    assert np.allclose(list(p.checks["LQG"]["least_damped"].values()), an.least_damped,
+                       rtol=1e-5)
+    p.sliders["shaper"].value = "zv"                           # a new maneuver: both re-run
+    assert p.latency.changed == ("LQR", "LQG")
 
 
 def test_without_ipywidgets_the_message_says_what_to_install(monkeypatch):

@@ -24,6 +24,18 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["ENCODERS", "Sensors", "measurement_function"]
 
+
+@lru_cache(maxsize=1 << 14)
+def _standard_normal(seed: int, k: int, n: int) -> np.ndarray:
+    """Draw ``k`` of the seeded noise stream: ``n`` standard normal numbers, read-only.
+
+    Cached: every run of a sampled law draws the same samples again (a tuning panel's
+    re-simulation, a sweep), and seeding a generator costs some 40 us a sample.
+    """
+    out = np.random.default_rng((seed, k)).standard_normal(n)
+    out.flags.writeable = False
+    return out
+
 #: The two motor encoders: hub angle and joint-2 motor angle.
 ENCODERS = ("phi", "gamma")
 
@@ -116,7 +128,7 @@ class Sensors:
         if not np.any(std):
             return np.zeros(std.size)
         k = int(np.floor(t / (interval or self.noise_interval) + 1e-6))
-        return std * np.random.default_rng((self.seed, max(k, 0))).standard_normal(std.size)
+        return std * _standard_normal(self.seed, max(k, 0), std.size)
 
     def measure(
         self,
