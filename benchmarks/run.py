@@ -567,7 +567,8 @@ def panel(rows, repeat):
     """The tuning panel at 4 + 4 elements, headless: one slider move, by part.
 
     Each move changes one slider (back and forth between two values); the time is the
-    median of ``panel.latency`` over ``2 x repeat`` moves. The baseline, in this process, is
+    median of ``panel.latency`` over ``2 x repeat`` moves, with the CPU time of this process
+    (every thread; other jobs on the machine inflate it less). The baseline, in this process, is
     what a move cost before the panel kept its runs (:func:`_old_update`: every design
     redesigned and re-simulated, ``analyze`` of each, the figure replotted), on the same
     panel. The figure's PNG, what a notebook adds to show it, is timed apart.
@@ -588,26 +589,32 @@ def panel(rows, repeat):
         tag = "panel " + "+".join(d.upper() for d in designs)
         fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8.5, 8.5), layout="constrained")
         plt.close(fig)
+        c0 = time.process_time()
         tb, _ = timed(lambda p=p, axes=axes: _old_update(p, axes), repeat)
-        rows.append((tag, 4, "before: every design re-run, analyze, figure replotted", tb, 1.0,
-                     0, nan))
+        cb = (time.process_time() - c0) / repeat
+        rows.append((tag, 4, "before: every design re-run, analyze, figure replotted; CPU "
+                     f"{1e3 * cb:.1f} ms", tb, 1.0, 0, nan))
         for key in moves + ("shaper",):
             w = p.sliders[key]
             values = ("none", "zv") if key == "shaper" else (w.value, w.value * 1.5)
-            lat = []
+            lat, cpu = [], []
             for k in range(2 * repeat):
+                c0 = time.process_time()  # this process, every thread: less load-dependent
                 w.value = values[(k + 1) % 2]
+                cpu.append(time.process_time() - c0)
                 lat.append(p.latency)
             w.value = values[0]
             med = {part: statistics.median(getattr(x, part) for x in lat)
                    for part in ("design", "simulate", "analyze", "draw", "total")}
             parts = ", ".join(f"{part} {1e3 * med[part]:.1f}" for part in
                               ("design", "simulate", "analyze", "draw"))
-            rows.append((tag, 4, f"move {key} (redoes {'+'.join(lat[-1].changed)}): {parts} ms",
-                         med["total"], tb / med["total"], 0, nan))
+            rows.append((tag, 4, f"move {key} (redoes {'+'.join(lat[-1].changed)}): {parts} ms; "
+                         f"CPU {1e3 * statistics.median(cpu):.1f} ms", med["total"],
+                         tb / med["total"], 0, nan))
         tr, _ = timed(lambda p=p: p.figure.savefig(io.BytesIO(), format="png"), repeat)
         ta, _ = timed(lambda p=p: p.analyze(), 1)
-        notes.append(f"{tag} (4 + 4, quintic 1 s, simulated 2 s): a move before "
+        notes.append(f"{tag} (4 + 4, quintic 1 s, simulated 2 s, load average "
+                     f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores): a move before "
                      f"{tb * 1e3:.0f} ms; the figure as PNG (what a notebook adds to show it, "
                      f"not in the headless times) {tr * 1e3:.0f} ms; the full analyze verdict "
                      f"of every design, on request, {ta * 1e3:.0f} ms")

@@ -234,6 +234,9 @@ class TuningPanel:
         # per design: (key of the sliders it reads, controller) and (key, shaper, its run)
         self._designed: dict[str, tuple[Any, Controller]] = {}
         self._runs: dict[str, tuple[Any, Comparison]] = {}
+        self.certificates: dict[str, Certificate] = {}
+        self.verdicts: dict[str, dict[str, Any]] = {}
+        self._peaks: dict[str, str] = {}  # analyze's words for the input sensitivity peak
         self._lqg_gain: tuple[Any, Any] = (None, None)  # (weights, the sampled LQR's K)
         style = {"description_width": "11em"}
         layout = w.Layout(width="26em")
@@ -284,9 +287,7 @@ class TuningPanel:
         self._certify = w.Button(description="certify", icon="check")
         self._certify.on_click(lambda _: self._on_certify())
         self._cert = w.HTML()
-        self.certificates: dict[str, Certificate] = {}
-        self.verdicts: dict[str, dict[str, Any]] = {}
-        self._peaks: dict[str, str] = {}  # analyze's words for the input sensitivity peak
+        self._cert_shown: str | None = None  # the design whose certificate _cert shows
         controls = w.VBox(list(s.values()))
         saving = w.VBox([w.HBox([self._which, self._file, self._save, self._certify,
                                  self._status]), self._cert])
@@ -331,12 +332,15 @@ class TuningPanel:
                           Qn=s["noise_ratio"].value * Rn)
 
     def _design(self) -> dict[str, Controller]:
-        """The designs for the sliders; those whose sliders did not move are kept."""
+        """The designs for the sliders; those whose sliders did not move are kept (and their
+        verdicts and certificates with them)."""
         out = {}
         for name, key in self._keys().items():
             old = self._designed.get(name)
             if old is None or old[0] != key:
                 self._designed[name] = (key, self._design_one(name))
+                self.certificates.pop(name, None)
+                self.verdicts.pop(name, None)
             out[name] = self._designed[name][1]
         return out
 
@@ -353,8 +357,8 @@ class TuningPanel:
 
         A design whose sliders did not move keeps its controller and its run unless the
         shaper changed; the stability check (:func:`loop_check`) runs on every design; the
-        full :func:`flexctl.analyze` verdict of a redesigned design is dropped until
-        :meth:`analyze` is asked again. :attr:`latency` gets the time of each part.
+        full :func:`flexctl.analyze` verdict and the certificate of a redesigned design are
+        dropped until asked again. :attr:`latency` gets the time of each part.
         """
         t0 = time.perf_counter()
         keys = self._keys()
@@ -364,10 +368,7 @@ class TuningPanel:
         self.controllers = self._design()
         maneuver = self._maneuver()
         t1 = time.perf_counter()
-        for name in stale:  # the certificates and verdicts of the designs just replaced
-            self.certificates.pop(name, None)
-            self.verdicts.pop(name, None)
-        if hasattr(self, "_cert") and not self.certificates:
+        if self._cert_shown not in self.certificates:  # the design it was for changed
             self._cert.value = ""
         # a shaper delays the end of the maneuver: keep the residual window after it
         t_final = max(self.t_final, float(maneuver.t_end) + RESIDUAL_WINDOW)
@@ -483,9 +484,10 @@ class TuningPanel:
         t_end = float(self.comparison.maneuver.t_end)
         for line in self._ends:
             line.set_xdata([t_end, t_end])
-        for ax in self._axes:
+        for ax in self._axes:  # y from the data; x, shared, once: the simulated time
             ax.relim()
-            ax.autoscale_view()
+            ax.autoscale_view(scalex=False)
+        self._axes[0].set_xlim(float(r.t[0]), float(r.t[-1]))
         self._axes[0].set_title(f"{', '.join(results)} on "
                                 f"{maneuver_text(self.comparison.maneuver)}", fontsize="medium")
 
@@ -548,8 +550,9 @@ class TuningPanel:
         :func:`flexctl.certify` against a disk margin of 0.3 over the corners of
         :data:`~flexctl.DEFAULT_UNCERTAINTY` (payload, damping, EI, delay of a sampled law,
         five poses: 80 points, 40 for a continuous law); the
-        certificate is shown under the buttons, kept until the next slider move and saved
-        with the design's gains. ``flexctl certify GAINS`` checks the full grid.
+        certificate is shown under the buttons, kept until a slider move changes the design
+        (the shaper does not) and saved with the design's gains. ``flexctl certify GAINS``
+        checks the full grid.
 
         Parameters
         ----------
@@ -568,6 +571,7 @@ class TuningPanel:
         self.certificates[name] = cert
         color = "#070" if cert.verdict == "robust" else "#b00"
         self._cert.value = f"<span style='color:{color}'>{name}: {cert}</span>"
+        self._cert_shown = name
         return cert
 
     def _on_certify(self) -> None:
@@ -575,6 +579,7 @@ class TuningPanel:
             self.certify()
         except Exception as exc:  # shown in the panel, not raised into the event loop
             self._cert.value = f"<span style='color:#b00'>not certified: {exc}</span>"
+            self._cert_shown = None
 
     def _on_save(self) -> None:
         try:

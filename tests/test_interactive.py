@@ -105,6 +105,9 @@ def test_check_on_moves_and_verdict_on_request_are_the_loop_analysis(panel):
         assert panel.verdicts[name] == flexctl.analyze(panel.arm, c, panel.pose).summary()
     assert panel.verdicts["LQR"]["stable"] and "input disk margin" in panel._verdict.value
     assert "press analyze" not in panel._verdict.value
+    panel.sliders["shaper"].value = "zv"                       # the same designs re-run:
+    assert set(panel.verdicts) == {"PD", "LQR"}                # their verdicts stay
+    panel.sliders["shaper"].value = "none"
     panel.sliders["pd_hz"].value = 2.5                         # the PD's verdict goes ...
     assert set(panel.verdicts) == {"LQR"}                      # ... the LQR's stays
     with pytest.raises(flexctl.ParameterError, match="design must be one of"):

@@ -9,6 +9,7 @@ slope's dependence on tau2.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -125,9 +126,9 @@ class Sensors:
     def noise(self, t: float, *, interval: float | None = None) -> np.ndarray:
         """The noise sample at time ``t`` in s (held over ``interval``), shape (p,)."""
         std = self.std
-        if not np.any(std):
+        if not std.any():
             return np.zeros(std.size)
-        k = int(np.floor(t / (interval or self.noise_interval) + 1e-6))
+        k = math.floor(t / (interval or self.noise_interval) + 1e-6)
         return std * _standard_normal(self.seed, max(k, 0), std.size)
 
     def measure(
