@@ -9,6 +9,7 @@ slope's dependence on tau2.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -23,6 +24,18 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
 
 __all__ = ["ENCODERS", "Sensors", "measurement_function"]
+
+
+@lru_cache(maxsize=1 << 14)
+def _standard_normal(seed: int, k: int, n: int) -> np.ndarray:
+    """Draw ``k`` of the seeded noise stream: ``n`` standard normal numbers, read-only.
+
+    Cached: every run of a sampled law draws the same samples again (a tuning panel's
+    re-simulation, a sweep), and seeding a generator costs some 40 us a sample.
+    """
+    out = np.random.default_rng((seed, k)).standard_normal(n)
+    out.flags.writeable = False
+    return out
 
 #: The two motor encoders: hub angle and joint-2 motor angle.
 ENCODERS = ("phi", "gamma")
@@ -113,10 +126,10 @@ class Sensors:
     def noise(self, t: float, *, interval: float | None = None) -> np.ndarray:
         """The noise sample at time ``t`` in s (held over ``interval``), shape (p,)."""
         std = self.std
-        if not np.any(std):
+        if not std.any():
             return np.zeros(std.size)
-        k = int(np.floor(t / (interval or self.noise_interval) + 1e-6))
-        return std * np.random.default_rng((self.seed, max(k, 0))).standard_normal(std.size)
+        k = math.floor(t / (interval or self.noise_interval) + 1e-6)
+        return std * _standard_normal(self.seed, max(k, 0), std.size)
 
     def measure(
         self,
