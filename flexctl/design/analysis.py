@@ -757,8 +757,15 @@ def analyze(
 
     Examples
     --------
-    >>> an = flexctl.analyze(arm, lqg)                     # doctest: +SKIP
-    >>> an.stable, an.sensitivity_peak("input"), an.warnings  # doctest: +SKIP
+    The default PD on the 2 + 2 element arm, at rest at (0.3, 0.2) rad:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> an = flexctl.analyze(arm, flexctl.PD(), pose=(0.3, 0.2))
+    >>> peak = an.sensitivity_peak("input")
+    >>> an.stable, f"input sensitivity peak {peak.value:.2f} at {peak.frequency_hz:.1f} Hz"
+    (True, 'input sensitivity peak 6.65 at 52.0 Hz')
+    >>> print(f"disk margin {an.disk_margin('input').alpha:.3f}")
+    disk margin 0.855
     """
     model = arm
     source = "given"

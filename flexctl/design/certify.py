@@ -83,6 +83,15 @@ class Uncertainty:
         The arm items, by name.
     delay_samples : range or list
     poses : tuple of (float, float) or None
+
+    Examples
+    --------
+    The payload from 0 to 10 g and the links' stiffness within +-10 %, two values of each:
+
+    >>> u = flexctl.Uncertainty(payload_mass=(0.0, 0.01), flexural_rigidity_scale=(0.9, 1.1))
+    >>> points = u.points(2)                   # the corners of the box
+    >>> len(points), sorted(points[0])
+    (4, ['delay_samples', 'flexural_rigidity_scale', 'payload_mass', 'pose'])
     """
 
     ranges: tuple[tuple[str, Any], ...]
@@ -241,6 +250,17 @@ class Requirements:
     damping_floor : float
         A closed loop with a mode damped less than this is not counted stable (continuous or
         sampled). Default 1e-4.
+
+    Examples
+    --------
+    Every closed loop damped by at least 2 %, with a disk margin of at least 0.5:
+
+    >>> req = flexctl.Requirements(min_damping=0.02, disk_margin=0.5)
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> u = flexctl.Uncertainty(payload_mass=[0.0, 0.01])           # kg
+    >>> cert = flexctl.certify(arm, flexctl.PD(), u, req)
+    >>> cert.verdict, cert.failures
+    ('robust', ())
     """
 
     disk_margin: float | None = None
@@ -472,6 +492,20 @@ def certify(
     ParameterError
         For a delay with a continuous controller, a mesh a controller cannot run on, or
         arguments of the wrong type.
+
+    Examples
+    --------
+    The default PD over 0 to 10 g of payload and +-10 % of stiffness, at the corners only:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> u = flexctl.Uncertainty(payload_mass=(0.0, 0.01), flexural_rigidity_scale=(0.9, 1.1))
+    >>> req = flexctl.Requirements(min_damping=0.02, disk_margin=0.5)
+    >>> cert = flexctl.certify(arm, flexctl.PD(), u, req, n_per_range=2)
+    >>> cert.verdict, len(cert.table)
+    ('robust', 4)
+    >>> print(f"least damping ratio {cert.table['min_damping'].min():.4f}, "
+    ...       f"worst disk margin {cert.table['disk_margin'].min():.3f}")
+    least damping ratio 0.0481, worst disk margin 0.753
     """
     import pandas as pd
 

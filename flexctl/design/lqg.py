@@ -743,6 +743,19 @@ def design_lqg(
     StabilityWarning
         If the linear closed loop on ``sys`` is not stable (separation principle: the
         regulator poles of ``K`` or the estimator poles are not stable).
+
+    Examples
+    --------
+    A sampled LQG at 2 ms that reads only the hub encoders:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> sys = flexctl.linearize(arm, 0.3, 0.2, outputs=("phi", "gamma", "tip_x", "tip_y"))
+    >>> K = flexctl.design_lqr(sys, sample_time=2e-3)
+    >>> lqg = flexctl.design_lqg(sys, K, sensors=flexctl.Sensors(noise_std=1e-4),
+    ...                          sample_time=2e-3, Qn=1e-3)
+    >>> an = flexctl.analyze(arm, lqg)
+    >>> type(lqg).__name__, lqg.sample_time, an.stable
+    ('LQGController', 0.002, True)
     """
     weights = Kw = None
     if isinstance(K, LQRDesign):

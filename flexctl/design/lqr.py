@@ -109,6 +109,20 @@ def design_lqr(
         (:func:`~flexctl.design.riccati.check_detectable`, naming the mode), the
         Riccati equation has no stabilising solution or the closed loop of the design
         model is not stable (the stability gate).
+
+    Examples
+    --------
+    A continuous LQR at (0.3, 0.2) rad, run with the rigid arm's feedforward, and a sampled
+    one at 2 ms:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> design = flexctl.design_lqr(arm, flexctl.LQRWeights(tip_error=0.01), pose=(0.3, 0.2))
+    >>> freq, zeta = design.analysis.least_damped
+    >>> design.K.shape, design.analysis.stable, f"{freq:.1f} Hz", f"{zeta:.3f}"
+    ((2, 12), True, '65.3 Hz', '0.067')
+    >>> lqr = design.controller(feedforward="rigid")     # a Controller for flexctl.simulate
+    >>> flexctl.design_lqr(arm, pose=(0.3, 0.2), sample_time=2e-3).controller().sample_time
+    0.002
     """
     if schedule is not None:
         if integral or delay:

@@ -141,6 +141,16 @@ def stability_margins(arm: FlexibleArm, pd: PD, *, pose: tuple[float, float] = (
         ``bandwidth_phase_margin_deg`` is read at the lowest gain crossover. When
         ``unstable_poles`` is nonzero (the other loop closed leaves ``l_k`` unstable), the
         classical margins do not apply.
+
+    Examples
+    --------
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> joint1, joint2 = flexctl.stability_margins(arm, flexctl.PD())
+    >>> print(f"joint 1: phase margin {joint1.phase_margin_deg:.1f} deg at "
+    ...       f"{joint1.gain_crossover:.2f} rad/s, gain margin {joint1.gain_margin}")
+    joint 1: phase margin 69.9 deg at 11.04 rad/s, gain margin inf
+    >>> round(joint2.phase_margin_deg, 1)
+    81.6
     """
     from .analysis import analyze
 
@@ -355,6 +365,17 @@ def tune_pd(
     slightly unstable under any joint PD (e.g. damping ratio -5e-4 at 325 Hz
     with 4 elements per link). ``analysis.stable`` reports it; a little
     structural damping (``ArmParameters.structural_damping``) removes it.
+
+    Examples
+    --------
+    The most damped PD with a rigid bandwidth of at least 2 Hz:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> tuning = flexctl.tune_pd(arm, omega_min=2 * np.pi * 2.0)
+    >>> print(f"omega_n {tuning.omega_n:.2f} rad/s, zeta {tuning.zeta:.1f}, "
+    ...       f"least damping ratio {tuning.min_damping:.3f}")
+    omega_n 12.57 rad/s, zeta 1.0, least damping ratio 0.517
+    >>> pd = tuning.pd      # a flexctl.PD, ready for flexctl.simulate
     """
     w_lock = 2 * np.pi * float(arm.natural_frequencies(*pose, joints="locked")[0])
     lo = 0.1 * w_lock if omega_min is None else check_positive("omega_min", omega_min)

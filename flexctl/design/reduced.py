@@ -334,6 +334,21 @@ def reduce_lqg(lqg: LQGController, order: int, *, arm: FlexibleArm | None = None
     DesignError
         If ``order`` is below the number of unstable controller poles or above the
         full order.
+
+    Examples
+    --------
+    A 2 ms LQG of the 2 + 2 element arm (14 states) cut to 11, checked on the arm:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> sys = flexctl.linearize(arm, 0.3, 0.2, outputs=("phi", "gamma", "tip_x", "tip_y"))
+    >>> lqg = flexctl.design_lqg(sys, flexctl.design_lqr(sys, sample_time=2e-3),
+    ...                          sensors=flexctl.Sensors(noise_std=1e-4), sample_time=2e-3, Qn=1e-3)
+    >>> red = flexctl.reduce_lqg(lqg, 11, arm=arm)
+    >>> red.full_order, red.order, red.stability["verdict"]
+    (14, 11, 'stable')
+    >>> print(f"input sensitivity peak {red.sensitivity_peak['value']:.2f} "
+    ...       f"(full order {red.full_sensitivity_peak['value']:.2f})")
+    input sensitivity peak 5.30 (full order 4.13)
     """
     if not isinstance(lqg, LQGController):
         raise ParameterError(f"lqg must be an LQGController; got {type(lqg).__name__}")

@@ -160,6 +160,19 @@ def robustness_map(
     ------
     ParameterError
         For an unknown field, an empty grid or a pose that is not a pair.
+
+    Examples
+    --------
+    The default PD over two payloads and two poses (four linear closed loops, run here in
+    this process):
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> rmap = flexctl.robustness_map(arm, flexctl.PD(), payload_mass=[0.0, 0.01],
+    ...                               poses=[(0.0, 0.0), (0.3, 0.2)], max_workers=1)
+    >>> print(rmap.verdict)
+    the design is stable at every pose of the grid over the whole payload range tried, 0 to 0.01 kg
+    >>> rmap.table.shape, bool(rmap.table["stable"].all())
+    ((4, 10), True)
     """
     import pandas as pd
 

@@ -61,6 +61,18 @@ class Sensors:
     noise_interval : float
         Interval in s on which the noise is held constant when a continuous-time
         estimator reads the sensors (sampled ones use their sample time).
+
+    Examples
+    --------
+    The two hub encoders with 0.1 mrad of noise and 14-bit resolution:
+
+    >>> sensors = flexctl.Sensors(noise_std=1e-4, quantization=2 * np.pi / 2**14)
+    >>> sensors.outputs, f"{sensors.quantization:.3e} rad"
+    (('phi', 'gamma'), '3.835e-04 rad')
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> y = sensors.measure(arm, np.zeros(arm.n_x), np.zeros(2))
+    >>> y.shape, bool(np.allclose(y / sensors.quantization, np.round(y / sensors.quantization)))
+    ((2,), True)
     """
 
     encoders: tuple[str, ...] = ENCODERS

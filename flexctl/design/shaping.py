@@ -450,6 +450,20 @@ def shaper(
     Returns
     -------
     Shaper
+
+    Examples
+    --------
+    A ZVD shaper for an undamped 25 Hz mode: three impulses over one period (40 ms), no
+    vibration left at 25 Hz and about a tenth of it at 30 Hz:
+
+    >>> zvd = flexctl.shaper("zvd", 25.0)
+    >>> print(zvd.times.round(4), zvd.amplitudes)      # s, fractions of the command
+    [0.   0.02 0.04] [0.25 0.5  0.25]
+    >>> print(zvd.sensitivity([25.0, 30.0]).round(3))
+    [0.    0.095]
+    >>> shaped = zvd.shape(flexctl.Maneuver(end=(0.3, 0.2), duration=0.5))
+    >>> round(shaped.t_end, 3)                           # s: the move ends 40 ms later
+    0.54
     """
     if kind not in KINDS:
         raise ParameterError(f"kind must be one of {KINDS}; got {kind!r}")
@@ -650,6 +664,17 @@ def design_shaper(
         closed-loop. Where no mode rings, :meth:`Shaper.identity` (the reference
         unchanged) with a :class:`~flexctl.errors.FlexctlWarning` and the reason in
         ``metadata["note"]``.
+
+    Examples
+    --------
+    A ZVD shaper for the lowest free mode of the arm at (0.3, 0.2) rad:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> zvd = flexctl.design_shaper(arm, (0.3, 0.2))
+    >>> print(f"{zvd.kind} at {zvd.frequencies_hz[0]:.2f} Hz, {1e3 * zvd.duration:.1f} ms long")
+    zvd at 25.25 Hz, 39.6 ms long
+    >>> zvd.metadata["modes"]
+    'free'
     """
     if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or modes < 1:
         raise ParameterError(f"modes must be an integer >= 1; got {modes!r}")

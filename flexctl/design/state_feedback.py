@@ -180,6 +180,16 @@ class LQRWeights:
         Full matrices overriding the presets: ``Q`` (n_s, n_s) with n_s the
         design's state count (n_x, plus 2 with integral action), ``R`` (2, 2),
         ``N`` (n_s, 2).
+
+    Examples
+    --------
+    Bryson's rule: 1 cm of tip error and 0.05 N m of torque are equally costly.
+
+    >>> w = flexctl.LQRWeights(tip_error=0.01, torque=0.05)
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> design = flexctl.design_lqr(arm, w)
+    >>> print(np.diag(design.R).round(1), design.Q.shape)   # 1 / 0.05**2 per torque
+    [400. 400.] (12, 12)
     """
 
     tip_error: float | None = 0.01

@@ -651,6 +651,21 @@ def calibrate(
         error needs a start whose re-simulated loop stays finite over the record; a linear
         loop that is not stable while the re-simulation stays finite is only warned of), or
         the optimiser fails.
+
+    Examples
+    --------
+    Recover the hub inertia (2e-4 kg m^2, twice the default) from a simulated closed-loop
+    record of the hub and motor encoders:
+
+    >>> true = flexctl.ArmParameters(n_elements=(2, 2), hub_inertia=2e-4)
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> res = flexctl.simulate(flexctl.FlexibleArm(true), flexctl.PD(), ref, t_final=1.0,
+    ...                        dt_out=1e-2)
+    >>> exp = flexctl.Experiment(res.t, res.tau, {"phi": res.phi, "gamma": res.gamma},
+    ...                          controller=flexctl.PD(), reference=ref)
+    >>> cal = flexctl.calibrate(flexctl.ArmParameters(n_elements=(2, 2)), exp, fit="hub_inertia")
+    >>> cal.success, f"{cal.params.hub_inertia:.3e} kg m^2"
+    (True, '2.000e-04 kg m^2')
     """
     if not isinstance(params, ArmParameters):
         raise ParameterError(f"params must be ArmParameters; got {type(params).__name__}")

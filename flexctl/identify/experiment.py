@@ -71,6 +71,19 @@ class Experiment:
         rad) and their rates ``dU1_3``. Unnamed states are those of the arm at rest,
         undeformed, at ``pose``; the angles themselves are ``pose``. By default the arm
         starts at rest.
+
+    Examples
+    --------
+    A closed-loop record, here simulated: the applied torques, the two encoders, and the law
+    and reference that ran it:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> res = flexctl.simulate(arm, flexctl.PD(), ref, t_final=1.0, dt_out=1e-2)
+    >>> exp = flexctl.Experiment(res.t, res.tau, {"phi": res.phi, "gamma": res.gamma},
+    ...                          controller=flexctl.PD(), reference=ref)
+    >>> exp.n_samples, exp.outputs, exp.closed_loop, exp.pose, round(exp.sample_time, 6)
+    (101, ('phi', 'gamma'), True, (0.0, 0.0), 0.01)
     """
 
     t: np.ndarray

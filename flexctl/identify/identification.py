@@ -773,6 +773,19 @@ def design_excitation(
     ------
     ParameterError
         For a band beyond the sample rate or a duration too short for it.
+
+    Examples
+    --------
+    A 0.5 s chirp from 5 to 100 Hz on motor 1, sampled at 1 ms, scaled so the link
+    deflections peak at the default 6 mm:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> exc = flexctl.design_excitation(arm, (5.0, 100.0), duration=0.5)
+    >>> exc.kind, exc.tau.shape, f"{exc.amplitude:.4f} N m", f"{1e3 * exc.peak_deflection:.1f} mm"
+    ('chirp', (500, 2), '0.0116 N m', '6.0 mm')
+    >>> res = flexctl.simulate(arm, exc.controller, exc.maneuver, exc.duration, exc.sample_time)
+    >>> res.success
+    True
     """
     if not isinstance(arm, FlexibleArm):
         raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")

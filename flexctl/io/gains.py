@@ -519,6 +519,16 @@ def save_gains(
     GainsFileError
         If the design cannot be serialised or does not match ``arm``; no file
         is written then.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> lqr = flexctl.design_lqr(arm, pose=(0.3, 0.2)).controller()
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = flexctl.save_gains(pathlib.Path(tmp) / "lqr.json", lqr, arm=arm)
+    ...     print(path.name, flexctl.load_gains(path).controller == lqr)
+    lqr.json True
     """
     from .. import __version__
     from ..sim.controllers import as_pair
@@ -622,6 +632,17 @@ def load_gains(path: str | os.PathLike, *, verdict: str = "check") -> GainsFile:
         that its matrices contradict, or more than
         :data:`~flexctl.io.files.GAINS_MAX_BYTES` (32 MiB). The message names the
         file and what is wrong.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> lqr = flexctl.design_lqr(arm, pose=(0.3, 0.2)).controller()
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = flexctl.save_gains(pathlib.Path(tmp) / "lqr.json", lqr, arm=arm)
+    ...     gains = flexctl.load_gains(path)
+    >>> gains.kind, gains.controller == lqr, gains.params.n_elements
+    ('lqr', True, (2, 2))
     """
     if verdict not in VERDICT_CHOICES:
         raise ParameterError(f"verdict must be one of {VERDICT_CHOICES}; got {verdict!r}")

@@ -124,6 +124,14 @@ class FlexibleArm(ArmBase):
     shortening : tuple of ndarray or None
         With stiffening, the forms ``(S1, G1n, S2, R2)`` (n_q, n_q) of the geometric
         stiffness at a spin rate (:meth:`spin_matrices`); ``None`` without.
+
+    Examples
+    --------
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> arm.n_q, arm.n_x, arm.coordinate_names
+    (6, 12, ('U1_1', 'U1_2', 'U2_1', 'U2_2', 'beta', 'phi'))
+    >>> print(np.round(arm.natural_frequencies(phi=0.0, beta=0.0, joints="free"), 1))  # Hz
+    [25.3 29.5 65.9 69.4]
     """
 
     def __init__(self, params: ArmParameters | None = None) -> None:

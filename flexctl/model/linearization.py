@@ -419,6 +419,16 @@ def linearize(
     The smoothed Coulomb friction enters as its slope at rest, a viscous
     damper ``coulomb_friction / friction_velocity`` on each motor rate: the
     linear model is valid for rates well below ``friction_velocity``.
+
+    Examples
+    --------
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> sys = flexctl.linearize(arm, 0.768, 0.384, outputs=("phi", "gamma", "tip_deflection"))
+    >>> sys.nstates, sys.input_labels, sys.output_labels
+    (12, ['tau1', 'tau2'], ['phi', 'gamma', 'tip_deflection'])
+    >>> op = sys.operating_point            # the pose in rad, the holding torque in N m
+    >>> op.pose, op.u0.tolist()
+    ((0.768, 0.384), [0.0, 0.0])
     """
     check_arm(arm)
     if joints not in ("free", "locked"):

@@ -161,6 +161,19 @@ def modal_analysis(
     -------
     ModalResult
         Shapes are over ``arm.coordinate_names`` (zero rows for phi and beta when locked).
+
+    Examples
+    --------
+    The flexible modes of the free arm at rest, then the closed loop under the default PD:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> modes = flexctl.modal_analysis(arm, 0.0, 0.0)
+    >>> print(modes.frequencies.round(1), modes.shapes.shape)  # Hz; rows arm.coordinate_names
+    [25.3 29.5 65.9 69.4] (6, 4)
+    >>> cl = flexctl.modal_analysis(arm, 0.0, 0.0, closed_loop=flexctl.PD())
+    >>> i = cl.damping_ratios.argmin()
+    >>> print(f"least damped {cl.frequencies[i]:.1f} Hz, damping ratio {cl.damping_ratios[i]:.3f}")
+    least damped 52.0 Hz, damping ratio 0.051
     """
     if joints not in ("free", "locked"):
         raise ParameterError(f"joints must be 'free' or 'locked'; got {joints!r}")

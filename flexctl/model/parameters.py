@@ -197,6 +197,16 @@ class ArmParameters:
         ``False``: the paper's model, which has the centrifugal softening of a
         spinning link and none of the stiffening, so it diverges once a link spins
         near its first clamped frequency.
+
+    Examples
+    --------
+    The paper's Table I arm on a coarse mesh of 2 elements per link, and a heavier payload:
+
+    >>> p = flexctl.ArmParameters(n_elements=(2, 2))
+    >>> p.n_elements, p.length, round(p.flexural_rigidity[0], 3)
+    ((2, 2), (0.3, 0.3), 0.39)
+    >>> p.replace(payload_mass=0.01).payload_mass
+    0.01
     """
 
     length: tuple[float, float] = (0.3, 0.3)

@@ -127,6 +127,16 @@ class ReducedArm:
         Clamped-mode frequencies of the kept modes in Hz.
     stiffness_matrix, damping_matrix : ndarray, shape (n_q, n_q)
     input_matrix : ndarray, shape (n_q, 2)
+
+    Examples
+    --------
+    The paper's 4 + 4 element arm with two clamped modes per link:
+
+    >>> red = flexctl.ReducedArm(flexctl.FlexibleArm(), 2)
+    >>> red.n_q, red.n_x
+    (6, 12)
+    >>> [f.round(1).tolist() for f in red.frequencies]   # Hz, link 1 then link 2
+    [[3.0, 54.5], [10.7, 65.6]]
     """
 
     def __init__(self, arm: FlexibleArm, modes) -> None:

@@ -101,6 +101,17 @@ def equilibrium(arm: ArmBase, pose: tuple[float, float] = (0.0, 0.0)) -> Equilib
     the torques in closed form:
     ``tau2 = g cos(beta) (M2.X2 + g sin(beta) M2.w2)`` and
     ``tau1 = tau2 + g (cos(phi) M1_total.X1 - sin(phi) M1_total.U1)``.
+
+    Examples
+    --------
+    The arm held level in a vertical plane: the links sag, and the motors hold them:
+
+    >>> p = flexctl.ArmParameters(n_elements=(2, 2), gravity=flexctl.STANDARD_GRAVITY)
+    >>> eq = flexctl.equilibrium(flexctl.FlexibleArm(p), (0.0, 0.0))
+    >>> print(eq.u0.round(4), eq.x0.shape)              # N m
+    [0.4236 0.05  ] (12,)
+    >>> print(f"link 2 tip deflection {1e3 * eq.x0[3]:.2f} mm")
+    link 2 tip deflection -3.21 mm
     """
     check_arm(arm)
     phi, beta = _pose(pose)

@@ -256,6 +256,19 @@ def simulate_many(
         For an invalid argument or a case that is not a :class:`Case`.
     SimulationError
         With ``errors="raise"``, if any case failed; the message names each (up to three).
+
+    Examples
+    --------
+    The same PD and move with two payloads; ``max_workers=1`` runs them here, one after the
+    other (the default starts a process per core):
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> cases = [flexctl.Case(arm.params.replace(payload_mass=m), flexctl.PD(), ref, 1.0,
+    ...                       dt_out=1e-2) for m in (0.0, 0.01)]                # kg
+    >>> runs = flexctl.simulate_many(cases, max_workers=1)
+    >>> [f"{1e3 * abs(r.tip_deflection).max():.1f} mm" for r in runs]
+    ['13.7 mm', '14.4 mm']
     """
     cases = list(cases)
     for k, c in enumerate(cases):

@@ -265,6 +265,16 @@ def metrics(
     -------
     dict of str to float
         The keys of :data:`METRICS`, in order.
+
+    Examples
+    --------
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> res = flexctl.simulate(arm, flexctl.PD(), ref, t_final=1.0, dt_out=1e-2)
+    >>> m = flexctl.metrics(res, residual_window=0.5)
+    >>> print(f"residual tip RMS {1e3 * m['residual_tip_rms_m']:.1f} mm, "
+    ...       f"phi overshoot {m['phi_overshoot_pct']:.1f} %")
+    residual tip RMS 6.1 mm, phi overshoot 18.5 %
     """
     settle_band = check_positive("settle_band", settle_band)
     joint_band = check_positive("joint_band", joint_band)
@@ -658,6 +668,20 @@ def compare(
         A run that does not stay bounded to ``t_final`` (:func:`unbounded_reasons`) has
         ``bounded`` False and its reasons in :attr:`Comparison.unbounded`; one that
         diverges (:func:`diverges`) also ``diverged`` True and ``nan`` metrics.
+
+    Examples
+    --------
+    The default PD against a softer one, on the same 0.5 s move:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> soft = flexctl.PD(kp=(1.3, 0.15), kd=(0.28, 0.033))
+    >>> cmp = flexctl.compare(arm, {"PD": flexctl.PD(), "soft": soft}, ref, t_final=1.0,
+    ...                       dt_out=1e-2, residual_window=0.5)
+    >>> {name: round(1e3 * v, 1) for name, v in cmp.table["residual_tip_rms_m"].items()}  # mm
+    {'PD': 6.1, 'soft': 4.4}
+    >>> cmp.ranking().index.tolist()
+    ['soft', 'PD']
     """
     import pandas as pd
 

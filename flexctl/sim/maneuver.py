@@ -51,6 +51,15 @@ class Maneuver:
         end rates; ``"quintic"`` also zero start and end accelerations.
     t_start : float
         Time in s at which the motion starts; before it the reference rests at ``start``.
+
+    Examples
+    --------
+    A quintic move from rest at (0, 0) to (0.768, 0.384) rad in 0.5 s, halfway:
+
+    >>> man = flexctl.Maneuver(start=(0.0, 0.0), end=(0.768, 0.384), duration=0.5)
+    >>> theta, dtheta, ddtheta = man(0.25)
+    >>> print(theta.round(3), dtheta.round(3), man.t_end)  # rad, rad/s, s
+    [0.384 0.192] [2.88 1.44] 0.5
     """
 
     start: tuple[float, float] = (0.0, 0.0)

@@ -64,6 +64,16 @@ def spin_up(omega: float, period: float) -> Motion:
     -------
     callable
         ``t -> (angle, rate, acceleration)`` in rad, rad/s, rad/s^2.
+
+    Examples
+    --------
+    To 6 rad/s in 1 s: halfway the rate is half of it, after 1 s it is constant:
+
+    >>> motion = flexctl.spin_up(6.0, 1.0)
+    >>> [round(v, 3) for v in motion(0.5)]               # rad, rad/s, rad/s^2
+    [0.446, 3.0, 12.0]
+    >>> [round(v, 3) for v in motion(2.0)]
+    [9.0, 6.0, 0.0]
     """
     omega = float(omega)
     T = check_positive("period", period)

@@ -177,6 +177,17 @@ class SimulationResult:
         (:data:`SPIN_RATE_FRACTION`); each says when it started. Checked on
         construction, so every simulation path reports the same; empty when
         all is well.
+
+    Examples
+    --------
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> res = flexctl.simulate(arm, flexctl.PD(), ref, t_final=1.0, dt_out=1e-2)
+    >>> res.tau.shape, res.tip.shape, res.to_pandas().shape   # N m; tip (x, y) in m
+    ((101, 2), (101, 2), (101, 23))
+    >>> m = flexctl.metrics(res, residual_window=0.5)
+    >>> print(f"{1e3 * m['peak_tip_deflection_m']:.1f} mm, {m['peak_tau1_Nm']:.3f} N m")
+    14.0 mm, 0.153 N m
     """
 
     t: np.ndarray

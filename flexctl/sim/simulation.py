@@ -124,7 +124,7 @@ def simulate(
         maneuver that is not a step, or structural damping that makes the
         highest mode overdamped), where the L-stable Radau IIA takes steps set
         by the motion instead of the highest frequency (:mod:`flexctl.sim.methods`).
-        The paper's 4 + 4 arm runs RK45 as before. The chosen method is in
+        The paper's 4 + 4 arm runs RK45. The chosen method is in
         ``result.info["method"]``. Should the compiled Radau's step size collapse under
         ``"auto"``, the run is repeated with Radau at a tenth and a hundredth of ``atol``,
         then with RK45 (slower on a stiff model), and ``result.warnings`` and
@@ -166,6 +166,19 @@ def simulate(
         If the solver fails (its message is included), the state derivative stops
         being finite (a diverging or overflowing state), or ``max_nfev`` is used up;
         the message names the time reached. Ctrl-C stops either path.
+
+    Examples
+    --------
+    The default joint PD moving the 2 + 2 element arm to (0.3, 0.2) rad in 0.5 s:
+
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> ref = flexctl.Maneuver(end=(0.3, 0.2), duration=0.5)
+    >>> res = flexctl.simulate(arm, flexctl.PD(), ref, t_final=1.0, dt_out=1e-2)
+    >>> res.success, res.t.shape, res.x.shape, res.info["backend"], res.warnings
+    (True, (101,), (101, 12), 'compiled', ())
+    >>> peak = abs(res.tip_deflection).max()
+    >>> print(f"phi = {res.phi[-1]:.3f} rad, peak tip deflection {1e3 * peak:.1f} mm")
+    phi = 0.287 rad, peak tip deflection 14.0 mm
     """
     if method not in METHODS:
         raise ParameterError(f"method must be one of {METHODS}; got {method!r}")
