@@ -831,8 +831,9 @@ def cmd_export_c(args: argparse.Namespace) -> int:
             raise ParameterError(f"--reduce needs the arm: {args.gains} stores none")
         reduced = reduce_lqg(ctrl, args.reduce, arm=gf.arm)
         ctrl = reduced.controller
-    existing = [str(args.out / f"{args.name}{ext}") for ext in (".h", ".c")
-                if (args.out / f"{args.name}{ext}").exists()]
+    # an MPC is a folder OUT/NAME (its code and OSQP's); the other laws NAME.h and NAME.c
+    outputs = ((args.name,) if gf.kind == "mpc" else (f"{args.name}.h", f"{args.name}.c"))
+    existing = [str(args.out / f) for f in outputs if (args.out / f).exists()]
     if existing and not args.force:
         raise ParameterError(f"{', '.join(existing)} exist(s); --force replaces them")
     # code for hardware: refuse a law whose closed loop is known to be unstable
@@ -861,6 +862,16 @@ def cmd_export_c(args: argparse.Namespace) -> int:
             f"operations per sample: {ops['flops']} floating-point ({ops['mul']} mul, "
             f"{ops['add']} add, {ops['div']} div), {ops['cmp']} comparisons, "
             f"{ops['trig']} sin/cos")
+    if ex.solver is not None:  # an MPC: the solver's record, measured at export
+        data["folder"] = str(ex.folder)
+        data["solver"] = ex.solver
+        r = ex.solver.get("measured")
+        text += f"\nfolder {ex.folder}: the controller and OSQP's generated solver"
+        text += (f"\nnot measured: {ex.solver['why']}" if r is None else
+                 f"\nmeasured in closed loop here ({r['samples']} samples): OSQP iterations "
+                 f"worst {r['iterations_max']} (mean {r['iterations_mean']:.1f}), time per step "
+                 f"worst {r['cpu_max'] * 1e3:.3g} ms CPU, {r['fallbacks']} fallback(s); torques "
+                 f"within {r['max_abs']:.2g} N m of the Python MPC's")
     if reduced is not None:
         st, pk = reduced.stability, reduced.sensitivity_peak
         data["reduction"] = {"order": reduced.order, "full_order": reduced.full_order,
@@ -1480,7 +1491,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-c", help="write C99 code of a sampled controller",
                        description="Write NAME.h and NAME.c (C99, no dynamic memory, only "
                        "<math.h> and <string.h>) of the controller in a gains file, and print "
-                       "its operation count per sample.")
+                       "its operation count per sample. An MPC is written as the folder "
+                       "DIR/NAME: its step around the QP solver OSQP generates (pip install "
+                       "'flexctl[mpc]'), compiled and run in closed loop at export to measure "
+                       "its worst-case solver iterations and time per step.")
     p.add_argument("gains", type=Path, metavar="GAINS.json", help="gains file")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--name", default="flexctl_ctrl",

@@ -117,10 +117,13 @@ def default_solver() -> str:
                             "'flexctl[mpc]'")
 
 
-class _QP:
-    """The condensed program of an :class:`MPCController`, built once, solved per sample."""
+class CondensedQP:
+    """The condensed program of an :class:`MPCController`, built once, solved per sample.
 
-    def __init__(self, c: MPCController) -> None:
+    ``solver`` overrides the controller's (the C export sets OSQP up on the program).
+    """
+
+    def __init__(self, c: MPCController, solver: str | None = None) -> None:
         A, B, Q, R, N, P = c.A, c.B, c.Q, c.R, c.N, c.P
         n, h = A.shape[0], c.horizon
         nv = 2 * h
@@ -149,8 +152,8 @@ class _QP:
             self.D, self.step = D, np.tile(c.rate_limit * c.sample_time, h)
         else:
             self.D, self.step = np.zeros((0, nv)), np.zeros(0)
-        self.solver = c.solver
-        self.module = import_solver(c.solver)
+        self.solver = c.solver if solver is None else solver
+        self.module = import_solver(self.solver)
         self._setup = False
 
     def bounds(self, u_ref: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -162,6 +165,12 @@ class _QP:
             off[:2] = u_prev - u_ref  # du_0 - (u_prev - u_ref) within the first step
             lo, hi = np.concatenate((lo, off - self.step)), np.concatenate((hi, off + self.step))
         return lo, hi
+
+    def A_osqp(self):
+        """The constraint matrix of OSQP's form ``l <= A U <= u``: the moves, the rate rows."""
+        import scipy.sparse as sp
+
+        return sp.csc_matrix(np.vstack((np.eye(self.nv), self.D)))
 
     def solve(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
               ) -> tuple[np.ndarray | None, int]:
@@ -179,9 +188,8 @@ class _QP:
 
         if not self._setup:
             self.model = self.module.OSQP()
-            Ac = sp.csc_matrix(np.vstack((np.eye(self.nv), self.D)))
-            self.model.setup(sp.triu(sp.csc_matrix(self.H), format="csc"), f, Ac, lo, hi,
-                             verbose=False, warm_starting=True, eps_abs=1e-7, eps_rel=1e-7,
+            self.model.setup(sp.triu(sp.csc_matrix(self.H), format="csc"), f, self.A_osqp(),
+                             lo, hi, verbose=False, warm_starting=True, eps_abs=1e-7, eps_rel=1e-7,
                              polishing=True, max_iter=20000)
             self._setup = True
         else:
@@ -383,10 +391,10 @@ class MPCController(Controller):
         :meth:`unconstrained`): what the analysis says holds while no limit is active."""
         return self.unconstrained().linear_law(model)
 
-    def _qp(self) -> _QP:
+    def _qp(self) -> CondensedQP:
         qp = self.__dict__.get("_qp_cache")
         if qp is None:
-            qp = _QP(self)
+            qp = CondensedQP(self)
             self.__dict__["_qp_cache"] = qp
         return qp
 

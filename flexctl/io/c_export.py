@@ -16,12 +16,14 @@ header lists every signal by index, name and unit, the sample time, the
 torque limits and the law in execution order, and says which flexctl version
 and gains file made it. The code computes exactly what the Python controller
 computes (:mod:`flexctl.io.sil` checks it in the loop).
+
+An MPC is written as a folder with the QP solver OSQP generates for its program
+(:mod:`flexctl.io.c_mpc`), checked in the loop and measured at export.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -32,121 +34,26 @@ from ..design.lti import REFERENCE_ROWS, LTIController
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..sim.controllers import PD, Controller, as_pair
-from .c_fault import fault_paragraph, finite_function, step_function
-from .c_text import C_KEYWORDS, check_literals, check_name, comment_text, literal, stamp
+from ..sim.maneuver import Maneuver
+from .c_emit import (
+    Code,
+    ExportedC,
+    header_comment,
+    lqg_estimate,
+    lqg_start,
+    lqg_update,
+    reference_state,
+    saturate,
+)
+from .c_fault import finite_function, step_function
+from .c_text import C_KEYWORDS, check_name, comment_text, literal, stamp
 from .files import atomic_write_texts, check_writable
-from .schema import REFERENCE_SIGNALS, describe, describe_signal
+from .schema import describe
 
 __all__ = ["export_c", "ExportedC", "REALS", "C_KEYWORDS"]
 
 #: Real types of the generated code.
 REALS = ("double", "float")
-
-
-@dataclass(frozen=True)
-class ExportedC:
-    """What :func:`export_c` wrote.
-
-    Attributes
-    ----------
-    header, source : pathlib.Path
-        ``NAME.h`` and ``NAME.c``.
-    name : str
-        Prefix of every C symbol.
-    real : {"double", "float"}
-    kind : str
-        Controller kind (``pd``, ``lqr``, ``lqg``).
-    sample_time : float
-        In s.
-    measured : tuple of str
-        Names of ``y``'s entries, in order.
-    state_size : int
-        Number of reals in ``NAME_state``; ``tau_prev`` (2) comes first, ``fault``
-        (2) last.
-    state_fields : tuple of (str, int)
-        The fields of ``NAME_state`` in order, with their sizes.
-    stamp : str
-        The hexadecimal stamp both files carry (``NAME_STAMP``); the source refuses
-        to compile with a header of another export.
-    torque_limit : ndarray or None
-        Torque limits in N m applied inside ``NAME_step``.
-    operations : dict of str to int
-        Per-sample operation count of ``NAME_step``: ``mul``, ``add``, ``div``,
-        ``cmp``, ``trig`` and ``flops`` (mul + add + div).
-    controller : Controller
-        The exported controller.
-    """
-
-    header: Path
-    source: Path
-    name: str
-    real: str
-    kind: str
-    sample_time: float
-    measured: tuple[str, ...]
-    state_size: int
-    torque_limit: np.ndarray | None
-    operations: dict[str, int]
-    controller: Controller = field(repr=False)
-    state_fields: tuple[tuple[str, int], ...] = ()
-    stamp: str = ""
-
-
-class _Code:
-    """C text of one step function with its constants and an operation count."""
-
-    def __init__(self, name: str, real: str) -> None:
-        self.name, self.real = name, real
-        self.consts: list[str] = []
-        self.body: list[str] = []
-        self.ops = dict(mul=0, add=0, div=0, cmp=0, trig=0)
-
-    def lit(self, v: float, what: str = "a constant of the law") -> str:
-        return literal(v, self.real, what)
-
-    def _entry(self, v: float) -> str:
-        """A matrix entry checked by :func:`check_literals` (a negligible one may be 0)."""
-        if self.real == "float":
-            with np.errstate(under="ignore"):
-                return repr(float(np.float32(v))) + "f"
-        return repr(float(v))
-
-    def const(self, cname: str, M: np.ndarray) -> str:
-        M = np.asarray(M, dtype=float)
-        full = f"{self.name}_{cname}"
-        check_literals(M, self.real, full)
-        if M.ndim == 1:
-            vals = ", ".join(self._entry(v) for v in M)
-            self.consts.append(f"static const {self.name}_real {full}[{M.size}] = {{{vals}}};")
-        else:
-            rows = ",\n    ".join("{" + ", ".join(self._entry(v) for v in r) + "}" for r in M)
-            self.consts.append(f"static const {self.name}_real {full}[{M.shape[0]}]"
-                               f"[{M.shape[1]}] = {{\n    {rows}}};")
-        return full
-
-    def line(self, text: str) -> None:
-        self.body.append("    " + text)
-
-    def matvec(self, out: str, M: np.ndarray, cname: str, vec: str, op: str = "=") -> None:
-        """``out[i] op sum_j M[i][j] vec[j]``; ``op`` is ``=``, ``+=`` or ``-=``."""
-        M = np.asarray(M, dtype=float)
-        r, c = M.shape
-        if c == 0:
-            if op == "=":
-                self.line(f"for (i = 0; i < {r}; ++i) {out}[i] = 0;")
-            return
-        full = self.const(cname, M)
-        self.line(f"for (i = 0; i < {r}; ++i) {{")
-        self.line(f"    acc = {full}[i][0] * {vec}[0];")
-        self.line(f"    for (j = 1; j < {c}; ++j) acc += {full}[i][j] * {vec}[j];")
-        self.line(f"    {out}[i] {op} acc;")
-        self.line("}")
-        self.ops["mul"] += r * c
-        self.ops["add"] += r * (c - 1) + (0 if op == "=" else r)
-
-    def count(self, **kw: int) -> None:
-        for k, v in kw.items():
-            self.ops[k] += v
 
 
 def _undelay(controller: Controller) -> Controller:
@@ -164,20 +71,7 @@ def _undelay(controller: Controller) -> Controller:
                          f"an lqr or lqg (or design for the delay: design_lqr(..., delay=1))")
 
 
-def _saturate(code: _Code, limit: np.ndarray | None) -> None:
-    code.line(f"ok = ok && {code.name}_finite(tau, 2);  /* the command, before the limit */")
-    code.count(cmp=2)
-    if limit is None:
-        return
-    lim = code.const("TAU_LIMIT", limit)
-    code.line("for (i = 0; i < 2; ++i) {  /* saturation: clip to [-limit, limit] */")
-    code.line(f"    if (tau[i] > {lim}[i]) tau[i] = {lim}[i];")
-    code.line(f"    else if (tau[i] < -{lim}[i]) tau[i] = -{lim}[i];")
-    code.line("}")
-    code.count(cmp=4)
-
-
-def _pd(code: _Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], list[str]]:
+def _pd(code: Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], list[str]]:
     kp = (code.lit(v, f"kp[{i}]") for i, v in enumerate(c.kp))
     kd = (code.lit(v, f"kd[{i}]") for i, v in enumerate(c.kd))
     (kp1, kp2), (kd1, kd2) = kp, kd
@@ -202,27 +96,14 @@ def _pd(code: _Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], l
     return ("phi", "gamma", "dphi", "dgamma"), ["g0"]
 
 
-def _reference_state(code: _Code, arm_names: tuple[str, ...], target) -> None:
-    """``xr`` (the reference state): zero but for phi, beta, dphi, dbeta."""
-    n = len(arm_names)
-    idx = [arm_names.index(s) for s in ("phi", "beta", "dphi", "dbeta")]
-    code.line(f"for (i = 0; i < {n}; ++i) xr[i] = 0;")
-    if target is None:
-        for k, i in enumerate(idx):
-            code.line(f"xr[{i}] = ref[{k}];  /* {comment_text(arm_names[i])}_ref */")
-    else:
-        code.line(f"xr[{idx[0]}] = {code.lit(target[0], 'target phi')};  /* target phi */")
-        code.line(f"xr[{idx[1]}] = {code.lit(target[1], 'target beta')};  /* target beta */")
-
-
-def _delayed_output(code: _Code, limit) -> None:
+def _delayed_output(code: Code, limit) -> None:
     """With a computation delay: apply the torque computed at the last sample."""
     code.line("tau[0] = s->w[0];  /* computed at the last sample, applied now */")
     code.line("tau[1] = s->w[1];")
-    _saturate(code, limit)
+    saturate(code, limit)
 
 
-def _pending(code: _Code, Kw: np.ndarray, u0: np.ndarray) -> None:
+def _pending(code: Code, Kw: np.ndarray, u0: np.ndarray) -> None:
     """``w = u - Kw (tau - u0)``: the torque to apply at the next sample."""
     code.line(f"du[0] = tau[0] - {code.lit(u0[0])};")
     code.line(f"du[1] = tau[1] - {code.lit(u0[1])};")
@@ -232,11 +113,11 @@ def _pending(code: _Code, Kw: np.ndarray, u0: np.ndarray) -> None:
     code.line("s->w[1] = u[1];")
 
 
-def _lqr(code: _Code, c: LQRController, arm: FlexibleArm | None, out: str = "tau"):
+def _lqr(code: Code, c: LQRController, arm: FlexibleArm | None, out: str = "tau"):
     names = c.state_labels
     n = len(names)
     ip, ib = names.index("phi"), names.index("beta")
-    _reference_state(code, names, c.target)
+    reference_state(code, names, c.target)
     code.line(f"for (i = 0; i < {n}; ++i) e[i] = y[i] - xr[i];")
     code.count(add=n)
     for k in range(2):
@@ -263,7 +144,7 @@ def _lqr(code: _Code, c: LQRController, arm: FlexibleArm | None, out: str = "tau
     return names, n, (ip, ib), extra
 
 
-def _lqr_integrator(code: _Code, c: LQRController, ip: int, ib: int,
+def _lqr_integrator(code: Code, c: LQRController, ip: int, ib: int,
                     excess: str | None = None) -> None:
     th = ("ref[0]", "ref[1]") if c.target is None else (code.lit(c.target[0]),
                                                          code.lit(c.target[1]))
@@ -276,48 +157,15 @@ def _lqr_integrator(code: _Code, c: LQRController, ip: int, ib: int,
         code.matvec("s->z", gain, "KAW", excess, "+=")
 
 
-def _lqg_step(code: _Code, c: LQGController, out: str = "tau") -> None:
-    obs = c.observer
-    n, p = len(obs.states), len(obs.outputs)
-    x0, u0, y0 = obs.x0, obs.u0, obs.y0
-    code.line("/* innovation with the torque applied when y was read */")
-    code.line(f"du[0] = s->tau_prev[0] - {code.lit(u0[0])};")
-    code.line(f"du[1] = s->tau_prev[1] - {code.lit(u0[1])};")
-    code.const("Y0", y0)
-    code.line(f"for (i = 0; i < {p}; ++i) ev[i] = y[i] - {code.name}_Y0[i];")
-    code.count(add=2 + p)
-    code.matvec("ev", obs.C, "C", "s->xp", "-=")
-    code.matvec("ev", obs.D, "D", "du", "-=")
-    _reference_state(code, obs.states, None)
-    code.const("X0", x0)
-    if c.form == "current":
-        code.line(f"for (i = 0; i < {n}; ++i) xf[i] = s->xp[i];")
-        code.matvec("xf", obs.M, "M", "ev", "+=")
-        code.line(f"for (i = 0; i < {n}; ++i) e[i] = xf[i] + {code.name}_X0[i] - xr[i];")
-    else:
-        code.line(f"for (i = 0; i < {n}; ++i) e[i] = s->xp[i] + {code.name}_X0[i] - xr[i];")
-    code.count(add=2 * n)
+def _lqg_step(code: Code, c: LQGController, out: str = "tau") -> int:
+    n = lqg_estimate(code, c)
     for k in range(2):
-        code.line(f"{out}[{k}] = {code.lit(u0[k])};")
+        code.line(f"{out}[{k}] = {code.lit(c.observer.u0[k])};")
     code.matvec(out, c.K, "K", "e", "-=")
     return n
 
 
-def _lqg_update(code: _Code, c: LQGController, n: int) -> None:
-    obs = c.observer
-    code.line(f"du[0] = tau[0] - {code.lit(obs.u0[0])};")
-    code.line(f"du[1] = tau[1] - {code.lit(obs.u0[1])};")
-    code.count(add=2)
-    src = "xf" if c.form == "current" else "s->xp"
-    code.line("/* time update in deviations from x0: xp = A (x - x0) + B (tau - u0) */")
-    code.matvec("xn", obs.A, "A", src, "=")
-    code.matvec("xn", obs.B, "B", "du", "+=")
-    if c.form == "predictor":
-        code.matvec("xn", obs.L, "L", "ev", "+=")
-    code.line("memcpy(s->xp, xn, sizeof xn);")
-
-
-def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
+def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
                  limit) -> tuple[tuple[str, ...], str]:
     """Any state-space law: ``v`` from y and ref, ``tau = u0 + C xi + D v``, ``xi = A xi + B v``.
 
@@ -352,7 +200,7 @@ def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
     if k:
         code.matvec("tau", C, "C", "s->xi", "+=")
     code.matvec("tau", D, "D", "v", "+=")
-    _saturate(code, limit)
+    saturate(code, limit)
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
             i = ("tau1", "tau2").index(s)
@@ -365,7 +213,7 @@ def _state_space(code: _Code, c: LTIController, state: list, locals_: list[str],
     return measured, f" ({k} states)"
 
 
-def _state_space_start(code: _Code, c: LTIController) -> list[str]:
+def _state_space_start(code: Code, c: LTIController) -> list[str]:
     """``NAME_init_measured`` body of a law whose state starts from the first reading."""
     X = np.asarray(c.initial_map, dtype=float)
     if not np.any(X):
@@ -380,60 +228,6 @@ def _state_space_start(code: _Code, c: LTIController) -> list[str]:
     return lines
 
 
-def _header_comment(name, kind, form, T, measured, law, limit, ops, source, version, real,
-                    arm, counts, antiwindup=False) -> str:
-    lines = [f"{name}: {kind} controller{form}, generated by flexctl {version}",
-             f"from {source}.", "",
-             f"Sample time T = {T!r} s ({1.0 / T:.6g} Hz); real type {real}.",
-             "Call NAME_step once per sample, at t_k = k T, right after reading the sensors; "
-             "apply tau at once and hold it until the next sample.".replace("NAME", name), "",
-             f"y[{len(measured)}] (measured signals, SI units):"]
-    for k, s in enumerate(measured):
-        d = describe_signal(s, arm)
-        lines.append(f"  y[{k}] {s} [{d['unit']}]: {d['meaning']}")
-        if counts and s in counts:
-            lines.append(f"        encoder: {s} = counts * {counts[s]!r} rad/count")
-    lines.append("ref[6] (reference sample at t_k):")
-    for k, s in enumerate(REFERENCE_SIGNALS):
-        d = describe_signal(s)
-        lines.append(f"  ref[{k}] {s} [{d['unit']}]: {d['meaning']}")
-    lines += ["tau[2] (output, N m): tau1 (motor 1, ground to hub), tau2 (motor 2, link 1's "
-              "tip to link 2's root)", "",
-              "Law, in the order NAME_step executes it:".replace("NAME", name)]
-    lines += [f"  {k + 1}. {s}" for k, s in enumerate(law["steps"])]
-    if law.get("initial_state"):
-        lines.append(f"Initial state: {law['initial_state']} (NAME_init_measured; NAME_init "
-                     f"starts from the design pose)".replace("NAME", name))
-    lines.append("")
-    if limit is None:
-        lines.append("Torque limits: none (saturate in the drive if it has limits); tau is "
-                     "always finite.")
-    else:
-        lines.append(f"Torque limits: |tau1| <= {float(limit[0])!r} N m, |tau2| <= "
-                     f"{float(limit[1])!r} N m; "
-                     "tau is clipped before it is returned, and the clipped torque is the one "
-                     "the integrator and the estimator use. tau is always finite and within "
-                     "the limits, whatever y and ref hold.")
-    lines += [fault_paragraph(name),
-              f"Stamp: {name.upper()}_STAMP = STAMP_PLACEHOLDER in {name}.h and {name}.c; the "
-              "source does not compile with a header of another export."]
-    if law.get("state") and "z" in law["state"]:
-        aw = antiwindup
-        if aw and limit is not None:
-            lines.append("Anti-windup: back-calculation, z += (T / T_t) Ki^+ (u - tau) with u "
-                         "the command before the limit, as the Python controller does.")
-        elif aw:
-            lines.append("Anti-windup: none in this code, which has no torque limit to wind "
-                         "back from (export with torque_limit to include it).")
-        else:
-            lines.append("Anti-windup: off (the integrator integrates the angle error also "
-                         "while saturated, as the Python controller does).")
-    lines.append(f"Operations per sample: {ops['flops']} floating-point ({ops['mul']} mul, "
-                 f"{ops['add']} add, {ops['div']} div), {ops['cmp']} comparisons, "
-                 f"{ops['trig']} sin/cos.")
-    return "/*\n" + "\n".join((" * " + comment_text(s)).rstrip() for s in lines) + "\n */\n"
-
-
 def export_c(
     controller: Controller,
     directory: str | Path,
@@ -444,8 +238,28 @@ def export_c(
     torque_limit: float | tuple[float, float] | None = None,
     source: str | None = None,
     force: bool = False,
+    check_maneuver: Maneuver | None = None,
+    check_time: float = 1.0,
+    solver_settings: dict | None = None,
 ) -> ExportedC:
     """Write the C99 code of a sampled controller: ``NAME.h`` and ``NAME.c``.
+
+    An :class:`~flexctl.MPCController` is written as the folder ``directory/NAME/``
+    instead: ``NAME.h`` and ``NAME.c`` (the same public interface, its state struct
+    with a ``qp`` field: the last step's solver iterations and fallback flag), the
+    QP solver OSQP generates for the MPC's program (``NAME_workspace.c``/``.h``,
+    ``osqp_configure.h``, ``src/``, ``inc/``, from the ``mpc`` extra) and a
+    ``Makefile`` for ``libNAME.a``. The program is OSQP's whatever solver the Python
+    controller uses (DAQP generates no code), with the tolerances of
+    :data:`flexctl.io.c_mpc.OSQP_SETTINGS`; a step OSQP does not solve uses the
+    fallback law as the Python controller does. The folder is built aside, compiled
+    and run in closed loop on ``arm`` against the Python controller
+    (:func:`flexctl.io.sil.check_in_loop`: ``check_maneuver`` for ``check_time``),
+    and renamed into place only then (all or nothing). The worst-case and mean
+    solver iterations and the worst and median CPU and wall-clock times of
+    ``NAME_step`` measured on this machine in that run, and the largest torque
+    difference, go into the header comment and :attr:`ExportedC.solver` (not
+    measured, and said so, without a C compiler).
 
     Parameters
     ----------
@@ -453,7 +267,9 @@ def export_c(
         A sampled :class:`~flexctl.PD`, :class:`~flexctl.LQRController` (with or
         without integral action, feedforward, target, computation delay),
         :class:`~flexctl.LQGController` (current or predictor form, computation
-        delay) or :class:`~flexctl.design.reduced.ReducedLQG`.
+        delay), :class:`~flexctl.design.reduced.ReducedLQG` or
+        :class:`~flexctl.MPCController` (full state or Kalman filter, move blocking,
+        rate limit).
     directory : str or Path
         Output folder; created if missing.
     name : str
@@ -468,8 +284,17 @@ def export_c(
     source : str, optional
         Where the controller came from (a gains file's path), for the header.
     force : bool
-        Replace existing files; otherwise an existing ``NAME.h``/``NAME.c`` is
-        an error.
+        Replace existing files; otherwise an existing ``NAME.h``/``NAME.c`` (an
+        MPC's folder ``NAME``) is an error.
+    check_maneuver : Maneuver, optional
+        An MPC's closed-loop check at export; by default a step from (0, 0) to its
+        design pose (to (0.768, 0.384) rad if that is (0, 0)).
+    check_time : float
+        Length of that check in s (default 1).
+    solver_settings : dict, optional
+        An MPC's OSQP settings over :data:`~flexctl.io.c_mpc.OSQP_SETTINGS`
+        (``eps_abs``, ``eps_rel``, ``max_iter``, ``rho``, ...): fewer iterations for
+        looser tolerances, or a ``rho`` that suits the program.
 
     Returns
     -------
@@ -480,8 +305,15 @@ def export_c(
     ParameterError
         A continuous controller, a kind without C export, a name that is not a
         C identifier, an unknown real type or existing files without
-        ``force``. Nothing is written then; the two files are written
-        atomically (both or, on a failure, neither).
+        ``force``; for an MPC also no ``arm`` or a ``torque_limit`` other than its
+        own. Nothing is written then; the two files are written
+        atomically (both or, on a failure, neither), an MPC's folder too.
+    MissingExtraError
+        An MPC without osqp >= 1.0 (``pip install 'flexctl[mpc]'``).
+    CodegenError
+        OSQP's code generation failed (:mod:`flexctl.io.c_mpc`).
+    CompilerError
+        The generated MPC code did not compile (with the compiler's output).
     """
     from .. import __version__
 
@@ -494,6 +326,21 @@ def export_c(
     controller = _undelay(controller)
     T = controller.sample_time
     kind = getattr(controller, "kind", "?")
+    if kind == "mpc":
+        from ..design.mpc import MPCController
+        from .c_mpc import export_mpc_c
+
+        if isinstance(controller, MPCController):
+            if arm is not None:
+                controller.initial_state(arm, arm.pose_state())  # refuses another arm's MPC
+                if arm.g != 0.0:
+                    raise ParameterError("under gravity the MPC adds the holding torque of "
+                                         "the reference pose, which the C export does not "
+                                         "generate; export for the horizontal arm")
+            return export_mpc_c(controller, Path(directory), name=name, real=real, arm=arm,
+                                torque_limit=torque_limit, source=source, force=force,
+                                check_maneuver=check_maneuver, check_time=check_time,
+                                solver_settings=solver_settings)
     if T is None:
         raise ParameterError(f"the {kind} controller is continuous: C code runs at a sample "
                              f"rate, so design it with a sample time (sample_time=..., or "
@@ -502,7 +349,7 @@ def export_c(
     if not isinstance(controller, (PD, LQRController, LQGController)):
         if not callable(getattr(controller, "lti", None)):
             raise ParameterError(f"no C export for controller kind {kind!r}; exportable: pd, "
-                                 f"lqr, lqg, and every law with a state-space form (lti, "
+                                 f"lqr, lqg, mpc and every law with a state-space form (lti, "
                                  f"reduced_lqg)")
         lti = controller.lti()
     limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
@@ -528,7 +375,7 @@ def export_c(
         for p in paths:
             check_writable(p)
 
-    code = _Code(name, real)
+    code = Code(name, real)
     form = ""
     locals_: list[str] = []
     state = [("tau_prev", 2, "torque returned by the last step, N m")]
@@ -536,7 +383,7 @@ def export_c(
     if isinstance(controller, PD):
         measured, extra = _pd(code, controller, arm)
         locals_ += extra
-        _saturate(code, limit)
+        saturate(code, limit)
     elif isinstance(controller, LQRController):
         delayed = controller.Kw is not None
         if delayed:
@@ -561,7 +408,7 @@ def export_c(
                 locals_ += ["u[2]", "dw[2]"]
                 code.line("u[0] = tau[0];  /* the command, before the limit */")
                 code.line("u[1] = tau[1];")
-            _saturate(code, limit)
+            saturate(code, limit)
             if windback:
                 code.line("dw[0] = u[0] - tau[0];  /* command minus applied torque */")
                 code.line("dw[1] = u[1] - tau[1];")
@@ -592,8 +439,8 @@ def export_c(
         if delayed:
             _pending(code, controller.Kw, obs.u0)
         else:
-            _saturate(code, limit)
-        _lqg_update(code, controller, n)
+            saturate(code, limit)
+        lqg_update(code, controller, n)
         measured = obs.outputs
         u0 = obs.u0
     code.line("s->tau_prev[0] = tau[0];")
@@ -610,7 +457,7 @@ def export_c(
     counts = {s: sensors.quantization for s in sensors.encoders} if (
         sensors is not None and sensors.quantization > 0) else {}
     src = source or f"a {type(controller).__name__} object"
-    comment = _header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
+    comment = header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
                               __version__, real, arm, counts,
                               antiwindup=bool(getattr(controller, "antiwindup", False)))
     R, N = f"{name}_real", name.upper()
@@ -648,23 +495,7 @@ def export_c(
     if lti is not None:
         init_measured = _state_space_start(code, lti) or init_measured
     if isinstance(controller, LQGController):
-        obs = controller.observer
-        x0 = obs.x0
-        start = x0 if controller.x_hat0 is None else controller.x_hat0
-        dev = code.const("XHAT0", np.asarray(start) - x0)
-        init.append(f"    memcpy(s->xp, {dev}, sizeof s->xp);  /* xhat0 - x0 */")
-        if controller.x_hat0 is None:
-            # the encoders give phi and beta = phi + gamma; deflections and rates are zero
-            states, outs = obs.states, obs.outputs
-            ip, ib = states.index("phi"), states.index("beta")
-            init_measured = [f"    {name}_init(s);",
-                             f"    for (i = 0; i < {len(states)}; ++i) s->xp[i] = "
-                             f"-{name}_X0[i];"]
-            phi = f"y[{outs.index('phi')}]" if "phi" in outs else code.lit(x0[ip])
-            init_measured.append(f"    s->xp[{ip}] = {phi} - {name}_X0[{ip}];")
-            beta = f"({phi} + y[{outs.index('gamma')}])" if "gamma" in outs \
-                else code.lit(x0[ib])
-            init_measured.append(f"    s->xp[{ib}] = {beta} - {name}_X0[{ib}];")
+        init_measured = lqg_start(code, controller, init) or init_measured
     uses_y_in_init = any("y[" in s for s in init_measured)
     uses_i_in_init = any("i = 0" in s for s in init_measured)
     loops = any("for (i" in s for s in code.body)

@@ -12,7 +12,7 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from ..errors import FileWriteError, ParameterError
 from ..model.parameters import ArmParameters
@@ -33,6 +33,7 @@ __all__ = [
     "atomic_write",
     "atomic_write_text",
     "atomic_write_texts",
+    "atomic_write_folder",
     "check_writable",
     "check_output_folder",
     "strict_json_dumps",
@@ -410,6 +411,70 @@ def atomic_write_texts(files: dict[str | os.PathLike, str]) -> list[Path]:
         if old is not None:
             old.unlink(missing_ok=True)
     return [p for p, _, _ in plan]
+
+
+_T = TypeVar("_T")
+
+
+def atomic_write_folder(path: str | os.PathLike, fill: Callable[[Path], _T], *,
+                        overwrite: bool = False) -> _T:
+    """Create the folder ``path`` through ``fill(temporary_folder)`` and a rename.
+
+    The temporary folder sits beside ``path`` (so the rename stays on one file
+    system) and ``fill`` writes everything into it; only when ``fill`` returns is it
+    renamed to ``path``. On any error (in ``fill`` or the rename) it is removed and
+    ``path`` is left as it was: nothing half-written is ever seen under ``path``. An
+    existing folder is replaced (with ``overwrite``) by renaming it aside first and
+    removing it once the new one is in place; should the second rename fail, the old
+    folder is put back. A crash between the two renames leaves the old folder beside
+    ``path`` as ``.NAME.*.old``.
+
+    Returns
+    -------
+    What ``fill`` returns.
+
+    Raises
+    ------
+    FileWriteError
+        If the parent folder does not exist, ``path`` exists and is not a folder,
+        exists without ``overwrite``, or a rename fails; the message names ``path``.
+    """
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise FileWriteError(f"cannot write {path}: folder {parent} does not exist")
+    if path.is_symlink() or (path.exists() and not path.is_dir()):
+        raise FileWriteError(f"cannot write {path}: it exists and is not a folder")
+    if path.exists() and not overwrite:
+        raise FileWriteError(f"cannot write {path}: it exists")
+    for stale in glob.glob(os.path.join(glob.escape(str(parent)), f".{path.name}.*.tmp")):
+        shutil.rmtree(stale, ignore_errors=True)  # left by a writer killed mid-write
+    try:
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp"))
+    except OSError as exc:
+        raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+    old, done = None, False
+    try:
+        out = fill(tmp)
+        if path.exists():
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.", suffix=".old"))
+            os.rename(path, old / path.name)
+        try:
+            os.rename(tmp, path)
+            done = True
+        except OSError:
+            if old is not None:
+                os.rename(old / path.name, path)
+            raise
+    except FileWriteError:
+        raise
+    except OSError as exc:
+        raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # gone already after a successful rename
+        if old is not None and (done or not (old / path.name).exists()):
+            shutil.rmtree(old, ignore_errors=True)  # never the old folder not put back
+    return out
 
 
 def _toml_value(v: Any) -> str:

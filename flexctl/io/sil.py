@@ -23,7 +23,7 @@ import numpy as np
 from ..design.sensors import measurement_function
 from ..errors import FlexctlError
 from ..sim.controllers import Controller
-from .c_export import ExportedC
+from .c_emit import ExportedC
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
@@ -71,20 +71,66 @@ def compile_c(exported: ExportedC, *, compiler: str | None = None,
     if cc is None:
         raise CompilerError("no C compiler found (set CC or install cc, gcc or clang)")
     temporary = None if workdir is not None else tempfile.mkdtemp(prefix="flexctl-sil-")
-    out = Path(workdir or temporary) / f"lib{exported.name}.so"
+    folder = Path(workdir or temporary)
+    out = folder / f"lib{exported.name}.so"
+    inc = [f"-I{d}" for d in exported.include_dirs]
     try:
-        cmd = [cc, *CFLAGS, "-shared", "-fPIC", "-o", str(out), str(exported.source), "-lm"]
-        try:
-            run = subprocess.run(cmd, capture_output=True, text=True)
-        except OSError as exc:
-            raise CompilerError(f"cannot run {cc}: {exc.strerror or exc}") from None
-        if run.returncode != 0:
-            raise CompilerError(f"{' '.join(cmd)} failed: {run.stderr.strip()}")
+        objects = []
+        if exported.sources:  # the solver's own code: its flags, not our -Werror
+            objdir = Path(tempfile.mkdtemp(prefix=f"{exported.name}-obj-", dir=folder))
+            _run(cc, [cc, *SOLVER_CFLAGS, "-fPIC", *inc, "-c",
+                      *(str(p) for p in exported.sources)], cwd=objdir)
+            objects = sorted(str(p) for p in objdir.glob("*.o"))
+        timing = folder / f"{exported.name}_sil_timing.c"
+        timing.write_text(_TIMING.replace("NAME", exported.name), encoding="utf-8")
+        _run(cc, [cc, *CFLAGS, "-shared", "-fPIC", f"-I{exported.header.parent}", *inc, "-o",
+                  str(out), str(exported.source), str(timing), *objects, "-lm"])
         lib = ctypes.CDLL(str(out))
     finally:
         if temporary is not None:  # a loaded library stays mapped once its file is gone
             shutil.rmtree(temporary, ignore_errors=True)
     return CompiledController(exported, lib)
+
+
+#: Flags of a solver's generated sources (OSQP's do not compile warning-free).
+SOLVER_CFLAGS = ("-std=c99", "-O2")
+
+#: A step timed by the system clocks, compiled beside (never into) the exported code.
+_TIMING = """#define _POSIX_C_SOURCE 199309L
+#include <time.h>
+#include "NAME.h"
+
+void NAME_sil_timed_step(NAME_state *s, const NAME_real *y, const NAME_real *ref,
+                         NAME_real *tau, double *ns);
+
+static double NAME_sil_ns(const struct timespec *a, const struct timespec *b)
+{
+    return (double)(b->tv_sec - a->tv_sec) * 1e9 + (double)(b->tv_nsec - a->tv_nsec);
+}
+
+/* NAME_step, and its wall-clock and thread CPU time in ns in ns[0], ns[1]. */
+void NAME_sil_timed_step(NAME_state *s, const NAME_real *y, const NAME_real *ref,
+                         NAME_real *tau, double *ns)
+{
+    struct timespec w0, w1, c0, c1;
+    clock_gettime(CLOCK_MONOTONIC, &w0);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c0);
+    NAME_step(s, y, ref, tau);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c1);
+    clock_gettime(CLOCK_MONOTONIC, &w1);
+    ns[0] = NAME_sil_ns(&w0, &w1);
+    ns[1] = NAME_sil_ns(&c0, &c1);
+}
+"""
+
+
+def _run(cc: str, cmd: list[str], cwd: Path | None = None) -> None:
+    try:
+        run = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+    except OSError as exc:
+        raise CompilerError(f"cannot run {cc}: {exc.strerror or exc}") from None
+    if run.returncode != 0:
+        raise CompilerError(f"{' '.join(cmd)} failed: {run.stderr.strip()}")
 
 
 class CompiledController(Controller):
@@ -112,12 +158,28 @@ class CompiledController(Controller):
         self._step = getattr(lib, f"{name}_step")
         self._step.argtypes = [ptr, ptr, ptr, ptr]
         self._step.restype = None
+        self._timed_step = getattr(lib, f"{name}_sil_timed_step")
+        self._timed_step.argtypes = [ptr, ptr, ptr, ptr, ctypes.POINTER(ctypes.c_double)]
+        self._timed_step.restype = None
+        #: Per step run: wall-clock and thread CPU time of ``NAME_step`` in s.
+        self.step_times: list[tuple[float, float]] = []
+        #: Per step run of an MPC: the QP's iterations and 1 if the step fell back.
+        self.solver_log: list[tuple[int, int]] = []
+        fields = dict(exported.state_fields)
+        names = [f for f, _ in exported.state_fields]
+        self._qp_at = (sum(fields[f] for f in names[:names.index("qp")])
+                       if "qp" in fields else None)
+        self._last = None
+        self.compiled_plant = bool(getattr(exported.controller, "compiled_plant", False))
         self._init = getattr(lib, f"{name}_init")
         self._init.argtypes = [ptr]
         self._init_measured = getattr(lib, f"{name}_init_measured")
         self._init_measured.argtypes = [ptr, ptr]
         self._ptr = ptr
-        self._sensors = getattr(exported.controller, "sensors", None)
+        ctrl = exported.controller
+        self._sensors = getattr(ctrl, "sensors", None)
+        if exported.kind == "mpc" and ctrl.estimator is not None:
+            self._sensors = ctrl.estimator.sensors
 
     def _p(self, a: np.ndarray):
         return a.ctypes.data_as(self._ptr)
@@ -125,7 +187,7 @@ class CompiledController(Controller):
     def _measure(self, arm: FlexibleArm, t: float, x: np.ndarray, tau_prev: np.ndarray):
         if self._sensors is not None:
             y = self._sensors.measure(arm, x, tau_prev, t, interval=self.sample_time)
-        elif self.exported.kind == "lqr":
+        elif self.exported.kind in ("lqr", "mpc"):
             y = x
         else:
             y = measurement_function(arm, self.exported.measured)(x, tau_prev)
@@ -139,14 +201,27 @@ class CompiledController(Controller):
         # every law's NAME_init_measured: those that start from the first reading do so
         y = self._measure(arm, 0.0, np.asarray(x0, float), np.asarray(s[:2], float))
         self._init_measured(self._p(s), self._p(y))
+        self._last = None
+        self.step_times, self.solver_log = [], []
         return s.astype(float)
 
     def _run(self, arm, t, xc, x, ref):
+        r = np.ascontiguousarray(np.concatenate(ref), dtype=self._dtype)
+        # one step per sample: output() and update() of a sample share it (an MPC's
+        # solver keeps its warm start outside the state, so a second step would differ)
+        key = (t, np.asarray(xc, float).tobytes(), np.asarray(x, float).tobytes(), r.tobytes())
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
         s = np.array(xc, dtype=self._dtype)  # a copy: output() must not change xc
         y = self._measure(arm, t, x, np.asarray(xc[:2], float))
-        r = np.ascontiguousarray(np.concatenate(ref), dtype=self._dtype)
         tau = np.zeros(2, dtype=self._dtype)
-        self._step(self._p(s), self._p(y), self._p(r), self._p(tau))
+        ns = np.zeros(2)
+        self._timed_step(self._p(s), self._p(y), self._p(r), self._p(tau),
+                         ns.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        self.step_times.append((ns[0] * 1e-9, ns[1] * 1e-9))
+        if self._qp_at is not None:
+            self.solver_log.append((int(s[self._qp_at]), int(s[self._qp_at + 1])))
+        self._last = (key, (s, tau))
         return s, tau
 
     def output(self, arm, t, xc, x, ref):
@@ -177,6 +252,7 @@ class Lockstep(Controller):
         self.limit = None if torque_limit is None else np.asarray(torque_limit, float)
         self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._n = compiled.exported.state_size
+        self.compiled_plant = compiled.compiled_plant
 
     def initial_state(self, arm, x0):
         self.log = []
@@ -216,7 +292,12 @@ def check_in_loop(arm, compiled: CompiledController, maneuver, t_final: float,
     dict
         ``max_abs`` (N m) and ``max_rel`` (relative to the peak torque)
         difference between the torques, ``peak`` (N m), ``samples`` and
-        ``saturated_samples`` (samples with a torque at its limit).
+        ``saturated_samples`` (samples with a torque at its limit); the compiled
+        step's largest and median wall-clock and thread CPU times ``wall_max``,
+        ``wall_median``, ``cpu_max``, ``cpu_median`` (s, on this machine, through
+        the system clocks around ``NAME_step``); for an MPC also ``iterations_max``,
+        ``iterations_mean`` (of the QP solver) and ``fallbacks`` (steps that used the
+        fallback law).
     """
     from ..sim.simulation import simulate
 
@@ -231,5 +312,13 @@ def check_in_loop(arm, compiled: CompiledController, maneuver, t_final: float,
     peak = float(np.abs(tp).max())
     diff = float(np.abs(tc - tp).max())
     saturated = 0 if limit is None else int(np.sum(np.any(np.abs(tc) >= limit, axis=1)))
-    return {"max_abs": diff, "max_rel": diff / peak if peak > 0 else diff, "peak": peak,
-            "samples": len(lock.log), "saturated_samples": saturated}
+    times = np.array(compiled.step_times).reshape(-1, 2)
+    out = {"max_abs": diff, "max_rel": diff / peak if peak > 0 else diff, "peak": peak,
+           "samples": len(lock.log), "saturated_samples": saturated,
+           "wall_max": float(times[:, 0].max()), "wall_median": float(np.median(times[:, 0])),
+           "cpu_max": float(times[:, 1].max()), "cpu_median": float(np.median(times[:, 1]))}
+    if compiled.solver_log:
+        its = np.array(compiled.solver_log)
+        out.update(iterations_max=int(its[:, 0].max()), iterations_mean=float(its[:, 0].mean()),
+                   fallbacks=int(its[:, 1].sum()))
+    return out

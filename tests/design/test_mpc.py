@@ -116,7 +116,7 @@ def test_closed_loop_respects_limits_and_reports(arm, weights):
 def test_fallback_is_named_and_counted(arm, weights, monkeypatch):
     c = flexctl.design_mpc(arm, END, sample_time=TS, horizon=3, weights=weights,
                            torque_limit=0.03)
-    monkeypatch.setattr(mpc_mod._QP, "solve", lambda self, f, lo, hi: (None, 7))
+    monkeypatch.setattr(mpc_mod.CondensedQP, "solve", lambda self, f, lo, hi: (None, 7))
     x = arm.pose_state(0.5, 0.2)
     xc = c.initial_state(arm, x)
     tau, iters, solved, _ = c.step(arm, 0.0, xc, x, _no_ref(arm))

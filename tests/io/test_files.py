@@ -4,7 +4,8 @@ import os
 import pytest
 
 from flexctl import ArmParameters, ParameterError
-from flexctl.io.files import atomic_write_text, load_arm_parameters
+from flexctl.errors import FileWriteError
+from flexctl.io.files import atomic_write_folder, atomic_write_text, load_arm_parameters
 
 
 def test_json_and_toml_arm_files(tmp_path):
@@ -101,3 +102,30 @@ def test_a_pair_replaced_without_hard_links_still_rolls_back(tmp_path, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.c", "x.h"]
     files.atomic_write_texts({a: "new h", b: "new c"})
     assert (a.read_text(), b.read_text()) == ("new h", "new c")
+
+
+def test_a_folder_is_written_whole_or_not_at_all(tmp_path):
+    def fill(text):
+        def write(tmp):
+            (tmp / "sub").mkdir()
+            (tmp / "a.c").write_text(text)
+            (tmp / "sub" / "b.c").write_text(text)
+            if text == "fail":
+                raise RuntimeError("midway")
+            return len(text)
+        return write
+
+    dest = tmp_path / "code"
+    assert atomic_write_folder(dest, fill("one")) == 3
+    assert (dest / "sub" / "b.c").read_text() == "one"
+    with pytest.raises(FileWriteError, match="it exists"):
+        atomic_write_folder(dest, fill("two"))
+    with pytest.raises(RuntimeError, match="midway"):
+        atomic_write_folder(dest, fill("fail"), overwrite=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["code"]  # no temporary left
+    assert (dest / "a.c").read_text() == "one"
+    atomic_write_folder(dest, fill("two"), overwrite=True)
+    assert (dest / "a.c").read_text() == "two" and sorted(p.name for p in tmp_path.iterdir()) \
+        == ["code"]
+    with pytest.raises(FileWriteError, match="does not exist"):
+        atomic_write_folder(tmp_path / "none" / "code", fill("x"))
