@@ -51,13 +51,17 @@ from .c_text import comment_text, stamp
 from .files import atomic_write_folder
 from .schema import describe
 
-__all__ = ["export_mpc_c", "OSQP_SETTINGS", "CodegenError"]
+__all__ = ["export_mpc_c", "choose_rho", "OSQP_SETTINGS", "RHO_CANDIDATES", "CodegenError"]
 
 #: Settings of the generated solver. Embedded OSQP neither polishes nor adapts rho, so
-#: rho is fixed (OSQP's default, the fastest of 0.003-100 on the Table I arm's programs) and
-#: the tolerances are tight: the moves then agree with the exact solution to about 1e-8 N m.
-OSQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000, "rho": 0.1,
+#: the tolerances are tight (the moves then agree with the exact solution to about 1e-8 N m
+#: on well-conditioned programs) and rho is fixed: ``"auto"`` is the one of
+#: :data:`RHO_CANDIDATES` with the fewest worst-case iterations in a replay (:func:`choose_rho`).
+OSQP_SETTINGS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000, "rho": "auto",
                  "sigma": 1e-6, "alpha": 1.6, "check_termination": 5, "scaling": 10}
+#: The rho values :func:`choose_rho` tries: OSQP's default first, then smaller (a program of
+#: moves held long, ill-conditioned, needs ten times fewer iterations at 0.01).
+RHO_CANDIDATES = (0.1, 0.01, 0.001)
 #: The tolerances with real="float": 1e-8 is below float's resolution.
 FLOAT_EPS = 1e-5
 _EXTRA = "pip install 'flexctl[mpc]'"
@@ -92,6 +96,9 @@ def _settings(given: dict | None, real: str) -> dict[str, Any]:
     for k, v in (given or {}).items():
         if k not in OSQP_SETTINGS:
             raise ParameterError(f"solver_settings may set {sorted(OSQP_SETTINGS)}; got {k!r}")
+        if k == "rho" and v == "auto":
+            out[k] = v
+            continue
         number = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
         ok = number and np.isfinite(v) and v > 0 and (k not in integers or float(v).is_integer())
         if not ok:
@@ -116,6 +123,50 @@ def _setup(osqp, qp: CondensedQP, c: MPCController, settings: dict[str, Any], q:
                  lo, hi, verbose=False, warm_starting=True, polishing=False,
                  adaptive_rho=False, **settings)
     return solver
+
+
+def choose_rho(osqp, qp: CondensedQP, c: MPCController, settings: dict[str, Any],
+               q0: np.ndarray, arm: FlexibleArm, maneuver, t_final: float
+               ) -> tuple[float, dict[float, int | None]]:
+    """The rho of :data:`RHO_CANDIDATES` with the fewest worst-case OSQP iterations.
+
+    The Python MPC runs the check's closed loop; OSQP in Python, with the embedded code's
+    settings (no polishing, no rho adaptation: the same iterations), then solves the
+    program of each of its samples (from its state or estimate and its last torque).
+    A candidate is dropped once its worst case so far exceeds twice the least one's
+    (plus 25 iterations).
+
+    Returns
+    -------
+    rho : float
+    worst : dict of float to int or None
+        Worst-case iterations per candidate (None: dropped).
+    """
+    from ..sim.simulation import simulate
+
+    run = simulate(arm, c, maneuver, t_final, torque_limit=tuple(c.torque_limit),
+                   dt_out=c.sample_time)
+    th, dth, _ = maneuver(run.t)
+    x_ref = np.array([arm.pose_state(a[0], a[1], b[0], b[1]) for a, b in zip(th, dth)])
+    x_hat, n, est = run.x.copy(), arm.n_x, c.estimator
+    if est is not None:  # the estimate x[k|k] the MPC started from, from its state xc[k]
+        for k, (t, x, xc) in enumerate(zip(run.t, run.x, run.xc)):
+            y = est.sensors.measure(arm, x, xc[n:n + 2], t, interval=c.sample_time)
+            x_hat[k] = est.observer.correct(xc[:n], y, xc[n:n + 2])
+    Q = qp.F @ c.T @ (x_hat - x_ref).T  # the linear terms, one column per sample
+    tau_prev = run.xc[:, n:n + 2] if est is not None else run.xc[:, :2]  # of sample k - 1
+    live = {rho: _setup(osqp, qp, c, dict(settings, rho=rho), q0) for rho in RHO_CANDIDATES}
+    worst: dict[float, int | None] = dict.fromkeys(RHO_CANDIDATES, 0)
+    for k in range(Q.shape[1]):  # sample by sample, so that a slow candidate stops early
+        lo, hi = qp.bounds(c.u0, tau_prev[k])
+        for rho, solver in live.items():
+            solver.update(q=Q[:, k], l=lo, u=hi)
+            worst[rho] = max(worst[rho], int(solver.solve(raise_error=False).info.iter))
+        least = min(worst[r] for r in live)
+        for rho in [r for r in live if worst[r] > 2 * least + 25]:  # hopeless: dropped
+            del live[rho]
+            worst[rho] = None
+    return min(live, key=lambda r: worst[r]), worst
 
 
 def _law(code: Code, c: MPCController, qp: CondensedQP, state: list, locals_: list[str]) -> tuple:
@@ -263,7 +314,12 @@ def export_mpc_c(c: MPCController, directory: Path, *, name: str, real: str,
     if not np.isfinite(check_time) or check_time < c.sample_time:
         raise ParameterError(f"check_time must be at least one sample ({c.sample_time:g} s); "
                              f"got {check_time!r}")
+    from ..sim.maneuver import Maneuver
+
     maneuver = _check_maneuver(c) if check_maneuver is None else check_maneuver
+    if not isinstance(maneuver, Maneuver):
+        raise ParameterError(f"check_maneuver must be a Maneuver or None; got "
+                             f"{type(maneuver).__name__}")
     settings = _settings(solver_settings, real)
     folder = Path(directory) / name
     if (folder.exists() or folder.is_symlink()) and not force:
@@ -272,7 +328,12 @@ def export_mpc_c(c: MPCController, directory: Path, *, name: str, real: str,
     qp = CondensedQP(c, solver="osqp")
     x_start = arm.pose_state(*maneuver.start)
     x_end = arm.pose_state(*maneuver.end)
-    solver = _setup(osqp, qp, c, settings, qp.F @ (c.T @ (x_start - x_end)))
+    q0 = qp.F @ (c.T @ (x_start - x_end))
+    replay = None
+    if settings["rho"] == "auto":
+        rho, replay = choose_rho(osqp, qp, c, settings, q0, arm, maneuver, check_time)
+        settings["rho"] = rho
+    solver = _setup(osqp, qp, c, settings, q0)
     if hasattr(solver, "has_capability") and not solver.has_capability("OSQP_CAPABILITY_CODEGEN"):
         raise CodegenError(f"this osqp build cannot generate code: {_EXTRA} (the PyPI wheels "
                            f"can)")
@@ -298,13 +359,17 @@ def export_mpc_c(c: MPCController, directory: Path, *, name: str, real: str,
     nv, m = qp.nv, qp.nv + qp.D.shape[0]
     src = source or f"a {type(c).__name__} object"
     info = describe(c, arm)
+    rho_note = "" if replay is None else (
+        "; of " + ", ".join(f"{r!r}" for r in RHO_CANDIDATES) + " the one with the fewest "
+        "worst-case iterations in a replay of the check's programs: " + ", ".join(
+            f"{w if w is not None else 'more'}" for w in replay.values()))
     extra = [
         "",
         f"QP solver: OSQP {osqp.__version__}, its embedded code (generated by OSQP, mode 1: "
         f"q, l and u change per sample, the matrices not) in this folder: {nv} moves, {m} "
         f"constraint rows, eps_abs {settings['eps_abs']!r}, eps_rel {settings['eps_rel']!r}, "
         f"max_iter {settings['max_iter']}, rho {settings['rho']!r} (fixed: embedded OSQP "
-        f"neither adapts rho nor polishes), sigma {settings['sigma']!r}, alpha "
+        f"neither adapts rho nor polishes{rho_note}), sigma {settings['sigma']!r}, alpha "
         f"{settings['alpha']!r}, check_termination {settings['check_termination']}, "
         f"warm-started from the last sample. A step whose program OSQP does not report "
         f"solved uses the fallback law tau = u0 - K T (x - x_ref), clipped; s->qp holds the "
@@ -387,13 +452,19 @@ def export_mpc_c(c: MPCController, directory: Path, *, name: str, real: str,
                                f"working osqp") from None
         for junk in ("emosqp.c", "Makefile"):  # OSQP's example program and its build
             (tmp / junk).unlink(missing_ok=True)
+        ours = {f"{name}.h", f"{name}.c"}
+        clash = sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.name in ours)
+        if clash:  # "osqp.h", "types.h": ours would shadow (or be) OSQP's
+            raise ParameterError(f"name {name!r} is taken by OSQP's generated {clash[0]}; "
+                                 f"choose another")
         (tmp / "Makefile").write_text(_makefile(name, __version__), encoding="utf-8")
         (tmp / f"{name}.c").write_text(src_text, encoding="utf-8")
         (tmp / f"{name}.h").write_text(header, encoding="utf-8")
         record: dict[str, Any] = {"solver": "osqp", "osqp_version": osqp.__version__,
                                   "settings": dict(settings), "moves": nv, "rows": m,
                                   "sample_time": float(c.sample_time),
-                                  "python_solver": c.solver, "measured": None}
+                                  "python_solver": c.solver, "measured": None,
+                                  "rho_replay": replay}
         cc = find_c_compiler()
         if cc is None:
             record["why"] = "no C compiler found at export"

@@ -427,7 +427,8 @@ def atomic_write_folder(path: str | os.PathLike, fill: Callable[[Path], _T], *,
     existing folder is replaced (with ``overwrite``) by renaming it aside first and
     removing it once the new one is in place; should the second rename fail, the old
     folder is put back. A crash between the two renames leaves the old folder beside
-    ``path`` as ``.NAME.*.old``.
+    ``path`` as ``.NAME-PID-*.old``; a temporary folder of a writer that no longer runs
+    is removed by the next write (one of a writer still running is left alone).
 
     Returns
     -------
@@ -447,17 +448,26 @@ def atomic_write_folder(path: str | os.PathLike, fill: Callable[[Path], _T], *,
         raise FileWriteError(f"cannot write {path}: it exists and is not a folder")
     if path.exists() and not overwrite:
         raise FileWriteError(f"cannot write {path}: it exists")
-    for stale in glob.glob(os.path.join(glob.escape(str(parent)), f".{path.name}.*.tmp")):
-        shutil.rmtree(stale, ignore_errors=True)  # left by a writer killed mid-write
+    prefix = _temporary_prefix(path)  # carries our process id, as atomic_write's files
+    for stale in parent.glob(f".{glob.escape(path.name)}-*-*.tmp"):
+        pid_text = stale.name[len(path.name) + 2:].split("-", 1)[0]
+        if not pid_text.isdigit() or int(pid_text) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+        except ProcessLookupError:  # left by a writer killed mid-write
+            shutil.rmtree(stale, ignore_errors=True)
+        except OSError:
+            pass  # alive (another user's process) or unknowable: leave it
     try:
-        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp"))
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=prefix, suffix=".tmp"))
     except OSError as exc:
         raise FileWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
     old, done = None, False
     try:
         out = fill(tmp)
         if path.exists():
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.", suffix=".old"))
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=prefix, suffix=".old"))
             os.rename(path, old / path.name)
         try:
             os.rename(tmp, path)

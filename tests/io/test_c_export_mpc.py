@@ -74,6 +74,19 @@ def test_compiled_mpc_in_the_loop_gives_the_python_torques(arm, exports, kind):
 
 
 @needs_cc
+def test_a_float_export_agrees_to_its_looser_tolerance(arm, mpcs, tmp_path):
+    # float has 7 digits: OSQP stops at 1e-5 (FLOAT_EPS) there, about 1e-5 N m on the moves
+    ex = export_c(mpcs["kalman_rate"], tmp_path, name="mf", arm=arm, real="float",
+                  check_time=0.3, solver_settings={"rho": 0.1})
+    r = ex.solver["measured"]
+    h = ex.header.read_text()
+    assert "typedef float mf_real;" in h and "rho 0.1 (fixed" in h and "replay" not in h
+    assert ex.solver["rho_replay"] is None
+    assert ex.solver["settings"]["eps_abs"] == c_mpc.FLOAT_EPS
+    assert r["samples"] == 150 and r["max_abs"] <= 1e-4 and r["fallbacks"] == 0, r
+
+
+@needs_cc
 def test_the_header_carries_the_measured_worst_case(exports):
     ex = exports["kalman_rate"]
     h = ex.header.read_text()
@@ -83,6 +96,11 @@ def test_the_header_carries_the_measured_worst_case(exports):
     assert m and float(m.group(1)) == pytest.approx(r["cpu_max"] * 1e3, abs=1e-4)
     assert "in closed loop on the nonlinear arm over 300 samples" in h
     assert f"eps_abs {c_mpc.OSQP_SETTINGS['eps_abs']!r}" in h and "OSQP 1." in h
+    # rho chosen by the replay: the candidate with the fewest worst-case iterations
+    rho, replay = ex.solver["settings"]["rho"], ex.solver["rho_replay"]
+    assert set(replay) == set(c_mpc.RHO_CANDIDATES) and replay[rho] is not None
+    assert all(w is None or w >= replay[rho] for w in replay.values())
+    assert f"rho {rho!r} (fixed" in h and "in a replay of the check's programs" in h
 
 
 def test_the_folder_keeps_the_c_interface(exports):
@@ -175,6 +193,10 @@ def test_mpc_export_refusals(arm, mpcs, tmp_path):
         export_c(c, tmp_path, name="m", arm=arm, solver_settings={"polishing": True})
     with pytest.raises(ParameterError, match="positive integer"):
         export_c(c, tmp_path, name="m", arm=arm, solver_settings={"max_iter": 0.5})
+    with pytest.raises(ParameterError, match="check_maneuver must be a Maneuver"):
+        export_c(c, tmp_path, name="m", arm=arm, check_maneuver=(0.1, 0.2))
+    with pytest.raises(ParameterError, match="taken by OSQP's generated"):
+        export_c(c, tmp_path, name="osqp", arm=arm, check_time=0.01)
     other = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2)))
     with pytest.raises(ParameterError, match="designed for states"):
         export_c(c, tmp_path, name="m", arm=other)
