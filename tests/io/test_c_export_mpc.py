@@ -5,6 +5,7 @@ import ctypes
 import json
 import re
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,6 +182,32 @@ def test_without_osqp_a_one_line_error_names_the_extra(arm, mpcs, tmp_path, monk
     msg = str(err.value)
     assert "\n" not in msg and "flexctl[mpc]" in msg and "osqp" in msg
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_code_generation_is_one_line_naming_the_extra(arm, mpcs, tmp_path,
+                                                              monkeypatch):
+    import osqp
+
+    def codegen(self, folder, **kwargs):
+        (Path(folder) / "half.c").write_text("/* half */")
+        raise AssertionError("Codegen failed with error code 7")
+
+    monkeypatch.setattr(osqp.OSQP, "codegen", codegen)
+    with pytest.raises(c_mpc.CodegenError) as err:
+        export_c(mpcs["full"], tmp_path, name="m", arm=arm, check_time=0.01)
+    msg = str(err.value)
+    assert "\n" not in msg and "error code 7" in msg and "flexctl[mpc]" in msg
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_without_a_compiler_the_header_says_not_measured(arm, mpcs, tmp_path, monkeypatch):
+    from flexctl.io import sil
+
+    monkeypatch.setattr(sil, "find_c_compiler", lambda: None)
+    ex = export_c(mpcs["full"], tmp_path, name="m", arm=arm, check_time=0.01)
+    assert ex.solver["measured"] is None
+    assert "Measured at export: not measured (no C compiler found at export)." in \
+        ex.header.read_text()
 
 
 def test_mpc_export_refusals(arm, mpcs, tmp_path):
