@@ -92,7 +92,7 @@ _EXPORTS: dict[str, str] = {
     "ParameterError": ".errors",
     "SimulationError": ".errors",
     "StabilityWarning": ".errors",
-    "ExportedC": ".io.c_export",
+    "ExportedC": ".io.c_emit",
     "export_c": ".io.c_export",
     "load_experiment": ".io.experiments",
     "save_experiment": ".io.experiments",

@@ -365,6 +365,58 @@ def export_c(
                              "torque of the reference pose, which the C export does not "
                              "generate; export for the horizontal arm")
     directory = Path(directory)
+    paths = _output_paths(directory, name, force)
+
+    code = Code(name, real)
+    measured, form, state, locals_, u0 = _emit_law(code, controller, lti, arm, limit)
+    code.line("s->tau_prev[0] = tau[0];")
+    code.line("s->tau_prev[1] = tau[1];")
+    state.append(("fault", 2, "[0]: 1 if the last step faulted, else 0; [1]: faulted steps "
+                              "since init"))
+    checked = [(f, k) for f, k, _ in state if f not in ("tau_prev", "fault")]
+    code.count(cmp=len(measured) + 6 + 2 + sum(k for _, k in checked))
+    ops = dict(code.ops)
+    ops["flops"] = ops["mul"] + ops["add"] + ops["div"]
+
+    info = describe(controller, arm)
+    sensors = getattr(controller, "sensors", None)
+    counts = {s: sensors.quantization for s in sensors.encoders} if (
+        sensors is not None and sensors.quantization > 0) else {}
+    src = source or f"a {type(controller).__name__} object"
+    comment = header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
+                              __version__, real, arm, counts,
+                              antiwindup=bool(getattr(controller, "antiwindup", False)))
+    header = _header_text(name, real, comment, state, measured, limit, counts, T)
+    init = ["    memset(s, 0, sizeof *s);",
+            f"    s->tau_prev[0] = {code.lit(u0[0])};",
+            f"    s->tau_prev[1] = {code.lit(u0[1])};"]
+    if any(f[0] == "w" for f in state):
+        init += [f"    s->w[0] = {code.lit(u0[0])};", f"    s->w[1] = {code.lit(u0[1])};"]
+    init_measured = [f"    {name}_init(s);"]
+    if lti is not None:
+        init_measured = _state_space_start(code, lti) or init_measured
+    if isinstance(controller, LQGController):
+        init_measured = lqg_start(code, controller, init) or init_measured
+    src_text = _source_text(code, name, real, src, init, init_measured, locals_, checked,
+                            limit is not None, any(f[0] == "w" for f in state))
+    if "memcpy" not in src_text and "memset" not in src_text:  # pragma: no cover
+        raise AssertionError("generated code lost its string.h use")
+    tag = stamp(header, src_text)
+    header = header.replace("STAMP_PLACEHOLDER", tag)
+    src_text = src_text.replace("STAMP_PLACEHOLDER", tag)
+
+    directory.mkdir(parents=True, exist_ok=True)
+    atomic_write_texts({paths[0]: header, paths[1]: src_text})  # both, or neither
+    n_state = sum(k for _, k, _ in state)
+    return ExportedC(header=paths[0], source=paths[1], name=name, real=real, kind=kind,
+                     sample_time=float(T), measured=tuple(measured), state_size=n_state,
+                     torque_limit=limit, operations=ops, controller=controller,
+                     state_fields=tuple((f, k) for f, k, _ in state), stamp=tag)
+
+
+def _output_paths(directory: Path, name: str, force: bool) -> tuple[Path, Path]:
+    """``NAME.h`` and ``NAME.c`` in ``directory``, refused if they exist (unless ``force``)
+    or cannot be written, before any code is generated."""
     paths = (directory / f"{name}.h", directory / f"{name}.c")
     existing = [str(p) for p in paths if p.exists() or p.is_symlink()]
     if existing and not force:
@@ -374,8 +426,14 @@ def export_c(
     if directory.is_dir():
         for p in paths:
             check_writable(p)
+    return paths
 
-    code = Code(name, real)
+
+def _emit_law(code: Code, controller: Controller, lti: LTIController | None,
+              arm: FlexibleArm | None, limit: np.ndarray | None):
+    """The law's step into ``code``: returns the measured signals, a form note for the
+    header, the state fields ``(name, size, meaning)``, the step's local variables and the
+    torque at the design pose ``u0``."""
     form = ""
     locals_: list[str] = []
     state = [("tau_prev", 2, "torque returned by the last step, N m")]
@@ -443,23 +501,12 @@ def export_c(
         lqg_update(code, controller, n)
         measured = obs.outputs
         u0 = obs.u0
-    code.line("s->tau_prev[0] = tau[0];")
-    code.line("s->tau_prev[1] = tau[1];")
-    state.append(("fault", 2, "[0]: 1 if the last step faulted, else 0; [1]: faulted steps "
-                              "since init"))
-    checked = [(f, k) for f, k, _ in state if f not in ("tau_prev", "fault")]
-    code.count(cmp=len(measured) + 6 + 2 + sum(k for _, k in checked))
-    ops = dict(code.ops)
-    ops["flops"] = ops["mul"] + ops["add"] + ops["div"]
+    return measured, form, state, locals_, u0
 
-    info = describe(controller, arm)
-    sensors = getattr(controller, "sensors", None)
-    counts = {s: sensors.quantization for s in sensors.encoders} if (
-        sensors is not None and sensors.quantization > 0) else {}
-    src = source or f"a {type(controller).__name__} object"
-    comment = header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
-                              __version__, real, arm, counts,
-                              antiwindup=bool(getattr(controller, "antiwindup", False)))
+
+def _header_text(name: str, real: str, comment: str, state, measured, limit, counts,
+                 T: float) -> str:
+    """``NAME.h``: the comment, the macros, the state struct and the four functions."""
     R, N = f"{name}_real", name.upper()
     fields = "\n".join(f"    {R} {s}[{k}];  /* {what} */" for s, k, what in state)
     guard = f"{N}_H"
@@ -486,16 +533,16 @@ def export_c(
               f"int {name}_fault(const {name}_state *s);\n\n"
               f"#endif /* {guard} */\n")
 
-    init = ["    memset(s, 0, sizeof *s);",
-            f"    s->tau_prev[0] = {code.lit(u0[0])};",
-            f"    s->tau_prev[1] = {code.lit(u0[1])};"]
-    if any(f[0] == "w" for f in state):
-        init += [f"    s->w[0] = {code.lit(u0[0])};", f"    s->w[1] = {code.lit(u0[1])};"]
-    init_measured = [f"    {name}_init(s);"]
-    if lti is not None:
-        init_measured = _state_space_start(code, lti) or init_measured
-    if isinstance(controller, LQGController):
-        init_measured = lqg_start(code, controller, init) or init_measured
+    return header
+
+
+def _source_text(code: Code, name: str, real: str, src: str, init: list[str],
+                 init_measured: list[str], locals_: list[str], checked, limited: bool,
+                 pending: bool) -> str:
+    """``NAME.c``: the constants, the checks, init, the law and the step around it."""
+    from .. import __version__
+
+    R, N = f"{name}_real", name.upper()
     uses_y_in_init = any("y[" in s for s in init_measured)
     uses_i_in_init = any("i = 0" in s for s in init_measured)
     loops = any("for (i" in s for s in code.body)
@@ -530,18 +577,6 @@ def export_c(
         + "\n{\n" + "\n".join(decl) + "\n"
         + ("    (void)ref;\n" if not any("ref[" in b for b in code.body) else "")
         + "\n".join(code.body) + "\n    return ok;\n}\n\n"
-        + step_function(name, R, checked, limit is not None, any(f[0] == "w" for f in state))
+        + step_function(name, R, checked, limited, pending)
         + f"int {name}_fault(const {name}_state *s)\n{{\n    return s->fault[0] != 0;\n}}\n")
-    if "memcpy" not in src_text and "memset" not in src_text:  # pragma: no cover
-        raise AssertionError("generated code lost its string.h use")
-    tag = stamp(header, src_text)
-    header = header.replace("STAMP_PLACEHOLDER", tag)
-    src_text = src_text.replace("STAMP_PLACEHOLDER", tag)
-
-    directory.mkdir(parents=True, exist_ok=True)
-    atomic_write_texts({paths[0]: header, paths[1]: src_text})  # both, or neither
-    n_state = sum(k for _, k, _ in state)
-    return ExportedC(header=paths[0], source=paths[1], name=name, real=real, kind=kind,
-                     sample_time=float(T), measured=tuple(measured), state_size=n_state,
-                     torque_limit=limit, operations=ops, controller=controller,
-                     state_fields=tuple((f, k) for f, k, _ in state), stamp=tag)
+    return src_text
