@@ -55,7 +55,9 @@ DEMO_SAMPLE_TIME = 2e-3
 #: the paper's target, the same weights keep a disk margin of only 0.19 at the folded pose
 #: with one sample of delay (0.03 with the roll-off at 5 Hz); designed at the folded pose,
 #: 0.87 over the whole set but 0.63 mm of residual tip RMS on the paper's maneuver; designed
-#: here, 0.45 and 0.45 mm (the set's grid of three values per range).
+#: here, 0.45 and 0.45 mm (the set's grid of three values per range; these tip RMS values with
+#: the inertia feedforward, ``feedforward="rigid"``: with the computed torque the demo adds,
+#: 0.42 mm here, benchmarks/hinf_feedforward.py).
 ROBUST_POSE = (0.3, -0.6)
 #: Weights of the demo's H-infinity law: 0.5 Hz bandwidth, roll-off from 3 Hz, tolerance
 #: of 3 ms of delay (the hold's half sample and one sample of computation).
@@ -119,7 +121,8 @@ def reference_designs(
     return {"PD": pd, "PD tuned": tuned, "LQR": lqr, "LQG": lqg}
 
 
-def robust_design(arm: FlexibleArm, *, sample_time: float = DEMO_SAMPLE_TIME) -> LTIController:
+def robust_design(arm: FlexibleArm, *, sample_time: float = DEMO_SAMPLE_TIME,
+                  feedforward: str = "computed") -> LTIController:
     """The demo's certified output-feedback law: H-infinity from the hub encoders.
 
     :func:`flexctl.design_hinf` on the encoders ``phi`` and ``gamma`` at
@@ -134,6 +137,10 @@ def robust_design(arm: FlexibleArm, *, sample_time: float = DEMO_SAMPLE_TIME) ->
     arm : FlexibleArm
     sample_time : float
         In s.
+    feedforward : {"computed", "rigid", "none"}
+        :func:`flexctl.design_hinf`'s: by default the rigid arm's computed torque along the
+        reference (pose-dependent inertia, Coriolis and centrifugal terms, the LQR's
+        feedforward); ``"rigid"`` its inertia at :data:`ROBUST_POSE` alone.
 
     Raises
     ------
@@ -144,7 +151,8 @@ def robust_design(arm: FlexibleArm, *, sample_time: float = DEMO_SAMPLE_TIME) ->
     design_arm = FlexibleArm(arm.params.replace(structural_damping=damp,
                                                 coulomb_friction=(0.0, 0.0)))
     return design_hinf(design_arm, ROBUST_POSE, sample_time=sample_time,
-                       measured=("phi", "gamma"), weights=ROBUST_WEIGHTS).controller
+                       measured=("phi", "gamma"), weights=ROBUST_WEIGHTS,
+                       feedforward=feedforward).controller
 
 
 @dataclass(frozen=True, eq=False)

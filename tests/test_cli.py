@@ -69,6 +69,15 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert said is not None
     hinf = f"The H-infinity law on the same two encoders leaves {1e3 * residual['H-inf']:.2f} mm."
     assert hinf in " ".join(readme.split()), hinf
+    h = table["H-inf"]  # its tracking with the computed-torque feedforward, as the docs say
+    said_hinf = (f"beta overshoots its travel by {h['beta_overshoot_pct']:.1f} % and phi by "
+                 f"{h['phi_overshoot_pct']:.1f} %; phi is within 1 mrad "
+                 f"{h['phi_settling_time_s']:.3f} s after the reference stops, beta "
+                 f"{h['beta_settling_time_s']:.3f} s after it, the tip within 1 mm "
+                 f"{h['settling_time_s']:.3f} s after it; the residual tip RMS is "
+                 f"{1e3 * residual['H-inf']:.2f} mm")
+    assert said_hinf in " ".join(readme.split()), said_hinf
+    assert load_gains(out / "gains_hinf.json").controller.feedforward == "rigid"
     lqr, pd_ = table["LQR"], table["PD"]
     assert said.groups() == (
         f"{1e3 * residual['LQR']:.2f}", f"{1e3 * residual['PD']:.2f}",

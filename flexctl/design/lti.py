@@ -12,8 +12,13 @@ references from ``r0`` and the applied torque from ``u0``,
 
 .. math::
 
-    \tau = \mathrm{clip}(u_0 + C \xi + D v, \pm \tau_{max}), \qquad
-    \xi^+ = A \xi + B v \quad (\text{or } \dot\xi = A \xi + B v).
+    \tau = \mathrm{clip}(u_0 + C \xi + D v + \tau_{ff}, \pm \tau_{max}), \qquad
+    \xi^+ = A \xi + B v \quad (\text{or } \dot\xi = A \xi + B v),
+
+with ``tau_ff`` zero, or with ``feedforward="rigid"`` the rigid arm's computed torque along
+the reference, ``M(theta_ref) ddtheta_ref + h(theta_ref, dtheta_ref)``
+(:func:`flexctl.design.state_feedback.reference_feedforward`, the LQR's): a term on the
+reference alone, so it does not enter the loop (stability and margins are the matrices').
 
 A sampled law reads its sensors at the sample instant, while the torque of the last
 interval is still applied (``gamma`` depends on it): its internal state is
@@ -47,7 +52,7 @@ from ..model.linearization import DERIVED_OUTPUTS, output_names
 from ..sim.controllers import Controller, as_pair
 from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
-from .state_feedback import named_matrix, read_named_matrix
+from .state_feedback import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
@@ -153,6 +158,11 @@ class LTIController(Controller):
         default and what a gains file records.
     name : str
         A label for reports.
+    feedforward : {"none", "rigid"}
+        ``"rigid"`` adds the rigid arm's computed torque along the reference
+        (pose-dependent inertia, Coriolis and centrifugal terms; under gravity at the
+        reference pose's static deflection) to the output, as
+        :class:`flexctl.LQRController` does with ``feedforward="rigid"``.
 
     Notes
     -----
@@ -180,6 +190,7 @@ class LTIController(Controller):
     pose: tuple[float, float] | None = None
     name: str = "lti"
     initial_map: Any = None
+    feedforward: str = "none"
     kind = "lti"
 
     def __post_init__(self) -> None:
@@ -256,6 +267,9 @@ class LTIController(Controller):
             set_(self, "pose", (float(p[0]), float(p[1])))
         if not isinstance(self.name, str) or not self.name:
             raise ParameterError(f"name must be a non-empty string; got {self.name!r}")
+        if self.feedforward not in FEEDFORWARDS:
+            raise ParameterError(f"feedforward must be one of {FEEDFORWARDS}; got "
+                                 f"{self.feedforward!r}")
 
     # ----------------------------------------------------------- the law itself
     @property
@@ -358,17 +372,24 @@ class LTIController(Controller):
                 v[i] = tau[j] - self.u0[j]
         return v
 
+    def _feedforward(self, arm, ref) -> np.ndarray:
+        """``tau_ff`` (2,) in N m: zero, or the rigid arm's computed torque along ``ref``."""
+        if self.feedforward == "rigid":
+            return reference_feedforward(arm, ref)
+        return np.zeros(2)
+
     def output(self, arm, t, xc, x, ref):
         A, B, C, D = self._mats
         k = self.order
+        ff = self._feedforward(arm, ref)
         if self._dt is not None:
             v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref)
-            return np.clip(self.u0 + C @ xc[:k] + D @ v, -self.limit, self.limit)
+            return np.clip(self.u0 + C @ xc[:k] + D @ v + ff, -self.limit, self.limit)
         # continuous: y = y(x, 0) + Dt tau, solved for tau (the algebraic loop of gamma)
         y_a = self._read(arm, t, x, np.zeros(2))
         Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
         Dy = D[:, self._iy]
-        rhs = self.u0 + C @ xc + D @ self._v(y_a, ref)
+        rhs = self.u0 + C @ xc + D @ self._v(y_a, ref) + ff
         tau = np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
         return np.clip(tau, -self.limit, self.limit)
 
@@ -386,8 +407,10 @@ class LTIController(Controller):
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
         """The form the compiled simulation runs (:class:`flexctl.sim.linear.CompiledLaw`).
 
-        ``None`` when a measured signal is not linear in the state (the tip position):
-        the simulation then runs the law on the scipy path.
+        ``None`` when a measured signal is not linear in the state (the tip position), or
+        for a continuous law with ``feedforward="rigid"`` whose algebraic loop through a
+        torque-dependent signal scales the feedforward (the compiled form adds it as it
+        is): the simulation then runs the law on the scipy path.
         """
         from ..sim.linear import CompiledLaw
 
@@ -408,8 +431,11 @@ class LTIController(Controller):
                 extra["noise"] = noise
             extra.update(noise_interval=interval, quantization=sen.quantization,
                          n_quantized=len(sen.encoders))
-        if self._dt is None:  # v = E (C xi + Dy Cy x + Dr r + d0), E = (I - Dy Dt)^-1
+        extra["feedforward"] = ff = self.feedforward == "rigid"
+        if self._dt is None:  # v = E (C xi + Dy Cy x + Dr r + d0 + ff), E = (I - Dy Dt)^-1
             E = np.linalg.inv(np.eye(2) - m["Dy"] @ Dt)
+            if ff and not np.array_equal(E, np.eye(2)):
+                return None
             return CompiledLaw(
                 n_x=arm.n_x, n_c=k, Cc=E @ m["C"], Dx=E @ m["Dy"] @ Cy, Dr=E @ m["Dr"],
                 d0=E @ d0, Ac=m["A"], By=m["By"], Br=m["Br"], Bu=m["Bu"], b0=b0, Cy=Cy, Dyt=Dt,
@@ -453,14 +479,21 @@ class LTIController(Controller):
         read = ("v = (measured - y0, references - r0) in the order of inputs; the sensors "
                 "are read while tau_prev is applied") if self._dt is not None else (
                 "v = (measured - y0, references - r0) in the order of inputs")
-        steps = [read, "tau = u0 + C xi + D v", sat, step]
+        ff = " + tau_ff(theta_ref, dtheta_ref, ddtheta_ref)" if self.feedforward == "rigid" \
+            else ""
+        steps = [read, f"tau = u0 + C xi + D v{ff}", sat, step]
         if self._dt is not None:
             steps.append("tau_prev = tau")
-        return {"summary": f"tau = u0 + C xi + D v, {step} ({self.name}, {self.order} states)",
+        notes = "a linear law on named signals (flexctl.LTIController)"
+        if ff:
+            notes += ("; tau_ff is the rigid arm's computed torque along the reference (see "
+                      "feedforward)")
+        return {"summary": f"tau = u0 + C xi + D v{ff}, {step} ({self.name}, {self.order} "
+                           f"states)",
                 "state": state, "measured": list(self.measured), "steps": steps,
                 "inputs": list(self.inputs),
                 "initial_state": "xi = 0" + (", tau_prev = u0" if self._dt is not None else ""),
-                "notes": "a linear law on named signals (flexctl.LTIController)"}
+                "notes": notes}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: the four matrices with signal names and the offsets."""
@@ -475,16 +508,21 @@ class LTIController(Controller):
                 [float(t) for t in self.torque_limit],
                 "sensors": None if self.sensors is None else self.sensors.to_dict(),
                 "pose": None if self.pose is None else list(self.pose), "name": self.name,
-                "initial_map": named_matrix(self.initial_map, xi, self.measured)}
+                "initial_map": named_matrix(self.initial_map, xi, self.measured),
+                "feedforward": self.feedforward}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LTIController:
-        """Inverse of :meth:`to_dict` (exact: the matrices are stored as written)."""
+        """Inverse of :meth:`to_dict` (exact: the matrices are stored as written).
+
+        ``feedforward`` may be absent (files written before it existed): ``"none"``.
+        """
         keys = {"kind", "sample_time", "gains", "inputs", "y0", "r0", "u0", "torque_limit",
                 "sensors", "pose", "name", "initial_map"}
-        if not isinstance(data, dict) or set(data) != keys:
+        if not isinstance(data, dict) or set(data) - {"feedforward"} != keys:
             got = sorted(data) if isinstance(data, dict) else type(data).__name__
-            raise ParameterError(f"an lti description must have the keys {sorted(keys)}; "
+            raise ParameterError(f"an lti description must have the keys {sorted(keys)} "
+                                 f"(and optionally feedforward); "
                                  f"got {got}")
         g, inputs = data["gains"], data["inputs"]
         if not isinstance(g, dict) or set(g) != {"A", "B", "C", "D"}:
@@ -518,7 +556,8 @@ class LTIController(Controller):
         return cls(sys, y0=data["y0"], r0=data["r0"], u0=data["u0"],
                    torque_limit=data["torque_limit"], sensors=sensors,
                    pose=None if data["pose"] is None else tuple(data["pose"]),
-                   name=data["name"], initial_map=X.reshape(k, len(measured)))
+                   name=data["name"], initial_map=X.reshape(k, len(measured)),
+                   feedforward=data.get("feedforward", "none"))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, LTIController) and self.to_dict() == other.to_dict()
@@ -527,5 +566,6 @@ class LTIController(Controller):
 
     def __repr__(self) -> str:
         ts = "continuous" if self._dt is None else f"sample_time={self._dt:g} s"
+        ff = "" if self.feedforward == "none" else f", feedforward={self.feedforward!r}"
         return (f"LTIController({self.name!r}, {self.order} states, inputs "
-                f"{self.inputs}, {ts})")
+                f"{self.inputs}, {ts}{ff})")

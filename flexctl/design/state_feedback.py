@@ -56,6 +56,7 @@ __all__ = [
     "DESIGN_OUTPUTS",
     "named_matrix",
     "read_named_matrix",
+    "reference_feedforward",
     "rigid_feedforward",
     "rigid_feedforward_constants",
 ]
@@ -953,6 +954,23 @@ def rigid_feedforward(arm: FlexibleArm, x_ref: np.ndarray, ddtheta: np.ndarray) 
     rows = [arm.i_beta, arm.i_phi]
     Qr = (arm.mass_matrix(q) @ dd + arm.velocity_terms(q, dq))[rows]
     return np.linalg.solve(arm.input_matrix[rows], Qr)
+
+
+def reference_feedforward(arm: FlexibleArm, ref: Reference) -> np.ndarray:
+    """The computed torque (tau1, tau2) in N m a law with ``feedforward="rigid"`` adds.
+
+    :func:`rigid_feedforward` along the reference sample ``ref = (theta, dtheta,
+    ddtheta)``: at the reference angles and rates with zero deflection, under gravity at
+    the reference pose's static deflection (:func:`flexctl.sim.controllers.reference_state`),
+    as :class:`LQRController` and :class:`flexctl.LTIController` run it and the compiled
+    simulation evaluates it (:func:`flexctl.sim.loop.rigid_feedforward`).
+    """
+    th, dth, ddth = (np.asarray(v, dtype=float).reshape(2) for v in ref)
+    if arm.g != 0.0:
+        xr = reference_state(arm, th, dth)[0]
+    else:
+        xr = arm.pose_state(th[0], th[1], dth[0], dth[1])
+    return rigid_feedforward(arm, xr, ddth)
 
 
 def rigid_feedforward_constants(arm: FlexibleArm) -> dict[str, float]:

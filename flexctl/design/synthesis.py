@@ -50,7 +50,12 @@ from .lti import REFERENCE_ROWS, TORQUES, LTIController
 from .state_feedback import rigid_feedforward_constants
 
 __all__ = ["HinfWeights", "HinfDesign", "design_hinf", "collocated_pd", "require_slycot",
-           "sampled_plant", "from_tustin", "residualize_fast"]
+           "sampled_plant", "from_tustin", "residualize_fast", "HINF_FEEDFORWARDS"]
+
+#: Feedforward options of :func:`design_hinf`: the rigid arm's inertia at the design pose on
+#: the reference accelerations (a term of the state-space law), its computed torque along the
+#: reference (``LTIController(feedforward="rigid")``), or none.
+HINF_FEEDFORWARDS = ("rigid", "computed", "none")
 
 
 def require_slycot(what: str) -> None:
@@ -380,11 +385,15 @@ def design_hinf(
     relax : float
         The controller is the suboptimal one at ``relax`` times the optimal gamma (>= 1;
         1: the optimal one, which tends to have a pole at infinite frequency).
-    feedforward : {"rigid", "none"}
+    feedforward : {"rigid", "computed", "none"}
         ``"rigid"``: the law also reads the reference accelerations ``ddphi_ref``,
         ``ddbeta_ref`` and adds the rigid arm's torque for them at ``pose``
-        (:func:`rigid_inertia`), so the feedback only corrects what the rigid model misses;
-        it does not enter the loop (stability and margins are the feedback's).
+        (:func:`rigid_inertia`: a linear term of the state-space law);
+        ``"computed"``: the law adds the rigid arm's computed torque along the reference
+        (its inertia at the reference pose, Coriolis and centrifugal terms:
+        ``LTIController(feedforward="rigid")``, the LQR's feedforward), so the feedback
+        only corrects what the rigid model misses. Neither enters the loop (stability
+        and margins are the feedback's).
 
     Returns
     -------
@@ -427,8 +436,9 @@ def design_hinf(
     if relax < 1.0:
         raise ParameterError(f"relax must be >= 1; got {relax!r}")
     T = None if sample_time is None else check_positive("sample_time", sample_time)
-    if feedforward not in ("rigid", "none"):
-        raise ParameterError(f"feedforward must be 'rigid' or 'none'; got {feedforward!r}")
+    if feedforward not in HINF_FEEDFORWARDS:
+        raise ParameterError(f"feedforward must be one of {HINF_FEEDFORWARDS}; got "
+                             f"{feedforward!r}")
     if discretization not in ("w-plane", "tustin"):
         raise ParameterError(f"discretization must be 'w-plane' or 'tustin'; got "
                              f"{discretization!r}")
@@ -462,9 +472,10 @@ def design_hinf(
     law = ct.ss(A, Bl, C, Dl, dt=0 if T is None else T, inputs=inputs, outputs=list(TORQUES))
     op = operating_point(G)
     y0 = np.asarray(op.y0, dtype=float) if op.y0 is not None else np.zeros(2)
-    r0 = y0 if feedforward == "none" else np.concatenate((y0, np.zeros(2)))  # at rest
+    r0 = y0 if feedforward != "rigid" else np.concatenate((y0, np.zeros(2)))  # at rest
     ctrl = LTIController(law, y0=y0, r0=r0, u0=op.u0, torque_limit=torque_limit,
-                         pose=tuple(float(p) for p in pose), name="hinf")
+                         pose=tuple(float(p) for p in pose), name="hinf",
+                         feedforward="rigid" if feedforward == "computed" else "none")
     stable = bool(analyze(arm, ctrl, pose=pose).stable)
     return HinfDesign(controller=ctrl, gamma=gamma, full_order=full, order=Kd.nstates,
                       weights=weights, continuous=K, nominal_stable=stable)

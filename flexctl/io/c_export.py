@@ -113,6 +113,28 @@ def _pending(code: Code, Kw: np.ndarray, u0: np.ndarray) -> None:
     code.line("s->w[1] = u[1];")
 
 
+def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str = "tau") -> list[str]:
+    """``out += tau_ff``: the rigid arm's computed torque along ``ref``; returns its locals.
+
+    The one emitter of the feedforward of every law that adds it (``feedforward="rigid"``
+    on an LQR or a state-space law), as :func:`flexctl.design.lqr.rigid_feedforward`.
+    """
+    if arm is None:
+        raise ParameterError("the rigid feedforward needs the arm (its inertias) to be "
+                             "exported")
+    k = rigid_feedforward_constants(arm)
+    I1, I2, a = (code.lit(k[s]) for s in ("I1", "I2", "a"))
+    code.line("d = ref[1] - ref[0];  /* rigid feedforward: d = beta_ref - phi_ref */")
+    code.line(f"cd = {a} * {code.name}_COS(d);")
+    code.line(f"sd = {a} * {code.name}_SIN(d);")
+    code.line(f"ff2 = {I2} * ref[5] + cd * ref[4] + sd * ref[2] * ref[2];")
+    code.line(f"ff1 = ff2 + {I1} * ref[4] + cd * ref[5] - sd * ref[3] * ref[3];")
+    code.line(f"{out}[0] += ff1;")
+    code.line(f"{out}[1] += ff2;")
+    code.count(add=9, mul=10, trig=2)
+    return ["d", "cd", "sd", "ff1", "ff2"]
+
+
 def _lqr(code: Code, c: LQRController, arm: FlexibleArm | None, out: str = "tau"):
     names = c.state_labels
     n = len(names)
@@ -125,22 +147,9 @@ def _lqr(code: Code, c: LQRController, arm: FlexibleArm | None, out: str = "tau"
     code.matvec(out, c.K, "K", "e", "-=")
     if c.Ki is not None:
         code.matvec(out, c.Ki, "KI", "s->z", "-=")
+    extra = []
     if c.feedforward == "rigid" and c.target is None:
-        if arm is None:
-            raise ParameterError("the rigid feedforward needs the arm (its inertias) to be "
-                                 "exported")
-        k = rigid_feedforward_constants(arm)
-        I1, I2, a = (code.lit(k[s]) for s in ("I1", "I2", "a"))
-        code.line("d = ref[1] - ref[0];  /* rigid feedforward: d = beta_ref - phi_ref */")
-        code.line(f"cd = {a} * {code.name}_COS(d);")
-        code.line(f"sd = {a} * {code.name}_SIN(d);")
-        code.line(f"ff2 = {I2} * ref[5] + cd * ref[4] + sd * ref[2] * ref[2];")
-        code.line(f"ff1 = ff2 + {I1} * ref[4] + cd * ref[5] - sd * ref[3] * ref[3];")
-        code.line(f"{out}[0] += ff1;")
-        code.line(f"{out}[1] += ff2;")
-        code.count(add=9, mul=10, trig=2)
-    extra = ["d", "cd", "sd", "ff1", "ff2"] if c.feedforward == "rigid" and c.target is None \
-        else []
+        extra = _rigid_feedforward(code, arm, out)
     return names, n, (ip, ib), extra
 
 
@@ -166,8 +175,9 @@ def _lqg_step(code: Code, c: LQGController, out: str = "tau") -> int:
 
 
 def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
-                 limit) -> tuple[tuple[str, ...], str]:
-    """Any state-space law: ``v`` from y and ref, ``tau = u0 + C xi + D v``, ``xi = A xi + B v``.
+                 limit, arm: FlexibleArm | None = None) -> tuple[tuple[str, ...], str]:
+    """Any state-space law: ``v`` from y and ref, ``tau = u0 + C xi + D v (+ tau_ff)``,
+    ``xi = A xi + B v``.
 
     The one emitter of every law in :class:`~flexctl.LTIController` form; it appends the
     law's state (``xi``) and locals and returns the measured signals and a form note.
@@ -200,6 +210,8 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
     if k:
         code.matvec("tau", C, "C", "s->xi", "+=")
     code.matvec("tau", D, "D", "v", "+=")
+    if c.feedforward == "rigid":
+        locals_ += _rigid_feedforward(code, arm)
     saturate(code, limit)
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
@@ -420,7 +432,7 @@ def export_c(
             state.append(("w", 2, "pending torque: computed at the last sample, N m"))
         u0 = controller.u0
     elif lti is not None:
-        measured, form = _state_space(code, lti, state, locals_, limit)
+        measured, form = _state_space(code, lti, state, locals_, limit, arm)
         u0 = lti.u0
     else:
         obs = controller.observer

@@ -271,7 +271,8 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
               "constants": None if arm is None else rigid_feedforward_constants(arm),
               "units": {"I1": "kg m^2", "I2": "kg m^2", "a": "kg m^2"},
               "meaning": "computed torque of the rigid arm (zero deflection) along the "
-                         "reference: M ddtheta_ref + h"}
+                         "reference: M ddtheta_ref + h; the law adds it to its torque "
+                         "(tau_ff) before the limit"}
     if arm is not None and arm.g != 0.0 and kind in ("lqr", "lqg", "pd"):
         note = (f"under gravity (g = {arm.g:g} m/s^2) x_ref is the reference pose's static "
                 "equilibrium (its deflection X_g g(r)) and u0 its holding torque g(r)[:2] "
@@ -280,9 +281,9 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
                 "carry those gravity terms: a firmware under gravity cannot be implemented "
                 "from it alone")
         law = {**law, "notes": "; ".join(filter(None, [law.get("notes", ""), note]))}
-        if ff["type"] == "rigid":
-            ff = {**ff, "meaning": ff["meaning"] + "; under gravity at the reference's static "
-                  "deflection (the constants are those of zero deflection)"}
+    if arm is not None and arm.g != 0.0 and ff["type"] == "rigid":
+        ff = {**ff, "meaning": ff["meaning"] + "; under gravity at the reference's static "
+              "deflection (the constants are those of zero deflection)"}
     names = list(law["measured"]) + ["tau1", "tau2"] + list(REFERENCE_SIGNALS)
     for m in (getattr(controller, "to_dict", lambda: {})().get("gains") or {}).values():
         names += list(m["rows"]) + list(m["cols"])

@@ -1,6 +1,8 @@
 """LTIController: any control.StateSpace on named signals, through every view of the law."""
 
 import ctypes
+import dataclasses
+import json
 
 import control as ct
 import numpy as np
@@ -8,6 +10,7 @@ import pytest
 
 import flexctl as fc
 from flexctl.design.lti import measurement_matrices
+from flexctl.design.state_feedback import reference_feedforward, rigid_feedforward
 from flexctl.errors import ParameterError
 from flexctl.io.sil import compile_c, find_c_compiler
 from flexctl.paper import paper_maneuver
@@ -39,6 +42,17 @@ def arm():
 @pytest.fixture(scope="module")
 def ctrl():
     return fc.LTIController(random_controller(), torque_limit=(0.5, 0.1), pose=(0.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def ctrl_ff():
+    """The same law with the rigid arm's computed torque along the reference added."""
+    return fc.LTIController(random_controller(), torque_limit=(0.5, 0.1), pose=(0.0, 0.0),
+                            feedforward="rigid")
+
+
+def _ref(r):
+    return (r[:2], r[2:4], r[4:])
 
 
 def _compare(arm, c, t_final=0.25, tol=1e-9):
@@ -110,7 +124,9 @@ needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler f
 
 
 @needs_cc
-def test_generated_c_is_the_python_law_over_10000_samples(arm, ctrl, tmp_path):
+@pytest.mark.parametrize("which", ["ctrl", "ctrl_ff"])
+def test_generated_c_is_the_python_law_over_10000_samples(arm, which, request, tmp_path):
+    ctrl = request.getfixturevalue(which)
     ex = fc.export_c(ctrl, tmp_path, name="lti6", arm=arm, torque_limit=(0.5, 0.1))
     cc = compile_c(ex, workdir=tmp_path)
     rng = np.random.default_rng(11)
@@ -130,20 +146,26 @@ def test_generated_c_is_the_python_law_over_10000_samples(arm, ctrl, tmp_path):
                  tau_c.ctypes.data_as(p))
         v = np.concatenate((y, r[:2]))
         u = C @ xi + D @ v
+        if ctrl.feedforward == "rigid":  # the LQR's computed torque, by its own function
+            u = u + rigid_feedforward(arm, arm.pose_state(*r[:4]), r[4:])
         tau = np.clip(u, -ctrl.limit, ctrl.limit)
         saturated += int(np.any(tau != u))
         xi = A @ xi + B @ v
         worst = max(worst, np.abs(tau_c - tau).max() / max(1.0, np.abs(tau).max()))
     assert worst <= 1e-12, worst
     assert saturated > 100  # the limit is exercised
+    assert ("ff1" in ex.source.read_text()) == (ctrl.feedforward == "rigid")
     assert np.allclose(s[2:-2], xi, rtol=1e-12, atol=1e-12)  # tau_prev, xi, fault
 
 
 @needs_cc
-def test_software_in_the_loop_on_the_arm(arm, ctrl, tmp_path):
+@pytest.mark.parametrize("which", ["ctrl", "ctrl_ff"])
+def test_software_in_the_loop_on_the_arm(arm, which, request, tmp_path):
     from flexctl.io.sil import check_in_loop
 
-    ex = fc.export_c(ctrl, tmp_path, name="lti_sil", arm=arm)
+    ctrl = request.getfixturevalue(which)
+    # the law's own limit, exported (the feedforward drives the torque into it)
+    ex = fc.export_c(ctrl, tmp_path, name="lti_sil", arm=arm, torque_limit=ctrl.torque_limit)
     report = check_in_loop(arm, compile_c(ex, workdir=tmp_path), MANEUVER, 0.2, rtol=1e-9)
     assert report["samples"] == 100 and report["max_rel"] <= 1e-12, report
 
@@ -295,3 +317,86 @@ def test_a_filter_on_a_signal_the_law_does_not_read_is_refused(ctrl):
         fc.in_series(fc.lowpass(50.0, signals=("dphi",), sample_time=TS), ctrl)
     with pytest.raises(ParameterError, match="sample time"):
         fc.in_series(fc.lowpass(50.0, sample_time=1e-3), ctrl)
+
+
+# ------------------------------------------------ the rigid computed-torque feedforward
+def test_feedforward_adds_the_lqrs_computed_torque_to_the_output(arm, ctrl, ctrl_ff):
+    rng = np.random.default_rng(4)
+    xc = ctrl.initial_state(arm, arm.pose_state()) + 1e-2 * rng.normal(size=ctrl.order + 2)
+    x = arm.pose_state(0.2, -0.3) + 1e-3 * rng.normal(size=arm.n_x)
+    free = [dataclasses.replace(c, torque_limit=None) for c in (ctrl, ctrl_ff)]
+    for r in rng.normal(0, 0.7, size=(5, 6)):
+        ff = rigid_feedforward(arm, arm.pose_state(*r[:4]), r[4:])
+        assert np.abs(ff).max() > 1e-5
+        assert np.allclose(free[1].output(arm, 0.0, xc, x, _ref(r)),
+                           free[0].output(arm, 0.0, xc, x, _ref(r)) + ff,
+                           rtol=1e-13, atol=1e-15)
+        # the state map reads the applied torque, not the feedforward
+        tau = np.array([0.1, -0.02])
+        assert np.array_equal(free[1].update(arm, 0.0, xc, x, _ref(r), tau),
+                              free[0].update(arm, 0.0, xc, x, _ref(r), tau))
+    lqr = fc.design_lqr(arm).controller(feedforward="rigid")
+    r = rng.normal(0, 0.7, size=6)
+    assert np.allclose(reference_feedforward(arm, _ref(r)),
+                       lqr.output(arm, 0.0, np.zeros(0), arm.pose_state(*r[:4]), _ref(r))
+                       - lqr.u0, rtol=1e-12, atol=1e-15)  # at x = x_ref: the ff alone
+
+
+def test_feedforward_runs_compiled_as_on_the_scipy_path(arm, ctrl, ctrl_ff):
+    law = ctrl_ff.compiled_law(arm)
+    assert law.feedforward and not ctrl.compiled_law(arm).feedforward
+    with_ff, without = _compare(arm, ctrl_ff), fc.simulate(arm, ctrl, MANEUVER, 0.25)
+    assert np.abs(with_ff.tau - without.tau).max() > 1e-3  # the feedforward acts
+
+
+def test_feedforward_under_gravity_is_at_the_sagging_reference(ctrl_ff):
+    heavy = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2), gravity=9.81,
+                                            structural_damping=(1e-3, 1e-3)))
+    r = np.array([0.3, -0.4, 0.5, -0.2, 1.0, 2.0])
+    xr = fc.sim.controllers.reference_state(heavy, r[:2], r[2:4])[0]
+    sag = rigid_feedforward(heavy, xr, r[4:])
+    assert np.abs(sag - rigid_feedforward(heavy, heavy.pose_state(*r[:4]), r[4:])).max() > 0
+    assert np.allclose(reference_feedforward(heavy, _ref(r)), sag, rtol=1e-13, atol=0)
+    assert fast.supports(ctrl_ff, heavy)  # the compiled kernel's sagging form agrees
+
+
+def test_feedforward_does_not_change_the_loop(arm, ctrl, ctrl_ff):
+    a, b = fc.analyze(arm, ctrl, pose=(0.3, 0.2)), fc.analyze(arm, ctrl_ff, pose=(0.3, 0.2))
+    assert np.array_equal(np.sort_complex(a.poles), np.sort_complex(b.poles))
+    assert a.disk_margin().alpha == b.disk_margin().alpha and a.verdict == b.verdict
+
+
+def test_feedforward_gains_file_round_trip_is_exact_and_says_so(arm, ctrl_ff, tmp_path):
+    path = fc.save_gains(tmp_path / "lti_ff.json", ctrl_ff, arm=arm)
+    g = fc.load_gains(path)
+    assert g.controller == ctrl_ff and g.controller.feedforward == "rigid"
+    doc = json.loads(path.read_text())
+    assert doc["feedforward"]["type"] == "rigid"
+    assert "adds it to its torque" in doc["feedforward"]["meaning"]
+    assert doc["feedforward"]["constants"] == fc.design.lqr.rigid_feedforward_constants(arm)
+    assert "tau_ff" in doc["law"]["summary"]
+    # a description written before the option existed loads as the law without it
+    d = ctrl_ff.to_dict()
+    del d["feedforward"]
+    assert fc.LTIController.from_dict(d).feedforward == "none"
+    with pytest.raises(ParameterError, match="feedforward"):
+        fc.LTIController(ctrl_ff.system, feedforward="computed")
+
+
+def test_continuous_feedforward_through_gamma_feedthrough_runs_on_the_scipy_path(arm):
+    sys = ct.ss(-np.eye(2) * 50, 0.1 * np.ones((2, 4)), 0.1 * np.ones((2, 2)),
+                [[-0.5, 0.0, 0.5, 0.0], [0.0, -0.05, -0.05, 0.05]], inputs=INPUTS,
+                outputs=["tau1", "tau2"])
+    c = fc.LTIController(sys, feedforward="rigid")
+    assert c.compiled_law(arm) is None  # the loop through gamma scales the feedforward
+    x = arm.pose_state(0.1, 0.2)
+    r = np.array([0.3, 0.1, 0.2, -0.1, 1.0, -2.0])
+    tau = c.output(arm, 0.0, np.zeros(2), x, _ref(r))
+    y = fc.design.sensors.measurement_function(arm, ("phi", "gamma"))(x, tau)
+    v = np.concatenate((y, r[:2]))
+    ff = rigid_feedforward(arm, arm.pose_state(*r[:4]), r[4:])
+    assert np.allclose(tau, sys.D @ v + ff, rtol=1e-12, atol=1e-14)
+    no_gamma = fc.LTIController(ct.ss(sys.A, sys.B[:, [0, 2]], sys.C, sys.D[:, [0, 2]],
+                                      inputs=["phi", "phi_ref"], outputs=["tau1", "tau2"]),
+                                feedforward="rigid")
+    _compare(arm, no_gamma)

@@ -89,6 +89,25 @@ def test_hinf_law_on_a_perturbed_fine_arm_runs_on_the_default_path():
     assert err < 1e-6 * np.max(np.abs(tight.tip_deflection))
 
 
+def test_hinf_computed_torque_feedforward_is_the_same_feedback_plus_the_lqrs_term(small, hinf):
+    law = fc.design_hinf(small, POSE, sample_time=T, feedforward="computed").controller
+    old = hinf.controller  # "rigid": the inertia at POSE on ddphi_ref, ddbeta_ref
+    assert law.feedforward == "rigid" and old.feedforward == "none"
+    assert law.inputs == old.inputs[:4] and old.inputs[4:] == ("ddphi_ref", "ddbeta_ref")
+    for a, b in zip(law.matrices, old.matrices):
+        assert np.array_equal(a, b[:, :a.shape[1]])  # the synthesis is the same
+    assert np.array_equal(law.y0, old.y0) and np.array_equal(law.r0, old.r0[:2])
+    an, ao = fc.analyze(small, law, POSE), fc.analyze(small, old, POSE)
+    assert np.array_equal(np.sort_complex(an.poles), np.sort_complex(ao.poles))
+    assert an.disk_margin().alpha == ao.disk_margin().alpha > 0
+    # at the design pose at rest, the inertia term is the computed torque's linear part
+    r = (np.array(POSE), np.zeros(2), np.array([1.5, -0.7]))
+    ff = fc.design.state_feedback.reference_feedforward(small, r)
+    assert np.allclose(ff, fc.design.synthesis.rigid_inertia(small, POSE) @ r[2], rtol=1e-12)
+    with pytest.raises(fc.ParameterError, match="feedforward"):
+        fc.design_hinf(small, POSE, sample_time=T, feedforward="lqr")
+
+
 def test_hinf_reduction_keeps_the_order_asked_and_refuses_bad_weights(small, hinf):
     red = fc.design_hinf(small, POSE, sample_time=T, order=hinf.full_order - 2)
     assert red.order == hinf.full_order - 2 < hinf.full_order
