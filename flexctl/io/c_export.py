@@ -292,7 +292,9 @@ def export_c(
         The arm; needed by the rigid feedforward and the motor-angle PD, and
         used for the signals' node positions in the header.
     torque_limit : float or (float, float), optional
-        Torque limits in N m; ``NAME_step`` clips the torque to them.
+        Torque limits in N m; ``NAME_step`` clips the torque to them. By default a
+        state-space law's own ``torque_limit`` (:class:`~flexctl.LTIController`), else
+        none.
     source : str, optional
         Where the controller came from (a gains file's path), for the header.
     force : bool
@@ -364,6 +366,8 @@ def export_c(
                                  f"lqr, lqg, mpc and every law with a state-space form (lti, "
                                  f"reduced_lqg)")
         lti = controller.lti()
+        if torque_limit is None:  # the law's own limit, as it runs in Python
+            torque_limit = lti.torque_limit
     limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
     if limit is not None and not np.all(limit > 0):  # NaN fails too
         raise ParameterError(f"torque_limit must be > 0; got {[float(v) for v in limit]}")

@@ -127,7 +127,7 @@ needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler f
 @pytest.mark.parametrize("which", ["ctrl", "ctrl_ff"])
 def test_generated_c_is_the_python_law_over_10000_samples(arm, which, request, tmp_path):
     ctrl = request.getfixturevalue(which)
-    ex = fc.export_c(ctrl, tmp_path, name="lti6", arm=arm, torque_limit=(0.5, 0.1))
+    ex = fc.export_c(ctrl, tmp_path, name="lti6", arm=arm)  # the law's own limit, (0.5, 0.1)
     cc = compile_c(ex, workdir=tmp_path)
     rng = np.random.default_rng(11)
     N = 10_000
@@ -164,8 +164,9 @@ def test_software_in_the_loop_on_the_arm(arm, which, request, tmp_path):
     from flexctl.io.sil import check_in_loop
 
     ctrl = request.getfixturevalue(which)
-    # the law's own limit, exported (the feedforward drives the torque into it)
-    ex = fc.export_c(ctrl, tmp_path, name="lti_sil", arm=arm, torque_limit=ctrl.torque_limit)
+    # the law's own limit is exported with it (the feedforward drives the torque into it)
+    ex = fc.export_c(ctrl, tmp_path, name="lti_sil", arm=arm)
+    assert tuple(ex.torque_limit) == tuple(ctrl.torque_limit)
     report = check_in_loop(arm, compile_c(ex, workdir=tmp_path), MANEUVER, 0.2, rtol=1e-9)
     assert report["samples"] == 100 and report["max_rel"] <= 1e-12, report
 
