@@ -10,6 +10,16 @@ same simplified Newton iteration on the transformed stage equations, the same
 error estimate, step-size control, Jacobian and factorisation reuse, and cubic
 dense output onto the output grid.
 
+A sampled law (torque held between samples, ``hold``) departs from that in the
+step sizes alone: they are taken from the ladder ``span / 2**k`` of the sample
+interval, each step aligned to a multiple of its own size, and up to
+:data:`LU_SLOTS` pairs of factorisations are kept, one per size, for as long as
+the Jacobian is; the same few sizes recur in every sample, so a run factorises
+a few times per Jacobian instead of several times per sample. The first step
+of a sample starts at the size the last sample's first step proposed (the
+torque jump excites a transient that the smooth end of the last sample does not
+show). The error control and its tolerance are scipy's.
+
 What this module adds for the arm is the linear algebra. The state is
 :math:`z = (q, \dot q, x_c)` and the first block of the dynamics is exactly
 :math:`\dot q = v`, so each of the two Newton matrices
@@ -67,7 +77,15 @@ _MIN_FACTOR, _MAX_FACTOR = 0.2, 10.0
 _EPS = np.finfo(float).eps
 
 # slots of the persistent scalar state st (kept across the intervals of a sampled run)
-_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _HAVE_LU, _NLU, _NJEV, _H_LU = range(9)
+# (counters: Newton failures, factorisations, Jacobians, accepted and rejected steps;
+# _H_FIRST: the size the first accepted step of the last sampled interval proposed)
+(_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _NFAIL, _NLU, _NJEV, _NSTEP, _NREJ,
+ _H_FIRST) = range(11)
+#: factor pairs kept per Jacobian (a sampled law's steps take a few sizes of a ladder)
+LU_SLOTS = 8
+_KEYS = 16  # st[_KEYS + s]: the step size slot s was factorised at (-1: empty)
+#: levels of the ladder of a sampled law's step sizes, span / 2**k (k <= _LEVELS)
+_LEVELS = 50
 
 
 def tableau() -> dict[str, np.ndarray | complex]:
@@ -195,10 +213,18 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 def workspace(ny, nq):
     """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates."""
     nr = ny - nq
-    st = np.zeros(9)
+    st = np.zeros(_KEYS + LU_SLOTS)
     st[_H] = -1.0
-    return (np.zeros((nr, ny)), np.zeros((nr, nr)), np.zeros((nr, nr), np.complex128),
-            np.zeros(nr, np.int64), np.zeros(nr, np.int64), st)
+    st[_KEYS:] = -1.0
+    return (np.zeros((nr, ny)), np.zeros((LU_SLOTS, nr, nr)),
+            np.zeros((LU_SLOTS, nr, nr), np.complex128),
+            np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st)
+
+
+@njit(cache=True)
+def _forget_factors(st):
+    for s in range(LU_SLOTS):
+        st[_KEYS + s] = -1.0
 
 
 @njit(cache=True)
@@ -206,8 +232,9 @@ def restart(ws):
     """Forget the step size, Jacobian and factors carried in ``ws``: the next interval
     starts as a new ``solve_ivp(Radau)`` does (the counters are kept)."""
     st = ws[5]
-    st[_H], st[_H_OLD], st[_ERR_OLD] = -1.0, 0.0, 0.0
-    st[_CURRENT_JAC], st[_HAVE_J], st[_HAVE_LU] = 0.0, 0.0, 0.0
+    st[_H], st[_H_OLD], st[_ERR_OLD], st[_H_FIRST] = -1.0, 0.0, 0.0, -1.0
+    st[_CURRENT_JAC], st[_HAVE_J] = 0.0, 0.0
+    _forget_factors(st)
 
 
 @njit(cache=True)
@@ -269,16 +296,25 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         nfev += _jacobian(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb,
                           ytmp, ftmp)
         st[_NJEV] += 1
-        st[_HAVE_J], st[_CURRENT_JAC], st[_HAVE_LU] = 1.0, 1.0, 0.0
+        st[_HAVE_J], st[_CURRENT_JAC] = 1.0, 1.0
+        _forget_factors(st)
     have_sol, t_old, h_prev = False, t0, 1.0
-    # h_lu: the step size of the factors the current step uses (-1: none chosen yet); lu_h:
-    # the step size the factors held in LUr, LUc were made with for the current Jacobian
-    # (-1: none). A step of that very size reuses them, also across sample instants, where
-    # every step of a sampled law is cut to the sample time: factorising the same matrix
-    # again at each sample was most of such a run's cost on a fine mesh.
-    h_lu = -1.0
-    lu_h = st[_H_LU] if st[_HAVE_LU] != 0.0 else -1.0
+    # cur: the slot of the factors the current step uses (-1: none chosen yet); slot s holds
+    # those of step size st[_KEYS + s] for the current Jacobian. A step of one of those sizes
+    # reuses them, also across sample instants. A sampled law's steps are taken from the
+    # ladder span / 2**k, each aligned to a multiple of itself within the sample (pos counts
+    # units of span / 2**_LEVELS), so that the same few sizes recur in every sample:
+    # factorising the same matrices again at each sample was most of such a run's cost on a
+    # fine mesh. A step shorter than the finest level leaves the ladder (ladder False).
+    cur, h_lu = -1, -1.0
+    ladder = hold
+    pos, one = 0, 2**_LEVELS
     st[_H] = min(st[_H], span)
+    if hold and st[_H_FIRST] > 0.0:
+        # the torque has jumped: the step after it starts at the size the last sample's
+        # first step was accepted with, not at the one its smooth end proposed (which the
+        # error control rejected at nearly every sample of a damped fine mesh)
+        st[_H] = min(st[_H], st[_H_FIRST])
     t, k_out, n_out = t0, 0, tev.size
     while t != t1:
         if guard[0] != 0.0:
@@ -299,13 +335,23 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             if h_abs < min_step or ((rejected or shrunk) and h_abs < guard[2]
                                     and h_abs < t1 - t):
                 return nfev, loop.FAIL_NONFINITE if nonfinite else loop.FAIL_STEP, t
-            if hold and h_abs < t1 - t:
-                # a sampled law: split what is left of the sample evenly, so that the steps
-                # of every sample have one size and the factors of the last are reused
-                h_abs = (t1 - t) / math.ceil((t1 - t) / h_abs - 1e-9)
-            t_new = t + h_abs
-            if t_new - t1 > 0 or (hold and t1 - t_new < 1e-9 * h_abs):
-                t_new = t1
+            units = 0
+            if ladder:
+                # the largest span / 2**k not above h_abs that pos is a multiple of
+                level = max(0, int(math.ceil(math.log2(span / h_abs) - 1e-9)))
+                while level <= _LEVELS and pos % (2**(_LEVELS - level)) != 0:
+                    level += 1
+                if level > _LEVELS:
+                    ladder = False
+                else:
+                    units = 2**(_LEVELS - level)
+                    h_abs = span / 2.0**level
+            if units > 0:
+                t_new = t1 if pos + units >= one else t0 + span * ((pos + units) / one)
+            else:
+                t_new = t + h_abs
+                if t_new - t1 > 0 or (hold and t1 - t_new < 1e-9 * h_abs):
+                    t_new = t1
             h = t_new - t
             h_abs = abs(h)
             for s in range(3):  # predictor: the last step's collocation polynomial
@@ -320,17 +366,25 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 scale[i] = atol + abs(y[i]) * rtol
             converged = False
             while not converged:
-                if h_lu < 0.0 and lu_h > 0.0 and abs(h - lu_h) <= 1e-9 * h:
-                    h_lu = lu_h  # the factors of this step size are at hand
-                elif h_lu < 0.0:
-                    _form(Jb, MU_REAL / h, nq, LUr)
-                    ok = _lu_factor(LUr, pr)
-                    _form(Jb, MU_COMPLEX / h, nq, LUc)
-                    ok = _lu_factor(LUc, pc) and ok
+                if cur < 0:  # the factors of this step size, if at hand
+                    for slot in range(LU_SLOTS):
+                        key = st[_KEYS + slot]
+                        if key > 0.0 and abs(h - key) <= 1e-9 * h:
+                            cur = slot
+                if cur < 0:
+                    cur = 0
+                    if ladder:  # one slot per level (levels LU_SLOTS apart share one)
+                        cur = int(round(math.log2(span / h_abs))) % LU_SLOTS
+                    _form(Jb, MU_REAL / h, nq, LUr[cur])
+                    ok = _lu_factor(LUr[cur], pr[cur])
+                    _form(Jb, MU_COMPLEX / h, nq, LUc[cur])
+                    ok = _lu_factor(LUc[cur], pc[cur]) and ok
                     st[_NLU] += 1
+                    st[_KEYS + cur] = h if ok else -1.0
                     if not ok:
                         return nfev, loop.FAIL_NONFINITE, t
-                    h_lu, lu_h = h, h
+                h_lu = st[_KEYS + cur]
+                LUrc, LUcc, prc, pcc = LUr[cur], LUc[cur], pr[cur], pc[cur]
                 # solve_collocation_system (residuals use this step's h)
                 hr, hc = MU_REAL / h, MU_COMPLEX / h
                 for s in range(3):
@@ -360,8 +414,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                                  + F[1, i] * (TI[1, 1] + 1j * TI[2, 1])
                                  + F[2, i] * (TI[1, 2] + 1j * TI[2, 2])
                                  - hc * (Wt[1, i] + 1j * Wt[2, i]))
-                    _solve(Jb, LUr, pr, mr, nq, ytmp, dW[0], ur)
-                    _solve(Jb, LUc, pc, mc, nq, rc, oc, uc)
+                    _solve(Jb, LUrc, prc, mr, nq, ytmp, dW[0], ur)
+                    _solve(Jb, LUcc, pcc, mc, nq, rc, oc, uc)
                     acc = 0.0
                     for i in range(ny):
                         dW[1, i], dW[2, i] = oc[i].real, oc[i].imag
@@ -391,10 +445,12 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                                       S, W, Jb, ytmp, ftmp)
                     st[_NJEV] += 1
                     st[_CURRENT_JAC] = 1.0
-                    h_lu, lu_h = -1.0, -1.0
+                    cur = -1
+                    _forget_factors(st)
             if not converged:
                 h_abs *= 0.5
-                h_lu = -1.0
+                cur = -1
+                st[_NFAIL] += 1
                 shrunk = True
                 continue
             for i in range(ny):
@@ -402,7 +458,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 ze = (Z[0, i] * E[0] + Z[1, i] * E[1] + Z[2, i] * E[2]) / h
                 ftmp[i] = ze
                 ytmp[i] = f[i] + ze
-            _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
+            _solve(Jb, LUrc, prc, MU_REAL / h_lu, nq, ytmp, err, ur)
             for i in range(ny):
                 scale[i] = atol + max(abs(y[i]), abs(ynew[i])) * rtol
             err_norm = loop.rms(err, scale)
@@ -414,16 +470,18 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 nfev += 1
                 for i in range(ny):
                     ytmp[i] = fnew[i] + ftmp[i]
-                _solve(Jb, LUr, pr, MU_REAL / h_lu, nq, ytmp, err, ur)
+                _solve(Jb, LUrc, prc, MU_REAL / h_lu, nq, ytmp, err, ur)
                 err_norm = loop.rms(err, scale)
             if not math.isfinite(err_norm):
                 h_abs *= _MIN_FACTOR
-                h_lu = -1.0
+                cur = -1
+                st[_NREJ] += 1
                 rejected, nonfinite = True, True
             elif err_norm > 1.0:
                 factor = _predict_factor(h_abs, h_abs_old, err_norm, err_old)
                 h_abs *= max(_MIN_FACTOR, safety * factor)
-                h_lu = -1.0
+                cur = -1
+                st[_NREJ] += 1
                 rejected = True
             else:
                 accepted = True
@@ -432,7 +490,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         if not recompute_jac and factor < 1.2:
             factor = 1.0
         else:
-            h_lu = -1.0
+            cur = -1
+        st[_NSTEP] += 1
+        if hold and t == t0:  # the size it proposes for a step like it (it may grow)
+            st[_H_FIRST] = h_abs * factor
+        pos += units
         loop.rhs(P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
         nfev += 1
         if recompute_jac:
@@ -440,7 +502,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                               S, W, Jb, ytmp, ftmp)
             st[_NJEV] += 1
             st[_CURRENT_JAC] = 1.0
-            lu_h = -1.0
+            _forget_factors(st)
         else:
             st[_CURRENT_JAC] = 0.0
         st[_H_OLD], st[_ERR_OLD], st[_H] = h_abs, err_norm, h_abs * factor
@@ -459,7 +521,6 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         for i in range(ny):
             y[i] = ynew[i]
             f[i] = fnew[i]
-    st[_HAVE_LU], st[_H_LU] = (1.0, lu_h) if lu_h > 0.0 else (0.0, -1.0)
     return nfev, 0, t
 
 
