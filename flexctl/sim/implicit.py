@@ -11,8 +11,9 @@ error estimate, step-size control, Jacobian and factorisation reuse, and cubic
 dense output onto the output grid.
 
 A sampled law (torque held between samples, ``hold``) departs from that in the
-step sizes alone: they are taken from the ladder ``span / 2**k`` of the sample
-interval, each step aligned to a multiple of its own size, and up to
+step sizes alone: they are taken from the ladder ``span / m`` of the sample
+interval (m = 1, 2, 3, 4, 6, 8, 12, ...: powers of two and three times them),
+each step aligned to a multiple of its own size, and up to
 :data:`LU_SLOTS` pairs of factorisations are kept, one per size, for as long as
 the Jacobian is; the same few sizes recur in every sample, so a run factorises
 a few times per Jacobian instead of several times per sample. The first step
@@ -82,10 +83,12 @@ _EPS = np.finfo(float).eps
 (_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _NFAIL, _NLU, _NJEV, _NSTEP, _NREJ,
  _H_FIRST) = range(11)
 #: factor pairs kept per Jacobian (a sampled law's steps take a few sizes of a ladder)
-LU_SLOTS = 8
+LU_SLOTS = 16
 _KEYS = 16  # st[_KEYS + s]: the step size slot s was factorised at (-1: empty)
-#: levels of the ladder of a sampled law's step sizes, span / 2**k (k <= _LEVELS)
-_LEVELS = 50
+_USED = _KEYS + LU_SLOTS  # st[_USED + s]: when slot s was last used (in factorisations)
+#: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
+_LEVELS = 48
+_ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
 
 
 def tableau() -> dict[str, np.ndarray | complex]:
@@ -213,12 +216,24 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 def workspace(ny, nq):
     """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates."""
     nr = ny - nq
-    st = np.zeros(_KEYS + LU_SLOTS)
+    st = np.zeros(_KEYS + 2 * LU_SLOTS)
     st[_H] = -1.0
-    st[_KEYS:] = -1.0
+    st[_KEYS:_USED] = -1.0
     return (np.zeros((nr, ny)), np.zeros((LU_SLOTS, nr, nr)),
             np.zeros((LU_SLOTS, nr, nr), np.complex128),
             np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st)
+
+
+@njit(cache=True)
+def _rung(j):
+    """(m, units) of rung j of the ladder: steps span / m, ``units`` of span / _ONE."""
+    if j == 0:
+        return 1, _ONE
+    if j % 2 == 1:
+        k = (j + 1) // 2
+        return 2**k, 3 * 2**(_LEVELS - k)
+    k = j // 2
+    return 3 * 2**(k - 1), 2**(_LEVELS - k + 1)
 
 
 @njit(cache=True)
@@ -302,13 +317,13 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     # cur: the slot of the factors the current step uses (-1: none chosen yet); slot s holds
     # those of step size st[_KEYS + s] for the current Jacobian. A step of one of those sizes
     # reuses them, also across sample instants. A sampled law's steps are taken from the
-    # ladder span / 2**k, each aligned to a multiple of itself within the sample (pos counts
-    # units of span / 2**_LEVELS), so that the same few sizes recur in every sample:
-    # factorising the same matrices again at each sample was most of such a run's cost on a
-    # fine mesh. A step shorter than the finest level leaves the ladder (ladder False).
-    cur, h_lu = -1, -1.0
+    # ladder span / m (:func:`_rung`), each aligned to a multiple of itself within the
+    # sample (pos counts units of span / _ONE), so that the same few sizes recur in every
+    # sample: factorising the same matrices again at each sample was most of such a run's
+    # cost on a fine mesh. A step shorter than the finest rung leaves the ladder.
+    cur, h_lu, rung = -1, -1.0, 0
     ladder = hold
-    pos, one = 0, 2**_LEVELS
+    pos, one = 0, _ONE
     st[_H] = min(st[_H], span)
     if hold and st[_H_FIRST] > 0.0:
         # the torque has jumped: the step after it starts at the size the last sample's
@@ -337,15 +352,17 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 return nfev, loop.FAIL_NONFINITE if nonfinite else loop.FAIL_STEP, t
             units = 0
             if ladder:
-                # the largest span / 2**k not above h_abs that pos is a multiple of
-                level = max(0, int(math.ceil(math.log2(span / h_abs) - 1e-9)))
-                while level <= _LEVELS and pos % (2**(_LEVELS - level)) != 0:
-                    level += 1
-                if level > _LEVELS:
-                    ladder = False
+                # the largest span / m not above h_abs that pos is a multiple of
+                r = span / h_abs * (1.0 - 1e-9)
+                rung = max(0, 2 * int(math.floor(math.log2(max(r, 1.0)))) - 3)
+                m, units = _rung(rung)
+                while rung <= 2 * _LEVELS and (m < r or pos % units != 0):
+                    rung += 1
+                    m, units = _rung(rung)
+                if rung > 2 * _LEVELS:
+                    ladder, units = False, 0
                 else:
-                    units = 2**(_LEVELS - level)
-                    h_abs = span / 2.0**level
+                    h_abs = span / m
             if units > 0:
                 t_new = t1 if pos + units >= one else t0 + span * ((pos + units) / one)
             else:
@@ -354,6 +371,9 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     t_new = t1
             h = t_new - t
             h_abs = abs(h)
+            # the size the factors are keyed by: on the ladder the nominal one (t_new - t is
+            # that to rounding, which is more than 1e-9 of a short step late in a run)
+            h_key = span / m if units > 0 else h_abs
             for s in range(3):  # predictor: the last step's collocation polynomial
                 for i in range(ny):
                     if have_sol:
@@ -369,21 +389,24 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 if cur < 0:  # the factors of this step size, if at hand
                     for slot in range(LU_SLOTS):
                         key = st[_KEYS + slot]
-                        if key > 0.0 and abs(h - key) <= 1e-9 * h:
+                        if key > 0.0 and abs(h_key - key) <= 1e-9 * h_key:
                             cur = slot
                 if cur < 0:
                     cur = 0
-                    if ladder:  # one slot per level (levels LU_SLOTS apart share one)
-                        cur = int(round(math.log2(span / h_abs))) % LU_SLOTS
-                    _form(Jb, MU_REAL / h, nq, LUr[cur])
+                    if ladder:  # the slot used least recently (off the ladder: one slot)
+                        for slot in range(LU_SLOTS):
+                            if st[_USED + slot] < st[_USED + cur]:
+                                cur = slot
+                    _form(Jb, MU_REAL / h_key, nq, LUr[cur])
                     ok = _lu_factor(LUr[cur], pr[cur])
-                    _form(Jb, MU_COMPLEX / h, nq, LUc[cur])
+                    _form(Jb, MU_COMPLEX / h_key, nq, LUc[cur])
                     ok = _lu_factor(LUc[cur], pc[cur]) and ok
                     st[_NLU] += 1
-                    st[_KEYS + cur] = h if ok else -1.0
+                    st[_KEYS + cur] = h_key if ok else -1.0
                     if not ok:
                         return nfev, loop.FAIL_NONFINITE, t
                 h_lu = st[_KEYS + cur]
+                st[_USED + cur] = st[_NLU] + st[_NSTEP] + st[_NREJ] + st[_NFAIL]
                 LUrc, LUcc, prc, pcc = LUr[cur], LUc[cur], pr[cur], pc[cur]
                 # solve_collocation_system (residuals use this step's h)
                 hr, hc = MU_REAL / h, MU_COMPLEX / h
