@@ -128,6 +128,32 @@ def scaling(rows, repeat, elements):
     return notes
 
 
+def sampled(rows, repeat, elements):
+    """A 1 ms sampled joint PD (zero-order hold) on the quintic at growing element counts,
+    structural damping 1e-4 and none: RK45 against Radau (its step sizes on a ladder of the
+    sample time, factorisations kept across samples)."""
+    pd, man = flexctl.PD(sample_time=1e-3), flexctl.Maneuver(profile="quintic", duration=1.0)
+    arm4 = arm_of(4)
+    tb, _ = timed(lambda: simulate_baseline(arm4, pd.kp, pd.kd, man, 1.5, **TOL), 1)
+    notes = []
+    for damping in (1e-4, 0.0):
+        times = {"RK45": [], "Radau": []}
+        for n in elements:
+            arm = arm_of(n, structural_damping=(damping, damping))
+            ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
+            reps = 1 if n >= 32 else repeat
+            for method in times:
+                t, r = timed(lambda arm=arm, m=method: fast.simulate_fast(
+                    arm, pd, man, 1.5, method=m, **TOL), reps)
+                times[method].append(t)
+                rows.append((f"quintic, 1 ms sampled PD, damping {damping:g}", n,
+                             f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
+        for method, t in times.items():
+            notes.append(f"1 ms sampled PD, damping {damping:g}, {method}: wall time "
+                         f"{elements[0]} -> {elements[-1]} elements grows x{t[-1] / t[0]:.2f}")
+    return notes
+
+
 def _cpu() -> float:
     """CPU time in s of this process (all threads) and of its reaped children."""
     import resource
@@ -633,7 +659,7 @@ def print_table(rows):
         print(f"| {case} | {n} | {method} | {w} | {r} | {nfev or ''} | {e} |")
 
 
-SECTIONS = ("startup", "controllers", "step", "scaling", "exudyn", "batch", "design",
+SECTIONS = ("startup", "controllers", "step", "scaling", "sampled", "exudyn", "batch", "design",
             "analysis", "filters", "robust", "mpc", "panel")
 
 
@@ -808,6 +834,8 @@ def main(argv=None) -> int:
         notes.append(agree)
     if "scaling" in only:
         notes += scaling(rows, repeat, [4, 8, 16, 32])
+    if "sampled" in only:
+        notes += sampled(rows, repeat, [4, 8, 16, 32])
     if "exudyn" in only:
         notes += exudyn(rows, repeat)
     if "batch" in only:

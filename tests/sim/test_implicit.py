@@ -106,6 +106,34 @@ def test_sampled_and_dynamic_laws_agree_with_rk45():
     assert _err(b, a) < 1e-6 and np.abs(b.xc - a.xc).max() < 1e-6 * np.abs(a.xc).max()
 
 
+def test_the_ladder_of_a_sampled_laws_step_sizes():
+    rungs = [implicit._rung(j) for j in range(2 * implicit._LEVELS + 1)]
+    m = [r[0] for r in rungs]
+    assert m[:9] == [1, 2, 3, 4, 6, 8, 12, 16, 24] and m == sorted(m)
+    assert all(mj * units == implicit._ONE for mj, units in rungs)  # each divides the span
+
+
+def test_a_sampled_law_factorises_per_jacobian_not_per_sample(monkeypatch):
+    held = []
+    real = implicit.workspace
+
+    def workspace(*args):
+        held.append(real(*args))
+        return held[-1]
+
+    monkeypatch.setattr(implicit, "workspace", workspace)
+    arm = _arm((6, 6), structural_damping=(1e-4, 1e-4))
+    man = flexctl.Maneuver(end=(0.4, 0.2), duration=0.15, profile="quintic")
+    pd = flexctl.PD(sample_time=2e-3)
+    b = fast.simulate_fast(arm, pd, man, 0.3, method="Radau")
+    a = fast.simulate_fast(arm, pd, man, 0.3, method="RK45", rtol=1e-11, atol=1e-14)
+    assert _tip_err(b, a) < 1e-6
+    st = held[-1][5]
+    n_samples, nlu, njev, steps = 150, st[implicit._NLU], st[implicit._NJEV], st[implicit._NSTEP]
+    assert steps > 2 * n_samples  # several steps a sample, of a few sizes ...
+    assert nlu < n_samples and nlu <= 6 * njev  # ... each factorised once a Jacobian
+
+
 def test_energy_is_conserved_on_the_free_undamped_arm():
     arm = _arm((2, 2))
     x0 = arm.pose_state(0.1, -0.2)
