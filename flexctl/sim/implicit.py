@@ -52,7 +52,8 @@ from numba import njit
 from .. import kernels as _kernels
 from . import loop
 
-__all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX"]
+__all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
+           "LU_SLOTS"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
 _S6 = 6.0**0.5
