@@ -487,7 +487,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 scale[i] = atol + max(abs(y[i]), abs(ynew[i])) * rtol
             err_norm = loop.rms(err, scale)
             safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
-            if rejected and err_norm > 1.0:
+            # the estimate improved by one more solve on a rejected step (scipy) and, as
+            # Hairer and Wanner's RADAU5 does on a first step, on the first step of a sample,
+            # which follows the jump of the held torque: the stiff part of the jump in f
+            # would otherwise inflate the estimate and shrink that step many times over
+            if (rejected or (hold and t == t0)) and err_norm > 1.0:
                 for i in range(ny):
                     ytmp[i] = y[i] + err[i]
                 loop.rhs(P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
