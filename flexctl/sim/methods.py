@@ -18,9 +18,9 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   (``damping * omega_max > 2``), the ringing dies out at once, and Radau is taken
   whatever the excitation. Measured for a 1 ms sampled PD on the 1 s quintic (2 s,
   rtol 1e-6), with the sampled Radau's ladder of step sizes: damping 1e-4, RK45 /
-  Radau wall time 0.10 / 0.26 s at 8 elements per link (damping * omega_max = 0.9:
-  RK45), 0.74 / 0.80 s at 16 (4: about even), 28.7 / 3.0 s at 32 (16: Radau); undamped,
-  0.15 / 0.43, 0.74 / 2.5, 6.7 / 33 s (RK45 throughout).
+  Radau wall time 0.10 / 0.24 s at 8 elements per link (damping * omega_max = 0.9:
+  RK45), 0.74 / 0.77 s at 16 (4: about even), 28.7 / 2.9 s at 32 (16: Radau); undamped,
+  0.15 / 0.42, 0.74 / 2.4, 6.7 / 32 s (RK45 throughout).
 
 Both compiled methods follow their scipy counterparts (:class:`scipy.integrate.RK45`,
 :class:`scipy.integrate.Radau`) step for step, so the scipy path with the same
