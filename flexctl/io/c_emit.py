@@ -20,7 +20,7 @@ from .c_text import check_literals, comment_text, literal
 from .schema import REFERENCE_SIGNALS, describe_signal
 
 __all__ = ["Code", "saturate", "reference_state", "lqg_estimate", "lqg_start",
-           "lqg_update", "header_comment"]
+           "lqg_update", "header_comment", "header_text"]
 
 
 @dataclass(frozen=True)
@@ -282,3 +282,36 @@ def header_comment(name, kind, form, T, measured, law, limit, ops, source, versi
                  f"{ops['trig']} sin/cos.")
     lines += list(extra)
     return "/*\n" + "\n".join((" * " + comment_text(s)).rstrip() for s in lines) + "\n */\n"
+
+
+def header_text(name: str, real: str, comment: str, state, measured, limit, counts, T: float,
+                init_note: str = "") -> str:
+    """``NAME.h``: the comment, the macros (a limit's with it, an encoder's counts), the
+    state struct of ``state`` ``(field, size, meaning)`` and the four functions every
+    exported law has; ``init_note`` adds to the comment of ``NAME_init``."""
+    R, N = f"{name}_real", name.upper()
+    fields = "\n".join(f"    {R} {s}[{k}];  /* {what} */" for s, k, what in state)
+    guard = f"{N}_H"
+    macros = [f"#define {N}_STAMP STAMP_PLACEHOLDER",
+              f"#define {N}_SAMPLE_TIME {float(T)!r}",
+              f"#define {N}_N_Y {len(measured)}",
+              f"#define {N}_N_REF 6"]
+    if limit is not None:
+        macros += [f"#define {N}_TAU1_LIMIT {float(limit[0])!r}",
+                   f"#define {N}_TAU2_LIMIT {float(limit[1])!r}"]
+    for s, q in counts.items():
+        if s.isidentifier() and s.isascii():
+            macros.append(f"#define {N}_{s.upper()}_RAD_PER_COUNT {literal(q, 'double')}")
+    header = (comment + f"#ifndef {guard}\n#define {guard}\n\n"
+              f"typedef {real} {R};\n\n" + "\n".join(macros) + "\n\n"
+              f"typedef struct {{\n{fields}\n}} {name}_state;\n\n"
+              f"/* Start at the design pose, at rest{init_note}. */\n"
+              f"void {name}_init({name}_state *s);\n"
+              f"/* Start from the first reading y of the sensors, at rest. */\n"
+              f"void {name}_init_measured({name}_state *s, const {R} *y);\n"
+              f"/* One sample: y[{N}_N_Y], ref[6] in, tau[2] out (N m); see Faults above. */\n"
+              f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau);\n"
+              f"/* 1 if the last {name}_step faulted (held the last good torque), else 0. */\n"
+              f"int {name}_fault(const {name}_state *s);\n\n"
+              f"#endif /* {guard} */\n")
+    return header

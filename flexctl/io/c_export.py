@@ -39,6 +39,7 @@ from .c_emit import (
     Code,
     ExportedC,
     header_comment,
+    header_text,
     lqg_estimate,
     lqg_start,
     lqg_update,
@@ -402,7 +403,7 @@ def export_c(
     comment = header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
                               __version__, real, arm, counts,
                               antiwindup=bool(getattr(controller, "antiwindup", False)))
-    header = _header_text(name, real, comment, state, measured, limit, counts, T)
+    header = header_text(name, real, comment, state, measured, limit, counts, T)
     init = ["    memset(s, 0, sizeof *s);",
             f"    s->tau_prev[0] = {code.lit(u0[0])};",
             f"    s->tau_prev[1] = {code.lit(u0[1])};"]
@@ -518,38 +519,6 @@ def _emit_law(code: Code, controller: Controller, lti: LTIController | None,
         measured = obs.outputs
         u0 = obs.u0
     return measured, form, state, locals_, u0
-
-
-def _header_text(name: str, real: str, comment: str, state, measured, limit, counts,
-                 T: float) -> str:
-    """``NAME.h``: the comment, the macros, the state struct and the four functions."""
-    R, N = f"{name}_real", name.upper()
-    fields = "\n".join(f"    {R} {s}[{k}];  /* {what} */" for s, k, what in state)
-    guard = f"{N}_H"
-    macros = [f"#define {N}_STAMP STAMP_PLACEHOLDER",
-              f"#define {N}_SAMPLE_TIME {float(T)!r}",
-              f"#define {N}_N_Y {len(measured)}",
-              f"#define {N}_N_REF 6"]
-    if limit is not None:
-        macros += [f"#define {N}_TAU1_LIMIT {float(limit[0])!r}",
-                   f"#define {N}_TAU2_LIMIT {float(limit[1])!r}"]
-    for s, q in counts.items():
-        if s.isidentifier() and s.isascii():
-            macros.append(f"#define {N}_{s.upper()}_RAD_PER_COUNT {literal(q, 'double')}")
-    header = (comment + f"#ifndef {guard}\n#define {guard}\n\n"
-              f"typedef {real} {R};\n\n" + "\n".join(macros) + "\n\n"
-              f"typedef struct {{\n{fields}\n}} {name}_state;\n\n"
-              f"/* Start at the design pose, at rest. */\n"
-              f"void {name}_init({name}_state *s);\n"
-              f"/* Start from the first reading y of the sensors, at rest. */\n"
-              f"void {name}_init_measured({name}_state *s, const {R} *y);\n"
-              f"/* One sample: y[{N}_N_Y], ref[6] in, tau[2] out (N m); see Faults above. */\n"
-              f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau);\n"
-              f"/* 1 if the last {name}_step faulted (held the last good torque), else 0. */\n"
-              f"int {name}_fault(const {name}_state *s);\n\n"
-              f"#endif /* {guard} */\n")
-
-    return header
 
 
 def _source_text(code: Code, name: str, real: str, src: str, init: list[str],

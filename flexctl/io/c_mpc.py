@@ -40,6 +40,7 @@ from .c_emit import (
     Code,
     ExportedC,
     header_comment,
+    header_text,
     lqg_estimate,
     lqg_start,
     lqg_update,
@@ -383,26 +384,8 @@ def export_mpc_c(c: MPCController, directory: Path, *, name: str, real: str,
     comment = header_comment(name, "mpc", f" (horizon {c.horizon} moves, OSQP)",
                               c.sample_time, measured, info["law"], c.torque_limit, ops, src,
                               __version__, real, arm, {}, extra=extra)
-    fields = "\n".join(f"    {R} {s}[{k}];  /* {what} */" for s, k, what in state)
-    guard = f"{N}_H"
-    lim = c.torque_limit
-    macros = [f"#define {N}_STAMP STAMP_PLACEHOLDER",
-              f"#define {N}_SAMPLE_TIME {float(c.sample_time)!r}",
-              f"#define {N}_N_Y {len(measured)}", f"#define {N}_N_REF 6",
-              f"#define {N}_TAU1_LIMIT {float(lim[0])!r}",
-              f"#define {N}_TAU2_LIMIT {float(lim[1])!r}"]
-    header = (comment + f"#ifndef {guard}\n#define {guard}\n\n"
-              f"typedef {real} {R};\n\n" + "\n".join(macros) + "\n\n"
-              f"typedef struct {{\n{fields}\n}} {name}_state;\n\n"
-              f"/* Start at the design pose, at rest (and the solver from zero). */\n"
-              f"void {name}_init({name}_state *s);\n"
-              f"/* Start from the first reading y of the sensors, at rest. */\n"
-              f"void {name}_init_measured({name}_state *s, const {R} *y);\n"
-              f"/* One sample: y[{N}_N_Y], ref[6] in, tau[2] out (N m); see Faults above. */\n"
-              f"void {name}_step({name}_state *s, const {R} *y, const {R} *ref, {R} *tau);\n"
-              f"/* 1 if the last {name}_step faulted (held the last good torque), else 0. */\n"
-              f"int {name}_fault(const {name}_state *s);\n\n"
-              f"#endif /* {guard} */\n")
+    header = header_text(name, real, comment, state, measured, c.torque_limit, {},
+                         c.sample_time, init_note=" (and the solver from zero)")
     decl = ["    int ok = 1, solved;", "    int i;", "    int j;", f"    {R} acc;",
             f"    {R} " + ", ".join(locals_) + ";"]
     uses_y = any("y[" in s for s in init_measured)
