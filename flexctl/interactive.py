@@ -448,8 +448,12 @@ class TuningPanel:
         plt.close(self.figure)  # shown through the Output widget
         self._axes = axes
         self._lines: dict[str, dict[str, Any]] = {}
+        markers = ("", "o", "s", "^")
         for k, name in enumerate(n.upper() for n in self.designs):
             style = dict(color=f"C{k}", lw=max(0.8, 2.6 - 0.8 * k))
+            if k:  # a marker of its own, staggered, as Comparison.figure: coinciding lines show
+                style.update(marker=markers[k % len(markers)], ms=5, mfc="white", mec=f"C{k}",
+                             mew=1.2)  # ten per run, staggered (_draw sets where)
             (phi,) = axes[0].plot([], [], label=f"{name}: phi", **style)
             (beta,) = axes[0].plot([], [], ls="--", label=f"{name}: beta", **style)
             (tip,) = axes[1].plot([], [], label=name, **style)
@@ -478,6 +482,9 @@ class TuningPanel:
             lines["tip"].set_data(r.t, 1e3 * r.tip_deflection)
             lines["tau1"].set_data(r.t, r.tau[:, 0])
             lines["tau2"].set_data(r.t, r.tau[:, 1])
+            k, every = list(self._lines).index(name), max(1, r.t.size // 10)
+            for line in lines.values():
+                line.set_markevery((k * every // len(self._lines), every))
         r = next(iter(results.values()))
         self._ref_phi.set_data(r.t, r.theta_ref[:, 0])
         self._ref_beta.set_data(r.t, r.theta_ref[:, 1])

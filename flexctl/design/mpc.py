@@ -303,25 +303,21 @@ class MPCController(Controller):
             set_(self, name, checked_matrix(name, getattr(self, name), shape))
         set_(self, "design_states", ds)
         set_(self, "state_labels", sl)
-        lim = as_pair("torque_limit", self.torque_limit)
-        if np.any(lim <= 0) or not np.all(np.isfinite(lim)):
-            raise ParameterError(f"torque_limit must be finite and > 0 (N m); got "
-                                 f"{self.torque_limit!r}")
-        lim.setflags(write=False)
-        set_(self, "torque_limit", lim)
-        if self.rate_limit is not None:
-            rate = as_pair("rate_limit", self.rate_limit)
-            if np.any(rate <= 0) or not np.all(np.isfinite(rate)):
-                raise ParameterError(f"rate_limit must be finite and > 0 (N m/s); got "
-                                     f"{self.rate_limit!r}")
-            rate.setflags(write=False)
-            set_(self, "rate_limit", rate)
+        for name, unit in (("torque_limit", "N m"), ("rate_limit", "N m/s")):
+            value = getattr(self, name)
+            if value is None and name == "rate_limit":  # only the rate limit is optional
+                continue
+            pair = as_pair(name, value)
+            if np.any(pair <= 0) or not np.all(np.isfinite(pair)):
+                raise ParameterError(f"{name} must be finite and > 0 ({unit}); got {value!r}")
+            pair.setflags(write=False)
+            set_(self, name, pair)
         u0 = np.zeros(2) if self.u0 is None else np.array(self.u0, dtype=float).reshape(-1)
         if u0.shape != (2,) or not np.all(np.isfinite(u0)):
             raise ParameterError(f"u0 must be a finite pair (N m); got {self.u0!r}")
-        if np.any(np.abs(u0) > lim):
+        if np.any(np.abs(u0) > self.torque_limit):
             raise ParameterError(f"the design pose needs the torque {u0} N m, beyond the "
-                                 f"limit {lim} N m")
+                                 f"limit {self.torque_limit} N m")
         u0.setflags(write=False)
         set_(self, "u0", u0)
         pose = tuple(float(v) for v in np.asarray(self.pose, dtype=float).reshape(-1))

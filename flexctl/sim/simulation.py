@@ -18,14 +18,6 @@ from .results import MAX_NFEV, MIN_STEP, SimulationResult, check_run
 __all__ = ["simulate", "METHODS"]
 
 
-def _compiled_law(controller: Controller, arm: FlexibleArm, t_final: float):
-    """The checked linear form the compiled path runs (:func:`flexctl.sim.fast.checked_law`),
-    or ``None``; a controller without a linear form costs no compiled code."""
-    if controller.compiled_law(arm) is None:
-        return None
-    return fast.checked_law(controller, arm, t_final)[0]
-
-
 def _saturate(tau: np.ndarray, limit: np.ndarray | None) -> np.ndarray:
     return tau if limit is None else np.clip(tau, -limit, limit)
 
@@ -199,7 +191,7 @@ def simulate(
     if wanted:
         law = fast.required_law(controller, arm, run.t_out[-1])
     elif backend == "auto" and method in COMPILED_METHODS and maneuver.compiled:
-        law = _compiled_law(controller, arm, run.t_out[-1])
+        law = fast.checked_law(controller, arm, run.t_out[-1])[0]  # None: the scipy path
     else:
         law = None
     if law is not None:
