@@ -58,10 +58,23 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
     from ..sim.linear import CompiledLaw
 
-__all__ = ["LTIController", "REFERENCE_ROWS", "TORQUES", "measurement_matrices"]
+__all__ = ["LTIController", "REFERENCE_ROWS", "REFERENCE_FEATURES", "PREVIOUS_TORQUES", "TORQUES",
+           "EXCESS", "measurement_matrices"]
 
 #: Output names of every controller: the joint torques in N m.
 TORQUES = ("tau1", "tau2")
+#: Columns of an anti-windup gain: the command's excess over the applied torque, N m.
+EXCESS = ("tau1_excess", "tau2_excess")
+#: The torque applied over the last sample interval (N m): inputs of a sampled law, which
+#: may feed them through (they are known before the new torque is).
+PREVIOUS_TORQUES = ("tau1_prev", "tau2_prev")
+#: Signals of the reference that are not linear in it: the rigid arm's computed torque
+#: along it (N m, :func:`flexctl.design.state_feedback.reference_feedforward`) and the
+#: gravity features g(r) (:func:`flexctl.sim.linear.gravity_features`: the holding torques
+#: of the reference pose in N m, ``g cos(phi_ref)``, ``g cos(beta_ref)`` in m/s^2; zero in
+#: the horizontal plane). A law is linear in them, so the compiled simulation runs it.
+REFERENCE_FEATURES = ("tau1_ff", "tau2_ff", "tau1_hold", "tau2_hold", "g_cos_phi_ref",
+                      "g_cos_beta_ref")
 
 
 def _row(*pairs: tuple[int, float]) -> np.ndarray:
@@ -81,16 +94,29 @@ REFERENCE_ROWS: dict[str, np.ndarray] = {
     "ddgamma_ref": _row((5, 1.0), (4, -1.0)),
 }
 
-_FIXED_SIGNALS = frozenset(("phi", "beta", "dphi", "dbeta", "s1", "ds1") + DERIVED_OUTPUTS)
+_FIXED_SIGNALS = frozenset(("phi", "beta", "dphi", "dbeta", "s1", "ds1", "s2", "ds2")
+                           + DERIVED_OUTPUTS)
+#: Measured signals that are functions of the plant state alone on every arm: a sampled law
+#: that reads only these needs no memory of the torque applied while it reads.
+_TORQUE_FREE = frozenset(("phi", "beta", "dphi", "dbeta", "s1", "ds1", "s2", "ds2", "theta2",
+                          "dtheta2", "tip_x", "tip_y", "tip_deflection"))
+_NOT_MEASURED = frozenset(REFERENCE_ROWS) | set(TORQUES) | set(PREVIOUS_TORQUES) | set(
+    REFERENCE_FEATURES)
+
+
+def _node(name: str) -> bool:
+    core = name[1:] if name.startswith("d") else name
+    head, _, num = core.partition("_")
+    return head in ("U1", "U2") and num.isdigit()
 
 
 def _is_signal(name: str) -> bool:
     """A name some arm measures: a fixed one or a node's ``U1_3``/``dU2_4``."""
-    if name in _FIXED_SIGNALS:
-        return True
-    core = name[1:] if name.startswith("d") else name
-    head, _, num = core.partition("_")
-    return head in ("U1", "U2") and num.isdigit()
+    return name in _FIXED_SIGNALS or _node(name)
+
+
+def _torque_free(name: str) -> bool:
+    return name in _TORQUE_FREE or _node(name)
 
 
 def measurement_matrices(arm: FlexibleArm, names: tuple[str, ...]):
@@ -135,19 +161,23 @@ class LTIController(Controller):
     Parameters
     ----------
     system : control.StateSpace
-        Inputs named from the measurement catalogue and :data:`REFERENCE_ROWS`, outputs
-        ``tau1``, ``tau2`` (N m). Continuous (``dt = 0``) or sampled (``dt`` the sample
-        time in s).
+        Inputs named from the measurement catalogue, :data:`REFERENCE_ROWS`,
+        :data:`REFERENCE_FEATURES`, the applied torque :data:`TORQUES` and (sampled)
+        :data:`PREVIOUS_TORQUES`; outputs ``tau1``, ``tau2`` (N m). Continuous
+        (``dt = 0``) or sampled (``dt`` the sample time in s).
     initial_map : array_like, shape (k, p), optional
-        The law's state at t = 0 from the first reading, ``xi(0) = initial_map (y(0) - y0)``
-        (an estimator starting from the encoders); zero by default.
+        The law's state at t = 0 from the first reading, ``xi(0) = initial_offset +
+        initial_map (y(0) - y0)`` (an estimator starting from the encoders); zero by
+        default.
     y0 : array_like, shape (p,), optional
         Operating values of the measured inputs, in their order in ``system``'s inputs
         (rad, rad/s, m, ...); zero by default.
     r0 : array_like, shape (m,), optional
         Operating values of the reference inputs; zero by default.
     u0 : array_like, shape (2,), optional
-        Torque at the operating point in N m; zero by default.
+        Torque at the operating point in N m: the applied and previous torques are read
+        from it, and the output is centred on it unless ``output_offset`` is given; zero
+        by default.
     torque_limit : float or (float, float), optional
         The controller's own output limit in N m (the torque is clipped to it).
     sensors : Sensors, optional
@@ -162,11 +192,27 @@ class LTIController(Controller):
         ``"rigid"`` adds the rigid arm's computed torque along the reference
         (pose-dependent inertia, Coriolis and centrifugal terms; under gravity at the
         reference pose's static deflection) to the output, as
-        :class:`flexctl.LQRController` does with ``feedforward="rigid"``.
+        :class:`flexctl.LQRController` does with ``feedforward="rigid"`` (the same as
+        inputs ``tau1_ff``, ``tau2_ff`` with unit gain).
+    antiwindup : array_like, shape (k, 2), optional
+        ``W``: the state map adds ``W (tau_cmd - tau)``, the excess of the command before
+        any limit over the torque applied (back-calculation); zero by default.
+    output_offset : array_like, shape (2,), optional
+        ``d`` in N m: the output is ``d + C xi + D v``; ``u0`` by default.
+    state_offset : array_like, shape (k,), optional
+        ``b``: a constant added to the state map; zero by default.
+    initial_offset : array_like, shape (k,), optional
+        ``xi(0)`` before the first reading's term; zero by default.
+    design_poles : dict, optional
+        ``{"regulator": ..., "estimator": ...}``: the separation-principle poles of an
+        observer-based law, which :func:`flexctl.analyze` uses to label modes (not part
+        of the law, so not saved or compared).
 
     Notes
     -----
-    Internal state ``xc = xi`` (continuous) or ``(xi, tau_prev)`` (sampled).
+    Internal state ``xc = xi``, and for a sampled law that reads a signal which may
+    depend on the torque (``gamma``, the tip acceleration) or the previous torque,
+    ``(xi, tau_prev)``: the torque applied while the sensors are read.
 
     Examples
     --------
@@ -191,6 +237,11 @@ class LTIController(Controller):
     name: str = "lti"
     initial_map: Any = None
     feedforward: str = "none"
+    antiwindup: Any = None
+    output_offset: Any = None
+    state_offset: Any = None
+    initial_offset: Any = None
+    design_poles: Any = None
     kind = "lti"
 
     def __post_init__(self) -> None:
@@ -207,13 +258,13 @@ class LTIController(Controller):
             raise ParameterError(f"system outputs must be named ('tau1', 'tau2'); got {outs}")
         if len(set(ins)) != len(ins):
             raise ParameterError(f"system inputs must be distinct; got {ins}")
-        bad = [s for s in ins if s not in REFERENCE_ROWS and s not in TORQUES
-               and not _is_signal(s)]
+        bad = [s for s in ins if s not in _NOT_MEASURED and not _is_signal(s)]
         if bad:
             raise ParameterError(
                 f"system input(s) {', '.join(bad)} are neither measured signals (phi, gamma, "
-                f"dphi, tip_acceleration, U1_3, ...), references ({', '.join(REFERENCE_ROWS)}) "
-                f"nor the applied torque (tau1, tau2)")
+                f"dphi, tip_acceleration, U1_3, ...), references ({', '.join(REFERENCE_ROWS)}), "
+                f"reference features ({', '.join(REFERENCE_FEATURES)}) nor the applied or "
+                f"previous torque (tau1, tau2, tau1_prev, tau2_prev)")
         dt = sys.dt
         if dt is True:
             raise ParameterError("system.dt is True (unspecified): give the sample time in s")
@@ -226,15 +277,24 @@ class LTIController(Controller):
         set_ = object.__setattr__
         set_(self, "_dt", dt)
         set_(self, "_mats", tuple(m.copy() for m in mats))
-        iy = [i for i, s in enumerate(ins) if s not in REFERENCE_ROWS and s not in TORQUES]
+        iy = [i for i, s in enumerate(ins) if s not in _NOT_MEASURED]
         ir = [i for i, s in enumerate(ins) if s in REFERENCE_ROWS]
         iu = [(i, TORQUES.index(s)) for i, s in enumerate(ins) if s in TORQUES]
+        ip = [(i, PREVIOUS_TORQUES.index(s)) for i, s in enumerate(ins)
+              if s in PREVIOUS_TORQUES]
+        i_f = [(i, REFERENCE_FEATURES.index(s)) for i, s in enumerate(ins)
+               if s in REFERENCE_FEATURES]
         if iu and np.any(mats[3][:, [i for i, _ in iu]]):
             raise ParameterError("the law's output may not feed the applied torque (inputs "
                                  "tau1, tau2) through: D must be zero in those columns")
+        if ip and dt is None:
+            raise ParameterError("inputs tau1_prev, tau2_prev (the torque of the last sample "
+                                 "interval) need a sampled law")
         set_(self, "_iy", np.array(iy, dtype=int))
         set_(self, "_ir", np.array(ir, dtype=int))
         set_(self, "_iu", tuple(iu))
+        set_(self, "_ip", tuple(ip))
+        set_(self, "_if", tuple(i_f))
         k = mats[0].shape[0]
         if self.initial_map is None:
             set_(self, "initial_map", np.zeros((k, len(iy))))
@@ -247,6 +307,17 @@ class LTIController(Controller):
         set_(self, "y0", _vec("y0", self.y0, len(iy)))
         set_(self, "r0", _vec("r0", self.r0, len(ir)))
         set_(self, "u0", _vec("u0", self.u0, 2))
+        set_(self, "_out0", self.u0 if self.output_offset is None else _vec(
+            "output_offset", self.output_offset, 2))
+        set_(self, "_b", _vec("state_offset", self.state_offset, k))
+        set_(self, "_xi0", _vec("initial_offset", self.initial_offset, k))
+        if self.antiwindup is None:
+            set_(self, "_W", np.zeros((k, 2)))
+        else:
+            W = np.asarray(self.antiwindup, dtype=float)
+            if W.shape != (k, 2) or not np.all(np.isfinite(W)):
+                raise ParameterError(f"antiwindup must be finite, ({k}, 2); got {W.shape}")
+            set_(self, "_W", W.copy())
         if self.torque_limit is not None:
             lim = as_pair("torque_limit", self.torque_limit)
             if np.any(lim <= 0):
@@ -270,6 +341,10 @@ class LTIController(Controller):
         if self.feedforward not in FEEDFORWARDS:
             raise ParameterError(f"feedforward must be one of {FEEDFORWARDS}; got "
                                  f"{self.feedforward!r}")
+        if self.design_poles is not None and (not isinstance(self.design_poles, dict) or set(
+                self.design_poles) != {"regulator", "estimator"}):
+            raise ParameterError("design_poles must be a dict with the keys regulator, "
+                                 "estimator")
 
     # ----------------------------------------------------------- the law itself
     @property
@@ -303,6 +378,25 @@ class LTIController(Controller):
         return tuple(self.inputs[i] for i in self._ir)
 
     @property
+    def holds_previous_torque(self) -> bool:
+        """True for a sampled law whose state ends with ``tau_prev`` (see Notes)."""
+        return self._dt is not None and (bool(self._ip) or not all(
+            _torque_free(s) for s in self.measured))
+
+    @property
+    def uses_gravity(self) -> bool:
+        """True if the law reads the gravity features (holding torques, g cos)."""
+        f = self.split()
+        return bool(np.any(f["Df"][:, 2:]) or np.any(f["Bf"][:, 2:]))
+
+    @property
+    def uses_feedforward(self) -> bool:
+        """True if the law adds or reads the rigid arm's computed torque."""
+        f = self.split()
+        return bool(self.feedforward == "rigid" or np.any(f["Df"][:, :2])
+                    or np.any(f["Bf"][:, :2]))
+
+    @property
     def design_pose(self) -> tuple[float, float] | None:
         """(phi, beta) in rad where the law was designed, if known."""
         return self.pose
@@ -313,23 +407,37 @@ class LTIController(Controller):
         return np.array([REFERENCE_ROWS[s] for s in self.references]).reshape(-1, 6)
 
     def split(self) -> dict[str, np.ndarray]:
-        """The matrices by signal group: ``A, By, Br, Bu, C, Dy, Dr``.
+        """The matrices by signal group: ``A, By, Br, Bu, Bp, Bf, C, Dy, Dr, Dp, Df, W``.
 
-        ``Br`` and ``Dr`` act on r (6), ``Bu`` on the applied torque (tau1, tau2).
+        ``Br`` and ``Dr`` act on r (6), ``Bu`` on the applied torque (tau1, tau2), ``Bp``
+        and ``Dp`` on the previous torque, ``Bf`` and ``Df`` on the features
+        :data:`REFERENCE_FEATURES` (6; ``Df`` includes the ``feedforward="rigid"`` unit
+        gain), ``W`` the anti-windup gain.
         """
         A, B, C, D = self._mats
+        k = A.shape[0]
         S = self.reference_map
-        Bu = np.zeros((A.shape[0], 2))
+        Bu, Bp, Dp = np.zeros((k, 2)), np.zeros((k, 2)), np.zeros((2, 2))
         for i, j in self._iu:
             Bu[:, j] = B[:, i]
-        return {"A": A, "By": B[:, self._iy], "Br": B[:, self._ir] @ S, "Bu": Bu, "C": C,
-                "Dy": D[:, self._iy], "Dr": D[:, self._ir] @ S}
+        for i, j in self._ip:
+            Bp[:, j], Dp[:, j] = B[:, i], D[:, i]
+        Bf, Df = np.zeros((k, 6)), np.zeros((2, 6))
+        for i, j in self._if:
+            Bf[:, j], Df[:, j] = B[:, i], D[:, i]
+        if self.feedforward == "rigid":
+            Df[:, :2] += np.eye(2)
+        return {"A": A, "By": B[:, self._iy], "Br": B[:, self._ir] @ S, "Bu": Bu, "Bp": Bp,
+                "Bf": Bf, "C": C, "Dy": D[:, self._iy], "Dr": D[:, self._ir] @ S, "Dp": Dp,
+                "Df": Df, "W": self._W.copy()}
 
     def offsets(self) -> tuple[np.ndarray, np.ndarray]:
         """``(d0, b0)``: the constant terms of the output and the state map."""
+        m = self.split()
         A, B, C, D = self._mats
-        d0 = self.u0 - D[:, self._iy] @ self.y0 - D[:, self._ir] @ self.r0
-        b0 = -B[:, self._iy] @ self.y0 - B[:, self._ir] @ self.r0 - self.split()["Bu"] @ self.u0
+        d0 = self._out0 - D[:, self._iy] @ self.y0 - D[:, self._ir] @ self.r0 - m["Dp"] @ self.u0
+        b0 = (self._b - B[:, self._iy] @ self.y0 - B[:, self._ir] @ self.r0
+              - (m["Bu"] + m["Bp"]) @ self.u0)
         return d0, b0
 
     @property
@@ -353,24 +461,48 @@ class LTIController(Controller):
 
     def initial_state(self, arm, x0):
         self._check_arm(arm)
-        xi = np.zeros(self.order)
+        xi = self._xi0.copy()
         if np.any(self.initial_map):
-            xi = self.initial_map @ (self._read(arm, 0.0, x0, self.u0) - self.y0)
-        return xi if self._dt is None else np.concatenate((xi, self.u0))
+            xi = xi + self.initial_map @ (self._read(arm, 0.0, x0, self.u0) - self.y0)
+        return np.concatenate((xi, self.u0)) if self.holds_previous_torque else xi
 
     def _read(self, arm, t, x, tau):
         if self.sensors is not None:
             return self.sensors.measure(arm, x, tau, t, interval=self._dt)
         return np.asarray(measurement_function(arm, self.measured)(x, tau), dtype=float)
 
-    def _v(self, y, ref, tau=None) -> np.ndarray:
+    def _prev(self, xc) -> np.ndarray:
+        """The torque applied while a sampled law reads (its state's last two entries)."""
+        k = self.order
+        return xc[k:k + 2] if self.holds_previous_torque else self.u0
+
+    def _v(self, arm, y, ref, tau=None, prev=None) -> np.ndarray:
         v = np.zeros(len(self.inputs))
         v[self._iy] = y - self.y0
         v[self._ir] = self.reference_map @ np.concatenate(ref) - self.r0
         if tau is not None:
             for i, j in self._iu:
                 v[i] = tau[j] - self.u0[j]
+        if prev is not None:
+            for i, j in self._ip:
+                v[i] = prev[j] - self.u0[j]
+        if self._if:
+            f = self._features(arm, ref)
+            for i, j in self._if:
+                v[i] = f[j]
         return v
+
+    def _features(self, arm, ref) -> np.ndarray:
+        """The six :data:`REFERENCE_FEATURES` at ``ref`` (those the law reads; zeros else)."""
+        from ..sim.linear import gravity_features, reference_vector
+
+        f = np.zeros(6)
+        want = {j for _, j in self._if}
+        if want & {0, 1}:
+            f[:2] = reference_feedforward(arm, ref)
+        if want & {2, 3, 4, 5}:
+            f[2:] = gravity_features(arm, reference_vector(ref))
+        return f
 
     def _feedforward(self, arm, ref) -> np.ndarray:
         """``tau_ff`` (2,) in N m: zero, or the rigid arm's computed torque along ``ref``."""
@@ -378,39 +510,53 @@ class LTIController(Controller):
             return reference_feedforward(arm, ref)
         return np.zeros(2)
 
-    def output(self, arm, t, xc, x, ref):
+    def _command(self, arm, t, xc, x, ref):
+        """The torque before the controller's limit (2,) in N m."""
         A, B, C, D = self._mats
         k = self.order
         ff = self._feedforward(arm, ref)
         if self._dt is not None:
-            v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref)
-            return np.clip(self.u0 + C @ xc[:k] + D @ v + ff, -self.limit, self.limit)
+            prev = self._prev(xc)
+            v = self._v(arm, self._read(arm, t, x, prev), ref, prev=prev)
+            return self._out0 + C @ xc[:k] + D @ v + ff
         # continuous: y = y(x, 0) + Dt tau, solved for tau (the algebraic loop of gamma)
         y_a = self._read(arm, t, x, np.zeros(2))
-        Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
+        rhs = self._out0 + C @ xc + D @ self._v(arm, y_a, ref) + ff
         Dy = D[:, self._iy]
-        rhs = self.u0 + C @ xc + D @ self._v(y_a, ref) + ff
-        tau = np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
-        return np.clip(tau, -self.limit, self.limit)
+        if not np.any(Dy) or all(_torque_free(s) for s in self.measured):
+            return rhs
+        Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
+        return np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
+
+    def output(self, arm, t, xc, x, ref):
+        return np.clip(self._command(arm, t, xc, x, ref), -self.limit, self.limit)
+
+    def _wind_back(self, arm, t, xc, x, ref, tau) -> np.ndarray:
+        if not np.any(self._W):
+            return np.zeros(self.order)
+        return self._W @ (self._command(arm, t, xc, x, ref) - np.asarray(tau, dtype=float))
 
     def derivative(self, arm, t, xc, x, ref, tau):
         A, B, _, _ = self._mats
-        return A @ xc + B @ self._v(self._read(arm, t, x, tau), ref, tau)
+        return (A @ xc + B @ self._v(arm, self._read(arm, t, x, tau), ref, tau) + self._b
+                + self._wind_back(arm, t, xc, x, ref, tau))
 
     def update(self, arm, t, xc, x, ref, tau):
         A, B, _, _ = self._mats
         k = self.order
-        v = self._v(self._read(arm, t, x, xc[k:k + 2]), ref, tau)
-        return np.concatenate((A @ xc[:k] + B @ v, np.asarray(tau, dtype=float)))
+        prev = self._prev(xc)
+        v = self._v(arm, self._read(arm, t, x, prev), ref, tau, prev)
+        xi = A @ xc[:k] + B @ v + self._b + self._wind_back(arm, t, xc, x, ref, tau)
+        if not self.holds_previous_torque:
+            return xi
+        return np.concatenate((xi, np.asarray(tau, dtype=float)))
 
     # ------------------------------------------------------------------- views
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
         """The form the compiled simulation runs (:class:`flexctl.sim.linear.CompiledLaw`).
 
-        ``None`` when a measured signal is not linear in the state (the tip position), or
-        for a continuous law with ``feedforward="rigid"`` whose algebraic loop through a
-        torque-dependent signal scales the feedforward (the compiled form adds it as it
-        is): the simulation then runs the law on the scipy path.
+        ``None`` when a measured signal is not linear in the state (the tip position):
+        the simulation then runs the law on the scipy path.
         """
         from ..sim.linear import CompiledLaw
 
@@ -420,6 +566,7 @@ class LTIController(Controller):
             return None
         m = self.split()
         d0, b0 = self.offsets()
+        W = m["W"]
         k, p, Z = self.order, len(self.measured), np.zeros
         sen = self.sensors
         extra: dict[str, Any] = {}
@@ -431,32 +578,55 @@ class LTIController(Controller):
                 extra["noise"] = noise
             extra.update(noise_interval=interval, quantization=sen.quantization,
                          n_quantized=len(sen.encoders))
-        extra["feedforward"] = ff = self.feedforward == "rigid"
-        if self._dt is None:  # v = E (C xi + Dy Cy x + Dr r + d0 + ff), E = (I - Dy Dt)^-1
+        Df, Dg, Bf, Bg = m["Df"][:, :2], m["Df"][:, 2:], m["Bf"][:, :2], m["Bf"][:, 2:]
+        if self._dt is None:  # v = E (C xi + Dy Cy x + Dr r + Df f + d0), E = (I - Dy Dt)^-1
             E = np.linalg.inv(np.eye(2) - m["Dy"] @ Dt)
-            if ff and not np.array_equal(E, np.eye(2)):
-                return None
             return CompiledLaw(
                 n_x=arm.n_x, n_c=k, Cc=E @ m["C"], Dx=E @ m["Dy"] @ Cy, Dr=E @ m["Dr"],
-                d0=E @ d0, Ac=m["A"], By=m["By"], Br=m["Br"], Bu=m["Bu"], b0=b0, Cy=Cy, Dyt=Dt,
-                limit=self.limit, **extra)
+                d0=E @ d0, Df=E @ Df, Dg=E @ Dg, Ac=m["A"], By=m["By"], Br=m["Br"],
+                Bu=m["Bu"] - W, Bv=W, b0=b0, Bf=Bf, Bg=Bg, Cy=Cy, Dyt=Dt, limit=self.limit,
+                **extra)
+        if not self.holds_previous_torque:  # reads the plant state alone
+            return CompiledLaw(
+                n_x=arm.n_x, n_c=k, sample_time=self._dt, Cc=m["C"], Dy=m["Dy"], Dr=m["Dr"],
+                d0=d0, Df=Df, Dg=Dg, Ac=m["A"], By=m["By"], Br=m["Br"], Bu=m["Bu"] - W, Bv=W,
+                b0=b0, Bf=Bf, Bg=Bg, Cy=Cy, limit=self.limit, **extra)
         # x_c = (xi, tau_prev); y[k] = Cy x + Dt tau_prev
         Ac = Z((k + 2, k + 2))
-        Ac[:k, :k] = m["A"]
-        Bu = np.vstack((m["Bu"], np.eye(2)))
+        Ac[:k, :k], Ac[:k, k:] = m["A"], m["Bp"]
+
+        def rows(a):  # the state map's rows of xi, then tau_prev's (zero)
+            return np.vstack((a, Z((2, a.shape[1]))))
+
         return CompiledLaw(
-            n_x=arm.n_x, n_c=k + 2, sample_time=self._dt, Cc=np.hstack((m["C"], Z((2, 2)))),
-            Dy=m["Dy"], Dr=m["Dr"], d0=d0, Ac=Ac, By=np.vstack((m["By"], Z((2, p)))),
-            Br=np.vstack((m["Br"], Z((2, 6)))), Bu=Bu, b0=np.concatenate((b0, Z(2))), Cy=Cy,
+            n_x=arm.n_x, n_c=k + 2, sample_time=self._dt, Cc=np.hstack((m["C"], m["Dp"])),
+            Dy=m["Dy"], Dr=m["Dr"], d0=d0, Df=Df, Dg=Dg, Ac=Ac, By=rows(m["By"]),
+            Br=rows(m["Br"]), Bu=np.vstack((m["Bu"] - W, np.eye(2))), Bv=rows(W),
+            b0=np.concatenate((b0, Z(2))), Bf=rows(Bf), Bg=rows(Bg), Cy=Cy,
             Dyc=np.hstack((Z((p, k)), Dt)), limit=self.limit, **extra)
 
-    def linear_law(self, model=None):
-        """The law from the measured signals to the torque, for :func:`flexctl.analyze`."""
-        m = self.split()
-        return LinearLaw(m["A"], m["By"], m["Bu"], m["C"], m["Dy"], np.zeros((2, 2)),
-                         self._dt, self.measured, read_previous_torque=self._dt is not None)
+    def linear_law(self, model=None) -> LinearLaw:
+        """The loop view for :func:`flexctl.analyze`: from the measured signals (and the
+        applied torque) to the torque, on the design model or an arm.
 
-    def lti(self) -> LTIController:
+        The features and offsets act outside the loop, and the anti-windup only when a
+        limit acts, so neither enters it. The previous torque of a sampled law becomes a
+        state of the view.
+        """
+        m = self.split()
+        dp = self.design_poles or {}
+        poles = dict(regulator_poles=dp.get("regulator"), estimator_poles=dp.get("estimator"))
+        if not self._ip:
+            return LinearLaw(m["A"], m["By"], m["Bu"], m["C"], m["Dy"], np.zeros((2, 2)),
+                             self._dt, self.measured,
+                             read_previous_torque=self.holds_previous_torque, **poles)
+        k, p, Z = self.order, len(self.measured), np.zeros
+        A = np.block([[m["A"], m["Bp"]], [Z((2, k + 2))]])
+        return LinearLaw(A, np.vstack((m["By"], Z((2, p)))), np.vstack((m["Bu"], np.eye(2))),
+                         np.hstack((m["C"], m["Dp"])), m["Dy"], Z((2, 2)), self._dt,
+                         self.measured, read_previous_torque=True, **poles)
+
+    def lti(self, arm: FlexibleArm | None = None) -> LTIController:
         """This law (the common form every linear kind converts to)."""
         return self
 
@@ -472,57 +642,92 @@ class LTIController(Controller):
 
     def law_description(self) -> dict[str, Any]:
         """The ``law`` section of a gains file: summary, state, signals and steps."""
-        step = "xi = A xi + B v" if self._dt is not None else "dxi/dt = A xi + B v"
-        state = ["xi"] + (["tau_prev"] if self._dt is not None else [])
+        held = self.holds_previous_torque
+        W = np.any(self._W)
+        b = " + b" if np.any(self._b) else ""
+        aw = " + W (tau_cmd - tau)" if W else ""
+        step = (f"xi = A xi + B v{b}{aw}" if self._dt is not None
+                else f"dxi/dt = A xi + B v{b}{aw}")
+        state = ["xi"] + (["tau_prev"] if held else [])
         sat = "tau = clip(tau, -limit, +limit)" if self.torque_limit is not None \
             else "tau = saturate(tau) if a torque limit is given"
-        read = ("v = (measured - y0, references - r0) in the order of inputs; the sensors "
-                "are read while tau_prev is applied") if self._dt is not None else (
-                "v = (measured - y0, references - r0) in the order of inputs")
+        groups = ["measured - y0", "references - r0"]
+        if self._if:
+            groups.append("reference features (computed torque, gravity terms)")
+        if self._iu:
+            groups.append("applied torque - u0")
+        if self._ip:
+            groups.append("tau_prev - u0")
+        read = f"v = ({', '.join(groups)}) in the order of inputs"
+        if held:
+            read += "; the sensors are read while tau_prev is applied"
         ff = " + tau_ff(theta_ref, dtheta_ref, ddtheta_ref)" if self.feedforward == "rigid" \
             else ""
-        steps = [read, f"tau = u0 + C xi + D v{ff}", sat, step]
-        if self._dt is not None:
+        d = "d" if self.output_offset is not None else "u0"
+        steps = [read, f"tau = {d} + C xi + D v{ff}"]
+        if W:
+            steps.append("tau_cmd = tau  (the command, before the limit)")
+        steps += [sat, step]
+        if held:
             steps.append("tau_prev = tau")
         notes = "a linear law on named signals (flexctl.LTIController)"
         if ff:
             notes += ("; tau_ff is the rigid arm's computed torque along the reference (see "
                       "feedforward)")
-        return {"summary": f"tau = u0 + C xi + D v{ff}, {step} ({self.name}, {self.order} "
+        if W:
+            notes += "; W winds the state back when a torque limit acts (back-calculation)"
+        start = "xi = xi_start" if np.any(self._xi0) else "xi = 0"
+        if np.any(self.initial_map):
+            start += " + initial_map (y(0) - y0)"
+        return {"summary": f"tau = {d} + C xi + D v{ff}, {step} ({self.name}, {self.order} "
                            f"states)",
                 "state": state, "measured": list(self.measured), "steps": steps,
                 "inputs": list(self.inputs),
-                "initial_state": "xi = 0" + (", tau_prev = u0" if self._dt is not None else ""),
+                "initial_state": start + (", tau_prev = u0" if held else ""),
                 "notes": notes}
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready description: the four matrices with signal names and the offsets."""
+        """JSON-ready description: the four matrices with signal names and the offsets.
+
+        ``antiwindup``, ``output_offset``, ``state_offset`` and ``initial_offset`` are
+        written only when given.
+        """
         A, B, C, D = self._mats
         xi, v = self._state_names(), self.inputs
-        return {"kind": self.kind, "sample_time": self._dt,
-                "gains": {"A": named_matrix(A, xi, xi), "B": named_matrix(B, xi, v),
-                          "C": named_matrix(C, TORQUES, xi), "D": named_matrix(D, TORQUES, v)},
-                "inputs": list(v), "y0": self.y0.tolist(), "r0": self.r0.tolist(),
-                "u0": self.u0.tolist(),
-                "torque_limit": None if self.torque_limit is None else
-                [float(t) for t in self.torque_limit],
-                "sensors": None if self.sensors is None else self.sensors.to_dict(),
-                "pose": None if self.pose is None else list(self.pose), "name": self.name,
-                "initial_map": named_matrix(self.initial_map, xi, self.measured),
-                "feedforward": self.feedforward}
+        out = {"kind": self.kind, "sample_time": self._dt,
+               "gains": {"A": named_matrix(A, xi, xi), "B": named_matrix(B, xi, v),
+                         "C": named_matrix(C, TORQUES, xi), "D": named_matrix(D, TORQUES, v)},
+               "inputs": list(v), "y0": self.y0.tolist(), "r0": self.r0.tolist(),
+               "u0": self.u0.tolist(),
+               "torque_limit": None if self.torque_limit is None else
+               [float(t) for t in self.torque_limit],
+               "sensors": None if self.sensors is None else self.sensors.to_dict(),
+               "pose": None if self.pose is None else list(self.pose), "name": self.name,
+               "initial_map": named_matrix(self.initial_map, xi, self.measured),
+               "feedforward": self.feedforward}
+        if self.antiwindup is not None:
+            out["antiwindup"] = named_matrix(self._W, xi, EXCESS)
+        for key, val in (("output_offset", self._out0), ("state_offset", self._b),
+                         ("initial_offset", self._xi0)):
+            if getattr(self, key) is not None:
+                out[key] = [float(x) for x in val]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LTIController:
         """Inverse of :meth:`to_dict` (exact: the matrices are stored as written).
 
-        ``feedforward`` may be absent (files written before it existed): ``"none"``.
+        ``feedforward`` may be absent (files written before it existed): ``"none"``; so
+        may the optional keys of :meth:`to_dict`.
         """
         keys = {"kind", "sample_time", "gains", "inputs", "y0", "r0", "u0", "torque_limit",
                 "sensors", "pose", "name", "initial_map"}
-        if not isinstance(data, dict) or set(data) - {"feedforward"} != keys:
+        optional = {"feedforward", "antiwindup", "output_offset", "state_offset",
+                    "initial_offset"}
+        if not isinstance(data, dict) or set(data) - optional != keys:
             got = sorted(data) if isinstance(data, dict) else type(data).__name__
             raise ParameterError(f"an lti description must have the keys {sorted(keys)} "
-                                 f"(and optionally feedforward); "
+                                 f"(and optionally {', '.join(sorted(optional))}); "
                                  f"got {got}")
         g, inputs = data["gains"], data["inputs"]
         if not isinstance(g, dict) or set(g) != {"A", "B", "C", "D"}:
@@ -549,15 +754,25 @@ class LTIController(Controller):
                     outputs=list(TORQUES), states=list(xi) if k else None)
         sensors = None if data["sensors"] is None else Sensors.from_dict(data["sensors"])
         X, rows, cols = read_named_matrix("initial_map", data["initial_map"])
-        measured = tuple(s for s in inputs if s not in REFERENCE_ROWS and s not in TORQUES)
+        measured = tuple(s for s in inputs if s not in _NOT_MEASURED)
         if rows != xi or cols != measured:
             raise ParameterError(f"initial_map maps {list(cols)} to {list(rows)}; expected "
                                  f"{list(measured)} to {list(xi)}")
+        W = None
+        if "antiwindup" in data:
+            W, r2, c2 = read_named_matrix("antiwindup", data["antiwindup"])
+            if r2 != xi or c2 != EXCESS:
+                raise ParameterError(f"antiwindup maps {list(c2)} to {list(r2)}; expected "
+                                     f"{list(EXCESS)} to {list(xi)}")
+            W = W.reshape(k, 2)
         return cls(sys, y0=data["y0"], r0=data["r0"], u0=data["u0"],
                    torque_limit=data["torque_limit"], sensors=sensors,
                    pose=None if data["pose"] is None else tuple(data["pose"]),
                    name=data["name"], initial_map=X.reshape(k, len(measured)),
-                   feedforward=data.get("feedforward", "none"))
+                   feedforward=data.get("feedforward", "none"), antiwindup=W,
+                   output_offset=data.get("output_offset"),
+                   state_offset=data.get("state_offset"),
+                   initial_offset=data.get("initial_offset"))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, LTIController) and self.to_dict() == other.to_dict()

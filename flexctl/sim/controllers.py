@@ -557,12 +557,11 @@ class Delayed(Controller):
             Ac[ni + 2 * k : ni + 2 * k + 2, ni + 2 * (k - 1) : ni + 2 * k] = np.eye(2)
         Cc = Z((2, nc))
         Cc[:, nc - 2 :] = np.eye(2)
-        Df = np.eye(2) if inner.feedforward else Z((2, 2))
         return CompiledLaw(
             n_x=inner.n_x, n_c=nc, sample_time=inner.sample_time, Cc=Cc, Ac=Ac,
             Bx=stack(inner.Bx, inner.Dx), By=stack(inner.By, inner.Dy),
             Br=stack(inner.Br, inner.Dr), Bu=stack(inner.Bu, Z((2, 2))),
-            Bf=stack(inner.Bf, Df), Bg=stack(inner.Bg, inner.Dg),
+            Bf=stack(inner.Bf, inner.Df), Bg=stack(inner.Bg, inner.Dg),
             b0=np.concatenate((inner.b0, inner.d0, Z(2 * (d - 1)))),
             Cy=inner.Cy, Dyc=np.hstack((inner.Dyc, Z((inner.n_y, 2 * d)))),
             quantization=inner.quantization, n_quantized=inner.n_quantized, noise=inner.noise,

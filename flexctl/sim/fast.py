@@ -494,8 +494,7 @@ def law_arrays(law: CompiledLaw, arm: FlexibleArm,
                t_final: float) -> tuple[LawArrays, LawConstants]:
     """The named arrays and constants the kernels read for ``law`` (``LW``, ``LS``)."""
     p = law.n_y
-    Df = np.eye(2) if law.feedforward else np.zeros((2, 2))
-    Dw = np.hstack((law.Dx, law.Dy, law.Dr, Df, law.Dg))  # w = (x, y, r, tau_ff, g(r))
+    Dw = np.hstack((law.Dx, law.Dy, law.Dr, law.Df, law.Dg))  # w = (x, y, r, tau_ff, g(r))
     Bw = np.hstack((law.Bx, law.By, law.Br, law.Bf, law.Bg))
     Cm = np.hstack((law.Cy, law.Dyc, law.Dyt))
     if law.noise is None:

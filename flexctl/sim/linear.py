@@ -270,6 +270,8 @@ class CompiledLaw:
     b0 : ndarray, shape (n_c,)
     Bf : ndarray, shape (n_c, 2)
         State map on the rigid feedforward torque (evaluated when set or ``feedforward``).
+    Df : ndarray, shape (2, 2)
+        Output map on the rigid feedforward torque (``feedforward=True`` adds the identity).
     Dg, Bg : ndarray, shapes (2, 4), (n_c, 4)
         Output and state maps on the gravity features g(r).
     schedule_points : ndarray, shape (G,), optional
@@ -287,7 +289,8 @@ class CompiledLaw:
     noise_interval : float
         In s.
     feedforward : bool
-        Add the rigid arm's computed torque along the reference.
+        Add the rigid arm's computed torque along the reference (stored as ``Df`` plus
+        the identity; the attribute then reads ``False``).
     limit : ndarray, shape (2,)
         The controller's own output limit in N m (``inf``: none).
     observer : ObserverSchedule, optional
@@ -311,6 +314,7 @@ class CompiledLaw:
     Bv: np.ndarray | None = None
     b0: np.ndarray | None = None
     Bf: np.ndarray | None = None
+    Df: np.ndarray | None = None
     Dg: np.ndarray | None = None
     Bg: np.ndarray | None = None
     schedule_points: np.ndarray | None = None
@@ -336,7 +340,8 @@ class CompiledLaw:
         shapes = {"Cc": (2, c), "Dx": (2, n), "Dy": (2, p), "Dr": (2, N_REF), "d0": (2,),
                   "Ac": (c, c), "Bx": (c, n), "By": (c, p), "Br": (c, N_REF), "Bu": (c, 2),
                   "Bv": (c, 2), "b0": (c,), "Cy": (p, n), "Dyc": (p, c), "Dyt": (p, 2),
-                  "limit": (2,), "Bf": (c, 2), "Dg": (2, N_GRAVITY), "Bg": (c, N_GRAVITY)}
+                  "limit": (2,), "Bf": (c, 2), "Df": (2, 2), "Dg": (2, N_GRAVITY),
+                  "Bg": (c, N_GRAVITY)}
         G = 0 if self.schedule_points is None else np.size(self.schedule_points)
         shapes.update(schedule_points=(G,), schedule_selector=(n,),
                       schedule_gains=(G, 2, n + N_REF))
@@ -348,6 +353,9 @@ class CompiledLaw:
             if name != "limit" and not np.all(np.isfinite(arr)):
                 raise ParameterError(f"CompiledLaw.{name} must be finite")
             set_(self, name, np.ascontiguousarray(arr))
+        if self.feedforward:  # the flag is the identity on the feedforward torque
+            set_(self, "Df", self.Df + np.eye(2))
+            set_(self, "feedforward", False)
         if G and not np.all(np.diff(self.schedule_points) > 0):
             raise ParameterError("CompiledLaw.schedule_points must be strictly increasing")
         if np.any(self.limit <= 0) or np.any(np.isnan(self.limit)):
@@ -384,7 +392,7 @@ class CompiledLaw:
     @property
     def uses_feedforward(self) -> bool:
         """True if the law reads the rigid feedforward torque (in its output or its state)."""
-        return bool(self.feedforward or np.any(self.Bf))
+        return bool(np.any(self.Df) or np.any(self.Bf))
 
     @property
     def uses_gravity(self) -> bool:
@@ -429,8 +437,8 @@ class CompiledLaw:
     def torque(self, x, xc, y, r, ff, gf=None) -> tuple[np.ndarray, np.ndarray]:
         """(v, u): the unlimited and the controller-limited torque in N m."""
         v = self.Cc @ xc + self.Dx @ x + self.Dy @ y + self.Dr @ r + self.d0
-        if self.feedforward:
-            v = v + ff
+        if np.any(self.Df):
+            v = v + self.Df @ ff
         if gf is not None:
             v = v + self.Dg @ gf
         if self.schedule_points.size:

@@ -345,7 +345,7 @@ def test_feedforward_adds_the_lqrs_computed_torque_to_the_output(arm, ctrl, ctrl
 
 def test_feedforward_runs_compiled_as_on_the_scipy_path(arm, ctrl, ctrl_ff):
     law = ctrl_ff.compiled_law(arm)
-    assert law.feedforward and not ctrl.compiled_law(arm).feedforward
+    assert law.uses_feedforward and not ctrl.compiled_law(arm).uses_feedforward
     with_ff, without = _compare(arm, ctrl_ff), fc.simulate(arm, ctrl, MANEUVER, 0.25)
     assert np.abs(with_ff.tau - without.tau).max() > 1e-3  # the feedforward acts
 
@@ -384,12 +384,14 @@ def test_feedforward_gains_file_round_trip_is_exact_and_says_so(arm, ctrl_ff, tm
         fc.LTIController(ctrl_ff.system, feedforward="computed")
 
 
-def test_continuous_feedforward_through_gamma_feedthrough_runs_on_the_scipy_path(arm):
+def test_continuous_feedforward_through_gamma_feedthrough_runs_compiled(arm):
     sys = ct.ss(-np.eye(2) * 50, 0.1 * np.ones((2, 4)), 0.1 * np.ones((2, 2)),
                 [[-0.5, 0.0, 0.5, 0.0], [0.0, -0.05, -0.05, 0.05]], inputs=INPUTS,
                 outputs=["tau1", "tau2"])
     c = fc.LTIController(sys, feedforward="rigid")
-    assert c.compiled_law(arm) is None  # the loop through gamma scales the feedforward
+    # the loop through gamma scales the feedforward: the compiled form carries it as E Df
+    assert not np.allclose(c.compiled_law(arm).Df, np.eye(2))
+    _compare(arm, c)
     x = arm.pose_state(0.1, 0.2)
     r = np.array([0.3, 0.1, 0.2, -0.1, 1.0, -2.0])
     tau = c.output(arm, 0.0, np.zeros(2), x, _ref(r))
