@@ -801,8 +801,8 @@ def analyze(
         delay += inner.delay
         inner = inner.controller
     # a law designed for a computation delay (Kw) runs with it: the torque it computes at
-    # sample k is applied from k + 1 on
-    delay += int(getattr(inner, "delay", 0) or 0)
+    # sample k is applied from k + 1 on; its loop view holds that delay as a state
+    designed = int(getattr(inner, "delay", 0) or 0)
     if pose is None:
         source = "default" if getattr(inner, "design_pose", None) is None else "controller"
         pose = design_pose(states, inner)
@@ -841,12 +841,14 @@ def analyze(
     lam, vec = np.linalg.eig(np.asarray(cl.A, dtype=float))
     keep = lam.imag >= -1e-12 * np.maximum(np.abs(lam), 1.0)  # one of each complex pair
     lam, vec = lam[keep], vec[:, keep]
-    modes = _modes_table(arm, pose, law, lam, vec, dt, _label(lam, law, delay, dt))
+    modes = _modes_table(arm, pose, law, lam, vec, dt,
+                         _label(lam, law, delay + designed, dt))
     words = _sentences(arm, pose, law, modes, undamped_tolerance(
         2 * np.pi * modes.frequency_hz.to_numpy(), Acl, None) if dt is None else
         undamped_tolerance(np.exp(2j * np.pi * modes.frequency_hz.to_numpy() * dt), Acl, dt),
         dt)
-    an = LoopAnalysis(arm=arm, controller=controller, pose=pose, sample_time=dt, delay=delay,
+    an = LoopAnalysis(arm=arm, controller=controller, pose=pose, sample_time=dt,
+                      delay=delay + designed,
                       closed_loop=cl, measured=law.measured, poles=poles, stable=stable,
                       modes=modes, warnings=(), _law=law, _plant=Pn, _controller=Kn,
                       pose_source=source)

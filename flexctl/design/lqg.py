@@ -27,9 +27,9 @@ import numpy as np
 from ..errors import ParameterError, StabilityWarning
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
-from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state
-from .laws import LinearLaw, check_states, pending_torque, state_names
-from .lti import LTIController, measurement_matrices
+from ..sim.linear import CompiledLaw, gravity_state
+from .laws import LinearLaw, check_states, state_names
+from .lti import LTIController
 from .observers import (
     check_observability,
     equilibrium_point,
@@ -319,7 +319,8 @@ class LQGController(Controller):
     -----
     Internal state ``xc``: continuous, the estimate ``xhat`` (n_x,); sampled,
     ``(xhat[k|k-1], tau[k-1])`` (n_x + 2,), the torque still applied when the
-    encoders are read, followed with a delay by the pending torque (2,).
+    encoders are read, with a delay ``(xhat[k|k-1], w, tau[k-1])`` (n_x + 4,), ``w``
+    the pending torque.
     """
 
     K: np.ndarray
@@ -402,13 +403,13 @@ class LQGController(Controller):
     def _read(self, arm, t, xc, x):
         """Sampled: ``(xhat[k|k-1], tau[k-1], y[k])`` with y read at t."""
         n = arm.n_x
-        xp, u_prev = xc[:n], xc[n:n + 2]
+        xp, u_prev = xc[:n], xc[-2:]
         return xp, u_prev, self.sensors.measure(arm, x, u_prev, t, interval=self.sample_time)
 
     def output(self, arm, t, xc, x, ref):
         obs = self.observer
         if self.Kw is not None:
-            return np.array(xc[-2:])  # computed at the last sample, applied now
+            return np.array(xc[arm.n_x:arm.n_x + 2])  # computed at the last sample, applied now
         if self.sample_time is None:
             x_hat = xc
         else:
@@ -436,8 +437,12 @@ class LQGController(Controller):
         if self.Kw is None:
             return np.concatenate((x_next, tau))
         # u = u0 - K (xhat - xref) - Kw (w - u0), w = tau the torque applied now
-        u = obs.u0 - self.K @ (x_hat - self._x_ref(arm, ref)) - self.Kw @ (tau - obs.u0)
-        return np.concatenate((x_next, tau, u))
+        if arm.g != 0.0:
+            xr, ur = reference_state(arm, ref[0], ref[1])
+        else:
+            xr, ur = self._x_ref(arm, ref), obs.u0
+        u = ur - self.K @ (x_hat - xr) - self.Kw @ (tau - obs.u0)
+        return np.concatenate((x_next, u, tau))
 
     @property
     def design_pose(self) -> tuple[float, float] | None:
@@ -448,107 +453,16 @@ class LQGController(Controller):
         return float(o.x0[o.states.index("phi")]), float(o.x0[o.states.index("beta")])
 
     def linear_law(self, model) -> LinearLaw:
-        """The estimator and gain as one law for :func:`flexctl.analyze` on ``model`` (an
-        arm or linear model whose states are the estimator's)."""
-        states = state_names(model)
-        check_states("the LQG", self.observer.states, states)
-        o = self.observer
-        A, B, C, D, L, K = o.A, o.B, o.C, o.D, o.L, np.asarray(self.K)
-        n, p = A.shape[0], C.shape[0]
-        reg = np.linalg.eigvals(A - B @ K)
-        est = o.poles
-        if o.sample_time is None:  # dxh = A xh + B u + L (y - C xh - D u), u = -K xh
-            return LinearLaw(A - L @ C, L, B - L @ D, -K, np.zeros((2, p)), np.zeros((2, 2)),
-                             None, o.outputs, regulator_poles=reg, estimator_poles=est)
-        # states (xp, p) = (xhat[k|k-1], torque of the previous interval); u_a the applied torque
-        Z = np.zeros
-        if self.form == "current":  # xf = xp + M e, u = -K xf, xp+ = Ad xf + Bd u_a
-            M = o.M
-            IMC = np.eye(n) - M @ C
-            Ac = np.block([[A @ IMC, -A @ M @ D], [Z((2, n)), Z((2, 2))]])
-            By = np.vstack((A @ M, Z((2, p))))
-            Cc = np.hstack((-K @ IMC, K @ M @ D))
-            Dy = -K @ M
-        else:  # u = -K xp, xp+ = Ad xp + Bd u_a + L (y - C xp - D p)
-            Ac = np.block([[A - L @ C, -L @ D], [Z((2, n)), Z((2, 2))]])
-            By = np.vstack((L, Z((2, p))))
-            Cc = np.hstack((-K, Z((2, 2))))
-            Dy = Z((2, p))
-        Bu = np.vstack((B, np.eye(2)))
-        return LinearLaw(Ac, By, Bu, Cc, Dy, pending_torque(self), o.sample_time, o.outputs,
-                         read_previous_torque=True, regulator_poles=reg, estimator_poles=est)
+        """The loop view for :func:`flexctl.analyze` on ``model`` (an arm or linear model
+        whose states are the estimator's): :meth:`lti`'s."""
+        check_states("the LQG", self.observer.states, state_names(model))
+        return self.lti().linear_law(model)
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: the observer and ``tau = u0 - K (xhat - x_ref)`` as a linear law.
-
-        Under gravity ``x_ref`` and ``u0`` are the reference pose's equilibrium, linear
-        in the gravity features g(r); with ``Kw`` the pending torque is one more state.
-        """
+        """The compiled form: :meth:`lti`'s (``None`` on an arm with other states)."""
         if tuple(arm.state_names) != self.observer.states:
             return None
-        obs, sen, K = self.observer, self.sensors, self.K
-        n, p = arm.n_x, len(obs.outputs)
-        A, B, C, D, x0, u0, y0 = obs.A, obs.B, obs.C, obs.D, obs.x0, obs.u0, obs.y0
-        Pr = np.zeros((n, N_REF))  # x_ref = Pr r (+ X_g g(r) under gravity)
-        Pr[arm.i_phi, 0] = Pr[arm.i_beta, 1] = 1.0
-        Pr[arm.n_q + arm.i_phi, 2] = Pr[arm.n_q + arm.i_beta, 3] = 1.0
-        Cy, Dt = measurement_matrices(arm, sen.outputs)
-        if Cy is None:
-            return None
-        Ts = self.sample_time
-        quant = dict(quantization=sen.quantization, n_quantized=len(sen.encoders))
-        if not np.any(sen.std):
-            noise = None
-        else:
-            interval = sen.noise_interval if Ts is None else Ts
-
-            def noise(t, sen=sen, interval=interval):
-                return sen.noise(t, interval=interval)
-        KXg = K @ gravity_state(arm)
-        hold = np.hstack((np.eye(2), np.zeros((2, 2))))  # u_eq(r) = (I 0) g(r)
-        gravity = arm.g != 0.0
-        Dg = hold + KXg if gravity else None
-        u_out = np.zeros(2) if gravity else u0  # the output's torque at the reference
-        common = dict(n_x=n, sample_time=Ts, Dr=K @ Pr, noise=noise, **quant, Dg=Dg,
-                      noise_interval=sen.noise_interval if Ts is None else Ts)
-        e0 = -y0 + C @ x0 + D @ u0  # innovation e = y - C xhat - D u + e0
-        if Ts is None:  # xhat' = A (xhat - x0) + B (u - u0) + L e
-            L = obs.L
-            return CompiledLaw(n_c=n, Cc=-K, d0=u_out, Ac=A - L @ C, By=L, Bu=B - L @ D,
-                               b0=-A @ x0 - B @ u0 + L @ e0, Cy=Cy, Dyt=Dt, **common)
-        # x_c = (xhat[k|k-1], u[k-1]) (, w); y[k] = Cy x + Dt u[k-1]
-        Z = np.zeros
-        nw = 0 if self.Kw is None else 2
-        nc = n + 2 + nw
-        Dyc = np.hstack((Z((p, n)), Dt, Z((p, nw))))
-        if self.form == "current":  # xhat[k|k] = Xc x_c + M y + m0
-            M = obs.M
-            Xc, Xy, m0 = np.hstack((np.eye(n) - M @ C, -M @ D)), M, M @ e0
-            top_c, top_y = A @ Xc, A @ M
-            top_0 = x0 + A @ (m0 - x0) - B @ u0
-        else:  # xhat[k|k] = xhat[k|k-1]; xhat[k+1|k] = A (xhat - x0) + B (u - u0) + L e + x0
-            L = obs.L
-            Xc, Xy, m0 = np.hstack((np.eye(n), Z((n, 2)))), Z((n, p)), Z(n)
-            top_c, top_y = np.hstack((A - L @ C, -L @ D)), L
-            top_0 = x0 - A @ x0 - B @ u0 + L @ e0
-        Ac = Z((nc, nc))
-        Ac[:n, : n + 2] = top_c
-        By, Bu, b0 = Z((nc, p)), Z((nc, 2)), Z(nc)
-        By[:n], Bu[:n], Bu[n : n + 2], b0[:n] = top_y, B, np.eye(2), top_0
-        if self.Kw is None:
-            return CompiledLaw(n_c=nc, Cc=-K @ Xc, Dy=-K @ Xy, d0=u_out - K @ m0, Ac=Ac, By=By,
-                               Bu=Bu, b0=b0, Cy=Cy, Dyc=Dyc, **common)
-        # w+ = u0 - K (xhat[k|k] - x_ref) - Kw (tau - u0); the output is w
-        Ac[n + 2 :, : n + 2] = -K @ Xc
-        By[n + 2 :], Bu[n + 2 :] = -K @ Xy, -self.Kw
-        b0[n + 2 :] = u0 - K @ m0 + self.Kw @ u0
-        Br, Bg = Z((nc, N_REF)), Z((nc, N_GRAVITY))
-        Br[n + 2 :], Bg[n + 2 :] = K @ Pr, KXg
-        Cc = Z((2, nc))
-        Cc[:, n + 2 :] = np.eye(2)
-        common.update(Dr=None, Dg=None)
-        return CompiledLaw(n_c=nc, Cc=Cc, Ac=Ac, By=By, Bu=Bu, b0=b0, Br=Br, Bg=Bg, Cy=Cy,
-                           Dyc=Dyc, **common)
+        return self.lti(arm).compiled_law(arm)
 
     def on_arm(self, arm: FlexibleArm) -> Controller:
         """This law, to run on ``arm``: itself on an arm with the design model's states, else
@@ -562,88 +476,106 @@ class LQGController(Controller):
         """
         if tuple(arm.state_names) == self.observer.states:
             return self
+        if arm.g != 0.0:
+            raise ParameterError("under gravity the LQG regulates to the reference equilibrium "
+                                 "of its own design arm; run it on an arm with the "
+                                 "estimator's states")
         return self.lti().on_arm(arm)
 
-    def lti(self) -> LTIController:
+    def lti(self, arm: FlexibleArm | None = None) -> LTIController:
         r"""The law on named signals: an :class:`~flexctl.LTIController` that runs on any arm.
 
-        In deviations from the design point, ``x_t = xhat - x0``, ``dy = y - y0``,
-        ``dr = r - r0`` and ``du`` the applied torque's (the inputs ``tau1``, ``tau2``),
-        with ``x_ref - x0 = P dr`` (the reference angles and rates at zero deflection):
+        With ``dy = y - y0``, ``du`` the applied torque's and ``dp`` the previous
+        torque's deviation from ``u0`` (the inputs ``tau1``, ``tau2``, ``tau1_prev``,
+        ``tau2_prev``) and ``x_ref = P r`` (the reference angles and rates at zero
+        deflection; under gravity plus the reference equilibrium's deflection
+        ``X_g g(r)``, and ``u_ref`` its holding torque, from the gravity features):
 
-        * continuous: :math:`\dot x_t = (A - LC) x_t + (B - LD) du + L dy`,
-          :math:`\tau = u_0 - K x_t + K P dr`;
-        * sampled, state ``(x_p, u_p)`` (the prediction and the torque applied while the
-          encoders are read): the innovation :math:`e = dy - C x_p - D u_p`, the fed-back
-          estimate :math:`x_f = x_p + M e` (current form) or :math:`x_p` (predictor), then
-          :math:`\tau = u_0 - K x_f + K P dr`, :math:`x_p^+ = A x_f + B du` (:math:`+ L e`
-          for the predictor) and :math:`u_p^+ = du`.
+        * continuous: :math:`\dot{\hat x} = A (\hat x - x_0) + B du + L e`,
+          :math:`e = dy - C (\hat x - x_0) - D du`, :math:`\tau = u_{ref} - K (\hat x - x_{ref})`;
+        * sampled, state ``x_p`` (then ``w`` with ``Kw``, then the torque applied while
+          the encoders are read): :math:`e = dy - C (x_p - x_0) - D dp`, the fed-back estimate
+          :math:`x_f = x_p + M e` (current form) or :math:`x_p` (predictor), :math:`\tau =
+          u_{ref} - K (x_f - x_{ref})` (or ``w``, and :math:`w^+ = \tau - K_w du`),
+          :math:`x_p^+ = x_0 + A (x_f - x_0) + B du` (:math:`+ L e` for the predictor).
 
         The same equations as :meth:`output` and :meth:`update`, so the same runs; its
-        first state is the one :meth:`initial_state` reads from the encoders. The
-        estimator keeps the design model's states, but reads only ``phi``, ``gamma``
-        (the sensors), so the law runs on a finer mesh or another payload: what a
-        robustness check needs.
+        first state is the one :meth:`initial_state` reads from the encoders (on the
+        horizontal arm). The estimator keeps the design model's states, but reads only the
+        sensors, so the law runs on a finer mesh or another payload: what a robustness
+        check needs.
 
-        Raises
-        ------
-        ParameterError
-            With a computation delay designed in (``Kw``), a given ``x_hat0`` or under
-            gravity (the reference equilibrium is not linear in the reference).
+        Parameters
+        ----------
+        arm : FlexibleArm, optional
+            Needed under gravity (the reference equilibrium is the arm's); its states
+            must be the estimator's.
         """
-        obs, K = self.observer, self.K
-        if self.Kw is not None or self.x_hat0 is not None:
-            raise ParameterError("the LQG's state-space form has no computation delay (Kw) "
-                                 "or fixed initial estimate (x_hat0)")
-        deflection = [i for i, s in enumerate(obs.states) if s not in (
-            "phi", "beta", "dphi", "dbeta")]
-        if np.any(obs.u0) or np.any(obs.x0[deflection]):
-            raise ParameterError("the LQG's state-space form is for the horizontal arm (no "
-                                 "holding torque at the design point)")
-        A, B, C, D = obs.A, obs.B, obs.C, obs.D
+        if arm is not None:
+            self._check(arm)
+        gravity = arm is not None and arm.g != 0.0
+        obs, K = self.observer, np.asarray(self.K)
+        A, B, C, D, x0, u0 = obs.A, obs.B, obs.C, obs.D, obs.x0, obs.u0
         n, p = A.shape[0], C.shape[0]
         names = ("phi", "beta", "dphi", "dbeta")
         P = np.zeros((n, 4))
         for j, sig in enumerate(names):
             P[obs.states.index(sig), j] = 1.0
-        r0 = P.T @ obs.x0
-        KP = K @ P
-        Z = np.zeros
-        # the initial estimate from the encoders: phi, and beta = phi + gamma
-        X0 = Z((n, p))
-        outs = obs.outputs
-        if "phi" in outs:
-            X0[obs.states.index("phi"), outs.index("phi")] = 1.0
-            X0[obs.states.index("beta"), outs.index("phi")] = 1.0
-        if "gamma" in outs:
-            X0[obs.states.index("beta"), outs.index("gamma")] = 1.0
-        if self.sample_time is None:
-            L = obs.L
-            Al, By, Bu, Cl, Dy = A - L @ C, L, B - L @ D, -K, Z((2, p))
+        Z, I2 = np.zeros, np.eye(2)
+        Ts = self.sample_time
+        delayed = self.Kw is not None
+        feats = ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"] if gravity else []
+        prev = ["tau1_prev", "tau2_prev"] if Ts is not None else []
+        inputs = list(obs.outputs) + [f"{s}_ref" for s in names] + feats + ["tau1", "tau2"] + prev
+        ny, nr, ng = p, 4, len(feats)
+        cols = np.cumsum([0, ny, nr, ng, 2, len(prev)])  # y, r, g, u, p
+        Dg = (np.hstack((I2, Z((2, 2)))) + K @ gravity_state(arm)) if gravity else Z((2, 0))
+        u_out = Z(2) if gravity else u0  # the output's torque at the reference
+        if Ts is None:  # the estimate is fed back: x_f = xhat
+            Fx, f0, Fy, Fp = np.eye(n), Z(n), Z((n, p)), Z((n, 0))
+            Ax, By, Bu, b = A - obs.L @ C, obs.L, B - obs.L @ D, -A @ x0 + obs.L @ C @ x0
+            Bp = Z((n, 0))
+        elif self.form == "current":  # x_f = Fx x_p + f0 + Fy dy + Fp dp
+            M = obs.M
+            Fx, f0, Fy, Fp = np.eye(n) - M @ C, M @ C @ x0, M, -M @ D
+            Ax, By, Bp, Bu, b = A @ Fx, A @ Fy, A @ Fp, B, x0 - A @ x0 + A @ f0
         else:
-            if self.form == "current":
-                M = obs.M
-                F, Fy, Fu = np.eye(n) - M @ C, M, -M @ D  # x_f = F x_p + Fy dy + Fu u_p
-                top = np.hstack((A @ F, A @ Fu))
-                By1 = A @ Fy
-            else:
-                L = obs.L
-                F, Fy, Fu = np.eye(n), Z((n, p)), Z((n, 2))
-                top = np.hstack((A - L @ C, -L @ D))
-                By1 = L
-            Al = np.vstack((top, Z((2, n + 2))))
-            By = np.vstack((By1, Z((2, p))))
-            Bu = np.vstack((B, np.eye(2)))
-            Cl = np.hstack((-K @ F, -K @ Fu))
-            Dy = -K @ Fy
-            X0 = np.vstack((X0, Z((2, p))))
-        k = Al.shape[0]
-        sys = ct.ss(Al, np.hstack((By, Z((k, 4)), Bu)), Cl, np.hstack((Dy, KP, Z((2, 2)))),
-                    dt=0 if self.sample_time is None else self.sample_time,
-                    inputs=list(outs) + [f"{s}_ref" for s in names] + ["tau1", "tau2"],
+            L = obs.L
+            Fx, f0, Fy, Fp = np.eye(n), Z(n), Z((n, p)), Z((n, 2))
+            Ax, By, Bp, Bu, b = A - L @ C, L, -L @ D, B, x0 - A @ x0 + L @ C @ x0
+        # the torque law on (x_p, inputs): tau = l0 + Lx x_p + Lin v
+        Lx, l0 = -K @ Fx, u_out - K @ f0
+        Lin = np.hstack((-K @ Fy, K @ P, Dg, Z((2, 2)), -K @ Fp))
+        Bin = np.hstack((By, Z((n, nr + ng)), Bu, Bp))
+        k = n + (2 if delayed else 0)
+        Al, Bl, Cl, Dl, bl = Z((k, k)), Z((k, len(inputs))), Z((2, k)), Z((2, len(inputs))), Z(k)
+        Al[:n, :n], Bl[:n], bl[:n] = Ax, Bin, b
+        if delayed:  # the output is w; w+ = tau - Kw du
+            Al[n:, :n], Bl[n:], bl[n:] = Lx, Lin, l0
+            Bl[n:, cols[3]:cols[4]] -= self.Kw
+            Cl[:, n:], d = I2, Z(2)
+        else:
+            Cl[:], Dl[:], d = Lx, Lin, l0
+        X0 = Z((k, p))  # the initial estimate from the encoders: phi, and beta = phi + gamma
+        outs = obs.outputs
+        if self.x_hat0 is None:
+            if "phi" in outs:
+                X0[obs.states.index("phi"), outs.index("phi")] = 1.0
+                X0[obs.states.index("beta"), outs.index("phi")] = 1.0
+            if "gamma" in outs:
+                X0[obs.states.index("beta"), outs.index("gamma")] = 1.0
+            start = x0
+        else:
+            start = self.x_hat0
+        start = np.concatenate((start, u0)) if delayed else start
+        sys = ct.ss(Al, Bl, Cl, Dl, dt=0 if Ts is None else Ts, inputs=inputs,
                     outputs=["tau1", "tau2"])
-        return LTIController(sys, y0=obs.y0, r0=r0, u0=obs.u0, sensors=self.sensors,
-                             pose=(float(r0[0]), float(r0[1])), name="lqg", initial_map=X0)
+        r0 = P.T @ x0
+        return LTIController(
+            sys, y0=obs.y0, u0=u0, output_offset=d, state_offset=bl, initial_offset=start,
+            sensors=self.sensors, pose=(float(r0[0]), float(r0[1])), name="lqg",
+            initial_map=X0, design_poles={"regulator": np.linalg.eigvals(A - B @ K),
+                                          "estimator": obs.poles})
 
     def __eq__(self, other: object) -> bool:
         """Equal when the descriptions (gains, observer, sensors, settings) are."""

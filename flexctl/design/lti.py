@@ -52,7 +52,7 @@ from ..model.linearization import DERIVED_OUTPUTS, output_names
 from ..sim.controllers import Controller, as_pair
 from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
-from .state_feedback import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
+from .signals import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
@@ -579,18 +579,28 @@ class LTIController(Controller):
             extra.update(noise_interval=interval, quantization=sen.quantization,
                          n_quantized=len(sen.encoders))
         Df, Dg, Bf, Bg = m["Df"][:, :2], m["Df"][:, 2:], m["Bf"][:, :2], m["Bf"][:, 2:]
+        if sen is None and not np.any(Dt):  # exact readings of the plant state: folded in
+            fold = dict(Dx=m["Dy"] @ Cy, Bx=m["By"] @ Cy)
+            if self._dt is not None and self.holds_previous_torque:
+                fold["Bx"] = np.vstack((fold["Bx"], Z((2, arm.n_x))))
+            Cy, Dt, p = Z((0, arm.n_x)), Z((0, 2)), 0
+            m["Dy"], m["By"] = Z((2, 0)), Z((k, 0))
+        else:
+            fold = {}
         if self._dt is None:  # v = E (C xi + Dy Cy x + Dr r + Df f + d0), E = (I - Dy Dt)^-1
             E = np.linalg.inv(np.eye(2) - m["Dy"] @ Dt)
+            Dx = fold.get("Dx", m["Dy"] @ Cy)
             return CompiledLaw(
-                n_x=arm.n_x, n_c=k, Cc=E @ m["C"], Dx=E @ m["Dy"] @ Cy, Dr=E @ m["Dr"],
-                d0=E @ d0, Df=E @ Df, Dg=E @ Dg, Ac=m["A"], By=m["By"], Br=m["Br"],
-                Bu=m["Bu"] - W, Bv=W, b0=b0, Bf=Bf, Bg=Bg, Cy=Cy, Dyt=Dt, limit=self.limit,
-                **extra)
+                n_x=arm.n_x, n_c=k, Cc=E @ m["C"], Dx=E @ Dx, Dr=E @ m["Dr"],
+                d0=E @ d0, Df=E @ Df, Dg=E @ Dg, Ac=m["A"], Bx=fold.get("Bx"), By=m["By"],
+                Br=m["Br"], Bu=m["Bu"] - W, Bv=W, b0=b0, Bf=Bf, Bg=Bg, Cy=Cy, Dyt=Dt,
+                limit=self.limit, **extra)
         if not self.holds_previous_torque:  # reads the plant state alone
             return CompiledLaw(
-                n_x=arm.n_x, n_c=k, sample_time=self._dt, Cc=m["C"], Dy=m["Dy"], Dr=m["Dr"],
-                d0=d0, Df=Df, Dg=Dg, Ac=m["A"], By=m["By"], Br=m["Br"], Bu=m["Bu"] - W, Bv=W,
-                b0=b0, Bf=Bf, Bg=Bg, Cy=Cy, limit=self.limit, **extra)
+                n_x=arm.n_x, n_c=k, sample_time=self._dt, Cc=m["C"], Dx=fold.get("Dx"),
+                Dy=m["Dy"], Dr=m["Dr"], d0=d0, Df=Df, Dg=Dg, Ac=m["A"], Bx=fold.get("Bx"),
+                By=m["By"], Br=m["Br"], Bu=m["Bu"] - W, Bv=W, b0=b0, Bf=Bf, Bg=Bg, Cy=Cy,
+                limit=self.limit, **extra)
         # x_c = (xi, tau_prev); y[k] = Cy x + Dt tau_prev
         Ac = Z((k + 2, k + 2))
         Ac[:k, :k], Ac[:k, k:] = m["A"], m["Bp"]
@@ -600,7 +610,8 @@ class LTIController(Controller):
 
         return CompiledLaw(
             n_x=arm.n_x, n_c=k + 2, sample_time=self._dt, Cc=np.hstack((m["C"], m["Dp"])),
-            Dy=m["Dy"], Dr=m["Dr"], d0=d0, Df=Df, Dg=Dg, Ac=Ac, By=rows(m["By"]),
+            Dx=fold.get("Dx"), Bx=fold.get("Bx"), Dy=m["Dy"], Dr=m["Dr"], d0=d0, Df=Df, Dg=Dg,
+            Ac=Ac, By=rows(m["By"]),
             Br=rows(m["Br"]), Bu=np.vstack((m["Bu"] - W, np.eye(2))), Bv=rows(W),
             b0=np.concatenate((b0, Z(2))), Bf=rows(Bf), Bg=rows(Bg), Cy=Cy,
             Dyc=np.hstack((Z((p, k)), Dt)), limit=self.limit, **extra)

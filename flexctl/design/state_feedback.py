@@ -35,9 +35,18 @@ from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
-from ..sim.linear import N_GRAVITY, N_REF, CompiledLaw, gravity_state, rigid_arm_constants
-from .laws import LinearLaw, check_states, pending_torque, state_names, static_law
+from ..sim.linear import CompiledLaw, gravity_state
+from .laws import LinearLaw, check_states, state_names
+from .lti import LTIController
 from .riccati import check_detectable, solve_riccati
+from .signals import (
+    FEEDFORWARDS,
+    named_matrix,
+    read_named_matrix,
+    reference_feedforward,
+    rigid_feedforward,
+    rigid_feedforward_constants,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.linearization import OperatingPoint
@@ -63,8 +72,6 @@ __all__ = [
 
 #: How a sampled design weights the state and torque (``design_lqr(..., cost=...)``).
 COSTS = ("per-sample", "sampled")
-#: Feedforward options of :class:`LQRController`.
-FEEDFORWARDS = ("none", "rigid")
 #: Outputs of the linear model built by :func:`~flexctl.design_lqr` from an arm.
 DESIGN_OUTPUTS = ("phi", "beta", "tip_x", "tip_y", "tip_deflection")
 INTEGRAL_STATES = ("int_phi", "int_beta")
@@ -88,36 +95,6 @@ def _slowest(poles: np.ndarray, sample_time: float | None) -> str:
     wn = abs(s[k])
     zeta = -s[k].real / wn if wn > 0 else 1.0
     return f"slowest pole {wn / (2 * np.pi):.3g} Hz, damping {zeta:.3g}"
-
-
-def named_matrix(M: np.ndarray, rows: tuple[str, ...], cols: tuple[str, ...]) -> dict[str, Any]:
-    """JSON-ready matrix with its signal names: ``{"rows", "cols", "data"}``."""
-    M = np.asarray(M, dtype=float)
-    return {"rows": list(rows), "cols": list(cols), "data": [[float(v) for v in r] for r in M]}
-
-
-def read_named_matrix(name: str, d: Any) -> tuple[np.ndarray, tuple[str, ...], tuple[str, ...]]:
-    """Inverse of :func:`named_matrix`, checking shape against the labels."""
-    if not isinstance(d, dict) or set(d) != {"rows", "cols", "data"}:
-        raise ParameterError(f"{name} must be a mapping with keys rows, cols, data; got {d!r:.80}")
-    rows, cols = d["rows"], d["cols"]
-    for part, labels in (("rows", rows), ("cols", cols)):
-        if not isinstance(labels, list) or not all(isinstance(s, str) for s in labels):
-            raise ParameterError(f"{name}.{part} must be a list of signal names")
-    data = d["data"]
-    ok = isinstance(data, list) and all(
-        isinstance(r, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                    for v in r) for r in data)
-    if not ok:
-        raise ParameterError(f"{name}.data must be a list of rows of numbers")
-    if len(data) != len(rows) or any(len(r) != len(cols) for r in data):
-        shape = (len(data), len(data[0]) if data else 0)
-        raise ParameterError(
-            f"{name} must be ({len(rows)}, {len(cols)}) to match its rows and cols; got {shape}")
-    M = np.array(data, dtype=float).reshape(len(rows), len(cols))
-    if not np.all(np.isfinite(M)):
-        raise ParameterError(f"{name} must be finite")
-    return M, tuple(rows), tuple(cols)
 
 
 def _opt_positive(name: str, v: Any) -> float | None:
@@ -808,85 +785,109 @@ class LQRController(Controller):
         """(phi, beta) in rad of the fixed target this gain regulates to, if any."""
         return None if self.target is None else tuple(float(v) for v in self.target)
 
+    def lti(self, arm: FlexibleArm | None = None) -> LTIController:
+        """The law as a state-space law on named signals (:class:`flexctl.LTIController`).
+
+        It reads the plant states by name (every state of ``state_labels``), the
+        reference angles and rates, the computed torque (``feedforward="rigid"``), under
+        gravity the gravity features, and with ``Kw`` the applied torque; its state is
+        ``z`` (integral action) then ``w`` (the pending torque), as :meth:`initial_state`:
+
+        * ``tau = L = u_ref - K (x - x_ref) - Ki z (+ tau_ff)``, or ``tau = w`` with ``Kw``,
+          and then ``w+ = L - Kw (tau - u0)``;
+        * ``dz/dt = (phi, beta) - theta_ref + W (tau_cmd - tau)`` (sampled: ``z+ = z + T
+          (...)``), ``W = Ki^+ / T_t`` with anti-windup.
+
+        Parameters
+        ----------
+        arm : FlexibleArm, optional
+            Needed under gravity (the reference equilibrium's deflection and holding
+            torque are the arm's); its states must be ``state_labels``.
+        """
+        if arm is not None:
+            self._check_arm(arm)
+        gravity = arm is not None and arm.g != 0.0
+        names, n = self.state_labels, len(self.state_labels)
+        missing = [s for s in ("phi", "beta", "dphi", "dbeta") if s not in names]
+        if missing:
+            raise ParameterError(f"the LQR gain's states lack {', '.join(missing)}")
+        ip, ib = names.index("phi"), names.index("beta")
+        P = np.zeros((n, 4))  # x_ref = P (phi, beta, dphi, dbeta)_ref at zero deflection
+        for j, s in enumerate(("phi", "beta", "dphi", "dbeta")):
+            P[names.index(s), j] = 1.0
+        K, Z = np.asarray(self.K), np.zeros
+        tracking = self.target is None
+        ff = self.feedforward == "rigid" and tracking
+        refs = ["phi_ref", "beta_ref", "dphi_ref", "dbeta_ref"] if tracking else []
+        feats = (["tau1_ff", "tau2_ff"] if ff else []) + (
+            ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"] if gravity and tracking
+            else [])
+        delayed, nz = self.Kw is not None, 0 if self.Ki is None else 2
+        torques = ["tau1", "tau2"] if delayed else []
+        inputs = list(names) + refs + feats + torques
+        # the law L = l0 + Ly x + Lr r + Lf f - Ki z, on the inputs
+        Ly, Lr = -K, K @ P if tracking else Z((2, 0))
+        Lf = Z((2, 0))
+        if ff:
+            Lf = np.eye(2)
+        if gravity and tracking:  # u_ref = (I 0) g(r), x_ref = P r + X_g g(r)
+            Lf = np.hstack((Lf, np.hstack((np.eye(2), Z((2, 2)))) + K @ gravity_state(arm)))
+            l0 = Z(2)
+        elif tracking:
+            l0 = np.asarray(self.u0, dtype=float)
+        elif gravity:  # the target's equilibrium and its holding torque
+            xt, _, ut = self._reference(arm, (None, None, None))
+            l0 = ut + K @ xt
+        else:
+            l0 = np.asarray(self.u0, dtype=float) + K @ P @ np.r_[self.target, 0.0, 0.0]
+        L_in = np.hstack((Ly, Lr, Lf, Z((2, len(torques)))))
+        g = 1.0 if self.sample_time is None else self.sample_time
+        k = nz + (2 if delayed else 0)
+        A, B, C, D = Z((k, k)), Z((k, len(inputs))), Z((2, k)), Z((2, len(inputs)))
+        b, W = Z(k), Z((k, 2))
+        if nz:  # z: the angle error, wound back from the command's excess
+            if self.sample_time is not None:
+                A[:2, :2] = np.eye(2)
+            B[0, ip] = B[1, ib] = g
+            if tracking:
+                B[0, n], B[1, n + 1] = -g, -g
+            else:
+                b[:2] = -g * np.asarray(self.target)
+            if self.antiwindup:
+                W[:2] = g * self._Ki_pinv / self.effective_tracking_time
+        if delayed:  # tau = w; w+ = L - Kw (tau - u0)
+            C[:, nz:] = np.eye(2)
+            if nz:
+                A[nz:, :nz] = -self.Ki
+            B[nz:] = L_in
+            B[nz:, -2:] = -self.Kw
+            b[nz:] = l0
+            d = Z(2)
+        else:
+            if nz:
+                C[:, :nz] = -self.Ki
+            D[:] = L_in
+            d = l0
+        sys = ct.ss(A, B, C, D, dt=0 if self.sample_time is None else self.sample_time,
+                    inputs=inputs, outputs=["tau1", "tau2"],
+                    states=list(INTEGRAL_STATES[:nz]) + (list(DELAY_STATES) if delayed else [])
+                    or None)
+        return LTIController(sys, u0=self.u0, output_offset=d, state_offset=b,
+                             antiwindup=W if nz and self.antiwindup else None,
+                             initial_offset=np.concatenate((Z(nz), self.u0)) if delayed else None,
+                             pose=self.design_pose, name="lqr")
+
     def linear_law(self, model) -> LinearLaw:
-        """The law ``tau = -K x (- Ki z)`` for :func:`flexctl.analyze` on ``model`` (an arm
-        or linear model whose states are the gain's)."""
-        states = state_names(model)
-        check_states("the LQR gain", self.state_labels, states)
-        names = tuple(states)
-        if self.Ki is None:
-            law = static_law(-np.asarray(self.K), names, self.sample_time)
-            return LinearLaw(law.A, law.By, law.Bu, law.C, law.Dy, pending_torque(self), law.dt,
-                             names)
-        Ct = np.zeros((2, len(names)))
-        Ct[0, names.index("phi")] = Ct[1, names.index("beta")] = 1.0
-        dt = self.sample_time
-        # dz/dt = theta - theta_ref (z+ = z + T e), tau = -K x - Ki z
-        A = np.zeros((2, 2)) if dt is None else np.eye(2)
-        By = Ct if dt is None else dt * Ct
-        return LinearLaw(A, By, np.zeros((2, 2)), -np.asarray(self.Ki), -np.asarray(self.K),
-                         pending_torque(self), dt, names)
+        """The loop view for :func:`flexctl.analyze` on ``model`` (an arm or linear model
+        whose states are the gain's): :meth:`lti`'s."""
+        check_states("the LQR gain", self.state_labels, state_names(model))
+        return self.lti().linear_law(model)
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: ``tau = u0 + tau_ff - K (x - x_ref) - Ki z`` with its states.
-
-        ``z`` the integral (with back-calculation from the applied torque) and, with
-        ``Kw``, the pending torque ``w``. Under gravity ``x_ref`` and ``u0`` are the
-        reference pose's equilibrium, linear in the gravity features g(r).
-        """
+        """The compiled form: :meth:`lti`'s (``None`` on an arm with other states)."""
         if tuple(arm.state_names) != self.state_labels:
             return None
-        n = arm.n_x
-        sel = np.zeros((2, n))  # (phi, beta) of the plant state
-        sel[0, arm.i_phi] = sel[1, arm.i_beta] = 1.0
-        P = np.zeros((n, N_REF))  # x_ref = P r (angles and rates, zero deflection)
-        P[arm.i_phi, 0] = P[arm.i_beta, 1] = 1.0
-        P[arm.n_q + arm.i_phi, 2] = P[arm.n_q + arm.i_beta, 3] = 1.0
-        K = np.asarray(self.K)
-        Lg = np.zeros((2, N_GRAVITY))
-        if self.target is None:  # the law L = l0 + Lr r + Lg g(r) - K x (+ tau_ff) - Ki z
-            Lr, l0, theta_r, theta_0 = K @ P, self.u0, P[[arm.i_phi, arm.i_beta]], np.zeros(2)
-            if arm.g != 0.0:
-                Lg = np.hstack((np.eye(2), np.zeros((2, 2)))) + K @ gravity_state(arm)
-                l0 = np.zeros(2)
-        else:
-            xt, ut = self._reference(arm, (None, None, None))[::2]
-            Lr, l0 = np.zeros((2, N_REF)), ut + K @ xt
-            theta_r, theta_0 = np.zeros((2, N_REF)), np.asarray(self.target)
-        ff = self.feedforward == "rigid" and self.target is None
-        Ts, nz = self.sample_time, 0 if self.Ki is None else 2
-        nc = nz + (0 if self.Kw is None else 2)
-        Z = np.zeros
-        Lc = Z((2, nc))
-        Lc[:, :nz] = -self.Ki if nz else Z((2, 0))
-        if nc == 0:
-            return CompiledLaw(n_x=n, sample_time=Ts, Dx=-K, Dr=Lr, d0=l0, Dg=Lg,
-                               feedforward=ff)
-        g = 1.0 if Ts is None else Ts
-        # z' (or (z+ - z) / Ts) = (phi, beta) - theta_ref + aw (tau_cmd - tau_applied)
-        aw = (self._Ki_pinv / self.effective_tracking_time if nz and self.antiwindup
-              else Z((2, 2)))
-        Ac, Bx, Br, Bu, Bv = Z((nc, nc)), Z((nc, n)), Z((nc, N_REF)), Z((nc, 2)), Z((nc, 2))
-        b0, Bf, Bg = Z(nc), Z((nc, 2)), Z((nc, N_GRAVITY))
-        if nz:
-            Ac[:2, :2] = Z((2, 2)) if Ts is None else np.eye(2)
-            Bx[:2], Br[:2], b0[:2], Bu[:2] = g * sel, -g * theta_r, -g * theta_0, -g * aw
-        if self.Kw is None:  # the command is the output v
-            if nz:
-                Bv[:2] = g * aw
-            return CompiledLaw(n_x=n, n_c=nc, sample_time=Ts, Cc=Lc, Dx=-K, Dr=Lr, d0=l0,
-                               Dg=Lg, Ac=Ac, Bx=Bx, Br=Br, Bu=Bu, Bv=Bv, b0=b0, feedforward=ff)
-        # the command is the pending torque w (applied now); w+ = L - Kw (tau - u0)
-        Ac[:nz, nz:] = g * aw
-        Ac[nz:] = Lc
-        Bx[nz:], Br[nz:], b0[nz:], Bu[nz:] = -K, Lr, l0 + self.Kw @ self.u0, -self.Kw
-        Bg[nz:] = Lg
-        if ff:
-            Bf[nz:] = np.eye(2)
-        Cc = Z((2, nc))
-        Cc[:, nz:] = np.eye(2)
-        return CompiledLaw(n_x=n, n_c=nc, sample_time=Ts, Cc=Cc, Ac=Ac, Bx=Bx, Br=Br, Bu=Bu,
-                           b0=b0, Bf=Bf, Bg=Bg)
+        return self.lti(arm).compiled_law(arm)
 
     # ------------------------------------------------------------------- data
     def to_dict(self) -> dict[str, Any]:
@@ -939,57 +940,3 @@ class LQRController(Controller):
                    feedforward=data.get("feedforward", "none"), target=data.get("target"),
                    u0=data.get("u0", [0.0, 0.0]), antiwindup=data.get("antiwindup", True),
                    tracking_time=data.get("tracking_time"))
-
-
-def rigid_feedforward(arm: FlexibleArm, x_ref: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
-    """Computed torque (tau1, tau2) in N m of the rigid arm (zero deflection) along a reference.
-
-    Solves the (beta, phi) rows of ``M(q) ddq + h(q, dq) = B_tau tau`` with the
-    deflections held at zero.
-    """
-    nq = arm.n_q
-    q, dq = x_ref[:nq], x_ref[nq:]
-    dd = np.zeros(nq)
-    dd[arm.i_phi], dd[arm.i_beta] = ddtheta[0], ddtheta[1]
-    rows = [arm.i_beta, arm.i_phi]
-    Qr = (arm.mass_matrix(q) @ dd + arm.velocity_terms(q, dq))[rows]
-    return np.linalg.solve(arm.input_matrix[rows], Qr)
-
-
-def reference_feedforward(arm: FlexibleArm, ref: Reference) -> np.ndarray:
-    """The computed torque (tau1, tau2) in N m a law with ``feedforward="rigid"`` adds.
-
-    :func:`rigid_feedforward` along the reference sample ``ref = (theta, dtheta,
-    ddtheta)``: at the reference angles and rates with zero deflection, under gravity at
-    the reference pose's static deflection (:func:`flexctl.sim.controllers.reference_state`),
-    as :class:`LQRController` and :class:`flexctl.LTIController` run it and the compiled
-    simulation evaluates it (:func:`flexctl.sim.loop.rigid_feedforward`).
-    """
-    th, dth, ddth = (np.asarray(v, dtype=float).reshape(2) for v in ref)
-    if arm.g != 0.0:
-        xr = reference_state(arm, th, dth)[0]
-    else:
-        xr = arm.pose_state(th[0], th[1], dth[0], dth[1])
-    return rigid_feedforward(arm, xr, ddth)
-
-
-def rigid_feedforward_constants(arm: FlexibleArm) -> dict[str, float]:
-    r"""Constants of :func:`rigid_feedforward` in closed form.
-
-    With the deflections at zero, the (beta, phi) rows of the arm's equations
-    reduce to those of a rigid two-link arm in absolute angles, with
-    ``d = beta - phi``:
-
-    .. math::
-        \tau_2 &= I_2 \ddot\beta + a \cos d \, \ddot\phi + a \sin d \, \dot\phi^2 \\
-        \tau_1 &= \tau_2 + I_1 \ddot\phi + a \cos d \, \ddot\beta - a \sin d \, \dot\beta^2
-
-    Returns
-    -------
-    dict
-        ``I1 = J1 + sum M1 X1^2 + Gamma l1^2 + Jh2`` and ``I2 = J2 + sum M2 X2^2 + Jp``
-        in kg m^2 (``Jh2``, ``Jp``: the joint-2 housing's and the payload's rotary
-        inertias, which turn with link 1's and link 2's tip), ``a = l1 sum M2 X2`` in
-        kg m^2.
-    """
-    return rigid_arm_constants(arm)

@@ -231,7 +231,10 @@ def test_sampled_lqg_in_state_space_form_is_the_lqg(posed, form):
     lqg = fc.design_lqg(sys, lqr.K, sensors=fc.Sensors(noise_std=1e-4, seed=1),
                         sample_time=1e-3, Qn=1e-3, form=form)
     lti = lqg.lti()
-    assert lti.order == arm.n_x + 2 and lti.measured == ("phi", "gamma")
+    assert lti.order == arm.n_x and lti.measured == ("phi", "gamma")
+    assert lti.holds_previous_torque  # the state ends with the torque applied while it reads
+    x0 = arm.pose_state(0.4, 0.2)
+    assert np.array_equal(lti.initial_state(arm, x0), lqg.initial_state(arm, x0))
     a = fc.simulate(arm, lqg, m, 0.6, backend="scipy", torque_limit=0.05)
     b = fc.simulate(arm, lti, m, 0.6, backend="scipy", torque_limit=0.05)
     assert np.abs(a.x - b.x).max() <= 1e-10 * np.abs(a.x).max()
@@ -264,13 +267,22 @@ def test_the_lqg_refuses_another_mesh_and_its_state_space_form_runs_there(posed)
     assert abs(res.x[-1, fine.i_phi] - 0.6) < 5e-3 and abs(res.x[-1, fine.i_beta] - 0.5) < 5e-3
 
 
-def test_lqg_state_space_form_refuses_gravity():
-    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2), gravity=9.81))
+def test_lqg_state_space_form_under_gravity_is_the_compiled_lqg():
+    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2), gravity=9.81,
+                                          structural_damping=(1e-3, 1e-3)))
     sys = fc.linearize(arm, 0.3, 0.2, outputs=fc.design.lqr.DESIGN_OUTPUTS + ("gamma",))
     lqg = fc.design_lqg(sys, fc.design_lqr(sys, sample_time=1e-3).K,
-                        sensors=fc.Sensors(noise_std=1e-4), sample_time=1e-3, Qn=1e-3)
-    with pytest.raises(ParameterError, match="horizontal"):
-        lqg.lti()
+                        sensors=fc.Sensors(), sample_time=1e-3, Qn=1e-3)
+    lti = lqg.lti(arm)
+    assert lti.uses_gravity  # the holding torque and the sag of the reference, as features
+    m = fc.Maneuver(start=(0.3, 0.2), end=(0.5, 0.4), duration=0.2, profile="quintic")
+    a = fc.simulate(arm, lqg, m, 0.3, backend="scipy")
+    b = fc.simulate(arm, lqg, m, 0.3)  # the compiled form is lti's, checked against lqg's own
+    assert b.info["backend"] == "compiled"
+    assert np.abs(a.x - b.x).max() <= 1e-8 * np.abs(a.x).max()
+    fine = fc.FlexibleArm(arm.params.replace(n_elements=(3, 3)))
+    with pytest.raises(ParameterError, match="under gravity"):
+        lqg.on_arm(fine)
 
 
 # ------------------------------------------------------------------ filters in series
