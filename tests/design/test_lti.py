@@ -272,7 +272,7 @@ def test_lqg_state_space_form_under_gravity_is_the_compiled_lqg():
                                           structural_damping=(1e-3, 1e-3)))
     sys = fc.linearize(arm, 0.3, 0.2, outputs=fc.design.lqr.DESIGN_OUTPUTS + ("gamma",))
     lqg = fc.design_lqg(sys, fc.design_lqr(sys, sample_time=1e-3).K,
-                        sensors=fc.Sensors(), sample_time=1e-3, Qn=1e-3)
+                        sensors=fc.Sensors(), sample_time=1e-3, Qn=1e-3, Rn=1e-8 * np.eye(2))
     lti = lqg.lti(arm)
     assert lti.uses_gravity  # the holding torque and the sag of the reference, as features
     m = fc.Maneuver(start=(0.3, 0.2), end=(0.5, 0.4), duration=0.2, profile="quintic")
