@@ -403,7 +403,8 @@ class LQGController(Controller):
     def _read(self, arm, t, xc, x):
         """Sampled: ``(xhat[k|k-1], tau[k-1], y[k])`` with y read at t."""
         n = arm.n_x
-        xp, u_prev = xc[:n], xc[-2:]
+        j = n + (0 if self.Kw is None else 2)  # after the pending torque w, if any
+        xp, u_prev = xc[:n], xc[j:j + 2]
         return xp, u_prev, self.sensors.measure(arm, x, u_prev, t, interval=self.sample_time)
 
     def output(self, arm, t, xc, x, ref):
@@ -569,7 +570,8 @@ class LQGController(Controller):
             start = self.x_hat0
         start = np.concatenate((start, u0)) if delayed else start
         sys = ct.ss(Al, Bl, Cl, Dl, dt=0 if Ts is None else Ts, inputs=inputs,
-                    outputs=["tau1", "tau2"])
+                    outputs=["tau1", "tau2"], states=[f"xi_{i + 1}" for i in range(n)] + (
+                        list(DELAY_STATES) if delayed else []))
         r0 = P.T @ x0
         return LTIController(
             sys, y0=obs.y0, u0=u0, output_offset=d, state_offset=bl, initial_offset=start,

@@ -41,6 +41,7 @@ method ``lti()`` (:meth:`flexctl.LQGController.lti`,
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -441,6 +442,17 @@ class LTIController(Controller):
         return d0, b0
 
     @property
+    def constant_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(d, b)``: the output's constant (2,) in N m and the state map's (k,), on the
+        inputs ``v`` taken from their operating values (copies)."""
+        return self._out0.copy(), self._b.copy()
+
+    @property
+    def start_state(self) -> np.ndarray:
+        """``xi(0)`` before the first reading's term (k,) (a copy)."""
+        return self._xi0.copy()
+
+    @property
     def limit(self) -> np.ndarray:
         """The output limit (2,) in N m, ``inf`` for none."""
         return np.full(2, np.inf) if self.torque_limit is None else np.asarray(
@@ -649,7 +661,11 @@ class LTIController(Controller):
                      states=list(self._state_names()), name=self.name)
 
     def _state_names(self) -> tuple[str, ...]:
-        return tuple(f"xi_{i + 1}" for i in range(self.order))
+        """The system's state names, or ``xi_1``, ... where python-control chose them."""
+        names = tuple(self.system.state_labels)
+        if any(re.fullmatch(r"x\[\d+\]", s) for s in names) or len(set(names)) != len(names):
+            return tuple(f"xi_{i + 1}" for i in range(self.order))
+        return names
 
     def law_description(self) -> dict[str, Any]:
         """The ``law`` section of a gains file: summary, state, signals and steps."""

@@ -40,10 +40,6 @@ from .c_emit import (
     ExportedC,
     header_comment,
     header_text,
-    lqg_estimate,
-    lqg_start,
-    lqg_update,
-    reference_state,
     saturate,
 )
 from .c_fault import finite_function, step_function
@@ -97,25 +93,10 @@ def _pd(code: Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], li
     return ("phi", "gamma", "dphi", "dgamma"), ["g0"]
 
 
-def _delayed_output(code: Code, limit) -> None:
-    """With a computation delay: apply the torque computed at the last sample."""
-    code.line("tau[0] = s->w[0];  /* computed at the last sample, applied now */")
-    code.line("tau[1] = s->w[1];")
-    saturate(code, limit)
-
-
-def _pending(code: Code, Kw: np.ndarray, u0: np.ndarray) -> None:
-    """``w = u - Kw (tau - u0)``: the torque to apply at the next sample."""
-    code.line(f"du[0] = tau[0] - {code.lit(u0[0])};")
-    code.line(f"du[1] = tau[1] - {code.lit(u0[1])};")
-    code.count(add=2)
-    code.matvec("u", Kw, "KW", "du", "-=")
-    code.line("s->w[0] = u[0];  /* pending: applied at the next sample */")
-    code.line("s->w[1] = u[1];")
-
-
-def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str = "tau") -> list[str]:
-    """``out += tau_ff``: the rigid arm's computed torque along ``ref``; returns its locals.
+def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str | None = "tau"
+                       ) -> list[str]:
+    """``ff1``, ``ff2`` (and ``out += tau_ff`` unless ``out`` is None): the rigid arm's
+    computed torque along ``ref``; returns its locals.
 
     The one emitter of the feedforward of every law that adds it (``feedforward="rigid"``
     on an LQR or a state-space law), as :func:`flexctl.design.lqr.rigid_feedforward`.
@@ -130,67 +111,40 @@ def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str = "tau") ->
     code.line(f"sd = {a} * {code.name}_SIN(d);")
     code.line(f"ff2 = {I2} * ref[5] + cd * ref[4] + sd * ref[2] * ref[2];")
     code.line(f"ff1 = ff2 + {I1} * ref[4] + cd * ref[5] - sd * ref[3] * ref[3];")
-    code.line(f"{out}[0] += ff1;")
-    code.line(f"{out}[1] += ff2;")
-    code.count(add=9, mul=10, trig=2)
+    code.count(add=7, mul=10, trig=2)
+    if out is not None:
+        code.line(f"{out}[0] += ff1;")
+        code.line(f"{out}[1] += ff2;")
+        code.count(add=2)
     return ["d", "cd", "sd", "ff1", "ff2"]
-
-
-def _lqr(code: Code, c: LQRController, arm: FlexibleArm | None, out: str = "tau"):
-    names = c.state_labels
-    n = len(names)
-    ip, ib = names.index("phi"), names.index("beta")
-    reference_state(code, names, c.target)
-    code.line(f"for (i = 0; i < {n}; ++i) e[i] = y[i] - xr[i];")
-    code.count(add=n)
-    for k in range(2):
-        code.line(f"{out}[{k}] = {code.lit(c.u0[k])};")
-    code.matvec(out, c.K, "K", "e", "-=")
-    if c.Ki is not None:
-        code.matvec(out, c.Ki, "KI", "s->z", "-=")
-    extra = []
-    if c.feedforward == "rigid" and c.target is None:
-        extra = _rigid_feedforward(code, arm, out)
-    return names, n, (ip, ib), extra
-
-
-def _lqr_integrator(code: Code, c: LQRController, ip: int, ib: int,
-                    excess: str | None = None) -> None:
-    th = ("ref[0]", "ref[1]") if c.target is None else (code.lit(c.target[0]),
-                                                         code.lit(c.target[1]))
-    T = code.lit(c.sample_time, "sample_time")
-    code.line(f"s->z[0] += {T} * (y[{ip}] - {th[0]});  /* z = z + T (phi - phi_ref) */")
-    code.line(f"s->z[1] += {T} * (y[{ib}] - {th[1]});  /* z = z + T (beta - beta_ref) */")
-    code.count(mul=2, add=4)
-    if excess is not None:  # back-calculation: z += (T / T_t) Ki^+ (command - applied)
-        gain = float(c.sample_time) / c.effective_tracking_time * np.linalg.pinv(c.Ki)
-        code.matvec("s->z", gain, "KAW", excess, "+=")
-
-
-def _lqg_step(code: Code, c: LQGController, out: str = "tau") -> int:
-    n = lqg_estimate(code, c)
-    for k in range(2):
-        code.line(f"{out}[{k}] = {code.lit(c.observer.u0[k])};")
-    code.matvec(out, c.K, "K", "e", "-=")
-    return n
 
 
 def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
                  limit, arm: FlexibleArm | None = None) -> tuple[tuple[str, ...], str]:
-    """Any state-space law: ``v`` from y and ref, ``tau = u0 + C xi + D v (+ tau_ff)``,
-    ``xi = A xi + B v``.
+    """Any state-space law: ``v`` from y, ref, the features and tau_prev, ``tau = d + C xi +
+    D v (+ tau_ff)``, the limit, then ``xi = A xi + B v + b (+ W (tau_cmd - tau))``.
 
-    The one emitter of every law in :class:`~flexctl.LTIController` form; it appends the
-    law's state (``xi``) and locals and returns the measured signals and a form note.
+    The one emitter of every linear law (:class:`~flexctl.LTIController` form, which every
+    linear kind converts to); it appends the law's state (``xi``) and locals and returns
+    the measured signals and a form note.
     """
     A, B, C, D = c.matrices
     k, nv = c.order, len(c.inputs)
     measured = c.measured
+    parts = c.split()
+    if c.uses_gravity:
+        raise ParameterError("the law reads the gravity features (holding torques of the "
+                             "reference pose), which the C export does not generate; export "
+                             "for the horizontal arm")
+    W, (out0, b) = parts["W"], c.constant_terms
     if k:
         state.append(("xi", k, "state of the law"))
         locals_.append(f"xn[{k}]")
     if nv:
         locals_.append(f"v[{nv}]")
+    reads_ff = any(s in ("tau1_ff", "tau2_ff") for s in c.inputs)
+    if reads_ff or c.feedforward == "rigid":
+        locals_ += _rigid_feedforward(code, arm, None)
     y0, r0 = iter(c.y0), iter(c.r0)
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
@@ -201,18 +155,36 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
                       f"/* {comment_text(s)} */")
             code.count(add=1)
             continue
+        if s in ("tau1_prev", "tau2_prev"):
+            i = ("tau1_prev", "tau2_prev").index(s)
+            code.line(f"v[{j}] = s->tau_prev[{i}] - {code.lit(c.u0[i])};  /* {s} */")
+            code.count(add=1)
+            continue
+        if s in ("tau1_ff", "tau2_ff"):
+            code.line(f"v[{j}] = ff{s[3]};  /* {s}: the rigid arm's computed torque */")
+            continue
+        if s not in REFERENCE_ROWS:
+            code.line(f"v[{j}] = 0;  /* {comment_text(s)}: zero in the horizontal plane */")
+            continue
         row = REFERENCE_ROWS[s]
         terms = " ".join(f"{'+' if w > 0 else '-'} ref[{i}]" for i, w in enumerate(row) if w)
         terms = terms[2:] if terms.startswith("+ ") else terms
         code.line(f"v[{j}] = {terms} - {code.lit(next(r0))};  /* {comment_text(s)} */")
         code.count(add=int(np.count_nonzero(row)))
     for i in range(2):
-        code.line(f"tau[{i}] = {code.lit(c.u0[i])};")
+        code.line(f"tau[{i}] = {code.lit(out0[i])};")
     if k:
         code.matvec("tau", C, "C", "s->xi", "+=")
     code.matvec("tau", D, "D", "v", "+=")
     if c.feedforward == "rigid":
-        locals_ += _rigid_feedforward(code, arm)
+        code.line("tau[0] += ff1;")
+        code.line("tau[1] += ff2;")
+        code.count(add=2)
+    windback = bool(np.any(W)) and k > 0
+    if windback:
+        locals_.append("u[2]")
+        code.line("u[0] = tau[0];  /* the command, before the limit */")
+        code.line("u[1] = tau[1];")
     saturate(code, limit)
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
@@ -222,8 +194,24 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
     if k:
         code.matvec("xn", A, "A", "s->xi", "=")
         code.matvec("xn", B, "B", "v", "+=")
+        if np.any(b):
+            bc = code.const("B0", b)
+            code.line(f"for (i = 0; i < {k}; ++i) xn[i] += {bc}[i];  /* the state map's "
+                      "constant */")
+            code.count(add=k)
+        if windback:  # back-calculation: wind back by the command's excess over the applied
+            code.line("u[0] -= tau[0];")
+            code.line("u[1] -= tau[1];")
+            code.count(add=2)
+            code.matvec("xn", W, "W", "u", "+=")
         code.line("memcpy(s->xi, xn, sizeof xn);")
     return measured, f" ({k} states)"
+
+
+def _state_space_init(code: Code, c: LTIController) -> list[str]:
+    """``NAME_init`` lines of the law's state: its initial offset (after the memset)."""
+    x0 = c.start_state
+    return [f"    s->xi[{i}] = {code.lit(v)};" for i, v in enumerate(x0) if v != 0.0]
 
 
 def _state_space_start(code: Code, c: LTIController) -> list[str]:
@@ -237,8 +225,16 @@ def _state_space_start(code: Code, c: LTIController) -> list[str]:
         terms = " + ".join(f"{xm}[{i}][{j}] * (y[{j}] - {code.lit(y)})"
                            for j, y in enumerate(c.y0) if X[i, j] != 0.0)
         if terms:
-            lines.append(f"    s->xi[{i}] = {terms};")
+            lines.append(f"    s->xi[{i}] += {terms};")
     return lines
+
+
+def _pending_states(c: LTIController) -> list[str]:
+    """The C lvalues of the law's pending torques (states named ``tau1_pending``,
+    ``tau2_pending``), which a fault sets to the held torque."""
+    names = tuple(c.system.state_labels)
+    return [f"s->xi[{names.index(s)}]" for s in ("tau1_pending", "tau2_pending")
+            if s in names]
 
 
 def export_c(
@@ -361,11 +357,13 @@ def export_c(
                              f"rate, so design it with a sample time (sample_time=..., or "
                              f"--sample-time on the command line)")
     lti = None
-    if not isinstance(controller, (PD, LQRController, LQGController)):
+    if not isinstance(controller, PD):
         if not callable(getattr(controller, "lti", None)):
             raise ParameterError(f"no C export for controller kind {kind!r}; exportable: pd, "
-                                 f"lqr, lqg, mpc and every law with a state-space form (lti, "
+                                 f"mpc and every law with a state-space form (lqr, lqg, lti, "
                                  f"reduced_lqg)")
+        if arm is not None and hasattr(controller, "initial_state"):
+            controller.initial_state(arm, arm.pose_state())  # refuses another arm's law
         lti = controller.lti()
         if torque_limit is None:  # the law's own limit, as it runs in Python
             torque_limit = lti.torque_limit
@@ -407,15 +405,14 @@ def export_c(
     init = ["    memset(s, 0, sizeof *s);",
             f"    s->tau_prev[0] = {code.lit(u0[0])};",
             f"    s->tau_prev[1] = {code.lit(u0[1])};"]
-    if any(f[0] == "w" for f in state):
-        init += [f"    s->w[0] = {code.lit(u0[0])};", f"    s->w[1] = {code.lit(u0[1])};"]
     init_measured = [f"    {name}_init(s);"]
+    pending: list[str] = []
     if lti is not None:
+        init += _state_space_init(code, lti)
         init_measured = _state_space_start(code, lti) or init_measured
-    if isinstance(controller, LQGController):
-        init_measured = lqg_start(code, controller, init) or init_measured
+        pending = _pending_states(lti)
     src_text = _source_text(code, name, real, src, init, init_measured, locals_, checked,
-                            limit is not None, any(f[0] == "w" for f in state))
+                            limit is not None, pending)
     if "memcpy" not in src_text and "memset" not in src_text:  # pragma: no cover
         raise AssertionError("generated code lost its string.h use")
     tag = stamp(header, src_text)
@@ -450,80 +447,21 @@ def _emit_law(code: Code, controller: Controller, lti: LTIController | None,
               arm: FlexibleArm | None, limit: np.ndarray | None):
     """The law's step into ``code``: returns the measured signals, a form note for the
     header, the state fields ``(name, size, meaning)``, the step's local variables and the
-    torque at the design pose ``u0``."""
-    form = ""
+    torque at the design pose ``u0``. A PD is written as its two gains; every other law
+    through its state-space form."""
     locals_: list[str] = []
     state = [("tau_prev", 2, "torque returned by the last step, N m")]
-    u0 = np.zeros(2)
-    if isinstance(controller, PD):
+    if lti is None:
         measured, extra = _pd(code, controller, arm)
-        locals_ += extra
         saturate(code, limit)
-    elif isinstance(controller, LQRController):
-        delayed = controller.Kw is not None
-        if delayed:
-            _delayed_output(code, limit)
-        names, n, (ip, ib), extra = _lqr(code, controller, arm, "u" if delayed else "tau")
-        measured = names
-        locals_ += extra
-        locals_ += [f"xr[{n}]", f"e[{n}]"]
-        # anti-windup winds back from the clip of the torque applied now, so it needs the
-        # command before the clip (and a limit exported with the law)
-        windback = controller.Ki is not None and controller.antiwindup and limit is not None
-        if delayed:
-            locals_ += ["u[2]", "du[2]"]
-            if windback:  # the clip of w, the torque computed at the last sample
-                locals_.append("dw[2]")
-                code.line("dw[0] = s->w[0] - tau[0];  /* command minus applied torque */")
-                code.line("dw[1] = s->w[1] - tau[1];")
-                code.count(add=2)
-            _pending(code, controller.Kw, controller.u0)
-        else:
-            if windback:
-                locals_ += ["u[2]", "dw[2]"]
-                code.line("u[0] = tau[0];  /* the command, before the limit */")
-                code.line("u[1] = tau[1];")
-            saturate(code, limit)
-            if windback:
-                code.line("dw[0] = u[0] - tau[0];  /* command minus applied torque */")
-                code.line("dw[1] = u[1] - tau[1];")
-                code.count(add=2)
-        if controller.Ki is not None:
-            state.append(("z", 2, "integral of (phi, beta) - reference, rad s"))
-            _lqr_integrator(code, controller, ip, ib, "dw" if windback else None)
-        if delayed:
-            state.append(("w", 2, "pending torque: computed at the last sample, N m"))
-        u0 = controller.u0
-    elif lti is not None:
-        measured, form = _state_space(code, lti, state, locals_, limit, arm)
-        u0 = lti.u0
-    else:
-        obs = controller.observer
-        n, p = len(obs.states), len(obs.outputs)
-        form = f" ({controller.form} form)"
-        state.append(("xp", n, "xhat[k|k-1] - x0, deviation of the predicted estimate"))
-        locals_ += ["du[2]", f"ev[{p}]", f"xr[{n}]", f"e[{n}]", f"xn[{n}]"]
-        if controller.form == "current":
-            locals_.append(f"xf[{n}]")
-        delayed = controller.Kw is not None
-        if delayed:
-            state.append(("w", 2, "pending torque: computed at the last sample, N m"))
-            locals_.append("u[2]")
-            _delayed_output(code, limit)
-        _lqg_step(code, controller, "u" if delayed else "tau")
-        if delayed:
-            _pending(code, controller.Kw, obs.u0)
-        else:
-            saturate(code, limit)
-        lqg_update(code, controller, n)
-        measured = obs.outputs
-        u0 = obs.u0
-    return measured, form, state, locals_, u0
+        return measured, "", state, locals_ + extra, np.zeros(2)
+    measured, form = _state_space(code, lti, state, locals_, limit, arm)
+    return measured, form, state, locals_, lti.u0
 
 
 def _source_text(code: Code, name: str, real: str, src: str, init: list[str],
                  init_measured: list[str], locals_: list[str], checked, limited: bool,
-                 pending: bool) -> str:
+                 pending: list[str]) -> str:
     """``NAME.c``: the constants, the checks, init, the law and the step around it."""
     from .. import __version__
 

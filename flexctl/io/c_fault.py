@@ -40,12 +40,13 @@ def finite_function(name: str, R: str) -> str:
 
 
 def step_function(name: str, R: str, checked: list[tuple[str, int]], limited: bool,
-                  pending: bool) -> str:
+                  pending: list[str]) -> str:
     """``NAME_step``: the law if y, ref, the command and the new state are finite; else a fault.
 
     The fault holds the last good torque (``tau_prev``, finite and within the limits),
     resets the law's state as ``NAME_init`` does, with ``tau_prev`` (and the pending
-    torque ``w``) kept at the held torque, and raises ``fault``.
+    torques, the C lvalues ``pending`` of tau1's and tau2's) kept at the held torque, and
+    raises ``fault``.
     """
     N = name.upper()
     cond = [f"{name}_finite(y, {N}_N_Y)", f"{name}_finite(ref, {N}_N_REF)",
@@ -64,8 +65,7 @@ def step_function(name: str, R: str, checked: list[tuple[str, int]], limited: bo
                   f"    if (held[1] > {N}_TAU2_LIMIT) held[1] = {N}_TAU2_LIMIT;",
                   f"    else if (held[1] < -{N}_TAU2_LIMIT) held[1] = -{N}_TAU2_LIMIT;"]
     lines += ["    tau[0] = s->tau_prev[0] = held[0];", "    tau[1] = s->tau_prev[1] = held[1];"]
-    if pending:
-        lines += ["    s->w[0] = held[0];", "    s->w[1] = held[1];"]
+    lines += [f"    {lv} = held[{i}];" for i, lv in enumerate(pending)]
     lines += ["    s->fault[0] = 1;",
               f"    s->fault[1] = faults < {FAULT_COUNT_MAX}.0 ? faults + 1 : faults;", "}", ""]
     return "\n".join(lines) + "\n"

@@ -407,7 +407,7 @@ def export_mpc_c(c: MPCController, directory: Path, *, name: str, real: str,
         + "/* The law; 0 if its command before the limit was not finite. */\n"
         + f"static int {name}_law({name}_state *s, const {R} *y, const {R} *ref, {R} *tau)"
         + "\n{\n" + "\n".join(decl) + "\n" + "\n".join(code.body) + "\n    return ok;\n}\n\n"
-        + step_function(name, R, checked, True, False)
+        + step_function(name, R, checked, True, [])
         + f"int {name}_fault(const {name}_state *s)\n{{\n    return s->fault[0] != 0;\n}}\n")
     tag = stamp(header, src_text)  # of the code: the measured lines come after
     header = header.replace("STAMP_PLACEHOLDER", tag)

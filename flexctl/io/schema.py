@@ -53,6 +53,28 @@ _FIXED = {
     "tip_y": ("m", "y of link 2's tip in the base frame"),
     "tip_deflection": ("m", "tip's distance from where the rigid arm at (phi, beta) puts it, "
                             "signed along link 2's normal"),
+    "tau1_prev": ("N m", "torque of motor 1 applied over the last sample interval (while "
+                         "the sensors were read)"),
+    "tau2_prev": ("N m", "torque of motor 2 applied over the last sample interval (while "
+                         "the sensors were read)"),
+    "tau1_excess": ("N m", "command of motor 1 before the limit minus the torque applied (what "
+                           "anti-windup winds back from)"),
+    "tau2_excess": ("N m", "command of motor 2 before the limit minus the torque applied (what "
+                           "anti-windup winds back from)"),
+    "tau1_ff": ("N m", "rigid arm's computed torque of motor 1 along the reference (see "
+                       "feedforward)"),
+    "tau2_ff": ("N m", "rigid arm's computed torque of motor 2 along the reference (see "
+                       "feedforward)"),
+    "tau1_hold": ("N m", "holding torque of motor 1 at the reference pose under gravity (zero "
+                         "in the horizontal plane)"),
+    "tau2_hold": ("N m", "holding torque of motor 2 at the reference pose under gravity (zero "
+                         "in the horizontal plane)"),
+    "g_cos_phi_ref": ("m/s^2", "g cos(phi_ref): the gravity load on link 1 at the reference "
+                               "pose (zero in the horizontal plane)"),
+    "g_cos_beta_ref": ("m/s^2", "g cos(beta_ref): the gravity load on link 2 at the reference "
+                                "pose (zero in the horizontal plane)"),
+    "gamma_ref": ("rad", "reference joint-2 motor angle: beta_ref - phi_ref"),
+    "ddgamma_ref": ("rad/s^2", "acceleration of gamma_ref"),
     "phi_ref": ("rad", "reference hub angle"),
     "beta_ref": ("rad", "reference angle of link 2's root tangent"),
     "dphi_ref": ("rad/s", "rate of phi_ref"),
@@ -125,98 +147,6 @@ def _pd_law(c) -> dict[str, Any]:
             "notes": f"joint 2 feeds back {c.joint2} against {ref2}"}
 
 
-def _lqr_law(c) -> dict[str, Any]:
-    ref = ("x_ref = target pose (phi, beta) at rest, zero deflection" if c.target is not None
-           else "x_ref(t) = (phi_ref, beta_ref, dphi_ref, dbeta_ref) in the phi, beta, dphi, "
-                "dbeta entries, zero elsewhere (zero deflection)")
-    steps = [ref, "e = x - x_ref"]
-    tau = "tau = u0 - K e"
-    if c.Ki is not None:
-        tau += " - Ki z"
-    if c.feedforward == "rigid" and c.target is None:
-        tau += " + tau_ff(theta_ref, dtheta_ref, ddtheta_ref)"
-    windback = c.Ki is not None and c.antiwindup
-    delayed = getattr(c, "Kw", None) is not None
-    cmd = "w" if delayed else "u"  # the command whose clip is being applied now
-    if windback and not delayed:
-        steps += [tau, "u = tau  (the command)", "tau = saturate(tau)"]
-    else:
-        steps += [tau, "tau = saturate(tau)"]
-    if c.Ki is not None:
-        th = "target" if c.target is not None else "(phi_ref, beta_ref)"
-        aw = (f" + (T / T_t) Ki^+ ({cmd} - tau)  (anti-windup by back-calculation, T_t = "
-              f"{c.effective_tracking_time!r} s, Ki^+ the pseudo-inverse of Ki)" if windback
-              else "")
-        steps.append(f"z = z + T ((phi, beta) - {th}){aw}  (forward Euler, after the output)")
-    steps.append("tau_prev = tau")
-    summary = "tau = u0 + tau_ff(t) - K (x - x_ref(t))" + (" - Ki z" if c.Ki is not None
-                                                           else "")
-    if c.sample_time is None and c.Ki is not None:
-        steps[-2] = "dz/dt = (phi, beta) - (phi_ref, beta_ref)" + (
-            f" + Ki^+ (u - tau) / T_t  (anti-windup, T_t = {c.effective_tracking_time!r} s)"
-            if windback else "")
-    state = ["tau_prev"] + (["z"] if c.Ki is not None else [])
-    if getattr(c, "Kw", None) is not None:
-        steps, summary = _delayed(steps, summary), summary + " - Kw (w - u0), applied one " \
-            "sample later"
-        state.append("w")
-    return {"summary": summary, "state": state,
-            "measured": list(c.state_labels), "steps": steps,
-            "notes": "state feedback: every state in 'measured' must be available (in "
-                     "firmware, from an estimator such as the lqg kind's)"}
-
-
-def _delayed(steps: list[str], summary: str) -> list[str]:
-    """The steps of a law designed for a one-sample computation delay."""
-    out = ["tau = saturate(w)  (apply the torque computed at the last sample; w starts at u0)"]
-    for s in steps:
-        if s == "tau = saturate(tau)" or s == "tau_prev = tau":
-            continue
-        if s.startswith("tau = u0"):
-            s = "u = " + s[len("tau = "):].split("  (")[0] + " - Kw (tau - u0)"
-            out += [s, "w = u  (applied at the next sample)"]
-            continue
-        out.append(s)
-    return out + ["tau_prev = tau"]
-
-
-def _lqg_law(c) -> dict[str, Any]:
-    obs = c.observer
-    if c.sample_time is None:
-        steps = ["e = (y - y0) - C (xhat - x0) - D (tau - u0)",
-                 "tau = u0 - K (xhat - x_ref(t))",
-                 "dxhat/dt = A (xhat - x0) + B (tau - u0) + L e"]
-    elif c.form == "current":
-        steps = ["e = (y - y0) - C (xp - x0) - D (tau_prev - u0)  (innovation: the encoders "
-                 "were read while the previous torque was applied)",
-                 "xf = xp + M e  (xhat[k|k])",
-                 "tau = u0 - K (xf - x_ref(t))",
-                 "tau = saturate(tau)",
-                 "xp = x0 + A (xf - x0) + B (tau - u0)  (xhat[k+1|k])",
-                 "tau_prev = tau"]
-    else:
-        steps = ["e = (y - y0) - C (xp - x0) - D (tau_prev - u0)  (innovation: the encoders "
-                 "were read while the previous torque was applied)",
-                 "tau = u0 - K (xp - x_ref(t))  (xp = xhat[k|k-1])",
-                 "tau = saturate(tau)",
-                 "xp = x0 + A (xp - x0) + B (tau - u0) + L e  (xhat[k+1|k])",
-                 "tau_prev = tau"]
-    steps.insert(0, "x_ref(t) = (phi_ref, beta_ref, dphi_ref, dbeta_ref) in the phi, beta, "
-                    "dphi, dbeta entries, zero elsewhere (zero deflection)")
-    state = ["tau_prev", "xp"] if c.sample_time is not None else ["xhat"]
-    if getattr(c, "Kw", None) is not None:
-        steps = _delayed(steps, "")
-        state.append("w")
-    init = ("xp = x_hat0" if c.x_hat0 is not None else
-            "xp = (phi, beta = phi + gamma) from the first encoder reading at rest, zero "
-            "deflections and rates; tau_prev = u0")
-    return {"summary": "tau = u0 - K (xhat - x_ref(t)), xhat from the estimator",
-            "state": state, "measured": list(obs.outputs), "steps": steps,
-            "initial_state": init,
-            "notes": f"estimator in the {c.form} form" if c.sample_time else
-                     "continuous estimator"}
-
-
 def _measurements(c, law: dict[str, Any]) -> dict[str, Any]:
     sensors = getattr(c, "sensors", None)
     out: dict[str, Any] = {"signals": list(law["measured"])}
@@ -245,12 +175,17 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
         ``signals`` (unit and meaning of every name used).
     """
     kind = getattr(controller, "kind", "")
+    lti = None
     if kind == "pd":
         law = _pd_law(controller)
-    elif kind == "lqr":
-        law = _lqr_law(controller)
-    elif kind == "lqg":
-        law = _lqg_law(controller)
+    elif callable(getattr(controller, "lti", None)):
+        # every linear law in words from its one state-space form, with the matrices the
+        # words name (a state-space law's file holds them as its gains already)
+        lti = controller.lti()
+        law = lti.law_description()
+        if kind != "lti":
+            law["matrices"] = {k: v for k, v in lti.to_dict().items()
+                               if k not in ("kind", "sample_time", "sensors", "pose", "name")}
     elif hasattr(controller, "law_description"):
         law = controller.law_description()
     else:
@@ -290,6 +225,8 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
     obs = getattr(controller, "observer", None)
     if obs is not None:
         names += list(obs.states) + list(obs.outputs)
+    if lti is not None:
+        names += list(lti.inputs) + list(lti.to_dict()["gains"]["A"]["rows"])
     return {"law": law, "measurements": _measurements(controller, law),
             "reference": reference, "feedforward": ff, "signals": signal_table(names, arm)}
 

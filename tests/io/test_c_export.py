@@ -114,10 +114,11 @@ def test_generated_code_is_self_contained_c99(exports, arm):
 
 
 def test_operation_count_follows_the_matrices(exports, arm):
-    # current-form LQG: C, D, M, K, A, B products of n = n_x states, p = 2 outputs
-    n, p = arm.n_x, 2
+    # current-form LQG in its state-space form: C (2, n), D (2, v), A (n, n), B (n, v) on
+    # its n = n_x states and v = 2 sensors + 4 references + 2 applied + 2 previous torques
+    n, v = arm.n_x, 10
     ops = exports["lqg_current", "double"].operations
-    assert ops["mul"] == p * n + p * 2 + n * p + 2 * n + n * n + n * 2
+    assert ops["mul"] == 2 * n + 2 * v + n * n + n * v
     # comparisons: the finite checks of y (4), ref (6), the command and the torque (2 + 2)
     assert exports["pd", "float"].operations == {"mul": 4, "add": 6, "div": 0, "cmp": 14,
                                                 "trig": 0, "flops": 10}
@@ -192,7 +193,8 @@ def test_delayed_wrapper_exports_as_the_same_law(arm, controllers, tmp_path):
     # Delayed(c, 1) of an LQR runs the law of c one sample late: the Kw = 0 form of c
     late = fc.Delayed(controllers["lqr_integral"], 1)
     ex = export_c(late, tmp_path, name="late", arm=arm)
-    assert ex.state_size == 8 and "w[2]" in ex.header.read_text()
+    # tau_prev, xi = (int_phi, int_beta, tau1_pending, tau2_pending); the fault counts apart
+    assert ex.state_size == 8 and "xi[4]" in ex.header.read_text()
     man = MANEUVER
     a = fc.simulate(arm, late, man, 0.2, TS)
     b = fc.simulate(arm, ex.controller, man, 0.2, TS)
@@ -274,8 +276,14 @@ def test_a_fault_resets_the_state_as_init_does(limited, kind):
     _, faults, states = _run_with_burst(cc, np.nan, "y", n=21)
     assert faults[-1] == 1
     start = 0
-    for field_name, size in ex.state_fields:  # tau_prev, w: the held torque; fault: counted
-        if field_name not in ("tau_prev", "w", "fault"):
+    names = tuple(ex.controller.lti().system.state_labels)
+    held = [i for i, s in enumerate(names) if s in ("tau1_pending", "tau2_pending")]
+    for field_name, size in ex.state_fields:  # tau_prev: the held torque; fault: counted
+        if field_name == "xi":  # as init, but for the pending torque: the held torque
+            got, want = states[-1][start:start + size], fresh[start:start + size].copy()
+            want[held] = states[-1][:2][:len(held)]
+            assert np.array_equal(got, want)
+        elif field_name not in ("tau_prev", "fault"):
             assert np.array_equal(states[-1][start:start + size], fresh[start:start + size])
         start += size
     assert np.array_equal(states[-1][:2], states[-2][:2])  # tau_prev: the held torque

@@ -42,25 +42,97 @@ def test_controller_from_a_design_keeps_pose_weights_and_ki(tmp_path, arm, desig
     assert again.read_text() == path.read_text()
 
 
+def _named(d):
+    return np.array(d["data"], dtype=float).reshape(len(d["rows"]), len(d["cols"]))
+
+
+class _Firmware:
+    """The law a gains file states, run from the file alone (its law section's matrices,
+    its reference rows and its feedforward formula): what a firmware engineer writes."""
+
+    ROWS = {"phi_ref": (0, 1), "beta_ref": (1, 1), "dphi_ref": (2, 1), "dbeta_ref": (3, 1)}
+
+    def __init__(self, doc):
+        m, self.doc = doc["law"]["matrices"], doc
+        g = m["gains"]
+        self.A, self.B, self.C, self.D = (_named(g[k]) for k in "ABCD")
+        self.inputs, self.measured = m["inputs"], doc["law"]["measured"]
+        self.y0, self.r0, self.u0 = (np.array(m[k], dtype=float) for k in ("y0", "r0", "u0"))
+        self.d = np.array(m.get("output_offset", self.u0), dtype=float)
+        self.b = np.array(m.get("state_offset", np.zeros(len(self.A))), dtype=float)
+        self.W = _named(m["antiwindup"]) if "antiwindup" in m else np.zeros((len(self.A), 2))
+        self.xi = np.array(m.get("initial_offset", np.zeros(len(self.A))), dtype=float)
+        self.start = _named(m["initial_map"])
+        self.tau_prev = self.u0.copy()
+
+    def init_measured(self, y):
+        """The state from the first reading, as the law section's initial_state says."""
+        self.xi = self.xi + self.start @ (y - self.y0)
+
+    def _ff(self, r):
+        k = self.doc["feedforward"]["constants"]
+        dd = r[1] - r[0]
+        cd, sd = k["a"] * np.cos(dd), k["a"] * np.sin(dd)
+        ff2 = k["I2"] * r[5] + cd * r[4] + sd * r[2] ** 2
+        return np.array([ff2 + k["I1"] * r[4] + cd * r[5] - sd * r[3] ** 2, ff2])
+
+    def step(self, y, r):
+        v, yi, ri = np.zeros(len(self.inputs)), iter(y - self.y0), iter(self.r0)
+        for j, s in enumerate(self.inputs):
+            if s in self.measured:
+                v[j] = next(yi)
+            elif s in self.ROWS:
+                v[j] = r[self.ROWS[s][0]] - next(ri)
+            elif s in ("tau1_ff", "tau2_ff"):
+                v[j] = self._ff(r)[int(s[3]) - 1]
+            elif s in ("tau1_prev", "tau2_prev"):
+                v[j] = self.tau_prev[int(s[3]) - 1] - self.u0[int(s[3]) - 1]
+        tau = self.d + self.C @ self.xi + self.D @ v  # no limit given: no clip
+        for j, s in enumerate(self.inputs):
+            if s in ("tau1", "tau2"):
+                v[j] = tau[int(s[3]) - 1] - self.u0[int(s[3]) - 1]
+        self.xi = self.A @ self.xi + self.B @ v + self.b
+        self.tau_prev = tau
+        return tau
+
+
+def _run_from_file(doc, arm, ctrl, sensors=None):
+    """Torques of the file's law against the controller's own, on the controller's run."""
+    res = fc.simulate(arm, ctrl, fc.Maneuver(start=(0.3, 0.1), end=(0.5, 0.3), duration=0.2),
+                      0.3, 0.01)
+    fw = _Firmware(doc)
+    read = fc.design.sensors.measurement_function(arm, tuple(doc["law"]["measured"]))
+    got = []
+    fw.init_measured(read(res.x[0], fw.tau_prev))
+    for i, t in enumerate(res.t[:-1]):
+        got.append(fw.step(read(res.x[i], fw.tau_prev), np.concatenate(res.maneuver(t))))
+    return np.array(got), res.tau[:-1]
+
+
 def test_law_signals_reference_and_feedforward_are_stated(tmp_path, arm, design):
-    doc = json.loads(save_gains(tmp_path / "l.json", design.controller(feedforward="rigid"),
-                                arm=arm).read_text())
+    ctrl = design.controller(feedforward="rigid")
+    doc = json.loads(save_gains(tmp_path / "l.json", ctrl, arm=arm).read_text())
     steps = doc["law"]["steps"]
     order = [next(i for i, s in enumerate(steps) if s.startswith(p))
-             for p in ("x_ref", "e = x - x_ref", "tau = u0 - K e - Ki z + tau_ff",
-                       "tau = saturate", "z = z + T", "tau_prev = tau")]
+             for p in ("v = (measured - y0", "tau = d + C xi + D v", "tau = saturate",
+                       "xi = A xi + B v")]
     assert order == sorted(order)
     assert doc["law"]["measured"] == list(arm.state_names)
+    assert doc["law"]["matrices"]["gains"]["A"]["rows"] == ["int_phi", "int_beta"]
     sig = doc["signals"]
     assert sig["U1_2"]["unit"] == "m" and f"link 1 at node 2, {arm.l1:.6g} m from the root" in \
         sig["U1_2"]["meaning"]
     assert sig["dU2_1"]["unit"] == "m/s" and sig["int_phi"]["unit"] == "rad s"
     assert sig["ddbeta_ref"]["unit"] == "rad/s^2" and sig["tau2"]["unit"] == "N m"
+    assert sig["tau1_ff"]["unit"] == "N m"
     assert all(name in sig for name in doc["gains"]["K"]["cols"])
     ff = doc["feedforward"]
     assert ff["type"] == "rigid" and ff["constants"] == rigid_feedforward_constants(arm)
     assert doc["reference"]["signals"][:2] == ["phi_ref", "beta_ref"]
     assert doc["sample_time"] == 0.01
+    got, want = _run_from_file(doc, arm, ctrl)  # the file alone gives the controller's torques
+    assert np.abs(want).max() > 1e-3
+    assert np.allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
 
 
 def test_stability_verdict_is_the_closed_loop_eigenvalues(tmp_path, arm, design):
@@ -85,14 +157,20 @@ def test_lqg_states_its_estimator_updates_and_encoder_scaling(tmp_path, arm):
     c = fc.design_lqg(sys, lqr, sensors=sensors, sample_time=0.01, Qn=1e-3)
     doc = json.loads(save_gains(tmp_path / "g.json", c, arm=arm).read_text())
     steps = doc["law"]["steps"]
-    assert steps[1].startswith("e = (y - y0) - C (xp - x0) - D (tau_prev - u0)")
-    assert steps[2].startswith("xf = xp + M e") and steps[-2].startswith("xp = x0 + A (xf")
+    assert "the sensors are read while tau_prev is applied" in steps[0]
+    assert steps[-1] == "tau_prev = tau" and doc["law"]["state"] == ["xi", "tau_prev"]
     assert doc["measurements"]["signals"] == ["phi", "gamma"]
     assert doc["measurements"]["scaling"]["gamma"]["counts_to_rad"] == sensors.quantization
     assert doc["design"]["pose"] == pytest.approx([0.2, 0.1]) and \
         doc["design"]["weights"]["type"] == "LQRWeights"
     assert doc["stability"]["verdict"] == "stable"
     assert load_gains(tmp_path / "g.json").controller == c
+    exact = fc.design_lqg(sys, lqr, sensors=fc.Sensors(), sample_time=0.01, Qn=1e-3,
+                          Rn=1e-8 * np.eye(2))
+    doc = json.loads(save_gains(tmp_path / "e.json", exact, arm=arm).read_text())
+    got, want = _run_from_file(doc, arm, exact)  # the file alone gives the LQG's torques
+    assert np.abs(want).max() > 1e-3
+    assert np.allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
 
 
 def test_version_1_files_keep_loading(tmp_path, arm, design):
