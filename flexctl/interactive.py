@@ -39,9 +39,10 @@ from .design.certify import (
     Uncertainty,
     certify,
 )
-from .design.laws import close_loop, linear_law, plant_model
+from .design.laws import close_loop, plant_model
 from .design.lqg import design_lqg
 from .design.lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
+from .design.lti import linear_law
 from .design.margins import pole_damping
 from .design.sensors import Sensors
 from .design.shaping import design_shaper

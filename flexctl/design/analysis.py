@@ -53,7 +53,8 @@ from ..model.linearization import linearize
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Delayed
 from .hinf import level_crossings, linf_norm, loop_crossings, merge_crossovers, sigma_max
-from .laws import LinearLaw, close_loop, linear_law, plant_model
+from .laws import LinearLaw, close_loop, plant_model
+from .lti import linear_law
 from .margins import (
     FrequencyResponse,
     LoopMargins,

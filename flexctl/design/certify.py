@@ -29,7 +29,7 @@ from ..model.arm import FlexibleArm
 from ..model.parameters import ArmParameters
 from ..sim.controllers import PD, Controller, Delayed
 from .analysis import analyze, design_pose
-from .laws import linear_law
+from .lti import linear_law
 from .margins import pole_damping
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -1,21 +1,17 @@
-"""Control laws as linear systems, and the loop they close with the arm's linear model.
+"""The loop a control law closes with the arm's linear model.
 
-:func:`linear_law` writes each controller kind as ``u_c = K(y, u_a)`` (:class:`LinearLaw`):
-from the signals it measures ``y`` and the torque applied to the plant ``u_a`` (which an
-estimator uses) to the torque it computes. :func:`plant_model` is the arm's (or a linear
-model's) map from torque to those signals, on the zero-order-hold model for a sampled law,
-and :func:`close_loop` closes ``u = u_c + du``, ``y_m = y + dy`` in closed form. A
-controller kind joins :func:`flexctl.analyze` by defining ``linear_law(model)`` (given
-the arm or linear model analysed), as :class:`~flexctl.LQRController`,
-:class:`~flexctl.LQGController` and :class:`~flexctl.design.lti.LTIController` do, or by
-registering in :data:`LAWS` (the PD of :mod:`flexctl.sim`, which cannot import this).
+:class:`LinearLaw` is the loop view of a law, ``u_c = K(y, u_a)``: from the signals it
+measures ``y`` and the torque applied to the plant ``u_a`` (which an estimator uses) to the
+torque it computes; every linear kind's comes from its one state-space form
+(:meth:`flexctl.LTIController.linear_law`, through :func:`flexctl.design.lti.linear_law`).
+:func:`plant_model` is the arm's (or a linear model's) map from torque to those signals,
+on the zero-order-hold model for a sampled law, and :func:`close_loop` closes
+``u = u_c + du``, ``y_m = y + dy`` in closed form.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import control as ct
 import numpy as np
@@ -23,10 +19,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import linearize
-from ..sim.controllers import PD, Controller
 
-__all__ = ["LinearLaw", "LAWS", "linear_law", "plant_model", "close_loop", "static_law",
-           "check_states", "pending_torque", "state_names"]
+__all__ = ["LinearLaw", "plant_model", "close_loop", "check_states", "state_names"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,22 +85,6 @@ class LinearLaw:
         return ct.ss(A, B, C, np.zeros((2, p)), dt=self.dt)
 
 
-def static_law(D: np.ndarray, measured, dt) -> LinearLaw:
-    p = D.shape[1]
-    z = np.zeros
-    return LinearLaw(z((0, 0)), z((0, p)), z((0, 2)), z((2, 0)), D, z((2, 2)), dt,
-                     tuple(measured))
-
-
-def _pd_law(states: tuple[str, ...], c: PD) -> LinearLaw:
-    # tau = -Kp theta - Kd dtheta on (phi, beta) or (phi, gamma): the motor PD's feedthrough
-    # (gamma depends on tau2) is the plant's D, solved by the interconnection as in PD._law
-    names = ("phi", "beta", "dphi", "dbeta") if c.joint2 == "beta" else (
-        "phi", "gamma", "dphi", "dgamma")
-    D = -np.array([[c.kp[0], 0, c.kd[0], 0], [0, c.kp[1], 0, c.kd[1]]])
-    return static_law(D, names, c.sample_time)
-
-
 def state_names(model) -> tuple[str, ...]:
     """The state names of an arm, a named linear model, or the names themselves."""
     if isinstance(model, FlexibleArm):
@@ -120,39 +98,6 @@ def check_states(what: str, mine: tuple[str, ...], states: tuple[str, ...]) -> N
     if tuple(mine) != tuple(states):
         raise ParameterError(f"{what} was designed for {len(mine)} states {tuple(mine)[:3]}...; "
                              f"the model has {len(states)} {tuple(states)[:3]}...")
-
-
-def pending_torque(c) -> np.ndarray:
-    """``Du = -Kw``: a law designed for a computation delay feeds back the pending torque."""
-    Kw = getattr(c, "Kw", None)
-    return np.zeros((2, 2)) if Kw is None else -np.asarray(Kw, dtype=float)
-
-
-#: Controller class -> function (state names, controller) -> LinearLaw. Other kinds
-#: register here (or define a method ``linear_law(model)``).
-LAWS: dict[type, Callable[[tuple[str, ...], Any], LinearLaw]] = {
-    PD: _pd_law}
-
-
-def linear_law(states: tuple[str, ...] | FlexibleArm, controller: Controller) -> LinearLaw:
-    """The :class:`LinearLaw` of a controller on a model with these state names.
-
-    Parameters
-    ----------
-    states : tuple of str, FlexibleArm or control.StateSpace
-        The plant's state names, or the arm or linear model they come from.
-    controller : Controller
-        A kind of :data:`LAWS`, or one with a method ``linear_law(model)`` (given what was
-        passed here).
-    """
-    own = getattr(controller, "linear_law", None)
-    if callable(own):
-        return own(states)
-    for cls, fn in LAWS.items():
-        if isinstance(controller, cls):
-            return fn(state_names(states), controller)
-    raise ParameterError(f"no linear model of controller kind {type(controller).__name__!r} "
-                         f"for analyze: it has no linear_law(model) method")
 
 
 def _measure(sys: ct.StateSpace, measured: tuple[str, ...]) -> ct.StateSpace:

@@ -28,7 +28,6 @@ from ..errors import ParameterError, StabilityWarning
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
 from ..sim.linear import CompiledLaw, gravity_state
-from .laws import LinearLaw, check_states, state_names
 from .lti import LTIController
 from .observers import (
     check_observability,
@@ -452,12 +451,6 @@ class LQGController(Controller):
         if not {"phi", "beta"} <= set(o.states):
             return None
         return float(o.x0[o.states.index("phi")]), float(o.x0[o.states.index("beta")])
-
-    def linear_law(self, model) -> LinearLaw:
-        """The loop view for :func:`flexctl.analyze` on ``model`` (an arm or linear model
-        whose states are the estimator's): :meth:`lti`'s."""
-        check_states("the LQG", self.observer.states, state_names(model))
-        return self.lti().linear_law(model)
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
         """The compiled form: :meth:`lti`'s (``None`` on an arm with other states)."""

@@ -43,24 +43,22 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import control as ct
 import numpy as np
 
 from ..errors import ParameterError
+from ..model.arm import FlexibleArm
 from ..model.linearization import DERIVED_OUTPUTS, output_names
-from ..sim.controllers import Controller, as_pair
+from ..sim.controllers import PD, Controller, as_pair
+from ..sim.linear import CompiledLaw, gravity_features, gravity_state, reference_vector
 from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
 from .signals import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
 
-if TYPE_CHECKING:  # pragma: no cover
-    from ..model.arm import FlexibleArm
-    from ..sim.linear import CompiledLaw
-
-__all__ = ["LTIController", "REFERENCE_ROWS", "REFERENCE_FEATURES", "PREVIOUS_TORQUES", "TORQUES",
-           "EXCESS", "measurement_matrices"]
+__all__ = ["LTIController", "law_of", "linear_law", "pd_lti", "REFERENCE_ROWS",
+           "REFERENCE_FEATURES", "PREVIOUS_TORQUES", "TORQUES", "EXCESS", "measurement_matrices"]
 
 #: Output names of every controller: the joint torques in N m.
 TORQUES = ("tau1", "tau2")
@@ -506,8 +504,6 @@ class LTIController(Controller):
 
     def _features(self, arm, ref) -> np.ndarray:
         """The six :data:`REFERENCE_FEATURES` at ``ref`` (those the law reads; zeros else)."""
-        from ..sim.linear import gravity_features, reference_vector
-
         f = np.zeros(6)
         want = {j for _, j in self._if}
         if want & {0, 1}:
@@ -570,8 +566,6 @@ class LTIController(Controller):
         ``None`` when a measured signal is not linear in the state (the tip position):
         the simulation then runs the law on the scipy path.
         """
-        from ..sim.linear import CompiledLaw
-
         self._check_arm(arm)
         Cy, Dt = measurement_matrices(arm, self.measured)
         if Cy is None:
@@ -811,3 +805,99 @@ class LTIController(Controller):
         ff = "" if self.feedforward == "none" else f", feedforward={self.feedforward!r}"
         return (f"LTIController({self.name!r}, {self.order} states, inputs "
                 f"{self.inputs}, {ts}{ff})")
+
+
+def _gamma_feedthrough(model) -> float:
+    """d gamma / d tau2 (rad/(N m)) of an arm or of a linear model that outputs gamma."""
+    if isinstance(model, FlexibleArm):
+        return float(model.gamma_feedthrough)
+    if isinstance(model, ct.StateSpace) and "gamma" in tuple(model.output_labels):
+        i = tuple(model.output_labels).index("gamma")
+        return float(np.asarray(model.D)[i, 1])
+    raise ParameterError("a sampled PD on the joint-2 motor angle needs the arm (or a linear "
+                         "model with the output gamma): its encoder reads the torque of the "
+                         "last interval through the tip slope")
+
+
+def pd_lti(c: PD, model: FlexibleArm | ct.StateSpace | None = None) -> LTIController:
+    r"""The PD as a state-space law on its encoders: the one form its views derive from.
+
+    ``tau = Kp (theta_ref - theta) + Kd (dtheta_ref - dtheta)`` on ``(phi, beta)`` or, with
+    ``joint2="motor"``, on ``(phi, gamma)`` against ``gamma_ref``, a static law. Continuous,
+    the law's algebraic loop through ``gamma``'s dependence on ``tau2`` is solved as the
+    PD solves it. Sampled, the encoder reads ``gamma`` while the torque of the last
+    interval is applied, so the law reads ``tau2_prev`` too: with ``f = d gamma / d tau2``,
+
+    .. math:: \tau_2 = \frac{K_{p2} (\gamma_{ref} - \gamma + f \tau_{2,prev})
+              + K_{d2} (\dot\gamma_{ref} - \dot\gamma)}{1 + K_{p2} f},
+
+    the PD's own law at the torque it applies. Under gravity (``model`` an arm) the law
+    adds the reference pose's holding torque and what its static deflection changes in
+    the readings, from the gravity features.
+
+    Parameters
+    ----------
+    c : PD
+    model : FlexibleArm or control.StateSpace, optional
+        Needed by a sampled motor-angle PD (``f``) and under gravity.
+    """
+    kp, kd = np.asarray(c.kp), np.asarray(c.kd)
+    motor = c.joint2 == "motor"
+    j2 = "gamma" if motor else "beta"
+    measured = ["phi", j2, "dphi", f"d{j2}"]
+    refs = ["phi_ref", f"{j2}_ref", "dphi_ref", f"d{j2}_ref"]
+    Kp, Kd = np.diag(kp), np.diag(kd)
+    D = np.hstack((-Kp, -Kd, Kp, Kd))
+    inputs = measured + refs
+    if motor and c.sample_time is not None:
+        f = _gamma_feedthrough(model)
+        D[1] /= 1.0 + kp[1] * f
+        D = np.hstack((D, [[0.0], [kp[1] * f / (1.0 + kp[1] * f)]]))
+        inputs.append("tau2_prev")
+    if isinstance(model, FlexibleArm) and model.g != 0.0:
+        K = c.state_feedback(model)[0]
+        Dg = np.hstack((np.eye(2), np.zeros((2, 2)))) + K @ gravity_state(model)
+        D = np.hstack((D, Dg))
+        inputs += ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"]
+    sys = ct.ss(np.zeros((0, 0)), np.zeros((0, len(inputs))), np.zeros((2, 0)), D,
+                dt=0 if c.sample_time is None else c.sample_time, inputs=inputs,
+                outputs=list(TORQUES))
+    return LTIController(sys, name="pd")
+
+
+def law_of(controller: Controller, model: FlexibleArm | ct.StateSpace | None = None
+           ) -> LTIController | None:
+    """The one state-space law of a linear controller, or ``None`` (an MPC, a shaper).
+
+    A PD's is :func:`pd_lti`; every other linear kind gives its own through ``lti(arm)``.
+    Each view of a law (the loop :func:`flexctl.analyze` closes, the gains file's law
+    section, the C code) derives from what this returns.
+    """
+    if isinstance(controller, PD):
+        return pd_lti(controller, model)
+    own = getattr(controller, "lti", None)
+    if not callable(own):
+        return None
+    return own(model if isinstance(model, FlexibleArm) else None)
+
+
+def linear_law(model, controller: Controller) -> LinearLaw:
+    """The loop view (:class:`~flexctl.design.laws.LinearLaw`) of a controller on a model.
+
+    Parameters
+    ----------
+    model : FlexibleArm or control.StateSpace
+        The arm, or a named linear model, the law is analysed on.
+    controller : Controller
+        A linear kind (:func:`law_of`), or one with a method ``linear_law(model)`` (an
+        MPC: its unconstrained law).
+    """
+    law = law_of(controller, model)
+    if law is not None:
+        return law.linear_law(model)
+    own = getattr(controller, "linear_law", None)
+    if callable(own):
+        return own(model)
+    raise ParameterError(f"no linear model of controller kind {type(controller).__name__!r} "
+                         f"for analyze: it has no state-space form (lti) nor a "
+                         f"linear_law(model) method")

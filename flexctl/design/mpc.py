@@ -48,6 +48,7 @@ from ..model.linearization import INPUT_NAMES, linearize
 from ..sim.controllers import Controller, Reference, as_pair, check_sample_time, reference_state
 from .laws import LinearLaw
 from .lqg import LQGController, checked_matrix, design_lqg
+from .lti import linear_law
 from .riccati import check_detectable, solve_riccati
 from .sensors import Sensors
 from .state_feedback import (
@@ -385,7 +386,7 @@ class MPCController(Controller):
     def linear_law(self, model) -> LinearLaw:
         """The unconstrained law's linearisation for :func:`flexctl.analyze` (see
         :meth:`unconstrained`): what the analysis says holds while no limit is active."""
-        return self.unconstrained().linear_law(model)
+        return linear_law(model, self.unconstrained())
 
     def _qp(self) -> CondensedQP:
         qp = self.__dict__.get("_qp_cache")

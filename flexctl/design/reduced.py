@@ -180,28 +180,14 @@ class ReducedLQG(Controller):
         """(phi, beta) in rad of the design: the reference at the operating point."""
         return float(self.r0[0]), float(self.r0[1])
 
-    def lti(self) -> LTIController:
-        """The law in the common state-space form (:class:`flexctl.LTIController`)."""
+    def lti(self, arm: FlexibleArm | None = None) -> LTIController:
+        """The law in the common state-space form (:class:`flexctl.LTIController`); it reads
+        only its sensors, so it is the same on every arm."""
         sys = ct.ss(self.Ac, self.Bc, self.Cc, self.Dc, dt=self.sample_time,
                     inputs=list(self.sensors.outputs + REFERENCE_INPUTS),
                     outputs=list(TORQUES))
         return LTIController(sys, y0=self.y0, r0=self.r0, u0=self.u0, sensors=self.sensors,
                              pose=self.design_pose, name=self.kind)
-
-    def linear_law(self, arm: FlexibleArm):
-        """The law as a :class:`flexctl.design.analysis.LinearLaw` (for :func:`flexctl.analyze`)."""
-        return self.lti().linear_law(arm)
-
-    def law_description(self) -> dict[str, Any]:
-        """The ``law`` section of a gains file."""
-        return {"summary": "tau = u0 + Cc xi + Dc v, xi+ = Ac xi + Bc v (reduced LQG)",
-                "state": ["tau_prev", "xi"], "measured": list(self.sensors.outputs),
-                "steps": ["v = (y - y0, (phi_ref, beta_ref, dphi_ref, dbeta_ref) - r0)",
-                          "tau = u0 + Cc xi + Dc v", "tau = saturate(tau)",
-                          "xi = Ac xi + Bc v", "tau_prev = tau"],
-                "initial_state": "xi = 0, tau_prev = u0",
-                "notes": f"balanced truncation of a sampled LQG to {self.order} states; y is "
-                         "read while tau_prev is applied"}
 
     def on_arm(self, arm: FlexibleArm) -> ReducedLQG:
         """This law, checked to run on ``arm`` (it reads only its sensors, so it is unchanged)."""

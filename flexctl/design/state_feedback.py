@@ -36,7 +36,6 @@ from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
 from ..sim.linear import CompiledLaw, gravity_state
-from .laws import LinearLaw, check_states, state_names
 from .lti import LTIController
 from .riccati import check_detectable, solve_riccati
 from .signals import (
@@ -876,12 +875,6 @@ class LQRController(Controller):
                              antiwindup=W if nz and self.antiwindup else None,
                              initial_offset=np.concatenate((Z(nz), self.u0)) if delayed else None,
                              pose=self.design_pose, name="lqr")
-
-    def linear_law(self, model) -> LinearLaw:
-        """The loop view for :func:`flexctl.analyze` on ``model`` (an arm or linear model
-        whose states are the gain's): :meth:`lti`'s."""
-        check_states("the LQR gain", self.state_labels, state_names(model))
-        return self.lti().linear_law(model)
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
         """The compiled form: :meth:`lti`'s (``None`` on an arm with other states)."""

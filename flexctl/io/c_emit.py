@@ -138,6 +138,29 @@ class Code:
         self.ops["mul"] += r * c
         self.ops["add"] += r * (c - 1) + (0 if op == "=" else r)
 
+    def terms(self, out: str, M: np.ndarray, vec: str, op: str = "+=") -> None:
+        """``out[i] op sum_j M[i][j] vec[j]`` written out over the nonzero entries only
+        (a sparse gain: a PD's, a selection), each a literal."""
+        M = np.asarray(M, dtype=float)
+        for i, row in enumerate(M):
+            nz = [j for j in range(row.size) if row[j] != 0.0]
+            if not nz:
+                if op == "=":
+                    self.line(f"{out}[{i}] = 0;")
+                continue
+            expr = " + ".join(f"{self.lit(row[j])} * {vec}[{j}]" for j in nz)
+            self.line(f"{out}[{i}] {op} {expr};")
+            self.ops["mul"] += len(nz)
+            self.ops["add"] += len(nz) - 1 + (0 if op == "=" else 1)
+
+    def product(self, out: str, M: np.ndarray, cname: str, vec: str, op: str = "=") -> None:
+        """:meth:`matvec` for a dense ``M``, :meth:`terms` for one at most half full."""
+        M = np.asarray(M, dtype=float)
+        if M.size and np.count_nonzero(M) <= M.size // 2:
+            self.terms(out, M, vec, op)
+        else:
+            self.matvec(out, M, cname, vec, op)
+
     def count(self, **kw: int) -> None:
         for k, v in kw.items():
             self.ops[k] += v

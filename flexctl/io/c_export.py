@@ -30,10 +30,10 @@ import numpy as np
 
 from ..design.lqg import LQGController
 from ..design.lqr import LQRController, rigid_feedforward_constants
-from ..design.lti import REFERENCE_ROWS, LTIController
+from ..design.lti import REFERENCE_ROWS, LTIController, law_of
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
-from ..sim.controllers import PD, Controller, as_pair
+from ..sim.controllers import Controller, as_pair
 from ..sim.maneuver import Maneuver
 from .c_emit import (
     Code,
@@ -66,31 +66,6 @@ def _undelay(controller: Controller) -> Controller:
     raise ParameterError(f"no C export for a {controller.delay}-sample delay of a "
                          f"{getattr(inner, 'kind', '?')} controller; exportable: one sample of "
                          f"an lqr or lqg (or design for the delay: design_lqr(..., delay=1))")
-
-
-def _pd(code: Code, c: PD, arm: FlexibleArm | None) -> tuple[tuple[str, ...], list[str]]:
-    kp = (code.lit(v, f"kp[{i}]") for i, v in enumerate(c.kp))
-    kd = (code.lit(v, f"kd[{i}]") for i, v in enumerate(c.kd))
-    (kp1, kp2), (kd1, kd2) = kp, kd
-    code.line(f"tau[0] = {kp1} * (ref[0] - y[0]) + {kd1} * (ref[2] - y[2]);")
-    code.count(mul=2, add=3)
-    if c.joint2 == "beta":
-        code.line(f"tau[1] = {kp2} * (ref[1] - y[1]) + {kd2} * (ref[3] - y[3]);")
-        code.count(mul=2, add=3)
-        return ("phi", "beta", "dphi", "dbeta"), []
-    if arm is None:
-        raise ParameterError("a PD on the joint-2 motor angle needs the arm (its tip-slope "
-                             "stiffness k_slope) to be exported")
-    if arm.gamma_feedthrough == 0.0:  # a housing inertia: link 1's tip slope is a state
-        code.line(f"tau[1] = {kp2} * (ref[1] - ref[0] - y[1]) + {kd2} * (ref[3] - ref[2] - y[3]);")
-        code.count(mul=2, add=5)
-        return ("phi", "gamma", "dphi", "dgamma"), []
-    k = code.lit(arm.k_slope, "the arm's k_slope")
-    code.line(f"g0 = y[1] - s->tau_prev[1] / {k};  /* motor angle at zero torque */")
-    code.line(f"tau[1] = ({kp2} * (ref[1] - ref[0] - g0) + {kd2} * (ref[3] - ref[2] - y[3]))"
-              f" / (({code.lit(1.0)}) + {kp2} / {k});")
-    code.count(mul=2, add=7, div=3)
-    return ("phi", "gamma", "dphi", "dgamma"), ["g0"]
 
 
 def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str | None = "tau"
@@ -174,8 +149,8 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
     for i in range(2):
         code.line(f"tau[{i}] = {code.lit(out0[i])};")
     if k:
-        code.matvec("tau", C, "C", "s->xi", "+=")
-    code.matvec("tau", D, "D", "v", "+=")
+        code.product("tau", C, "C", "s->xi", "+=")
+    code.product("tau", D, "D", "v", "+=")
     if c.feedforward == "rigid":
         code.line("tau[0] += ff1;")
         code.line("tau[1] += ff2;")
@@ -192,8 +167,8 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
             code.line(f"v[{j}] = tau[{i}] - {code.lit(c.u0[i])};  /* {comment_text(s)} applied */")
             code.count(add=1)
     if k:
-        code.matvec("xn", A, "A", "s->xi", "=")
-        code.matvec("xn", B, "B", "v", "+=")
+        code.product("xn", A, "A", "s->xi", "=")
+        code.product("xn", B, "B", "v", "+=")
         if np.any(b):
             bc = code.const("B0", b)
             code.line(f"for (i = 0; i < {k}; ++i) xn[i] += {bc}[i];  /* the state map's "
@@ -203,7 +178,7 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
             code.line("u[0] -= tau[0];")
             code.line("u[1] -= tau[1];")
             code.count(add=2)
-            code.matvec("xn", W, "W", "u", "+=")
+            code.product("xn", W, "W", "u", "+=")
         code.line("memcpy(s->xi, xn, sizeof xn);")
     return measured, f" ({k} states)"
 
@@ -356,34 +331,32 @@ def export_c(
         raise ParameterError(f"the {kind} controller is continuous: C code runs at a sample "
                              f"rate, so design it with a sample time (sample_time=..., or "
                              f"--sample-time on the command line)")
-    lti = None
-    if not isinstance(controller, PD):
-        if not callable(getattr(controller, "lti", None)):
-            raise ParameterError(f"no C export for controller kind {kind!r}; exportable: pd, "
-                                 f"mpc and every law with a state-space form (lqr, lqg, lti, "
-                                 f"reduced_lqg)")
-        if arm is not None and hasattr(controller, "initial_state"):
-            controller.initial_state(arm, arm.pose_state())  # refuses another arm's law
-        lti = controller.lti()
-        if torque_limit is None:  # the law's own limit, as it runs in Python
-            torque_limit = lti.torque_limit
+    if arm is not None and hasattr(controller, "initial_state"):
+        controller.initial_state(arm, arm.pose_state())  # refuses another arm's law
+    if arm is not None and arm.g != 0.0:
+        raise ParameterError("under gravity (arm.params.gravity > 0) the laws add the holding "
+                             "torque of the reference pose, which the C export does not "
+                             "generate; export for the horizontal arm")
+    lti = law_of(controller, arm)
+    if lti is None:
+        raise ParameterError(f"no C export for controller kind {kind!r}; exportable: mpc and "
+                             f"every law with a state-space form (pd, lqr, lqg, lti, "
+                             f"reduced_lqg)")
+    if torque_limit is None:  # the law's own limit, as it runs in Python
+        torque_limit = lti.torque_limit
     limit = None if torque_limit is None else as_pair("torque_limit", torque_limit)
     if limit is not None and not np.all(limit > 0):  # NaN fails too
         raise ParameterError(f"torque_limit must be > 0; got {[float(v) for v in limit]}")
     if limit is not None:
         for i, v in enumerate(limit):
             literal(v, real, f"torque_limit[{i}]")
-    if arm is not None and hasattr(controller, "initial_state"):
-        controller.initial_state(arm, arm.pose_state())  # refuses a controller of another arm
-    if arm is not None and arm.g != 0.0:
-        raise ParameterError("under gravity (arm.params.gravity > 0) the laws add the holding "
-                             "torque of the reference pose, which the C export does not "
-                             "generate; export for the horizontal arm")
     directory = Path(directory)
     paths = _output_paths(directory, name, force)
 
     code = Code(name, real)
-    measured, form, state, locals_, u0 = _emit_law(code, controller, lti, arm, limit)
+    state = [("tau_prev", 2, "torque returned by the last step, N m")]
+    locals_: list[str] = []
+    measured, form = _state_space(code, lti, state, locals_, limit, arm)
     code.line("s->tau_prev[0] = tau[0];")
     code.line("s->tau_prev[1] = tau[1];")
     state.append(("fault", 2, "[0]: 1 if the last step faulted, else 0; [1]: faulted steps "
@@ -403,14 +376,10 @@ def export_c(
                               antiwindup=bool(getattr(controller, "antiwindup", False)))
     header = header_text(name, real, comment, state, measured, limit, counts, T)
     init = ["    memset(s, 0, sizeof *s);",
-            f"    s->tau_prev[0] = {code.lit(u0[0])};",
-            f"    s->tau_prev[1] = {code.lit(u0[1])};"]
-    init_measured = [f"    {name}_init(s);"]
-    pending: list[str] = []
-    if lti is not None:
-        init += _state_space_init(code, lti)
-        init_measured = _state_space_start(code, lti) or init_measured
-        pending = _pending_states(lti)
+            f"    s->tau_prev[0] = {code.lit(lti.u0[0])};",
+            f"    s->tau_prev[1] = {code.lit(lti.u0[1])};"] + _state_space_init(code, lti)
+    init_measured = _state_space_start(code, lti) or [f"    {name}_init(s);"]
+    pending = _pending_states(lti)
     src_text = _source_text(code, name, real, src, init, init_measured, locals_, checked,
                             limit is not None, pending)
     if "memcpy" not in src_text and "memset" not in src_text:  # pragma: no cover
@@ -441,22 +410,6 @@ def _output_paths(directory: Path, name: str, force: bool) -> tuple[Path, Path]:
         for p in paths:
             check_writable(p)
     return paths
-
-
-def _emit_law(code: Code, controller: Controller, lti: LTIController | None,
-              arm: FlexibleArm | None, limit: np.ndarray | None):
-    """The law's step into ``code``: returns the measured signals, a form note for the
-    header, the state fields ``(name, size, meaning)``, the step's local variables and the
-    torque at the design pose ``u0``. A PD is written as its two gains; every other law
-    through its state-space form."""
-    locals_: list[str] = []
-    state = [("tau_prev", 2, "torque returned by the last step, N m")]
-    if lti is None:
-        measured, extra = _pd(code, controller, arm)
-        saturate(code, limit)
-        return measured, "", state, locals_ + extra, np.zeros(2)
-    measured, form = _state_space(code, lti, state, locals_, limit, arm)
-    return measured, form, state, locals_, lti.u0
 
 
 def _source_text(code: Code, name: str, real: str, src: str, init: list[str],

@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..design.lqr import rigid_feedforward_constants
+from ..design.lti import law_of
+from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..sim.controllers import Controller
 
@@ -129,24 +131,6 @@ def signal_table(names, arm: FlexibleArm | None = None) -> dict[str, dict[str, s
     return {n: describe_signal(n, arm) for n in dict.fromkeys(names)}
 
 
-def _pd_law(c) -> dict[str, Any]:
-    if c.joint2 == "beta":
-        y, ref2 = ["phi", "beta", "dphi", "dbeta"], "beta_ref"
-        steps = ["tau1 = Kp[0] (phi_ref - phi) + Kd[0] (dphi_ref - dphi)",
-                 "tau2 = Kp[1] (beta_ref - beta) + Kd[1] (dbeta_ref - dbeta)"]
-    else:
-        y, ref2 = ["phi", "gamma", "dphi", "dgamma"], "beta_ref - phi_ref"
-        steps = ["tau1 = Kp[0] (phi_ref - phi) + Kd[0] (dphi_ref - dphi)",
-                 "g0 = gamma - tau_prev[1] / k_slope  (motor angle at zero torque: the "
-                 "encoder was read while tau_prev was applied)",
-                 "tau2 = (Kp[1] (beta_ref - phi_ref - g0) + Kd[1] (dbeta_ref - dphi_ref - "
-                 "dgamma)) / (1 + Kp[1] / k_slope)  (gamma's dependence on tau2 solved "
-                 "exactly)"]
-    return {"summary": "tau = Kp (theta_ref - theta) + Kd (dtheta_ref - dtheta)",
-            "state": ["tau_prev"], "measured": y, "steps": steps,
-            "notes": f"joint 2 feeds back {c.joint2} against {ref2}"}
-
-
 def _measurements(c, law: dict[str, Any]) -> dict[str, Any]:
     sensors = getattr(c, "sensors", None)
     out: dict[str, Any] = {"signals": list(law["measured"])}
@@ -175,13 +159,15 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
         ``signals`` (unit and meaning of every name used).
     """
     kind = getattr(controller, "kind", "")
-    lti = None
-    if kind == "pd":
-        law = _pd_law(controller)
-    elif callable(getattr(controller, "lti", None)):
+    try:
+        lti = law_of(controller, arm)
+    except ParameterError as exc:  # a law that needs the arm to be stated (a sampled motor PD)
+        lti, why = None, str(exc)
+    else:
+        why = "no law description for this kind"
+    if lti is not None:
         # every linear law in words from its one state-space form, with the matrices the
         # words name (a state-space law's file holds them as its gains already)
-        lti = controller.lti()
         law = lti.law_description()
         if kind != "lti":
             law["matrices"] = {k: v for k, v in lti.to_dict().items()
@@ -190,7 +176,7 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
         law = controller.law_description()
     else:
         law = {"summary": f"{kind} controller", "state": [], "measured": [], "steps": [],
-               "notes": "no law description for this kind"}
+               "notes": why}
     target = getattr(controller, "target", None)
     reference = {"signals": list(REFERENCE_SIGNALS),
                  "source": "a Maneuver sampled at each sample instant t_k = k T" if

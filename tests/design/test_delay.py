@@ -65,7 +65,9 @@ def test_delayed_lqr_reaches_the_paper_target_on_the_nonlinear_arm(arm, tmp_path
     assert np.any(res.tau[:10] != 0.0)
     g = fc.load_gains(fc.save_gains(tmp_path / "d.json", c, arm=arm))
     assert g.controller == c and g.gains["Kw"].shape == (2, 2)
-    assert g.sections["law"]["steps"][0].startswith("tau = saturate(w)")
+    law = g.sections["law"]  # the output is the pending torque w, computed a sample before
+    assert law["matrices"]["gains"]["C"]["cols"][-2:] == ["tau1_pending", "tau2_pending"]
+    assert "tau1" in law["matrices"]["inputs"]  # w+ = ... - Kw (tau - u0)
     assert g.stability["verdict"] == "stable"
 
 

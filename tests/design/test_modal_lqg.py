@@ -39,8 +39,10 @@ def test_the_projection_keeps_the_low_modes_and_is_exact_with_every_mode(arm):
 def test_reduced_lqg_reads_only_the_encoders_and_runs_on_a_finer_mesh(arm):
     law = design_lqg_reduced(arm, POSE, sample_time=2e-3, design_modes=2, Qn=0.1)
     assert isinstance(law, fc.LTIController)
-    assert law.system.nstates == 2 * (2 + 4) + 2  # estimate and the held torque
-    assert [s for s in law.system.input_labels if s not in ("tau1", "tau2")] == [
+    assert law.system.nstates == 2 * (2 + 4)  # the estimate; then the held torque:
+    assert law.holds_previous_torque
+    assert [s for s in law.system.input_labels if s not in (
+        "tau1", "tau2", "tau1_prev", "tau2_prev")] == [
         "phi", "gamma", "phi_ref", "beta_ref", "dphi_ref", "dbeta_ref"]
     assert fc.analyze(arm, law, POSE).stable  # on its own design arm
     fine = fc.FlexibleArm(arm.params.replace(n_elements=(6, 6)))

@@ -84,4 +84,4 @@ def test_reduced_lqg_runs_the_maneuver_like_the_full_one(arm, lqgs, tmp_path):
     doc = json.loads((tmp_path / "r.json").read_text())
     assert doc["design"]["pose"] == [0.0, 0.0] and doc["design"]["pose_source"] == "controller"
     assert doc["stability"]["verdict"] == "stable" and "sensitivity_peak" in doc["stability"]
-    assert doc["law"]["steps"][1] == "tau = u0 + Cc xi + Dc v"
+    assert doc["law"]["steps"][1] == "tau = u0 + C xi + D v"

@@ -113,15 +113,20 @@ def test_generated_code_is_self_contained_c99(exports, arm):
     assert "U1_1" in exports["lqr", "double"].header.read_text()
 
 
-def test_operation_count_follows_the_matrices(exports, arm):
-    # current-form LQG in its state-space form: C (2, n), D (2, v), A (n, n), B (n, v) on
-    # its n = n_x states and v = 2 sensors + 4 references + 2 applied + 2 previous torques
-    n, v = arm.n_x, 10
-    ops = exports["lqg_current", "double"].operations
-    assert ops["mul"] == 2 * n + 2 * v + n * n + n * v
-    # comparisons: the finite checks of y (4), ref (6), the command and the torque (2 + 2)
-    assert exports["pd", "float"].operations == {"mul": 4, "add": 6, "div": 0, "cmp": 14,
-                                                "trig": 0, "flops": 10}
+def test_operation_count_follows_the_matrices(exports, controllers, arm):
+    # each product of the state-space form costs its entries, or its nonzero ones when at
+    # most half are nonzero (written out term by term)
+    from flexctl.design.lti import law_of
+
+    def muls(M):
+        nz = np.count_nonzero(M)
+        return nz if nz <= M.size // 2 else M.size
+
+    for kind in ("lqg_current", "lqr", "pd"):
+        A, B, C, D = law_of(controllers[kind], arm).matrices
+        want = sum(muls(M) for M in (C, D, A, B) if M.size)
+        assert exports[kind, "double"].operations["mul"] == want, kind
+    assert exports["pd", "float"].operations["mul"] == 8  # each gain on a signal and its reference
 
 
 @pytest.mark.parametrize("inertias", [{}, {"joint2_inertia": 2e-3, "payload_inertia": 1e-3}])
