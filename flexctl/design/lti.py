@@ -51,13 +51,13 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import DERIVED_OUTPUTS, output_names
-from ..sim.controllers import PD, Controller, as_pair
+from ..sim.controllers import PD, Controller, Delayed, as_pair
 from ..sim.linear import CompiledLaw, gravity_features, gravity_state, reference_vector
 from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
 from .signals import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
 
-__all__ = ["LTIController", "law_of", "linear_law", "pd_lti", "REFERENCE_ROWS",
+__all__ = ["LTIController", "law_of", "linear_law", "pd_lti", "delayed_lti", "REFERENCE_ROWS",
            "REFERENCE_FEATURES", "PREVIOUS_TORQUES", "TORQUES", "EXCESS", "measurement_matrices"]
 
 #: Output names of every controller: the joint torques in N m.
@@ -865,16 +865,64 @@ def pd_lti(c: PD, model: FlexibleArm | ct.StateSpace | None = None) -> LTIContro
     return LTIController(sys, name="pd")
 
 
+def delayed_lti(law: LTIController, delay: int) -> LTIController:
+    """``law`` run ``delay`` samples late (:class:`flexctl.Delayed`): one state-space law.
+
+    Its state is ``(xi, w_1, ..., w_delay)`` (then ``tau_prev`` if the law holds it): ``w_1``
+    takes the torque the law computes, the others shift by one, and ``w_delay`` is applied;
+    the law's own state map sees the applied torque. A law with its own torque limit or
+    anti-windup has no such form (its command is not linear in its state).
+    """
+    if law.sample_time is None:
+        raise ParameterError("a computation delay needs a sampled law")
+    if law.torque_limit is not None or np.any(law.split()["W"]):
+        raise ParameterError("a delayed law with its own torque limit or anti-windup is not "
+                             "linear in its state: it has no state-space form")
+    A, B, C, D = law.matrices
+    inputs = list(law.inputs)
+    if law.feedforward == "rigid":  # the computed torque enters w_1's update: an input
+        for s in ("tau1_ff", "tau2_ff"):
+            if s not in inputs:
+                inputs.append(s)
+                B, D = np.hstack((B, np.zeros((B.shape[0], 1)))), np.hstack((D, np.zeros((2, 1))))
+            D[:, inputs.index(s)] += np.eye(2)[:, ("tau1_ff", "tau2_ff").index(s)]
+    k, nv, nw = A.shape[0], len(inputs), 2 * delay
+    d0, b0 = law.constant_terms
+    Ad = np.zeros((k + nw, k + nw))
+    Ad[:k, :k], Ad[k:k + 2, :k] = A, C
+    for j in range(1, delay):  # w_(j+1) <- w_j
+        Ad[k + 2 * j:k + 2 * j + 2, k + 2 * j - 2:k + 2 * j] = np.eye(2)
+    Bd = np.vstack((B, D, np.zeros((nw - 2, nv))))
+    Cd = np.zeros((2, k + nw))
+    Cd[:, -2:] = np.eye(2)
+    names = list(law.system.state_labels) + [f"tau{i}_delay_{j + 1}" for j in range(delay)
+                                             for i in (1, 2)]
+    sys = ct.ss(Ad, Bd, Cd, np.zeros((2, nv)), dt=law.sample_time, inputs=inputs,
+                outputs=list(TORQUES), states=names)
+    rest = np.tile(law.u0, delay)
+    return LTIController(
+        sys, y0=law.y0, r0=law.r0, u0=law.u0, sensors=law.sensors, pose=law.pose,
+        name=f"{law.name}_delayed_{delay}", output_offset=np.zeros(2),
+        state_offset=np.concatenate((b0, d0, np.zeros(nw - 2))),
+        initial_offset=np.concatenate((law.start_state, rest)),
+        initial_map=np.vstack((law.initial_map, np.zeros((nw, len(law.measured))))),
+        design_poles=law.design_poles)
+
+
 def law_of(controller: Controller, model: FlexibleArm | ct.StateSpace | None = None
            ) -> LTIController | None:
     """The one state-space law of a linear controller, or ``None`` (an MPC, a shaper).
 
-    A PD's is :func:`pd_lti`; every other linear kind gives its own through ``lti(arm)``.
+    A PD's is :func:`pd_lti`, a :class:`flexctl.Delayed` law's :func:`delayed_lti` of the
+    wrapped law's; every other linear kind gives its own through ``lti(arm)``.
     Each view of a law (the loop :func:`flexctl.analyze` closes, the gains file's law
     section, the C code) derives from what this returns.
     """
     if isinstance(controller, PD):
         return pd_lti(controller, model)
+    if isinstance(controller, Delayed):
+        inner = law_of(controller.controller, model)
+        return None if inner is None else delayed_lti(inner, controller.delay)
     own = getattr(controller, "lti", None)
     if not callable(own):
         return None

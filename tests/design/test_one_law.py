@@ -86,3 +86,17 @@ def test_analysis_reads_the_state_space_form(arm, kinds):
         b = fc.analyze(arm, law_of(c, arm), pose=(0.3, 0.2))
         assert np.allclose(np.sort_complex(a.poles), np.sort_complex(b.poles), atol=1e-9)
         assert a.stable == b.stable
+
+
+@pytest.mark.parametrize("name,delay", [("lqr", 1), ("lqg_current", 2), ("pd_motor_sampled", 1)])
+def test_a_delayed_law_is_the_law_with_its_pending_torques_as_states(arm, kinds, name, delay):
+    c = fc.Delayed(kinds[name], delay)
+    law = law_of(c, arm)
+    assert law.order == law_of(kinds[name], arm).order + 2 * delay
+    kw = dict(backend="scipy", rtol=1e-10, atol=1e-12)
+    a = fc.simulate(arm, c, MANEUVER, 0.3, **kw)
+    b = fc.simulate(arm, law, MANEUVER, 0.3, **kw)
+    assert np.abs(a.tau).max() > 1e-3
+    assert np.abs(a.x - b.x).max() <= 1e-8 * np.abs(a.x).max()
+    an1, an2 = fc.analyze(arm, c, pose=(0.3, 0.2)), fc.analyze(arm, law, pose=(0.3, 0.2))
+    assert np.allclose(np.sort_complex(an1.poles), np.sort_complex(an2.poles), atol=1e-9)
