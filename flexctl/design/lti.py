@@ -1,42 +1,49 @@
-r"""Any linear controller as one state-space law on named signals.
+r"""The one linear law: every linear controller as a state-space law on named signals.
 
 :class:`LTIController` runs a ``control.StateSpace`` as a controller of the arm. Its
 inputs are names from the measurement catalogue (``phi``, ``gamma``, ``dphi``,
-``tip_acceleration``, ``U1_3``, ...: :func:`flexctl.model.linearization.output_names`)
-and reference signals (:data:`REFERENCE_ROWS`: ``phi_ref``, ``beta_ref``, their rates and
-accelerations, ``gamma_ref = beta_ref - phi_ref``) and, for a law with an estimator,
-``tau1`` and ``tau2``: the torque applied to the arm (after any limit; the law's output
-may not feed them through). Its outputs are ``tau1`` and ``tau2``. With ``v`` the input
+``tip_acceleration``, ``U1_3``, ...: :func:`flexctl.model.linearization.output_names`),
+reference signals (:data:`REFERENCE_ROWS`: ``phi_ref``, ``beta_ref``, their rates and
+accelerations, ``gamma_ref = beta_ref - phi_ref``), reference features
+(:data:`REFERENCE_FEATURES`: the rigid arm's computed torque along the reference and the
+gravity terms of the reference pose, nonlinear in the reference but entering the law
+linearly), the torque applied to the arm ``tau1``, ``tau2`` (after any limit; the law's
+output may not feed them through) and, sampled, the torque of the last interval
+``tau1_prev``, ``tau2_prev``. Its outputs are ``tau1`` and ``tau2``. With ``v`` the input
 vector in the system's order, measured signals taken from their operating values ``y0``,
-references from ``r0`` and the applied torque from ``u0``,
+references from ``r0`` and the torques from ``u0``,
 
 .. math::
 
-    \tau = \mathrm{clip}(u_0 + C \xi + D v + \tau_{ff}, \pm \tau_{max}), \qquad
-    \xi^+ = A \xi + B v \quad (\text{or } \dot\xi = A \xi + B v),
+    \tau_{cmd} = d + C \xi + D v + \tau_{ff}, \qquad
+    \tau = \mathrm{clip}(\tau_{cmd}, \pm \tau_{max}), \qquad
+    \xi^+ = A \xi + B v + b + W (\tau_{cmd} - \tau) \quad (\text{or } \dot\xi = \dots),
 
-with ``tau_ff`` zero, or with ``feedforward="rigid"`` the rigid arm's computed torque along
+with ``d = u0`` and ``b = 0`` unless given, ``W`` an anti-windup gain (zero unless given) and
+``tau_ff`` zero, or with ``feedforward="rigid"`` the rigid arm's computed torque along
 the reference, ``M(theta_ref) ddtheta_ref + h(theta_ref, dtheta_ref)``
-(:func:`flexctl.design.state_feedback.reference_feedforward`, the LQR's): a term on the
-reference alone, so it does not enter the loop (stability and margins are the matrices').
+(:func:`flexctl.design.signals.reference_feedforward`, the LQR's): terms on the
+reference alone do not enter the loop (stability and margins are the matrices').
 
 A sampled law reads its sensors at the sample instant, while the torque of the last
-interval is still applied (``gamma`` depends on it): its internal state is
+interval is still applied (``gamma`` depends on it): unless it reads only signals that
+are functions of the plant state (angles, rates, nodal deflections), its internal state is
 ``(xi, tau_prev)``. A continuous law that feeds a torque-dependent signal through
 ``D`` is solved for that algebraic loop exactly.
 
-Every view of the law derives from these matrices by one method each, with no
-branch per controller kind: the compiled simulation (:meth:`LTIController.compiled_law`),
-the linear loop of :func:`flexctl.analyze` (:meth:`LTIController.linear_law`), the
-gains file (:meth:`LTIController.to_dict`), the plain-text law
-(:meth:`LTIController.law_description`), the C code (:func:`flexctl.export_c`) and
-its check in the loop (:mod:`flexctl.io.sil`). A controller that reads only measured
-signals (no plant state by name) runs on any arm that provides them: a finer mesh,
-another payload.
+Every view of the law derives from it by one method each, with no branch per
+controller kind: the compiled simulation (:meth:`LTIController.compiled_law`, the
+kernel's arrays :class:`flexctl.sim.linear.CompiledLaw`), the loop of
+:func:`flexctl.analyze` (:meth:`LTIController.linear_law`,
+:class:`flexctl.design.laws.LinearLaw`), the gains file (:meth:`LTIController.to_dict`),
+the plain-text law (:meth:`LTIController.law_description`), the C code
+(:func:`flexctl.export_c`) and its check in the loop (:mod:`flexctl.io.sil`). A law that
+reads only measured signals (no plant state by name) runs on any arm that provides them:
+a finer mesh, another payload.
 
-Controllers of other kinds that are linear on named signals give theirs through a
-method ``lti()`` (:meth:`flexctl.LQGController.lti`,
-:meth:`flexctl.design.reduced.ReducedLQG.lti`).
+Every built-in linear kind is a constructor of it (:func:`law_of`): :func:`pd_lti` for the
+PD, and a method ``lti(arm)`` of :class:`flexctl.LQRController`,
+:class:`flexctl.LQGController` and :class:`flexctl.design.reduced.ReducedLQG`.
 """
 
 from __future__ import annotations
@@ -68,7 +75,7 @@ EXCESS = ("tau1_excess", "tau2_excess")
 #: may feed them through (they are known before the new torque is).
 PREVIOUS_TORQUES = ("tau1_prev", "tau2_prev")
 #: Signals of the reference that are not linear in it: the rigid arm's computed torque
-#: along it (N m, :func:`flexctl.design.state_feedback.reference_feedforward`) and the
+#: along it (N m, :func:`flexctl.design.signals.reference_feedforward`) and the
 #: gravity features g(r) (:func:`flexctl.sim.linear.gravity_features`: the holding torques
 #: of the reference pose in N m, ``g cos(phi_ref)``, ``g cos(beta_ref)`` in m/s^2; zero in
 #: the horizontal plane). A law is linear in them, so the compiled simulation runs it.

@@ -138,9 +138,11 @@ class Code:
         self.ops["mul"] += r * c
         self.ops["add"] += r * (c - 1) + (0 if op == "=" else r)
 
-    def terms(self, out: str, M: np.ndarray, vec: str, op: str = "+=") -> None:
+    def terms(self, out: str, M: np.ndarray, vec: str, op: str = "+=", cname: str = "M",
+              names: tuple | None = None) -> None:
         """``out[i] op sum_j M[i][j] vec[j]`` written out over the nonzero entries only
-        (a sparse gain: a PD's, a selection), each a literal."""
+        (a sparse gain: a PD's, a selection), each a literal; ``names`` (rows, cols) name an
+        entry in an error (a value beyond the real type)."""
         M = np.asarray(M, dtype=float)
         for i, row in enumerate(M):
             nz = [j for j in range(row.size) if row[j] != 0.0]
@@ -148,16 +150,23 @@ class Code:
                 if op == "=":
                     self.line(f"{out}[{i}] = 0;")
                 continue
-            expr = " + ".join(f"{self.lit(row[j])} * {vec}[{j}]" for j in nz)
+
+            def what(j, i=i):
+                where = f"{cname}[{i}][{j}]"
+                return where if names is None else (f"the gain {where} of {names[1][j]} in "
+                                                    f"{names[0][i]}")
+
+            expr = " + ".join(f"{self.lit(row[j], what(j))} * {vec}[{j}]" for j in nz)
             self.line(f"{out}[{i}] {op} {expr};")
             self.ops["mul"] += len(nz)
             self.ops["add"] += len(nz) - 1 + (0 if op == "=" else 1)
 
-    def product(self, out: str, M: np.ndarray, cname: str, vec: str, op: str = "=") -> None:
+    def product(self, out: str, M: np.ndarray, cname: str, vec: str, op: str = "=",
+                names: tuple | None = None) -> None:
         """:meth:`matvec` for a dense ``M``, :meth:`terms` for one at most half full."""
         M = np.asarray(M, dtype=float)
         if M.size and np.count_nonzero(M) <= M.size // 2:
-            self.terms(out, M, vec, op)
+            self.terms(out, M, vec, op, cname, names)
         else:
             self.matvec(out, M, cname, vec, op)
 

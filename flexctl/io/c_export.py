@@ -30,7 +30,7 @@ import numpy as np
 
 from ..design.lqg import LQGController
 from ..design.lqr import LQRController, rigid_feedforward_constants
-from ..design.lti import REFERENCE_ROWS, LTIController, law_of
+from ..design.lti import REFERENCE_ROWS, TORQUES, LTIController, law_of
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..sim.controllers import Controller, as_pair
@@ -150,7 +150,7 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
         code.line(f"tau[{i}] = {code.lit(out0[i])};")
     if k:
         code.product("tau", C, "C", "s->xi", "+=")
-    code.product("tau", D, "D", "v", "+=")
+    code.product("tau", D, "D", "v", "+=", names=(TORQUES, c.inputs))
     if c.feedforward == "rigid":
         code.line("tau[0] += ff1;")
         code.line("tau[1] += ff2;")

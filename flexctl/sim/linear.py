@@ -1,8 +1,11 @@
 r"""The compiled form of a control law: a linear controller with sensors and limits.
 
-Every controller kind that is linear in its signals describes itself as a
-:class:`CompiledLaw` (:meth:`flexctl.Controller.compiled_law`), and
-:func:`flexctl.sim.fast.simulate_fast` runs that form in compiled code. With the
+:class:`CompiledLaw` is the kernel's view of a law on one arm: the readings as maps of
+the plant state, the law as arrays (:meth:`flexctl.Controller.compiled_law`), which
+:func:`flexctl.sim.fast.simulate_fast` runs in compiled code. Every linear kind derives it
+from its one state-space form (:meth:`flexctl.LTIController.compiled_law`); the PD here
+states its own (static state feedback: this stage does not import the design stage), and
+gain schedules theirs. With the
 plant state ``x`` (n_x,), the controller state ``x_c`` (n_c,), the reference
 ``r = (phi, beta, dphi, dbeta, ddphi, ddbeta)_ref`` (6,) and the measurement
 

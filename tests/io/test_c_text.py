@@ -83,7 +83,7 @@ def test_values_beyond_the_real_type_are_refused_with_the_value(tmp_path, arm, l
         export_c(laws["lqr"], tmp_path, name="c1", real="float", torque_limit=(1e39, 1.0))
     with pytest.raises(ParameterError, match=r"torque_limit\[1\] = 1e-300 rounds to 0 in float"):
         export_c(laws["lqr"], tmp_path, name="c2", real="float", torque_limit=(1.0, 1e-300))
-    with pytest.raises(ParameterError, match=r"kp\[0\] = 1e\+39"):
+    with pytest.raises(ParameterError, match=r"the gain D\[0\]\[0\] of phi in tau1 = -1e\+39"):
         export_c(fc.PD(kp=(1e39, 1.0), kd=(0.1, 0.1), sample_time=TS), tmp_path, name="c3",
                  real="float")
     with pytest.raises(ParameterError, match=r"torque_limit\[joint 1\] must be finite"):
