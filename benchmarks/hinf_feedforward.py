@@ -1,22 +1,34 @@
-"""The demo's H-infinity law with each feedforward, on the demo's maneuver.
+"""H-infinity laws with each feedforward, on the demo's maneuver.
 
 ```
-python benchmarks/hinf_feedforward.py             # the comparison rows (about 1 minute)
+python benchmarks/hinf_feedforward.py             # the demo's law (about 1 minute)
 python benchmarks/hinf_feedforward.py --certify   # and each law's certificate (some 3 minutes)
+python benchmarks/hinf_feedforward.py --robust    # design_robust's law instead (some 4 minutes)
 ```
 
-:func:`flexctl.demo.robust_design` on the Table I arm with ``feedforward="computed"`` (the
-rigid arm's computed torque along the reference, what ``flexctl demo`` runs) and
-``feedforward="rigid"`` (the rigid arm's inertia at the design pose times the reference
-accelerations), compared on the demo's maneuver (the paper's poses, a 1 s quintic, 2 s run)
-as :func:`flexctl.demo.run_demo` compares them, and certified as it certifies them (the 80
-corners of :data:`flexctl.DEFAULT_UNCERTAINTY` against a disk margin of 0.3). The numbers
-docs/robust_design.md and docs/modelling.md quote are these.
+The default compares :func:`flexctl.demo.robust_design` on the Table I arm with
+``feedforward="computed"`` (the rigid arm's computed torque along the reference, what
+``flexctl demo`` runs) and ``feedforward="rigid"`` (the rigid arm's inertia at the design
+pose times the reference accelerations) on the demo's maneuver (the paper's poses, a 1 s
+quintic, 2 s run) as :func:`flexctl.demo.run_demo` compares them, and with ``--certify``
+certifies them as it does (the 80 corners of :data:`flexctl.DEFAULT_UNCERTAINTY` against a
+disk margin of 0.3). The numbers docs/robust_design.md and docs/modelling.md quote are these.
+
+``--robust`` does the same for :func:`flexctl.design_robust`'s law: the H-infinity route's
+default candidates on the set of docs/robust_design.md (payload 0-10 g, damping 1e-4 to 1e-3
+s, EI x 0.9-1.1, delay 0 or 1 sample, three poses) against a disk margin of 0.3 at 2 ms,
+designed once with each feedforward (the other routes do not pass on this set, see
+docs/robust_design.md, and do not depend on the feedforward). It prints the candidates each
+run ranked, the chosen laws on the demo's maneuver and their certificates on the full grid,
+and checks that the two certificates are the same table (the feedforward is outside the
+loop).
 """
 
 from __future__ import annotations
 
 import argparse
+
+import numpy as np
 
 import flexctl
 from flexctl.demo import DEMO_REQUIREMENTS, robust_design
@@ -25,21 +37,69 @@ from flexctl.paper import paper_maneuver
 COLUMNS = ("phi_overshoot_pct", "beta_overshoot_pct", "phi_settling_time_s",
            "beta_settling_time_s", "settling_time_s", "residual_tip_rms_m", "peak_tau1_Nm",
            "peak_tau2_Nm")
+#: The set of docs/robust_design.md (the issue's targets), with damping from 1e-4 s.
+ROBUST_SET = flexctl.Uncertainty(payload_mass=(0, 0.01), structural_damping=(1e-4, 1e-3),
+                                 flexural_rigidity_scale=(0.9, 1.1), delay_samples=(0, 1),
+                                 poses=[(0.768, 0.384), (0, 1.5), (0.3, 0.3)])
+FEEDFORWARDS = ("computed", "rigid")
+
+
+def same_certificate(a: flexctl.Certificate, b: flexctl.Certificate) -> bool:
+    """True when two certificates have the same verdict and the same table, value for value."""
+    ta, tb = a.to_frame(), b.to_frame()
+    if a.verdict != b.verdict or list(ta.columns) != list(tb.columns) or ta.shape != tb.shape:
+        return False
+    for col in ta.columns:
+        x, y = ta[col].to_numpy(), tb[col].to_numpy()
+        if x.dtype.kind in "fc":
+            if not np.array_equal(x, y, equal_nan=True):
+                return False
+        elif not all(u == v for u, v in zip(x, y)):
+            return False
+    return True
+
+
+def robust_laws(arm: flexctl.FlexibleArm) -> dict[str, flexctl.RobustDesign]:
+    """design_robust on :data:`ROBUST_SET`, the H-infinity route, once per feedforward."""
+    out = {}
+    for ff in FEEDFORWARDS:
+        d = flexctl.design_robust(arm, ROBUST_SET, DEMO_REQUIREMENTS, sample_time=2e-3,
+                                  routes=["hinf"], feedforward=ff)
+        print(f"design_robust, feedforward={ff!r} ({d.elapsed_s:.0f} s):\n"
+              f"{d.to_frame().drop(columns='why').to_string(index=False)}\n{d}\n")
+        out[f"H-inf {ff}"] = d
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--certify", action="store_true", help="also certify each law")
+    ap.add_argument("--robust", action="store_true",
+                    help="design_robust's law (certified on the full grid) instead of the demo's")
     args = ap.parse_args(argv)
     arm = flexctl.FlexibleArm()
-    laws = {f"H-inf {ff}": robust_design(arm, feedforward=ff) for ff in ("computed", "rigid")}
+    if args.robust:
+        designs = robust_laws(arm)
+        laws = {name: d.controller for name, d in designs.items()}
+    else:
+        laws = {f"H-inf {ff}": robust_design(arm, feedforward=ff) for ff in FEEDFORWARDS}
     cmp = flexctl.compare(arm, laws, paper_maneuver("quintic", duration=1.0), 2.0)
     print(cmp.table[list(COLUMNS)].T.to_string())
-    if args.certify:
-        for name, law in laws.items():
-            cert = flexctl.certify(arm, law, flexctl.DEFAULT_UNCERTAINTY, DEMO_REQUIREMENTS,
-                                   n_per_range=2, refine=False)
-            print(f"{name}: {cert}")
+    certs = {}
+    if args.robust:
+        certs = {name: d.certificate for name, d in designs.items()}
+    elif args.certify:
+        certs = {name: flexctl.certify(arm, law, flexctl.DEFAULT_UNCERTAINTY, DEMO_REQUIREMENTS,
+                                       n_per_range=2, refine=False)
+                 for name, law in laws.items()}
+    for name, cert in certs.items():
+        print(f"{name}: {cert}")
+    if len(certs) == 2:
+        a, b = certs.values()
+        same = same_certificate(a, b)
+        print(f"certificates identical (verdict and every row of the table): {same}")
+        if not same:
+            return 1
     return 0
 
 

@@ -760,7 +760,7 @@ def cmd_design_robust(args: argparse.Namespace) -> int:
         lambda m: print(f"  trying {m}", file=sys.stderr, flush=True))
     d = design_robust(arm, uncertainty, req, sample_time=T, pose=tuple(args.pose),
                       routes=args.routes.split(",") if args.routes else None,
-                      mesh=args.mesh, progress=progress)
+                      mesh=args.mesh, feedforward=args.feedforward, progress=progress)
     data = d.to_dict()
     text = str(d) + "\n\n" + d.to_frame().to_string(index=False)
     if args.out is not None and d.certified:
@@ -1455,6 +1455,11 @@ def _add_design(sub) -> None:
     _certify_args(k)
     k.add_argument("--routes", metavar="R1,R2",
                    help="restrict the routes (collocated_pd, hinf, lqg, lqg_reduced; default all)")
+    k.add_argument("--feedforward", choices=("computed", "rigid", "none"), default="rigid",
+                   help="reference feedforward of the H-infinity route (default rigid: the "
+                   "rigid arm's inertia at the design pose times the reference accelerations; "
+                   "computed: the rigid arm's computed torque along the reference); outside "
+                   "the loop, so the certificate is the same")
     k.add_argument("--out", type=Path, metavar="FILE",
                    help="write the certified law's gains (with its certificate) as JSON")
     k.add_argument("--quiet", action="store_true", help="no progress output")

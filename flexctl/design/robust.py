@@ -53,7 +53,7 @@ from .lti import LTIController
 from .modal_lqg import design_lqg_reduced
 from .sensors import Sensors
 from .state_feedback import DESIGN_OUTPUTS, design_lqr_at_pose
-from .synthesis import HinfWeights, collocated_pd, design_hinf
+from .synthesis import HINF_FEEDFORWARDS, HinfWeights, collocated_pd, design_hinf
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -259,7 +259,7 @@ def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, d
 
 
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
-           measured: tuple[str, ...], torque_limit) -> LTIController:
+           measured: tuple[str, ...], torque_limit, feedforward: str = "rigid") -> LTIController:
     arm, knobs = _design_arm(arm, knobs)
     if "pose" in knobs:  # a candidate designed at a pose of its own
         pose = tuple(float(v) for v in knobs.pop("pose"))
@@ -270,9 +270,10 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
     if route == "hinf":
         k = dict(knobs)
         order = k.pop("order", None)
+        ff = k.pop("feedforward", feedforward)  # a candidate's own, else design_robust's
         return design_hinf(arm, pose, sample_time=T, measured=measured,
                            weights=HinfWeights(**k), order=order,
-                           torque_limit=torque_limit).controller
+                           torque_limit=torque_limit, feedforward=ff).controller
     if route == "lqg":
         sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys((*DESIGN_OUTPUTS, *measured))))
         lqr = design_lqr_at_pose(sys, sample_time=T)
@@ -333,6 +334,7 @@ def design_robust(
     mesh: tuple[int, int] | None = None,
     n_per_range: int = 3,
     torque_limit: float | tuple[float, float] | None = None,
+    feedforward: str = "rigid",
     executor: Executor | None = None,
     progress: Any = None,
 ) -> RobustDesign:
@@ -363,6 +365,14 @@ def design_robust(
         Grid values per range of the final certificate (the screening uses the corners).
     torque_limit : float or (float, float), optional
         The law's own output limit in N m (H-infinity route).
+    feedforward : {"computed", "rigid", "none"}
+        The H-infinity route's reference feedforward (:func:`~flexctl.design_hinf`; a
+        candidate's knob ``feedforward`` overrides it): ``"computed"``, the rigid arm's
+        computed torque in N m along the reference (inertia at the reference pose, Coriolis
+        and centrifugal terms); ``"rigid"``, the rigid arm's inertia in kg m^2 at the design
+        pose times the reference accelerations in rad/s^2; ``"none"``. It is outside the
+        loop: the certificates do not depend on it, the nominal performance that ranks the
+        candidates does.
     executor : concurrent.futures.Executor, optional
         Runs the certificates' points in parallel.
     progress : callable, optional
@@ -389,6 +399,9 @@ def design_robust(
     if not isinstance(req, Requirements):
         raise ParameterError(f"requirements must be a Requirements; got {type(req).__name__}")
     T = check_positive("sample_time", sample_time)
+    if feedforward not in HINF_FEEDFORWARDS:
+        raise ParameterError(f"feedforward must be one of {HINF_FEEDFORWARDS}; got "
+                             f"{feedforward!r}")
     measured = tuple(measured)
     if pose is None:
         pose = uncertainty.poses[0] if uncertainty.poses is not None else (0.768, 0.384)
@@ -414,7 +427,7 @@ def design_robust(
             if progress is not None:
                 progress(f"{route} {_knob_text(knobs)}")
             try:
-                ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
+                ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit, feedforward)
             except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
                 results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
                 continue
