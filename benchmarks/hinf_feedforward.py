@@ -4,6 +4,7 @@
 python benchmarks/hinf_feedforward.py             # the demo's law (about 1 minute)
 python benchmarks/hinf_feedforward.py --certify   # and each law's certificate (some 3 minutes)
 python benchmarks/hinf_feedforward.py --robust    # design_robust's law instead (some 4 minutes)
+python benchmarks/hinf_feedforward.py --robust --corners  # and the 16 corners on 6+6 (+10 min)
 ```
 
 The default compares :func:`flexctl.demo.robust_design` on the Table I arm with
@@ -21,12 +22,16 @@ designed once with each feedforward (the other routes do not pass on this set, s
 docs/robust_design.md, and do not depend on the feedforward). It prints the candidates each
 run ranked, the chosen laws on the demo's maneuver and their certificates on the full grid,
 and checks that the two certificates are the same table (the feedforward is outside the
-loop).
+loop). ``--corners`` also runs each of the two laws on the nonlinear 6+6 arm at the 16
+corners of the set at the design pose (payload 0 / 10 g, damping 1e-4 / 1e-3 s, EI x 0.9 /
+1.1, delay 0 / 1 sample; the 1 s quintic, 3 s, ``method="RK45"``, as notebook
+09_robust_design does) and prints the largest tip deflection over the last 0.5 s.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 
 import numpy as np
 
@@ -71,11 +76,28 @@ def robust_laws(arm: flexctl.FlexibleArm) -> dict[str, flexctl.RobustDesign]:
     return out
 
 
+def corner_runs(law: flexctl.LTIController, pose=(0.768, 0.384)) -> list[float]:
+    """Largest |tip deflection| in m over the last 0.5 s at each of the 16 corners (6+6)."""
+    base = flexctl.ArmParameters(n_elements=(6, 6))
+    move = flexctl.Maneuver(end=pose, duration=1.0, profile="quintic")
+    out = []
+    for m, b, ei, dl in itertools.product((0.0, 0.01), (1e-4, 1e-3), (0.9, 1.1), (0, 1)):
+        corner = {"payload_mass": m, "structural_damping": b, "flexural_rigidity_scale": ei}
+        plant = flexctl.FlexibleArm(ROBUST_SET.arm_parameters(base, corner))
+        here = law.on_arm(plant)
+        r = flexctl.simulate(plant, flexctl.Delayed(here, dl) if dl else here, move, 3.0,
+                             method="RK45")
+        out.append(float(np.max(np.abs(r.tip_deflection[r.t >= 2.5]))))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--certify", action="store_true", help="also certify each law")
     ap.add_argument("--robust", action="store_true",
                     help="design_robust's law (certified on the full grid) instead of the demo's")
+    ap.add_argument("--corners", action="store_true",
+                    help="with --robust: the 16 corners of the set on the nonlinear 6+6 arm")
     args = ap.parse_args(argv)
     arm = flexctl.FlexibleArm()
     if args.robust:
@@ -94,6 +116,11 @@ def main(argv: list[str] | None = None) -> int:
                  for name, law in laws.items()}
     for name, cert in certs.items():
         print(f"{name}: {cert}")
+    if args.robust and args.corners:
+        for name, law in laws.items():
+            late = np.array(corner_runs(law))
+            print(f"{name}: largest tip deflection over the last 0.5 s at the 16 corners (6+6): "
+                  f"{1e3 * late.max():.4f} mm (median {1e3 * np.median(late):.4f} mm)")
     if len(certs) == 2:
         a, b = certs.values()
         same = same_certificate(a, b)

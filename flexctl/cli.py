@@ -1455,11 +1455,11 @@ def _add_design(sub) -> None:
     _certify_args(k)
     k.add_argument("--routes", metavar="R1,R2",
                    help="restrict the routes (collocated_pd, hinf, lqg, lqg_reduced; default all)")
-    k.add_argument("--feedforward", choices=("computed", "rigid", "none"), default="rigid",
-                   help="reference feedforward of the H-infinity route (default rigid: the "
-                   "rigid arm's inertia at the design pose times the reference accelerations; "
-                   "computed: the rigid arm's computed torque along the reference); outside "
-                   "the loop, so the certificate is the same")
+    k.add_argument("--feedforward", choices=("computed", "rigid", "none"), default="computed",
+                   help="reference feedforward of the H-infinity route (default computed: the "
+                   "rigid arm's computed torque along the reference; rigid: its inertia at "
+                   "the design pose times the reference accelerations); outside the loop, so "
+                   "the certificate is the same")
     k.add_argument("--out", type=Path, metavar="FILE",
                    help="write the certified law's gains (with its certificate) as JSON")
     k.add_argument("--quiet", action="store_true", help="no progress output")

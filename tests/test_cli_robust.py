@@ -93,6 +93,25 @@ def test_design_robust_writes_a_certified_law_or_nothing(files, capsys):
     assert not none.exists()
 
 
+@pytest.mark.parametrize("extra, expected", [([], "computed"),
+                                              (["--feedforward", "rigid"], "rigid")])
+def test_design_robust_adds_the_computed_torque_unless_told(monkeypatch, capsys, extra,
+                                                            expected):
+    import flexctl.design.robust as robust
+    from flexctl.errors import DesignError
+
+    seen = {}
+
+    def fake(*args, **kwargs):
+        seen.update(kwargs)
+        raise DesignError("stopped after the arguments")
+
+    monkeypatch.setattr(robust, "design_robust", fake)
+    assert main(["design", "robust", "--elements", "2", "--quiet", *extra]) == 1
+    assert "stopped after the arguments" in capsys.readouterr().err
+    assert seen["feedforward"] == expected
+
+
 def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
     tmp, _ = files
     out = tmp / "lqg_cert.json"

@@ -7,7 +7,10 @@ is analysed, saved and exported to C like any other law):
 * ``"collocated_pd"``: :func:`~flexctl.design.synthesis.collocated_pd`, the sampled joint
   PD on the motor encoders with a filtered derivative (knobs: bandwidth, derivative filter);
 * ``"hinf"``: :func:`~flexctl.design.synthesis.design_hinf`, mixed sensitivity with a
-  roll-off weight (knobs: bandwidth, roll-off, ``order``; needs slycot, ``flexctl[robust]``);
+  roll-off weight (knobs: bandwidth, roll-off, ``order``, ``feedforward``; needs slycot,
+  ``flexctl[robust]``), plus by default the rigid arm's computed torque along the reference
+  (``feedforward="computed"``: on the 1 s quintic of the demo it roughly halves beta's
+  overshoot against the inertia feedforward, benchmarks/hinf_feedforward.py ``--robust``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
   (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
   ``Qn``, which trades the estimator's bandwidth for its robustness);
@@ -259,7 +262,7 @@ def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, d
 
 
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
-           measured: tuple[str, ...], torque_limit, feedforward: str = "rigid") -> LTIController:
+           measured: tuple[str, ...], torque_limit, feedforward: str = "computed") -> LTIController:
     arm, knobs = _design_arm(arm, knobs)
     if "pose" in knobs:  # a candidate designed at a pose of its own
         pose = tuple(float(v) for v in knobs.pop("pose"))
@@ -334,7 +337,7 @@ def design_robust(
     mesh: tuple[int, int] | None = None,
     n_per_range: int = 3,
     torque_limit: float | tuple[float, float] | None = None,
-    feedforward: str = "rigid",
+    feedforward: str = "computed",
     executor: Executor | None = None,
     progress: Any = None,
 ) -> RobustDesign:
@@ -367,12 +370,12 @@ def design_robust(
         The law's own output limit in N m (H-infinity route).
     feedforward : {"computed", "rigid", "none"}
         The H-infinity route's reference feedforward (:func:`~flexctl.design_hinf`; a
-        candidate's knob ``feedforward`` overrides it): ``"computed"``, the rigid arm's
-        computed torque in N m along the reference (inertia at the reference pose, Coriolis
-        and centrifugal terms); ``"rigid"``, the rigid arm's inertia in kg m^2 at the design
-        pose times the reference accelerations in rad/s^2; ``"none"``. It is outside the
-        loop: the certificates do not depend on it, the nominal performance that ranks the
-        candidates does.
+        candidate's knob ``feedforward`` overrides it): ``"computed"`` (the default), the
+        rigid arm's computed torque in N m along the reference (inertia at the reference
+        pose, Coriolis and centrifugal terms); ``"rigid"``, the rigid arm's inertia in kg m^2
+        at the design pose times the reference accelerations in rad/s^2; ``"none"``. It is
+        outside the loop: the certificates do not depend on it, the nominal performance that
+        ranks the candidates does.
     executor : concurrent.futures.Executor, optional
         Runs the certificates' points in parallel.
     progress : callable, optional

@@ -150,6 +150,36 @@ def test_design_robust_says_plainly_when_nothing_meets_the_requirement(small):
     assert "disk margin" in d.candidates[0].why()
 
 
+def test_design_robust_adds_the_computed_torque_by_default_and_tracks_beta_better(small):
+    # the H-infinity route with each feedforward: the same feedback, so the same certificate
+    # and margins; the computed torque along the reference tracks the quintic better
+    from pandas.testing import assert_frame_equal
+
+    pytest.importorskip("slycot", reason="H-infinity synthesis needs pip install 'flexctl[robust]'")
+    cands = [("hinf", {"bandwidth": 0.5, "rolloff": 5.0, "delay": 1.5 * T})]
+    req = fc.Requirements(disk_margin=0.3)
+    new = fc.design_robust(small, SET, req, sample_time=T, candidates=cands, n_per_range=2)
+    old = fc.design_robust(small, SET, req, sample_time=T, candidates=cands, n_per_range=2,
+                           feedforward="rigid")
+    assert new.certified and old.certified, (str(new), str(old))
+    assert new.controller.feedforward == "rigid" and "ddbeta_ref" not in new.controller.inputs
+    assert old.controller.feedforward == "none" and "ddbeta_ref" in old.controller.inputs
+    assert new.certificate.verdict == old.certificate.verdict == "robust"
+    assert_frame_equal(new.certificate.to_frame(), old.certificate.to_frame())
+    an, ao = fc.analyze(small, new.controller, POSE), fc.analyze(small, old.controller, POSE)
+    assert an.disk_margin().alpha == ao.disk_margin().alpha > 0.3
+    cmp = fc.compare(small, {"computed": new.controller, "inertia": old.controller},
+                     fc.paper.paper_maneuver("quintic", duration=1.0), 2.0)
+    beta = cmp.table.beta_overshoot_pct
+    assert beta["computed"] < 0.7 * beta["inertia"]  # measured 8.5 % against 14.1 %
+    tip = cmp.table.residual_tip_rms_m
+    assert tip["computed"] < tip["inertia"]
+    # a candidate's own knob overrides design_robust's feedforward
+    knob = [("hinf", {**cands[0][1], "feedforward": "rigid"})]
+    mixed = fc.design_robust(small, SET, req, sample_time=T, candidates=knob, n_per_range=2)
+    assert mixed.controller.inputs == old.controller.inputs
+
+
 def test_design_robust_refuses_unknown_routes_and_bad_arguments(small):
     with pytest.raises(fc.ParameterError, match="unknown route"):
         fc.design_robust(small, SET, sample_time=T, routes=["magic"])
@@ -157,6 +187,8 @@ def test_design_robust_refuses_unknown_routes_and_bad_arguments(small):
         fc.design_robust(small, SET, sample_time=-1.0)
     with pytest.raises(fc.ParameterError, match="uncertainty"):
         fc.design_robust(small, {"payload_mass": (0, 1)}, sample_time=T)
+    with pytest.raises(fc.ParameterError, match="feedforward"):
+        fc.design_robust(small, SET, sample_time=T, feedforward="lqr")
 
 
 def test_default_candidates_stay_below_the_nyquist_frequency():
