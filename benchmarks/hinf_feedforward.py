@@ -13,7 +13,9 @@ The default compares :func:`flexctl.demo.robust_design` on the Table I arm with
 pose times the reference accelerations) on the demo's maneuver (the paper's poses, a 1 s
 quintic, 2 s run) as :func:`flexctl.demo.run_demo` compares them, and with ``--certify``
 certifies them as it does (the 80 corners of :data:`flexctl.DEFAULT_UNCERTAINTY` against a
-disk margin of 0.3). The numbers docs/robust_design.md and docs/modelling.md quote are these.
+disk margin of 0.3). The numbers docs/robust_design.md (the demo's output-feedback law) and
+docs/modelling.md quote are these; docs/robust_design.md's comparison of design_robust's law
+with each feedforward is ``--robust --corners``.
 
 ``--robust`` does the same for :func:`flexctl.design_robust`'s law: the H-infinity route's
 default candidates on the set of docs/robust_design.md (payload 0-10 g, damping 1e-4 to 1e-3
