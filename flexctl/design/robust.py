@@ -108,6 +108,8 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
 def _knob_text(knobs: dict[str, Any]) -> str:
     """``bandwidth=0.5, pose=(1.2, -1)``: numbers with ``g``, poses as pairs."""
     def one(v: Any) -> str:
+        if isinstance(v, str):
+            return v
         if isinstance(v, (tuple, list)):
             return "(" + ", ".join(f"{x:g}" for x in v) + ")"
         return f"{v:g}"
@@ -123,7 +125,7 @@ class Candidate:
     route : str
         One of :data:`ROUTES`.
     knobs : dict
-        Its settings.
+        Its settings (the H-infinity route's include the ``feedforward`` it was built with).
     controller : LTIController or None
         None when the route could not build it (``error`` says why).
     screening : Certificate or None
@@ -262,7 +264,7 @@ def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, d
 
 
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
-           measured: tuple[str, ...], torque_limit, feedforward: str = "computed") -> LTIController:
+           measured: tuple[str, ...], torque_limit) -> LTIController:
     arm, knobs = _design_arm(arm, knobs)
     if "pose" in knobs:  # a candidate designed at a pose of its own
         pose = tuple(float(v) for v in knobs.pop("pose"))
@@ -273,7 +275,7 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
     if route == "hinf":
         k = dict(knobs)
         order = k.pop("order", None)
-        ff = k.pop("feedforward", feedforward)  # a candidate's own, else design_robust's
+        ff = k.pop("feedforward", "computed")
         return design_hinf(arm, pose, sample_time=T, measured=measured,
                            weights=HinfWeights(**k), order=order,
                            torque_limit=torque_limit, feedforward=ff).controller
@@ -427,10 +429,12 @@ def design_robust(
 
     def screen_all(settings) -> None:
         for route, knobs in settings:
+            if route == "hinf":  # the feedforward is one of its knobs: a candidate's own wins
+                knobs = {**knobs, "feedforward": knobs.get("feedforward", feedforward)}
             if progress is not None:
                 progress(f"{route} {_knob_text(knobs)}")
             try:
-                ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit, feedforward)
+                ctrl = _build(arm, pose, route, knobs, T, measured, torque_limit)
             except (FlexctlError, np.linalg.LinAlgError, ValueError) as exc:
                 results.append(Candidate(route, dict(knobs), None, None, error=str(exc)))
                 continue

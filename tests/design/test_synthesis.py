@@ -162,6 +162,8 @@ def test_design_robust_adds_the_computed_torque_by_default_and_tracks_beta_bette
     old = fc.design_robust(small, SET, req, sample_time=T, candidates=cands, n_per_range=2,
                            feedforward="rigid")
     assert new.certified and old.certified, (str(new), str(old))
+    assert new.knobs["feedforward"] == "computed" and "feedforward=computed" in str(new)
+    assert old.knobs["feedforward"] == "rigid"
     assert new.controller.feedforward == "rigid" and "ddbeta_ref" not in new.controller.inputs
     assert old.controller.feedforward == "none" and "ddbeta_ref" in old.controller.inputs
     assert new.certificate.verdict == old.certificate.verdict == "robust"
