@@ -4,7 +4,8 @@
 python benchmarks/hinf_feedforward.py             # the demo's law (about 1 minute)
 python benchmarks/hinf_feedforward.py --certify   # and each law's certificate (some 3 minutes)
 python benchmarks/hinf_feedforward.py --robust    # design_robust's law instead (some 4 minutes)
-python benchmarks/hinf_feedforward.py --robust --corners  # and the 16 corners on 6+6 (+10 min)
+python benchmarks/hinf_feedforward.py --robust --corners  # and the 16 corners on 6+6 (+2 min)
+python benchmarks/hinf_feedforward.py --robust --set default  # flexctl design robust's set (10 min)
 ```
 
 The default compares :func:`flexctl.demo.robust_design` on the Table I arm with
@@ -24,7 +25,10 @@ designed once with each feedforward (the other routes do not pass on this set, s
 docs/robust_design.md, and do not depend on the feedforward). It prints the candidates each
 run ranked, the chosen laws on the demo's maneuver and their certificates on the full grid,
 and checks that the two certificates are the same table (the feedforward is outside the
-loop). ``--corners`` also runs each of the two laws on the nonlinear 6+6 arm at the 16
+loop). ``--set default`` does it on :data:`flexctl.DEFAULT_UNCERTAINTY` instead, what
+``flexctl design robust`` certifies over without ``--uncertainty`` (no candidate designed at
+the paper's target passes there: the laws redesigned at the folded pose win). ``--corners``
+also runs each of the two laws on the nonlinear 6+6 arm at the 16
 corners of the set at the design pose (payload 0 / 10 g, damping 1e-4 / 1e-3 s, EI x 0.9 /
 1.1, delay 0 / 1 sample; the 1 s quintic, 3 s, ``method="RK45"``, as notebook
 09_robust_design does) and prints the largest tip deflection over the last 0.5 s.
@@ -39,10 +43,11 @@ import numpy as np
 
 import flexctl
 from flexctl.demo import DEMO_REQUIREMENTS, robust_design
-from flexctl.paper import paper_maneuver
+from flexctl.paper import PAPER_END, paper_maneuver
 
 COLUMNS = ("phi_overshoot_pct", "beta_overshoot_pct", "phi_settling_time_s",
-           "beta_settling_time_s", "settling_time_s", "residual_tip_rms_m", "peak_tau1_Nm",
+           "beta_settling_time_s", "settling_time_s", "residual_tip_rms_m",
+           "peak_tip_deflection_m", "peak_tau1_Nm",
            "peak_tau2_Nm")
 #: The set of docs/robust_design.md (the issue's targets), with damping from 1e-4 s.
 ROBUST_SET = flexctl.Uncertainty(payload_mass=(0, 0.01), structural_damping=(1e-4, 1e-3),
@@ -66,19 +71,20 @@ def same_certificate(a: flexctl.Certificate, b: flexctl.Certificate) -> bool:
     return True
 
 
-def robust_laws(arm: flexctl.FlexibleArm) -> dict[str, flexctl.RobustDesign]:
-    """design_robust on :data:`ROBUST_SET`, the H-infinity route, once per feedforward."""
+def robust_laws(arm: flexctl.FlexibleArm, uncertainty: flexctl.Uncertainty = ROBUST_SET
+                ) -> dict[str, flexctl.RobustDesign]:
+    """design_robust at the paper's target, the H-infinity route, once per feedforward."""
     out = {}
     for ff in FEEDFORWARDS:
-        d = flexctl.design_robust(arm, ROBUST_SET, DEMO_REQUIREMENTS, sample_time=2e-3,
-                                  routes=["hinf"], feedforward=ff)
+        d = flexctl.design_robust(arm, uncertainty, DEMO_REQUIREMENTS, sample_time=2e-3,
+                                  pose=PAPER_END, routes=["hinf"], feedforward=ff)
         print(f"design_robust, feedforward={ff!r} ({d.elapsed_s:.0f} s):\n"
               f"{d.to_frame().drop(columns='why').to_string(index=False)}\n{d}\n")
         out[f"H-inf {ff}"] = d
     return out
 
 
-def corner_runs(law: flexctl.LTIController, pose=(0.768, 0.384)) -> list[float]:
+def corner_runs(law: flexctl.LTIController, pose=PAPER_END) -> list[float]:
     """Largest |tip deflection| in m over the last 0.5 s at each of the 16 corners (6+6)."""
     base = flexctl.ArmParameters(n_elements=(6, 6))
     move = flexctl.Maneuver(end=pose, duration=1.0, profile="quintic")
@@ -98,12 +104,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--certify", action="store_true", help="also certify each law")
     ap.add_argument("--robust", action="store_true",
                     help="design_robust's law (certified on the full grid) instead of the demo's")
+    ap.add_argument("--set", choices=("issue", "default"), default="issue",
+                    help="with --robust: the set of docs/robust_design.md (default) or "
+                    "flexctl.DEFAULT_UNCERTAINTY")
     ap.add_argument("--corners", action="store_true",
                     help="with --robust: the 16 corners of the set on the nonlinear 6+6 arm")
     args = ap.parse_args(argv)
     arm = flexctl.FlexibleArm()
     if args.robust:
-        designs = robust_laws(arm)
+        designs = robust_laws(arm, ROBUST_SET if args.set == "issue"
+                              else flexctl.DEFAULT_UNCERTAINTY)
         laws = {name: d.controller for name, d in designs.items()}
     else:
         laws = {f"H-inf {ff}": robust_design(arm, feedforward=ff) for ff in FEEDFORWARDS}
