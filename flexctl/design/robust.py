@@ -9,8 +9,10 @@ is analysed, saved and exported to C like any other law):
 * ``"hinf"``: :func:`~flexctl.design.synthesis.design_hinf`, mixed sensitivity with a
   roll-off weight (knobs: bandwidth, roll-off, ``order``, ``feedforward``; needs slycot,
   ``flexctl[robust]``), plus by default the rigid arm's computed torque along the reference
-  (``feedforward="computed"``: on the 1 s quintic of the demo it roughly halves beta's
-  overshoot against the inertia feedforward, benchmarks/hinf_feedforward.py ``--robust``);
+  (``feedforward="computed"``: on the demo's 1 s quintic beta overshoots by 8.4 % instead
+  of the inertia feedforward's 14.6 % on the set of docs/robust_design.md, 4.8 % instead of
+  46.8 % on :data:`~flexctl.DEFAULT_UNCERTAINTY`, benchmarks/hinf_feedforward.py
+  ``--robust``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
   (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
   ``Qn``, which trades the estimator's bandwidth for its robustness);

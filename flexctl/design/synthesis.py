@@ -394,11 +394,11 @@ def design_hinf(
         ``LTIController(feedforward="rigid")``, the LQR's feedforward), so the feedback
         only corrects what the rigid model misses. Neither enters the loop (stability
         and margins are the feedback's). :func:`~flexctl.design_robust`, ``flexctl design
-        robust`` and the demo use ``"computed"`` (on the demo's 1 s quintic it roughly halves
-        beta's overshoot, benchmarks/hinf_feedforward.py); the default here stays
-        ``"rigid"`` because a continuous law (``sample_time=None``) that reads ``gamma``
-        with the computed torque runs on the scipy path of :func:`~flexctl.simulate`, not
-        the compiled one.
+        robust`` and the demo use ``"computed"`` (on the demo's 1 s quintic beta's overshoot
+        is 0.1 to 0.6 times the inertia term's, benchmarks/hinf_feedforward.py); the default
+        here stays ``"rigid"`` because a continuous law (``sample_time=None``) that reads
+        ``gamma`` with the computed torque runs on the scipy path of
+        :func:`~flexctl.simulate`, not the compiled one.
 
     Returns
     -------
