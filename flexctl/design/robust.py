@@ -7,7 +7,12 @@ is analysed, saved and exported to C like any other law):
 * ``"collocated_pd"``: :func:`~flexctl.design.synthesis.collocated_pd`, the sampled joint
   PD on the motor encoders with a filtered derivative (knobs: bandwidth, derivative filter);
 * ``"hinf"``: :func:`~flexctl.design.synthesis.design_hinf`, mixed sensitivity with a
-  roll-off weight (knobs: bandwidth, roll-off, ``order``; needs slycot, ``flexctl[robust]``);
+  roll-off weight (knobs: bandwidth, roll-off, ``order``, ``feedforward``; needs slycot,
+  ``flexctl[robust]``), plus by default the rigid arm's computed torque along the reference
+  (``feedforward="computed"``: on the demo's 1 s quintic beta overshoots by 8.4 % instead
+  of the inertia feedforward's 14.6 % on the set of docs/robust_design.md, 4.8 % instead of
+  46.8 % on :data:`~flexctl.DEFAULT_UNCERTAINTY`, benchmarks/hinf_feedforward.py
+  ``--robust``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
   (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
   ``Qn``, which trades the estimator's bandwidth for its robustness);
@@ -53,7 +58,7 @@ from .lti import LTIController
 from .modal_lqg import design_lqg_reduced
 from .sensors import Sensors
 from .state_feedback import DESIGN_OUTPUTS, design_lqr_at_pose
-from .synthesis import HinfWeights, collocated_pd, design_hinf
+from .synthesis import HINF_FEEDFORWARDS, HinfWeights, collocated_pd, design_hinf
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -105,6 +110,8 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
 def _knob_text(knobs: dict[str, Any]) -> str:
     """``bandwidth=0.5, pose=(1.2, -1)``: numbers with ``g``, poses as pairs."""
     def one(v: Any) -> str:
+        if isinstance(v, str):
+            return v
         if isinstance(v, (tuple, list)):
             return "(" + ", ".join(f"{x:g}" for x in v) + ")"
         return f"{v:g}"
@@ -120,7 +127,7 @@ class Candidate:
     route : str
         One of :data:`ROUTES`.
     knobs : dict
-        Its settings.
+        Its settings (the H-infinity route's include the ``feedforward`` it was built with).
     controller : LTIController or None
         None when the route could not build it (``error`` says why).
     screening : Certificate or None
@@ -270,9 +277,10 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
     if route == "hinf":
         k = dict(knobs)
         order = k.pop("order", None)
+        ff = k.pop("feedforward", "computed")
         return design_hinf(arm, pose, sample_time=T, measured=measured,
                            weights=HinfWeights(**k), order=order,
-                           torque_limit=torque_limit).controller
+                           torque_limit=torque_limit, feedforward=ff).controller
     if route == "lqg":
         sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys((*DESIGN_OUTPUTS, *measured))))
         lqr = design_lqr_at_pose(sys, sample_time=T)
@@ -333,6 +341,7 @@ def design_robust(
     mesh: tuple[int, int] | None = None,
     n_per_range: int = 3,
     torque_limit: float | tuple[float, float] | None = None,
+    feedforward: str = "computed",
     executor: Executor | None = None,
     progress: Any = None,
 ) -> RobustDesign:
@@ -363,6 +372,14 @@ def design_robust(
         Grid values per range of the final certificate (the screening uses the corners).
     torque_limit : float or (float, float), optional
         The law's own output limit in N m (H-infinity route).
+    feedforward : {"computed", "rigid", "none"}
+        The H-infinity route's reference feedforward (:func:`~flexctl.design_hinf`; a
+        candidate's knob ``feedforward`` overrides it): ``"computed"`` (the default), the
+        rigid arm's computed torque in N m along the reference (inertia at the reference
+        pose, Coriolis and centrifugal terms); ``"rigid"``, the rigid arm's inertia in kg m^2
+        at the design pose times the reference accelerations in rad/s^2; ``"none"``. It is
+        outside the loop: the certificates do not depend on it, the nominal performance that
+        ranks the candidates does.
     executor : concurrent.futures.Executor, optional
         Runs the certificates' points in parallel.
     progress : callable, optional
@@ -389,6 +406,9 @@ def design_robust(
     if not isinstance(req, Requirements):
         raise ParameterError(f"requirements must be a Requirements; got {type(req).__name__}")
     T = check_positive("sample_time", sample_time)
+    if feedforward not in HINF_FEEDFORWARDS:
+        raise ParameterError(f"feedforward must be one of {HINF_FEEDFORWARDS}; got "
+                             f"{feedforward!r}")
     measured = tuple(measured)
     if pose is None:
         pose = uncertainty.poses[0] if uncertainty.poses is not None else (0.768, 0.384)
@@ -411,6 +431,8 @@ def design_robust(
 
     def screen_all(settings) -> None:
         for route, knobs in settings:
+            if route == "hinf":  # the feedforward is one of its knobs: a candidate's own wins
+                knobs = {**knobs, "feedforward": knobs.get("feedforward", feedforward)}
             if progress is not None:
                 progress(f"{route} {_knob_text(knobs)}")
             try:
