@@ -348,7 +348,7 @@ def design_hinf(
     discretization: str = "w-plane",
     plant_delay: int = 0,
     relax: float = 1.1,
-    feedforward: str = "rigid",
+    feedforward: str = "computed",
 ) -> HinfDesign:
     r"""H-infinity mixed-sensitivity controller from the measured signals to the torques.
 
@@ -385,7 +385,7 @@ def design_hinf(
     relax : float
         The controller is the suboptimal one at ``relax`` times the optimal gamma (>= 1;
         1: the optimal one, which tends to have a pole at infinite frequency).
-    feedforward : {"rigid", "computed", "none"}
+    feedforward : {"computed", "rigid", "none"}
         ``"rigid"``: the law also reads the reference accelerations ``ddphi_ref``,
         ``ddbeta_ref`` and adds the rigid arm's torque for them at ``pose``
         (:func:`rigid_inertia`: a linear term of the state-space law);
@@ -393,12 +393,10 @@ def design_hinf(
         (its inertia at the reference pose, Coriolis and centrifugal terms:
         ``LTIController(feedforward="rigid")``, the LQR's feedforward), so the feedback
         only corrects what the rigid model misses. Neither enters the loop (stability
-        and margins are the feedback's). :func:`~flexctl.design_robust`, ``flexctl design
-        robust`` and the demo use ``"computed"`` (on the demo's 1 s quintic beta's overshoot
-        is 0.1 to 0.6 times the inertia term's, benchmarks/hinf_feedforward.py); the default
-        here stays ``"rigid"`` because a continuous law (``sample_time=None``) that reads
-        ``gamma`` with the computed torque runs on the scipy path of
-        :func:`~flexctl.simulate`, not the compiled one.
+        and margins are the feedback's). ``"computed"`` by default, as in
+        :func:`~flexctl.design_robust`, ``flexctl design robust`` and the demo: on the demo's
+        1 s quintic beta's overshoot is 0.1 to 0.6 times the inertia term's
+        (benchmarks/hinf_feedforward.py).
 
     Returns
     -------

@@ -50,7 +50,7 @@ def test_missing_slycot_is_a_one_line_error_naming_the_extra(monkeypatch):
 @pytest.fixture(scope="module")
 def hinf(small):
     pytest.importorskip("slycot", reason="H-infinity synthesis needs pip install 'flexctl[robust]'")
-    return fc.design_hinf(small, POSE, sample_time=T)
+    return fc.design_hinf(small, POSE, sample_time=T, feedforward="rigid")
 
 
 def test_hinf_meets_its_weights_and_closes_a_stable_loop(small, hinf):
