@@ -730,9 +730,10 @@ def analyze(
     controller : Controller or LQRDesign
         A PD (on beta or on the motor angle), an LQR (continuous or sampled, with or
         without integral action), an LQG (continuous or sampled, current or predictor
-        form), a :class:`flexctl.Delayed` one of those, or any kind registered in
-        :data:`flexctl.design.laws.LAWS`. An :class:`~flexctl.design.lqr.LQRDesign`
-        brings its design pose.
+        form), a :class:`flexctl.Delayed` one of those, any linear law with a
+        state-space form (:class:`flexctl.LTIController`, :func:`flexctl.design.lti.law_of`)
+        or a kind with a method ``linear_law(model)`` (an MPC). An
+        :class:`~flexctl.design.lqr.LQRDesign` brings its design pose.
     pose : (float, float), optional
         (phi, beta) in rad of the linear model. By default the design pose the controller
         carries (an LQRDesign's operating point, an LQG's estimator operating point, an
