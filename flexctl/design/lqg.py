@@ -28,7 +28,7 @@ from ..errors import ParameterError, StabilityWarning
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
 from ..sim.linear import CompiledLaw, gravity_state
-from .lti import LTIController
+from .lti import LTIController, cached_view
 from .observers import (
     check_observability,
     equilibrium_point,
@@ -456,7 +456,7 @@ class LQGController(Controller):
         """The compiled form: :meth:`lti`'s (``None`` on an arm with other states)."""
         if tuple(arm.state_names) != self.observer.states:
             return None
-        return self.lti(arm).compiled_law(arm)
+        return cached_view(self, arm, lambda: self.lti(arm).compiled_law(arm))
 
     def on_arm(self, arm: FlexibleArm) -> Controller:
         """This law, to run on ``arm``: itself on an arm with the design model's states, else

@@ -49,6 +49,7 @@ PD, and a method ``lti(arm)`` of :class:`flexctl.LQRController`,
 from __future__ import annotations
 
 import re
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,6 +109,26 @@ _TORQUE_FREE = frozenset(("phi", "beta", "dphi", "dbeta", "s1", "ds1", "s2", "ds
                           "dtheta2", "tip_x", "tip_y", "tip_deflection"))
 _NOT_MEASURED = frozenset(REFERENCE_ROWS) | set(TORQUES) | set(PREVIOUS_TORQUES) | set(
     REFERENCE_FEATURES)
+
+
+_VIEWS: dict[tuple[int, int], tuple[Any, Any, Any]] = {}
+
+
+def cached_view(owner: Any, arm: FlexibleArm, build):
+    """``build()``, once per ``owner`` and ``arm`` while both live: the compiled form of a
+    frozen law on an arm is a function of the two, and building it (the readings as maps
+    of the state) costs about a millisecond, as much as a short compiled run."""
+    key = (id(owner), id(arm))
+    hit = _VIEWS.get(key)
+    if hit is not None and hit[0]() is owner and hit[1]() is arm:
+        return hit[2]
+    value = build()
+
+    def drop(_, key=key):
+        _VIEWS.pop(key, None)
+
+    _VIEWS[key] = (weakref.ref(owner, drop), weakref.ref(arm, drop), value)
+    return value
 
 
 def _node(name: str) -> bool:
@@ -574,6 +595,9 @@ class LTIController(Controller):
         the simulation then runs the law on the scipy path.
         """
         self._check_arm(arm)
+        return cached_view(self, arm, lambda: self._compiled(arm))
+
+    def _compiled(self, arm: FlexibleArm) -> CompiledLaw | None:
         Cy, Dt = measurement_matrices(arm, self.measured)
         if Cy is None:
             return None

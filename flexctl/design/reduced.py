@@ -28,7 +28,7 @@ import scipy.linalg
 from ..errors import DesignError, ParameterError
 from ..sim.controllers import Controller
 from .lqg import LQGController, checked_matrix, checked_vector, read_labelled
-from .lti import TORQUES, LTIController
+from .lti import TORQUES, LTIController, cached_view
 from .sensors import Sensors
 from .state_feedback import named_matrix
 
@@ -199,7 +199,7 @@ class ReducedLQG(Controller):
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
         """Compiled form: that of :meth:`lti`."""
-        return self.lti().compiled_law(arm)
+        return cached_view(self, arm, lambda: self.lti().compiled_law(arm))
 
     def _v(self, arm, t, xc, x, ref):
         y = self.sensors.measure(arm, x, xc[-2:], t, interval=self.sample_time)

@@ -36,7 +36,7 @@ from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
 from ..sim.linear import CompiledLaw, gravity_state
-from .lti import LTIController
+from .lti import LTIController, cached_view
 from .riccati import check_detectable, solve_riccati
 from .signals import (
     FEEDFORWARDS,
@@ -880,7 +880,7 @@ class LQRController(Controller):
         """The compiled form: :meth:`lti`'s (``None`` on an arm with other states)."""
         if tuple(arm.state_names) != self.state_labels:
             return None
-        return self.lti(arm).compiled_law(arm)
+        return cached_view(self, arm, lambda: self.lti(arm).compiled_law(arm))
 
     # ------------------------------------------------------------------- data
     def to_dict(self) -> dict[str, Any]:
