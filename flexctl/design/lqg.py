@@ -28,7 +28,7 @@ from ..errors import ParameterError, StabilityWarning
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, reference_state
 from ..sim.linear import CompiledLaw, gravity_state
-from .lti import LTIController, cached_view
+from .lti import TRACKED, LTIController, cached_view, reference_selection
 from .observers import (
     check_observability,
     equilibrium_point,
@@ -392,11 +392,14 @@ class LQGController(Controller):
             return xh
         return np.concatenate((xh, obs.u0) + ((obs.u0,) if self.Kw is not None else ()))
 
-    def _x_ref(self, arm: FlexibleArm, ref: Reference) -> np.ndarray:
+    def _reference(self, arm: FlexibleArm, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_ref, u_ref)``: the reference state (angles and rates, zero deflection) and
+        the design torque ``u0``; under gravity the reference pose's static equilibrium
+        and its holding torque."""
+        if arm.g != 0.0:
+            return reference_state(arm, ref[0], ref[1])
         (phi, beta), (dphi, dbeta) = ref[0], ref[1]
-        if arm.g != 0.0:  # the reference pose's static equilibrium
-            return reference_state(arm, ref[0], ref[1])[0]
-        return arm.pose_state(phi, beta, dphi, dbeta)
+        return arm.pose_state(phi, beta, dphi, dbeta), self.observer.u0
 
 
     def _read(self, arm, t, xc, x):
@@ -416,10 +419,8 @@ class LQGController(Controller):
             xp, u_prev, y = self._read(arm, t, xc, x)
             # x[k|k] = x[k|k-1] + M (y - C x[k|k-1] - D u)
             x_hat = obs.correct(xp, y, u_prev) if self.form == "current" else xp
-        if arm.g != 0.0:  # the reference pose's static equilibrium and its holding torque
-            xr, ur = reference_state(arm, ref[0], ref[1])
-            return ur - self.K @ (x_hat - xr)
-        return obs.u0 - self.K @ (x_hat - self._x_ref(arm, ref))  # tau = u0 - K (xhat - xref)
+        xr, ur = self._reference(arm, ref)
+        return ur - self.K @ (x_hat - xr)  # tau = u_ref - K (xhat - x_ref)
 
     def derivative(self, arm, t, xc, x, ref, tau):
         y = self.sensors.measure(arm, x, tau, t)
@@ -437,10 +438,7 @@ class LQGController(Controller):
         if self.Kw is None:
             return np.concatenate((x_next, tau))
         # u = u0 - K (xhat - xref) - Kw (w - u0), w = tau the torque applied now
-        if arm.g != 0.0:
-            xr, ur = reference_state(arm, ref[0], ref[1])
-        else:
-            xr, ur = self._x_ref(arm, ref), obs.u0
+        xr, ur = self._reference(arm, ref)
         u = ur - self.K @ (x_hat - xr) - self.Kw @ (tau - obs.u0)
         return np.concatenate((x_next, u, tau))
 
@@ -511,16 +509,13 @@ class LQGController(Controller):
         obs, K = self.observer, np.asarray(self.K)
         A, B, C, D, x0, u0 = obs.A, obs.B, obs.C, obs.D, obs.x0, obs.u0
         n, p = A.shape[0], C.shape[0]
-        names = ("phi", "beta", "dphi", "dbeta")
-        P = np.zeros((n, 4))
-        for j, sig in enumerate(names):
-            P[obs.states.index(sig), j] = 1.0
+        P = reference_selection("the estimator's", obs.states)
         Z, I2 = np.zeros, np.eye(2)
         Ts = self.sample_time
         delayed = self.Kw is not None
         feats = ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"] if gravity else []
         prev = ["tau1_prev", "tau2_prev"] if Ts is not None else []
-        inputs = list(obs.outputs) + [f"{s}_ref" for s in names] + feats + ["tau1", "tau2"] + prev
+        inputs = list(obs.outputs) + [f"{s}_ref" for s in TRACKED] + feats + ["tau1", "tau2"] + prev
         ny, nr, ng = p, 4, len(feats)
         cols = np.cumsum([0, ny, nr, ng, 2, len(prev)])  # y, r, g, u, p
         Dg = (np.hstack((I2, Z((2, 2)))) + K @ gravity_state(arm)) if gravity else Z((2, 0))

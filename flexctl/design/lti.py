@@ -65,7 +65,8 @@ from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
 from .signals import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
 
-__all__ = ["LTIController", "law_of", "linear_law", "pd_lti", "delayed_lti", "REFERENCE_ROWS",
+__all__ = ["LTIController", "law_of", "linear_law", "pd_lti", "delayed_lti",
+           "reference_selection", "TRACKED", "REFERENCE_ROWS",
            "REFERENCE_FEATURES", "PREVIOUS_TORQUES", "TORQUES", "EXCESS", "measurement_matrices"]
 
 #: Output names of every controller: the joint torques in N m.
@@ -117,7 +118,7 @@ _VIEWS: dict[tuple[int, int], tuple[Any, Any, Any]] = {}
 def cached_view(owner: Any, arm: FlexibleArm, build):
     """``build()``, once per ``owner`` and ``arm`` while both live: the compiled form of a
     frozen law on an arm is a function of the two, and building it (the readings as maps
-    of the state) costs about a millisecond, as much as a short compiled run."""
+    of the state) costs about as much as a short compiled run."""
     key = (id(owner), id(arm))
     hit = _VIEWS.get(key)
     if hit is not None and hit[0]() is owner and hit[1]() is arm:
@@ -144,6 +145,22 @@ def _is_signal(name: str) -> bool:
 
 def _torque_free(name: str) -> bool:
     return name in _TORQUE_FREE or _node(name)
+
+
+#: The reference a state-feedback law tracks: angles and rates, as inputs of the law.
+TRACKED = ("phi", "beta", "dphi", "dbeta")
+
+
+def reference_selection(what: str, states: tuple[str, ...]) -> np.ndarray:
+    """``P`` (n, 4): the reference state ``x_ref = P (phi, beta, dphi, dbeta)_ref`` on
+    ``states`` (zero deflection), for a law whose states (or whose estimate's) these are."""
+    missing = [s for s in TRACKED if s not in states]
+    if missing:
+        raise ParameterError(f"{what} states lack {', '.join(missing)}")
+    P = np.zeros((len(states), len(TRACKED)))
+    for j, s in enumerate(TRACKED):
+        P[states.index(s), j] = 1.0
+    return P
 
 
 def measurement_matrices(arm: FlexibleArm, names: tuple[str, ...]):
@@ -322,6 +339,9 @@ class LTIController(Controller):
         set_(self, "_iu", tuple(iu))
         set_(self, "_ip", tuple(ip))
         set_(self, "_if", tuple(i_f))
+        # a reading that may depend on the torque (gamma, the tip acceleration)
+        set_(self, "_reads_torque", not all(_torque_free(ins[i]) for i in iy))
+        set_(self, "_held", dt is not None and (bool(ip) or self._reads_torque))
         k = mats[0].shape[0]
         if self.initial_map is None:
             set_(self, "initial_map", np.zeros((k, len(iy))))
@@ -407,21 +427,13 @@ class LTIController(Controller):
     @property
     def holds_previous_torque(self) -> bool:
         """True for a sampled law whose state ends with ``tau_prev`` (see Notes)."""
-        return self._dt is not None and (bool(self._ip) or not all(
-            _torque_free(s) for s in self.measured))
+        return self._held
 
     @property
     def uses_gravity(self) -> bool:
         """True if the law reads the gravity features (holding torques, g cos)."""
         f = self.split()
         return bool(np.any(f["Df"][:, 2:]) or np.any(f["Bf"][:, 2:]))
-
-    @property
-    def uses_feedforward(self) -> bool:
-        """True if the law adds or reads the rigid arm's computed torque."""
-        f = self.split()
-        return bool(self.feedforward == "rigid" or np.any(f["Df"][:, :2])
-                    or np.any(f["Bf"][:, :2]))
 
     @property
     def design_pose(self) -> tuple[float, float] | None:
@@ -559,7 +571,7 @@ class LTIController(Controller):
         y_a = self._read(arm, t, x, np.zeros(2))
         rhs = self._out0 + C @ xc + D @ self._v(arm, y_a, ref) + ff
         Dy = D[:, self._iy]
-        if not np.any(Dy) or all(_torque_free(s) for s in self.measured):
+        if not np.any(Dy) or not self._reads_torque:
             return rhs
         Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
         return np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)

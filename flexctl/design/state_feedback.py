@@ -36,7 +36,7 @@ from ..model.linearization import INPUT_NAMES
 from ..model.parameters import check_positive
 from ..sim.controllers import Controller, Reference, check_sample_time, reference_state
 from ..sim.linear import CompiledLaw, gravity_state
-from .lti import LTIController, cached_view
+from .lti import TRACKED, LTIController, cached_view, reference_selection
 from .riccati import check_detectable, solve_riccati
 from .signals import (
     FEEDFORWARDS,
@@ -807,17 +807,12 @@ class LQRController(Controller):
             self._check_arm(arm)
         gravity = arm is not None and arm.g != 0.0
         names, n = self.state_labels, len(self.state_labels)
-        missing = [s for s in ("phi", "beta", "dphi", "dbeta") if s not in names]
-        if missing:
-            raise ParameterError(f"the LQR gain's states lack {', '.join(missing)}")
+        P = reference_selection("the LQR gain's", names)  # x_ref = P (phi, beta, dphi, dbeta)
         ip, ib = names.index("phi"), names.index("beta")
-        P = np.zeros((n, 4))  # x_ref = P (phi, beta, dphi, dbeta)_ref at zero deflection
-        for j, s in enumerate(("phi", "beta", "dphi", "dbeta")):
-            P[names.index(s), j] = 1.0
         K, Z = np.asarray(self.K), np.zeros
         tracking = self.target is None
         ff = self.feedforward == "rigid" and tracking
-        refs = ["phi_ref", "beta_ref", "dphi_ref", "dbeta_ref"] if tracking else []
+        refs = [f"{s}_ref" for s in TRACKED] if tracking else []
         feats = (["tau1_ff", "tau2_ff"] if ff else []) + (
             ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"] if gravity and tracking
             else [])

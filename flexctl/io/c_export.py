@@ -68,10 +68,8 @@ def _undelay(controller: Controller) -> Controller:
                          f"an lqr or lqg (or design for the delay: design_lqr(..., delay=1))")
 
 
-def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str | None = "tau"
-                       ) -> list[str]:
-    """``ff1``, ``ff2`` (and ``out += tau_ff`` unless ``out`` is None): the rigid arm's
-    computed torque along ``ref``; returns its locals.
+def _rigid_feedforward(code: Code, arm: FlexibleArm | None) -> list[str]:
+    """``ff1``, ``ff2``: the rigid arm's computed torque along ``ref``; returns its locals.
 
     The one emitter of the feedforward of every law that adds it (``feedforward="rigid"``
     on an LQR or a state-space law), as :func:`flexctl.design.lqr.rigid_feedforward`.
@@ -87,10 +85,6 @@ def _rigid_feedforward(code: Code, arm: FlexibleArm | None, out: str | None = "t
     code.line(f"ff2 = {I2} * ref[5] + cd * ref[4] + sd * ref[2] * ref[2];")
     code.line(f"ff1 = ff2 + {I1} * ref[4] + cd * ref[5] - sd * ref[3] * ref[3];")
     code.count(add=7, mul=10, trig=2)
-    if out is not None:
-        code.line(f"{out}[0] += ff1;")
-        code.line(f"{out}[1] += ff2;")
-        code.count(add=2)
     return ["d", "cd", "sd", "ff1", "ff2"]
 
 
@@ -119,7 +113,7 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
         locals_.append(f"v[{nv}]")
     reads_ff = any(s in ("tau1_ff", "tau2_ff") for s in c.inputs)
     if reads_ff or c.feedforward == "rigid":
-        locals_ += _rigid_feedforward(code, arm, None)
+        locals_ += _rigid_feedforward(code, arm)
     y0, r0 = iter(c.y0), iter(c.r0)
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):

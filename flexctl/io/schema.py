@@ -168,9 +168,9 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
     if lti is not None:
         # every linear law in words from its one state-space form, with the matrices the
         # words name (a state-space law's file holds them as its gains already)
-        law = lti.law_description()
+        law, form = lti.law_description(), lti.to_dict()
         if kind != "lti":
-            law["matrices"] = {k: v for k, v in lti.to_dict().items()
+            law["matrices"] = {k: v for k, v in form.items()
                                if k not in ("kind", "sample_time", "sensors", "pose", "name")}
     elif hasattr(controller, "law_description"):
         law = controller.law_description()
@@ -212,7 +212,7 @@ def describe(controller: Controller, arm: FlexibleArm | None) -> dict[str, Any]:
     if obs is not None:
         names += list(obs.states) + list(obs.outputs)
     if lti is not None:
-        names += list(lti.inputs) + list(lti.to_dict()["gains"]["A"]["rows"])
+        names += list(lti.inputs) + list(form["gains"]["A"]["rows"])
     return {"law": law, "measurements": _measurements(controller, law),
             "reference": reference, "feedforward": ff, "signals": signal_table(names, arm)}
 

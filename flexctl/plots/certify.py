@@ -48,7 +48,10 @@ def plot_certificate(cert, *, figsize=(9.0, 5.5)):
                        label=f"damping floor {req.damping_floor:g}")
         limit = getattr(req, name)
         if limit is not None:
-            ax.axhline(limit, ls="--", color="tab:blue", lw=0.8, label=f"required {limit:g}")
+            line = ax.axhline(limit, ls="--", color="tab:blue", lw=0.8,
+                              label=f"required {limit:g}")
+            if ax is not axes[0, 0]:  # the first panel's legend names the markers
+                ax.legend(handles=[line], fontsize=7, loc="best")
         ax.set_ylabel(labels[name])
         ax.grid(True, alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc="best")

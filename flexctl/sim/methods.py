@@ -16,11 +16,9 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   must then follow the highest mode with either method, which costs an implicit
   step more. With structural damping that makes the highest mode overdamped
   (``damping * omega_max > 2``), the ringing dies out at once, and Radau is taken
-  whatever the excitation. Measured for a 1 ms sampled PD on the 1 s quintic (2 s,
-  rtol 1e-6), with the sampled Radau's ladder of step sizes: damping 1e-4, RK45 /
-  Radau wall time 0.10 / 0.24 s at 8 elements per link (damping * omega_max = 0.9:
-  RK45), 0.74 / 0.77 s at 16 (4: about even), 28.7 / 2.9 s at 32 (16: Radau); undamped,
-  0.15 / 0.42, 0.74 / 2.4, 6.7 / 32 s (RK45 throughout).
+  whatever the excitation. The times behind that rule for a sampled law (a 1 ms
+  sampled PD on 4 to 32 elements per link, damped and undamped, both methods) are in
+  the table of docs/performance.md (``python benchmarks/run.py --only sampled``).
 
 Both compiled methods follow their scipy counterparts (:class:`scipy.integrate.RK45`,
 :class:`scipy.integrate.Radau`) step for step, so the scipy path with the same
