@@ -811,7 +811,7 @@ def analyze(
     pose = tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1))
     if len(pose) != 2 or not np.all(np.isfinite(pose)):
         raise ParameterError(f"pose must be a finite pair (phi, beta); got {pose!r}")
-    law = linear_law(model, inner)
+    law = linear_law(model, inner, pose)
     dt = law.dt
     if sample_time is not None:
         sample_time = check_positive("sample_time", sample_time)

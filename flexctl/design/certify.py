@@ -436,7 +436,7 @@ def _check_mesh(arm: FlexibleArm, controller: Controller, mesh) -> tuple[int, in
     inner = controller
     while isinstance(inner, Delayed):
         inner = inner.controller
-    if linear_law(arm, inner).full_state:
+    if linear_law(arm, inner, getattr(inner, "design_pose", None) or (0.0, 0.0)).full_state:
         raise ParameterError(f"a state-feedback controller reads every state of the "
                              f"{arm.params.n_elements} mesh it was designed for; it cannot run "
                              f"on the {mesh} mesh: certify it on its own mesh, or give an "

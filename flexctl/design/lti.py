@@ -43,7 +43,14 @@ a finer mesh, another payload.
 
 Every built-in linear kind is a constructor of it (:func:`law_of`): :func:`pd_lti` for the
 PD, and a method ``lti(arm)`` of :class:`flexctl.LQRController`,
-:class:`flexctl.LQGController` and :class:`flexctl.design.reduced.ReducedLQG`.
+:class:`flexctl.LQGController`, :class:`flexctl.design.reduced.ReducedLQG` and the gain
+schedules of :mod:`flexctl.design.scheduling`.
+
+A gain schedule is the same form (:meth:`LTIController.scheduled`, :class:`LawSchedule`):
+one law per point of a scheduling variable, every matrix and constant interpolated linearly
+between the two bracketing laws, the variable a weighted sum of measured signals and
+references or of the law's states; the views above derive from it as from any law
+(:func:`flexctl.analyze` freezes it at the pose it analyses).
 """
 
 from __future__ import annotations
@@ -65,7 +72,7 @@ from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
 from .signals import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
 
-__all__ = ["LTIController", "law_of", "linear_law", "pd_lti", "delayed_lti",
+__all__ = ["LTIController", "LawSchedule", "law_of", "linear_law", "pd_lti", "delayed_lti",
            "reference_selection", "TRACKED", "REFERENCE_ROWS",
            "REFERENCE_FEATURES", "PREVIOUS_TORQUES", "TORQUES", "EXCESS", "measurement_matrices"]
 
@@ -198,6 +205,144 @@ def _vec(name: str, v: Any, n: int) -> np.ndarray:
     return arr
 
 
+SCHEDULE_READS = ("inputs", "state")
+
+
+@dataclass(frozen=True, eq=False)
+class LawSchedule:
+    r"""The laws of a gain schedule: one state-space law per point of a scheduling variable.
+
+    :math:`\sigma = \sum_i c_i s_i` over named signals ``variable = {name: c_i}``: the
+    law's measured inputs (signals that do not depend on the torque) and reference inputs
+    (``reads="inputs"``), or its states (``reads="state"``: an estimate's). Between two
+    points every matrix and constant of the law is interpolated linearly with the one
+    weight; outside the grid the end law applies. Build it with
+    :meth:`LTIController.scheduled`.
+
+    Parameters
+    ----------
+    points : array_like, shape (G,)
+        The scheduling variable at the laws, strictly increasing, G >= 2.
+    variable : dict of str to float
+        The signals sigma combines and their coefficients.
+    laws : tuple of LTIController
+        The law at each point: unscheduled, the same inputs, states, sample time, sensors,
+        limit and feedforward.
+    reads : {"inputs", "state"}
+        What ``variable`` names.
+    name, unit : str
+        The variable's name and unit, for reports (``"theta2"``, ``"rad"``).
+    """
+
+    points: Any
+    variable: Any
+    laws: tuple[Any, ...]
+    reads: str = "inputs"
+    name: str = "sigma"
+    unit: str = "rad"
+
+    def __post_init__(self) -> None:
+        try:
+            p = np.array(self.points, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"schedule points must be numbers; got {self.points!r:.60}"
+                                 ) from exc
+        laws = tuple(self.laws)
+        if p.size < 2 or not np.all(np.isfinite(p)) or np.any(np.diff(p) <= 0):
+            raise ParameterError(f"schedule points must be at least two finite, strictly "
+                                 f"increasing numbers; got {p.tolist()}")
+        if len(laws) != p.size:
+            raise ParameterError(f"a schedule needs one law per point: {p.size} points, "
+                                 f"{len(laws)} laws")
+        if self.reads not in SCHEDULE_READS:
+            raise ParameterError(f"schedule reads must be one of {SCHEDULE_READS}; got "
+                                 f"{self.reads!r}")
+        if not isinstance(self.variable, dict) or not self.variable or not all(
+                isinstance(k, str) and isinstance(c, (int, float)) and not isinstance(c, bool)
+                and np.isfinite(c) for k, c in self.variable.items()):
+            raise ParameterError(f"schedule variable must map signal names to finite "
+                                 f"coefficients; got {self.variable!r}")
+        first = laws[0] if laws else None
+        for w in laws:
+            if not isinstance(w, LTIController) or w.schedule is not None:
+                raise ParameterError("each law of a schedule must be an unscheduled "
+                                     "LTIController")
+            same = (w.inputs == first.inputs and w._state_names() == first._state_names()
+                    and w.sample_time == first.sample_time and w.sensors == first.sensors
+                    and np.array_equal(w.limit, first.limit)
+                    and w.feedforward == first.feedforward
+                    and w.holds_previous_torque == first.holds_previous_torque)
+            if not same:
+                raise ParameterError("the laws of a schedule must share inputs, states, "
+                                     "sample time, sensors, torque limit and feedforward")
+        names = first._state_names() if self.reads == "state" else first.inputs
+        for k in self.variable:
+            if k not in names:
+                raise ParameterError(f"schedule variable reads {k!r}, which is not among the "
+                                     f"law's {'states' if self.reads == 'state' else 'inputs'}")
+            if self.reads == "inputs" and k not in REFERENCE_ROWS and (
+                    k in _NOT_MEASURED or not _torque_free(k)):
+                raise ParameterError(f"a schedule may read measured signals that do not "
+                                     f"depend on the torque and references; {k!r} is not one")
+        p.flags.writeable = False
+        object.__setattr__(self, "points", p)
+        object.__setattr__(self, "laws", laws)
+        object.__setattr__(self, "variable", {k: float(c) for k, c in self.variable.items()})
+        stacks = {}
+        for key in ("A", "B", "C", "D", "W", "d0", "b0"):
+            stacks[key] = np.stack([_absolute(w)[key] for w in laws])
+        object.__setattr__(self, "_stacks", stacks)
+        sel = np.zeros(len(names))
+        for k, c in self.variable.items():
+            sel[names.index(k)] = c
+        object.__setattr__(self, "selector", sel)
+
+    def weights(self, sigma: float) -> tuple[int, int, float]:
+        """``(j, k, s)``: the bracketing laws and the weight of the second, clamped."""
+        p = self.points
+        if sigma <= p[0]:
+            return 0, 0, 0.0
+        if sigma >= p[-1]:
+            return p.size - 1, p.size - 1, 0.0
+        j = int(np.searchsorted(p, sigma, side="right")) - 1
+        return j, j + 1, float((sigma - p[j]) / (p[j + 1] - p[j]))
+
+    def matrices_at(self, sigma: float) -> dict[str, np.ndarray]:
+        """Every matrix and constant on the absolute inputs at ``sigma``: ``A, B, C, D, W``
+        and ``d0``, ``b0`` (the output's and the state map's constant)."""
+        j, k, s = self.weights(float(sigma))
+        return {key: (1.0 - s) * v[j] + s * v[k] for key, v in self._stacks.items()}
+
+    def value_at_rest(self, pose: tuple[float, float]) -> float:
+        """sigma with the arm at rest at ``pose`` (phi, beta) in rad in the horizontal plane
+        (a state read as the estimate of the signal it is named after)."""
+        phi, beta = (float(v) for v in pose)
+        at_rest = {"phi": phi, "beta": beta, "gamma": beta - phi, "theta2": beta - phi}
+        total = 0.0
+        for k, c in self.variable.items():
+            if k in REFERENCE_ROWS:
+                total += c * float(REFERENCE_ROWS[k] @ np.array([phi, beta, 0, 0, 0, 0]))
+            else:
+                total += c * at_rest.get(k, 0.0)
+        return total
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: the variable, the points and each law's description."""
+        return {"name": self.name, "unit": self.unit, "reads": self.reads,
+                "variable": dict(self.variable), "points": [float(v) for v in self.points],
+                "interpolation": "every matrix and constant linear in the variable, "
+                                 "clamped to the end laws",
+                "laws": [w.to_dict() for w in self.laws]}
+
+
+def _absolute(law: LTIController) -> dict[str, np.ndarray]:
+    """A law's matrices on its inputs taken absolute (not from y0, r0, u0) and its
+    constants ``d0``, ``b0`` on them: what a schedule interpolates."""
+    A, B, C, D = law.matrices
+    d0, b0 = law.offsets()
+    return {"A": A, "B": B, "C": C, "D": D, "W": law.split()["W"], "d0": d0, "b0": b0}
+
+
 @dataclass(frozen=True, eq=False)
 class LTIController(Controller):
     """A ``control.StateSpace`` on named signals, run as a controller of the arm.
@@ -251,6 +396,10 @@ class LTIController(Controller):
         ``{"regulator": ..., "estimator": ...}``: the separation-principle poles of an
         observer-based law, which :func:`flexctl.analyze` uses to label modes (not part
         of the law, so not saved or compared).
+    schedule : LawSchedule, optional
+        A gain schedule (built by :meth:`scheduled`): the law's matrices and constants
+        follow a scheduling variable; ``system`` and the other arguments are then the
+        first law's.
 
     Notes
     -----
@@ -286,6 +435,7 @@ class LTIController(Controller):
     state_offset: Any = None
     initial_offset: Any = None
     design_poles: Any = None
+    schedule: LawSchedule | None = None
     kind = "lti"
 
     def __post_init__(self) -> None:
@@ -392,6 +542,96 @@ class LTIController(Controller):
                 self.design_poles) != {"regulator", "estimator"}):
             raise ParameterError("design_poles must be a dict with the keys regulator, "
                                  "estimator")
+        if self.schedule is not None:
+            sc = self.schedule
+            if not isinstance(sc, LawSchedule):
+                raise ParameterError(f"schedule must be a LawSchedule (LTIController.scheduled);"
+                                     f" got {type(sc).__name__}")
+            if sc.laws[0].inputs != self.inputs or sc.laws[0].order != self.order or (
+                    sc.laws[0].sample_time != dt):
+                raise ParameterError("a scheduled law's system must be its first law's")
+            if sc.reads == "inputs":
+                set_(self, "_sel_in", sc.selector)
+                set_(self, "_sel_xi", np.zeros(self.order))
+            else:
+                set_(self, "_sel_in", np.zeros(len(ins)))
+                set_(self, "_sel_xi", sc.selector)
+
+    @classmethod
+    def scheduled(cls, laws, points, variable: dict[str, float], *, reads: str = "inputs",
+                  variable_name: str = "sigma", unit: str = "rad", pose=None,
+                  name: str | None = None) -> LTIController:
+        """A gain schedule of state-space laws, as one law (see :class:`LawSchedule`).
+
+        Parameters
+        ----------
+        laws : sequence of LTIController
+            The law at each point (the same signals, states, sample time, sensors, limit
+            and feedforward).
+        points : array_like, shape (G,)
+            The scheduling variable at each law, strictly increasing.
+        variable : dict of str to float
+            ``{signal: coefficient}``: sigma is their weighted sum (``{"beta": 1, "phi":
+            -1}``: the joint-2 angle).
+        reads : {"inputs", "state"}
+            Whether ``variable`` names measured or reference inputs, or the law's states.
+        variable_name, unit : str
+            For reports.
+        pose : (float, float), optional
+            The design pose for reports; the first law's by default.
+        name : str, optional
+            A label; the first law's by default.
+
+        Examples
+        --------
+        Two static laws on ``theta2`` (the gain halves from 0 to 1 rad):
+
+        >>> import control as ct, flexctl
+        >>> def law(k):
+        ...     return flexctl.LTIController(ct.ss([], [], [], [[-k, 0, k, 0], [0, -k, 0, k]],
+        ...         dt=1e-3, inputs=["phi", "beta", "phi_ref", "beta_ref"],
+        ...         outputs=["tau1", "tau2"]))
+        >>> c = flexctl.LTIController.scheduled([law(2.0), law(1.0)], [0.0, 1.0],
+        ...                                      {"beta": 1.0, "phi": -1.0})
+        >>> float(c.frozen(0.5).matrices[3][0, 0])
+        -1.5
+        """
+        laws = tuple(laws)
+        if not laws or not isinstance(laws[0], LTIController):
+            raise ParameterError("laws must be LTIController, one per point")
+        sc = LawSchedule(points, dict(variable), laws, reads=reads, name=variable_name,
+                         unit=unit)
+        first = laws[0]
+        return cls(first.system, y0=first.y0, r0=first.r0, u0=first.u0,
+                   torque_limit=first.torque_limit, sensors=first.sensors,
+                   pose=first.pose if pose is None else pose,
+                   name=first.name if name is None else name, initial_map=first.initial_map,
+                   feedforward=first.feedforward, antiwindup=first.antiwindup,
+                   output_offset=first.output_offset, state_offset=first.state_offset,
+                   initial_offset=first.initial_offset, schedule=sc)
+
+    def frozen(self, sigma: float) -> LTIController:
+        """The unscheduled law at the scheduling variable ``sigma`` (its matrices and
+        constants interpolated; this law itself without a schedule)."""
+        if self.schedule is None:
+            return self
+        m = self.schedule.matrices_at(float(sigma))
+        sys = ct.ss(m["A"], m["B"], m["C"], m["D"], dt=0 if self._dt is None else self._dt,
+                    inputs=list(self.inputs), outputs=list(TORQUES),
+                    states=list(self._state_names()) if self.order else None)
+        return LTIController(sys, torque_limit=self.torque_limit, sensors=self.sensors,
+                             pose=self.pose, name=self.name, feedforward=self.feedforward,
+                             antiwindup=m["W"], output_offset=m["d0"], state_offset=m["b0"],
+                             design_poles=self.design_poles)
+
+    def frozen_at_rest(self, pose: tuple[float, float]) -> LTIController:
+        """The unscheduled law at the scheduling variable of the arm at rest at ``pose``."""
+        if self.schedule is None:
+            return self
+        return self.frozen(self.schedule.value_at_rest(pose))
+
+    def _sigma(self, v_abs: np.ndarray, xc: np.ndarray) -> float:
+        return float(self._sel_in @ v_abs + self._sel_xi @ xc[:self.order])
 
     # ----------------------------------------------------------- the law itself
     @property
@@ -511,6 +751,8 @@ class LTIController(Controller):
 
     def initial_state(self, arm, x0):
         self._check_arm(arm)
+        if self.schedule is not None:  # the first law's start (an estimate from encoders)
+            return self.schedule.laws[0].initial_state(arm, x0)
         xi = self._xi0.copy()
         if np.any(self.initial_map):
             xi = xi + self.initial_map @ (self._read(arm, 0.0, x0, self.u0) - self.y0)
@@ -526,16 +768,17 @@ class LTIController(Controller):
         k = self.order
         return xc[k:k + 2] if self.holds_previous_torque else self.u0
 
-    def _v(self, arm, y, ref, tau=None, prev=None) -> np.ndarray:
+    def _v(self, arm, y, ref, tau=None, prev=None, absolute=False) -> np.ndarray:
         v = np.zeros(len(self.inputs))
-        v[self._iy] = y - self.y0
-        v[self._ir] = self.reference_map @ np.concatenate(ref) - self.r0
+        y0, r0, u0 = (0.0, 0.0, np.zeros(2)) if absolute else (self.y0, self.r0, self.u0)
+        v[self._iy] = y - y0
+        v[self._ir] = self.reference_map @ np.concatenate(ref) - r0
         if tau is not None:
             for i, j in self._iu:
-                v[i] = tau[j] - self.u0[j]
+                v[i] = tau[j] - u0[j]
         if prev is not None:
             for i, j in self._ip:
-                v[i] = prev[j] - self.u0[j]
+                v[i] = prev[j] - u0[j]
         if self._if:
             f = self._features(arm, ref)
             for i, j in self._if:
@@ -558,8 +801,38 @@ class LTIController(Controller):
             return reference_feedforward(arm, ref)
         return np.zeros(2)
 
+    def _scheduled(self, arm, t, xc, x, ref, tau=None):
+        """(matrices at sigma, v on the absolute inputs, the reading's torque) of a
+        scheduled law; ``tau`` the applied torque (state map) or None (output)."""
+        prev = self._prev(xc) if self._dt is not None else (
+            np.zeros(2) if tau is None else np.asarray(tau, dtype=float))
+        y = self._read(arm, t, x, prev)
+        v = self._v(arm, y, ref, tau, prev if self._dt is not None else None, absolute=True)
+        return self.schedule.matrices_at(self._sigma(v, xc)), v, y
+
+    def _scheduled_command(self, arm, t, xc, x, ref):
+        m, v, y = self._scheduled(arm, t, xc, x, ref)
+        k = self.order
+        rhs = m["d0"] + m["C"] @ xc[:k] + m["D"] @ v + self._feedforward(arm, ref)
+        Dy = m["D"][:, self._iy]
+        if self._dt is not None or not np.any(Dy) or not self._reads_torque:
+            return rhs
+        Dt = np.column_stack([self._read(arm, t, x, e) - y for e in np.eye(2)])
+        return np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
+
+    def _scheduled_state(self, arm, t, xc, x, ref, tau):
+        m, v, _ = self._scheduled(arm, t, xc, x, ref, tau)
+        k = self.order
+        xi = m["A"] @ xc[:k] + m["B"] @ v + m["b0"]
+        if np.any(m["W"]):
+            xi = xi + m["W"] @ (self._scheduled_command(arm, t, xc, x, ref)
+                                - np.asarray(tau, dtype=float))
+        return xi
+
     def _command(self, arm, t, xc, x, ref):
         """The torque before the controller's limit (2,) in N m."""
+        if self.schedule is not None:
+            return self._scheduled_command(arm, t, xc, x, ref)
         A, B, C, D = self._mats
         k = self.order
         ff = self._feedforward(arm, ref)
@@ -585,11 +858,17 @@ class LTIController(Controller):
         return self._W @ (self._command(arm, t, xc, x, ref) - np.asarray(tau, dtype=float))
 
     def derivative(self, arm, t, xc, x, ref, tau):
+        if self.schedule is not None:
+            return self._scheduled_state(arm, t, xc, x, ref, tau)
         A, B, _, _ = self._mats
         return (A @ xc + B @ self._v(arm, self._read(arm, t, x, tau), ref, tau) + self._b
                 + self._wind_back(arm, t, xc, x, ref, tau))
 
     def update(self, arm, t, xc, x, ref, tau):
+        if self.schedule is not None:
+            xi = self._scheduled_state(arm, t, xc, x, ref, tau)
+            return np.concatenate((xi, np.asarray(tau, dtype=float))) \
+                if self.holds_previous_torque else xi
         A, B, _, _ = self._mats
         k = self.order
         prev = self._prev(xc)
@@ -609,7 +888,38 @@ class LTIController(Controller):
         self._check_arm(arm)
         return cached_view(self, arm, lambda: self._compiled(arm))
 
+    def _compiled_schedule(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """The schedule's laws compiled, each on the absolute inputs, and sigma's selector
+        on ``(x, y, r, x_c)``."""
+        sc = self.schedule
+        laws = [w._compiled(arm) for w in sc.laws]
+        if any(w is None for w in laws):
+            return None
+        first = laws[0]
+        n, c, p = first.n_x, first.n_c, first.n_y
+        sel = np.zeros(n + p + 6 + c)
+        if sc.reads == "state":
+            sel[n + p + 6:n + p + 6 + self.order] = sc.selector
+        else:
+            Cy, _ = measurement_matrices(arm, self.measured)
+            for name, coef in sc.variable.items():
+                if name in REFERENCE_ROWS:
+                    sel[n + p:n + p + 6] += coef * REFERENCE_ROWS[name]
+                elif p == 0:  # exact readings of the plant state, folded into x
+                    sel[:n] += coef * Cy[self.measured.index(name)]
+                else:
+                    sel[n + self.measured.index(name)] += coef
+        if self._dt is None and np.any(sel[n:n + p]):
+            return None  # a continuous law forms its torque before it reads: scipy path
+        return CompiledLaw(
+            n_x=n, n_c=c, sample_time=first.sample_time, Cy=first.Cy, Dyc=first.Dyc,
+            Dyt=first.Dyt, quantization=first.quantization, n_quantized=first.n_quantized,
+            noise=first.noise, noise_interval=first.noise_interval, limit=first.limit,
+            schedule_points=sc.points, schedule_selector=sel, schedule_laws=tuple(laws))
+
     def _compiled(self, arm: FlexibleArm) -> CompiledLaw | None:
+        if self.schedule is not None:
+            return self._compiled_schedule(arm)
         Cy, Dt = measurement_matrices(arm, self.measured)
         if Cy is None:
             return None
@@ -671,8 +981,14 @@ class LTIController(Controller):
 
         The features and offsets act outside the loop, and the anti-windup only when a
         limit acts, so neither enters it. The previous torque of a sampled law becomes a
-        state of the view.
+        state of the view. A scheduled law has a loop view only frozen at one value of its
+        variable (:meth:`frozen`, :meth:`frozen_at_rest`; :func:`flexctl.analyze` freezes
+        it at the pose it analyses).
         """
+        if self.schedule is not None:
+            raise ParameterError("a scheduled law is analysed frozen at one value of its "
+                                 "variable: law.frozen(sigma), or analyze(..., pose=...) "
+                                 "freezes it at the pose")
         m = self.split()
         dp = self.design_poles or {}
         poles = dict(regulator_poles=dp.get("regulator"), estimator_poles=dp.get("estimator"))
@@ -743,12 +1059,37 @@ class LTIController(Controller):
         start = "xi = xi_start" if np.any(self._xi0) else "xi = 0"
         if np.any(self.initial_map):
             start += " + initial_map (y(0) - y0)"
-        return {"summary": f"tau = {d} + C xi + D v{ff}, {step} ({self.name}, {self.order} "
-                           f"states)",
-                "state": state, "measured": list(self.measured), "steps": steps,
-                "inputs": list(self.inputs),
-                "initial_state": start + (", tau_prev = u0" if held else ""),
-                "notes": notes}
+        out = {"summary": f"tau = {d} + C xi + D v{ff}, {step} ({self.name}, {self.order} "
+                          f"states)",
+               "state": state, "measured": list(self.measured), "steps": steps,
+               "inputs": list(self.inputs),
+               "initial_state": start + (", tau_prev = u0" if held else ""),
+               "notes": notes}
+        sc = self.schedule
+        if sc is None:
+            return out
+        terms = " + ".join(f"{c:g} {('xi.' if sc.reads == 'state' else '') + k}"
+                           for k, c in sc.variable.items())
+        W_s = any(np.any(w.split()["W"]) for w in sc.laws)
+        aw = " + W (tau_cmd - tau)" if W_s else ""
+        step = (f"xi = A xi + B v + b0{aw}" if self._dt is not None
+                else f"dxi/dt = A xi + B v + b0{aw}")
+        steps = [f"{sc.name} = {terms}  ({sc.unit})",
+                 f"j = the grid interval with points[j] <= {sc.name} < points[j+1]; s = "
+                 f"({sc.name} - points[j]) / (points[j+1] - points[j]); the end law outside",
+                 "every matrix M of A, B, C, D, W, d0, b0 below is (1 - s) M_j + s M_{j+1}, "
+                 "M_j the law at points[j] on its absolute inputs",
+                 "v = the inputs in their order, absolute (not from y0, r0, u0)",
+                 f"tau = d0 + C xi + D v{ff}"]
+        if W_s:
+            steps.append("tau_cmd = tau  (the command, before the limit)")
+        steps += [sat, step] + (["tau_prev = tau"] if held else [])
+        out.update(summary=f"a gain schedule of {len(sc.laws)} state-space laws on {sc.name} "
+                           f"({self.name}, {self.order} states), interpolated linearly",
+                   steps=steps,
+                   notes=notes + f"; schedule.points ({sc.unit}) lists the grid, "
+                                 f"schedule.laws each point's law")
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: the four matrices with signal names and the offsets.
@@ -775,6 +1116,8 @@ class LTIController(Controller):
                          ("initial_offset", self._xi0)):
             if getattr(self, key) is not None:
                 out[key] = [float(x) for x in val]
+        if self.schedule is not None:
+            out["schedule"] = self.schedule.to_dict()
         return out
 
     @classmethod
@@ -787,12 +1130,14 @@ class LTIController(Controller):
         keys = {"kind", "sample_time", "gains", "inputs", "y0", "r0", "u0", "torque_limit",
                 "sensors", "pose", "name", "initial_map"}
         optional = {"feedforward", "antiwindup", "output_offset", "state_offset",
-                    "initial_offset"}
+                    "initial_offset", "schedule"}
         if not isinstance(data, dict) or set(data) - optional != keys:
             got = sorted(data) if isinstance(data, dict) else type(data).__name__
             raise ParameterError(f"an lti description must have the keys {sorted(keys)} "
                                  f"(and optionally {', '.join(sorted(optional))}); "
                                  f"got {got}")
+        if "schedule" in data:
+            return cls._from_schedule(data)
         g, inputs = data["gains"], data["inputs"]
         if not isinstance(g, dict) or set(g) != {"A", "B", "C", "D"}:
             raise ParameterError("lti gains must be A, B, C, D")
@@ -838,6 +1183,25 @@ class LTIController(Controller):
                    state_offset=data.get("state_offset"),
                    initial_offset=data.get("initial_offset"))
 
+    @classmethod
+    def _from_schedule(cls, data: dict[str, Any]) -> LTIController:
+        sc = data["schedule"]
+        keys = {"name", "unit", "reads", "variable", "points", "interpolation", "laws"}
+        if not isinstance(sc, dict) or set(sc) != keys:
+            raise ParameterError(f"an lti schedule must have the keys {sorted(keys)}")
+        if not isinstance(sc["laws"], list) or not all(isinstance(d, dict) and "schedule"
+                                                       not in d for d in sc["laws"]):
+            raise ParameterError("lti schedule.laws must be a list of unscheduled laws")
+        laws = [cls.from_dict(d) for d in sc["laws"]]
+        out = cls.scheduled(laws, sc["points"], sc["variable"], reads=sc["reads"],
+                            variable_name=sc["name"], unit=sc["unit"],
+                            pose=None if data["pose"] is None else tuple(data["pose"]),
+                            name=data["name"])
+        rest = {k: v for k, v in data.items() if k != "schedule"}
+        if out.to_dict() != {**rest, "schedule": sc}:
+            raise ParameterError("an lti schedule's top-level law must be its first law")
+        return out
+
     def __eq__(self, other: object) -> bool:
         return isinstance(other, LTIController) and self.to_dict() == other.to_dict()
 
@@ -846,8 +1210,10 @@ class LTIController(Controller):
     def __repr__(self) -> str:
         ts = "continuous" if self._dt is None else f"sample_time={self._dt:g} s"
         ff = "" if self.feedforward == "none" else f", feedforward={self.feedforward!r}"
+        sc = "" if self.schedule is None else (
+            f", scheduled on {self.schedule.name} at {self.schedule.points.size} points")
         return (f"LTIController({self.name!r}, {self.order} states, inputs "
-                f"{self.inputs}, {ts}{ff})")
+                f"{self.inputs}, {ts}{ff}{sc})")
 
 
 def _gamma_feedthrough(model) -> float:
@@ -972,7 +1338,8 @@ def law_of(controller: Controller, model: FlexibleArm | ct.StateSpace | None = N
     return own(model if isinstance(model, FlexibleArm) else None)
 
 
-def linear_law(model, controller: Controller) -> LinearLaw:
+def linear_law(model, controller: Controller,
+               pose: tuple[float, float] | None = None) -> LinearLaw:
     """The loop view (:class:`~flexctl.design.laws.LinearLaw`) of a controller on a model.
 
     Parameters
@@ -982,9 +1349,16 @@ def linear_law(model, controller: Controller) -> LinearLaw:
     controller : Controller
         A linear kind (:func:`law_of`), or one with a method ``linear_law(model)`` (an
         MPC: its unconstrained law).
+    pose : (float, float), optional
+        The pose (phi, beta) in rad a gain schedule is frozen at (at rest there).
     """
     law = law_of(controller, model)
     if law is not None:
+        if law.schedule is not None:
+            if pose is None:
+                raise ParameterError("a scheduled law is analysed frozen at a pose: give "
+                                     "pose=(phi, beta)")
+            law = law.frozen_at_rest(pose)
         return law.linear_law(model)
     own = getattr(controller, "linear_law", None)
     if callable(own):

@@ -45,8 +45,9 @@ from ..errors import DesignError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES, linearize, zoh
 from ..sim.controllers import Controller, check_sample_time
-from ..sim.linear import N_REF, CompiledLaw, ObserverSchedule
+from ..sim.linear import CompiledLaw
 from .lqg import LQGController, design_lqg
+from .lti import LTIController, cached_view
 from .schedule_check import ScheduleStability, stability_over
 from .state_feedback import (
     DESIGN_OUTPUTS,
@@ -387,41 +388,24 @@ class ScheduledLQRController(Controller):
             tau = tau + rigid_feedforward(arm, xr, ref[2])
         return tau
 
-    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: ``tau = tau_ff - K(beta - phi) (x - P r)``, the gains on a grid.
+    def lti(self, arm: FlexibleArm | None = None) -> LTIController:
+        """The schedule as one state-space law: each grid gain's
+        :meth:`LQRController.lti <flexctl.LQRController.lti>`, scheduled on the measured
+        ``beta - phi`` (:meth:`flexctl.LTIController.scheduled`)."""
+        if arm is not None:
+            _check_horizontal(arm)
+        laws = [LQRController(K=K, state_labels=self.state_labels, sample_time=self.sample_time,
+                              feedforward=self.feedforward).lti(arm) for K in self.gains]
+        return LTIController.scheduled(laws, self.points, {"beta": 1.0, "phi": -1.0},
+                                       variable_name=SCHEDULE_VARIABLE, unit="rad",
+                                       name="lqr_scheduled")
 
-        ``K_s`` at each grid point is ``(-K_j, K_j P)`` on ``(x, r)`` (``P`` puts the
-        reference angles and rates in place), interpolated on ``sigma = beta - phi``.
-        """
+    def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
+        """Compiled form: its state-space law's (:meth:`lti`)."""
         if tuple(arm.state_names) != self.state_labels or arm.g != 0.0:
             return None
-        n = arm.n_x
-        P = np.zeros((n, N_REF))
-        P[arm.i_phi, 0] = P[arm.i_beta, 1] = 1.0
-        P[arm.n_q + arm.i_phi, 2] = P[arm.n_q + arm.i_beta, 3] = 1.0
-        sel = np.zeros(n)
-        sel[arm.i_beta], sel[arm.i_phi] = 1.0, -1.0
-        gains = np.concatenate((-self.gains, self.gains @ P), axis=2)
-        return CompiledLaw(n_x=n, sample_time=self.sample_time, schedule_points=self.points,
-                           schedule_selector=sel, schedule_gains=gains,
-                           feedforward=self.feedforward == "rigid")
-
-    def law_description(self) -> dict[str, Any]:
-        """The law in execution order, as data (the ``law`` section of a gains file)."""
-        steps = ["x_ref(t) = (phi_ref, beta_ref, dphi_ref, dbeta_ref) in the phi, beta, dphi, "
-                 "dbeta entries, zero elsewhere (zero deflection)",
-                 "theta2 = beta - phi  (measured)",
-                 "j = the grid interval with points[j] <= theta2 < points[j+1]; "
-                 "s = (theta2 - points[j]) / (points[j+1] - points[j])",
-                 "K = (1 - s) K_j + s K_{j+1}  (K_0 below the grid, K_{G-1} above it)",
-                 "tau = -K (x - x_ref)" + (" + tau_ff(theta_ref, dtheta_ref, ddtheta_ref)"
-                                           if self.feedforward == "rigid" else ""),
-                 "tau = saturate(tau)"]
-        return {"summary": "tau = tau_ff(t) - K(beta - phi) (x - x_ref(t)), K interpolated "
-                           "linearly between the schedule's gains",
-                "state": [], "measured": list(self.state_labels), "steps": steps,
-                "notes": "gain scheduled on the joint-2 angle; settings.schedule.points (rad) "
-                         "lists the grid, gains K_j its gains"}
+        law = cached_view(self, arm, lambda: self.lti(arm))
+        return law.compiled_law(arm)
 
     # ------------------------------------------------------------------- data
     def to_dict(self) -> dict[str, Any]:
@@ -487,15 +471,17 @@ class ScheduledLQGController(Controller):
     r"""LQG whose regulator and estimator gains and model follow the estimated joint-2 angle.
 
     One :class:`~flexctl.design.lqg.LQGController` per grid angle (same
-    sensors, form and sample time). At every step the controller takes the
-    joint-2 angle of its own estimate, :math:`\hat\theta_2 = \hat\beta - \hat\varphi`
-    (of the prediction ``xhat[k|k-1]`` when sampled, so it is known before the
-    encoders are read), and interpolates *every* matrix of the law linearly
-    between the two bracketing grid designs, with the same weight: the
-    regulator gain ``K``, the estimator gains ``L`` (and ``M``), the model
-    ``A, B, C, D`` and the operating point ``x0, u0, y0`` (end designs
-    outside the grid). The estimator equations are those of
-    :class:`~flexctl.design.lqg.LinearObserver` with these matrices.
+    sensors, form and sample time), run as one gain-scheduled state-space law
+    (:meth:`lti`): at every step the controller takes the joint-2 angle of its own
+    estimate, :math:`\hat\theta_2 = \hat\beta - \hat\varphi` (of the prediction
+    ``xhat[k|k-1]`` when sampled, so it is known before the encoders are read), and
+    interpolates *every* matrix and constant of the grid designs' state-space laws
+    (:meth:`LQGController.lti <flexctl.LQGController.lti>`: the estimator and regulator
+    combined, on the absolute readings) linearly between the two bracketing designs,
+    with the same weight (end designs outside the grid). At a grid angle that is the
+    grid design; between, it differs from interpolating the design's factors ``K``,
+    ``L``, ``A``, ... separately by terms of second order in the grid's spacing. Both
+    keep every pose at rest an equilibrium (the grid models share the rigid motion).
 
     Parameters
     ----------
@@ -548,120 +534,56 @@ class ScheduledLQGController(Controller):
         return self.controllers[0].sample_time
 
     def matrices(self, theta2: float) -> dict[str, np.ndarray]:
-        """Every interpolated matrix of the law at the joint-2 angle ``theta2`` in rad."""
+        """The grid designs' factors ``K, L, M, A, B, C, D, x0, u0, y0`` interpolated at the
+        joint-2 angle ``theta2`` in rad (a view of the designs; the law interpolates its
+        state-space form, :meth:`lti`)."""
         j, k, s = _weights(self.points, float(theta2))
         return {name: None if v is None else (1.0 - s) * v[j] + s * v[k]
                 for name, v in self._stack.items()}
 
     def estimator_poles(self, theta2: float) -> np.ndarray:
-        """Poles of the frozen estimator ``A - L C`` at ``theta2`` (s- or z-plane)."""
-        m = self.matrices(theta2)
-        return np.linalg.eigvals(m["A"] - m["L"] @ m["C"])
+        """Poles of the law's estimator frozen at ``theta2`` (s- or z-plane): the
+        eigenvalues of its state map on the estimate (``A - L C``, or ``A (I - M C)`` in
+        the current form, as the law interpolates them)."""
+        n = len(self.controllers[0].observer.states)
+        A = self.lti().frozen(float(theta2)).matrices[0]
+        return np.linalg.eigvals(A[:n, :n])
 
-    def _mu(self, arm: FlexibleArm, x_hat: np.ndarray) -> float:
-        return float(x_hat[arm.i_beta] - x_hat[arm.i_phi])
+    def lti(self, arm: FlexibleArm | None = None) -> LTIController:
+        """The schedule as one state-space law: each grid design's
+        :meth:`LQGController.lti <flexctl.LQGController.lti>`, scheduled on its own
+        estimate's ``beta - phi`` (:meth:`flexctl.LTIController.scheduled`)."""
+        if arm is not None:
+            _check_horizontal(arm)
+        laws = [c.lti(arm) for c in self.controllers]
+        states = self.controllers[0].observer.states  # the law's states xi_1, ... are these
+        variable = {f"xi_{states.index('beta') + 1}": 1.0,
+                    f"xi_{states.index('phi') + 1}": -1.0}
+        return LTIController.scheduled(laws, self.points, variable, reads="state",
+                                       variable_name="theta2_hat", unit="rad",
+                                       name="lqg_scheduled")
+
+    def _law(self, arm: FlexibleArm) -> LTIController:
+        return cached_view(self, arm, lambda: self.lti(arm))
 
     def initial_state(self, arm: FlexibleArm, x0: np.ndarray) -> np.ndarray:
-        return self.controllers[0].initial_state(arm, x0)  # from the encoders, pose-free
-
-    def _x_ref(self, arm, ref):
-        (phi, beta), (dphi, dbeta) = ref[0], ref[1]
-        return arm.pose_state(phi, beta, dphi, dbeta)
-
-    @staticmethod
-    def _innovation(m, x_hat, y, u):
-        # e = (y - y0) - C (xhat - x0) - D (u - u0)
-        return (y - m["y0"]) - m["C"] @ (x_hat - m["x0"]) - m["D"] @ (u - m["u0"])
-
-    def _read(self, arm, t, xc, x):
-        n = arm.n_x
-        xp, u_prev = xc[:n], xc[n:]
-        return xp, u_prev, self.sensors.measure(arm, x, u_prev, t, interval=self.sample_time)
+        self.controllers[0]._check(arm)
+        return self._law(arm).initial_state(arm, x0)  # from the encoders, pose-free
 
     def output(self, arm, t, xc, x, ref):
-        if self.sample_time is None:
-            x_hat = xc
-            m = self.matrices(self._mu(arm, x_hat))
-        else:
-            xp, u_prev, y = self._read(arm, t, xc, x)
-            m = self.matrices(self._mu(arm, xp))
-            current = self.controllers[0].form == "current"
-            # x[k|k] = x[k|k-1] + M (y - C x[k|k-1] - D u)
-            x_hat = xp + m["M"] @ self._innovation(m, xp, y, u_prev) if current else xp
-        return m["u0"] - m["K"] @ (x_hat - self._x_ref(arm, ref))
+        return self._law(arm).output(arm, t, xc, x, ref)
 
     def derivative(self, arm, t, xc, x, ref, tau):
-        y = self.sensors.measure(arm, x, tau, t)
-        m = self.matrices(self._mu(arm, xc))
-        # dxhat/dt = A (xhat - x0) + B (u - u0) + L e
-        return m["A"] @ (xc - m["x0"]) + m["B"] @ (tau - m["u0"]) \
-            + m["L"] @ self._innovation(m, xc, y, tau)
+        return self._law(arm).derivative(arm, t, xc, x, ref, tau)
 
     def update(self, arm, t, xc, x, ref, tau):
-        xp, u_prev, y = self._read(arm, t, xc, x)
-        m = self.matrices(self._mu(arm, xp))
-        e = self._innovation(m, xp, y, u_prev)
-        if self.controllers[0].form == "current":
-            xf = xp + m["M"] @ e  # x[k|k]
-            x_next = m["x0"] + m["A"] @ (xf - m["x0"]) + m["B"] @ (tau - m["u0"])
-        else:  # x[k+1|k] = x0 + Ad (x[k|k-1] - x0) + Bd (u - u0) + L e
-            x_next = m["x0"] + m["A"] @ (xp - m["x0"]) + m["B"] @ (tau - m["u0"]) + m["L"] @ e
-        return np.concatenate((x_next, tau))
-
+        return self._law(arm).update(arm, t, xc, x, ref, tau)
 
     def compiled_law(self, arm: FlexibleArm) -> CompiledLaw | None:
-        """Compiled form: the first grid design's sensors, and every matrix of the law
-        interpolated on the estimated joint-2 angle in its own equations
-        (:class:`flexctl.sim.linear.ObserverSchedule`)."""
-        first = self.controllers[0]
-        if arm.g != 0.0 or any(c.Kw is not None for c in self.controllers):
+        """Compiled form: its state-space law's (:meth:`lti`)."""
+        if arm.g != 0.0:
             return None
-        base = first.compiled_law(arm)  # its measurement map, noise and quantisation
-        if base is None:
-            return None
-        n = arm.n_x
-        sel = np.zeros(base.n_c)  # sigma = beta_hat - phi_hat of x_hat (or x[k|k-1])
-        sel[arm.i_beta], sel[arm.i_phi] = 1.0, -1.0
-        Pr = np.zeros((n, N_REF))
-        Pr[arm.i_phi, 0] = Pr[arm.i_beta, 1] = 1.0
-        Pr[arm.n_q + arm.i_phi, 2] = Pr[arm.n_q + arm.i_beta, 3] = 1.0
-        st = self._stack
-        G, p = self.points.size, st["C"].shape[1]
-        zero = np.zeros((G, n, p))
-        form = "continuous" if self.sample_time is None else first.form
-        obs = ObserverSchedule(
-            form=form, points=self.points, selector=sel, A=st["A"], B=st["B"], C=st["C"],
-            D=st["D"], L=zero if st["L"] is None else st["L"],
-            M=zero if st["M"] is None or form != "current" else st["M"], K=st["K"],
-            x0=st["x0"], u0=st["u0"], y0=st["y0"], Pr=Pr)
-        return CompiledLaw(n_x=n, n_c=base.n_c, sample_time=self.sample_time, Cy=base.Cy,
-                           Dyc=base.Dyc, Dyt=base.Dyt, quantization=base.quantization,
-                           n_quantized=base.n_quantized, noise=base.noise,
-                           noise_interval=base.noise_interval, observer=obs)
-
-    def law_description(self) -> dict[str, Any]:
-        """The law in execution order, as data (the ``law`` section of a gains file)."""
-        current = self.controllers[0].form == "current"
-        steps = ["theta2_hat = xp[beta] - xp[phi]  (of the prediction xhat[k|k-1])",
-                 "j, s: the grid interval and weight of theta2_hat (clamped to the ends); every "
-                 "matrix X below is (1 - s) X_j + s X_{j+1}",
-                 "e = (y - y0) - C (xp - x0) - D (tau_prev - u0)"]
-        if current:
-            steps += ["xf = xp + M e", "tau = u0 - K (xf - x_ref(t))", "tau = saturate(tau)",
-                      "xp = x0 + A (xf - x0) + B (tau - u0)"]
-        else:
-            steps += ["tau = u0 - K (xp - x_ref(t))", "tau = saturate(tau)",
-                      "xp = x0 + A (xp - x0) + B (tau - u0) + L e"]
-        steps.append("tau_prev = tau")
-        return {"summary": "LQG with regulator, estimator and model interpolated on the "
-                           "estimated joint-2 angle",
-                "state": ["xp", "tau_prev"], "measured": list(self.sensors.outputs),
-                "steps": steps if self.sample_time is not None else
-                ["theta2_hat = xhat[beta] - xhat[phi]", "matrices interpolated as above",
-                 "tau = u0 - K (xhat - x_ref(t))",
-                 "dxhat/dt = A (xhat - x0) + B (tau - u0) + L e"],
-                "notes": "estimator.schedule.points (rad) lists the grid; estimator.designs "
-                         "holds each grid point's estimator, gains K_j its regulator gain"}
+        return self._law(arm).compiled_law(arm)
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, ScheduledLQGController) and self.to_dict() == other.to_dict()

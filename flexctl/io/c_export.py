@@ -106,6 +106,9 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
                              "reference pose), which the C export does not generate; export "
                              "for the horizontal arm")
     W, (out0, b) = parts["W"], c.constant_terms
+    sched = c.schedule
+    if sched is not None:  # the blend of the bracketing laws, on the absolute inputs
+        W = np.stack([law.split()["W"] for law in sched.laws]).max(axis=0) != 0
     if k:
         state.append(("xi", k, "state of the law"))
         locals_.append(f"xn[{k}]")
@@ -114,7 +117,9 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
     reads_ff = any(s in ("tau1_ff", "tau2_ff") for s in c.inputs)
     if reads_ff or c.feedforward == "rigid":
         locals_ += _rigid_feedforward(code, arm)
-    y0, r0 = iter(c.y0), iter(c.r0)
+    u0 = np.zeros(2) if sched is not None else c.u0
+    y0, r0 = (iter(np.zeros(len(c.y0))), iter(np.zeros(len(c.r0)))) if sched is not None \
+        else (iter(c.y0), iter(c.r0))
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
             code.line(f"v[{j}] = 0;  /* {comment_text(s)} applied: set after the limit */")
@@ -126,7 +131,7 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
             continue
         if s in ("tau1_prev", "tau2_prev"):
             i = ("tau1_prev", "tau2_prev").index(s)
-            code.line(f"v[{j}] = s->tau_prev[{i}] - {code.lit(c.u0[i])};  /* {s} */")
+            code.line(f"v[{j}] = s->tau_prev[{i}] - {code.lit(u0[i])};  /* {s} */")
             code.count(add=1)
             continue
         if s in ("tau1_ff", "tau2_ff"):
@@ -140,11 +145,17 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
         terms = terms[2:] if terms.startswith("+ ") else terms
         code.line(f"v[{j}] = {terms} - {code.lit(next(r0))};  /* {comment_text(s)} */")
         code.count(add=int(np.count_nonzero(row)))
-    for i in range(2):
-        code.line(f"tau[{i}] = {code.lit(out0[i])};")
-    if k:
-        code.product("tau", C, "C", "s->xi", "+=")
-    code.product("tau", D, "D", "v", "+=", names=(TORQUES, c.inputs))
+    if sched is not None:
+        _schedule_weights(code, c)
+        stacks = sched._stacks
+        _blend(code, "tau", "=", stacks["d0"], [("C", stacks["C"], "s->xi"),
+                                                ("D", stacks["D"], "v")])
+    else:
+        for i in range(2):
+            code.line(f"tau[{i}] = {code.lit(out0[i])};")
+        if k:
+            code.product("tau", C, "C", "s->xi", "+=")
+        code.product("tau", D, "D", "v", "+=", names=(TORQUES, c.inputs))
     if c.feedforward == "rigid":
         code.line("tau[0] += ff1;")
         code.line("tau[1] += ff2;")
@@ -158,9 +169,18 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
     for j, s in enumerate(c.inputs):
         if s in ("tau1", "tau2"):
             i = ("tau1", "tau2").index(s)
-            code.line(f"v[{j}] = tau[{i}] - {code.lit(c.u0[i])};  /* {comment_text(s)} applied */")
+            code.line(f"v[{j}] = tau[{i}] - {code.lit(u0[i])};  /* {comment_text(s)} applied */")
             code.count(add=1)
-    if k:
+    if k and sched is not None:
+        if windback:
+            code.line("u[0] -= tau[0];  /* the command's excess over the applied torque */")
+            code.line("u[1] -= tau[1];")
+            code.count(add=2)
+        pairs = [("A", stacks["A"], "s->xi"), ("B", stacks["B"], "v")]
+        _blend(code, "xn", "=", stacks["b0"], pairs + ([("W", stacks["W"], "u")]
+                                                       if windback else []))
+        code.line("memcpy(s->xi, xn, sizeof xn);")
+    elif k:
         code.product("xn", A, "A", "s->xi", "=")
         code.product("xn", B, "B", "v", "+=")
         if np.any(b):
@@ -175,6 +195,49 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
             code.product("xn", W, "W", "u", "+=")
         code.line("memcpy(s->xi, xn, sizeof xn);")
     return measured, f" ({k} states)"
+
+
+def _schedule_weights(code: Code, c: LTIController) -> None:
+    """``sigma``, the bracketing laws ``sj``, ``sk`` and the weight ``sw`` of the second
+    (clamped to the end laws), as :meth:`flexctl.design.lti.LawSchedule.weights`."""
+    sc = c.schedule
+    G = sc.points.size
+    pts = code.const("POINTS", sc.points)
+    names = c._state_names() if sc.reads == "state" else c.inputs
+    vec = "s->xi" if sc.reads == "state" else "v"
+    terms = " + ".join(f"{code.lit(coef)} * {vec}[{names.index(n)}]"
+                       for n, coef in sc.variable.items())
+    code.line(f"/* the scheduling variable {comment_text(sc.name)} ({comment_text(sc.unit)}) "
+              f"and the weights of the bracketing laws */")
+    code.line(f"{code.name}_real sigma = {terms}, sw = 0;")
+    code.line("int sj = 0, sk;")
+    code.line(f"if (sigma >= {pts}[{G - 1}]) sj = {G - 1};")
+    code.line(f"else if (sigma > {pts}[0]) {{")
+    code.line(f"    while ({pts}[sj + 1] <= sigma) ++sj;")
+    code.line(f"    sw = (sigma - {pts}[sj]) / ({pts}[sj + 1] - {pts}[sj]);")
+    code.line("}")
+    code.line(f"sk = sj < {G - 1} ? sj + 1 : sj;")
+    code.count(mul=len(sc.variable), add=len(sc.variable) + 2, div=1, cmp=G + 1)
+
+
+def _blend(code: Code, out: str, op: str, const: np.ndarray, pairs) -> None:
+    """``out[i] op (1 - sw) f_sj[i] + sw f_sk[i]``, ``f_j = const_j + sum M_j vec`` over
+    ``pairs`` of (name, stack (G, r, c), vec): a gain schedule's term, tables per law."""
+    G, r = const.shape
+    c0 = code.const(f"{out.upper()}_CONST", const.reshape(G, r))
+    tables = [(code.const(f"{name}_S", M.reshape(G * r, -1)), M.shape[2], vec)
+              for name, M, vec in pairs if M.shape[2]]
+    code.line(f"for (i = 0; i < {r}; ++i) {{")
+    code.line(f"    {code.name}_real a0 = {c0}[sj][i], a1 = {c0}[sk][i];")
+    for full, cols, vec in tables:
+        code.line(f"    for (j = 0; j < {cols}; ++j) {{")
+        code.line(f"        a0 += {full}[sj * {r} + i][j] * {vec}[j];")
+        code.line(f"        a1 += {full}[sk * {r} + i][j] * {vec}[j];")
+        code.line("    }")
+        code.count(mul=2 * r * cols, add=2 * r * cols)
+    code.line(f"    {out}[i] {op} (1 - sw) * a0 + sw * a1;")
+    code.line("}")
+    code.count(mul=2 * r, add=2 * r)
 
 
 def _state_space_init(code: Code, c: LTIController) -> list[str]:
@@ -421,7 +484,9 @@ def _source_text(code: Code, name: str, real: str, src: str, init: list[str],
     if loops:
         decl.append("    int i;")
     if loops_j:
-        decl += ["    int j;", f"    {R} acc;"]
+        decl.append("    int j;")
+    if any("acc " in s for s in code.body):
+        decl.append(f"    {R} acc;")
     if locals_:
         decl.append(f"    {R} " + ", ".join(locals_) + ";")
     trig = ""

@@ -187,7 +187,7 @@ class CompiledController(Controller):
     def _measure(self, arm: FlexibleArm, t: float, x: np.ndarray, tau_prev: np.ndarray):
         if self._sensors is not None:
             y = self._sensors.measure(arm, x, tau_prev, t, interval=self.sample_time)
-        elif self.exported.kind in ("lqr", "mpc"):
+        elif self.exported.kind == "mpc":  # a full-state MPC reads the state itself
             y = x
         else:
             y = measurement_function(arm, self.exported.measured)(x, tau_prev)

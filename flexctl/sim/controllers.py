@@ -535,11 +535,11 @@ class Delayed(Controller):
         torque the wrapped law computes (its output map becomes a state map), the
         others shift by one, and the wrapped law's own state map sees the applied
         torque. Needs a wrapped form without its own output limit, anti-windup on
-        its command or a scheduled gain or observer (those are not linear in the state).
+        its command or a schedule (those are not linear in the state).
         """
         inner = self.controller.compiled_law(arm)
         if (inner is None or np.any(np.isfinite(inner.limit)) or np.any(inner.Bv)
-                or inner.schedule_points.size or inner.observer is not None):
+                or inner.schedule_laws):
             return None
         from .linear import CompiledLaw
 

@@ -48,7 +48,6 @@ from ..model.reduction import ReducedArm
 from . import implicit
 from .controllers import Controller
 from .linear import (
-    OBSERVER_FORMS,
     CompiledLaw,
     check_law,
     gravity_constants,
@@ -490,6 +489,20 @@ def supports(controller: Controller, arm: FlexibleArm | None = None) -> bool:
     return checked_law(controller, probe)[0] is not None
 
 
+def _schedule_array(law: CompiledLaw) -> np.ndarray:
+    """A schedule's laws in the flat layout :func:`flexctl.sim.loop._schedule_weights`
+    reads; an integer placeholder without one (its kernels then hold no schedule code)."""
+    if not law.schedule_laws:
+        return np.zeros(0, np.int64)
+    nc, ns = law.n_c, law.n_x + law.n_y + 6
+    parts = [np.array([law.schedule_points.size, nc, ns + 6, ns], dtype=float),
+             law.schedule_points, law.schedule_selector]
+    for w in law.schedule_laws:
+        parts += [w.Cc, np.hstack((w.Dx, w.Dy, w.Dr, w.Df, w.Dg)), w.d0, w.Ac,
+                  np.hstack((w.Bx, w.By, w.Br, w.Bf, w.Bg)), w.Bu, w.Bv, w.b0]
+    return _f64(np.concatenate([np.ravel(a) for a in parts]))
+
+
 def law_arrays(law: CompiledLaw, arm: FlexibleArm,
                t_final: float) -> tuple[LawArrays, LawConstants]:
     """The named arrays and constants the kernels read for ``law`` (``LW``, ``LS``)."""
@@ -503,19 +516,9 @@ def law_arrays(law: CompiledLaw, arm: FlexibleArm,
         interval = law.noise_interval
         n = int(math.floor(t_final / interval + 1e-6)) + 2
         NT = np.array([law.noise(k * interval) for k in range(n)], dtype=float).reshape(n, p)
-    obs = law.observer
-    if obs is None:  # a placeholder of another type: the kernels hold no observer code
-        flat = np.zeros(0, np.int64)
-    else:  # the layout _obs_offsets reads
-        G, n, p = obs.points.size, obs.A.shape[1], obs.C.shape[1]
-        form = 1.0 + OBSERVER_FORMS.index(obs.form)  # 1 continuous, 2 predictor, 3 current
-        flat = np.concatenate([np.array([G, n, p, form, 0.0, 0.0, 0.0, 0.0])] + [
-            np.ravel(a) for a in (obs.points, obs.selector, obs.A, obs.B, obs.C, obs.D, obs.L,
-                                  obs.M, obs.K, obs.x0, obs.u0, obs.y0, obs.Pr)])
     LW = LawArrays(*(_f64(a) for a in (
-        law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm, NT, law.limit,
-        law.schedule_points, law.schedule_selector, law.schedule_gains)),
-        observer=flat if obs is None else _f64(flat))
+        law.Cc, Dw, law.d0, law.Ac, Bw, law.Bu, law.Bv, law.b0, Cm, NT, law.limit)),
+        schedule=_schedule_array(law))
     LS = LawConstants(
         noise_interval=float(interval), quantization=float(law.quantization),
         n_quantized=int(law.n_quantized), feedforward=bool(law.uses_feedforward),

@@ -4,8 +4,7 @@ r"""The compiled form of a control law: a linear controller with sensors and lim
 the plant state, the law as arrays (:meth:`flexctl.Controller.compiled_law`), which
 :func:`flexctl.sim.fast.simulate_fast` runs in compiled code. Every linear kind derives it
 from its one state-space form (:meth:`flexctl.LTIController.compiled_law`); the PD here
-states its own (static state feedback: this stage does not import the design stage), and
-gain schedules theirs. With the
+states its own (static state feedback: this stage does not import the design stage). With the
 plant state ``x`` (n_x,), the controller state ``x_c`` (n_c,), the reference
 ``r = (phi, beta, dphi, dbeta, ddphi, ddbeta)_ref`` (6,) and the measurement
 
@@ -15,8 +14,7 @@ the law is
 
 .. math::
 
-    v &= C_c x_c + D_x x + D_y y + D_r r + d_0 + \tau_{ff}(r) + D_g g(r)
-         + K_s(\sigma) (x, r), \qquad
+    v &= C_c x_c + D_x x + D_y y + D_r r + d_0 + \tau_{ff}(r) + D_g g(r), \qquad
     u = \mathrm{clip}(v, \pm u_{max}), \qquad \tau = \mathrm{clip}(u, \pm\tau_{max}),
 
     \dot x_c \text{ or } x_c^+ &= A_c x_c + B_x x + B_y y + B_r r + B_u \tau + B_v v
@@ -32,9 +30,10 @@ Under gravity ``g(r) = (u_1, u_2, g \cos\varphi_r, g \cos\beta_r)`` are the
 holding torques of the reference pose and the two gravity loads its static
 deflection is linear in (:func:`gravity_features`, closed form as in
 :mod:`flexctl.model.statics`), so a law that regulates to the reference pose's
-equilibrium is linear in them. A scheduled gain ``K_s(sigma)`` (2, n_x + 6) is
-interpolated linearly between ``G`` grid gains at ``sigma = c . x`` (clamped to
-the end gains), as :mod:`flexctl.design.scheduling` does.
+equilibrium is linear in them. A scheduled law (a gain schedule) holds ``G`` such laws,
+``schedule_laws``, at the points ``schedule_points`` of a scheduling variable
+``sigma = c . (x, y, r, x_c)``: its torque and state map are the two bracketing laws'
+(:math:`(1 - s) f_j + s f_{j+1}`, clamped to the end laws), added to its own.
 
 A continuous law must not feed ``y`` through to ``v`` (no
 algebraic loop), and a sampled one reads ``y`` before the new torque is known, so
@@ -69,7 +68,7 @@ from ..errors import ParameterError
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
 
-__all__ = ["CompiledLaw", "ObserverSchedule", "check_law", "reference_vector", "gravity_features",
+__all__ = ["CompiledLaw", "check_law", "reference_vector", "gravity_features",
            "gravity_constants", "gravity_state", "N_REF", "N_GRAVITY"]
 
 #: Length of the reference vector r: angles, rates and accelerations of (phi, beta).
@@ -132,125 +131,6 @@ def reference_vector(ref) -> np.ndarray:
     return np.concatenate([np.asarray(v, dtype=float).reshape(2) for v in ref])
 
 
-OBSERVER_FORMS = ("continuous", "predictor", "current")
-
-
-@dataclass(frozen=True, eq=False)
-class ObserverSchedule:
-    r"""An LQG whose matrices all follow a scheduling variable of its own estimate.
-
-    At ``sigma = c . x_c`` (the estimated joint-2 angle) every matrix is interpolated
-    linearly between the ``G`` grid designs with one weight, clamped to the end
-    designs, and the law runs the LQG's equations with them (products of interpolated
-    matrices, so not a linear law with interpolated coefficients). With the measurement
-    ``y`` and ``x_ref = P_r r``:
-
-    * ``"continuous"``, ``x_c = x_hat``: ``tau = u0 - K (x_hat - x_ref)``,
-      ``dx_hat/dt = A (x_hat - x0) + B (tau - u0) + L e``;
-    * sampled, ``x_c = (x[k|k-1], tau[k-1])``: ``x[k|k] = x[k|k-1] + M e`` (``"current"``)
-      or ``x[k|k-1]`` (``"predictor"``), ``tau = u0 - K (x[k|k] - x_ref)``, and
-      ``x[k+1|k] = x0 + A (x[k|k] - x0) + B (tau - u0)`` (``+ L e`` for the predictor),
-
-    with the innovation ``e = (y - y0) - C (x_hat - x0) - D (u - u0)`` (``u`` the torque
-    applied while ``y`` was read). As :class:`flexctl.design.scheduling.ScheduledLQGController`.
-
-    Parameters
-    ----------
-    form : {"continuous", "predictor", "current"}
-    points : ndarray, shape (G,)
-        Grid of sigma, strictly increasing.
-    selector : ndarray, shape (n_c,)
-        ``c`` of ``sigma = c . x_c``.
-    A, B, C, D, L, M, K : ndarray
-        Shapes (G, n, n), (G, n, 2), (G, p, n), (G, p, 2), (G, n, p), (G, n, p), (G, 2, n).
-    x0, u0, y0 : ndarray
-        Operating points, shapes (G, n), (G, 2), (G, p).
-    Pr : ndarray, shape (n, 6)
-        ``x_ref = Pr r``.
-    """
-
-    form: str
-    points: np.ndarray
-    selector: np.ndarray
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    L: np.ndarray
-    M: np.ndarray
-    K: np.ndarray
-    x0: np.ndarray
-    u0: np.ndarray
-    y0: np.ndarray
-    Pr: np.ndarray
-
-    def __post_init__(self) -> None:
-        if self.form not in OBSERVER_FORMS:
-            raise ParameterError(f"ObserverSchedule.form must be one of {OBSERVER_FORMS}; "
-                                 f"got {self.form!r}")
-        G = np.size(self.points)
-        n, p = np.shape(self.A)[-1], np.shape(self.C)[1]
-        shapes = {"points": (G,), "A": (G, n, n), "B": (G, n, 2), "C": (G, p, n),
-                  "D": (G, p, 2), "L": (G, n, p), "M": (G, n, p), "K": (G, 2, n),
-                  "x0": (G, n), "u0": (G, 2), "y0": (G, p), "Pr": (n, N_REF)}
-        for name, shape in shapes.items():
-            arr = np.array(getattr(self, name), dtype=float)
-            if arr.shape != shape or not np.all(np.isfinite(arr)):
-                raise ParameterError(f"ObserverSchedule.{name} must be finite, {shape}; got "
-                                     f"{arr.shape}")
-            object.__setattr__(self, name, np.ascontiguousarray(arr))
-        sel = np.ascontiguousarray(np.array(self.selector, dtype=float).reshape(-1))
-        object.__setattr__(self, "selector", sel)
-        if G < 1 or not np.all(np.diff(self.points) > 0):
-            raise ParameterError("ObserverSchedule.points must be strictly increasing")
-
-    @property
-    def n_c(self) -> int:
-        """Controller states: the estimate, and the previous torque when sampled."""
-        n = self.A.shape[1]
-        return n if self.form == "continuous" else n + 2
-
-    def matrices(self, xc: np.ndarray) -> dict[str, np.ndarray]:
-        """Every matrix interpolated at ``sigma = selector . xc``."""
-        pts, sigma = self.points, float(self.selector @ xc)
-        if sigma <= pts[0]:
-            j = k = 0
-            s = 0.0
-        elif sigma >= pts[-1]:
-            j = k = pts.size - 1
-            s = 0.0
-        else:
-            j = int(np.searchsorted(pts, sigma, side="right")) - 1
-            k, s = j + 1, float((sigma - pts[j]) / (pts[j + 1] - pts[j]))
-        return {name: (1.0 - s) * getattr(self, name)[j] + s * getattr(self, name)[k]
-                for name in ("A", "B", "C", "D", "L", "M", "K", "x0", "u0", "y0")}
-
-    def _estimate(self, xc, y, tau):
-        """(m, x_hat used by the output, innovation e, the torque in e)."""
-        n = self.A.shape[1]
-        m = self.matrices(xc)
-        xh = xc[:n]
-        u = tau if self.form == "continuous" else xc[n : n + 2]
-        e = (y - m["y0"]) - m["C"] @ (xh - m["x0"]) - m["D"] @ (u - m["u0"])
-        xf = xh + m["M"] @ e if self.form == "current" else xh
-        return m, xh, xf, e
-
-    def output(self, xc: np.ndarray, y: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """The torque ``u0 - K (x_hat - x_ref)`` (2,) in N m."""
-        m, _, xf, _ = self._estimate(xc, y, np.zeros(2))
-        return m["u0"] - m["K"] @ (xf - self.Pr @ r)
-
-    def state(self, xc: np.ndarray, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """dx_c/dt (continuous) or x_c at the next sample (sampled), ``tau`` applied."""
-        m, xh, xf, e = self._estimate(xc, y, tau)
-        if self.form == "continuous":
-            return m["A"] @ (xh - m["x0"]) + m["B"] @ (tau - m["u0"]) + m["L"] @ e
-        x_next = m["x0"] + m["A"] @ (xf - m["x0"]) + m["B"] @ (tau - m["u0"])
-        if self.form == "predictor":
-            x_next = x_next + m["L"] @ e
-        return np.concatenate((x_next, tau))
-
-
 @dataclass(frozen=True, eq=False)
 class CompiledLaw:
     """A controller in the linear form the compiled simulation runs (see the module doc).
@@ -278,10 +158,12 @@ class CompiledLaw:
     Dg, Bg : ndarray, shapes (2, 4), (n_c, 4)
         Output and state maps on the gravity features g(r).
     schedule_points : ndarray, shape (G,), optional
-        Grid of the scheduling variable ``sigma = schedule_selector . x``, increasing.
-    schedule_selector : ndarray, shape (n_x,)
-    schedule_gains : ndarray, shape (G, 2, n_x + 6)
-        Output map on ``(x, r)`` at each grid point, interpolated linearly.
+        Grid of the scheduling variable, strictly increasing (none: an unscheduled law).
+    schedule_selector : ndarray, shape (n_x + p + 6 + n_c,)
+        ``c`` of ``sigma = c . (x, y, r, x_c)``; a continuous law's may not read ``y``.
+    schedule_laws : tuple of CompiledLaw, length G
+        The law at each point (unscheduled, with this law's ``n_x``, ``n_c`` and ``p``;
+        their readings and limits are this law's).
     Cy, Dyc, Dyt : ndarray
         Measurement map, shapes (p, n_x), (p, n_c), (p, 2).
     quantization : float
@@ -296,9 +178,6 @@ class CompiledLaw:
         the identity; the attribute then reads ``False``).
     limit : ndarray, shape (2,)
         The controller's own output limit in N m (``inf``: none).
-    observer : ObserverSchedule, optional
-        A scheduled LQG run in its own equations, its output added to ``v`` and its
-        state map replacing the linear one (``n_c`` its states).
     """
 
     n_x: int
@@ -322,7 +201,7 @@ class CompiledLaw:
     Bg: np.ndarray | None = None
     schedule_points: np.ndarray | None = None
     schedule_selector: np.ndarray | None = None
-    schedule_gains: np.ndarray | None = None
+    schedule_laws: tuple[CompiledLaw, ...] = ()
     Cy: np.ndarray | None = None
     Dyc: np.ndarray | None = None
     Dyt: np.ndarray | None = None
@@ -332,7 +211,6 @@ class CompiledLaw:
     noise_interval: float = 1e-3
     feedforward: bool = False
     limit: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))
-    observer: ObserverSchedule | None = None
 
     def __post_init__(self) -> None:
         n, c = int(self.n_x), int(self.n_c)
@@ -346,8 +224,7 @@ class CompiledLaw:
                   "limit": (2,), "Bf": (c, 2), "Df": (2, 2), "Dg": (2, N_GRAVITY),
                   "Bg": (c, N_GRAVITY)}
         G = 0 if self.schedule_points is None else np.size(self.schedule_points)
-        shapes.update(schedule_points=(G,), schedule_selector=(n,),
-                      schedule_gains=(G, 2, n + N_REF))
+        shapes.update(schedule_points=(G,), schedule_selector=(n + p + N_REF + c,))
         for name, shape in shapes.items():
             v = getattr(self, name)
             arr = np.zeros(shape) if v is None else np.array(v, dtype=float)
@@ -370,14 +247,15 @@ class CompiledLaw:
                                  "(an algebraic loop)")
         if self.sample_time is not None and np.any(self.Dyt):
             raise ParameterError("a sampled CompiledLaw reads y before the torque: Dyt must be 0")
-        obs = self.observer
-        if obs is not None:
-            if obs.n_c != c or obs.selector.shape != (c,) or obs.C.shape[1] != p:
-                raise ParameterError(f"CompiledLaw.observer must have n_c = {c} states and "
-                                     f"p = {p} measured signals")
-            if (obs.form == "continuous") != (self.sample_time is None):
-                raise ParameterError("CompiledLaw.observer: a continuous form for a continuous "
-                                     "law, a sampled one for a sampled law")
+        laws = tuple(self.schedule_laws)
+        if len(laws) != G or any(not isinstance(w, CompiledLaw) or w.schedule_laws
+                                 or (w.n_x, w.n_c, w.n_y) != (n, c, p) for w in laws):
+            raise ParameterError(f"CompiledLaw.schedule_laws must be {G} unscheduled laws with "
+                                 f"n_x = {n}, n_c = {c} and p = {p}, one per point")
+        set_(self, "schedule_laws", laws)
+        if self.sample_time is None and np.any(self.schedule_selector[n:n + p]):
+            raise ParameterError("a continuous CompiledLaw's schedule may not read y (it forms "
+                                 "its torque before it reads)")
 
     @property
     def n_y(self) -> int:
@@ -395,22 +273,23 @@ class CompiledLaw:
     @property
     def uses_feedforward(self) -> bool:
         """True if the law reads the rigid feedforward torque (in its output or its state)."""
-        return bool(np.any(self.Df) or np.any(self.Bf))
+        return bool(np.any(self.Df) or np.any(self.Bf)
+                    or any(w.uses_feedforward for w in self.schedule_laws))
 
     @property
     def uses_gravity(self) -> bool:
         """True if the law reads the gravity features g(r)."""
-        return bool(np.any(self.Dg) or np.any(self.Bg))
+        return bool(np.any(self.Dg) or np.any(self.Bg)
+                    or any(w.uses_gravity for w in self.schedule_laws))
 
     def reduced(self, T2: np.ndarray) -> CompiledLaw:
         """The law on reduced plant coordinates ``y_r`` with ``x = T2 y_r`` (T2 (n_x, k))."""
-        G = self.schedule_gains
         n = self.n_x
-        Gr = np.concatenate((G[:, :, :n] @ T2, G[:, :, n:]), axis=2)
+        sel = self.schedule_selector
         return CompiledLaw(**{**self.__dict__, "n_x": T2.shape[1], "Dx": self.Dx @ T2,
                             "Bx": self.Bx @ T2, "Cy": self.Cy @ T2,
-                            "schedule_selector": self.schedule_selector @ T2,
-                            "schedule_gains": Gr})
+                            "schedule_selector": np.concatenate((sel[:n] @ T2, sel[n:])),
+                            "schedule_laws": tuple(w.reduced(T2) for w in self.schedule_laws)})
 
     # ------------------------------------------------- NumPy evaluation of the form
     def measure(self, t: float, x: np.ndarray, xc: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -423,43 +302,56 @@ class CompiledLaw:
             y[:k] = q * np.round(y[:k] / q)
         return y
 
-    def scheduled_gain(self, x: np.ndarray) -> np.ndarray:
-        """``K_s(sigma)`` (2, n_x + 6) at the plant state ``x``; zeros without a schedule."""
-        pts, G = self.schedule_points, self.schedule_gains
-        if pts.size == 0:
-            return np.zeros((2, self.n_x + N_REF))
-        sigma = float(self.schedule_selector @ x)
+    def schedule_weights(self, x: np.ndarray, y: np.ndarray, r: np.ndarray,
+                         xc: np.ndarray) -> tuple[int, int, float]:
+        """``(j, k, s)``: the bracketing points and the weight ``s`` of the second at
+        ``sigma = c . (x, y, r, x_c)``, clamped to the end points (``s = 0`` there)."""
+        pts = self.schedule_points
+        sigma = float(self.schedule_selector @ np.concatenate((x, y, r, xc)))
         if sigma <= pts[0]:
-            return G[0]
+            return 0, 0, 0.0
         if sigma >= pts[-1]:
-            return G[-1]
+            return pts.size - 1, pts.size - 1, 0.0
         j = int(np.searchsorted(pts, sigma, side="right")) - 1
-        s = (sigma - pts[j]) / (pts[j + 1] - pts[j])
-        return (1.0 - s) * G[j] + s * G[j + 1]
+        return j, j + 1, float((sigma - pts[j]) / (pts[j + 1] - pts[j]))
 
-    def torque(self, x, xc, y, r, ff, gf=None) -> tuple[np.ndarray, np.ndarray]:
-        """(v, u): the unlimited and the controller-limited torque in N m."""
+    def _own_torque(self, x, xc, y, r, ff, gf) -> np.ndarray:
         v = self.Cc @ xc + self.Dx @ x + self.Dy @ y + self.Dr @ r + self.d0
         if np.any(self.Df):
             v = v + self.Df @ ff
         if gf is not None:
             v = v + self.Dg @ gf
-        if self.schedule_points.size:
-            v = v + self.scheduled_gain(x) @ np.concatenate((x, r))
-        if self.observer is not None:
-            v = v + self.observer.output(xc, y, r)
-        return v, np.clip(v, -self.limit, self.limit)
+        return v
 
-    def state_map(self, x, xc, y, r, tau, v, ff=None, gf=None) -> np.ndarray:
-        """dx_c/dt (continuous) or x_c at the next sample (sampled)."""
+    def _own_state(self, x, xc, y, r, tau, v, ff, gf) -> np.ndarray:
         out = (self.Ac @ xc + self.Bx @ x + self.By @ y + self.Br @ r + self.Bu @ tau
                + self.Bv @ v + self.b0)
         if ff is not None:
             out = out + self.Bf @ ff
         if gf is not None:
             out = out + self.Bg @ gf
-        if self.observer is not None:
-            out = out + self.observer.state(xc, y, tau)
+        return out
+
+    def torque(self, x, xc, y, r, ff, gf=None) -> tuple[np.ndarray, np.ndarray]:
+        """(v, u): the unlimited and the controller-limited torque in N m."""
+        v = self._own_torque(x, xc, y, r, ff, gf)
+        if self.schedule_laws:
+            j, k, s = self.schedule_weights(x, y, r, xc)
+            laws = self.schedule_laws
+            v = v + (1.0 - s) * laws[j]._own_torque(x, xc, y, r, ff, gf)
+            if s:
+                v = v + s * laws[k]._own_torque(x, xc, y, r, ff, gf)
+        return v, np.clip(v, -self.limit, self.limit)
+
+    def state_map(self, x, xc, y, r, tau, v, ff=None, gf=None) -> np.ndarray:
+        """dx_c/dt (continuous) or x_c at the next sample (sampled)."""
+        out = self._own_state(x, xc, y, r, tau, v, ff, gf)
+        if self.schedule_laws:
+            j, k, s = self.schedule_weights(x, y, r, xc)
+            laws = self.schedule_laws
+            out = out + (1.0 - s) * laws[j]._own_state(x, xc, y, r, tau, v, ff, gf)
+            if s:
+                out = out + s * laws[k]._own_state(x, xc, y, r, tau, v, ff, gf)
         return out
 
 

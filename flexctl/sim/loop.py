@@ -65,10 +65,7 @@ class LawArrays(NamedTuple):
     Cm: np.ndarray  #: (n_y, n_x + n_c + 2) readings from (x, x_c, applied torque)
     noise: np.ndarray  #: (K, n_y) reading noise, one row per noise interval
     limit: np.ndarray  #: (2,) the law's own torque limit in N m
-    schedule_points: np.ndarray  #: (G,) scheduling values of a gain schedule (G = 0: none)
-    schedule_selector: np.ndarray  #: (n_x,) sigma = selector . x
-    schedule_gains: np.ndarray  #: (G, 2, n_x + 6) gains on (x, r) at the points
-    observer: np.ndarray  #: a scheduled observer, flat (:func:`_obs_offsets`); int64 if none
+    schedule: np.ndarray  #: a schedule's laws, flat (:func:`_schedule_weights`); int64 if none
 
 
 class LawConstants(NamedTuple):
@@ -657,183 +654,118 @@ def _gravity_features(GC, r, out):
     out[3] = g * cb
 
 
-# An observer schedule (a scheduled LQG) is one flat array, ``LW.observer`` (none: an empty integer
-# placeholder, see _observer_torque), so that the law's tuple stays short (it is passed
-# along every right-hand-side call):
-# (G, n, p, form, s, j0, j1, 0, points (G), selector (n_c), A (G n n), B (G n 2), C (G p n),
-#  D (G p 2), L (G n p), M (G n p), K (G 2 n), x0 (G n), u0 (G 2), y0 (G p), Pr (n 6));
-# form 1 continuous, 2 predictor, 3 current; (s, j0, j1) the weights the torque set.
+# A schedule (the laws of a gain schedule at its points) is one flat array, ``LW.schedule``
+# (none: an empty integer placeholder, see _scheduled_torque), so that the law's tuple stays
+# short (it is passed along every right-hand-side call):
+# (G, n_c, n_w, n_s, points (G), selector (n_s + n_c), then per point Cc (2 n_c),
+#  Dw (2 n_w), d0 (2), Ac (n_c n_c), Bw (n_c n_w), Bu (n_c 2), Bv (n_c 2), b0 (n_c)),
+# with n_s = n_x + n_y + 6: sigma = selector . (x, y, r, x_c), the first n_s entries of w
+# and x_c.
+_SCHEDULE_HEADER = 4
+
+
 @njit(cache=True)
-def _obs_offsets(ob):
-    """Offsets of points, selector, A, B, C, D, L, M, K, x0, u0, y0, Pr in ``ob``."""
-    G, n, p = int(ob[0]), int(ob[1]), int(ob[2])
-    nc = n if ob[3] == 1.0 else n + 2
-    o_pts = 8
+def _schedule_weights(sc, w, xc):
+    """(j0, j1, s, offset of point j0's block, of j1's, n_c, n_w) at sigma."""
+    G, nc, nw, nxy = int(sc[0]), int(sc[1]), int(sc[2]), int(sc[3])
+    o_pts = _SCHEDULE_HEADER
     o_sel = o_pts + G
-    o_a = o_sel + nc
-    o_b = o_a + G * n * n
-    o_c = o_b + G * n * 2
-    o_d = o_c + G * p * n
-    o_l = o_d + G * p * 2
-    o_m = o_l + G * n * p
-    o_k = o_m + G * n * p
-    o_x0 = o_k + G * 2 * n
-    o_u0 = o_x0 + G * n
-    o_y0 = o_u0 + G * 2
-    o_pr = o_y0 + G * p
-    return (o_pts, o_sel, o_a, o_b, o_c, o_d, o_l, o_m, o_k, o_x0, o_u0, o_y0, o_pr)
-
-
-@njit(cache=True)
-def _obs_weights(ob, xc):
-    """Grid weights (s, j0, j1) at sigma = c . x_c into ob[4:7]."""
-    G = int(ob[0])
-    off = _obs_offsets(ob)
-    o_pts, o_sel = off[0], off[1]
     sigma = 0.0
-    for i in range(xc.size):
-        sigma += ob[o_sel + i] * xc[i]
+    for i in range(nxy):
+        sigma += sc[o_sel + i] * w[i]
+    for i in range(nc):
+        sigma += sc[o_sel + nxy + i] * xc[i]
     j0, j1, s = 0, 0, 0.0
-    if sigma >= ob[o_pts + G - 1]:
+    if sigma >= sc[o_pts + G - 1]:
         j0 = j1 = G - 1
-    elif sigma > ob[o_pts]:
-        while ob[o_pts + j0 + 1] <= sigma:
+    elif sigma > sc[o_pts]:
+        while sc[o_pts + j0 + 1] <= sigma:
             j0 += 1
         j1 = j0 + 1
-        s = (sigma - ob[o_pts + j0]) / (ob[o_pts + j1] - ob[o_pts + j0])
-    ob[4], ob[5], ob[6] = s, j0, j1
+        s = (sigma - sc[o_pts + j0]) / (sc[o_pts + j1] - sc[o_pts + j0])
+    block = 2 * nc + 2 * nw + 2 + nc * nc + nc * nw + 5 * nc
+    base = o_sel + nxy + nc
+    return j0, j1, s, base + j0 * block, base + j1 * block, nc, nw
 
 
 @njit(cache=True)
-def _obs_estimate(ob, xc, y, u, e, xf):
-    """Innovation e = (y - y0) - C (xh - x0) - D (u - u0) and the estimate the output
-    reads, xf (x[k|k] = xh + M e in the current form, else xh), at ob's weights."""
-    n, p, form = int(ob[1]), int(ob[2]), ob[3]
-    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
-    off = _obs_offsets(ob)
-    o_c, o_d, o_m, o_x0, o_u0, o_y0 = off[4], off[5], off[7], off[9], off[10], off[11]
-    r = 1.0 - s
-    for i in range(p):
-        acc = y[i] - (r * ob[o_y0 + j0 * p + i] + s * ob[o_y0 + j1 * p + i])
-        for j in range(n):
-            cij = r * ob[o_c + (j0 * p + i) * n + j] + s * ob[o_c + (j1 * p + i) * n + j]
-            acc -= cij * (xc[j] - (r * ob[o_x0 + j0 * n + j] + s * ob[o_x0 + j1 * n + j]))
+def _sched_torque(sc, xc, w, v):
+    """Adds (1 - s) v_j0 + s v_j1 of the bracketing laws (Cc x_c + Dw w + d0) to v."""
+    _, _, s, o0, o1, nc, nw = _schedule_weights(sc, w, xc)
+    for o, wt in ((o0, 1.0 - s), (o1, s)):
+        if wt == 0.0:
+            continue
         for j in range(2):
-            dij = r * ob[o_d + (j0 * p + i) * 2 + j] + s * ob[o_d + (j1 * p + i) * 2 + j]
-            acc -= dij * (u[j] - (r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]))
-        e[i] = acc
-    for i in range(n):
-        acc = xc[i]
-        if form == 3.0:
-            for k in range(p):
-                acc += (r * ob[o_m + (j0 * n + i) * p + k]
-                        + s * ob[o_m + (j1 * n + i) * p + k]) * e[k]
-        xf[i] = acc
+            acc = sc[o + 2 * nc + 2 * nw + j]
+            for i in range(nc):
+                acc += sc[o + j * nc + i] * xc[i]
+            for i in range(nw):
+                acc += sc[o + 2 * nc + j * nw + i] * w[i]
+            v[j] += wt * acc
 
 
 @njit(cache=True)
-def _obs_torque(xc, y, r6, ob, v):
-    """Adds u0 - K (x_hat - Pr r) of an observer schedule to v (its weights set here)."""
-    _obs_weights(ob, xc)
-    n, p = int(ob[1]), int(ob[2])
-    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
-    off = _obs_offsets(ob)
-    o_k, o_u0, o_pr = off[8], off[10], off[12]
-    r = 1.0 - s
-    xf = np.empty(n)
-    if ob[3] == 1.0:  # continuous: the output reads x_hat itself
-        for i in range(n):
-            xf[i] = xc[i]
-    else:  # sampled: x_c = (x[k|k-1], tau[k-1]), the torque applied while y was read
-        e = np.empty(p)
-        _obs_estimate(ob, xc, y, xc[n:], e, xf)
-    for j in range(2):
-        acc = r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]
-        for i in range(n):
-            ref = 0.0
-            for k in range(6):
-                ref += ob[o_pr + i * 6 + k] * r6[k]
-            acc -= (r * ob[o_k + (j0 * 2 + j) * n + i] + s * ob[o_k + (j1 * 2 + j) * n + i]) * (
-                xf[i] - ref)
-        v[j] += acc
+def _sched_state(sc, xc, w, tau, v, out):
+    """Adds the bracketing laws' state maps (Ac x_c + Bw w + Bu tau + Bv v + b0) to out."""
+    _, _, s, o0, o1, nc, nw = _schedule_weights(sc, w, xc)
+    for o, wt in ((o0, 1.0 - s), (o1, s)):
+        if wt == 0.0:
+            continue
+        oa = o + 2 * nc + 2 * nw + 2
+        ob = oa + nc * nc
+        ou = ob + nc * nw
+        ov = ou + 2 * nc
+        o_b0 = ov + 2 * nc
+        for i in range(nc):
+            acc = (sc[o_b0 + i] + sc[ou + 2 * i] * tau[0] + sc[ou + 2 * i + 1] * tau[1]
+                   + sc[ov + 2 * i] * v[0] + sc[ov + 2 * i + 1] * v[1])
+            for j in range(nc):
+                acc += sc[oa + i * nc + j] * xc[j]
+            for j in range(nw):
+                acc += sc[ob + i * nw + j] * w[j]
+            out[i] += wt * acc
 
 
-@njit(cache=True)
-def _obs_state(xc, y, tau, ob, out):
-    """Adds an observer schedule's dx_hat/dt, or (x[k+1|k], tau) when sampled, to out."""
-    n, p, form = int(ob[1]), int(ob[2]), ob[3]
-    s, j0, j1 = ob[4], int(ob[5]), int(ob[6])
-    off = _obs_offsets(ob)
-    o_a, o_b, o_l, o_x0, o_u0 = off[2], off[3], off[6], off[9], off[10]
-    r = 1.0 - s
-    e, xf = np.empty(p), np.empty(n)
-    _obs_estimate(ob, xc, y, tau if form == 1.0 else xc[n:], e, xf)
-    for i in range(n):
-        x0i = r * ob[o_x0 + j0 * n + i] + s * ob[o_x0 + j1 * n + i]
-        acc = 0.0 if form == 1.0 else x0i
-        for j in range(n):
-            aij = r * ob[o_a + (j0 * n + i) * n + j] + s * ob[o_a + (j1 * n + i) * n + j]
-            acc += aij * (xf[j] - (r * ob[o_x0 + j0 * n + j] + s * ob[o_x0 + j1 * n + j]))
-        for j in range(2):
-            bij = r * ob[o_b + (j0 * n + i) * 2 + j] + s * ob[o_b + (j1 * n + i) * 2 + j]
-            acc += bij * (tau[j] - (r * ob[o_u0 + j0 * 2 + j] + s * ob[o_u0 + j1 * 2 + j]))
-        if form != 3.0:  # continuous and predictor: + L e
-            for k in range(p):
-                acc += (r * ob[o_l + (j0 * n + i) * p + k]
-                        + s * ob[o_l + (j1 * n + i) * p + k]) * e[k]
-        out[i] += acc
-    if form != 1.0:  # sampled: the torque applied is the next sample's tau[k-1]
-        out[n] += tau[0]
-        out[n + 1] += tau[1]
-
-
-def _observer_torque(ob, xc, w, v):
-    """Adds an observer schedule's torque to v (:func:`_obs_torque`); nothing for a law
-    without one. Typed by its overload: a law without an observer schedule carries an
-    integer placeholder in its place, so its kernels hold no observer code at all (the branch
-    alone slowed every other law by some 15 %)."""
+def _scheduled_torque(sc, xc, w, v):
+    """Adds a schedule's torque to v (:func:`_sched_torque`); nothing for a law without
+    one. Typed by its overload: a law without a schedule carries an integer placeholder in
+    its place, so its kernels hold no schedule code at all (the branch alone slowed every
+    other law by some 15 %)."""
     raise NotImplementedError("compiled code only")
 
 
-@overload(_observer_torque, inline="always")  # a call alone costs reference counts
-def _observer_torque_by_type(ob, xc, w, v):
-    if isinstance(ob, types.Array) and ob.dtype == types.float64:
-        def run(ob, xc, w, v):  # w = (x, y, r, tau_ff, g(r)); y has p = ob[2] entries
-            ir = w.size - 12
-            _obs_torque(xc, w[ir - int(ob[2]) : ir], w[ir : ir + 6], ob, v)
-        return run
+@overload(_scheduled_torque, inline="always")  # a call alone costs reference counts
+def _scheduled_torque_by_type(sc, xc, w, v):
+    if isinstance(sc, types.Array) and sc.dtype == types.float64:
+        return lambda sc, xc, w, v: _sched_torque(sc, xc, w, v)
 
-    def none(ob, xc, w, v):  # no slices here: each would cost a reference count per call
+    def none(sc, xc, w, v):
         pass
     return none
 
 
-def _observer_state(ob, xc, w, tau, ny, out):
-    """Adds an observer schedule's state map to out (:func:`_obs_state`); see above."""
+def _scheduled_state(sc, xc, w, tau, v, out):
+    """Adds a schedule's state map to out (:func:`_sched_state`); see above."""
     raise NotImplementedError("compiled code only")
 
 
-@overload(_observer_state, inline="always")
-def _observer_state_by_type(ob, xc, w, tau, ny, out):
-    if isinstance(ob, types.Array) and ob.dtype == types.float64:
-        def run(ob, xc, w, tau, ny, out):
-            nx = w.size - ny - 12
-            _obs_state(xc, w[nx : nx + ny], tau, ob, out)
-        return run
+@overload(_scheduled_state, inline="always")
+def _scheduled_state_by_type(sc, xc, w, tau, v, out):
+    if isinstance(sc, types.Array) and sc.dtype == types.float64:
+        return lambda sc, xc, w, tau, v, out: _sched_state(sc, xc, w, tau, v, out)
 
-    def none(ob, xc, w, tau, ny, out):
+    def none(sc, xc, w, tau, v, out):
         pass
     return none
 
 
 @njit(cache=True)
 def law_torque(t, x, xc, man, LW, LS, w, v, u):
-    """w = (x, y, r(t), tau_ff, g(r)); v = Cc xc + Dw w + d0 + K_s(sigma) (x, r); u limited.
+    """w = (x, y, r(t), tau_ff, g(r)); v = Cc xc + Dw w + d0 (+ a schedule's); u limited.
 
     The y part of w is already set.
     """
     Cc, Dw, d0, lim_c = LW.Cc, LW.Dw, LW.d0, LW.limit
-    SP, SC, SG = LW.schedule_points, LW.schedule_selector, LW.schedule_gains
     nx, nw = x.size, w.size
     for i in range(nx):
         w[i] = x[i]
@@ -857,27 +789,7 @@ def law_torque(t, x, xc, man, LW, LS, w, v, u):
         for i in range(nw):
             acc += Dw[j, i] * w[i]
         v[j] = acc
-    G = SP.size
-    if G > 0:  # K_s = (1 - s) K_j + s K_j+1 at sigma = c . x, clamped to the end gains
-        sigma = 0.0
-        for i in range(nx):
-            sigma += SC[i] * x[i]
-        j0, j1, s = 0, 0, 0.0
-        if sigma >= SP[G - 1]:
-            j0 = j1 = G - 1
-        elif sigma > SP[0]:
-            while SP[j0 + 1] <= sigma:
-                j0 += 1
-            j1 = j0 + 1
-            s = (sigma - SP[j0]) / (SP[j1] - SP[j0])
-        for j in range(2):
-            acc = 0.0
-            for i in range(nx):
-                acc += ((1.0 - s) * SG[j0, j, i] + s * SG[j1, j, i]) * x[i]
-            for i in range(6):
-                acc += ((1.0 - s) * SG[j0, j, nx + i] + s * SG[j1, j, nx + i]) * w[ir + i]
-            v[j] += acc
-    _observer_torque(LW.observer, xc, w, v)  # a scheduled LQG (no code for other laws)
+    _scheduled_torque(LW.schedule, xc, w, v)  # a gain schedule (no code for other laws)
     for j in range(2):
         u[j] = min(max(v[j], -lim_c[j]), lim_c[j])
 
@@ -893,7 +805,7 @@ def law_state(xc, w, tau, v, LW, out):
         for j in range(w.size):
             acc += Bw[i, j] * w[j]
         out[i] = acc
-    _observer_state(LW.observer, xc, w, tau, LW.Cm.shape[0], out)  # weights set with the torque
+    _scheduled_state(LW.schedule, xc, w, tau, v, out)
 
 
 @njit(cache=True)

@@ -161,13 +161,18 @@ def test_scheduled_lqg_is_the_grid_design_on_the_grid(arm, sched_lqg):
         np.testing.assert_allclose(sched_lqg.update(arm, 0.01, xc, x, ref, tau_g),
                                    grid_lqg.update(arm, 0.01, xc, x, ref, tau_g),
                                    rtol=1e-12, atol=1e-15)
-    # between grid points every matrix is the same blend of its neighbours
-    mid = sched_lqg.matrices(0.5 * (GRID[0] + GRID[1]))
-    for name in ("K", "L", "M", "A"):
-        a = getattr(sched_lqg.controllers[0], "K" if name == "K" else "observer")
-        b = getattr(sched_lqg.controllers[1], "K" if name == "K" else "observer")
-        a, b = (v if name == "K" else getattr(v, name) for v in (a, b))
-        np.testing.assert_allclose(mid[name], 0.5 * (a + b), rtol=1e-12)
+    # between grid points every matrix of the law is the same blend of its neighbours
+    law = sched_lqg.lti()
+    mid = law.frozen(0.5 * (GRID[0] + GRID[1]))
+    a, b = (w.matrices for w in law.schedule.laws[:2])
+    for got, ma, mb in zip(mid.matrices, a, b):
+        np.testing.assert_allclose(got, 0.5 * (ma + mb), rtol=1e-12, atol=1e-15)
+    d0 = [w.offsets()[0] for w in law.schedule.laws[:2]]
+    np.testing.assert_allclose(mid.offsets()[0], 0.5 * (d0[0] + d0[1]), rtol=1e-12, atol=1e-15)
+    # and its estimator's poles at a grid angle are the grid design's
+    np.testing.assert_allclose(np.sort_complex(sched_lqg.estimator_poles(GRID[1])),
+                               np.sort_complex(sched_lqg.controllers[1].observer.poles),
+                               rtol=1e-9, atol=1e-12)
 
 
 def test_scheduled_lqg_estimator_stable_along_the_maneuver(sched_lqg):
