@@ -6,6 +6,7 @@ python benchmarks/hinf_feedforward.py --certify   # and each law's certificate (
 python benchmarks/hinf_feedforward.py --robust    # design_robust's law instead (some 4 minutes)
 python benchmarks/hinf_feedforward.py --robust --corners  # and the 16 corners on 6+6 (+2 min)
 python benchmarks/hinf_feedforward.py --robust --set default  # flexctl design robust's set (10 min)
+python benchmarks/hinf_feedforward.py --robust --fine     # and both certified on 8+8 too
 ```
 
 The default compares :func:`flexctl.demo.robust_design` on the Table I arm with
@@ -32,6 +33,9 @@ also runs each of the two laws on the nonlinear 6+6 arm at the 16
 corners of the set at the design pose (payload 0 / 10 g, damping 1e-4 / 1e-3 s, EI x 0.9 /
 1.1, delay 0 / 1 sample; the 1 s quintic, 3 s, ``method="RK45"``, as notebook
 09_robust_design does) and prints the largest tip deflection over the last 0.5 s.
+``--fine`` certifies each law once more on the 8+8 mesh (``certify(..., mesh=(8, 8))``: the
+high modes the 4+4 design model places wrongly) and checks that the two certificates are
+the same there too.
 """
 
 from __future__ import annotations
@@ -109,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
                     "flexctl.DEFAULT_UNCERTAINTY")
     ap.add_argument("--corners", action="store_true",
                     help="with --robust: the 16 corners of the set on the nonlinear 6+6 arm")
+    ap.add_argument("--fine", action="store_true",
+                    help="with --robust: certify each law on the 8+8 mesh too")
     args = ap.parse_args(argv)
     arm = flexctl.FlexibleArm()
     if args.robust:
@@ -133,12 +139,21 @@ def main(argv: list[str] | None = None) -> int:
             late = np.array(corner_runs(law))
             print(f"{name}: largest tip deflection over the last 0.5 s at the 16 corners (6+6): "
                   f"{1e3 * late.max():.4f} mm (median {1e3 * np.median(late):.4f} mm)")
-    if len(certs) == 2:
-        a, b = certs.values()
-        same = same_certificate(a, b)
-        print(f"certificates identical (verdict and every row of the table): {same}")
-        if not same:
-            return 1
+    pairs = [("", certs)]
+    if args.robust and args.fine:
+        uncertainty = ROBUST_SET if args.set == "issue" else flexctl.DEFAULT_UNCERTAINTY
+        fine = {name: flexctl.certify(arm, law, uncertainty, DEMO_REQUIREMENTS, mesh=(8, 8))
+                for name, law in laws.items()}
+        for name, cert in fine.items():
+            print(f"{name} on 8+8: {cert}")
+        pairs.append((" on 8+8", fine))
+    for where, group in pairs:
+        if len(group) == 2:
+            a, b = group.values()
+            same = same_certificate(a, b)
+            print(f"certificates{where} identical (verdict and every row of the table): {same}")
+            if not same:
+                return 1
     return 0
 
 

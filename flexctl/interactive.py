@@ -2,7 +2,8 @@
 
 :func:`tune` builds a :class:`TuningPanel`: sliders for the PD's rigid
 bandwidth and damping, the LQR's Bryson weights (tip error, joint angle, joint
-rate, torque), the LQG estimator's noise ratio and the input shaper, and below
+rate, torque), the LQG estimator's noise ratio and the input shaper (beside them, if asked,
+the certified H-infinity law of the demo, which no slider moves), and below
 them the time responses on the nonlinear plant, the metrics table and a
 stability check of the linear closed loop (stable or not, the least damped mode).
 A slider move redesigns and re-simulates only the designs it changes (the
@@ -31,6 +32,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from .demo import robust_design
 from .design.analysis import analyze, undamped_tolerance
 from .design.certify import (
     DEFAULT_UNCERTAINTY,
@@ -56,8 +58,9 @@ from .sim.maneuver import Maneuver, maneuver_text
 
 __all__ = ["tune", "TuningPanel", "Latency", "loop_check", "DESIGNS", "SHAPERS"]
 
-#: Design kinds the panel can tune.
-DESIGNS = ("pd", "lqr", "lqg")
+#: Design kinds the panel can tune (``"robust"``: the certified H-infinity law of
+#: :func:`flexctl.demo.robust_design`, no sliders of its own; needs slycot).
+DESIGNS = ("pd", "lqr", "lqg", "robust")
 #: Shaper choices (``"none"``: the maneuver as given).
 SHAPERS = ("none", "zv", "zvd", "ei")
 
@@ -199,7 +202,7 @@ class TuningPanel:
         ``pd_hz``, ``pd_zeta``, ``tip_error``, ``joint_angle``, ``joint_rate``,
         ``torque``, ``noise_ratio``, ``shaper`` (those that apply to ``designs``).
     controllers : dict of str to Controller
-        The current designs, by name (``"PD"``, ``"LQR"``, ``"LQG"``).
+        The current designs, by name (``"PD"``, ``"LQR"``, ``"LQG"``, ``"ROBUST"``).
     comparison : Comparison
         Their last simulations (a design a move did not change keeps its run).
     table : pandas.DataFrame
@@ -312,6 +315,8 @@ class TuningPanel:
         if "lqg" in self.designs:
             keys["LQG"] = tuple(dataclasses.astuple(self._weights())) + (
                 s["noise_ratio"].value,)
+        if "robust" in self.designs:
+            keys["ROBUST"] = ()  # designed once: no slider moves it
         return keys
 
     def _design_one(self, name: str) -> Controller:
@@ -322,6 +327,8 @@ class TuningPanel:
         if name == "LQR":
             # no feedforward: a static state feedback, so it runs on the compiled path
             return design_lqr(self._lin, self._weights()).controller()
+        if name == "ROBUST":  # the demo's certified law, synthesised for this arm
+            return robust_design(self.arm, sample_time=self.sample_time)
         Ts = self.sample_time
         weights = dataclasses.astuple(self._weights())
         if self._lqg_gain[0] != weights:  # the noise ratio moves the estimator only
@@ -415,7 +422,7 @@ class TuningPanel:
         Parameters
         ----------
         design : str, optional
-            ``"PD"``, ``"LQR"`` or ``"LQG"``; every current design by default.
+            ``"PD"``, ``"LQR"``, ``"LQG"`` or ``"ROBUST"``; every current design by default.
 
         Returns
         -------
@@ -536,8 +543,8 @@ class TuningPanel:
         self._verdict.value = "<br>".join(rows)
 
     def save(self, path: str | Path, design: str | None = None) -> Path:
-        """Save the current ``design`` (``"PD"``, ``"LQR"``, ``"LQG"``; default the first) as
-        a gains file, with the arm; returns its path."""
+        """Save the current ``design`` (``"PD"``, ``"LQR"``, ``"LQG"``, ``"ROBUST"``; default
+        the first) as a gains file, with the arm; returns its path."""
         name = (design or next(iter(self.controllers))).upper()
         if name not in self.controllers:
             raise ParameterError(f"design must be one of {list(self.controllers)}; got {design!r}")
@@ -565,7 +572,8 @@ class TuningPanel:
         Parameters
         ----------
         design : str, optional
-            ``"PD"``, ``"LQR"`` or ``"LQG"``; the one chosen in the panel by default.
+            ``"PD"``, ``"LQR"``, ``"LQG"`` or ``"ROBUST"``; the one chosen in the panel by
+            default.
         """
         name = (design or self._which.value).upper()
         if name not in self.controllers:
@@ -620,10 +628,16 @@ def tune(
         The nonlinear plant; small meshes (4 + 4) keep the panel live.
     maneuver : Maneuver
         The reference every design runs.
-    designs : sequence of {"pd", "lqr", "lqg"}
+    designs : sequence of {"pd", "lqr", "lqg", "robust"}
         Which designs to tune side by side. A move re-simulates only the designs it
         changes; the LQG (sampled at ``sample_time``, its run restarted every sample) costs
         some three times a PD's or LQR's run (``benchmarks/run.py --only panel``).
+        ``"robust"`` adds the certified output-feedback law of the demo
+        (:func:`flexctl.demo.robust_design`: H-infinity from phi and gamma, sampled at
+        ``sample_time``), synthesised once for ``arm`` (about 2 s; no slider moves it, the
+        shaper re-runs it): the design to compare the tuned ones with, since the LQG's
+        sliders give no design that is certified over the default uncertainty set (its
+        ``certify`` button says so). Needs slycot (``pip install 'flexctl[robust]'``).
     t_final : float, optional
         Simulated time in s; by default the maneuver's end plus the metrics' residual
         window (1 s), extended when a shaper delays the end.

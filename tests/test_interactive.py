@@ -160,3 +160,26 @@ def test_certify_button_checks_the_chosen_design_and_saves_its_certificate(panel
     assert panel.certificates == {} and panel._cert.value == ""
     with pytest.raises(flexctl.ParameterError, match="design must be one of"):
         panel.certify("MPC")
+
+
+def test_robust_design_is_the_demos_certified_law_and_no_slider_moves_it(tmp_path):
+    pytest.importorskip("slycot", reason="the H-infinity synthesis needs slycot "
+                                         "(flexctl[robust])")
+    from flexctl.demo import robust_design
+
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2),
+                                                    structural_damping=(1e-4, 1e-4)))
+    p = tune(arm, paper_maneuver("quintic", 0.5), designs=("lqr", "robust"), t_final=1.5,
+             dt_out=4e-3, save_dir=tmp_path)
+    law = p.controllers["ROBUST"]
+    want = robust_design(arm, sample_time=p.sample_time)
+    for a, b in zip(law.matrices, want.matrices):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    assert p.checks["ROBUST"]["stable"] == flexctl.analyze(arm, law, p.pose).stable
+    run = p.comparison.results["ROBUST"]
+    p.sliders["torque"].value = p.sliders["torque"].value * 2  # an LQR slider: not this one
+    assert p.latency.changed == ("LQR",) and p.controllers["ROBUST"] is law
+    assert p.comparison.results["ROBUST"] is run
+    p.sliders["shaper"].value = "zv"  # a new maneuver re-runs it
+    assert "ROBUST" in p.latency.changed
+    assert flexctl.load_gains(p.save("robust.json", "ROBUST")).kind == "lti"

@@ -67,7 +67,13 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import DERIVED_OUTPUTS, output_names
 from ..sim.controllers import PD, Controller, Delayed, as_pair
-from ..sim.linear import CompiledLaw, gravity_features, gravity_state, reference_vector
+from ..sim.linear import (
+    CompiledLaw,
+    gravity_features,
+    gravity_state,
+    interval_weights,
+    reference_vector,
+)
 from .laws import LinearLaw
 from .sensors import Sensors, measurement_function
 from .signals import FEEDFORWARDS, named_matrix, read_named_matrix, reference_feedforward
@@ -299,13 +305,7 @@ class LawSchedule:
 
     def weights(self, sigma: float) -> tuple[int, int, float]:
         """``(j, k, s)``: the bracketing laws and the weight of the second, clamped."""
-        p = self.points
-        if sigma <= p[0]:
-            return 0, 0, 0.0
-        if sigma >= p[-1]:
-            return p.size - 1, p.size - 1, 0.0
-        j = int(np.searchsorted(p, sigma, side="right")) - 1
-        return j, j + 1, float((sigma - p[j]) / (p[j + 1] - p[j]))
+        return interval_weights(self.points, float(sigma))
 
     def matrices_at(self, sigma: float) -> dict[str, np.ndarray]:
         """Every matrix and constant on the absolute inputs at ``sigma``: ``A, B, C, D, W``
@@ -616,13 +616,15 @@ class LTIController(Controller):
         if self.schedule is None:
             return self
         m = self.schedule.matrices_at(float(sigma))
+        j, _, s = self.schedule.weights(float(sigma))
+        poles = self.schedule.laws[j].design_poles if s == 0.0 else None  # labels: at a point
         sys = ct.ss(m["A"], m["B"], m["C"], m["D"], dt=0 if self._dt is None else self._dt,
                     inputs=list(self.inputs), outputs=list(TORQUES),
                     states=list(self._state_names()) if self.order else None)
         return LTIController(sys, torque_limit=self.torque_limit, sensors=self.sensors,
                              pose=self.pose, name=self.name, feedforward=self.feedforward,
                              antiwindup=m["W"], output_offset=m["d0"], state_offset=m["b0"],
-                             design_poles=self.design_poles)
+                             design_poles=poles)
 
     def frozen_at_rest(self, pose: tuple[float, float]) -> LTIController:
         """The unscheduled law at the scheduling variable of the arm at rest at ``pose``."""

@@ -45,7 +45,7 @@ from ..errors import DesignError, ParameterError
 from ..model.arm import FlexibleArm
 from ..model.linearization import INPUT_NAMES, linearize, zoh
 from ..sim.controllers import Controller, check_sample_time
-from ..sim.linear import CompiledLaw
+from ..sim.linear import CompiledLaw, interval_weights
 from .lqg import LQGController, design_lqg
 from .lti import LTIController, cached_view
 from .schedule_check import ScheduleStability, stability_over
@@ -98,13 +98,8 @@ def schedule_grid(points: Any) -> np.ndarray:
 
 def _interp_gain(points: np.ndarray, gains: np.ndarray, theta2: float) -> np.ndarray:
     """Element-wise linear interpolation of ``gains`` (G, 2, n) at ``theta2``, clamped."""
-    if theta2 <= points[0]:
-        return gains[0]
-    if theta2 >= points[-1]:
-        return gains[-1]
-    j = int(np.searchsorted(points, theta2, side="right")) - 1
-    s = (theta2 - points[j]) / (points[j + 1] - points[j])
-    return (1.0 - s) * gains[j] + s * gains[j + 1]
+    j, k, s = interval_weights(points, float(theta2))
+    return (1.0 - s) * gains[j] + s * gains[k]
 
 
 @dataclass(frozen=True, eq=False)
@@ -456,16 +451,6 @@ class ScheduledLQRController(Controller):
 
 
 # ------------------------------------------------------------- scheduled LQG
-def _weights(points: np.ndarray, mu: float) -> tuple[int, int, float]:
-    """Bracketing grid indices (j, j + 1) and the weight s of the second, clamped."""
-    if mu <= points[0]:
-        return 0, 0, 0.0
-    if mu >= points[-1]:
-        return points.size - 1, points.size - 1, 0.0
-    j = int(np.searchsorted(points, mu, side="right")) - 1
-    return j, j + 1, float((mu - points[j]) / (points[j + 1] - points[j]))
-
-
 @dataclass(frozen=True, eq=False)
 class ScheduledLQGController(Controller):
     r"""LQG whose regulator and estimator gains and model follow the estimated joint-2 angle.
@@ -537,7 +522,7 @@ class ScheduledLQGController(Controller):
         """The grid designs' factors ``K, L, M, A, B, C, D, x0, u0, y0`` interpolated at the
         joint-2 angle ``theta2`` in rad (a view of the designs; the law interpolates its
         state-space form, :meth:`lti`)."""
-        j, k, s = _weights(self.points, float(theta2))
+        j, k, s = interval_weights(self.points, float(theta2))
         return {name: None if v is None else (1.0 - s) * v[j] + s * v[k]
                 for name, v in self._stack.items()}
 

@@ -68,7 +68,7 @@ from ..errors import ParameterError
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.arm import FlexibleArm
 
-__all__ = ["CompiledLaw", "check_law", "reference_vector", "gravity_features",
+__all__ = ["CompiledLaw", "check_law", "interval_weights", "reference_vector", "gravity_features",
            "gravity_constants", "gravity_state", "N_REF", "N_GRAVITY"]
 
 #: Length of the reference vector r: angles, rates and accelerations of (phi, beta).
@@ -124,6 +124,18 @@ def gravity_state(arm: FlexibleArm) -> np.ndarray:
         nf = arm.n_flex
         X[:nf, 1], X[:nf, 2], X[:nf, 3] = v1, -w1, -w2
     return X
+
+
+def interval_weights(points: np.ndarray, sigma: float) -> tuple[int, int, float]:
+    """``(j, k, s)``: the points bracketing ``sigma`` in the increasing grid ``points`` and
+    the weight ``s`` of the second (a value is ``(1 - s) f_j + s f_k``), clamped to the end
+    points (``j = k``, ``s = 0`` outside the grid): the interpolation of every gain schedule."""
+    if sigma <= points[0]:
+        return 0, 0, 0.0
+    if sigma >= points[-1]:
+        return points.size - 1, points.size - 1, 0.0
+    j = int(np.searchsorted(points, sigma, side="right")) - 1
+    return j, j + 1, float((sigma - points[j]) / (points[j + 1] - points[j]))
 
 
 def reference_vector(ref) -> np.ndarray:
@@ -306,14 +318,8 @@ class CompiledLaw:
                          xc: np.ndarray) -> tuple[int, int, float]:
         """``(j, k, s)``: the bracketing points and the weight ``s`` of the second at
         ``sigma = c . (x, y, r, x_c)``, clamped to the end points (``s = 0`` there)."""
-        pts = self.schedule_points
         sigma = float(self.schedule_selector @ np.concatenate((x, y, r, xc)))
-        if sigma <= pts[0]:
-            return 0, 0, 0.0
-        if sigma >= pts[-1]:
-            return pts.size - 1, pts.size - 1, 0.0
-        j = int(np.searchsorted(pts, sigma, side="right")) - 1
-        return j, j + 1, float((sigma - pts[j]) / (pts[j + 1] - pts[j]))
+        return interval_weights(self.schedule_points, sigma)
 
     def _own_torque(self, x, xc, y, r, ff, gf) -> np.ndarray:
         v = self.Cc @ xc + self.Dx @ x + self.Dy @ y + self.Dr @ r + self.d0
