@@ -14,8 +14,10 @@ it is computed on request (the ``analyze`` button, :meth:`TuningPanel.analyze`),
 a saved gains file carries it. A button saves the chosen design as a gains file.
 
 Needs ipywidgets (``pip install 'flexctl[jupyter]'``); without it :func:`tune`
-raises :class:`ImportError` saying so. The panel's logic (:meth:`TuningPanel.update`,
-:meth:`TuningPanel.save`) runs headless, so it is tested without a browser.
+raises :class:`ImportError` saying so. With ipympl (in the same extra) the figure is its
+canvas widget, redrawn after a move; without it the panel shows a PNG after each move.
+The panel's logic (:meth:`TuningPanel.update`, :meth:`TuningPanel.save`) runs headless, so
+it is tested without a browser.
 """
 
 from __future__ import annotations
@@ -74,6 +76,30 @@ def _widgets():
     return ipywidgets
 
 
+def _new_figure(figsize: tuple[float, float]):
+    """``(figure, live)``: a figure on ipympl's canvas widget when ipympl is installed
+    (``live``: it redraws in the notebook on ``draw_idle``, after the move), else a plain
+    Matplotlib figure the panel shows as a PNG."""
+    try:
+        from ipympl.backend_nbagg import Canvas, FigureManager
+    except ImportError:
+        import matplotlib.pyplot as plt
+
+        fig = plt.figure(figsize=figsize)
+        plt.close(fig)  # shown through the Output widget
+        return fig, False
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureManager(Canvas(fig), 0)  # no pyplot: the panel owns the figure
+    canvas = fig.canvas
+    canvas.toolbar_visible = False
+    canvas.header_visible = False
+    canvas.footer_visible = False
+    canvas.resizable = False
+    return fig, True
+
+
 def _merge(parts: Sequence[Comparison]) -> Comparison:
     """One Comparison of the runs of several single-design comparisons of one maneuver.
 
@@ -108,7 +134,8 @@ class Latency:
         Updating the figure's lines, limits and the table, and asking the canvas to redraw
         (``draw_idle``).
     render : float
-        Rasterising the figure for the notebook's output (0 headless: nothing is shown).
+        Rasterising the figure for the notebook's output as a PNG (0 headless, and 0 with
+        ipympl: the canvas widget draws after the move, outside it).
     total : float
         The whole update.
     changed : tuple of str
@@ -217,6 +244,9 @@ class TuningPanel:
         of it is the total).
     figure : matplotlib.figure.Figure
         Joint angles, tip deflection and torques; a move updates its lines in place.
+    live_canvas : bool
+        True when the figure is on ipympl's canvas widget (ipympl installed): it redraws in
+        the notebook after a move; otherwise the panel shows it as a PNG after each move.
     widget : ipywidgets.VBox
         The whole panel.
     """
@@ -295,8 +325,9 @@ class TuningPanel:
         controls = w.VBox(list(s.values()))
         saving = w.VBox([w.HBox([self._which, self._file, self._save, self._certify,
                                  self._status]), self._cert])
+        shown = self.figure.canvas if self.live_canvas else self._plot_out
         self.widget = w.VBox([controls, w.HBox([self._analyze, self._verdict]), self._timing,
-                              self._plot_out, self._table, saving])
+                              shown, self._table, saving])
         self.update()
 
     # ------------------------------------------------------------ the work
@@ -448,12 +479,10 @@ class TuningPanel:
 
     def _build_figure(self) -> None:
         """The axes and one line per design and signal, made once; moves update their data."""
-        import matplotlib.pyplot as plt
-
+        self.figure, self.live_canvas = _new_figure((8.5, 8.5))
+        axes = self.figure.subplots(4, 1, sharex=True)
         # a fixed layout: constrained layout would cost as much again on every redraw
-        self.figure, axes = plt.subplots(4, 1, sharex=True, figsize=(8.5, 8.5))
         self.figure.subplots_adjust(left=0.1, right=0.8, bottom=0.06, top=0.95, hspace=0.12)
-        plt.close(self.figure)  # shown through the Output widget
         self._axes = axes
         self._lines: dict[str, dict[str, Any]] = {}
         markers = ("", "o", "s", "^")
@@ -507,11 +536,12 @@ class TuningPanel:
                                 f"{maneuver_text(self.comparison.maneuver)}", fontsize="medium")
 
     def _render(self) -> bool:
-        """Show the figure in the notebook (rasterised to PNG there); False headless."""
+        """Show the figure in the notebook (rasterised to PNG there); False headless and on
+        ipympl's canvas (it draws on ``draw_idle``, after the move)."""
         from IPython import get_ipython
         from IPython.display import clear_output, display
 
-        if getattr(get_ipython(), "kernel", None) is None:  # headless: no figure repr
+        if self.live_canvas or getattr(get_ipython(), "kernel", None) is None:
             return False
         with self._plot_out:
             clear_output(wait=True)

@@ -183,3 +183,20 @@ def test_robust_design_is_the_demos_certified_law_and_no_slider_moves_it(tmp_pat
     p.sliders["shaper"].value = "zv"  # a new maneuver re-runs it
     assert "ROBUST" in p.latency.changed
     assert flexctl.load_gains(p.save("robust.json", "ROBUST")).kind == "lti"
+
+
+def test_with_ipympl_the_figure_is_a_live_canvas_widget_in_the_panel(panel):
+    pytest.importorskip("ipympl", reason="the live canvas needs ipympl (flexctl[jupyter])")
+    assert panel.live_canvas and panel.figure.canvas in panel.widget.children
+    panel.sliders["pd_hz"].value = 2.2
+    assert panel.latency.render == 0.0  # the canvas draws after the move, not in it
+    assert len(panel.figure.axes) == 4 and panel.figure.axes[0].get_lines()
+
+
+def test_without_ipympl_the_figure_is_shown_as_a_png(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "ipympl.backend_nbagg", None)  # as if not installed
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    p = tune(arm, paper_maneuver("quintic", 0.5), designs=("pd",), t_final=1.0, dt_out=4e-3,
+             save_dir=tmp_path)
+    assert not p.live_canvas and p._plot_out in p.widget.children
+    assert p.figure.canvas not in p.widget.children
