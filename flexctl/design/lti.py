@@ -238,6 +238,10 @@ class LawSchedule:
         What ``variable`` names.
     name, unit : str
         The variable's name and unit, for reports (``"theta2"``, ``"rad"``).
+    estimates : dict of str to str, optional
+        For ``reads="state"``: the plant signal each state of ``variable`` estimates
+        (``{"xi_5": "beta"}``), which :meth:`value_at_rest` reads; by default a state is
+        taken as the estimate of the signal it is named after.
     """
 
     points: Any
@@ -246,6 +250,7 @@ class LawSchedule:
     reads: str = "inputs"
     name: str = "sigma"
     unit: str = "rad"
+    estimates: Any = None
 
     def __post_init__(self) -> None:
         try:
@@ -290,6 +295,12 @@ class LawSchedule:
                     k in _NOT_MEASURED or not _torque_free(k)):
                 raise ParameterError(f"a schedule may read measured signals that do not "
                                      f"depend on the torque and references; {k!r} is not one")
+        est = {} if self.estimates is None else self.estimates
+        if not isinstance(est, dict) or not all(
+                k in self.variable and isinstance(v, str) for k, v in est.items()):
+            raise ParameterError(f"schedule estimates must map names of the variable to "
+                                 f"signal names; got {self.estimates!r}")
+        object.__setattr__(self, "estimates", dict(est))
         p.flags.writeable = False
         object.__setattr__(self, "points", p)
         object.__setattr__(self, "laws", laws)
@@ -322,14 +333,15 @@ class LawSchedule:
         for k, c in self.variable.items():
             if k in REFERENCE_ROWS:
                 total += c * float(REFERENCE_ROWS[k] @ np.array([phi, beta, 0, 0, 0, 0]))
-            else:
-                total += c * at_rest.get(k, 0.0)
+            else:  # rates and deflections are zero at rest in the horizontal plane
+                total += c * at_rest.get(self.estimates.get(k, k), 0.0)
         return total
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the variable, the points and each law's description."""
         return {"name": self.name, "unit": self.unit, "reads": self.reads,
-                "variable": dict(self.variable), "points": [float(v) for v in self.points],
+                "variable": dict(self.variable), "estimates": dict(self.estimates),
+                "points": [float(v) for v in self.points],
                 "interpolation": "every matrix and constant linear in the variable, "
                                  "clamped to the end laws",
                 "laws": [w.to_dict() for w in self.laws]}
@@ -560,7 +572,8 @@ class LTIController(Controller):
     @classmethod
     def scheduled(cls, laws, points, variable: dict[str, float], *, reads: str = "inputs",
                   variable_name: str = "sigma", unit: str = "rad", pose=None,
-                  name: str | None = None) -> LTIController:
+                  name: str | None = None,
+                  estimates: dict[str, str] | None = None) -> LTIController:
         """A gain schedule of state-space laws, as one law (see :class:`LawSchedule`).
 
         Parameters
@@ -581,6 +594,9 @@ class LTIController(Controller):
             The design pose for reports; the first law's by default.
         name : str, optional
             A label; the first law's by default.
+        estimates : dict of str to str, optional
+            With ``reads="state"``, the signal each state of ``variable`` estimates (for
+            the value at a pose at rest; see :class:`LawSchedule`).
 
         Examples
         --------
@@ -600,7 +616,7 @@ class LTIController(Controller):
         if not laws or not isinstance(laws[0], LTIController):
             raise ParameterError("laws must be LTIController, one per point")
         sc = LawSchedule(points, dict(variable), laws, reads=reads, name=variable_name,
-                         unit=unit)
+                         unit=unit, estimates=estimates)
         first = laws[0]
         return cls(first.system, y0=first.y0, r0=first.r0, u0=first.u0,
                    torque_limit=first.torque_limit, sensors=first.sensors,
@@ -1188,7 +1204,8 @@ class LTIController(Controller):
     @classmethod
     def _from_schedule(cls, data: dict[str, Any]) -> LTIController:
         sc = data["schedule"]
-        keys = {"name", "unit", "reads", "variable", "points", "interpolation", "laws"}
+        keys = {"name", "unit", "reads", "variable", "estimates", "points", "interpolation",
+                "laws"}
         if not isinstance(sc, dict) or set(sc) != keys:
             raise ParameterError(f"an lti schedule must have the keys {sorted(keys)}")
         if not isinstance(sc["laws"], list) or not all(isinstance(d, dict) and "schedule"
@@ -1197,6 +1214,7 @@ class LTIController(Controller):
         laws = [cls.from_dict(d) for d in sc["laws"]]
         out = cls.scheduled(laws, sc["points"], sc["variable"], reads=sc["reads"],
                             variable_name=sc["name"], unit=sc["unit"],
+                            estimates=sc["estimates"],
                             pose=None if data["pose"] is None else tuple(data["pose"]),
                             name=data["name"])
         rest = {k: v for k, v in data.items() if k != "schedule"}

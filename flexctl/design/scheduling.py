@@ -542,11 +542,11 @@ class ScheduledLQGController(Controller):
             _check_horizontal(arm)
         laws = [c.lti(arm) for c in self.controllers]
         states = self.controllers[0].observer.states  # the law's states xi_1, ... are these
-        variable = {f"xi_{states.index('beta') + 1}": 1.0,
-                    f"xi_{states.index('phi') + 1}": -1.0}
-        return LTIController.scheduled(laws, self.points, variable, reads="state",
-                                       variable_name="theta2_hat", unit="rad",
-                                       name="lqg_scheduled")
+        beta, phi = (f"xi_{states.index(s) + 1}" for s in ("beta", "phi"))
+        return LTIController.scheduled(laws, self.points, {beta: 1.0, phi: -1.0},
+                                       reads="state", variable_name="theta2_hat", unit="rad",
+                                       name="lqg_scheduled",
+                                       estimates={beta: "beta", phi: "phi"})
 
     def _law(self, arm: FlexibleArm) -> LTIController:
         return cached_view(self, arm, lambda: self.lti(arm))

@@ -220,3 +220,18 @@ def test_unstable_ranges_between_the_points_of_a_coarse_schedule_are_found():
     strict = coarse.stability_over(arm44, (0.0, np.pi))
     (slo, shi), = strict.unstable
     assert slo < lo and shi > hi
+
+
+def test_analyze_freezes_the_scheduled_lqg_at_the_poses_joint_angle(arm, sched_lqg):
+    law = sched_lqg.lti()
+    for th in (GRID[0], 0.5 * (GRID[0] + GRID[1])):
+        pose = (0.2, 0.2 + th)
+        assert law.schedule.value_at_rest(pose) == pytest.approx(th, abs=1e-15)
+        an = analyze(arm, sched_lqg, pose=pose)
+        want = analyze(arm, law.frozen(th), pose=pose)
+        np.testing.assert_allclose(np.sort_complex(an.poles), np.sort_complex(want.poles),
+                                   atol=1e-10)
+    # at a grid angle the frozen law is that grid design's
+    grid = analyze(arm, sched_lqg.controllers[0], pose=(0.0, GRID[0]))
+    np.testing.assert_allclose(np.sort_complex(analyze(arm, sched_lqg, pose=(0.0, GRID[0])).poles),
+                               np.sort_complex(grid.poles), atol=1e-8)
