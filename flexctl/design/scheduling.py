@@ -633,6 +633,7 @@ def design_scheduled_lqg(
     sensors: Any = None,
     sample_time: float | None = None,
     Qn: float | np.ndarray | None = None,
+    Rn: np.ndarray | None = None,
     form: str = "current",
 ) -> ScheduledLQGController:
     """LQG designs (LQR plus Kalman estimator of the encoders) on a grid of joint-2 angles.
@@ -650,6 +651,8 @@ def design_scheduled_lqg(
         Sample time in s of a digital design.
     Qn : float or ndarray, optional
         Kalman process noise (see :func:`flexctl.design_lqg`).
+    Rn : ndarray, optional
+        Kalman measurement noise (see :func:`flexctl.design_lqg`); by default the sensors'.
     form : {"current", "predictor"}
         Sampled estimator form.
 
@@ -667,7 +670,7 @@ def design_scheduled_lqg(
         try:
             lqr = design_lqr_at_pose(sys, weights, sample_time=sample_time)
             out.append(design_lqg(sys, lqr, sensors=sensors, sample_time=sample_time, Qn=Qn,
-                                  form=form))
+                                  Rn=Rn, form=form))
         except DesignError as exc:
             raise DesignError(f"LQG design at theta2 = {th:g} rad failed: {exc}") from exc
     return ScheduledLQGController(points=points, controllers=tuple(out))

@@ -10,6 +10,7 @@ import pytest
 
 import flexctl as fc
 from flexctl.design.lti import law_of
+from flexctl.design.scheduling import design_scheduled_lqg
 from flexctl.sim import fast
 from flexctl.sim.linear import check_law
 
@@ -45,12 +46,17 @@ def kinds(arm):
         "lqg_predictor": fc.design_lqg(sys, lqr, sample_time=TS, form="predictor", **exact),
         "lqg_delay": fc.design_lqg(sys, late_lqg, sample_time=TS, **exact),
         "lqg_continuous": fc.design_lqg(sys, fc.design_lqr(sys), **exact),
+        "lqr_scheduled": fc.design_lqr(arm, schedule=(0.0, 0.2, 0.4), sample_time=TS
+                                       ).controller(feedforward="rigid"),
+        "lqg_scheduled": design_scheduled_lqg(arm, schedule=(0.0, 0.2, 0.4), sample_time=TS,
+                                              sensors=fc.Sensors(), Qn=1e-3,
+                                              Rn=1e-8 * np.eye(2)),
     }
 
 
 NAMES = ("pd", "pd_sampled", "pd_motor", "pd_motor_sampled", "lqr", "lqr_integral_ff",
          "lqr_continuous_integral", "lqr_delay", "lqr_target", "lqg_current", "lqg_predictor",
-         "lqg_delay", "lqg_continuous")
+         "lqg_delay", "lqg_continuous", "lqr_scheduled", "lqg_scheduled")
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -77,6 +83,17 @@ def test_the_compiled_form_is_the_state_space_forms_and_checks_against_the_kind(
     again = law_of(c, arm).compiled_law(arm)
     for field in ("Cc", "Dx", "Dy", "Dr", "Ac", "Bx", "By", "Br", "Bu", "Bv", "b0", "d0"):
         assert np.array_equal(getattr(law, field), getattr(again, field)), field
+
+
+@pytest.mark.parametrize("name", ["pd", "pd_sampled", "pd_motor"])
+def test_the_pds_own_compiled_form_is_its_state_space_forms_law(arm, kinds, name):
+    # the PD's compiled form is stated in flexctl.sim (static state feedback); the form's
+    # compiled law is checked against the PD's methods as the kernels check every law
+    c = kinds[name]
+    assert check_law(law_of(c, arm).compiled_law(arm), c, arm, 1.0, fast.rigid_feedforward,
+                     probes=8) is None
+    assert check_law(c.compiled_law(arm), law_of(c, arm), arm, 1.0, fast.rigid_feedforward,
+                     probes=8) is None
 
 
 def test_analysis_reads_the_state_space_form(arm, kinds):
