@@ -154,37 +154,47 @@ def sampled(rows, repeat, elements):
     return notes
 
 
-def sampled_lqg(rows, repeat, elements):
-    """The 2 ms LQG (the discrete LQR with a Kalman filter of the encoders phi and gamma,
-    exact readings, designed on each mesh at the paper's target, structural damping 1e-4 s)
-    on the 1 s quintic at growing element counts: RK45 against Radau. Designed on its own
-    mesh, so each run is the nominal loop (a law designed on 4 + 4 would be judged on the
-    finer arm's modes instead: that is certify's job, not a speed benchmark's)."""
-    from flexctl.demo import DEMO_SAMPLE_TIME
+def sampled_output_feedback(rows, repeat, elements):
+    """2 ms sampled output feedback from the encoders phi and gamma on the 1 s quintic at
+    growing element counts (structural damping 1e-4 s), RK45 against Radau: the demo's
+    certified H-infinity law (:func:`flexctl.demo.robust_design`, 18 states, designed on the
+    4 + 4 arm and run on each mesh, as a robust law is judged), and the LQG (discrete LQR
+    with a Kalman filter, exact readings) designed on each mesh where its full-order filter
+    can be designed (up to 8 + 8: finer, the hub encoders leave clusters of overdamped poles
+    the observability check and the Riccati solver cannot resolve)."""
+    from flexctl.demo import DEMO_SAMPLE_TIME, robust_design
     from flexctl.design.lqr import DESIGN_OUTPUTS
     from flexctl.paper import PAPER_END
 
     man = flexctl.Maneuver(profile="quintic", duration=1.0)
     pd = flexctl.PD(sample_time=1e-3)
     tb, _ = timed(lambda: simulate_baseline(arm_of(4), pd.kp, pd.kd, man, 1.5, **TOL), 1)
+    hinf = robust_design(arm_of(4, structural_damping=(1e-4, 1e-4)))
     sensors = flexctl.Sensors(noise_std=0.0, quantization=0.0)
-    times = {"RK45": [], "Radau": []}
-    for n in elements:
-        arm = arm_of(n, structural_damping=(1e-4, 1e-4))
-        sys = flexctl.linearize(arm, *PAPER_END, outputs=DESIGN_OUTPUTS + ("gamma",))
-        K = flexctl.design_lqr(sys, sample_time=DEMO_SAMPLE_TIME).K
-        lqg = flexctl.design_lqg(sys, K, sensors=sensors, sample_time=DEMO_SAMPLE_TIME,
-                                 Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
-        ref = fast.simulate_fast(arm, lqg, man, 1.5, method="RK45", **TIGHT)
-        reps = 1 if n >= 32 else repeat
-        for method in times:
-            t, r = timed(lambda arm=arm, c=lqg, m=method: fast.simulate_fast(
-                arm, c, man, 1.5, method=m, **TOL), reps)
-            times[method].append(t)
-            rows.append(("quintic, 2 ms LQG (phi, gamma), damping 1e-4", n, f"compiled {method}",
-                         t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
-    return [f"2 ms LQG, damping 1e-4, {method}: wall time {elements[0]} -> {elements[-1]} "
-            f"elements grows x{t[-1] / t[0]:.2f}" for method, t in times.items()]
+    notes = []
+    for label in ("H-inf", "LQG"):
+        times: dict[str, list[float]] = {"RK45": [], "Radau": []}
+        sizes = [n for n in elements if label == "H-inf" or n <= 8]
+        for n in sizes:
+            arm = arm_of(n, structural_damping=(1e-4, 1e-4))
+            if label == "H-inf":
+                law = hinf.on_arm(arm)
+            else:
+                sys = flexctl.linearize(arm, *PAPER_END, outputs=DESIGN_OUTPUTS + ("gamma",))
+                K = flexctl.design_lqr(sys, sample_time=DEMO_SAMPLE_TIME).K
+                law = flexctl.design_lqg(sys, K, sensors=sensors, sample_time=DEMO_SAMPLE_TIME,
+                                         Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
+            ref = fast.simulate_fast(arm, law, man, 1.5, method="RK45", **TIGHT)
+            reps = 1 if n >= 32 else repeat
+            for method in times:
+                t, r = timed(lambda arm=arm, c=law, m=method: fast.simulate_fast(
+                    arm, c, man, 1.5, method=m, **TOL), reps)
+                times[method].append(t)
+                rows.append((f"quintic, 2 ms {label} (phi, gamma), damping 1e-4", n,
+                             f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
+        notes += [f"2 ms {label}, damping 1e-4, {method}: wall time {sizes[0]} -> {sizes[-1]} "
+                  f"elements grows x{t[-1] / t[0]:.2f}" for method, t in times.items()]
+    return notes
 
 
 def _cpu() -> float:
@@ -869,7 +879,7 @@ def main(argv=None) -> int:
         notes += scaling(rows, repeat, [4, 8, 16, 32])
     if "sampled" in only:
         notes += sampled(rows, repeat, [4, 8, 16, 32])
-        notes += sampled_lqg(rows, repeat, [4, 8, 16, 32])
+        notes += sampled_output_feedback(rows, repeat, [4, 8, 16, 32])
     if "exudyn" in only:
         notes += exudyn(rows, repeat)
     if "batch" in only:

@@ -177,7 +177,16 @@ def check_observability(
         scale = max(abs(lam), 1.0)
         A_r = (T[:k, :k] - lam.real * np.eye(k)) / scale  # same observability, unit frequency
         C_r = C @ Z[:, :k]
-        _, s, Vt = np.linalg.svd(ct.obsv(A_r, C_r))
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # reported below if it fails
+                _, s, Vt = np.linalg.svd(ct.obsv(A_r, C_r))
+        except np.linalg.LinAlgError as exc:  # the powers of a large cluster's block
+            raise DesignError(
+                f"the observability of the {n}-state model from {tuple(sub.output_labels)} "
+                f"could not be computed ({exc}, for a cluster of {k} eigenvalues near "
+                f"{abs(lam.imag) / (2 * np.pi):.4g} Hz): on a mesh this fine, design the "
+                f"estimator on a coarser mesh or a reduced model (flexctl.design_lqg_reduced)"
+                f" and judge it on this one with flexctl.certify") from exc
         r = int(np.sum(s > tol * cnorm))
         rank += r
         if r < k:

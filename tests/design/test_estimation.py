@@ -426,3 +426,16 @@ def test_unscented_covariance_stays_positive_definite_at_20_states():
             smallest.append(np.linalg.eigvalsh(0.5 * (ukf.P + ukf.P.T)).min())
     assert len(smallest) == 40 and min(smallest) > 0
     assert abs(ukf.x[arm4.i_phi] - run4.x[-1, arm4.i_phi]) < 0.03  # and it moves towards phi
+
+
+def test_a_mesh_too_fine_for_the_observability_check_gets_a_clear_error():
+    # 32 + 32 elements with structural damping: a cluster of some 90 overdamped poles near
+    # -1/beta whose Krylov powers do not survive an SVD; the error says what to do instead
+    arm = FlexibleArm(ArmParameters(n_elements=(32, 32), structural_damping=(1e-4, 1e-4)))
+    sys = linearize(arm, 0.768, 0.384, outputs=("phi", "gamma"))
+    try:
+        info = check_observability(sys, ("phi", "gamma"), raise_error=False)
+    except DesignError as exc:
+        assert "design_lqg_reduced" in str(exc) and "132-state" in str(exc)
+    else:  # where the SVD converges the result is a rank, not garbage
+        assert 0 < info.rank <= sys.nstates
