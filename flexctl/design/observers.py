@@ -161,19 +161,27 @@ def check_observability(
     cnorm = max(np.linalg.norm(C, 2), np.finfo(float).tiny)
     eigs = np.linalg.eigvals(A)
     ctol = 1e-6 * max(1.0, np.linalg.norm(A, 2))
-    done = np.zeros(n, dtype=bool)
+    # each eigenvalue (with its conjugate) belongs to the first cluster that takes it, and a
+    # Schur eigenvalue to its nearest eigenvalue's cluster: the clusters partition the
+    # spectrum, so no state is counted twice where clusters would overlap
+    owner = np.full(n, -1)
     rank, notes = 0, []
     for i, lam in enumerate(eigs):
-        if done[i] or lam.imag < 0:
+        if owner[i] >= 0:
             continue
-        member = (np.abs(eigs - lam) <= ctol) | (np.abs(eigs - np.conj(lam)) <= ctol)
-        done |= member
+        member = ((np.abs(eigs - lam) <= ctol) | (np.abs(eigs - np.conj(lam)) <= ctol)) & (
+            owner < 0)
+        owner[member] = i
+        lam = complex(lam.real, abs(lam.imag))
 
-        def pick(re, im, lam=lam):
+        def pick(re, im, i=i):
             z = re + 1j * im
-            return abs(z - lam) <= ctol or abs(z - np.conj(lam)) <= ctol
+            return bool(owner[np.argmin(np.minimum(np.abs(eigs - z),
+                                                   np.abs(eigs - np.conj(z))))] == i)
 
         T, Z, k = scipy.linalg.schur(A, output="real", sort=pick)
+        if k == 0:
+            continue
         scale = max(abs(lam), 1.0)
         A_r = (T[:k, :k] - lam.real * np.eye(k)) / scale  # same observability, unit frequency
         C_r = C @ Z[:, :k]

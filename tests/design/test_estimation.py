@@ -439,3 +439,16 @@ def test_a_mesh_too_fine_for_the_observability_check_gets_a_clear_error():
         assert "design_lqg_reduced" in str(exc) and "132-state" in str(exc)
     else:  # where the SVD converges the result is a rank, not garbage
         assert 0 < info.rank <= sys.nstates
+
+
+def test_the_observable_dimension_never_exceeds_the_state_count_on_fine_meshes():
+    # clusters of close eigenvalues overlap on fine meshes; each state is counted in one
+    # (before, 12 + 12 undamped gave rank 57 for 52 states)
+    for n, damping in ((12, 0.0), (12, 1e-4), (16, 0.0)):
+        arm = FlexibleArm(ArmParameters(n_elements=(n, n), structural_damping=(damping,
+                                                                                damping)))
+        sys = linearize(arm, 0.768, 0.384, outputs=("phi", "gamma"))
+        info = check_observability(sys, ("phi", "gamma"), raise_error=False)
+        assert 0 < info.rank <= sys.nstates
+        assert info.observable == (info.rank == sys.nstates) and (
+            info.observable == (not info.unobservable))
