@@ -169,10 +169,14 @@ def sampled_output_feedback(rows, repeat, elements):
     man = flexctl.Maneuver(profile="quintic", duration=1.0)
     pd = flexctl.PD(sample_time=1e-3)
     tb, _ = timed(lambda: simulate_baseline(arm_of(4), pd.kp, pd.kd, man, 1.5, **TOL), 1)
-    hinf = robust_design(arm_of(4, structural_damping=(1e-4, 1e-4)))
+    import importlib.util
+
+    slycot = importlib.util.find_spec("slycot") is not None  # the H-inf law needs it
+    labels = ("H-inf", "LQG") if slycot else ("LQG",)
+    hinf = robust_design(arm_of(4, structural_damping=(1e-4, 1e-4))) if slycot else None
     sensors = flexctl.Sensors(noise_std=0.0, quantization=0.0)
-    notes = []
-    for label in ("H-inf", "LQG"):
+    notes = [] if hinf else ["2 ms H-inf: not run (needs slycot: pip install '.[robust]')"]
+    for label in labels:
         times: dict[str, list[float]] = {"RK45": [], "Radau": []}
         sizes = [n for n in elements if label == "H-inf" or n <= 8]
         for n in sizes:

@@ -195,7 +195,7 @@ def loop_check(arm: FlexibleArm, controller: Controller, pose: tuple[float, floa
         delay += inner.delay
         inner = inner.controller
     delay += int(getattr(inner, "delay", 0) or 0)
-    law = linear_law(arm, inner)
+    law = linear_law(arm, inner, pose)  # a schedule frozen at the pose, as analyze does
     dt = law.dt
     key = (law.measured, dt, law.read_previous_torque)
     plants = {} if plants is None else plants

@@ -200,3 +200,19 @@ def test_without_ipympl_the_figure_is_shown_as_a_png(monkeypatch, tmp_path):
              save_dir=tmp_path)
     assert not p.live_canvas and p._plot_out in p.widget.children
     assert p.figure.canvas not in p.widget.children
+
+
+def test_loop_check_of_a_gain_schedule_is_analyze_at_the_pose():
+    # loop_check freezes a schedule at the pose as analyze does (it refused one before)
+    from flexctl.interactive import loop_check
+
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    c = flexctl.design_lqr(arm, schedule=(0.0, 0.6, 1.2), sample_time=2e-3).controller()
+    for pose in ((0.0, 0.3), (0.2, 1.1)):
+        got = loop_check(arm, c, pose)
+        an = flexctl.analyze(arm, c, pose=pose).summary()
+        assert got["stable"] == an["stable"]
+        assert got["least_damped"]["frequency_hz"] == pytest.approx(
+            an["least_damped"]["frequency_hz"], rel=1e-5)
+        assert got["least_damped"]["damping"] == pytest.approx(
+            an["least_damped"]["damping"], rel=1e-5, abs=1e-9)

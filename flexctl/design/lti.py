@@ -55,6 +55,7 @@ references or of the law's states; the views above derive from it as from any la
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import weakref
 from dataclasses import dataclass
@@ -213,6 +214,10 @@ def _vec(name: str, v: Any, n: int) -> np.ndarray:
 
 SCHEDULE_READS = ("inputs", "state")
 
+#: Signals a schedule may not read: their value with the arm at rest at a pose (which
+#: ``analyze`` freezes a schedule at) needs the arm's geometry.
+_AT_REST_UNKNOWN = frozenset({"tip_x", "tip_y"})
+
 
 @dataclass(frozen=True, eq=False)
 class LawSchedule:
@@ -300,6 +305,11 @@ class LawSchedule:
                 k in self.variable and isinstance(v, str) for k, v in est.items()):
             raise ParameterError(f"schedule estimates must map names of the variable to "
                                  f"signal names; got {self.estimates!r}")
+        for k in self.variable:  # value_at_rest knows angles, rates and deflections only
+            if est.get(k, k) in _AT_REST_UNKNOWN:
+                raise ParameterError(f"a schedule may not read {est.get(k, k)!r}: its value "
+                                     f"at rest depends on the arm's lengths; schedule on the "
+                                     f"joint angles (phi, beta, gamma, theta2)")
         object.__setattr__(self, "estimates", dict(est))
         p.flags.writeable = False
         object.__setattr__(self, "points", p)
@@ -325,8 +335,11 @@ class LawSchedule:
         return {key: (1.0 - s) * v[j] + s * v[k] for key, v in self._stacks.items()}
 
     def value_at_rest(self, pose: tuple[float, float]) -> float:
-        """sigma with the arm at rest at ``pose`` (phi, beta) in rad in the horizontal plane
-        (a state read as the estimate of the signal it is named after)."""
+        """sigma with the arm at rest at ``pose`` (phi, beta) in rad in the horizontal plane.
+
+        A state of the variable is read as the signal :attr:`estimates` maps it to (by
+        default the signal it is named after); the angles take their pose values, rates and
+        deflections zero, a reference its value at the pose, anything else zero."""
         phi, beta = (float(v) for v in pose)
         at_rest = {"phi": phi, "beta": beta, "gamma": beta - phi, "theta2": beta - phi}
         total = 0.0
@@ -562,6 +575,12 @@ class LTIController(Controller):
             if sc.laws[0].inputs != self.inputs or sc.laws[0].order != self.order or (
                     sc.laws[0].sample_time != dt):
                 raise ParameterError("a scheduled law's system must be its first law's")
+            if self.sensors != sc.laws[0].sensors or not np.array_equal(
+                    self.limit, sc.laws[0].limit):  # dataclasses.replace(law, sensors=...):
+                sc = dataclasses.replace(sc, laws=tuple(  # every law of it reads the same
+                    dataclasses.replace(w, sensors=self.sensors, torque_limit=self.torque_limit)
+                    for w in sc.laws))
+                set_(self, "schedule", sc)
             if sc.reads == "inputs":
                 set_(self, "_sel_in", sc.selector)
                 set_(self, "_sel_xi", np.zeros(self.order))
@@ -615,7 +634,7 @@ class LTIController(Controller):
         laws = tuple(laws)
         if not laws or not isinstance(laws[0], LTIController):
             raise ParameterError("laws must be LTIController, one per point")
-        sc = LawSchedule(points, dict(variable), laws, reads=reads, name=variable_name,
+        sc = LawSchedule(points, variable, laws, reads=reads, name=variable_name,
                          unit=unit, estimates=estimates)
         first = laws[0]
         return cls(first.system, y0=first.y0, r0=first.r0, u0=first.u0,
@@ -628,7 +647,9 @@ class LTIController(Controller):
 
     def frozen(self, sigma: float) -> LTIController:
         """The unscheduled law at the scheduling variable ``sigma`` (its matrices and
-        constants interpolated; this law itself without a schedule)."""
+        constants interpolated; this law itself without a schedule). It starts as the
+        schedule does, from its first law's initial state, except that, being on absolute
+        inputs, it takes that first reading and its previous torque at zero torque."""
         if self.schedule is None:
             return self
         m = self.schedule.matrices_at(float(sigma))
@@ -637,9 +658,13 @@ class LTIController(Controller):
         sys = ct.ss(m["A"], m["B"], m["C"], m["D"], dt=0 if self._dt is None else self._dt,
                     inputs=list(self.inputs), outputs=list(TORQUES),
                     states=list(self._state_names()) if self.order else None)
+        first = self.schedule.laws[0]  # a schedule starts as its first law does
+        start = first._xi0 - first.initial_map @ first.y0
         return LTIController(sys, torque_limit=self.torque_limit, sensors=self.sensors,
                              pose=self.pose, name=self.name, feedforward=self.feedforward,
-                             antiwindup=m["W"], output_offset=m["d0"], state_offset=m["b0"],
+                             antiwindup=m["W"] if np.any(m["W"]) else None,
+                             output_offset=m["d0"], state_offset=m["b0"],
+                             initial_map=first.initial_map, initial_offset=start,
                              design_poles=poles)
 
     def frozen_at_rest(self, pose: tuple[float, float]) -> LTIController:
@@ -929,6 +954,11 @@ class LTIController(Controller):
                     sel[n + self.measured.index(name)] += coef
         if self._dt is None and np.any(sel[n:n + p]):
             return None  # a continuous law forms its torque before it reads: scipy path
+        if self._dt is None:  # each law solves its own loop through a torque-dependent
+            _, Dt = measurement_matrices(arm, self.measured)  # reading; the blend of those
+            loops = [w.split()["Dy"] @ Dt for w in sc.laws]  # solutions is the law only
+            if any(not np.array_equal(g, loops[0]) for g in loops[1:]):  # when they agree
+                return None
         return CompiledLaw(
             n_x=n, n_c=c, sample_time=first.sample_time, Cy=first.Cy, Dyc=first.Dyc,
             Dyt=first.Dyt, quantization=first.quantization, n_quantized=first.n_quantized,
@@ -1304,6 +1334,9 @@ def delayed_lti(law: LTIController, delay: int) -> LTIController:
     """
     if law.sample_time is None:
         raise ParameterError("a computation delay needs a sampled law")
+    if law.schedule is not None:
+        raise ParameterError("a delayed gain schedule has no state-space form here (its "
+                             "pending torques would need the schedule's own blend)")
     if law.torque_limit is not None or np.any(law.split()["W"]):
         raise ParameterError("a delayed law with its own torque limit or anti-windup is not "
                              "linear in its state: it has no state-space form")

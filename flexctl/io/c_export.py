@@ -68,6 +68,12 @@ def _undelay(controller: Controller) -> Controller:
                          f"an lqr or lqg (or design for the delay: design_lqr(..., delay=1))")
 
 
+def _winds_back(c: LTIController) -> bool:
+    """Whether the law (any law of its schedule) feeds the torque excess back (anti-windup)."""
+    laws = c.schedule.laws if c.schedule is not None else (c,)
+    return any(bool(np.any(law.split()["W"])) for law in laws)
+
+
 def _rigid_feedforward(code: Code, arm: FlexibleArm | None) -> list[str]:
     """``ff1``, ``ff2``: the rigid arm's computed torque along ``ref``; returns its locals.
 
@@ -108,7 +114,8 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
     W, (out0, b) = parts["W"], c.constant_terms
     sched = c.schedule
     if sched is not None:  # the blend of the bracketing laws, on the absolute inputs
-        W = np.stack([law.split()["W"] for law in sched.laws]).max(axis=0) != 0
+        # an entry winds back if any law's does, whatever its sign
+        W = np.any(np.stack([law.split()["W"] for law in sched.laws]) != 0, axis=0)
     if k:
         state.append(("xi", k, "state of the law"))
         locals_.append(f"xn[{k}]")
@@ -430,7 +437,7 @@ def export_c(
     src = source or f"a {type(controller).__name__} object"
     comment = header_comment(name, kind, form, T, measured, info["law"], limit, ops, src,
                               __version__, real, arm, counts,
-                              antiwindup=bool(getattr(controller, "antiwindup", False)))
+                              antiwindup=_winds_back(lti))
     header = header_text(name, real, comment, state, measured, limit, counts, T)
     init = ["    memset(s, 0, sizeof *s);",
             f"    s->tau_prev[0] = {code.lit(lti.u0[0])};",

@@ -129,8 +129,10 @@ def gravity_state(arm: FlexibleArm) -> np.ndarray:
 def interval_weights(points: np.ndarray, sigma: float) -> tuple[int, int, float]:
     """``(j, k, s)``: the points bracketing ``sigma`` in the increasing grid ``points`` and
     the weight ``s`` of the second (a value is ``(1 - s) f_j + s f_k``), clamped to the end
-    points (``j = k``, ``s = 0`` outside the grid): the interpolation of every gain schedule."""
-    if sigma <= points[0]:
+    points (``j = k``, ``s = 0`` outside the grid): the interpolation of every gain schedule.
+    A value that is not finite (a run that has blown up) takes the first law, as the
+    kernels and the generated C do."""
+    if not np.isfinite(sigma) or sigma <= points[0]:
         return 0, 0, 0.0
     if sigma >= points[-1]:
         return points.size - 1, points.size - 1, 0.0

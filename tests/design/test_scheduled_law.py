@@ -3,6 +3,7 @@ C code, software in the loop) of LTIController.scheduled, and the scheduled LQR 
 constructors of it."""
 
 import ctypes
+import dataclasses
 import json
 
 import control as ct
@@ -110,11 +111,19 @@ def test_a_modal_run_carries_the_schedule_to_the_reduced_coordinates(arm):
 
 
 def test_analyze_freezes_the_schedule_at_the_pose(arm, sched):
-    for pose in ((0.0, 0.1), (0.3, 0.9)):
+    for pose in ((0.0, 0.1), (0.1, 0.4)):  # sigma inside the grid (-0.2, 0.5)
         an = fc.analyze(arm, sched, pose=pose)
-        want = fc.analyze(arm, sched.frozen_at_rest(pose), pose=pose)
+        if sched.schedule.reads == "inputs":  # sigma = phi + 0.5 beta_ref at rest there
+            sigma = pose[0] + 0.5 * pose[1]
+        else:  # q0, q1 estimate no signal of the plant: zero at rest
+            sigma = 0.0
+        assert sched.schedule.value_at_rest(pose) == pytest.approx(sigma, abs=1e-15)
+        want = fc.analyze(arm, sched.frozen(sigma), pose=pose)
         np.testing.assert_allclose(np.sort_complex(an.poles), np.sort_complex(want.poles),
                                    atol=1e-10)
+        assert not np.allclose(np.sort_complex(an.poles),  # and the freeze matters
+                               np.sort_complex(fc.analyze(arm, sched.frozen(sigma - 0.2),
+                                                          pose=pose).poles), atol=1e-6)
     with pytest.raises(ParameterError, match="frozen"):
         sched.linear_law(arm)
 
@@ -133,12 +142,12 @@ def test_gains_file_round_trip_is_exact(arm, sched, tmp_path):
     assert any("(1 - s) M_j + s M_{j+1}" in step for step in law["steps"])
 
 
-@needs_cc
-def test_generated_c_is_the_python_law_over_10000_samples(arm, sched, tmp_path):
-    ex = fc.export_c(sched, tmp_path, name="sched", arm=arm)
+def _c_against_python(arm, sched, tmp_path, name, N):
+    """The generated C step against the Python law on random readings: worst relative
+    torque error, samples at the limit and the intervals of the grid visited."""
+    ex = fc.export_c(sched, tmp_path, name=name, arm=arm)
     cc = compile_c(ex, workdir=tmp_path)
     rng = np.random.default_rng(12)
-    N = 10_000
     ys = rng.normal(0, 0.4, size=(N, 2))
     refs = rng.normal(0, 0.4, size=(N, 6))
     s = np.zeros(ex.state_size)
@@ -159,11 +168,35 @@ def test_generated_c_is_the_python_law_over_10000_samples(arm, sched, tmp_path):
         u = m["d0"] + m["C"] @ xc[:4] + m["D"] @ v_abs
         tau = np.clip(u, -sched.limit, sched.limit)
         saturated += int(np.any(tau != u))
-        xi = m["A"] @ xc[:4] + m["B"] @ v_abs + m["b0"]
+        xi = m["A"] @ xc[:4] + m["B"] @ v_abs + m["b0"] + m["W"] @ (u - tau)
         xc = np.concatenate((xi, tau))
         worst = max(worst, np.abs(tau_c - tau).max() / max(1.0, np.abs(tau).max()))
+    return worst, saturated, points
+
+
+@needs_cc
+def test_generated_c_is_the_python_law_over_10000_samples(arm, sched, tmp_path):
+    worst, saturated, points = _c_against_python(arm, sched, tmp_path, "sched", 10_000)
     assert worst <= 1e-12, worst
     assert saturated > 100 and points == {0, 1, 2}  # the limit and every interval exercised
+
+
+@needs_cc
+def test_generated_c_winds_back_as_any_law_of_the_schedule_does(arm, tmp_path):
+    # one law without anti-windup and one winding back with a negative gain only: the C
+    # code must keep the term (an entry counts if any law's is nonzero, whatever its sign)
+    laws = [_law(s, offset=0.1 * s) for s in (1, 2, 3)]
+    W = np.zeros((4, 2))
+    W[0, 0], W[2, 1] = -0.5, -0.2
+    laws[1] = dataclasses.replace(laws[1], antiwindup=W)
+    sched = fc.LTIController.scheduled(laws, POINTS, {"phi": 1.0, "beta_ref": 0.5})
+    worst, saturated, points = _c_against_python(arm, sched, tmp_path, "sched_aw", 4_000)
+    assert worst <= 1e-12, worst
+    assert saturated > 100 and 1 in points
+    frozen = sched.frozen(POINTS[1])  # the frozen law winds back too and exports
+    assert np.array_equal(frozen.split()["W"], W)
+    ex = fc.export_c(frozen, tmp_path, name="frozen_aw", arm=arm)
+    assert "u[0] -= tau[0]" in ex.source.read_text()  # the excess it winds back from
 
 
 @needs_cc
@@ -216,3 +249,61 @@ def test_laws_of_different_signals_are_refused():
                                outputs=["tau1", "tau2"]))
     with pytest.raises(ParameterError, match="share inputs"):
         fc.LTIController.scheduled([a, b], (0.0, 1.0), {"phi": 1.0})
+
+
+def test_the_frozen_law_starts_as_the_schedule_does(arm):
+    rng = np.random.default_rng(5)
+    # (u0 = 0: the frozen law is on absolute inputs, so it reads gamma at zero torque)
+    laws = [dataclasses.replace(_law(s, offset=0.1 * s), initial_map=rng.normal(size=(4, 2)),
+                                initial_offset=rng.normal(size=4), u0=None) for s in (1, 2, 3)]
+    sched = fc.LTIController.scheduled(laws, POINTS, {"phi": 1.0})
+    x = arm.pose_state(0.2, -0.1)
+    want = sched.initial_state(arm, x)[:4]
+    assert np.any(want)
+    for sigma in (POINTS[0], 0.3, 2.0):
+        np.testing.assert_allclose(sched.frozen(sigma).initial_state(arm, x)[:4], want,
+                                   rtol=1e-14, atol=1e-15)
+
+
+def test_a_continuous_schedule_compiles_only_where_its_laws_solve_the_same_loop():
+    # the motor PD solves its loop through gamma's dependence on tau2; laws with another
+    # kp2 solve another loop, whose blend is not the blended law's solution: scipy path
+    from flexctl.design.lti import pd_lti
+
+    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2)))
+    pds = [fc.PD(kp=(1.5, kp2), kd=(0.3, 0.03), joint2="motor") for kp2 in (0.15, 0.25)]
+    other = fc.LTIController.scheduled([pd_lti(c) for c in pds], (0.1, 0.3), {"phi_ref": 1.0})
+    assert other.compiled_law(arm) is None and not fast.supports(other, arm)
+    same = [fc.PD(kp=(kp1, 0.2), kd=(0.3, 0.03), joint2="motor") for kp1 in (1.2, 1.8)]
+    sched = fc.LTIController.scheduled([pd_lti(c) for c in same], (0.1, 0.3), {"phi_ref": 1.0})
+    assert fast.supports(sched, arm)
+    move = fc.Maneuver(end=(0.4, 0.2), duration=0.2)
+    a = fc.simulate(arm, sched, move, 0.25)
+    b = fc.simulate(arm, sched, move, 0.25, backend="scipy")
+    assert a.info["backend"] == "compiled"
+    assert np.abs(a.tau - b.tau).max() <= 1e-6 * np.abs(b.tau).max()
+
+
+def test_a_replaced_limit_or_sensors_reaches_every_law(arm, sched):
+    lower = dataclasses.replace(sched, torque_limit=(0.3, 0.05))
+    assert all(np.array_equal(w.limit, [0.3, 0.05]) for w in lower.schedule.laws)
+    assert fast.supports(lower, arm)
+    np.testing.assert_array_equal(lower.compiled_law(arm).limit, [0.3, 0.05])
+
+
+def test_schedules_refuse_delay_tip_position_and_a_bad_variable():
+    from flexctl.design.lti import delayed_lti
+    from flexctl.sim.linear import interval_weights
+
+    laws = [_law(s) for s in (1, 2, 3)]
+    sched = fc.LTIController.scheduled(laws, POINTS, {"phi": 1.0})
+    with pytest.raises(ParameterError, match="delayed gain schedule"):
+        delayed_lti(sched, 1)
+    with pytest.raises(ParameterError, match="coefficients"):
+        fc.LTIController.scheduled(laws, POINTS, "theta2")
+    tip = [fc.LTIController(ct.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)),
+                                  [[-k, k], [0.0, 0.0]], dt=TS, inputs=["tip_x", "phi_ref"],
+                                  outputs=["tau1", "tau2"])) for k in (1.0, 2.0)]
+    with pytest.raises(ParameterError, match="tip_x.*depends on the arm"):
+        fc.LTIController.scheduled(tip, (0.0, 1.0), {"tip_x": 1.0})
+    assert interval_weights(np.array(POINTS), float("nan")) == (0, 0, 0.0)
