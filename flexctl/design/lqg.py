@@ -37,6 +37,7 @@ from .observers import (
     select_outputs,
 )
 from .sensors import ENCODERS, Sensors
+from .signals import FEEDFORWARDS, rigid_feedforward
 from .state_feedback import DELAY_STATES, LQRDesign, named_matrix, read_named_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -313,6 +314,11 @@ class LQGController(Controller):
         torque computed at sample k, ``u0 - K (xhat - x_ref) - Kw (w - u0)``
         with ``w`` the torque applied during the coming interval, is applied
         from sample k + 1 on.
+    feedforward : {"none", "rigid"}
+        ``"rigid"`` adds the rigid arm's computed torque along the reference
+        (:func:`~flexctl.design.state_feedback.rigid_feedforward`, as the LQR's
+        ``feedforward="rigid"``): the loop then only corrects what the rigid model misses.
+        It is outside the loop, so it changes no margin or certificate.
 
     Notes
     -----
@@ -329,6 +335,7 @@ class LQGController(Controller):
     x_hat0: np.ndarray | None = None
     weights: Any = None
     Kw: np.ndarray | None = None
+    feedforward: str = "none"
     kind = "lqg"
 
     def __post_init__(self) -> None:
@@ -351,11 +358,15 @@ class LQGController(Controller):
             if obs.sample_time is None:
                 raise ParameterError("Kw (a computation delay) needs a sampled estimator")
             object.__setattr__(self, "Kw", checked_matrix("Kw", self.Kw, (2, 2)))
+        if self.feedforward not in FEEDFORWARDS:
+            raise ParameterError(f"feedforward must be one of {FEEDFORWARDS}; got "
+                                 f"{self.feedforward!r}")
 
     def __repr__(self) -> str:
         form = "" if self.sample_time is None else f", form={self.form!r}"
+        ff = "" if self.feedforward == "none" else f", feedforward={self.feedforward!r}"
         return (f"LQGController(K {self.K.shape[0]}x{self.K.shape[1]}, {self.observer!r}"
-                f"{form}, {self.sensors!r})")
+                f"{form}, {self.sensors!r}{ff})")
 
     @property
     def sample_time(self) -> float | None:  # type: ignore[override]
@@ -419,8 +430,15 @@ class LQGController(Controller):
             xp, u_prev, y = self._read(arm, t, xc, x)
             # x[k|k] = x[k|k-1] + M (y - C x[k|k-1] - D u)
             x_hat = obs.correct(xp, y, u_prev) if self.form == "current" else xp
+        return self._law(arm, x_hat, ref)
+
+    def _law(self, arm, x_hat, ref):
+        """``u_ref - K (xhat - x_ref)``, plus the rigid arm's computed torque if asked."""
         xr, ur = self._reference(arm, ref)
-        return ur - self.K @ (x_hat - xr)  # tau = u_ref - K (xhat - x_ref)
+        tau = ur - self.K @ (x_hat - xr)
+        if self.feedforward == "rigid":
+            tau = tau + rigid_feedforward(arm, xr, ref[2])
+        return tau
 
     def derivative(self, arm, t, xc, x, ref, tau):
         y = self.sensors.measure(arm, x, tau, t)
@@ -438,8 +456,7 @@ class LQGController(Controller):
         if self.Kw is None:
             return np.concatenate((x_next, tau))
         # u = u0 - K (xhat - xref) - Kw (w - u0), w = tau the torque applied now
-        xr, ur = self._reference(arm, ref)
-        u = ur - self.K @ (x_hat - xr) - self.Kw @ (tau - obs.u0)
+        u = self._law(arm, x_hat, ref) - self.Kw @ (tau - obs.u0)
         return np.concatenate((x_next, u, tau))
 
     @property
@@ -513,12 +530,16 @@ class LQGController(Controller):
         Z, I2 = np.zeros, np.eye(2)
         Ts = self.sample_time
         delayed = self.Kw is not None
-        feats = ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"] if gravity else []
+        ff = self.feedforward == "rigid"
+        feats = (["tau1_ff", "tau2_ff"] if ff else []) + (
+            ["tau1_hold", "tau2_hold", "g_cos_phi_ref", "g_cos_beta_ref"] if gravity else [])
         prev = ["tau1_prev", "tau2_prev"] if Ts is not None else []
         inputs = list(obs.outputs) + [f"{s}_ref" for s in TRACKED] + feats + ["tau1", "tau2"] + prev
         ny, nr, ng = p, 4, len(feats)
         cols = np.cumsum([0, ny, nr, ng, 2, len(prev)])  # y, r, g, u, p
         Dg = (np.hstack((I2, Z((2, 2)))) + K @ gravity_state(arm)) if gravity else Z((2, 0))
+        if ff:  # the computed torque passes straight to the torque
+            Dg = np.hstack((I2, Dg))
         u_out = Z(2) if gravity else u0  # the output's torque at the reference
         if Ts is None:  # the estimate is fed back: x_f = xhat
             Fx, f0, Fy, Fp = np.eye(n), Z(n), Z((n, p)), Z((n, 0))
@@ -579,10 +600,13 @@ class LQGController(Controller):
         gains = {"K": named_matrix(self.K, obs.inputs, obs.states)}
         if self.Kw is not None:
             gains["Kw"] = named_matrix(self.Kw, obs.inputs, DELAY_STATES)
-        return {"kind": self.kind, "sample_time": self.sample_time, "gains": gains,
-                "estimator": obs.to_dict(), "sensors": self.sensors.to_dict(),
-                "form": self.form,
-                "x_hat0": None if self.x_hat0 is None else self.x_hat0.tolist()}
+        out = {"kind": self.kind, "sample_time": self.sample_time, "gains": gains,
+               "estimator": obs.to_dict(), "sensors": self.sensors.to_dict(),
+               "form": self.form,
+               "x_hat0": None if self.x_hat0 is None else self.x_hat0.tolist()}
+        if self.feedforward != "none":  # written only when set: older files stay valid
+            out["feedforward"] = self.feedforward
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LQGController:
@@ -592,9 +616,9 @@ class LQGController(Controller):
             raise ParameterError(f"LQG description must be a mapping; got {type(data).__name__}")
         if data.get("kind") != "lqg":
             raise ParameterError(f"LQG description has kind {data.get('kind')!r}, expected 'lqg'")
-        if set(data) != keys:
+        if not keys <= set(data) <= keys | {"feedforward"}:
             raise ParameterError(f"LQG description has missing/unknown key(s) "
-                                 f"{sorted(keys ^ set(data))}")
+                                 f"{sorted((keys ^ set(data)) - {'feedforward'})}")
         obs = LinearObserver.from_dict(data["estimator"])
         if data["sample_time"] != obs.sample_time:
             raise ParameterError(f"sample_time {data['sample_time']!r} differs from the "
@@ -606,7 +630,8 @@ class LQGController(Controller):
         Kw = read_labelled("gains.Kw", gains["Kw"], obs.inputs, DELAY_STATES) if "Kw" in gains \
             else None
         return cls(K=K, observer=obs, sensors=Sensors.from_dict(data["sensors"]),
-                   form=data["form"], x_hat0=data["x_hat0"], Kw=Kw)
+                   form=data["form"], x_hat0=data["x_hat0"], Kw=Kw,
+                   feedforward=data.get("feedforward", "none"))
 
 
 def design_lqg(
@@ -620,6 +645,7 @@ def design_lqg(
     Rn: np.ndarray | None = None,
     form: Literal["current", "predictor"] = "current",
     x_hat0: np.ndarray | None = None,
+    feedforward: str = "none",
     **observer_options: Any,
 ) -> LQGController:
     """LQG controller from a state-feedback gain and an observer of the hub encoders.
@@ -650,6 +676,9 @@ def design_lqg(
         Sampled estimator form.
     x_hat0 : ndarray, optional
         Initial estimate (see :class:`LQGController`).
+    feedforward : {"none", "rigid"}
+        ``"rigid"``: add the rigid arm's computed torque along the reference (outside the
+        loop: the same margins, better tracking).
     **observer_options
         ``G``, ``poles``, ``speed``, ``damping``, ``rigid_frequency``,
         ``cutoff_frequency`` of :func:`design_observer`.
@@ -696,7 +725,7 @@ def design_lqg(
     obs = design_observer(sys, outputs=sensors.outputs, method=method, sample_time=sample_time,
                           Qn=Qn, Rn=Rn, **observer_options)
     ctrl = LQGController(K=K, observer=obs, sensors=sensors, form=form, x_hat0=x_hat0,
-                         weights=weights, Kw=Kw)
+                         weights=weights, Kw=Kw, feedforward=feedforward)
     _gate(ctrl)
     return ctrl
 

@@ -36,6 +36,7 @@ is reported as certified that was not.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -53,17 +54,18 @@ from ..sim.comparison import metrics
 from ..sim.maneuver import Maneuver
 from ..sim.simulation import simulate
 from .certify import DEFAULT_UNCERTAINTY, Certificate, Requirements, Uncertainty, certify
-from .lqg import design_lqg
+from .lqg import LQGController, design_lqg
 from .lti import LTIController
 from .modal_lqg import design_lqg_reduced
 from .sensors import Sensors
-from .state_feedback import DESIGN_OUTPUTS, design_lqr_at_pose
+from .state_feedback import DESIGN_OUTPUTS, LQRWeights, design_lqr_at_pose
 from .synthesis import HINF_FEEDFORWARDS, HinfWeights, collocated_pd, design_hinf
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_candidates"]
+__all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_candidates",
+           "certified_lqg", "CERTIFIED_LQG", "LQG_SENSORS"]
 
 #: The synthesis routes :func:`design_robust` knows.
 ROUTES = ("collocated_pd", "hinf", "lqg", "lqg_reduced")
@@ -71,6 +73,20 @@ ROUTES = ("collocated_pd", "hinf", "lqg", "lqg_reduced")
 #: synthesis on exactly undamped flexible modes is ill-conditioned (the H-infinity
 #: controller of the undamped Table I arm does not even close a stable loop on it).
 DESIGN_DAMPING = 1e-4
+
+#: Knobs of the ``"lqg"`` route for an LQG that certifies from the hub encoders at 2 ms:
+#: a gentle regulator (Bryson: 0.02 N m of torque, 5 cm of tip error, the other presets of
+#: :class:`~flexctl.LQRWeights`), a slow Kalman filter (process noise 3e-5) designed on the
+#: arm with :data:`DESIGN_DAMPING`, and the rigid arm's computed torque as feedforward. On
+#: the Table I arm at the paper's target: robust over :data:`~flexctl.DEFAULT_UNCERTAINTY`
+#: with a worst disk margin of 0.484 (299 points; 0.489 on 8 + 8 elements), against the
+#: textbook LQG's (default weights, process noise 1e-3, exact model), which is unstable at
+#: most corners of the set. :func:`certified_lqg` builds it.
+CERTIFIED_LQG: dict[str, Any] = {"Qn": 3e-5, "torque": 0.02, "tip_error": 0.05,
+                                 "feedforward": "rigid", "design_damping": DESIGN_DAMPING}
+
+#: The encoders of the LQG route: 14 bits and 1e-4 rad of noise, as the command line's.
+LQG_SENSORS = Sensors(noise_std=1e-4, quantization=2 * np.pi / 2**14, seed=1)
 
 
 def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
@@ -101,6 +117,7 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
                                               "derivative_filter": fd}))
     for qn in (1e-3, 0.1, 1.0):
         out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
+    out.append(("lqg", dict(CERTIFIED_LQG)))
     for ltr in (None, 1.0):  # rigid motion and two modes per link, with and without LTR
         knobs = {"design_modes": 2, "Qn": 0.1, "design_damping": DESIGN_DAMPING}
         out.append(("lqg_reduced", knobs if ltr is None else {**knobs, "ltr": ltr}))
@@ -112,6 +129,8 @@ def _knob_text(knobs: dict[str, Any]) -> str:
     def one(v: Any) -> str:
         if isinstance(v, str):
             return v
+        if v is None:
+            return "none"
         if isinstance(v, (tuple, list)):
             return "(" + ", ".join(f"{x:g}" for x in v) + ")"
         return f"{v:g}"
@@ -265,6 +284,71 @@ def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, d
     return arm, k
 
 
+_LQG_KNOBS = ("Qn", "torque", "tip_error", "feedforward")
+
+
+def _lqg(arm: FlexibleArm, pose, T: float, measured: tuple[str, ...],
+         knobs: dict[str, Any], sensors: Sensors | None = None) -> LQGController:
+    """The ``"lqg"`` route on the design arm: discrete LQR (Bryson weights with ``torque``
+    and ``tip_error`` changed from the presets) and a Kalman filter (``Qn``)."""
+    unknown = set(knobs) - set(_LQG_KNOBS)
+    if unknown:
+        raise ParameterError(f"unknown knob(s) {sorted(unknown)} of the lqg route; known: "
+                             f"{', '.join(_LQG_KNOBS)}, design_damping, pose")
+    sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys((*DESIGN_OUTPUTS, *measured))))
+    presets = LQRWeights()
+    weights = LQRWeights(torque=float(knobs.get("torque", presets.torque)),
+                         tip_error=knobs.get("tip_error", presets.tip_error))
+    lqr = design_lqr_at_pose(sys, weights, sample_time=T)
+    if sensors is None:
+        sensors = dataclasses.replace(LQG_SENSORS, encoders=tuple(measured))
+    return design_lqg(sys, lqr, sensors=sensors, sample_time=T,
+                      Qn=float(knobs.get("Qn", 1e-3)),
+                      feedforward=knobs.get("feedforward", "none"))
+
+
+def certified_lqg(arm: FlexibleArm, pose: tuple[float, float] = (0.768, 0.384), *,
+                  sample_time: float = 2e-3, sensors: Sensors | None = None,
+                  knobs: dict[str, Any] | None = None) -> LQGController:
+    """The LQG of :data:`CERTIFIED_LQG`: certified over the default set on the Table I arm.
+
+    A sampled LQR on a Kalman estimate from the hub encoders ``phi`` and ``gamma``,
+    designed on ``arm`` with at least :data:`DESIGN_DAMPING` of structural damping, with
+    the rigid arm's computed torque as feedforward. The certificate holds for the arm,
+    pose and sample time it was measured on; on another, check it with
+    :func:`flexctl.certify` (or search with :func:`design_robust`).
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The nominal arm (horizontal).
+    pose : (float, float)
+        Design pose (phi, beta) in rad; the paper's target by default.
+    sample_time : float
+        In s (2 ms: the rate it is certified at).
+    sensors : Sensors, optional
+        The encoders (default :data:`LQG_SENSORS`: 14 bits, 1e-4 rad of noise).
+    knobs : dict, optional
+        Replaces entries of :data:`CERTIFIED_LQG`.
+
+    Returns
+    -------
+    LQGController
+
+    Examples
+    --------
+    >>> arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=(2, 2)))
+    >>> lqg = flexctl.certified_lqg(arm)
+    >>> lqg.feedforward, lqg.sample_time, flexctl.analyze(arm, lqg).stable
+    ('rigid', 0.002, True)
+    """
+    check_positive("sample_time", sample_time)
+    k = {**CERTIFIED_LQG, **(knobs or {})}
+    design, k = _design_arm(arm, k)
+    k.pop("pose", None)
+    return _lqg(design, pose, float(sample_time), ("phi", "gamma"), k, sensors)
+
+
 def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
            measured: tuple[str, ...], torque_limit) -> LTIController:
     arm, knobs = _design_arm(arm, knobs)
@@ -282,13 +366,7 @@ def _build(arm: FlexibleArm, pose, route: str, knobs: dict[str, Any], T: float,
                            weights=HinfWeights(**k), order=order,
                            torque_limit=torque_limit, feedforward=ff).controller
     if route == "lqg":
-        sys = linearize(arm, *pose, outputs=tuple(dict.fromkeys((*DESIGN_OUTPUTS, *measured))))
-        lqr = design_lqr_at_pose(sys, sample_time=T)
-        # the encoders of the command line's LQG: 14 bits, 1e-4 rad of noise
-        sensors = Sensors(encoders=tuple(measured), noise_std=1e-4,
-                          quantization=2 * np.pi / 2**14)
-        return design_lqg(sys, lqr.K, sensors=sensors, sample_time=T,
-                          Qn=float(knobs.get("Qn", 1e-3))).lti()
+        return _lqg(arm, pose, T, measured, knobs).lti()
     if route == "lqg_reduced":
         return design_lqg_reduced(arm, pose, sample_time=T, measured=measured, **knobs)
     raise ParameterError(f"unknown route {route!r}; known: {', '.join(ROUTES)}")
