@@ -22,8 +22,9 @@ with each feedforward is ``--robust --corners``.
 ``--robust`` does the same for :func:`flexctl.design_robust`'s law: the H-infinity route's
 default candidates on the set of docs/robust_design.md (payload 0-10 g, damping 1e-4 to 1e-3
 s, EI x 0.9-1.1, delay 0 or 1 sample, three poses) against a disk margin of 0.3 at 2 ms,
-designed once with each feedforward (the other routes do not pass on this set, see
-docs/robust_design.md, and do not depend on the feedforward). It prints the candidates each
+designed once with each feedforward (the other routes are left out: their candidates do
+not depend on this feedforward; the LQG route's certified candidate, which wins the whole
+design_robust on this set, is compared in docs/robust_design.md). It prints the candidates each
 run ranked, the chosen laws on the demo's maneuver and their certificates on the full grid,
 and checks that the two certificates are the same table (the feedforward is outside the
 loop). ``--set default`` does it on :data:`flexctl.DEFAULT_UNCERTAINTY` instead, what

@@ -265,7 +265,7 @@ def batch(rows, repeat, n_cases, tb):
                                  cpu, t1, cpu1))
 
     arm = arm_of(4)
-    lqg = reference_designs(arm)["LQG"]
+    lqg = reference_designs(arm, lqg="textbook")["LQG"]
     # 8 payloads x 12 poses: each worker process pays a fixed start (some 50 ms on 2 cores:
     # the memory pages it copies from this process as its first point touches them), which
     # a map of a few dozen 25 ms points does not amortise
@@ -301,11 +301,12 @@ def design(rows, repeat):
 
 
 def analysis(rows, repeat):
-    """Closed-loop analysis: the demo's 4 + 4 LQG, and a 5 x 3 robustness map of it."""
+    """Closed-loop analysis: the textbook 4 + 4 LQG (``reference_designs(arm,
+    lqg="textbook")``), and a 5 x 3 robustness map of it."""
     from flexctl.demo import reference_designs
 
     arm = arm_of(4)
-    lqg = reference_designs(arm)["LQG"]
+    lqg = reference_designs(arm, lqg="textbook")["LQG"]
 
     def one():
         an = flexctl.analyze(arm, lqg)
@@ -656,7 +657,8 @@ def panel(rows, repeat):
     arm, man = arm_of(4), paper_maneuver("quintic", 1.0)
     nan, notes = float("nan"), []
     groups = ((("pd", "lqr"), ("pd_hz", "torque")),
-              (("pd", "lqr", "lqg"), ("pd_hz", "torque", "noise_ratio")))
+              (("pd", "lqr", "lqg"), ("pd_hz", "torque", "joint_angle", "lqg_torque",
+                                      "noise_ratio")))
     for designs, moves in groups:
         p = tune(arm, man, designs=designs, save_dir=tempfile.gettempdir())
         tag = "panel " + "+".join(d.upper() for d in designs)
@@ -824,18 +826,20 @@ def robust(rows, quick):
     from flexctl.demo import reference_designs
 
     arm = arm_of(4)
-    lqg = reference_designs(arm)["LQG"]
+    lqg = reference_designs(arm, lqg="textbook")["LQG"]
     nan = float("nan")
     tc, cert = timed(lambda: flexctl.certify(arm, lqg, flexctl.DEFAULT_UNCERTAINTY,
                                              flexctl.Requirements(disk_margin=0.3)), 1)
-    rows.append(("certify", 4, f"demo LQG over the default set ({len(cert.table)} points, "
+    rows.append(("certify", 4, f"textbook LQG over the default set ({len(cert.table)} points, "
                  "serial)", tc, nan, 0, nan))
     u = flexctl.Uncertainty(payload_mass=(0, 0.01), structural_damping=(1e-4, 1e-3),
                             flexural_rigidity_scale=(0.9, 1.1), delay_samples=(0, 1),
                             poses=[(0.768, 0.384), (0, 1.5), (0.3, 0.3)])
-    # quick: the winning route alone, certified on the design mesh; else every route and 8+8
-    cands = [("hinf", {"bandwidth": 0.5, "rolloff": 5.0, "delay": 3e-3,
-                       "design_damping": 1e-4})] if quick else None
+    # quick: the winning candidate alone, certified on the design mesh; else every route and
+    # 8+8
+    from flexctl.design.robust import CERTIFIED_LQG
+
+    cands = [("lqg", dict(CERTIFIED_LQG))] if quick else None
     td, d = timed(lambda: flexctl.design_robust(
         arm, u, flexctl.Requirements(disk_margin=0.3), sample_time=2e-3, candidates=cands,
         mesh=None if quick else (8, 8)), 1)
@@ -851,7 +855,7 @@ def robust(rows, quick):
                  "loops)", tw, nan, 0, nan))
     rows.append(("schedule check", 4, "the same number of evenly spaced frozen loops", tg, nan,
                  0, nan))
-    return [f"certify: demo LQG {cert.verdict} over {len(cert.table)} points; design_robust: "
+    return [f"certify: textbook LQG {cert.verdict} over {len(cert.table)} points; design_robust: "
             f"{d.route} {'certified' if d.certified else 'NOT certified'}, worst disk margin "
             f"{d.certificate.table.disk_margin.min():.3g}",
             f"schedule check: {len(walk.unstable)} unstable range(s) "

@@ -523,6 +523,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         from .design.lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
         from .model.linearization import linearize
 
+        if args.kind == "lqg":
+            _lqg_preset(args)
         weights = LQRWeights(tip_error=args.tip_error, joint_angle=args.joint_angle,
                              deflection=args.deflection, joint_rate=args.joint_rate,
                              torque=args.torque)
@@ -547,11 +549,21 @@ def cmd_design(args: argparse.Namespace) -> int:
             if not 1 <= args.encoder_bits <= 32:
                 raise ParameterError(f"--encoder-bits must be from 1 to 32; got "
                                      f"{args.encoder_bits}")
+            from .model.arm import FlexibleArm
+            from .model.parameters import check_nonnegative
+
+            floor = check_nonnegative("--design-damping", args.design_damping)
+            damping = tuple(max(floor, d) for d in arm.params.structural_damping)
+            if damping != tuple(arm.params.structural_damping):  # the design model only
+                sys = linearize(FlexibleArm(arm.params.replace(structural_damping=damping)),
+                                *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
             design = design_lqr(sys, weights, sample_time=args.sample_time, cost=args.cost)
             sensors = Sensors(noise_std=args.noise_std,
                               quantization=2 * np.pi / 2**args.encoder_bits, seed=args.seed)
-            ctrl = design_lqg(sys, design.K, sensors=sensors, sample_time=args.sample_time,
-                              Qn=args.process_noise)
+            ctrl = design_lqg(sys, design, sensors=sensors, sample_time=args.sample_time,
+                              Qn=args.process_noise, feedforward=args.feedforward)
+            data.update(preset=args.preset, process_noise=args.process_noise,
+                        design_damping=floor, feedforward=args.feedforward)
             poles = np.concatenate((design.poles, ctrl.observer.poles))
             operating_point = sys.operating_point
         data["K"] = design.K
@@ -597,14 +609,48 @@ def cmd_design(args: argparse.Namespace) -> int:
     text += f"\n{_verdict_text(loop)}"
     if cert is not None:
         text += f"\n{cert}"
+    elif args.kind == "lqg" and _is_preset(args, "certified"):
+        text += ("\nnote: the certified LQG (flexctl.certified_lqg): robust over the default "
+                 "uncertainty set on the Table I arm at 2 ms (worst disk margin 0.484); "
+                 "--certify checks it on this arm")
+        if max(arm.params.structural_damping) < 1e-4:
+            text += ("; this arm has no structural damping, below the set's 1e-4 s, and the "
+                     "verdict above is on its exactly undamped high modes (the law barely acts "
+                     "on them, and any damping of the arm's own outweighs its phase lag there)")
     elif args.kind == "lqg":  # the law most often taken to hardware: say what it is not
-        text += ("\nnote: not certified over any uncertainty set; this LQG rests on an exact "
-                 "model of the flexible modes (--certify checks it over the default set, "
-                 "'flexctl design robust' designs a law certified over it)")
+        text += ("\nnote: not certified over any uncertainty set (--certify checks it over "
+                 "the default set; the default --preset certified, or 'flexctl design "
+                 "robust', gives a law certified over it)")
     if args.out is not None:
         text += f"\ngains written to {args.out}"
     _emit(args, data, text)
     return EXIT_OK
+
+
+#: ``flexctl design lqg --preset``: the defaults of the LQG's options.
+LQG_PRESETS: dict[str, dict[str, Any]] = {
+    "certified": {"tip_error": 0.05, "torque": 0.02, "process_noise": 3e-5,
+                  "design_damping": 1e-4, "feedforward": "rigid"},
+    "textbook": {"tip_error": 0.01, "torque": 0.05, "process_noise": 1e-3,
+                 "design_damping": 0.0, "feedforward": "none"},
+}
+
+
+def _lqg_preset(args: argparse.Namespace) -> None:
+    """Fill the LQG options not given from ``--preset``; remember which were given."""
+    given = {k for k in LQG_PRESETS[args.preset] if getattr(args, k) is not None}
+    args.preset_overridden = given
+    for key, value in LQG_PRESETS[args.preset].items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+
+
+def _is_preset(args: argparse.Namespace, name: str) -> bool:
+    """Whether the LQG was designed as the preset ``name`` with nothing else changed."""
+    return (args.preset == name and not getattr(args, "preset_overridden", set())
+            and args.sample_time == 2e-3 and args.noise_std == 1e-4
+            and args.encoder_bits == 14 and args.joint_angle == 0.1 and args.deflection == 0.01
+            and args.joint_rate == 1.0 and args.cost == "per-sample")
 
 
 def _hold(text: str) -> Any:
@@ -1293,7 +1339,7 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
                        help="joint 2 feeds back beta (the paper, default) or the motor angle "
                        "gamma")
     else:
-        g = _weight_args(p)
+        g = _weight_args(p, lqg=kind == "lqg")
         g.add_argument("--cost", choices=("per-sample", "sampled"), default="per-sample",
                        help="sampled designs: weights applied per sample (default) or the "
                        "continuous cost integrated over each sample")
@@ -1318,23 +1364,43 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
                        help="encoder noise in rad (default 1e-4)")
         g.add_argument("--encoder-bits", type=int, default=14,
                        help="encoder resolution in bits (default 14)")
-        g.add_argument("--process-noise", type=float, default=1e-3,
-                       help="Kalman process noise intensity (default 1e-3)")
+        g.add_argument("--process-noise", type=float,
+                       help="Kalman process noise intensity (default 3e-5; textbook 1e-3)")
+        g.add_argument("--design-damping", type=float,
+                       help="structural damping in s of the model the LQG is designed on, at "
+                       "least (default 1e-4; textbook 0: the arm as given)")
+        g.add_argument("--feedforward", choices=("none", "rigid"),
+                       help="reference feedforward (default rigid: the rigid arm's computed "
+                       "torque; textbook none)")
+        g.add_argument("--preset", choices=tuple(LQG_PRESETS), default="certified",
+                       help="defaults of the options above and of --tip-error, --torque: "
+                       "'certified' (flexctl.certified_lqg, robust over the default "
+                       "uncertainty set on the Table I arm at 2 ms) or 'textbook' (the LQR's "
+                       "default weights, process noise 1e-3, the exact model)")
         g.add_argument("--seed", type=int, default=1, help="seed of the encoder noise (default 1)")
     _json_arg(p)
 
 
-def _weight_args(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
+def _weight_args(p: argparse.ArgumentParser, lqg: bool = False) -> argparse._ArgumentGroup:
     g = p.add_argument_group("weights (Bryson: the acceptable size of each signal)")
-    g.add_argument("--tip-error", type=float, default=0.01,
-                   help="tip position error in m (default 0.01)")
+    if lqg:  # the preset fills what is not given
+        g.add_argument("--tip-error", type=float,
+                       help="tip position error in m (default 0.05; textbook 0.01)")
+    else:
+        g.add_argument("--tip-error", type=float, default=0.01,
+                       help="tip position error in m (default 0.01)")
     g.add_argument("--joint-angle", type=float, default=0.1,
                    help="joint angle error in rad (default 0.1)")
     g.add_argument("--deflection", type=float, default=0.01,
                    help="link deflection in m (default 0.01)")
     g.add_argument("--joint-rate", type=float, default=1.0,
                    help="joint rate in rad/s (default 1)")
-    g.add_argument("--torque", type=float, default=0.05, help="torque in N m (default 0.05)")
+    if lqg:
+        g.add_argument("--torque", type=float,
+                       help="torque in N m (default 0.02; textbook 0.05)")
+    else:
+        g.add_argument("--torque", type=float, default=0.05,
+                       help="torque in N m (default 0.05)")
     return g
 
 

@@ -23,6 +23,7 @@ from .design.lqg import design_lqg
 from .design.lqr import DESIGN_OUTPUTS, design_lqr
 from .design.lti import LTIController
 from .design.pd import tune_pd
+from .design.robust import certified_lqg
 from .design.sensors import Sensors
 from .design.synthesis import HinfWeights, design_hinf
 from .errors import DesignError, ParameterError
@@ -75,6 +76,7 @@ def reference_designs(
     pose: tuple[float, float] = PAPER_END,
     sample_time: float = DEMO_SAMPLE_TIME,
     sensors: Sensors = DEMO_SENSORS,
+    lqg: str = "certified",
 ) -> dict[str, Controller]:
     """The baseline designs: the paper's PD, a tuned PD, an LQR and an LQG.
 
@@ -85,8 +87,14 @@ def reference_designs(
       model (the damping ratio comes out near 1).
     * ``LQR``: :func:`flexctl.design_lqr` with its default weights on the linear model
       at ``pose``, full state feedback, rigid-body computed-torque feedforward.
-    * ``LQG``: the discrete LQR at ``sample_time`` with a steady-state Kalman
-      estimator reading only the encoders ``phi`` and ``gamma`` (``sensors``).
+    * ``LQG``: a discrete LQR at ``sample_time`` with a steady-state Kalman estimator
+      reading only the encoders ``phi`` and ``gamma`` (``sensors``). ``lqg="certified"``
+      (default): :func:`flexctl.certified_lqg`, a gentle regulator and a slow filter on the
+      arm with 1e-4 s of structural damping, plus the rigid arm's computed torque, robust
+      over :data:`~flexctl.DEFAULT_UNCERTAINTY` on the Table I arm at 2 ms;
+      ``lqg="textbook"``: the LQR's default weights and process noise 1e-3 on the exact
+      model, which rests on an exact model of the aliased 321/325 Hz modes and is unstable
+      at most points of that set (a one-sample delay, structural damping, another payload).
 
     The linear designs see the arm without its Coulomb friction (if it has any):
     linearised at rest, the smoothed friction is a viscous damper of slope
@@ -104,21 +112,29 @@ def reference_designs(
         Sample time of the LQG in s.
     sensors : Sensors
         Encoder noise and quantisation of the LQG.
+    lqg : {"certified", "textbook"}
+        Which LQG (see above).
     """
+    if lqg not in ("certified", "textbook"):
+        raise ParameterError(f"lqg must be 'certified' or 'textbook'; got {lqg!r}")
     design_arm = arm
     if any(arm.params.coulomb_friction):
         design_arm = FlexibleArm(arm.params.replace(coulomb_friction=(0.0, 0.0)))
     sys = linearize(design_arm, *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
     lqr = design_lqr(sys).controller(feedforward="rigid")
-    dlqr = design_lqr(sys, sample_time=sample_time)
-    lqg = design_lqg(sys, dlqr.K, sensors=sensors, sample_time=sample_time, Qn=1e-3)
+    if lqg == "certified":
+        lqg_design = certified_lqg(design_arm, pose, sample_time=sample_time, sensors=sensors)
+    else:
+        dlqr = design_lqr(sys, sample_time=sample_time)
+        lqg_design = design_lqg(sys, dlqr.K, sensors=sensors, sample_time=sample_time,
+                                Qn=1e-3)
     pd = paper_pd(arm)
     # the same 2 Hz floor as the paper's PD, lowered to the first joints-locked mode of an arm
     # slower than the paper's (3.0 Hz there), where tune_pd searches up to twice that mode
     f_lock = float(arm.natural_frequencies(*pose, joints="locked")[0])
     tuned = tune_pd(design_arm, pose=pose,
                     omega_min=2 * np.pi * min(PAPER_PD_OMEGA_HZ, f_lock)).pd
-    return {"PD": pd, "PD tuned": tuned, "LQR": lqr, "LQG": lqg}
+    return {"PD": pd, "PD tuned": tuned, "LQR": lqr, "LQG": lqg_design}
 
 
 def robust_design(arm: FlexibleArm, *, sample_time: float = DEMO_SAMPLE_TIME,

@@ -2,7 +2,9 @@
 
 :func:`tune` builds a :class:`TuningPanel`: sliders for the PD's rigid
 bandwidth and damping, the LQR's Bryson weights (tip error, joint angle, joint
-rate, torque), the LQG estimator's noise ratio and the input shaper (beside them, if asked,
+rate, torque), the LQG's own regulator (tip error, torque; its joint weights are the LQR's)
+and estimator noise ratio, which start at :func:`flexctl.certified_lqg`'s certified
+settings, and the input shaper (beside them, if asked,
 the certified H-infinity law of the demo, which no slider moves), and below
 them the time responses on the nonlinear plant, the metrics table and a
 stability check of the linear closed loop (stable or not, the least damped mode).
@@ -48,6 +50,7 @@ from .design.lqg import design_lqg
 from .design.lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
 from .design.lti import linear_law
 from .design.margins import pole_damping
+from .design.robust import CERTIFIED_LQG
 from .design.sensors import Sensors
 from .design.shaping import design_shaper
 from .errors import ParameterError
@@ -263,6 +266,11 @@ class TuningPanel:
         # what does not change with a slider: the linearisation at the pose (the LQR's and
         # LQG's design model), the plant models of the stability check, the shapers
         self._lin = linearize(arm, *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
+        if "lqg" in self.designs:  # the LQG's: the arm with the certified LQG's damping
+            floor = CERTIFIED_LQG["design_damping"]
+            damping = tuple(max(floor, d) for d in arm.params.structural_damping)
+            self._lin_lqg = linearize(FlexibleArm(arm.params.replace(
+                structural_damping=damping)), *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
         self._plants: dict = {}
         self._shapers: dict[str, Any] = {}
         # per design: (key of the sliders it reads, controller) and (key, shaper, its run)
@@ -293,8 +301,12 @@ class TuningPanel:
             s["joint_angle"] = log_slider("LQR joint angle (rad)", 0.1, -2, 0)
             s["joint_rate"] = log_slider("LQR joint rate (rad/s)", 1.0, -1, 1)
             s["torque"] = log_slider("LQR torque (N m)", 0.05, -2, 0)
-        if "lqg" in self.designs:
-            s["noise_ratio"] = log_slider("Kalman Qn / Rn (1/s^3)", 1e5, 2, 8)
+        if "lqg" in self.designs:  # its own regulator: the certified LQG's by default
+            s["lqg_tip_error"] = log_slider("LQG tip error (m)", CERTIFIED_LQG["tip_error"],
+                                            -3, -1)
+            s["lqg_torque"] = log_slider("LQG torque (N m)", CERTIFIED_LQG["torque"], -2, 0)
+            s["noise_ratio"] = log_slider("Kalman Qn / Rn (1/s^3)", CERTIFIED_LQG["Qn"] / (
+                self._sensors.noise_std ** 2), 2, 8)
         s["shaper"] = w.Dropdown(options=SHAPERS, value="none", description="input shaper",
                                  style=style, layout=layout)
         self.sliders = s
@@ -336,6 +348,13 @@ class TuningPanel:
         return LQRWeights(tip_error=s["tip_error"].value, joint_angle=s["joint_angle"].value,
                           joint_rate=s["joint_rate"].value, torque=s["torque"].value)
 
+    def _lqg_weights(self) -> LQRWeights:
+        """The LQG's regulator: its own tip error and torque, the LQR's joint sliders."""
+        s = self.sliders
+        return LQRWeights(tip_error=s["lqg_tip_error"].value,
+                          joint_angle=s["joint_angle"].value,
+                          joint_rate=s["joint_rate"].value, torque=s["lqg_torque"].value)
+
     def _keys(self) -> dict[str, tuple]:
         """Per design, the slider values it depends on."""
         s, keys = self.sliders, {}
@@ -344,7 +363,7 @@ class TuningPanel:
         if "lqr" in self.designs:
             keys["LQR"] = tuple(dataclasses.astuple(self._weights()))
         if "lqg" in self.designs:
-            keys["LQG"] = tuple(dataclasses.astuple(self._weights())) + (
+            keys["LQG"] = tuple(dataclasses.astuple(self._lqg_weights())) + (
                 s["noise_ratio"].value,)
         if "robust" in self.designs:
             keys["ROBUST"] = ()  # designed once: no slider moves it
@@ -361,14 +380,14 @@ class TuningPanel:
         if name == "ROBUST":  # the demo's certified law, synthesised for this arm
             return robust_design(self.arm, sample_time=self.sample_time)
         Ts = self.sample_time
-        weights = dataclasses.astuple(self._weights())
+        weights = dataclasses.astuple(self._lqg_weights())
         if self._lqg_gain[0] != weights:  # the noise ratio moves the estimator only
-            self._lqg_gain = (weights, design_lqr(self._lin, self._weights(),
-                                                  sample_time=Ts).K)
-        K = self._lqg_gain[1]
+            self._lqg_gain = (weights, design_lqr(self._lin_lqg, self._lqg_weights(),
+                                                  sample_time=Ts))
         Rn = self._sensors.noise_std ** 2
-        return design_lqg(self._lin, K, sensors=self._sensors, sample_time=Ts,
-                          Qn=s["noise_ratio"].value * Rn)
+        return design_lqg(self._lin_lqg, self._lqg_gain[1], sensors=self._sensors,
+                          sample_time=Ts, Qn=s["noise_ratio"].value * Rn,
+                          feedforward=CERTIFIED_LQG["feedforward"])
 
     def _design(self) -> dict[str, Controller]:
         """The designs for the sliders; those whose sliders did not move are kept (and their
@@ -665,9 +684,12 @@ def tune(
         ``"robust"`` adds the certified output-feedback law of the demo
         (:func:`flexctl.demo.robust_design`: H-infinity from phi and gamma, sampled at
         ``sample_time``), synthesised once for ``arm`` (about 2 s; no slider moves it, the
-        shaper re-runs it): the design to compare the tuned ones with, since the LQG's
-        sliders give no design that is certified over the default uncertainty set (its
-        ``certify`` button says so). Needs slycot (``pip install 'flexctl[robust]'``).
+        shaper re-runs it), to compare the tuned ones with. Needs slycot (``pip install
+        'flexctl[robust]'``). The LQG's sliders start at :data:`flexctl.design.robust.
+        CERTIFIED_LQG` (designed on the arm with at least 1e-4 s of structural damping,
+        plus the rigid arm's computed torque): certified over the default uncertainty set
+        on the Table I arm at 2 ms; a move away from them may not be, and the ``certify``
+        button says whether it is.
     t_final : float, optional
         Simulated time in s; by default the maneuver's end plus the metrics' residual
         window (1 s), extended when a shaper delays the end.

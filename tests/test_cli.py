@@ -45,8 +45,8 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
     assert set(table) == DEMO_DESIGNS
     residual = {k: v["residual_tip_rms_m"] for k, v in table.items()}
     assert residual["LQR"] < residual["PD tuned"] < residual["PD"]
-    # as the README says: the LQR, then H-inf and LQG (the encoders only), then the PDs
-    assert residual["LQR"] < residual["H-inf"] < residual["LQG"] < residual["PD tuned"]
+    # as the README says: the LQR, then the LQG and H-inf (the encoders only), then the PDs
+    assert residual["LQR"] < residual["LQG"] < residual["H-inf"] < residual["PD tuned"]
     units = ("_m", "_rad", "_Nm", "_hz")
     assert all(k.endswith(units) for k in summary["paper_maneuver"]), summary["paper_maneuver"]
     assert set(summary["metric_definitions"]["metrics"]) == set(table["LQR"])
@@ -90,7 +90,9 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
                 for name in ("pd", "pd_tuned", "lqr", "lqg")}
     assert verdicts["pd"]["verdict"] == "unstable"  # the beta PD on the undamped arm
     assert verdicts["pd"]["least_damped"]["damping"] < 0  # ~325 Hz grows
-    assert verdicts["lqr"]["verdict"] == "stable" and verdicts["lqg"]["verdict"] == "stable"
+    assert verdicts["lqr"]["verdict"] == "stable"
+    # the certified LQG on the exactly undamped arm, outside its set: said, not hidden (below)
+    assert verdicts["lqg"]["verdict"] == "unstable"
     assert all(v["pose"] == [0.768, 0.384] for v in verdicts.values())
     growth = {k: -v["least_damped"]["damping"] * 2 * math.pi * v["least_damped"]["frequency_hz"]
               for k, v in verdicts.items() if k.startswith("pd")}
@@ -103,19 +105,20 @@ def test_quick_start_demo_writes_the_promised_files(tmp_path, capsys):
         state = "is stable" if v["verdict"] == "stable" else "is NOT stable"
         assert any(line.strip().startswith(f"{name}: linear closed loop") and state in line
                    for line in printed.out.splitlines())
-    # the output-feedback laws over the default set: the LQG is not robust, the H-inf law is,
-    # and both files carry the certificate stdout states
+    # the output-feedback laws over the default set: both robust, and both files carry the
+    # certificate stdout states
     certs = {name: load_gains(out / f"gains_{name}.json").certificate for name in ("lqg", "hinf")}
-    assert certs["lqg"]["verdict"] == "unstable" and certs["hinf"]["verdict"] == "robust"
-    assert certs["hinf"]["worst"]["disk_margin"]["disk_margin"] >= 0.3
-    assert summary["certificates"]["H-inf"]["verdict"] == "robust"
+    for name, key in (("lqg", "LQG"), ("hinf", "H-inf")):
+        assert certs[name]["verdict"] == "robust"
+        assert certs[name]["worst"]["disk_margin"]["disk_margin"] >= 0.3
+        assert summary["certificates"][key]["verdict"] == "robust"
+    assert load_gains(out / "gains_lqg.json").controller.feedforward == "rigid"
     lines = printed.out.splitlines()
-    assert any(line.strip().startswith("H-inf: The controller is robust") for line in lines)
-    assert any(line.strip().startswith("LQG: The controller is NOT robustly stable")
-               for line in lines)
+    for name in ("LQG", "H-inf"):
+        assert any(line.strip().startswith(f"{name}: The controller is robust") for line in lines)
     # the nominal arm is undamped, outside the certified range: said, not hidden
-    assert "certified over structural damping from 0.0001 s" in printed.out
-    assert residual["H-inf"] < residual["LQG"]
+    for name in ("LQG", "H-inf"):
+        assert f"the {name} law is certified over structural damping from 0.0001 s" in printed.out
 
 
 def test_demo_json_on_a_small_arm(tmp_path, capsys):
@@ -326,7 +329,7 @@ def test_design_help_is_specific_to_the_kind(capsys):
     pd = _help(capsys, ["design", "pd"])
     assert "--omega-hz" in pd and "--tip-error" not in pd and "--integral" not in pd
     lqg = _help(capsys, ["design", "lqg"])
-    assert "--noise-std" in lqg and "default 2e-3" in lqg and "--feedforward" not in lqg
+    assert "--noise-std" in lqg and "default 2e-3" in lqg and "--feedforward" in lqg and "--preset" in lqg
 
 
 def test_compare_help_states_its_real_defaults_and_poses_agree(capsys):

@@ -24,7 +24,7 @@ disk_margin = 0.2
 def files(tmp_path):
     (tmp_path / "set.toml").write_text(SET)
     gains = tmp_path / "lqg.json"
-    assert main(["design", "lqg", "--elements", "2", "--out", str(gains)]) == 0
+    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--out", str(gains)]) == 0
     return tmp_path, gains
 
 
@@ -115,7 +115,7 @@ def test_design_robust_adds_the_computed_torque_unless_told(monkeypatch, capsys,
 def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
     tmp, _ = files
     out = tmp / "lqg_cert.json"
-    code = main(["design", "lqg", "--elements", "2", "--certify", "--uncertainty",
+    code = main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--certify", "--uncertainty",
                  str(tmp / "set.toml"), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0 and "The controller is NOT robustly stable over" in text
@@ -127,7 +127,7 @@ def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
 def test_compare_reports_the_certificates_gains_files_carry(files, capsys):
     tmp, plain = files
     certified = tmp / "lqg_cert.json"
-    assert main(["design", "lqg", "--elements", "2", "--certify", "--uncertainty",
+    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--certify", "--uncertainty",
                  str(tmp / "set.toml"), "--out", str(certified)]) == 0
     stored = load_gains(certified).certificate
     capsys.readouterr()
@@ -138,3 +138,20 @@ def test_compare_reports_the_certificates_gains_files_carry(files, capsys):
     assert said[0].startswith(f"lqg_cert: certificate stored in {certified}")
     assert f"{stored['verdict']} over {stored['points']} point(s)" in said[0]
     assert "not re-checked here" in said[0] and stored["failures"][0] in said[0]
+
+
+def test_design_lqg_by_default_is_the_certified_lqg(tmp_path, capsys):
+    # the default preset: robust over the default set's corners on the Table I arm at 2 ms
+    gains = tmp_path / "lqg.json"
+    assert main(["design", "lqg", "--out", str(gains)]) == 0
+    text = capsys.readouterr().out
+    assert "note: the certified LQG (flexctl.certified_lqg)" in text
+    assert "no structural damping, below the set's 1e-4 s" in text  # the Table I arm's
+    c = load_gains(gains).controller
+    assert c.feedforward == "rigid" and c.sample_time == 2e-3
+    assert main(["certify", str(gains), "--grid", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["verdict"] == "robust" and out["worst"]["disk_margin"]["disk_margin"] >= 0.4
+    # an option changed: no longer the preset, and the note says so
+    assert main(["design", "lqg", "--elements", "2", "--process-noise", "1e-3"]) == 0
+    assert "not certified over any uncertainty set" in capsys.readouterr().out

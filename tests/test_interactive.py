@@ -216,3 +216,20 @@ def test_loop_check_of_a_gain_schedule_is_analyze_at_the_pose():
             an["least_damped"]["frequency_hz"], rel=1e-5)
         assert got["least_damped"]["damping"] == pytest.approx(
             an["least_damped"]["damping"], rel=1e-5, abs=1e-9)
+
+
+def test_the_panels_lqg_starts_as_the_certified_lqg(tmp_path):
+    # its sliders start at CERTIFIED_LQG: the same law as flexctl.certified_lqg, and the
+    # certify button finds it robust over the default set's corners on the Table I arm
+    arm = flexctl.FlexibleArm()
+    p = tune(arm, paper_maneuver("quintic", 1.0), designs=("lqg",), t_final=2.0,
+             dt_out=4e-3, save_dir=tmp_path)
+    lqg, want = p.controllers["LQG"], flexctl.certified_lqg(arm, p.pose)
+    np.testing.assert_allclose(lqg.K, want.K, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lqg.observer.L, want.observer.L, rtol=1e-9, atol=1e-12)
+    assert lqg.feedforward == "rigid"
+    cert = p.certify("LQG")
+    assert cert.verdict == "robust" and cert.worst["disk_margin"]["disk_margin"] >= 0.3
+    assert p.comparison.table.loc["LQG", "residual_tip_rms_m"] < 0.3e-3
+    p.sliders["lqg_torque"].value = 0.05  # the LQG's own regulator slider moves only it
+    assert p.latency.changed == ("LQG",) and p.certificates == {}

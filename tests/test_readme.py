@@ -104,7 +104,7 @@ def test_stability_numbers_of_the_command_line_section(capsys):
     assert pd["stable"] is False
     f, z = pd["least_damped"]["frequency_hz"], pd["least_damped"]["damping"]
     assert f"a mode at {f:.1f} Hz grows at {-z * 2 * 3.141592653589793 * f:.3g} 1/s" in text
-    assert main(["design", "lqg", "--json"]) == 0
+    assert main(["design", "lqg", "--preset", "textbook", "--json"]) == 0
     lqg = json.loads(capsys.readouterr().out)["stability"]
     pk = lqg["sensitivity_peak"]
     assert lqg["stable"] is True

@@ -46,7 +46,7 @@ runs a law only when they agree, and otherwise falls back to the scipy path.
 **Quantised encoders.** A quantised loop is discontinuous in the state: the two
 paths integrate the same equations with sums in different orders, and where a
 reading lands within that round-off of a quantisation step they read one quantum
-apart and their runs part by a finite amount (the demo's LQG at 4+4 elements:
+apart and their runs part by a finite amount (the textbook LQG at 4+4 elements:
 some 0.7 of the peak). No bound on the states can hold there, so agreement is
 stated, and tested, in two parts: the same loop without quantisation agrees with
 the scipy path to 1e-9 of the peak, and the quantised readings are the

@@ -282,13 +282,14 @@ def _closed_at_gain(an, j, k):
 
 
 def test_demo_lqg_gain_margin_is_where_the_loop_loses_stability():
-    # project issue 23: on the grid, the tau2 gain margin of the demo LQG (2 ms, hub encoders)
+    # project issue 23: on the grid, the tau2 gain margin of the textbook LQG (2 ms, hub
+    # encoders; the demo's LQG before it became the certified one)
     # read 1.616 at 21.06 Hz; the loop loses stability at 1.561 at 186.23 Hz, where two phase
     # crossings 8 mHz apart (186.227, 186.235 Hz) fell between grid points
     from flexctl.demo import reference_designs
 
     arm = fc.FlexibleArm()
-    an = fc.analyze(arm, reference_designs(arm)["LQG"])
+    an = fc.analyze(arm, reference_designs(arm, lqg="textbook")["LQG"])
     tau2 = an.loop_margins("input")[1]
     # 1.5609 with SciPy's Riccati solver (1.5612 with SLICOT's): the LQG itself differs
     assert tau2.gain_margin == pytest.approx(1.561, abs=1e-3)

@@ -39,11 +39,12 @@ def test_uncertainty_grid_has_corners_and_interior():
 
 
 def test_demo_lqg_is_unstable_on_the_issues_set_naming_delay_and_damping():
-    # project issue 23: the demo LQG (2 ms, hub encoders) on the Table I arm
+    # project issue 23: the textbook LQG (2 ms, hub encoders; the demo's before it became the
+    # certified one) on the Table I arm
     from flexctl.demo import reference_designs
 
     arm = fc.FlexibleArm()
-    lqg = reference_designs(arm)["LQG"]
+    lqg = reference_designs(arm, lqg="textbook")["LQG"]
     u = fc.Uncertainty(payload_mass=(0, 0.01), structural_damping=(0, 1e-3),
                        flexural_rigidity_scale=(0.9, 1.1), delay_samples=(0, 1),
                        poses=[(0.768, 0.384), (0, 1.5), (0.3, 0.3)])

@@ -46,7 +46,7 @@ def test_robustness_map_rows_match_single_analyses(arm):
 
 
 def test_robustness_verdict_names_the_stable_payload_range():
-    # the demo's LQG (hub encoders, 2 ms) on the Table I arm is stable only near the payload
+    # the textbook LQG (hub encoders, 2 ms) on the Table I arm is stable only near the payload
     # it was designed for: the lightly damped estimator poles of the high modes move away
     arm = fc.FlexibleArm()
     sys = fc.linearize(arm, *POSE, outputs=DESIGN_OUTPUTS + ("gamma",))
