@@ -613,10 +613,12 @@ def cmd_design(args: argparse.Namespace) -> int:
         text += ("\nnote: the certified LQG (flexctl.certified_lqg): robust over the default "
                  "uncertainty set on the Table I arm at 2 ms (worst disk margin 0.484); "
                  "--certify checks it on this arm")
-        if max(arm.params.structural_damping) < 1e-4:
-            text += ("; this arm has no structural damping, below the set's 1e-4 s, and the "
-                     "verdict above is on its exactly undamped high modes (the law barely acts "
-                     "on them, and any damping of the arm's own outweighs its phase lag there)")
+        if min(arm.params.structural_damping) < 1e-4:
+            text += ("; this arm has less structural damping than the set's 1e-4 s, and the "
+                     "verdict above is on its nearly undamped high modes (the law barely acts "
+                     "on them; the arm's own damping must outweigh its phase lag there): for "
+                     "hardware, design on an arm file with the damping you measured (export-c "
+                     "refuses a law that is not stable on its file's arm)")
     elif args.kind == "lqg":  # the law most often taken to hardware: say what it is not
         text += ("\nnote: not certified over any uncertainty set (--certify checks it over "
                  "the default set; the default --preset certified, or 'flexctl design "
@@ -637,19 +639,20 @@ LQG_PRESETS: dict[str, dict[str, Any]] = {
 
 
 def _lqg_preset(args: argparse.Namespace) -> None:
-    """Fill the LQG options not given from ``--preset``; remember which were given."""
-    given = {k for k in LQG_PRESETS[args.preset] if getattr(args, k) is not None}
-    args.preset_overridden = given
+    """Fill the LQG options not given from ``--preset``."""
     for key, value in LQG_PRESETS[args.preset].items():
         if getattr(args, key) is None:
             setattr(args, key, value)
 
 
 def _is_preset(args: argparse.Namespace, name: str) -> bool:
-    """Whether the LQG was designed as the preset ``name`` with nothing else changed."""
-    return (args.preset == name and not getattr(args, "preset_overridden", set())
-            and args.sample_time == 2e-3 and args.noise_std == 1e-4
-            and args.encoder_bits == 14 and args.joint_angle == 0.1 and args.deflection == 0.01
+    """Whether the LQG's settings are the preset ``name``'s, at the pose, sample time and
+    encoders it was certified with (whatever was typed to get there)."""
+    preset = LQG_PRESETS[name]
+    return (all(getattr(args, k) == v for k, v in preset.items())
+            and tuple(args.pose) == (0.768, 0.384) and args.sample_time == 2e-3
+            and args.noise_std == 1e-4 and args.encoder_bits == 14 and args.seed == 1
+            and args.joint_angle == 0.1 and args.deflection == 0.01
             and args.joint_rate == 1.0 and args.cost == "per-sample")
 
 

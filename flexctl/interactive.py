@@ -284,8 +284,12 @@ class TuningPanel:
         layout = w.Layout(width="26em")
 
         def log_slider(desc, value, lo, hi):
-            return w.FloatLogSlider(value=value, base=10, min=lo, max=hi, step=0.1,
-                                    description=desc, style=style, layout=layout,
+            # the exponent grid (steps of 0.1 from lo) shifted to pass through the start
+            # value, so that a move back returns to it exactly
+            shift = np.log10(value) - lo
+            shift -= 0.1 * round(shift / 0.1)
+            return w.FloatLogSlider(value=value, base=10, min=lo + shift, max=hi + shift,
+                                    step=0.1, description=desc, style=style, layout=layout,
                                     continuous_update=False, readout_format=".3g")
 
         s: dict[str, Any] = {}
@@ -296,10 +300,12 @@ class TuningPanel:
             s["pd_zeta"] = w.FloatSlider(value=0.7, min=0.3, max=1.5, step=0.05,
                                          description="PD damping ratio", style=style,
                                          layout=layout, continuous_update=False)
-        if "lqr" in self.designs or "lqg" in self.designs:
+        if "lqr" in self.designs:
             s["tip_error"] = log_slider("LQR tip error (m)", 0.01, -3, -1)
+        if "lqr" in self.designs or "lqg" in self.designs:  # the LQG reads these two too
             s["joint_angle"] = log_slider("LQR joint angle (rad)", 0.1, -2, 0)
             s["joint_rate"] = log_slider("LQR joint rate (rad/s)", 1.0, -1, 1)
+        if "lqr" in self.designs:
             s["torque"] = log_slider("LQR torque (N m)", 0.05, -2, 0)
         if "lqg" in self.designs:  # its own regulator: the certified LQG's by default
             s["lqg_tip_error"] = log_slider("LQG tip error (m)", CERTIFIED_LQG["tip_error"],

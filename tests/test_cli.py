@@ -329,7 +329,8 @@ def test_design_help_is_specific_to_the_kind(capsys):
     pd = _help(capsys, ["design", "pd"])
     assert "--omega-hz" in pd and "--tip-error" not in pd and "--integral" not in pd
     lqg = _help(capsys, ["design", "lqg"])
-    assert "--noise-std" in lqg and "default 2e-3" in lqg and "--feedforward" in lqg and "--preset" in lqg
+    assert "--noise-std" in lqg and "default 2e-3" in lqg
+    assert "--feedforward" in lqg and "--preset" in lqg
 
 
 def test_compare_help_states_its_real_defaults_and_poses_agree(capsys):

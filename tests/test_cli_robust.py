@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from flexctl import load_gains
@@ -24,7 +25,8 @@ disk_margin = 0.2
 def files(tmp_path):
     (tmp_path / "set.toml").write_text(SET)
     gains = tmp_path / "lqg.json"
-    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--out", str(gains)]) == 0
+    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--out",
+                 str(gains)]) == 0
     return tmp_path, gains
 
 
@@ -115,8 +117,8 @@ def test_design_robust_adds_the_computed_torque_unless_told(monkeypatch, capsys,
 def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
     tmp, _ = files
     out = tmp / "lqg_cert.json"
-    code = main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--certify", "--uncertainty",
-                 str(tmp / "set.toml"), "--out", str(out)])
+    code = main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--certify",
+                 "--uncertainty", str(tmp / "set.toml"), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0 and "The controller is NOT robustly stable over" in text
     assert load_gains(out).certificate["requirements"]["disk_margin"] == 0.2
@@ -127,8 +129,8 @@ def test_design_certify_prints_the_certificate_and_keeps_it(files, capsys):
 def test_compare_reports_the_certificates_gains_files_carry(files, capsys):
     tmp, plain = files
     certified = tmp / "lqg_cert.json"
-    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--certify", "--uncertainty",
-                 str(tmp / "set.toml"), "--out", str(certified)]) == 0
+    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook", "--certify",
+                 "--uncertainty", str(tmp / "set.toml"), "--out", str(certified)]) == 0
     stored = load_gains(certified).certificate
     capsys.readouterr()
     assert main(["compare", "--gains", str(certified), str(plain), "--quiet"]) == 0
@@ -146,12 +148,34 @@ def test_design_lqg_by_default_is_the_certified_lqg(tmp_path, capsys):
     assert main(["design", "lqg", "--out", str(gains)]) == 0
     text = capsys.readouterr().out
     assert "note: the certified LQG (flexctl.certified_lqg)" in text
-    assert "no structural damping, below the set's 1e-4 s" in text  # the Table I arm's
+    assert "less structural damping than the set's 1e-4 s" in text  # the Table I arm's
     c = load_gains(gains).controller
     assert c.feedforward == "rigid" and c.sample_time == 2e-3
     assert main(["certify", str(gains), "--grid", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["verdict"] == "robust" and out["worst"]["disk_margin"]["disk_margin"] >= 0.4
-    # an option changed: no longer the preset, and the note says so
-    assert main(["design", "lqg", "--elements", "2", "--process-noise", "1e-3"]) == 0
-    assert "not certified over any uncertainty set" in capsys.readouterr().out
+    # an option changed (or another pose): no longer the preset, and the note says so
+    for other in (["--process-noise", "1e-3"], ["--pose", "1.2,-1"]):
+        assert main(["design", "lqg", "--elements", "2", *other]) == 0
+        assert "not certified over any uncertainty set" in capsys.readouterr().out
+    # the preset's own value typed out is still the preset
+    assert main(["design", "lqg", "--elements", "2", "--design-damping", "1e-4"]) == 0
+    assert "note: the certified LQG" in capsys.readouterr().out
+
+
+def test_the_textbook_preset_is_the_previous_default(tmp_path):
+    import flexctl as fc
+    from flexctl.demo import DEMO_SENSORS
+    from flexctl.design.lqr import DESIGN_OUTPUTS
+
+    gains = tmp_path / "textbook.json"
+    assert main(["design", "lqg", "--elements", "2", "--preset", "textbook",
+                 "--out", str(gains)]) == 0
+    c = load_gains(gains).controller
+    arm = fc.FlexibleArm(fc.ArmParameters(n_elements=(2, 2)))
+    lin = fc.linearize(arm, 0.768, 0.384, outputs=DESIGN_OUTPUTS + ("gamma",))
+    old = fc.design_lqg(lin, fc.design_lqr(lin, sample_time=2e-3).K, sensors=DEMO_SENSORS,
+                        sample_time=2e-3, Qn=1e-3)
+    assert c.feedforward == "none"
+    np.testing.assert_allclose(c.K, old.K, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(c.observer.L, old.observer.L, rtol=1e-12, atol=1e-15)

@@ -30,6 +30,7 @@ from ..sim.controllers import Controller
 from .lqg import LQGController, checked_matrix, checked_vector, read_labelled
 from .lti import TORQUES, LTIController, cached_view
 from .sensors import Sensors
+from .signals import FEEDFORWARDS, reference_feedforward
 from .state_feedback import named_matrix
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -45,8 +46,10 @@ REFERENCE_INPUTS = ("phi_ref", "beta_ref", "dphi_ref", "dbeta_ref")
 def lqg_state_space(c: LQGController) -> tuple[np.ndarray, ...]:
     """A sampled LQG as ``xi+ = Ac xi + Bc v``, ``dtau = Cc xi + Dc v``.
 
-    The state is ``(xhat[k|k-1] - x0, tau[k-1] - u0)``; ``v = (y - y0, r - r0)``.
-    Exact as long as the torque is not saturated.
+    The state is ``(xhat[k|k-1] - x0, tau[k-1] - u0)``; ``v = (y - y0, r - r0)``, and with
+    ``feedforward="rigid"`` also the rigid arm's computed torque ``f`` (N m), which the
+    torque adds and the estimator sees through the torque it applies. Exact as long as the
+    torque is not saturated.
 
     Returns
     -------
@@ -64,6 +67,7 @@ def lqg_state_space(c: LQGController) -> tuple[np.ndarray, ...]:
         P[obs.states.index(s), j] = 1.0
     r0 = P.T @ obs.x0
     KP = K @ P
+    ff = c.feedforward == "rigid"
     if c.form == "predictor":
         # dtau = -K xp + K P r; xp+ = A xp + B dtau + L (dy - C xp - D tp); tp+ = dtau
         L = obs.L
@@ -79,6 +83,9 @@ def lqg_state_space(c: LQGController) -> tuple[np.ndarray, ...]:
         Dc = np.hstack((-K @ Fy, KP))
         Ac = np.block([[A @ Fx + B @ Cc[:, :n], A @ Ft + B @ Cc[:, n:]], [Cc]])
         Bc = np.block([[A @ Fy + B @ Dc[:, :p], B @ KP], [Dc]])
+    if ff:  # dtau += f: the output, the torque the estimator predicts with, tau[k-1]
+        Dc = np.hstack((Dc, np.eye(2)))
+        Bc = np.hstack((Bc, np.vstack((B, np.eye(2)))))
     return Ac, Bc, Cc, Dc, r0
 
 
@@ -129,7 +136,9 @@ class ReducedLQG(Controller):
     Parameters
     ----------
     Ac, Bc, Cc, Dc : ndarray
-        The reduced law, shapes (k, k), (k, p + 4), (2, k), (2, p + 4).
+        The reduced law, shapes (k, k), (k, m), (2, k), (2, m): ``m = p + 4`` inputs, the
+        measurements' and the reference's deviations, then with a feedforward the rigid
+        arm's computed torque (``m = p + 6``).
     sensors : Sensors
         What ``y`` holds (the full LQG's encoders).
     y0, r0, u0 : ndarray
@@ -137,6 +146,9 @@ class ReducedLQG(Controller):
         design pose.
     sample_time : float
         In s (required).
+    feedforward : {"none", "rigid"}
+        ``"rigid"``: the law reads the rigid arm's computed torque along the reference
+        (the reduced :class:`~flexctl.LQGController` with ``feedforward="rigid"``).
 
     Notes
     -----
@@ -153,6 +165,7 @@ class ReducedLQG(Controller):
     r0: np.ndarray
     u0: np.ndarray
     sample_time: float = None  # type: ignore[assignment]  # required; checked below
+    feedforward: str = "none"
     kind = "reduced_lqg"
 
     def __post_init__(self) -> None:
@@ -161,8 +174,12 @@ class ReducedLQG(Controller):
         if p < 0:
             raise ParameterError("sensors must be a Sensors")
         set_ = object.__setattr__
-        for name, shape in (("Ac", (k, k)), ("Bc", (k, p + 4)), ("Cc", (2, k)),
-                            ("Dc", (2, p + 4))):
+        if self.feedforward not in FEEDFORWARDS:
+            raise ParameterError(f"feedforward must be one of {FEEDFORWARDS}; got "
+                                 f"{self.feedforward!r}")
+        m = p + 4 + (2 if self.feedforward == "rigid" else 0)
+        for name, shape in (("Ac", (k, k)), ("Bc", (k, m)), ("Cc", (2, k)),
+                            ("Dc", (2, m))):
             set_(self, name, checked_matrix(name, getattr(self, name), shape))
         for name, n in (("y0", p), ("r0", 4), ("u0", 2)):
             set_(self, name, checked_vector(name, getattr(self, name), n))
@@ -183,8 +200,9 @@ class ReducedLQG(Controller):
     def lti(self, arm: FlexibleArm | None = None) -> LTIController:
         """The law in the common state-space form (:class:`flexctl.LTIController`); it reads
         only its sensors, so it is the same on every arm."""
+        ff = ["tau1_ff", "tau2_ff"] if self.feedforward == "rigid" else []
         sys = ct.ss(self.Ac, self.Bc, self.Cc, self.Dc, dt=self.sample_time,
-                    inputs=list(self.sensors.outputs + REFERENCE_INPUTS),
+                    inputs=list(self.sensors.outputs + REFERENCE_INPUTS) + ff,
                     outputs=list(TORQUES))
         return LTIController(sys, y0=self.y0, r0=self.r0, u0=self.u0, sensors=self.sensors,
                              pose=self.design_pose, name=self.kind)
@@ -204,7 +222,8 @@ class ReducedLQG(Controller):
     def _v(self, arm, t, xc, x, ref):
         y = self.sensors.measure(arm, x, xc[-2:], t, interval=self.sample_time)
         r = np.concatenate((ref[0], ref[1]))
-        return np.concatenate((y - self.y0, r - self.r0))
+        f = reference_feedforward(arm, ref) if self.feedforward == "rigid" else np.zeros(0)
+        return np.concatenate((y - self.y0, r - self.r0, f))
 
     def output(self, arm, t, xc, x, ref):
         v = self._v(arm, t, xc, x, ref)
@@ -222,7 +241,8 @@ class ReducedLQG(Controller):
     def _names(self):
         xi = tuple(f"xi_{i + 1}" for i in range(self.order))
         v = tuple(f"{s}_dev" for s in self.sensors.outputs) + tuple(
-            f"{s}_dev" for s in REFERENCE_INPUTS)
+            f"{s}_dev" for s in REFERENCE_INPUTS) + (
+            ("tau1_ff", "tau2_ff") if self.feedforward == "rigid" else ())
         return xi, v
 
     def to_dict(self) -> dict[str, Any]:
@@ -235,29 +255,33 @@ class ReducedLQG(Controller):
                           "Cc": named_matrix(self.Cc, tau, xi),
                           "Dc": named_matrix(self.Dc, tau, v)},
                 "sensors": self.sensors.to_dict(), "y0": self.y0.tolist(),
-                "r0": self.r0.tolist(), "u0": self.u0.tolist()}
+                "r0": self.r0.tolist(), "u0": self.u0.tolist(),
+                **({"feedforward": self.feedforward} if self.feedforward != "none" else {})}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ReducedLQG:
         """Inverse of :meth:`to_dict`."""
         keys = {"kind", "sample_time", "gains", "sensors", "y0", "r0", "u0"}
-        if not isinstance(data, dict) or set(data) != keys:
-            raise ParameterError(f"reduced LQG description must have the keys {sorted(keys)}")
+        if not isinstance(data, dict) or not keys <= set(data) <= keys | {"feedforward"}:
+            raise ParameterError(f"reduced LQG description must have the keys {sorted(keys)} "
+                                 "(and feedforward)")
+        ff = data.get("feedforward", "none")
+        m = 4 + (2 if ff == "rigid" else 0)
         g = data["gains"]
         if not isinstance(g, dict) or set(g) != {"Ac", "Bc", "Cc", "Dc"}:
             raise ParameterError("reduced LQG gains must be Ac, Bc, Cc, Dc")
         sensors = Sensors.from_dict(data["sensors"])
         k = len(g["Ac"]["rows"])
-        probe = cls(Ac=np.zeros((k, k)), Bc=np.zeros((k, len(sensors.outputs) + 4)),
-                    Cc=np.zeros((2, k)), Dc=np.zeros((2, len(sensors.outputs) + 4)),
+        probe = cls(Ac=np.zeros((k, k)), Bc=np.zeros((k, len(sensors.outputs) + m)),
+                    Cc=np.zeros((2, k)), Dc=np.zeros((2, len(sensors.outputs) + m)),
                     sample_time=data["sample_time"], sensors=sensors, y0=data["y0"],
-                    r0=data["r0"], u0=data["u0"])
+                    r0=data["r0"], u0=data["u0"], feedforward=ff)
         xi, v = probe._names()
         tau = ("tau1", "tau2")
         mats = {name: read_labelled(f"gains.{name}", g[name], rows, cols) for name, rows, cols in
                 (("Ac", xi, xi), ("Bc", xi, v), ("Cc", tau, xi), ("Dc", tau, v))}
         return cls(**mats, sample_time=data["sample_time"], sensors=sensors, y0=data["y0"],
-                   r0=data["r0"], u0=data["u0"])
+                   r0=data["r0"], u0=data["u0"], feedforward=ff)
 
 
 @dataclass(frozen=True, eq=False)
@@ -353,7 +377,8 @@ def reduce_lqg(lqg: LQGController, order: int, *, arm: FlexibleArm | None = None
     Cr = np.hstack((Cw[:, :n_u], Cs))
     obs = lqg.observer
     red = ReducedLQG(Ac=Ar, Bc=Br, Cc=Cr, Dc=Dc, sample_time=lqg.sample_time,
-                     sensors=lqg.sensors, y0=obs.y0, r0=r0, u0=obs.u0)
+                     sensors=lqg.sensors, y0=obs.y0, r0=r0, u0=obs.u0,
+                     feedforward=lqg.feedforward)
     out = dict(controller=red, full_order=full, order=red.order, unstable_states=int(n_u),
                hankel_singular_values=hsv)
     if arm is not None:

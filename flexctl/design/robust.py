@@ -14,8 +14,10 @@ is analysed, saved and exported to C like any other law):
   46.8 % on :data:`~flexctl.DEFAULT_UNCERTAINTY`, benchmarks/hinf_feedforward.py
   ``--robust``);
 * ``"lqg"``: the discrete LQR with a Kalman filter on the encoders
-  (:func:`~flexctl.design_lqg`), as its law on named signals (knob: the process noise
-  ``Qn``, which trades the estimator's bandwidth for its robustness);
+  (:func:`~flexctl.design_lqg`), as its law on named signals (knobs: the process noise
+  ``Qn``, which trades the estimator's bandwidth for its robustness, the regulator's Bryson
+  ``torque`` and ``tip_error``, and ``feedforward``); :data:`CERTIFIED_LQG` is the setting
+  that certifies on the Table I arm (:func:`certified_lqg`);
 * ``"lqg_reduced"``: the same on the rigid motion and ``design_modes`` modes per link
   (:func:`~flexctl.design_lqg_reduced`; knobs: ``design_modes``, ``Qn``, ``ltr``).
 
@@ -49,7 +51,7 @@ import numpy as np
 from ..errors import FlexctlError, ParameterError, SimulationError
 from ..model.arm import FlexibleArm
 from ..model.linearization import linearize
-from ..model.parameters import check_positive
+from ..model.parameters import check_nonnegative, check_positive
 from ..sim.comparison import metrics
 from ..sim.maneuver import Maneuver
 from ..sim.simulation import simulate
@@ -117,7 +119,8 @@ def default_candidates(sample_time: float) -> list[tuple[str, dict[str, Any]]]:
                                               "derivative_filter": fd}))
     for qn in (1e-3, 0.1, 1.0):
         out.append(("lqg", {"Qn": qn, "design_damping": DESIGN_DAMPING}))
-    out.append(("lqg", dict(CERTIFIED_LQG)))
+    # the certified LQG; its feedforward follows design_robust's (the computed torque by default)
+    out.append(("lqg", {k: v for k, v in CERTIFIED_LQG.items() if k != "feedforward"}))
     for ltr in (None, 1.0):  # rigid motion and two modes per link, with and without LTR
         knobs = {"design_modes": 2, "Qn": 0.1, "design_damping": DESIGN_DAMPING}
         out.append(("lqg_reduced", knobs if ltr is None else {**knobs, "ltr": ltr}))
@@ -342,10 +345,31 @@ def certified_lqg(arm: FlexibleArm, pose: tuple[float, float] = (0.768, 0.384), 
     >>> lqg.feedforward, lqg.sample_time, flexctl.analyze(arm, lqg).stable
     ('rigid', 0.002, True)
     """
+    if not isinstance(arm, FlexibleArm):
+        raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
     check_positive("sample_time", sample_time)
+    if knobs is not None and not isinstance(knobs, dict):
+        raise ParameterError(f"knobs must be a dict of CERTIFIED_LQG's entries; got "
+                             f"{type(knobs).__name__}")
+    if sensors is not None and not isinstance(sensors, Sensors):
+        raise ParameterError(f"sensors must be a Sensors; got {type(sensors).__name__}")
     k = {**CERTIFIED_LQG, **(knobs or {})}
+    pose = k.pop("pose", pose)
+    try:
+        pose = tuple(float(v) for v in pose)
+    except (TypeError, ValueError):
+        pose = ()
+    if len(pose) != 2 or not all(np.isfinite(pose)):
+        raise ParameterError(f"pose must be (phi, beta) in rad; got {pose!r}")
+    for name, check in (("Qn", check_positive), ("torque", check_positive),
+                        ("design_damping", check_nonnegative)):
+        try:
+            check(f"knob {name}", k[name])
+        except ParameterError:
+            raise
+        except (TypeError, ValueError) as exc:  # a string or None
+            raise ParameterError(f"knob {name} must be a number; got {k[name]!r}") from exc
     design, k = _design_arm(arm, k)
-    k.pop("pose", None)
     return _lqg(design, pose, float(sample_time), ("phi", "gamma"), k, sensors)
 
 
@@ -457,7 +481,9 @@ def design_robust(
         pose, Coriolis and centrifugal terms); ``"rigid"``, the rigid arm's inertia in kg m^2
         at the design pose times the reference accelerations in rad/s^2; ``"none"``. It is
         outside the loop: the certificates do not depend on it, the nominal performance that
-        ranks the candidates does.
+        ranks the candidates does. The LQG route has the computed torque alone (its own
+        knob ``feedforward="rigid"``, as the LQR names it): its candidates add it unless
+        this is ``"none"`` or their knob says otherwise.
     executor : concurrent.futures.Executor, optional
         Runs the certificates' points in parallel.
     progress : callable, optional
@@ -511,6 +537,9 @@ def design_robust(
         for route, knobs in settings:
             if route == "hinf":  # the feedforward is one of its knobs: a candidate's own wins
                 knobs = {**knobs, "feedforward": knobs.get("feedforward", feedforward)}
+            elif route == "lqg":  # the LQG has the computed torque (its "rigid") or nothing
+                knobs = {**knobs, "feedforward": knobs.get(
+                    "feedforward", "none" if feedforward == "none" else "rigid")}
             if progress is not None:
                 progress(f"{route} {_knob_text(knobs)}")
             try:

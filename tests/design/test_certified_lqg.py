@@ -118,3 +118,25 @@ def test_certified_lqg_knobs_and_bad_input(table_i):
     with pytest.raises(ParameterError, match="sample_time"):
         fc.certified_lqg(table_i, sample_time=-1.0)
     assert CERTIFIED_LQG["feedforward"] == "rigid"
+
+
+@pytest.mark.parametrize("form", ["current", "predictor"])
+def test_the_reduced_lqg_keeps_the_feedforward(small, form, tmp_path):
+    c = _lqg(small)  # started at the design pose, as the reduced law starts
+    c = dataclasses.replace(c, form=form, x_hat0=c.observer.x0)
+    full = fc.reduce_lqg(c, c.observer.A.shape[0] + 2).controller  # every state: exact
+    assert full.feedforward == "rigid"
+    a = fc.simulate(small, c, MOVE, 0.4)
+    b = fc.simulate(small, full, MOVE, 0.4)
+    without = fc.simulate(small, dataclasses.replace(full, feedforward="none",
+                                                     Bc=full.Bc[:, :-2], Dc=full.Dc[:, :-2]),
+                          MOVE, 0.4)
+    scale = np.abs(a.tau).max()
+    assert np.abs(b.tau - a.tau).max() <= 1e-8 * scale
+    assert np.abs(without.tau - a.tau).max() > 0.1 * scale
+    back = fc.load_gains(fc.save_gains(tmp_path / "red.json", full, arm=small)).controller
+    assert back == full and back.feedforward == "rigid"
+    if find_c_compiler() is not None:
+        ex = fc.export_c(full, tmp_path, name="red_ff", arm=small)
+        report = check_in_loop(small, compile_c(ex, workdir=tmp_path), MOVE, 0.4, rtol=1e-9)
+        assert report["max_rel"] <= 1e-12, report

@@ -261,3 +261,21 @@ def test_a_second_round_is_designed_where_the_closest_candidate_fails_worst():
     ok = Candidate("hinf", {}, None, screened("robust", 0.5, (1.2, -1.0)))
     assert _redesign_at_worst_pose([hinf, ok], (0.768, 0.384)) == []
     assert _redesign_at_worst_pose([hinf], (1.2, -1.0)) == []
+
+
+def test_design_robusts_feedforward_reaches_the_lqg_candidates(small):
+    # the LQG route adds the computed torque unless design_robust's feedforward is "none" or
+    # the candidate's own knob says otherwise (the certificate does not depend on it)
+    knobs = {"Qn": 3e-5, "torque": 0.02, "tip_error": 0.05, "design_damping": 1e-4}
+    req = fc.Requirements(disk_margin=0.2)
+    found = {}
+    for ff in ("computed", "none"):
+        d = fc.design_robust(small, SET, req, sample_time=T, candidates=[("lqg", knobs)],
+                             n_per_range=2, feedforward=ff)
+        found[ff] = d.candidates[0]
+    assert found["computed"].knobs["feedforward"] == "rigid"
+    assert "tau1_ff" in found["computed"].controller.inputs
+    assert found["none"].knobs["feedforward"] == "none"
+    assert "tau1_ff" not in found["none"].controller.inputs
+    a, b = (found[k].screening.table.disk_margin.to_numpy() for k in ("computed", "none"))
+    np.testing.assert_allclose(a, b, rtol=1e-9)
