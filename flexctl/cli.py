@@ -629,18 +629,26 @@ def cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-#: ``flexctl design lqg --preset``: the defaults of the LQG's options.
-LQG_PRESETS: dict[str, dict[str, Any]] = {
-    "certified": {"tip_error": 0.05, "torque": 0.02, "process_noise": 3e-5,
-                  "design_damping": 1e-4, "feedforward": "rigid"},
-    "textbook": {"tip_error": 0.01, "torque": 0.05, "process_noise": 1e-3,
-                 "design_damping": 0.0, "feedforward": "none"},
-}
+#: ``flexctl design lqg --preset`` choices (:func:`_lqg_presets` holds their values).
+LQG_PRESETS = ("certified", "textbook")
+
+
+def _lqg_presets() -> dict[str, dict[str, Any]]:
+    """The defaults of the LQG's options per preset: ``certified`` is
+    :data:`flexctl.design.robust.CERTIFIED_LQG`, ``textbook`` the LQR's presets, process
+    noise 1e-3 and the arm as given, without feedforward."""
+    from .design.robust import CERTIFIED_LQG as C
+
+    return {"certified": {"tip_error": C["tip_error"], "torque": C["torque"],
+                          "process_noise": C["Qn"], "design_damping": C["design_damping"],
+                          "feedforward": C["feedforward"]},
+            "textbook": {"tip_error": 0.01, "torque": 0.05, "process_noise": 1e-3,
+                         "design_damping": 0.0, "feedforward": "none"}}
 
 
 def _lqg_preset(args: argparse.Namespace) -> None:
     """Fill the LQG options not given from ``--preset``."""
-    for key, value in LQG_PRESETS[args.preset].items():
+    for key, value in _lqg_presets()[args.preset].items():
         if getattr(args, key) is None:
             setattr(args, key, value)
 
@@ -648,7 +656,7 @@ def _lqg_preset(args: argparse.Namespace) -> None:
 def _is_preset(args: argparse.Namespace, name: str) -> bool:
     """Whether the LQG's settings are the preset ``name``'s, at the pose, sample time and
     encoders it was certified with (whatever was typed to get there)."""
-    preset = LQG_PRESETS[name]
+    preset = _lqg_presets()[name]
     return (all(getattr(args, k) == v for k, v in preset.items())
             and tuple(args.pose) == (0.768, 0.384) and args.sample_time == 2e-3
             and args.noise_std == 1e-4 and args.encoder_bits == 14 and args.seed == 1
@@ -1375,7 +1383,7 @@ def _design_args(p: argparse.ArgumentParser, kind: str) -> None:
         g.add_argument("--feedforward", choices=("none", "rigid"),
                        help="reference feedforward (default rigid: the rigid arm's computed "
                        "torque; textbook none)")
-        g.add_argument("--preset", choices=tuple(LQG_PRESETS), default="certified",
+        g.add_argument("--preset", choices=LQG_PRESETS, default="certified",
                        help="defaults of the options above and of --tip-error, --torque: "
                        "'certified' (flexctl.certified_lqg, robust over the default "
                        "uncertainty set on the Table I arm at 2 ms) or 'textbook' (the LQR's "
