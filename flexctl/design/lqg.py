@@ -381,7 +381,9 @@ class LQGController(Controller):
     def _check(self, arm: FlexibleArm) -> None:
         if tuple(arm.state_names) != self.observer.states:
             raise ParameterError(f"LQG designed for states {self.observer.states[:3]}... "
-                                 f"({len(self.observer.states)}); the arm has {arm.n_x}")
+                                 f"({len(self.observer.states)}); the arm has {arm.n_x}: to "
+                                 f"run it on this arm (it reads only its encoders), pass "
+                                 f"lqg.on_arm(arm)")
 
     def initial_state(self, arm: FlexibleArm, x0: np.ndarray) -> np.ndarray:
         self._check(arm)

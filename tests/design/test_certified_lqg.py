@@ -140,3 +140,13 @@ def test_the_reduced_lqg_keeps_the_feedforward(small, form, tmp_path):
         ex = fc.export_c(full, tmp_path, name="red_ff", arm=small)
         report = check_in_loop(small, compile_c(ex, workdir=tmp_path), MOVE, 0.4, rtol=1e-9)
         assert report["max_rel"] <= 1e-12, report
+
+
+def test_on_another_mesh_the_lqg_says_how_to_run_it_and_then_runs(certified):
+    fine = fc.FlexibleArm(fc.ArmParameters(n_elements=(6, 6), structural_damping=(1e-4, 1e-4)))
+    move = paper_maneuver("quintic", duration=1.0)
+    with pytest.raises(ParameterError, match=r"the arm has 28: .*lqg\.on_arm\(arm\)"):
+        fc.simulate(fine, certified, move, 1.5)
+    res = fc.simulate(fine, certified.on_arm(fine), move, 1.5)
+    assert res.info["backend"] == "compiled"
+    assert np.abs(res.tip_deflection[res.t >= 1.4]).max() < 2e-4  # m, settled on 6 + 6
