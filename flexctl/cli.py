@@ -549,14 +549,13 @@ def cmd_design(args: argparse.Namespace) -> int:
             if not 1 <= args.encoder_bits <= 32:
                 raise ParameterError(f"--encoder-bits must be from 1 to 32; got "
                                      f"{args.encoder_bits}")
-            from .model.arm import FlexibleArm
+            from .design.robust import damped_design_arm
             from .model.parameters import check_nonnegative
 
             floor = check_nonnegative("--design-damping", args.design_damping)
-            damping = tuple(max(floor, d) for d in arm.params.structural_damping)
-            if damping != tuple(arm.params.structural_damping):  # the design model only
-                sys = linearize(FlexibleArm(arm.params.replace(structural_damping=damping)),
-                                *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
+            design_arm = damped_design_arm(arm, floor)
+            if design_arm is not arm:  # the design model only
+                sys = linearize(design_arm, *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
             design = design_lqr(sys, weights, sample_time=args.sample_time, cost=args.cost)
             sensors = Sensors(noise_std=args.noise_std,
                               quantization=2 * np.pi / 2**args.encoder_bits, seed=args.seed)

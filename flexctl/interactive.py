@@ -50,7 +50,7 @@ from .design.lqg import design_lqg
 from .design.lqr import DESIGN_OUTPUTS, LQRWeights, design_lqr
 from .design.lti import linear_law
 from .design.margins import pole_damping
-from .design.robust import CERTIFIED_LQG
+from .design.robust import CERTIFIED_LQG, damped_design_arm
 from .design.sensors import Sensors
 from .design.shaping import design_shaper
 from .errors import ParameterError
@@ -267,10 +267,8 @@ class TuningPanel:
         # LQG's design model), the plant models of the stability check, the shapers
         self._lin = linearize(arm, *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
         if "lqg" in self.designs:  # the LQG's: the arm with the certified LQG's damping
-            floor = CERTIFIED_LQG["design_damping"]
-            damping = tuple(max(floor, d) for d in arm.params.structural_damping)
-            self._lin_lqg = linearize(FlexibleArm(arm.params.replace(
-                structural_damping=damping)), *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
+            self._lin_lqg = linearize(damped_design_arm(arm, CERTIFIED_LQG["design_damping"]),
+                                      *pose, outputs=DESIGN_OUTPUTS + ("gamma",))
         self._plants: dict = {}
         self._shapers: dict[str, Any] = {}
         # per design: (key of the sliders it reads, controller) and (key, shaper, its run)

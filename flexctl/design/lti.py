@@ -315,10 +315,9 @@ class LawSchedule:
         object.__setattr__(self, "points", p)
         object.__setattr__(self, "laws", laws)
         object.__setattr__(self, "variable", {k: float(c) for k, c in self.variable.items()})
-        stacks = {}
-        for key in ("A", "B", "C", "D", "W", "d0", "b0"):
-            stacks[key] = np.stack([_absolute(w)[key] for w in laws])
-        object.__setattr__(self, "_stacks", stacks)
+        forms = [_absolute(w) for w in laws]
+        object.__setattr__(self, "_stacks", {key: np.stack([f[key] for f in forms])
+                                             for key in forms[0]})
         sel = np.zeros(len(names))
         for k, c in self.variable.items():
             sel[names.index(k)] = c
@@ -845,7 +844,7 @@ class LTIController(Controller):
         return np.zeros(2)
 
     def _scheduled(self, arm, t, xc, x, ref, tau=None):
-        """(matrices at sigma, v on the absolute inputs, the reading's torque) of a
+        """(matrices at sigma, v on the absolute inputs, the reading y) of a
         scheduled law; ``tau`` the applied torque (state map) or None (output)."""
         prev = self._prev(xc) if self._dt is not None else (
             np.zeros(2) if tau is None else np.asarray(tau, dtype=float))
@@ -857,10 +856,16 @@ class LTIController(Controller):
         m, v, y = self._scheduled(arm, t, xc, x, ref)
         k = self.order
         rhs = m["d0"] + m["C"] @ xc[:k] + m["D"] @ v + self._feedforward(arm, ref)
-        Dy = m["D"][:, self._iy]
-        if self._dt is not None or not np.any(Dy) or not self._reads_torque:
+        if self._dt is not None:
             return rhs
-        Dt = np.column_stack([self._read(arm, t, x, e) - y for e in np.eye(2)])
+        return self._solve_reading_loop(arm, t, x, y, m["D"][:, self._iy], rhs)
+
+    def _solve_reading_loop(self, arm, t, x, y_a, Dy, rhs):
+        """A continuous law's torque with its reading's torque dependence solved: ``y =
+        y_a + Dt tau`` (``y_a`` read at zero torque), ``tau = rhs + Dy Dt tau``."""
+        if not np.any(Dy) or not self._reads_torque:
+            return rhs
+        Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
         return np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
 
     def _scheduled_state(self, arm, t, xc, x, ref, tau):
@@ -886,11 +891,7 @@ class LTIController(Controller):
         # continuous: y = y(x, 0) + Dt tau, solved for tau (the algebraic loop of gamma)
         y_a = self._read(arm, t, x, np.zeros(2))
         rhs = self._out0 + C @ xc + D @ self._v(arm, y_a, ref) + ff
-        Dy = D[:, self._iy]
-        if not np.any(Dy) or not self._reads_torque:
-            return rhs
-        Dt = np.column_stack([self._read(arm, t, x, e) - y_a for e in np.eye(2)])
-        return np.linalg.solve(np.eye(2) - Dy @ Dt.reshape(len(self.measured), 2), rhs)
+        return self._solve_reading_loop(arm, t, x, y_a, D[:, self._iy], rhs)
 
     def output(self, arm, t, xc, x, ref):
         return np.clip(self._command(arm, t, xc, x, ref), -self.limit, self.limit)

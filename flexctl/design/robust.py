@@ -67,7 +67,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 __all__ = ["ROUTES", "Candidate", "RobustDesign", "design_robust", "default_candidates",
-           "certified_lqg", "CERTIFIED_LQG", "LQG_SENSORS"]
+           "certified_lqg", "damped_design_arm", "CERTIFIED_LQG", "LQG_SENSORS"]
 
 #: The synthesis routes :func:`design_robust` knows.
 ROUTES = ("collocated_pd", "hinf", "lqg", "lqg_reduced")
@@ -277,14 +277,19 @@ class RobustDesign:
         return text
 
 
+def damped_design_arm(arm: FlexibleArm, floor: float = DESIGN_DAMPING) -> FlexibleArm:
+    """The design model of the model-based routes: ``arm`` with at least ``floor`` s of
+    structural damping on each link (``arm`` itself when it has that much)."""
+    damp = tuple(max(float(floor), d) for d in arm.params.structural_damping)
+    if damp == tuple(arm.params.structural_damping):
+        return arm
+    return FlexibleArm(arm.params.replace(structural_damping=damp))
+
+
 def _design_arm(arm: FlexibleArm, knobs: dict[str, Any]) -> tuple[FlexibleArm, dict]:
     """The design model: the arm with at least ``design_damping`` structural damping."""
     k = dict(knobs)
-    floor = float(k.pop("design_damping", 0.0))
-    damp = tuple(max(floor, d) for d in arm.params.structural_damping)
-    if damp != tuple(arm.params.structural_damping):
-        arm = FlexibleArm(arm.params.replace(structural_damping=damp))
-    return arm, k
+    return damped_design_arm(arm, float(k.pop("design_damping", 0.0))), k
 
 
 _LQG_KNOBS = ("Qn", "torque", "tip_error", "feedforward")

@@ -112,10 +112,7 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
                              "reference pose), which the C export does not generate; export "
                              "for the horizontal arm")
     W, (out0, b) = parts["W"], c.constant_terms
-    sched = c.schedule
-    if sched is not None:  # the blend of the bracketing laws, on the absolute inputs
-        # an entry winds back if any law's does, whatever its sign
-        W = np.any(np.stack([law.split()["W"] for law in sched.laws]) != 0, axis=0)
+    sched = c.schedule  # a schedule: the blend of the bracketing laws, on the absolute inputs
     if k:
         state.append(("xi", k, "state of the law"))
         locals_.append(f"xn[{k}]")
@@ -167,7 +164,7 @@ def _state_space(code: Code, c: LTIController, state: list, locals_: list[str],
         code.line("tau[0] += ff1;")
         code.line("tau[1] += ff2;")
         code.count(add=2)
-    windback = bool(np.any(W)) and k > 0
+    windback = _winds_back(c) and k > 0  # any law of a schedule winding back, either sign
     if windback:
         locals_.append("u[2]")
         code.line("u[0] = tau[0];  /* the command, before the limit */")
