@@ -60,8 +60,12 @@ def _quintic(t: float, t0: float, T: float, a: float, b: float) -> tuple[float, 
 
 
 def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.Maneuver,
-                    t_final: float, step: float = 1e-3, spectral_radius: float = 0.9):
+                    t_final: float, step: float = 1e-3, spectral_radius: float = 0.9,
+                    with_angles: bool = False):
     """Simulate the arm in Exudyn; returns (t, tip (N, 2) in m, wall time in s).
+
+    With ``with_angles`` also the hub and rotor angles (phi, beta) (N, 2) in rad, before
+    the wall time: ``(t, tip, angles, wall)``.
 
     The wall time covers the solve only, not building the system. Only the quintic
     profile is written out here (the benchmark's maneuver).
@@ -147,6 +151,9 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
     mbs.AddLoad(ei.LoadTorqueVector(markerNumber=mTip1, loadVectorUserFunction=reaction))
     sensor = mbs.AddSensor(ei.SensorNode(nodeNumber=nodes2[-1], storeInternal=True,
                                          outputVariableType=exu.OutputVariableType.Position))
+    angle_sensors = [mbs.AddSensor(ei.SensorNode(
+        nodeNumber=node, storeInternal=True,
+        outputVariableType=exu.OutputVariableType.Coordinates)) for node in (nHub, nRot)]
     mbs.Assemble()
 
     ss = exu.SimulationSettings()
@@ -170,7 +177,28 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
     if not ok:
         raise RuntimeError("Exudyn's generalised-alpha solve did not converge")
     data = mbs.GetSensorStoredData(sensor)
+    if with_angles:
+        angles = np.column_stack([mbs.GetSensorStoredData(a)[:, 3] for a in angle_sensors])
+        return data[:, 0], data[:, 1:3], angles, wall
     return data[:, 0], data[:, 1:3], wall
+
+
+def deflection_difference(arm, res, t, tip, angles) -> tuple[float, float]:
+    """Tip deflections of both models compared, over flexctl's peak tip deflection.
+
+    Exudyn's tip deflection is its tip's offset from the rigid arm at its own joint angles
+    along link 2's normal, as flexctl's (:meth:`FlexibleArm.tip_deflection`, first order);
+    unlike the tip position it leaves out the links' axial shortening, which flexctl's
+    model neglects (about 2 % of the peak here). Returns the largest difference over the
+    run and the difference of the two peaks.
+    """
+    phi, beta = angles[:, 0], angles[:, 1]
+    off = tip - arm.rigid_tip_position(phi, beta)
+    theirs = -np.sin(beta) * off[:, 0] + np.cos(beta) * off[:, 1]
+    ours = np.interp(t, res.t, res.tip_deflection)
+    peak = np.abs(res.tip_deflection).max()
+    return (float(np.abs(theirs - ours).max() / peak),
+            float(abs(np.abs(theirs).max() - peak) / peak))
 
 
 def tip_difference(arm, res, t, tip) -> float:
@@ -183,18 +211,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--elements", type=int, default=8)
     ap.add_argument("--t-final", type=float, default=1.5)
+    ap.add_argument("--mass", choices=("lumped", "consistent"), default="lumped",
+                    help="flexctl's mass model (Exudyn's cables have consistent mass)")
     args = ap.parse_args(argv)
     why = available()
     if why:
         print(why)
         return 1
-    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=args.elements))
+    arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=args.elements, mass=args.mass))
     pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
     t, tip, wall = simulate_exudyn(arm, pd, man, args.t_final)
     t0 = time.perf_counter()
     res = flexctl.simulate(arm, pd, man, args.t_final)
     ours = time.perf_counter() - t0
-    print(f"{args.elements} elements per link: Exudyn {wall:.3f} s, flexctl "
+    print(f"{args.elements} elements per link, {args.mass} mass: Exudyn {wall:.3f} s, flexctl "
           f"({res.info['method']}) {ours:.3f} s; tip difference / flexctl's peak tip "
           f"deflection {tip_difference(arm, res, t, tip):.2e}")
     return 0

@@ -611,6 +611,43 @@ def exudyn(rows, repeat, elements=(4, 32)):
     return notes
 
 
+def mass(rows, repeat, elements=(4, 8, 16, 32)):
+    """Consistent against lumped mass on the quintic: cost on the default path, and how the
+    peak tip deflection converges (against 16 consistent elements), with Exudyn if present."""
+    pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
+    ref = flexctl.simulate(arm_of(16, mass="consistent"), pd, man, 1.5, rtol=1e-9, atol=1e-12)
+    peak_ref = np.abs(ref.tip_deflection).max()
+    notes, cost = [], {}
+    for n in elements:
+        for kind in ("lumped", "consistent"):
+            arm = arm_of(n, mass=kind)
+            t, res = timed(lambda arm=arm: flexctl.simulate(arm, pd, man, 1.5, **TOL),
+                           1 if n >= 32 else repeat)
+            cost[kind, n] = t
+            err = abs(np.abs(res.tip_deflection).max() / peak_ref - 1)
+            rows.append(("quintic", n, f"{kind} mass, default path (auto: "
+                         f"{res.info['method']}); error: peak tip deflection vs 16 consistent",
+                         t, np.nan, res.nfev, err))
+    for n in elements:
+        notes.append(f"{n} elements per link: consistent mass costs "
+                     f"{cost['consistent', n] / cost['lumped', n]:.2f} x the lumped default path")
+    import exudyn_arm
+
+    why = exudyn_arm.available()
+    if why:
+        return notes + [f"Exudyn comparison skipped: {why}"]
+    for n in (8, 16):
+        arm = arm_of(n)
+        te, tip, angles, _ = exudyn_arm.simulate_exudyn(arm, pd, man, 1.5, with_angles=True)
+        for kind in ("lumped", "consistent"):
+            a = arm_of(n, mass=kind)
+            res = flexctl.simulate(a, pd, man, 1.5, **TOL)
+            worst, peak = exudyn_arm.deflection_difference(a, res, te, tip, angles)
+            notes.append(f"{n} elements, {kind} mass: tip deflection vs Exudyn's, largest "
+                         f"difference {worst:.2%}, peaks {peak:.2%} of the peak")
+    return notes
+
+
 def _old_update(panel, axes):
     """What one slider move cost before the panel kept its runs: every design redesigned and
     re-simulated, ``analyze`` of each, the figure (``axes``, not the panel's) replotted."""
@@ -708,8 +745,8 @@ def print_table(rows):
         print(f"| {case} | {n} | {method} | {w} | {r} | {nfev or ''} | {e} |")
 
 
-SECTIONS = ("startup", "controllers", "step", "scaling", "sampled", "exudyn", "batch", "design",
-            "analysis", "filters", "robust", "mpc", "panel")
+SECTIONS = ("startup", "controllers", "step", "scaling", "sampled", "exudyn", "mass", "batch",
+            "design", "analysis", "filters", "robust", "mpc", "panel")
 
 
 def mpc(rows, quick):
@@ -890,6 +927,8 @@ def main(argv=None) -> int:
         notes += sampled_output_feedback(rows, repeat, [4, 8, 16, 32])
     if "exudyn" in only:
         notes += exudyn(rows, repeat)
+    if "mass" in only:
+        notes += mass(rows, repeat)
     if "batch" in only:
         if tb is None:
             tb = timed(lambda: simulate_baseline(arm_of(4), flexctl.PD().kp, flexctl.PD().kd,

@@ -116,8 +116,10 @@ ZERO_START = {"structural_damping": 1e-6, "joint_damping": 1e-6, "payload_mass":
 #: modal start).
 _NO_FREQUENCY = ("structural_damping", "joint_damping", "coulomb_friction", "friction_velocity")
 #: Fields that cannot be fitted (integers).
-_NOT_FITTABLE = ("n_elements",)
 _FIELDS = tuple(f.name for f in dataclasses.fields(ArmParameters))
+# the mesh, and the model's switches (bool, str): not numbers a fit can move
+_NOT_FITTABLE = ("n_elements",) + tuple(
+    name for name in _FIELDS if isinstance(getattr(ArmParameters(), name), (bool, str)))
 
 
 @dataclass(frozen=True)

@@ -101,8 +101,15 @@ class FlexibleArm(ArmBase):
         link 1's tip slope is condensed, exactly 0 when it is a coordinate.
     X1, X2 : ndarray
         Undeformed node positions along each link in m, shapes (n,), (m,).
-    M1, M2 : ndarray
-        Lumped nodal masses in kg, shapes (n,), (m,).
+    mass_model : {"lumped", "consistent"}
+        The parameter ``mass``.
+    link_mass : (LinkMass, LinkMass)
+        How each link's mass (with joint 2's mass at link 1's tip and the payload
+        at link 2's) enters the kinetic energy and gravity, on
+        ``link_coordinates`` (:class:`flexctl.model.fem.LinkMass`); for both mass
+        models.
+    M1, M2 : ndarray or None
+        Lumped nodal masses in kg, shapes (n,), (m,); ``None`` with consistent mass.
     K1, K2 : ndarray
         Condensed link stiffness matrices in N/m, shapes (n, n), (m, m);
         ``K1`` is the paper's K'' (tip slope eliminated).
@@ -168,14 +175,28 @@ class FlexibleArm(ArmBase):
         self.l1, self.l2 = l1, l2
         self.X1 = fem.node_positions(l1, n)
         self.X2 = fem.node_positions(l2, m)
-        self.M1, self.M2 = fem.lumped_masses(params)
-        self.Gamma = float(self.M2.sum())  # mass of link 2's nodes (paper's Gamma)
+        self.mass_model = params.mass
+        rho1, rho2 = params.mass_per_length
+        if self.mass_model == "lumped":
+            self.M1, self.M2 = fem.lumped_masses(params)
+            self.link_mass = (fem.lumped_link_mass(self.M1, self.X1, self.i_s1 is not None),
+                              fem.lumped_link_mass(self.M2, self.X2, self.i_s2 is not None))
+        else:  # no nodal masses: the arrow-structured kernels do not apply
+            self.M1 = self.M2 = None
+            self.link_mass = (
+                fem.consistent_link_mass(ei1, rho1, l1, n, self.i_s1 is not None,
+                                         params.joint2_mass),
+                fem.consistent_link_mass(ei2, rho2, l2, m, self.i_s2 is not None,
+                                         params.payload_mass))
+        self.Gamma = self.link_mass[1].total  # link 2's mass, carried at link 1's tip
         self.J1, self.J2 = params.hub_inertia, params.rotor_inertia
         self.Jh2, self.Jp = params.joint2_inertia, params.payload_inertia
         self.g = params.gravity
         # link 1's nodal masses with link 2 carried at its tip: the masses gravity loads link 1 with
-        self.M1_total = self.M1.copy()
-        self.M1_total[-1] += self.Gamma
+        self.M1_total = None
+        if self.M1 is not None:
+            self.M1_total = self.M1.copy()
+            self.M1_total[-1] += self.Gamma
 
         self.K2 = fem.condensed_stiffness(ei2, l2, m)
         kp, kv, ks = fem.tip_moment_stiffness(ei1, l1, n)
@@ -389,9 +410,89 @@ class FlexibleArm(ArmBase):
         A[2, 2] += self.Jh2
         return M1[:-1], M1[:-1] * X1[:-1], M2, C2, A
 
+    def _integral_sums(self, q: np.ndarray):
+        """What the integral form reads of ``q``: the link-2 geometry and the link sums.
+
+        Returns ``c, s, w1, w2, us, su2`` (``su2 = integral rho2 w2`` with the payload).
+        """
+        c, s, w1, w2 = self._link2_geometry(q, self.l1)
+        return c, s, w1, w2, q[self.i_U1n], self.link_mass[1].load @ q[self.link_coordinates[1]]
+
+    def _integral_mass(self, q: np.ndarray) -> np.ndarray:
+        """M(q) from the links' :class:`~flexctl.model.fem.LinkMass` (any mass model).
+
+        ``T`` is the integral over each link of ``1/2 rho |v|^2``: link 1's points move in
+        its frame at ``(-dphi w1, dw1 + dphi x)``, link 2's at joint 2's velocity plus
+        ``(-dbeta w2, dw2 + dbeta x)`` in link 2's frame; joint 2's velocity in that
+        frame is ``(vx, vy) = (s (dU* + dphi l1) - c dphi U*, c (dU* + dphi l1) + s dphi U*)``
+        (``c, s`` of beta - phi, ``U* = U1_n``); the rotary inertias as in the notes.
+        """
+        (c1, c2), (L1, L2) = self.link_coordinates, self.link_mass
+        ib, ip, iu = self.i_beta, self.i_phi, self.i_U1n
+        c, s, w1, w2, us, su2 = self._integral_sums(q)
+        u1, u2 = q[c1], q[c2]
+        gam = self.Gamma
+        M = np.zeros((self.n_q, self.n_q))
+        # link 1 (with joint 2's mass)
+        M[np.ix_(c1, c1)] += L1.quadratic
+        M[c1, ip] += L1.moment
+        M[ip, c1] += L1.moment
+        M[ip, ip] += L1.second + u1 @ L1.quadratic @ u1 + self.J1
+        # link 2 moves with joint 2: (vx, vy) = lx . dq, ly . dq
+        lx, ly = np.zeros(self.n_q), np.zeros(self.n_q)
+        lx[iu], lx[ip] = s, w1
+        ly[iu], ly[ip] = c, w2
+        M += gam * (np.outer(lx, lx) + np.outer(ly, ly))
+        eb = np.zeros(self.n_q)
+        eb[ib] = 1.0
+        cross = np.outer(ly, eb) * L2.first - np.outer(lx, eb) * su2
+        M += cross + cross.T
+        M[np.ix_(c2, c2)] += L2.quadratic
+        M[c2, :] += np.outer(L2.load, ly)
+        M[:, c2] += np.outer(ly, L2.load)
+        M[c2, ib] += L2.moment
+        M[ib, c2] += L2.moment
+        M[ib, ib] += L2.second + u2 @ L2.quadratic @ u2 + self.J2
+        for i, J, j in ((self.i_s1, self.Jh2, ip), (self.i_s2, self.Jp, ib)):
+            if i is not None:  # 1/2 J (d(angle) + ds)^2
+                M[i, i] += J
+                M[i, j] += J
+                M[j, i] += J
+                M[j, j] += J
+        return M
+
+    def _integral_velocity_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``h(q, dq)`` of :meth:`_integral_mass`'s kinetic energy (any mass model).
+
+        Link 1's points accelerate at zero ``ddq`` by ``(-2 dphi dw1 - dphi^2 x,
+        -dphi^2 w1)`` in its frame, link 2's by joint 2's acceleration ``-(ax, ay)``
+        plus ``(-2 dbeta dw2 - dbeta^2 x, -dbeta^2 w2)`` in link 2's frame, with
+        ``ax = dphi^2 w2 + 2 c dphi dU*``, ``ay = dphi^2 w1 + 2 s dphi dU*``.
+        """
+        (c1, c2), (L1, L2) = self.link_coordinates, self.link_mass
+        ib, ip, iu = self.i_beta, self.i_phi, self.i_U1n
+        c, s, w1, w2, us, su2 = self._integral_sums(q)
+        u1, u2, du1, du2 = q[c1], q[c2], dq[c1], dq[c2]
+        dphi, dbeta, dus = dq[ip], dq[ib], dq[iu]
+        gam, sx2 = self.Gamma, L2.first
+        dsu2 = L2.load @ du2
+        ax = dphi**2 * w2 + 2.0 * c * dphi * dus
+        ay = dphi**2 * w1 + 2.0 * s * dphi * dus
+        fx = -(dbeta**2) * sx2 - 2.0 * dbeta * dsu2 - ax * gam  # force on link 2, its frame
+        fy = -(dbeta**2) * su2 + ay * gam
+        h = np.zeros(self.n_q)
+        h[c1] = -(dphi**2) * (L1.quadratic @ u1)
+        h[iu] += s * fx + c * fy
+        h[c2] = -(dbeta**2) * (L2.quadratic @ u2) + ay * L2.load
+        h[ib] = ay * sx2 + 2.0 * dbeta * (u2 @ L2.quadratic @ du2) + ax * su2
+        h[ip] = 2.0 * dphi * (u1 @ L1.quadratic @ du1) + w1 * fx + w2 * fy
+        return h
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Dense mass matrix M(q) in SI units, shape (n_q, n_q), symmetric positive definite."""
         q = np.asarray(q, dtype=float)
+        if self.M1 is None:
+            return self._integral_mass(q)
         n, m = self.n, self.m
         d1, b1, d2, C2, A = self._arrow_blocks(q)
         corner = [self.i_U1n, self.i_beta, self.i_phi]
@@ -411,11 +512,16 @@ class FlexibleArm(ArmBase):
     def solve_mass(self, q: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """Solve ``M(q) a = rhs`` in O(n + m) with the arrow structure (Schur complement).
 
+        With consistent mass the links' blocks are dense: a Cholesky solve, O(n_q^3).
+
         Parameters
         ----------
         q : ndarray, shape (n_q,)
         rhs : ndarray, shape (n_q,) or (n_q, k)
         """
+        if self.M1 is None:  # consistent mass: dense link blocks, no arrow
+            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(self._integral_mass(q)),
+                                          np.asarray(rhs, dtype=float))
         n, m = self.n, self.m
         d1, b1, d2, C2, A = self._arrow_blocks(q)
         rhs = np.asarray(rhs, dtype=float)
@@ -449,6 +555,8 @@ class FlexibleArm(ArmBase):
 
     def velocity_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Centrifugal and Coriolis terms ``h(q, dq) = sum M_k J_k^T dJ_k/dt dq``, shape (n_q,)."""
+        if self.M1 is None:
+            return self._integral_velocity_terms(np.asarray(q, float), np.asarray(dq, float))
         n, m = self.n, self.m
         u1, u2 = q[:n], q[n : n + m]
         du1, du2 = dq[:n], dq[n : n + m]
@@ -481,23 +589,35 @@ class FlexibleArm(ArmBase):
     def gravity_forces(self, q: np.ndarray) -> np.ndarray:
         """Gravity forces ``G(q) = dV_g/dq`` (on the left-hand side), shape (..., n_q).
 
-        ``V_g = g sum_k M_k y_k`` over the nodal masses; the rotary inertias turn
+        ``V_g = g integral rho y`` over both links (the nodal masses when lumped:
+        ``g sum_k M_k y_k``), with the point masses; the rotary inertias turn
         about their own centres and carry no gravity load.
         """
         q = np.asarray(q, dtype=float)
         G = np.zeros(q.shape)
         if self.g == 0.0:
             return G
-        n, m, g = self.n, self.m, self.g
+        g, (c1, c2), L2 = self.g, self.link_coordinates, self.link_mass[1]
         phi, beta = q[..., self.i_phi], q[..., self.i_beta]
         cp, sp, cb, sb = np.cos(phi), np.sin(phi), np.cos(beta), np.sin(beta)
-        Mt1, M2 = self.M1_total, self.M2
-        # y1_i = sin(phi) X1_i + cos(phi) U1_i; y2_j = sin(beta) X2_j + cos(beta) U2_j + y1_n
-        G[..., :n] = g * cp[..., None] * Mt1
-        G[..., n : n + m] = g * cb[..., None] * M2
-        G[..., self.i_beta] = g * (cb * (M2 @ self.X2) - sb * (q[..., n : n + m] @ M2))
-        G[..., self.i_phi] = g * (cp * (Mt1 @ self.X1) - sp * (q[..., :n] @ Mt1))
+        S1, x1 = self._link1_gravity()
+        # y1(x) = sin(phi) x + cos(phi) w1(x); y2(x) = sin(beta) x + cos(beta) w2(x) + y1(l1)
+        G[..., c1] = g * cp[..., None] * S1
+        G[..., c2] = g * cb[..., None] * L2.load
+        G[..., self.i_beta] = g * (cb * L2.first - sb * (q[..., c2] @ L2.load))
+        G[..., self.i_phi] = g * (cp * x1 - sp * (q[..., c1] @ S1))
         return G
+
+    def _link1_gravity(self) -> tuple[np.ndarray, float]:
+        """Link 1's gravity load vector (on its coordinates) and first moment, link 2 at its tip.
+
+        ``integral rho1 w1 + Gamma U1_n = S . u1`` (kg) and ``integral rho1 x + Gamma l1``
+        (kg m).
+        """
+        L1 = self.link_mass[0]
+        S = L1.load.copy()
+        S[self.n - 1] += self.Gamma
+        return S, L1.first + self.Gamma * self.l1
 
     def gravity_stiffness(self, q: np.ndarray) -> np.ndarray:
         """Jacobian ``dG/dq`` of :meth:`gravity_forces` at ``q``, shape (n_q, n_q), in SI units.
@@ -506,17 +626,17 @@ class FlexibleArm(ArmBase):
         its own angle only.
         """
         q = np.asarray(q, dtype=float)
-        nq, n, m, g = self.n_q, self.n, self.m, self.g
+        nq, g, (c1, c2), L2 = self.n_q, self.g, self.link_coordinates, self.link_mass[1]
         Kg = np.zeros((nq, nq))
         if g == 0.0:
             return Kg
         ip, ib = self.i_phi, self.i_beta
         cp, sp, cb, sb = np.cos(q[ip]), np.sin(q[ip]), np.cos(q[ib]), np.sin(q[ib])
-        Mt1, M2 = self.M1_total, self.M2
-        Kg[:n, ip] = Kg[ip, :n] = -g * sp * Mt1
-        Kg[n : n + m, ib] = Kg[ib, n : n + m] = -g * sb * M2
-        Kg[ip, ip] = -g * (sp * (Mt1 @ self.X1) + cp * (Mt1 @ q[:n]))
-        Kg[ib, ib] = -g * (sb * (M2 @ self.X2) + cb * (M2 @ q[n : n + m]))
+        S1, x1 = self._link1_gravity()
+        Kg[c1, ip] = Kg[ip, c1] = -g * sp * S1
+        Kg[c2, ib] = Kg[ib, c2] = -g * sb * L2.load
+        Kg[ip, ip] = -g * (sp * x1 + cp * (S1 @ q[c1]))
+        Kg[ib, ib] = -g * (sb * L2.first + cb * (L2.load @ q[c2]))
         return Kg
 
     def friction_forces(self, dq: np.ndarray) -> np.ndarray:
@@ -577,16 +697,19 @@ class FlexibleArm(ArmBase):
         return out if out.size > 1 else out[0]
 
     def potential_energy(self, x: np.ndarray) -> np.ndarray:
-        """Strain plus gravity energy ``1/2 q'K q + g sum M_k y_k`` in J.
+        """Strain plus gravity energy ``1/2 q'K q + g integral rho y`` in J.
 
         ``x`` shape (n_x,) or (N, n_x). The gravity part is zero with the links
         horizontal and undeformed (all ``y_k = 0``).
         """
         q, _ = self.split(x)
         V = 0.5 * np.einsum("...i,ij,...j->...", q, self.stiffness_matrix, q)
-        if self.g != 0.0:
-            y = self.node_positions(q)[..., 1:, 1]
-            V = V + self.g * (y @ np.concatenate((self.M1, self.M2)))
+        if self.g != 0.0:  # the integral of rho g y over both links (:meth:`gravity_forces`)
+            (c1, c2), L2 = self.link_coordinates, self.link_mass[1]
+            S1, x1 = self._link1_gravity()
+            phi, beta = q[..., self.i_phi], q[..., self.i_beta]
+            V = V + self.g * (np.sin(phi) * x1 + np.cos(phi) * (q[..., c1] @ S1)
+                              + np.sin(beta) * L2.first + np.cos(beta) * (q[..., c2] @ L2.load))
         return V
 
     def energy(self, x: np.ndarray) -> np.ndarray:
@@ -720,10 +843,10 @@ class FlexibleArm(ArmBase):
         ``joint2_inertia + rotor_inertia + rho2 l2^3 / 3 + payload_mass l2^2 +
         payload_inertia``; for link 2 they are ``payload_mass`` and
         ``payload_inertia``. The link itself is discretised as in the model
-        (its ``n_elements`` cubic elements, lumped masses, the tip slope kept
+        (its ``n_elements`` cubic elements, its ``mass`` model, the tip slope kept
         as a coordinate when a tip inertia rides on it), so the frequencies
-        converge as 1/n^2 to the continuum frequency equation of a clamped
-        beam with tip mass and tip inertia.
+        converge as 1/n^2 (lumped) or 1/n^4 (consistent) to the continuum
+        frequency equation of a clamped beam with tip mass and tip inertia.
 
         Parameters
         ----------
@@ -752,14 +875,19 @@ class FlexibleArm(ArmBase):
                      + p.payload_mass * l2**2 + p.payload_inertia)
         else:
             m_tip, j_tip = p.payload_mass, p.payload_inertia
-        masses = np.full(ne, rho * length / ne)
-        masses[-1] = rho * length / (2 * ne) + m_tip
+        if self.mass_model == "lumped":
+            masses = np.full(ne, rho * length / ne)
+            masses[-1] = rho * length / (2 * ne) + m_tip
+            M = np.diag(np.append(masses, [j_tip] if j_tip > 0.0 else []))
+        else:
+            M = fem.consistent_link_mass(ei, rho, length, ne, j_tip > 0.0, m_tip).quadratic
+            if j_tip > 0.0:
+                M[ne, ne] += j_tip
         if j_tip > 0.0:
             kp, kv, ks = fem.tip_moment_stiffness(ei, length, ne)
             K = np.block([[kp, kv[:, None]], [kv[None, :], np.array([[ks]])]])
-            M = np.diag(np.append(masses, j_tip))
         else:
-            K, M = fem.condensed_stiffness(ei, length, ne), np.diag(masses)
+            K = fem.condensed_stiffness(ei, length, ne)
         lam = scipy.linalg.eigh(K, M, eigvals_only=True, subset_by_index=(0, k - 1))
         return np.sqrt(lam) / (2 * np.pi)
 
@@ -799,18 +927,21 @@ class FlexibleArm(ArmBase):
         """
         spin, phi, beta = (check_real(k, v) for k, v in
                            (("spin", spin), ("phi", phi), ("beta", beta)))
-        nf, n, m = self.n_flex, self.n, self.m
+        nf = self.n_flex
         q0 = self.pose_state(phi, beta)[: self.n_q]
         c, s = np.cos(beta - phi), np.sin(beta - phi)
         Mu = self.mass_matrix(q0)[:nf, :nf].copy()
-        Mu[n + m :, :] = Mu[:, n + m :] = 0.0  # a tip inertia turns at constant inertia
+        for i, J in ((self.i_s1, self.Jh2), (self.i_s2, self.Jp)):
+            if i is not None:  # a tip inertia turns at constant inertia
+                Mu[i, i] -= J
         K = -Mu
         if self.shortening is not None:
             S1, G1n, S2, R2 = self.shortening
-            K = K + (S1 + c * float(self.M2 @ self.X2) * G1n + S2 + c * self.l1 * R2)[:nf, :nf]
+            K = K + (S1 + c * self.link_mass[1].first * G1n + S2 + c * self.l1 * R2)[:nf, :nf]
         C = np.zeros((nf, nf))
-        C[n : n + m, self.i_U1n] = 2.0 * s * spin * self.M2
-        C[self.i_U1n, n : n + m] = -2.0 * s * spin * self.M2
+        c2 = self.link_coordinates[1]
+        C[c2, self.i_U1n] = 2.0 * s * spin * self.link_mass[1].load
+        C[self.i_U1n, c2] = -2.0 * s * spin * self.link_mass[1].load
         return spin**2 * K, C
 
     def natural_frequencies(

@@ -9,6 +9,8 @@ paper's eqs. 27-30).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .parameters import ArmParameters
@@ -24,6 +26,10 @@ __all__ = [
     "element_geometric_matrix",
     "shortening_matrices",
     "rotation_recovery",
+    "element_mass",
+    "LinkMass",
+    "lumped_link_mass",
+    "consistent_link_mass",
 ]
 
 
@@ -267,3 +273,118 @@ def shortening_matrices(ei: float, length: float, n: int, keep_slope: bool = Fal
         acc = acc + Re.T @ ge @ Re
         out[e] = 0.5 * (acc + acc.T)
     return out
+
+
+def element_mass(rho: float, length: float) -> np.ndarray:
+    """Consistent mass of one cubic beam element, DOFs (w1, theta1, w2, theta2).
+
+    ``integral of rho w^2 dx = d^T M_e d`` with ``w`` the cubic (Hermite)
+    interpolation of the nodal values ``d``.
+
+    Parameters
+    ----------
+    rho : float
+        Mass per length in kg/m.
+    length : float
+        Element length in m.
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        In kg, kg m, kg m^2 consistent with displacements in m and rotations in rad.
+    """
+    L = length
+    return (rho * L / 420.0) * np.array(
+        [
+            [156.0, 22 * L, 54.0, -13 * L],
+            [22 * L, 4 * L**2, 13 * L, -3 * L**2],
+            [54.0, 13 * L, 156.0, -22 * L],
+            [-13 * L, -3 * L**2, -22 * L, 4 * L**2],
+        ]
+    )
+
+
+def _hermite_moments(length: float) -> tuple[np.ndarray, np.ndarray]:
+    """``integral of N dxi`` and ``integral of xi N dxi`` over one element, (4,) each."""
+    L = length
+    return (np.array([L / 2, L**2 / 12, L / 2, -(L**2) / 12]),
+            np.array([3 * L**2 / 20, L**3 / 30, 7 * L**2 / 20, -(L**3) / 20]))
+
+
+class LinkMass(NamedTuple):
+    """How a link's mass enters the kinetic energy and gravity, on its elastic coordinates.
+
+    With ``w(x)`` the link's deflection field and ``u`` its coordinates (nodal
+    deflections, then the tip slope when it is one), the link's own mass (and the
+    point mass at its tip: joint 2 on link 1, the payload on link 2) gives
+    ``integral rho w^2 = u' quadratic u``, ``integral rho w = load . u`` and
+    ``integral rho x w = moment . u``; ``first`` and ``second`` are ``integral
+    rho x`` and ``integral rho x^2`` of the undeformed link (kg m, kg m^2) and
+    ``total`` its mass (kg). For lumped masses ``quadratic`` is diagonal and
+    ``load`` holds the nodal masses.
+    """
+
+    quadratic: np.ndarray  #: (k, k) in kg (kg m, kg m^2 on a slope)
+    load: np.ndarray  #: (k,) in kg (kg m on a slope)
+    moment: np.ndarray  #: (k,) in kg m (kg m^2 on a slope)
+    first: float  #: kg m
+    second: float  #: kg m^2
+    total: float  #: kg
+
+
+def lumped_link_mass(masses: np.ndarray, X: np.ndarray, keep_slope: bool) -> LinkMass:
+    """:class:`LinkMass` of nodal point masses ``masses`` (kg) at abscissae ``X`` (m)."""
+    k = masses.size + int(keep_slope)
+    Q = np.zeros((k, k))
+    Q[np.arange(masses.size), np.arange(masses.size)] = masses
+    load, moment = np.zeros(k), np.zeros(k)
+    load[: masses.size], moment[: masses.size] = masses, masses * X
+    return LinkMass(Q, load, moment, float(masses @ X), float(masses @ X**2),
+                    float(masses.sum()))
+
+
+def consistent_link_mass(ei: float, rho: float, length: float, n: int, keep_slope: bool,
+                         tip_mass: float) -> LinkMass:
+    """:class:`LinkMass` of a cantilever's distributed mass on cubic elements (consistent mass).
+
+    The field between nodes is the cubic interpolation of the nodal deflections
+    and rotations, the rotations recovered from the condensed coordinates as the
+    statics of the condensation gives them (:func:`rotation_recovery`: the shape
+    the condensed stiffness stores its strain energy in). This is the
+    Rayleigh-Ritz method on that shape space (C2 cubic splines): the frequencies
+    converge as ``1/n^4`` instead of the lumped ``1/n^2``.
+
+    Parameters
+    ----------
+    ei : float
+        Flexural rigidity in N m^2 (sets the recovered shape only).
+    rho : float
+        Mass per length in kg/m.
+    length : float
+        Link length in m.
+    n : int
+        Number of elements.
+    keep_slope : bool
+        The tip slope is a coordinate (``u = (w_1..w_n, theta_n)``).
+    tip_mass : float
+        Point mass at the tip in kg.
+    """
+    le = length / n
+    full = np.zeros((2 * (n + 1), 2 * (n + 1)))
+    load, moment = np.zeros(2 * (n + 1)), np.zeros(2 * (n + 1))
+    me = element_mass(rho, le)
+    s0, s1 = _hermite_moments(le)
+    for e in range(n):  # once per model
+        sl = slice(2 * e, 2 * e + 4)
+        full[sl, sl] += me
+        load[sl] += rho * s0
+        moment[sl] += rho * (e * le * s0 + s1)  # x = x_e + xi
+    R = rotation_recovery(ei, length, n, keep_slope)
+    Q = R.T @ full[2:, 2:] @ R
+    Q = 0.5 * (Q + Q.T)
+    ld, mo = R.T @ load[2:], R.T @ moment[2:]
+    Q[n - 1, n - 1] += tip_mass
+    ld[n - 1] += tip_mass
+    mo[n - 1] += tip_mass * length
+    return LinkMass(Q, ld, mo, rho * length**2 / 2 + tip_mass * length,
+                    rho * length**3 / 3 + tip_mass * length**2, rho * length + tip_mass)

@@ -19,6 +19,7 @@ from ..errors import ParameterError
 __all__ = [
     "ArmParameters",
     "STANDARD_GRAVITY",
+    "MASS_MODELS",
     "PLAUSIBLE_RANGE",
     "check_real",
     "check_positive",
@@ -122,6 +123,9 @@ _PAIRS = (
     "coulomb_friction",
 )
 
+#: The discretisations of the links' mass (:attr:`ArmParameters.mass`).
+MASS_MODELS = ("lumped", "consistent")
+
 #: Standard gravity in m/s^2, for arms in the vertical plane.
 STANDARD_GRAVITY = 9.80665
 
@@ -197,6 +201,14 @@ class ArmParameters:
         ``False``: the paper's model, which has the centrifugal softening of a
         spinning link and none of the stiffening, so it diverges once a link spins
         near its first clamped frequency.
+    mass : {"lumped", "consistent"}
+        How each link's distributed mass is discretised. ``"lumped"`` (default,
+        the paper's): point masses at the nodes, frequencies converging as
+        ``1/n^2``. ``"consistent"``: the mass of the cubic deflection field
+        between the nodes (``docs/modelling.md``), frequencies converging as
+        ``1/n^4`` (8 elements come within 1e-4 of the continuum's lowest
+        frequencies). It costs a dense mass solve per step (O((n + m)^3)
+        instead of O(n + m)); not combined with ``geometric_stiffening``.
 
     Examples
     --------
@@ -227,9 +239,15 @@ class ArmParameters:
     coulomb_friction: tuple[float, float] = (0.0, 0.0)
     friction_velocity: float = 0.01
     geometric_stiffening: bool = False
+    mass: str = "lumped"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        if self.mass not in MASS_MODELS:
+            raise ParameterError(f"mass must be one of {MASS_MODELS}; got {self.mass!r}")
+        if self.mass == "consistent" and self.geometric_stiffening is True:
+            raise ParameterError("mass='consistent' with geometric_stiffening is not built; "
+                                 "choose one (the spin-up benchmark runs on lumped masses)")
         if not isinstance(self.geometric_stiffening, bool):
             raise ParameterError("geometric_stiffening must be True or False; got "
                                  f"{self.geometric_stiffening!r}")

@@ -39,7 +39,7 @@ from ..errors import ParameterError
 from .arm import FlexibleArm
 from .linearization import OperatingPoint, operating_point
 
-__all__ = ["ReducedArm", "link_modes", "check_modes"]
+__all__ = ["ReducedArm", "link_modes", "check_modes", "link_mass_matrices"]
 
 
 
@@ -87,10 +87,7 @@ def link_modes(arm: FlexibleArm, modes) -> tuple[np.ndarray, np.ndarray, np.ndar
         Their natural frequencies in Hz.
     """
     k1, k2 = check_modes(arm, modes)
-    (K1, K2), (c1, c2) = arm.link_stiffness, arm.link_coordinates
-    # link 2 rides on link 1's tip; a kept slope carries its inertia
-    m1 = np.diag(np.append(arm.M1_total, [arm.Jh2] * (c1.size - arm.n)))
-    m2 = np.diag(np.append(arm.M2, [arm.Jp] * (c2.size - arm.m)))
+    (K1, K2), (m1, m2) = arm.link_stiffness, link_mass_matrices(arm)
     out = []
     for K, Mk, k, tip in ((K1, m1, k1, arm.n - 1), (K2, m2, k2, arm.m - 1)):
         lam, vec = scipy.linalg.eigh(K, Mk, subset_by_index=(0, k - 1))
@@ -98,6 +95,19 @@ def link_modes(arm: FlexibleArm, modes) -> tuple[np.ndarray, np.ndarray, np.ndar
         out.append((vec, np.sqrt(lam) / (2 * np.pi)))
     (phi1, f1), (phi2, f2) = out
     return phi1, phi2, f1, f2
+
+
+def link_mass_matrices(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
+    """Each link's mass on its elastic coordinates with the joints held, in kg (kg m^2 on a
+    slope): link 2 rides on link 1's tip, a kept slope carries its inertia."""
+    (c1, c2), (L1, L2) = arm.link_coordinates, arm.link_mass
+    m1, m2 = L1.quadratic.copy(), L2.quadratic.copy()
+    m1[arm.n - 1, arm.n - 1] += arm.Gamma
+    if c1.size > arm.n:
+        m1[arm.n, arm.n] += arm.Jh2
+    if c2.size > arm.m:
+        m2[arm.m, arm.m] += arm.Jp
+    return m1, m2
 
 
 class ReducedArm:
@@ -112,8 +122,10 @@ class ReducedArm:
     ----------
     arm : FlexibleArm
         Full model.
-    modes : int or (int, int)
-        Modes kept per link; at least 1, capped at the element counts.
+    modes : int or (int, int) or "nodes"
+        Modes kept per link; at least 1, capped at the element counts. ``"nodes"``
+        keeps every coordinate as it is (the basis the identity): the full model in
+        this class's kernel, which is how the compiled path runs consistent mass.
 
     Attributes
     ----------
@@ -143,7 +155,13 @@ class ReducedArm:
         if not isinstance(arm, FlexibleArm):
             raise ParameterError(f"arm must be a FlexibleArm; got {type(arm).__name__}")
         self.arm = arm
-        self.Phi1, self.Phi2, f1, f2 = link_modes(arm, modes)
+        self.nodes = isinstance(modes, str) and modes == "nodes"
+        if self.nodes:  # every coordinate kept as it is: the full model in this kernel's form
+            c1, c2 = (c.size for c in arm.link_coordinates)
+            *_, f1, f2 = link_modes(arm, (c1, c2))
+            self.Phi1, self.Phi2 = np.eye(c1), np.eye(c2)
+        else:
+            self.Phi1, self.Phi2, f1, f2 = link_modes(arm, modes)
         self.frequencies = (f1, f2)
         self.k1, self.k2 = self.Phi1.shape[1], self.Phi2.shape[1]
         k1, k2 = self.k1, self.k2
@@ -169,6 +187,9 @@ class ReducedArm:
     def coordinate_names(self) -> tuple[str, ...]:
         """``eta1_1 .. eta1_k1, eta2_1 .. eta2_k2, beta, phi``: modal amplitudes (m, scaled
         as the mode shapes) and the joint angles (rad)."""
+        if self.nodes:
+            names = self.arm.coordinate_names
+            return tuple(names[i] for c in self.arm.link_coordinates for i in c) + ("beta", "phi")
         return (tuple(f"eta1_{i + 1}" for i in range(self.k1))
                 + tuple(f"eta2_{i + 1}" for i in range(self.k2)) + ("beta", "phi"))
 
@@ -287,27 +308,29 @@ class ReducedArm:
         :data:`REDUCED_PARTS` (``dims[R_G1]``, ...), which the kernel reads by name.
         """
         a = self.arm
-        e_n = np.zeros(a.n)
-        e_n[-1] = 1.0
-        P1, P2 = self.Phi1[: a.n], self.Phi2[: a.m]
-        t1 = self.Phi1[a.n] if a.i_s1 is not None else np.zeros(self.k1)
-        t2 = self.Phi2[a.m] if a.i_s2 is not None else np.zeros(self.k2)
-        head = [a.l1, a.Gamma, a.J1 + a.Jh2, a.J2 + a.Jp, a.M2 @ a.X2, a.M2 @ a.X2**2,
-                a.M1 @ a.X1**2]
-        G1 = (P1.T @ (a.M1[:, None] * P1) + a.Gamma * np.outer(P1[-1], P1[-1])
-              + a.Jh2 * np.outer(t1, t1))
-        tail = [a.Jp, a.g, *a.friction, a.friction_velocity, a.M1_total @ a.X1]
+        L1, L2 = a.link_mass
+        F1, F2 = self.Phi1, self.Phi2  # on each link's coordinates (nodes, then a slope)
+        P1 = F1[: a.n]
+        t1 = F1[a.n] if a.i_s1 is not None else np.zeros(self.k1)
+        t2 = F2[a.m] if a.i_s2 is not None else np.zeros(self.k2)
+        S1, sxt1 = a._link1_gravity()  # link 2 at link 1's tip
+        e_n = np.zeros(F1.shape[0])
+        e_n[a.n - 1] = 1.0
+        head = [a.l1, a.Gamma, a.J1 + a.Jh2, a.J2 + a.Jp, L2.first, L2.second, L1.second]
+        H1 = F1.T @ L1.quadratic @ F1
+        G1 = H1 + a.Gamma * np.outer(P1[-1], P1[-1]) + a.Jh2 * np.outer(t1, t1)
+        tail = [a.Jp, a.g, *a.friction, a.friction_velocity, sxt1]
         parts = [
-            P1[-1], P1.T @ (a.M1 * a.X1 + a.Gamma * a.l1 * e_n) + a.Jh2 * t1,
-            P2.T @ a.M2, P2.T @ (a.M2 * a.X2) + a.Jp * t2, G1, P1.T @ (a.M1[:, None] * P1),
-            P2.T @ (a.M2[:, None] * P2), self.stiffness_matrix, self.damping_matrix,
-            self.input_matrix, np.asarray(tail), t2, P1.T @ a.M1_total,
+            P1[-1], F1.T @ (L1.moment + a.Gamma * a.l1 * e_n) + a.Jh2 * t1,
+            F2.T @ L2.load, F2.T @ L2.moment + a.Jp * t2, G1, H1,
+            F2.T @ L2.quadratic @ F2, self.stiffness_matrix, self.damping_matrix,
+            self.input_matrix, np.asarray(tail), t2, F1.T @ S1,
         ]
         stiff = a.geometric_stiffening
         if stiff:  # the shortening of every node, in the modes: delta_p = 1/2 eta' Gm_p eta
             gm1 = np.einsum("ia,pij,jb->pab", self.Phi1, a._g1, self.Phi1)
             gm2 = np.einsum("ia,pij,jb->pab", self.Phi2, a._g2, self.Phi2)
-            parts += [P1, P2, gm1, gm2, a.M1, a.X1, a.M2, a.X2, t1, [a.Jh2]]
+            parts += [P1, F2[: a.m], gm1, gm2, a.M1, a.X1, a.M2, a.X2, t1, [a.Jh2]]
         flat = [np.ravel(np.asarray(v, float)) for v in parts]
         flat += [np.zeros(0)] * (len(REDUCED_PARTS) - len(flat))  # no stiffening: empty parts
         offsets = len(head) + np.concatenate(([0], np.cumsum([v.size for v in flat])[:-1]))

@@ -94,13 +94,15 @@ def equilibrium(arm: ArmBase, pose: tuple[float, float] = (0.0, 0.0)) -> Equilib
     Notes
     -----
     With the angles fixed the elastic rows read ``K_ff q_f = B_f u0 - G_f``,
-    with ``G_f = g (cos(phi) M1_total, cos(beta) M2, 0)`` independent of the
+    with ``G_f = g (cos(phi) S1, cos(beta) S2)`` independent of the
     deflections and ``B_f`` nonzero only in its tau2 column on link 1. So
     ``q_f = -g cos(phi) w1 - g cos(beta) w2 + tau2 v1`` with three fixed
     solutions of ``K_ff`` (computed once per arm), and the two joint rows give
     the torques in closed form:
-    ``tau2 = g cos(beta) (M2.X2 + g sin(beta) M2.w2)`` and
-    ``tau1 = tau2 + g (cos(phi) M1_total.X1 - sin(phi) M1_total.U1)``.
+    ``tau2 = g cos(beta) (sx2 + g sin(beta) S2.w2)`` and
+    ``tau1 = tau2 + g (cos(phi) sx1 - sin(phi) S1.U1)``, with ``S1``, ``S2`` the links'
+    gravity loads (the nodal masses when lumped, link 2 carried at link 1's tip) and
+    ``sx1``, ``sx2`` their first moments.
 
     Examples
     --------
@@ -122,7 +124,7 @@ def equilibrium(arm: ArmBase, pose: tuple[float, float] = (0.0, 0.0)) -> Equilib
     g = arm.g
     cp, sp, cb, sb = np.cos(phi), np.sin(phi), np.cos(beta), np.sin(beta)
     tau2 = g * cb * (sx2 + g * sb * a2)
-    su1 = -g * cp * a1 + tau2 * b1  # M1_total . U1
+    su1 = -g * cp * a1 + tau2 * b1  # S1 . U1
     tau1 = tau2 + g * (cp * sx1 - sp * su1)
     x0[: arm.n_flex] = -g * cp * w1 - g * cb * w2 + tau2 * v1
     return Equilibrium(x0=x0, u0=np.array([tau1, tau2]), pose=(phi, beta))
@@ -133,15 +135,15 @@ def gravity_basis(arm: ArmBase):
     cached = getattr(arm, "_statics_basis", None)
     if cached is not None:
         return cached
-    n, m, nf = arm.n, arm.m, arm.n_flex
+    nf, (c1, c2), L2 = arm.n_flex, arm.link_coordinates, arm.link_mass[1]
+    S1, x1 = arm._link1_gravity()
     rhs = np.zeros((nf, 3))
-    rhs[:n, 0] = arm.M1_total  # unit-gravity loads of link 1 (with link 2 at its tip)
-    rhs[n : n + m, 1] = arm.M2
+    rhs[c1, 0] = S1  # unit-gravity loads of link 1 (with link 2 at its tip)
+    rhs[c2, 1] = L2.load
     rhs[:, 2] = arm.input_matrix[:nf, 1]  # tau2 on the elastic coordinates
     W = np.linalg.solve(arm.stiffness_matrix[:nf, :nf], rhs)
     w1, w2, v1 = W.T
-    sums = (arm.M1_total @ arm.X1, arm.M1_total @ w1[:n], arm.M1_total @ v1[:n],
-            arm.M2 @ arm.X2, arm.M2 @ w2[n : n + m])
+    sums = (x1, S1 @ w1[c1], S1 @ v1[c1], L2.first, L2.load @ w2[c2])
     out = (w1, w2, v1, sums)
     arm._statics_basis = out
     return out

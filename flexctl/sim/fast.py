@@ -639,10 +639,10 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
     lim = np.full(2, np.inf) if run.limit is None else run.limit
     xc0 = np.asarray(controller.initial_state(arm, x0), dtype=float)
 
-    if modes is None:
+    if modes is None and arm.M1 is not None:
         red, (P, dims), y0 = None, pack_arm(arm), x0
-    else:
-        red = ReducedArm(arm, modes)
+    else:  # modes, or consistent mass: the dense kernel (every coordinate kept: "nodes")
+        red = ReducedArm(arm, "nodes" if modes is None else modes)
         P, dims = red.pack()
         dims = dims.astype(np.int32)  # int32: the modal kernel (see _accel)
         y0 = red.reduce(x0)
@@ -670,7 +670,7 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
         t=t_out, x=X, tau=tau, theta_ref=maneuver(t_out)[0], xc=XC, arm=arm,
         controller=controller, maneuver=maneuver, success=True, status=0, message=message,
         nfev=int(nfev), info={"backend": "compiled", "method": method,
-                              "modes": None if red is None else (red.k1, red.k2)},
+                              "modes": None if red is None or red.nodes else (red.k1, red.k2)},
     )
 
 

@@ -78,7 +78,8 @@ N_GRAVITY = 4
 
 
 def gravity_constants(arm: FlexibleArm) -> np.ndarray:
-    """``(g, M1_total.X1, M1_total.w1, M1_total.v1, M2.X2, M2.w2)``: what g(r) needs (6,)."""
+    """``(g, sx1, S1.w1, S1.v1, sx2, S2.w2)``: what g(r) needs (6,)
+    (:func:`flexctl.model.statics.gravity_basis`)."""
     from ..model.statics import gravity_basis
 
     if arm.g == 0.0:
@@ -104,9 +105,10 @@ def gravity_features(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:
 def rigid_arm_constants(arm: FlexibleArm) -> dict[str, float]:
     """``I1``, ``I2``, ``a`` in kg m^2 of the rigid arm's computed torque, tip inertias
     included (see :func:`flexctl.design.lqr.rigid_feedforward_constants`)."""
-    return {"I1": float(arm.J1 + arm.M1 @ arm.X1**2 + arm.Gamma * arm.l1**2 + arm.Jh2),
-            "I2": float(arm.J2 + arm.M2 @ arm.X2**2 + arm.Jp),
-            "a": float(arm.l1 * (arm.M2 @ arm.X2))}
+    L1, L2 = arm.link_mass
+    return {"I1": float(arm.J1 + L1.second + arm.Gamma * arm.l1**2 + arm.Jh2),
+            "I2": float(arm.J2 + L2.second + arm.Jp),
+            "a": float(arm.l1 * L2.first)}
 
 
 def gravity_state(arm: FlexibleArm) -> np.ndarray:

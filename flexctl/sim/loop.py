@@ -24,6 +24,7 @@ from numba import njit, types
 from numba.extending import overload
 
 from .. import kernels as _kernels
+from ..errors import ParameterError
 from ..model import fem
 from ..model.arm import FlexibleArm
 from ..model.reduction import accel_reduced
@@ -109,6 +110,9 @@ def pack_arm(arm: FlexibleArm) -> tuple[np.ndarray, np.ndarray]:
         each of :data:`ARM_PARTS` (``dims[O_M1]``, ...; the parts of geometric
         stiffening start at the end of ``P`` without it).
     """
+    if arm.M1 is None:
+        raise ParameterError("the arrow-structured kernels need lumped masses; an arm with "
+                             "mass='consistent' runs on ReducedArm(arm, 'nodes').pack()")
     p = arm.params
     (a1, a2), (c1, c2) = p.structural_damping, p.joint_damping
     n, m = arm.n, arm.m
@@ -575,7 +579,8 @@ def _reference(man, t, r4):
 def _rigid_ff(FF, r, out):
     """Computed torque of the rigid arm along r (6,), as flexctl.design.lqr.rigid_feedforward.
 
-    ``FF = (l1, sum M2 X2, sum M2 X2^2 + J2, sum M1 X1^2 + Gamma l1^2 + J1)``: the
+    ``FF = (l1, sx2, sxx2 + J2, sxx1 + Gamma l1^2 + J1)`` (the links' first and second
+    moments, :class:`flexctl.model.fem.LinkMass`; ``sum M2 X2`` ... when lumped): the
     (beta, phi) rows of ``M(q) ddq + h(q, dq)`` at zero deflection, then the input map.
     """
     l1, sx2, a11, a22 = FF[0], FF[1], FF[2], FF[3]
@@ -593,9 +598,10 @@ def _rigid_ff_sag(C, r, g, out):
     """Computed torque along r (6,) at the reference's static deflection ``X_g g(r)``
     (under gravity), as flexctl.design.lqr.rigid_feedforward at the sagging reference.
 
-    ``C = (l1, Gamma, I1, I2, sum M2 X2, sum M2, a_us (4), a_su (4), Q1 (16), Q2 (16))``
-    (:func:`_sag_constants`): U1_n = a_us . g and sum M2 U2 = a_su . g are linear in the
-    gravity features, sum M1 U1^2 and sum M2 U2^2 quadratic (Q1, Q2), and with the
+    ``C = (l1, Gamma, I1, I2, sx2, m2, a_us (4), a_su (4), Q1 (16), Q2 (16))``
+    (:func:`sag_constants`; ``sx2``, ``m2`` link 2's first moment and mass): U1_n = a_us . g
+    and ``integral rho2 w2`` = a_su . g are linear in the gravity features,
+    ``integral rho1 w1^2`` and ``integral rho2 w2^2`` quadratic (Q1, Q2), and with the
     deflection rates zero these are all the (beta, phi) rows of M ddq + h need.
     """
     l1, gam, i1, i2, sx2, m2 = C[0], C[1], C[2], C[3], C[4], C[5]
@@ -874,7 +880,7 @@ def rhs_scratch(nx, ny, LW):
 def ff_constants(arm: FlexibleArm) -> np.ndarray:
     """The rigid-arm constants :func:`_rigid_ff` reads (:func:`rigid_arm_constants`)."""
     k = rigid_arm_constants(arm)
-    return np.array([arm.l1, arm.M2 @ arm.X2, k["I2"], k["I1"]])
+    return np.array([arm.l1, arm.link_mass[1].first, k["I2"], k["I1"]])
 
 
 def sag_constants(arm: FlexibleArm) -> np.ndarray:
@@ -882,12 +888,12 @@ def sag_constants(arm: FlexibleArm) -> np.ndarray:
     deflection's ``X_g`` (:func:`flexctl.sim.linear.gravity_state`) reduced to what the
     (beta, phi) rows of the mass matrix and velocity terms read of it."""
     k = rigid_arm_constants(arm)
-    n, m = arm.n, arm.m
+    (c1, c2), (L1, L2) = arm.link_coordinates, arm.link_mass
     Xg = gravity_state(arm)
-    X1, X2 = Xg[:n], Xg[n : n + m]  # U1 (U1_n last) and U2 per gravity feature
-    Q1, Q2 = X1.T @ (arm.M1[:, None] * X1), X2.T @ (arm.M2[:, None] * X2)
-    return np.concatenate(([arm.l1, arm.Gamma, k["I1"], k["I2"], arm.M2 @ arm.X2,
-                            arm.M2.sum()], X1[n - 1], arm.M2 @ X2, Q1.ravel(), Q2.ravel()))
+    X1, X2 = Xg[c1], Xg[c2]  # each link's coordinates (U1_n at n - 1) per gravity feature
+    Q1, Q2 = X1.T @ L1.quadratic @ X1, X2.T @ L2.quadratic @ X2
+    return np.concatenate(([arm.l1, arm.Gamma, k["I1"], k["I2"], L2.first, L2.total],
+                           X1[arm.n - 1], L2.load @ X2, Q1.ravel(), Q2.ravel()))
 
 
 def rigid_feedforward(arm: FlexibleArm, r: np.ndarray) -> np.ndarray:

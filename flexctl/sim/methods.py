@@ -28,6 +28,7 @@ method gives the same solution to the solver tolerance.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
@@ -44,7 +45,7 @@ STIFF_FREQUENCY = 3.0e3
 
 
 def highest_frequency(arm: FlexibleArm) -> float:
-    """Highest frequency in rad/s of the links clamped, with their lumped node masses.
+    """Highest frequency in rad/s of the links clamped, with their masses (lumped or consistent).
 
     The largest of the two links' sqrt(max eig(M_k^-1 K_k)): the top of the
     arm's spectrum to within the hub and joint coupling, which touches the
@@ -52,10 +53,13 @@ def highest_frequency(arm: FlexibleArm) -> float:
     elements.
     """
     top = 0.0
-    for K, M in zip(arm.link_stiffness, (arm.M1, arm.M2)):
-        n = M.size
-        d = 1.0 / np.sqrt(M)
-        top = max(top, float(np.linalg.eigvalsh(d[:, None] * K[:n, :n] * d[None, :])[-1]))
+    for K, L, n in zip(arm.link_stiffness, arm.link_mass, (arm.n, arm.m)):
+        if arm.M1 is not None:  # lumped: diagonal, so the scaled K's top eigenvalue
+            d = 1.0 / np.sqrt(np.diag(L.quadratic)[:n])
+            top = max(top, float(np.linalg.eigvalsh(d[:, None] * K[:n, :n] * d[None, :])[-1]))
+        else:
+            top = max(top, float(scipy.linalg.eigh(K[:n, :n], L.quadratic[:n, :n],
+                                                   eigvals_only=True)[-1]))
     return float(np.sqrt(top))
 
 

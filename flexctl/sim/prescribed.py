@@ -164,7 +164,8 @@ class _Drive:
         self.P = np.array([i for i, _ in self.motions])
         self.F = np.setdiff1d(np.arange(arm.n_q), self.P)
         self.cols = [0 if i == arm.i_phi else 1 for i, _ in self.motions]
-        self.compiled = backend == "compiled"
+        # consistent mass has no arrow-structured kernel: the NumPy model, same equations
+        self.compiled = backend == "compiled" and arm.M1 is not None
         if self.compiled:
             self.packed = pack_arm(arm)
             self.W, self.a0 = np.empty(arm.n_q), np.empty(arm.n_q)

@@ -147,6 +147,10 @@ class ArmFlow:
         if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1:
             raise ParameterError(f"substeps must be an integer >= 1; got {s!r}")
         object.__setattr__(self, "substeps", int(s))
+        if self.arm.M1 is None:
+            raise ParameterError("the nonlinear estimators propagate lumped-mass arms only; "
+                                 "design the estimator on the arm with mass='lumped' (it "
+                                 "still runs on a consistent-mass plant)")
         object.__setattr__(self, "_packed", pack_arm(self.arm))
 
     def propagate(self, X: np.ndarray, tau: np.ndarray, dt: float | None = None,

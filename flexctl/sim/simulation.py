@@ -292,6 +292,8 @@ def _compiled_dynamics(arm: FlexibleArm):
     :meth:`FlexibleArm.dynamics`, to rounding), for the scipy path's sampled loop."""
     from .loop import accel_full, pack_arm
 
+    if arm.M1 is None:  # consistent mass: no arrow-structured kernel
+        return arm.dynamics
     P, dims = pack_arm(arm)
     nq = arm.n_q
     W = np.empty(nq)

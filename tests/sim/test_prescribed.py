@@ -50,10 +50,13 @@ def test_drive_validation():
         simulate_prescribed(FlexibleArm(), Prescribed(phi=spin_up(1, 1)), 0.1, backend="x")
 
 
-@pytest.mark.parametrize("stiffening", [False, True])
-def test_compiled_drive_matches_the_numpy_model(stiffening):
-    """Both prescribed: the drive torques close the power balance; both backends agree."""
-    arm = FlexibleArm(ArmParameters(n_elements=(3, 2), geometric_stiffening=stiffening))
+@pytest.mark.parametrize("stiffening, mass", [(False, "lumped"), (True, "lumped"),
+                                              (False, "consistent")])
+def test_compiled_drive_matches_the_numpy_model(stiffening, mass):
+    """Both prescribed: the drive torques close the power balance; both backends agree
+    (consistent mass runs its NumPy model on both)."""
+    arm = FlexibleArm(ArmParameters(n_elements=(3, 2), geometric_stiffening=stiffening,
+                                    mass=mass))
     drive = Prescribed(phi=spin_up(20.0, 0.2), beta=spin_up(-10.0, 0.3))
     runs = [simulate_prescribed(arm, drive, 0.25, 0.001, backend=b, method="DOP853",
                                 rtol=1e-10, atol=1e-12) for b in ("compiled", "numpy")]
