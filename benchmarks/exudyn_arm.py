@@ -64,8 +64,9 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
                     with_angles: bool = False):
     """Simulate the arm in Exudyn; returns (t, tip (N, 2) in m, wall time in s).
 
-    With ``with_angles`` also the hub and rotor angles (phi, beta) (N, 2) in rad, before
-    the wall time: ``(t, tip, angles, wall)``.
+    With ``with_angles`` also the hub and rotor angles (phi, beta) (N, 2) in rad and the
+    position of link 1's tip (joint 2) (N, 2) in m, before the wall time:
+    ``(t, tip, angles, joint2, wall)``.
 
     The wall time covers the solve only, not building the system. Only the quintic
     profile is written out here (the benchmark's maneuver).
@@ -151,6 +152,9 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
     mbs.AddLoad(ei.LoadTorqueVector(markerNumber=mTip1, loadVectorUserFunction=reaction))
     sensor = mbs.AddSensor(ei.SensorNode(nodeNumber=nodes2[-1], storeInternal=True,
                                          outputVariableType=exu.OutputVariableType.Position))
+    joint2_sensor = mbs.AddSensor(ei.SensorNode(
+        nodeNumber=nodes1[-1], storeInternal=True,
+        outputVariableType=exu.OutputVariableType.Position))
     angle_sensors = [mbs.AddSensor(ei.SensorNode(
         nodeNumber=node, storeInternal=True,
         outputVariableType=exu.OutputVariableType.Coordinates)) for node in (nHub, nRot)]
@@ -179,32 +183,31 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
     data = mbs.GetSensorStoredData(sensor)
     if with_angles:
         angles = np.column_stack([mbs.GetSensorStoredData(a)[:, 3] for a in angle_sensors])
-        return data[:, 0], data[:, 1:3], angles, wall
+        joint2 = mbs.GetSensorStoredData(joint2_sensor)[:, 1:3]
+        return data[:, 0], data[:, 1:3], angles, joint2, wall
     return data[:, 0], data[:, 1:3], wall
 
 
-def deflection_difference(arm, res, t, tip, angles) -> tuple[float, float]:
+def deflection_difference(arm, res, t, tip, angles, joint2) -> tuple[float, float]:
     """Tip deflections of both models compared, over flexctl's peak tip deflection.
 
-    Exudyn's tip deflection is its tip's offset from the rigid arm at its own joint angles
-    along link 2's normal, as flexctl's (:meth:`FlexibleArm.tip_deflection`, first order);
-    unlike the tip position it leaves out the links' axial shortening, which flexctl's
-    model neglects (about 2 % of the peak here). Returns the largest difference over the
-    run and the difference of the two peaks.
+    Exudyn's tip deflection is formed as flexctl's (:meth:`FlexibleArm.tip_deflection`,
+    ``U2_m + cos(beta - phi) U1_n``) from the deflections across each link: link 1's tip
+    (joint 2) along link 1's normal, the tip's offset from joint 2 along link 2's normal.
+    Unlike the tip position, that leaves out the links' axial shortening, which flexctl's
+    model neglects (link 1's alone moves the tip by up to 1.4 % of the peak deflection
+    along link 2's normal here). Returns the largest difference over the run and the
+    difference of the two peaks.
     """
     phi, beta = angles[:, 0], angles[:, 1]
-    off = tip - arm.rigid_tip_position(phi, beta)
-    theirs = -np.sin(beta) * off[:, 0] + np.cos(beta) * off[:, 1]
+    u1 = -np.sin(phi) * joint2[:, 0] + np.cos(phi) * joint2[:, 1]
+    rel = tip - joint2
+    u2 = -np.sin(beta) * rel[:, 0] + np.cos(beta) * rel[:, 1]
+    theirs = u2 + np.cos(beta - phi) * u1
     ours = np.interp(t, res.t, res.tip_deflection)
     peak = np.abs(res.tip_deflection).max()
     return (float(np.abs(theirs - ours).max() / peak),
             float(abs(np.abs(theirs).max() - peak) / peak))
-
-
-def tip_difference(arm, res, t, tip) -> float:
-    """Largest tip-position difference over flexctl's peak tip deflection."""
-    ours = np.column_stack([np.interp(t, res.t, res.tip[:, k]) for k in range(2)])
-    return float(np.linalg.norm(tip - ours, axis=1).max() / np.abs(res.tip_deflection).max())
 
 
 def main(argv=None) -> int:

@@ -638,11 +638,12 @@ def mass(rows, repeat, elements=(4, 8, 16, 32)):
         return notes + [f"Exudyn comparison skipped: {why}"]
     for n in (8, 16):
         arm = arm_of(n)
-        te, tip, angles, _ = exudyn_arm.simulate_exudyn(arm, pd, man, 1.5, with_angles=True)
+        te, tip, angles, joint2, _ = exudyn_arm.simulate_exudyn(arm, pd, man, 1.5,
+                                                                with_angles=True)
         for kind in ("lumped", "consistent"):
             a = arm_of(n, mass=kind)
             res = flexctl.simulate(a, pd, man, 1.5, **TOL)
-            worst, peak = exudyn_arm.deflection_difference(a, res, te, tip, angles)
+            worst, peak = exudyn_arm.deflection_difference(a, res, te, tip, angles, joint2)
             notes.append(f"{n} elements, {kind} mass: tip deflection vs Exudyn's, largest "
                          f"difference {worst:.2%}, peaks {peak:.2%} of the peak")
     return notes
