@@ -188,6 +188,12 @@ def simulate_exudyn(arm: flexctl.FlexibleArm, pd: flexctl.PD, maneuver: flexctl.
     return data[:, 0], data[:, 1:3], wall
 
 
+def tip_difference(arm, res, t, tip) -> float:
+    """Largest tip-position difference over flexctl's peak tip deflection."""
+    ours = np.column_stack([np.interp(t, res.t, res.tip[:, k]) for k in range(2)])
+    return float(np.linalg.norm(tip - ours, axis=1).max() / np.abs(res.tip_deflection).max())
+
+
 def deflection_difference(arm, res, t, tip, angles, joint2) -> tuple[float, float]:
     """Tip deflections of both models compared, over flexctl's peak tip deflection.
 

@@ -613,24 +613,30 @@ def exudyn(rows, repeat, elements=(4, 32)):
 
 def mass(rows, repeat, elements=(4, 8, 16, 32)):
     """Consistent against lumped mass on the quintic: cost on the default path, and how the
-    peak tip deflection converges (against 16 consistent elements), with Exudyn if present."""
+    peak tip deflection converges (against 16 consistent elements, stiffened for the
+    stiffened rows), with Exudyn if present."""
     pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
-    ref = flexctl.simulate(arm_of(16, mass="consistent"), pd, man, 1.5, rtol=1e-9, atol=1e-12)
-    peak_ref = np.abs(ref.tip_deflection).max()
+    peak_ref = {stiff: np.abs(flexctl.simulate(
+        arm_of(16, mass="consistent", geometric_stiffening=stiff), pd, man, 1.5, rtol=1e-9,
+        atol=1e-12).tip_deflection).max() for stiff in (False, True)}
     notes, cost = [], {}
     for n in elements:
-        for kind in ("lumped", "consistent"):
-            arm = arm_of(n, mass=kind)
+        for kind in ("lumped", "consistent", "consistent, stiffening"):
+            stiff = "," in kind
+            arm = arm_of(n, mass=kind.split(",")[0], geometric_stiffening=stiff)
             t, res = timed(lambda arm=arm: flexctl.simulate(arm, pd, man, 1.5, **TOL),
                            1 if n >= 32 else repeat)
             cost[kind, n] = t
-            err = abs(np.abs(res.tip_deflection).max() / peak_ref - 1)
-            rows.append(("quintic", n, f"{kind} mass, default path (auto: "
-                         f"{res.info['method']}); error: peak tip deflection vs 16 consistent",
+            err = abs(np.abs(res.tip_deflection).max() / peak_ref[stiff] - 1)
+            label = "consistent mass, stiffening" if stiff else f"{kind} mass"
+            rows.append(("quintic", n, f"{label}, default path (auto: {res.info['method']}); "
+                         f"error: peak tip deflection vs 16 consistent{', stiffening' * stiff}",
                          t, np.nan, res.nfev, err))
     for n in elements:
         notes.append(f"{n} elements per link: consistent mass costs "
-                     f"{cost['consistent', n] / cost['lumped', n]:.2f} x the lumped default path")
+                     f"{cost['consistent', n] / cost['lumped', n]:.2f} x the lumped default path,"
+                     f" with stiffening {cost['consistent, stiffening', n] / cost['lumped', n]:.2f}"
+                     " x")
     import exudyn_arm
 
     why = exudyn_arm.available()
@@ -641,11 +647,13 @@ def mass(rows, repeat, elements=(4, 8, 16, 32)):
         te, tip, angles, joint2, _ = exudyn_arm.simulate_exudyn(arm, pd, man, 1.5,
                                                                 with_angles=True)
         for kind in ("lumped", "consistent"):
-            a = arm_of(n, mass=kind)
-            res = flexctl.simulate(a, pd, man, 1.5, **TOL)
-            worst, peak = exudyn_arm.deflection_difference(a, res, te, tip, angles, joint2)
-            notes.append(f"{n} elements, {kind} mass: tip deflection vs Exudyn's, largest "
-                         f"difference {worst:.2%}, peaks {peak:.2%} of the peak")
+            for stiff in (False, True):
+                a = arm_of(n, mass=kind, geometric_stiffening=stiff)
+                res = flexctl.simulate(a, pd, man, 1.5, **TOL)
+                worst, peak = exudyn_arm.deflection_difference(a, res, te, tip, angles, joint2)
+                notes.append(f"{n} elements, {kind} mass{', stiffening' if stiff else ''}: tip "
+                             f"deflection vs Exudyn's, largest difference {worst:.2%}, peaks "
+                             f"{peak:.2%} of the peak")
     return notes
 
 

@@ -131,6 +131,10 @@ class FlexibleArm(ArmBase):
     shortening : tuple of ndarray or None
         With stiffening, the forms ``(S1, G1n, S2, R2)`` (n_q, n_q) of the geometric
         stiffness at a spin rate (:meth:`spin_matrices`); ``None`` without.
+    mass_points : (MassPoints, MassPoints) or None
+        With stiffening, each link's mass as points riding on its field (the nodes when
+        lumped, Gauss points and the tip with consistent mass;
+        :class:`flexctl.model.fem.MassPoints`): what the shortening moves.
 
     Examples
     --------
@@ -219,9 +223,18 @@ class FlexibleArm(ArmBase):
         self.link_stiffness = (k1, k2)
         self.geometric_stiffening = params.geometric_stiffening
         self.shortening = None
+        self.mass_points = None
         if self.geometric_stiffening:
-            self._g1 = fem.shortening_matrices(ei1, l1, n, self.i_s1 is not None)
-            self._g2 = fem.shortening_matrices(ei2, l2, m, self.i_s2 is not None)
+            has1, has2 = self.i_s1 is not None, self.i_s2 is not None
+            self._g1 = fem.shortening_matrices(ei1, l1, n, has1)
+            self._g2 = fem.shortening_matrices(ei2, l2, m, has2)
+            if self.mass_model == "lumped":  # the nodes carry the mass
+                self.mass_points = (fem.lumped_points(self.M1, self.X1, self._g1),
+                                    fem.lumped_points(self.M2, self.X2, self._g2))
+            else:
+                self.mass_points = (
+                    fem.consistent_points(ei1, rho1, l1, n, has1, params.joint2_mass),
+                    fem.consistent_points(ei2, rho2, l2, m, has2, params.payload_mass))
             self.shortening = self._shortening_forms()
         K = np.zeros((nq, nq))
         K[np.ix_(idx1, idx1)] = k1
@@ -255,10 +268,10 @@ class FlexibleArm(ArmBase):
     def _shortening_forms(self) -> tuple[np.ndarray, ...]:
         """The quadratic forms of the shortening at spin, each (n_q, n_q), in kg and kg m.
 
-        ``S1``: sum of ``M_i X_i G_i`` over link 1's nodes (link 2's mass at its tip),
+        ``S1``: sum of ``M_i X_i G_i`` over link 1's mass points (link 2's mass at its tip),
         ``G1n``: ``G_n`` of link 1's tip, ``S2``: sum of ``M_j X_j G_j`` over link 2,
-        ``R2``: sum of ``M_j G_j`` over link 2 (``G`` of :func:`fem.shortening_matrices`,
-        ``delta_i = 1/2 u' G_i u``); they make the geometric stiffness of
+        ``R2``: sum of ``M_j G_j`` over link 2 (the points of :attr:`mass_points`: the nodes
+        when lumped, ``delta_i = 1/2 u' G_i u``); they make the geometric stiffness of
         :meth:`spin_matrices` and the modal kernel's.
         """
         (idx1, idx2), nq = self.link_coordinates, self.n_q
@@ -268,10 +281,13 @@ class FlexibleArm(ArmBase):
             out[np.ix_(idx, idx)] = block
             return out
 
-        g1, g2 = self._g1, self._g2
-        return (full(np.einsum("i,ijk->jk", self.M1_total * self.X1, g1), idx1),
-                full(g1[-1], idx1), full(np.einsum("i,ijk->jk", self.M2 * self.X2, g2), idx2),
-                full(np.einsum("i,ijk->jk", self.M2, g2), idx2))
+        P1, P2 = self.mass_points
+        mt1 = P1.mass.copy()
+        mt1[-1] += self.Gamma  # link 2 at link 1's tip
+        return (full(np.einsum("i,ijk->jk", mt1 * P1.x, P1.shortening), idx1),
+                full(P1.shortening[-1], idx1),
+                full(np.einsum("i,ijk->jk", P2.mass * P2.x, P2.shortening), idx2),
+                full(np.einsum("i,ijk->jk", P2.mass, P2.shortening), idx2))
 
     def foreshortening(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Axial shortening ``delta`` of every node from its link's deflection, in m.
@@ -297,12 +313,14 @@ class FlexibleArm(ArmBase):
                 0.5 * np.einsum("pij,i,j->p", self._g2, u2, u2))
 
     def _lengths(self, q: np.ndarray):
-        """Node abscissae along each link and link 1's length, shortened when the links stiffen."""
+        """Abscissae of the mass points (the nodes when lumped) along each link and link 1's
+        length, shortened when the links stiffen."""
         if self.shortening is None:
             return self.X1, self.X2, self.l1
-        d1, d2 = self.foreshortening(q)
-        X1 = self.X1 - d1
-        return X1, self.X2 - d2, X1[-1]
+        (c1, c2), (P1, P2) = self.link_coordinates, self.mass_points
+        u1, u2 = q[c1], q[c2]
+        X1 = P1.x - 0.5 * np.einsum("pij,i,j->p", P1.shortening, u1, u1)
+        return X1, P2.x - 0.5 * np.einsum("pij,i,j->p", P2.shortening, u2, u2), X1[-1]
 
     def _stiffening_terms(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """What the shortening adds to ``h`` beyond the rigid terms at the shortened lengths.
@@ -312,20 +330,20 @@ class FlexibleArm(ArmBase):
         ``sum_p F_p G_p u - sum_p H_p d(delta_p)/dt``, with ``F_p = dT/dX_p`` and
         ``H_p = d^2 T / (d dq dX_p)`` (``docs/geometric_stiffening.md``).
         """
-        n, m, ip, ib = self.n, self.m, self.i_phi, self.i_beta
-        c1, c2 = self.link_coordinates
+        ip, ib, iu = self.i_phi, self.i_beta, self.i_U1n
+        (c1, c2), (P1, P2) = self.link_coordinates, self.mass_points
         X1, X2, l1 = self._lengths(q)
-        M1, M2 = self.M1, self.M2
-        u1, u2 = q[:n], q[n : n + m]
-        du1, du2 = dq[:n], dq[n : n + m]
+        M1, M2 = P1.mass, P2.mass
+        u2 = P2.across @ q[c2]  # the points' deflections
+        du1, du2 = P1.across @ dq[c1], P2.across @ dq[c2]
         dphi, dbeta = dq[ip], dq[ib]
         d = q[ib] - q[ip]
         c, s = np.cos(d), np.sin(d)
-        us, dus = u1[-1], du1[-1]
-        g1 = self._g1 @ q[c1]  # (n, n1): G_p u of each node
-        g2 = self._g2 @ q[c2]
+        us, dus = q[iu], dq[iu]
+        g1 = P1.shortening @ q[c1]  # (points, k1): G_p u of each point
+        g2 = P2.shortening @ q[c2]
         r1, r2 = g1 @ dq[c1], g2 @ dq[c2]  # d(delta_p)/dt
-        vy1 = du1 + dphi * X1  # link 1's nodes across the link, in frame 1
+        vy1 = du1 + dphi * X1  # link 1's points across the link, in frame 1
         v1y = dus + dphi * l1 - s * dbeta * u2 + c * (du2 + dbeta * X2)  # link 2's, frame 1
         v2y = s * dphi * us + c * (dus + dphi * l1) + du2 + dbeta * X2  # link 2's, frame 2
         F1 = M1 * dphi * vy1
@@ -335,18 +353,18 @@ class FlexibleArm(ArmBase):
         E[c1] += g1.T @ F1
         E[c2] += g2.T @ F2
         # - sum_p H_p r_p: link 1's own masses
-        E[:n] -= M1 * dphi * r1
+        E[c1] -= P1.across.T @ (M1 * dphi * r1)
         E[ip] -= (M1 * (du1 + 2.0 * dphi * X1)) @ r1
         # link 2's masses through link 1's tip (X_n = l1)
         E[ip] -= r1[-1] * (M2 @ (v1y + dphi * l1))
-        E[n - 1] -= r1[-1] * dphi * self.Gamma
-        E[n : n + m] -= r1[-1] * dphi * c * M2
+        E[iu] -= r1[-1] * dphi * self.Gamma
+        E[c2] -= r1[-1] * dphi * c * (P2.across.T @ M2)
         E[ib] -= r1[-1] * dphi * (M2 @ (c * X2 - s * u2))
         # link 2's masses through their own abscissae
         E[ib] -= (M2 * (v2y + dbeta * X2)) @ r2
         E[ip] -= dbeta * (s * us + c * l1) * (M2 @ r2)
-        E[n - 1] -= dbeta * c * (M2 @ r2)
-        E[n : n + m] -= M2 * dbeta * r2
+        E[iu] -= dbeta * c * (M2 @ r2)
+        E[c2] -= P2.across.T @ (M2 * dbeta * r2)
         return E
 
     # ------------------------------------------------------------ bookkeeping
@@ -413,10 +431,21 @@ class FlexibleArm(ArmBase):
     def _integral_sums(self, q: np.ndarray):
         """What the integral form reads of ``q``: the link-2 geometry and the link sums.
 
-        Returns ``c, s, w1, w2, us, su2`` (``su2 = integral rho2 w2`` with the payload).
+        Returns ``c, s, w1, w2, us, su2`` (``su2 = integral rho2 w2`` with the payload) and
+        the sums that hold the abscissae: ``X1 = integral rho1 x w1 / u1`` (a vector on
+        link 1's coordinates), ``xx1 = integral rho1 x^2``, ``x2``, ``X2``, ``xx2`` likewise
+        for link 2, shortened with the links when they stiffen (then summed over the mass
+        points), and link 1's length ``l1``.
         """
-        c, s, w1, w2 = self._link2_geometry(q, self.l1)
-        return c, s, w1, w2, q[self.i_U1n], self.link_mass[1].load @ q[self.link_coordinates[1]]
+        c2, (L1, L2) = self.link_coordinates[1], self.link_mass
+        if self.shortening is None:
+            sums, l1 = (L1.moment, L1.second, L2.first, L2.moment, L2.second), self.l1
+        else:
+            (P1, P2), (Xa, Xb, l1) = self.mass_points, self._lengths(q)
+            sums = (P1.across.T @ (P1.mass * Xa), P1.mass @ Xa**2, P2.mass @ Xb,
+                    P2.across.T @ (P2.mass * Xb), P2.mass @ Xb**2)
+        c, s, w1, w2 = self._link2_geometry(q, l1)
+        return c, s, w1, w2, q[self.i_U1n], L2.load @ q[c2], sums, l1
 
     def _integral_mass(self, q: np.ndarray) -> np.ndarray:
         """M(q) from the links' :class:`~flexctl.model.fem.LinkMass` (any mass model).
@@ -429,15 +458,15 @@ class FlexibleArm(ArmBase):
         """
         (c1, c2), (L1, L2) = self.link_coordinates, self.link_mass
         ib, ip, iu = self.i_beta, self.i_phi, self.i_U1n
-        c, s, w1, w2, us, su2 = self._integral_sums(q)
+        c, s, w1, w2, us, su2, (mo1, xx1, x2, mo2, xx2), _ = self._integral_sums(q)
         u1, u2 = q[c1], q[c2]
         gam = self.Gamma
         M = np.zeros((self.n_q, self.n_q))
         # link 1 (with joint 2's mass)
         M[np.ix_(c1, c1)] += L1.quadratic
-        M[c1, ip] += L1.moment
-        M[ip, c1] += L1.moment
-        M[ip, ip] += L1.second + u1 @ L1.quadratic @ u1 + self.J1
+        M[c1, ip] += mo1
+        M[ip, c1] += mo1
+        M[ip, ip] += xx1 + u1 @ L1.quadratic @ u1 + self.J1
         # link 2 moves with joint 2: (vx, vy) = lx . dq, ly . dq
         lx, ly = np.zeros(self.n_q), np.zeros(self.n_q)
         lx[iu], lx[ip] = s, w1
@@ -445,14 +474,14 @@ class FlexibleArm(ArmBase):
         M += gam * (np.outer(lx, lx) + np.outer(ly, ly))
         eb = np.zeros(self.n_q)
         eb[ib] = 1.0
-        cross = np.outer(ly, eb) * L2.first - np.outer(lx, eb) * su2
+        cross = np.outer(ly, eb) * x2 - np.outer(lx, eb) * su2
         M += cross + cross.T
         M[np.ix_(c2, c2)] += L2.quadratic
         M[c2, :] += np.outer(L2.load, ly)
         M[:, c2] += np.outer(ly, L2.load)
-        M[c2, ib] += L2.moment
-        M[ib, c2] += L2.moment
-        M[ib, ib] += L2.second + u2 @ L2.quadratic @ u2 + self.J2
+        M[c2, ib] += mo2
+        M[ib, c2] += mo2
+        M[ib, ib] += xx2 + u2 @ L2.quadratic @ u2 + self.J2
         for i, J, j in ((self.i_s1, self.Jh2, ip), (self.i_s2, self.Jp, ib)):
             if i is not None:  # 1/2 J (d(angle) + ds)^2
                 M[i, i] += J
@@ -471,10 +500,10 @@ class FlexibleArm(ArmBase):
         """
         (c1, c2), (L1, L2) = self.link_coordinates, self.link_mass
         ib, ip, iu = self.i_beta, self.i_phi, self.i_U1n
-        c, s, w1, w2, us, su2 = self._integral_sums(q)
+        c, s, w1, w2, us, su2, (_, _, sx2, _, _), _ = self._integral_sums(q)
         u1, u2, du1, du2 = q[c1], q[c2], dq[c1], dq[c2]
         dphi, dbeta, dus = dq[ip], dq[ib], dq[iu]
-        gam, sx2 = self.Gamma, L2.first
+        gam = self.Gamma
         dsu2 = L2.load @ du2
         ax = dphi**2 * w2 + 2.0 * c * dphi * dus
         ay = dphi**2 * w1 + 2.0 * s * dphi * dus
@@ -486,6 +515,8 @@ class FlexibleArm(ArmBase):
         h[c2] = -(dbeta**2) * (L2.quadratic @ u2) + ay * L2.load
         h[ib] = ay * sx2 + 2.0 * dbeta * (u2 @ L2.quadratic @ du2) + ax * su2
         h[ip] = 2.0 * dphi * (u1 @ L1.quadratic @ du1) + w1 * fx + w2 * fy
+        if self.shortening is not None:
+            h += self._stiffening_terms(q, dq)
         return h
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:

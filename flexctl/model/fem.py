@@ -30,6 +30,9 @@ __all__ = [
     "LinkMass",
     "lumped_link_mass",
     "consistent_link_mass",
+    "MassPoints",
+    "lumped_points",
+    "consistent_points",
 ]
 
 
@@ -388,3 +391,89 @@ def consistent_link_mass(ei: float, rho: float, length: float, n: int, keep_slop
     mo[n - 1] += tip_mass * length
     return LinkMass(Q, ld, mo, rho * length**2 / 2 + tip_mass * length,
                     rho * length**3 / 3 + tip_mass * length**2, rho * length + tip_mass)
+
+
+class MassPoints(NamedTuple):
+    """A link's mass as points that ride on its deflection field, for geometric stiffening.
+
+    Point ``p`` of mass ``mass[p]`` sits at abscissa ``x[p]``, deflects by ``across[p] . u``
+    and comes closer to the root by ``1/2 u' shortening[p] u`` (``u`` the link's
+    coordinates). The last point is the link's tip (its row of ``across`` picks the tip
+    deflection). With lumped masses the points are the nodes; with consistent mass they are
+    Gauss points of every element and the tip, whose sums integrate the consistent
+    integrals of :class:`LinkMass` exactly.
+    """
+
+    across: np.ndarray  #: (P, k)
+    shortening: np.ndarray  #: (P, k, k) in 1/m on translations
+    mass: np.ndarray  #: (P,) in kg
+    x: np.ndarray  #: (P,) in m
+
+
+def lumped_points(masses: np.ndarray, X: np.ndarray, G: np.ndarray) -> MassPoints:
+    """The nodes as :class:`MassPoints`: ``masses`` (kg), abscissae ``X`` (m) and the nodes'
+    shortening forms ``G`` (n, k, k) of :func:`shortening_matrices`."""
+    n, k = masses.size, G.shape[1]
+    across = np.zeros((n, k))
+    across[np.arange(n), np.arange(n)] = 1.0
+    return MassPoints(across, G, masses.copy(), X.copy())
+
+
+#: Gauss points per element of :func:`consistent_points`: 4 integrate ``rho N N'`` (degree
+#: 6) exactly.
+GAUSS_POINTS = 4
+
+
+def consistent_points(ei: float, rho: float, length: float, n: int, keep_slope: bool,
+                      tip_mass: float) -> MassPoints:
+    """A link's consistent mass as :class:`MassPoints`: Gauss points and the tip.
+
+    Each element carries :data:`GAUSS_POINTS` Gauss-Legendre points of mass ``rho w_g``
+    (the weights); the field there is the Hermite interpolation of the nodal values that
+    :func:`rotation_recovery` gives, and the shortening is
+    ``1/2 integral_0^x w'^2`` up to the point. The tip is one more point with
+    ``tip_mass`` (which may be 0). The sums of mass, ``mass x``, ``mass x^2``, ``mass
+    across`` and ``mass across across'`` equal :func:`consistent_link_mass`'s integrals.
+    """
+    le = length / n
+    R = np.vstack((np.zeros((2, n + keep_slope)), rotation_recovery(ei, length, n, keep_slope)))
+    k = R.shape[1]
+    xg, wg = np.polynomial.legendre.leggauss(GAUSS_POINTS)
+    x3, w3 = np.polynomial.legendre.leggauss(3)  # w'^2 is of degree 4 on an element
+
+    def shape(xi):
+        s = xi / le
+        N = np.array([1 - 3 * s**2 + 2 * s**3, le * (s - 2 * s**2 + s**3), 3 * s**2 - 2 * s**3,
+                      le * (-(s**2) + s**3)])
+        dN = np.array([(-6 * s + 6 * s**2) / le, 1 - 4 * s + 3 * s**2, (6 * s - 6 * s**2) / le,
+                       -2 * s + 3 * s**2])
+        return N, dN
+
+    def partial(xi):  # integral_0^xi N' N'^T over one element
+        out = np.zeros((4, 4))
+        for a, w in zip(x3, w3):
+            _, dN = shape((a + 1) * xi / 2)
+            out += (w * xi / 2) * np.outer(dN, dN)
+        return out
+
+    across, short, mass, xs = [], [], [], []
+    done = np.zeros((k, k))  # the shortening forms of the whole elements before this one
+    for e in range(n):
+        Re = R[2 * e : 2 * e + 4]
+        for a, w in zip(xg, wg):
+            xi = (a + 1) * le / 2
+            N, _ = shape(xi)
+            across.append(N @ Re)
+            short.append(done + Re.T @ partial(xi) @ Re)
+            mass.append(rho * w * le / 2)
+            xs.append(e * le + xi)
+        done = done + Re.T @ element_geometric_matrix(le) @ Re
+    tip = np.zeros(k)
+    tip[n - 1] = 1.0
+    across.append(tip)
+    short.append(done)
+    mass.append(tip_mass)
+    xs.append(length)
+    short = np.array(short)
+    return MassPoints(np.array(across), 0.5 * (short + short.transpose(0, 2, 1)),
+                      np.array(mass), np.array(xs))

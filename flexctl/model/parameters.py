@@ -245,9 +245,6 @@ class ArmParameters:
         set_ = object.__setattr__
         if self.mass not in MASS_MODELS:
             raise ParameterError(f"mass must be one of {MASS_MODELS}; got {self.mass!r}")
-        if self.mass == "consistent" and self.geometric_stiffening is True:
-            raise ParameterError("mass='consistent' with geometric_stiffening is not built; "
-                                 "choose one (the spin-up benchmark runs on lumped masses)")
         if not isinstance(self.geometric_stiffening, bool):
             raise ParameterError("geometric_stiffening must be True or False; got "
                                  f"{self.geometric_stiffening!r}")

@@ -300,11 +300,14 @@ class ReducedArm:
         ``H1 = P1^T diag(M1) P1``, ``G2 = P2^T diag(M2) P2``, the projected K,
         D, B, then the tail ``(Jp, g, f1, f2, v_f, M1_total X1, t2, mu1 =
         P1^T M1_total)``; the head's J1, J2 include Jh2 and Jp. With geometric
-        stiffening ``P1``, ``P2``, the shortening forms of every node in the modes
-        (``Gm_p = Phi' G_p Phi``, (n, k1, k1) and (m, k2, k2)), ``M1, X1, M2, X2`` and
-        ``t1`` follow: the abscissae ``X - delta`` then change the sums above with
-        ``q``, which costs O(n k^2) per call instead of O(k^2). ``dims`` is ``(1, k1,
-        k2, stiffening, n, m)`` and then the offset in ``P`` of each of
+        stiffening the mass points of each link (:attr:`FlexibleArm.mass_points`: the
+        nodes when lumped, Gauss points and the tip with consistent mass) follow: their
+        deflections in the modes ``P1``, ``P2``, their shortening forms in the modes
+        (``Gm_p = Phi' G_p Phi``, (n, k1, k1) and (m, k2, k2), n and m the points), their
+        masses and abscissae ``M1, X1, M2, X2`` and ``t1``: the abscissae ``X - delta``
+        then change the sums above with ``q``, which costs O(n k^2) per call instead of
+        O(k^2). ``dims`` is ``(1, k1, k2, stiffening, n, m)`` and then the offset in ``P``
+        of each of
         :data:`REDUCED_PARTS` (``dims[R_G1]``, ...), which the kernel reads by name.
         """
         a = self.arm
@@ -327,15 +330,19 @@ class ReducedArm:
             self.input_matrix, np.asarray(tail), t2, F1.T @ S1,
         ]
         stiff = a.geometric_stiffening
-        if stiff:  # the shortening of every node, in the modes: delta_p = 1/2 eta' Gm_p eta
-            gm1 = np.einsum("ia,pij,jb->pab", self.Phi1, a._g1, self.Phi1)
-            gm2 = np.einsum("ia,pij,jb->pab", self.Phi2, a._g2, self.Phi2)
-            parts += [P1, F2[: a.m], gm1, gm2, a.M1, a.X1, a.M2, a.X2, t1, [a.Jh2]]
+        n_pts = (a.n, a.m)
+        if stiff:  # the shortening of every mass point, in the modes: 1/2 eta' Gm_p eta
+            Q1, Q2 = a.mass_points  # the nodes when lumped; the tip is the last point
+            gm1 = np.einsum("ia,pij,jb->pab", F1, Q1.shortening, F1)
+            gm2 = np.einsum("ia,pij,jb->pab", F2, Q2.shortening, F2)
+            parts += [Q1.across @ F1, Q2.across @ F2, gm1, gm2, Q1.mass, Q1.x, Q2.mass, Q2.x,
+                      t1, [a.Jh2]]
+            n_pts = (Q1.mass.size, Q2.mass.size)
         flat = [np.ravel(np.asarray(v, float)) for v in parts]
         flat += [np.zeros(0)] * (len(REDUCED_PARTS) - len(flat))  # no stiffening: empty parts
         offsets = len(head) + np.concatenate(([0], np.cumsum([v.size for v in flat])[:-1]))
         P = np.ascontiguousarray(np.concatenate([np.asarray(head, float), *flat]))
-        sizes = [1, self.k1, self.k2, int(stiff), a.n, a.m]
+        sizes = [1, self.k1, self.k2, int(stiff), *n_pts]
         return P, np.concatenate((sizes, offsets)).astype(np.int64)
 
 

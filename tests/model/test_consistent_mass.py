@@ -32,12 +32,14 @@ def _state(arm, rng, scale=0.01):
     return q, rng.normal(size=arm.n_q)
 
 
+@pytest.mark.parametrize("stiffening", [False, True])
 @pytest.mark.parametrize("kw", [{}, {"n_elements": (3, 5), "joint2_inertia": 2e-5,
                                      "payload_inertia": 1e-5}])
-def test_the_integral_form_with_lumped_masses_is_the_arrow_model(kw):
-    """The one integral form reads each link's mass through LinkMass; with the nodal masses
-    it must be the arrow-structured model the paper's equations give."""
-    arm = FlexibleArm(ArmParameters(**kw))
+def test_the_integral_form_with_lumped_masses_is_the_arrow_model(kw, stiffening):
+    """The one integral form reads each link's mass through LinkMass (and MassPoints when
+    the links stiffen); with the nodal masses it must be the arrow-structured model the
+    paper's equations give."""
+    arm = FlexibleArm(ArmParameters(**kw, geometric_stiffening=stiffening))
     rng = np.random.default_rng(0)
     for _ in range(3):
         q, dq = _state(arm, rng)
@@ -201,7 +203,7 @@ def test_consistent_linearisation_matches_central_differences():
         np.testing.assert_allclose(a, b, atol=1e-7 * max(1.0, np.abs(a).max()), err_msg=name)
 
 
-@pytest.mark.parametrize("kw", [{}, EVERYTHING])
+@pytest.mark.parametrize("kw", [{}, EVERYTHING, {"geometric_stiffening": True}])
 def test_compiled_kernel_agrees_with_the_numpy_model(kw):
     arm = FlexibleArm(ArmParameters(**kw, mass="consistent"))
     red = ReducedArm(arm, "nodes")
@@ -252,10 +254,9 @@ def test_modal_reduction_of_a_consistent_arm_keeps_its_mass():
 
 
 def test_consistent_mass_is_refused_where_it_is_not_built():
+    """Bad values by name; the lumped-only kernels say so."""
     with pytest.raises(ParameterError, match="mass must be one of"):
         ArmParameters(mass="diagonal")
-    with pytest.raises(ParameterError, match="geometric_stiffening is not built"):
-        ArmParameters(mass="consistent", geometric_stiffening=True)
     from flexctl.sim.loop import pack_arm
     from flexctl.sim.propagation import ArmFlow
 
@@ -273,3 +274,21 @@ def test_mass_round_trips_through_an_arm_file(tmp_path):
     path = tmp_path / "arm.toml"
     save_arm_parameters(path, p)
     assert load_arm_parameters(path) == p
+
+
+@pytest.mark.parametrize("keep_slope", [False, True])
+def test_mass_points_integrate_the_consistent_mass_exactly(keep_slope):
+    """With stiffening the links' mass is read at Gauss points; unshortened, their sums are
+    the consistent integrals, and the tip's shortening is that of the condensed shape."""
+    ei, rho, L, n, tip = 0.39, 0.1, 0.3, 4, 0.08
+    pts = fem.consistent_points(ei, rho, L, n, keep_slope, tip)
+    lm = fem.consistent_link_mass(ei, rho, L, n, keep_slope, tip)
+    np.testing.assert_allclose((pts.across * pts.mass[:, None]).T @ pts.across, lm.quadratic,
+                               atol=1e-15)
+    np.testing.assert_allclose(pts.mass @ pts.across, lm.load, atol=1e-15)
+    np.testing.assert_allclose((pts.mass * pts.x) @ pts.across, lm.moment, atol=1e-15)
+    assert (pts.mass @ pts.x, pts.mass @ pts.x**2, pts.mass.sum()) == pytest.approx(
+        (lm.first, lm.second, lm.total), rel=1e-13)
+    np.testing.assert_allclose(pts.shortening[-1],
+                               fem.shortening_matrices(ei, L, n, keep_slope)[-1], atol=1e-12)
+    assert pts.x[-1] == L and np.all(np.diff(pts.x) > 0)

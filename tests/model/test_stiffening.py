@@ -14,6 +14,9 @@ VARIANTS = [{}, {"joint2_inertia": 1e-3}, {"joint2_inertia": 2e-4, "payload_iner
             {"payload_inertia": 1e-4}]
 
 
+MASSES = ["lumped", "consistent"]
+
+
 def stiff_arm(n=(3, 4), **kw):
     return FlexibleArm(ArmParameters(n_elements=n, geometric_stiffening=True, **kw))
 
@@ -24,12 +27,12 @@ def random_state(arm, rng, deflection=0.02, rate=3.0):
     return q, rate * rng.standard_normal(arm.n_q)
 
 
-def beam(n, stiffening=True):
+def beam(n, stiffening=True, mass="lumped"):
     """The spin-up benchmark's beam (10 m, EI = 14000 N m^2) on a negligible link 2."""
     return FlexibleArm(ArmParameters(
         length=(10.0, 0.1), flexural_rigidity=(14000.0, 1e-4),
         mass_per_length=(2766.67 * 4e-4, 1e-4), area=(4e-4, 1e-6), n_elements=(n, 1),
-        joint2_mass=0.0, payload_mass=0.0, geometric_stiffening=stiffening))
+        joint2_mass=0.0, payload_mass=0.0, geometric_stiffening=stiffening, mass=mass))
 
 
 def test_default_is_the_papers_model():
@@ -63,10 +66,11 @@ def test_shortening_of_the_static_shapes(keep_slope):
     assert np.all(np.diff(d) > 0)
 
 
+@pytest.mark.parametrize("mass", MASSES)
 @pytest.mark.parametrize("kw", VARIANTS)
-def test_velocity_terms_are_those_of_the_mass_matrix(kw):
+def test_velocity_terms_are_those_of_the_mass_matrix(kw, mass):
     """h = dM/dt dq - 1/2 dq' dM/dq dq: the model stays Lagrangian (so energy is conserved)."""
-    arm = stiff_arm(**kw)
+    arm = stiff_arm(mass=mass, **kw)
     q, dq = random_state(arm, np.random.default_rng(1))
     eps = 1e-6
     dM = np.stack([(arm.mass_matrix(q + eps * e) - arm.mass_matrix(q - eps * e)) / (2 * eps)
@@ -94,9 +98,10 @@ def test_compiled_kernel_matches_the_model(kw):
                                    atol=1e-13 * np.abs(h).max())
 
 
+@pytest.mark.parametrize("mass", MASSES)
 @pytest.mark.parametrize("kw", [{}, {"joint2_inertia": 1e-3, "payload_inertia": 1e-4}])
-def test_reduction_with_every_mode_is_the_full_model(kw):
-    arm = stiff_arm((3, 3), **kw)
+def test_reduction_with_every_mode_is_the_full_model(kw, mass):
+    arm = stiff_arm((3, 3), mass=mass, **kw)
     red = ReducedArm(arm, tuple(c.size for c in arm.link_coordinates))
     rng = np.random.default_rng(3)
     q, dq = random_state(arm, rng)
@@ -107,10 +112,11 @@ def test_reduction_with_every_mode_is_the_full_model(kw):
                                atol=1e-9 * np.abs(a).max())
 
 
+@pytest.mark.parametrize("mass", MASSES)
 @pytest.mark.parametrize("kw", [{}, {"joint2_inertia": 1e-3, "payload_inertia": 1e-4}])
 @pytest.mark.parametrize("modes", [(1, 1), (2, 3), None])
-def test_modal_kernel_matches_the_projection(kw, modes):
-    arm = stiff_arm((4, 3), **kw)
+def test_modal_kernel_matches_the_projection(kw, modes, mass):
+    arm = stiff_arm((4, 3), mass=mass, **kw)
     red = ReducedArm(arm, modes or tuple(c.size for c in arm.link_coordinates))
     P, dims = red.pack()
     rng = np.random.default_rng(6)
@@ -132,9 +138,10 @@ def test_mass_matrix_stays_positive_definite_at_large_curved_deflections():
         assert np.linalg.eigvalsh(arm.mass_matrix(q))[0] > 0
 
 
-def test_energy_conserved_while_spinning():
+@pytest.mark.parametrize("mass", MASSES)
+def test_energy_conserved_while_spinning(mass):
     """No torque, no damping: the hub spins, the link is bent; T + V stays put."""
-    arm = stiff_arm((3, 3))
+    arm = stiff_arm((3, 3), mass=mass)
     x0 = np.zeros(arm.n_x)
     x0[: arm.n] = 0.01 * arm.X1**2 / arm.l1**2
     x0[arm.n_q + arm.i_phi] = x0[arm.n_q + arm.i_beta] = 20.0  # rad/s
@@ -147,8 +154,10 @@ def test_energy_conserved_while_spinning():
     assert np.ptp(d) > 1e-2 * d.max() > 0
 
 
-def test_power_balance_with_torques():
-    arm = stiff_arm((2, 3), joint_damping=(0.01, 0.002), structural_damping=(1e-3, 2e-3))
+@pytest.mark.parametrize("mass", MASSES)
+def test_power_balance_with_torques(mass):
+    arm = stiff_arm((2, 3), joint_damping=(0.01, 0.002), structural_damping=(1e-3, 2e-3),
+                    mass=mass)
     rng = np.random.default_rng(4)
     q, dq = random_state(arm, rng, rate=5.0)
     x, tau, eps = np.concatenate((q, dq)), np.array([0.3, -0.07]), 1e-7
@@ -159,10 +168,11 @@ def test_power_balance_with_torques():
     assert dE == pytest.approx(expected, rel=1e-6, abs=1e-9)
 
 
+@pytest.mark.parametrize("mass", MASSES)
 @pytest.mark.parametrize("stiffening", [False, True])
-def test_spin_matrices_against_central_differences(stiffening):
+def test_spin_matrices_against_central_differences(stiffening, mass):
     arm = FlexibleArm(ArmParameters(n_elements=(3, 4), geometric_stiffening=stiffening,
-                                    joint2_inertia=1e-3, payload_inertia=1e-4))
+                                    joint2_inertia=1e-3, payload_inertia=1e-4, mass=mass))
     spin, phi, beta = 3.0, 0.2, 0.9
     Ks, Cs = arm.spin_matrices(spin, phi, beta)
     q0 = arm.pose_state(phi, beta)[: arm.n_q]
@@ -184,12 +194,13 @@ def test_spin_frequencies_without_stiffening_soften_as_sqrt_w1_sq_minus_spin_sq(
     np.testing.assert_allclose(w, np.sqrt(w0**2 - 9.0), rtol=1e-9)
 
 
-def test_spin_frequency_slope_is_the_southwell_coefficient():
+@pytest.mark.parametrize("mass, n, tol", [("lumped", 16, 3e-4), ("consistent", 8, 5e-5)])
+def test_spin_frequency_slope_is_the_southwell_coefficient(mass, n, tol):
     """d(w1^2)/d(spin^2) at rest is K_s - 1 of the in-plane mode; K_s = 1.1933 (uniform
-    cantilever, no hub radius): the lumped mesh converges to it."""
-    arm, spin = beam(16), 0.01
+    cantilever, no hub radius): both meshes converge to it, the consistent one faster."""
+    arm, spin = beam(n, mass=mass), 0.01
     w0, w = (2 * np.pi * arm.natural_frequencies(joints="locked", spin=s)[0] for s in (0, spin))
-    assert (w**2 - w0**2) / spin**2 + 1.0 == pytest.approx(1.1933, abs=3e-4)
+    assert (w**2 - w0**2) / spin**2 + 1.0 == pytest.approx(1.1933, abs=tol)
     with pytest.raises(ParameterError, match="locked"):
         arm.natural_frequencies(spin=1.0)
 

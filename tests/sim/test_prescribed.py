@@ -13,13 +13,13 @@ SAMPLES = {5.0: -0.431, 7.0: -0.527, 10.0: -0.337, 15.0: -3e-4, 20.0: -2e-3}
 PERIOD = 15.0  # s, the spin-up time T
 
 
-def beam(stiffening, n=10):
+def beam(stiffening, n=10, mass="lumped"):
     """The benchmark's beam (L = 10 m, E = 7e10 Pa, A = 4e-4 m^2, I = 2e-7 m^4, rho = 2766.67
     kg/m^3) clamped to the hub, with a negligible link 2 (1e-5 kg) left free."""
     return FlexibleArm(ArmParameters(
         length=(10.0, 0.1), flexural_rigidity=(7e10 * 2e-7, 1e-4),
         mass_per_length=(2766.67 * 4e-4, 1e-4), area=(4e-4, 1e-6), n_elements=(n, 1),
-        joint2_mass=0.0, payload_mass=0.0, geometric_stiffening=stiffening))
+        joint2_mass=0.0, payload_mass=0.0, geometric_stiffening=stiffening, mass=mass))
 
 
 def spin(arm, omega, t_final):
@@ -75,14 +75,19 @@ def test_compiled_drive_matches_the_numpy_model(stiffening, mass):
         np.testing.assert_allclose(q[:, i], [motion(t)[0] for t in run.t])
 
 
-def test_spin_up_with_stiffening_follows_the_geometrically_exact_models():
-    run = spin(beam(True), 6.0, 20.0)
+@pytest.mark.parametrize("mass, peak_tol, sample_tol", [("lumped", 0.05, 0.02),
+                                                        ("consistent", 0.005, 0.005)])
+def test_spin_up_with_stiffening_follows_the_geometrically_exact_models(mass, peak_tol,
+                                                                         sample_tol):
+    """Within the issue's 5 % and 2 %; consistent mass (8 elements) within 0.5 %: its
+    peak -0.5288 m against -0.529 m (lumped -0.533 m at 10)."""
+    run = spin(beam(True, 10 if mass == "lumped" else 8, mass), 6.0, 20.0)
     u = run.joint2_deflection
     k = int(np.argmax(np.abs(u)))
-    assert u[k] == pytest.approx(PEAK, rel=0.05)
+    assert u[k] == pytest.approx(PEAK, rel=peak_tol)
     assert run.t[k] == pytest.approx(T_PEAK, abs=0.05)
     for t, ref in SAMPLES.items():
-        assert abs(at(run, t) - ref) < 0.02 * abs(PEAK), t
+        assert abs(at(run, t) - ref) < sample_tol * abs(PEAK), t
     assert np.abs(u[run.t >= PERIOD]).max() < 0.02 * abs(PEAK)  # back toward zero after T
     assert not run.warnings
 
