@@ -767,6 +767,10 @@ class FlexibleArm(ArmBase):
     def node_positions(self, q: np.ndarray) -> np.ndarray:
         """Base-frame positions of every node in m.
 
+        With ``geometric_stiffening`` the nodes sit at their shortened abscissae
+        ``X - delta(q)`` (:meth:`foreshortening`), where the model's kinetic energy has
+        them; otherwise at ``X``, as in the paper.
+
         Returns
         -------
         ndarray, shape (..., n + m + 1, 2)
@@ -776,10 +780,15 @@ class FlexibleArm(ArmBase):
         n, m = self.n, self.m
         phi, beta = q[..., self.i_phi, None], q[..., self.i_beta, None]
         u1, u2 = q[..., :n], q[..., n : n + m]
-        x1 = np.cos(phi) * self.X1 - np.sin(phi) * u1
-        y1 = np.sin(phi) * self.X1 + np.cos(phi) * u1
-        x2 = np.cos(beta) * self.X2 - np.sin(beta) * u2 + x1[..., -1:]
-        y2 = np.sin(beta) * self.X2 + np.cos(beta) * u2 + y1[..., -1:]
+        X1, X2 = self.X1, self.X2
+        if self.shortening is not None:
+            (c1, c2) = self.link_coordinates
+            X1 = X1 - 0.5 * np.einsum("pij,...i,...j->...p", self._g1, q[..., c1], q[..., c1])
+            X2 = X2 - 0.5 * np.einsum("pij,...i,...j->...p", self._g2, q[..., c2], q[..., c2])
+        x1 = np.cos(phi) * X1 - np.sin(phi) * u1
+        y1 = np.sin(phi) * X1 + np.cos(phi) * u1
+        x2 = np.cos(beta) * X2 - np.sin(beta) * u2 + x1[..., -1:]
+        y2 = np.sin(beta) * X2 + np.cos(beta) * u2 + y1[..., -1:]
         zero = np.zeros(q.shape[:-1] + (1,))
         xs = np.concatenate((zero, x1, x2), axis=-1)
         ys = np.concatenate((zero, y1, y2), axis=-1)

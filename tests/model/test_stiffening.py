@@ -215,3 +215,26 @@ def test_linearisation_at_rest_is_unchanged_and_matches_central_differences():
     numeric = linearize_numeric(arm, arm.pose_state(0.3, -0.4), np.zeros(2),
                                 outputs=("phi", "tip_deflection"))
     np.testing.assert_allclose(numeric.A, closed.A, atol=1e-6 * np.abs(closed.A).max())
+
+
+@pytest.mark.parametrize("mass", MASSES)
+def test_node_positions_sit_at_the_shortened_abscissae(mass):
+    """With stiffening the reported nodes are where the kinetic energy has them; a bent link
+    1 then keeps its tip at the arc length: |p_n| = sqrt((l1 - delta)^2 + U_n^2)."""
+    arm = stiff_arm((4, 3), mass=mass)
+    rng = np.random.default_rng(8)
+    q, _ = random_state(arm, rng, deflection=0.03)
+    d1, d2 = arm.foreshortening(q)
+    pts = arm.node_positions(q)
+    r1 = np.hypot(arm.X1 - d1, q[: arm.n])
+    np.testing.assert_allclose(np.linalg.norm(pts[1 : arm.n + 1], axis=1), r1, rtol=1e-13)
+    rel = pts[arm.n + 1 :] - pts[arm.n]
+    np.testing.assert_allclose(np.linalg.norm(rel, axis=1),
+                               np.hypot(arm.X2 - d2, q[arm.n : arm.n + arm.m]), rtol=1e-13)
+    assert np.all(d1 > 0) and np.all(np.diff(d1) > 0)
+    # a batch of states gives the same as one at a time
+    Q = np.stack([q, 0.5 * q, -q])
+    np.testing.assert_allclose(arm.node_positions(Q)[1], arm.node_positions(0.5 * q), rtol=1e-14)
+    plain = FlexibleArm(arm.params.replace(geometric_stiffening=False))
+    np.testing.assert_allclose(np.linalg.norm(plain.node_positions(q)[arm.n]),
+                               np.hypot(arm.l1, q[arm.n - 1]), rtol=1e-13)
