@@ -317,6 +317,14 @@ def output_matrices(
         x0 = np.asarray(x0, dtype=float)
         phi, beta = x0[ip], x0[ib]
     us, u2m = x0[iu1], x0[iu2]  # deflections at joint 2 and at the tip
+    # with stiffening the tip sits at the shortened lengths l - delta(q) (node_positions)
+    l1, l2 = arm.l1, arm.l2
+    grad1, grad2 = np.zeros(nq), np.zeros(nq)
+    if getattr(arm, "shortening", None) is not None:
+        (c1, c2) = arm.link_coordinates
+        d1, d2 = arm.foreshortening(x0[:nq])
+        l1, l2 = l1 - d1[-1], l2 - d2[-1]
+        grad1[c1], grad2[c2] = arm._g1[-1] @ x0[c1], arm._g2[-1] @ x0[c2]
     index = {name: k for k, name in enumerate(arm.state_names)}
     C = np.zeros((len(outputs), nx))
     D = np.zeros((len(outputs), 2))
@@ -337,11 +345,13 @@ def output_matrices(
         elif name == "dgamma":
             C[r, nq:] = g
         elif name == "tip_x":  # tip = Q(phi) [l1, U1_n] + Q(beta) [l2, U2_m]
-            C[r, ip], C[r, iu1] = -arm.l1 * sp - cp * us, -sp
-            C[r, ib], C[r, iu2] = -arm.l2 * sb - cb * u2m, -sb
+            C[r, :nq] = -cp * grad1 - cb * grad2
+            C[r, ip], C[r, iu1] = -l1 * sp - cp * us, C[r, iu1] - sp
+            C[r, ib], C[r, iu2] = -l2 * sb - cb * u2m, C[r, iu2] - sb
         elif name == "tip_y":
-            C[r, ip], C[r, iu1] = arm.l1 * cp - sp * us, cp
-            C[r, ib], C[r, iu2] = arm.l2 * cb - sb * u2m, cb
+            C[r, :nq] = -sp * grad1 - sb * grad2
+            C[r, ip], C[r, iu1] = l1 * cp - sp * us, C[r, iu1] + cp
+            C[r, ib], C[r, iu2] = l2 * cb - sb * u2m, C[r, iu2] + cb
         elif name == "tip_deflection":  # U2_m + cos(beta - phi) U1_n
             sd = np.sin(beta - phi) * us
             C[r, iu2], C[r, iu1] = 1.0, np.cos(beta - phi)

@@ -238,3 +238,19 @@ def test_node_positions_sit_at_the_shortened_abscissae(mass):
     plain = FlexibleArm(arm.params.replace(geometric_stiffening=False))
     np.testing.assert_allclose(np.linalg.norm(plain.node_positions(q)[arm.n]),
                                np.hypot(arm.l1, q[arm.n - 1]), rtol=1e-13)
+
+
+@pytest.mark.parametrize("mass", MASSES)
+def test_tip_outputs_linearise_at_the_shortened_lengths_under_gravity(mass):
+    """Sagging under gravity, the tip sits at the shortened lengths: the closed-form tip_x
+    and tip_y rows follow the nonlinear outputs (central differences)."""
+    from flexctl.model.linearization import linearize
+
+    arm = stiff_arm((3, 3), mass=mass, gravity=9.81)
+    outs = ("tip_x", "tip_y", "tip_deflection")
+    sys = linearize(arm, 0.4, -0.3, outputs=outs)
+    op = sys.operating_point
+    assert np.abs(op.x0[: arm.n_flex]).max() > 1e-3  # a real sag, so the shortening counts
+    num = linearize_numeric(arm, op.x0, op.u0, outputs=outs)
+    np.testing.assert_allclose(sys.C, num.C, atol=1e-8)
+    np.testing.assert_allclose(op.y0[:2], arm.tip_position(op.x0[: arm.n_q]), rtol=1e-14)
