@@ -136,18 +136,22 @@ def sampled(rows, repeat, elements):
     arm4 = arm_of(4)
     tb, _ = timed(lambda: simulate_baseline(arm4, pd.kp, pd.kd, man, 1.5, **TOL), 1)
     notes = []
+    loose = dict(rtol=1e-4, atol=1e-7)  # what a looser error control buys (the tip near 1e-6)
     for damping in (1e-4, 0.0):
-        times = {"RK45": [], "Radau": []}
+        times = {"RK45": [], "Radau": [], "Radau, rtol 1e-4": []}
         for n in elements:
             arm = arm_of(n, structural_damping=(damping, damping))
             ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
             reps = 1 if n >= 32 else repeat
             for method in times:
-                t, r = timed(lambda arm=arm, m=method: fast.simulate_fast(
-                    arm, pd, man, 1.5, method=m, **TOL), reps)
+                tol, solver = (loose if "1e-4" in method else TOL), method.split(",")[0]
+                t, r = timed(lambda arm=arm, m=solver, tol=tol: fast.simulate_fast(
+                    arm, pd, man, 1.5, method=m, **tol), reps)
                 times[method].append(t)
-                rows.append((f"quintic, 1 ms sampled PD, damping {damping:g}", n,
-                             f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
+                label = (f"compiled {method}" if "1e-4" not in method
+                         else "compiled Radau at rtol 1e-4, atol 1e-7")
+                rows.append((f"quintic, 1 ms sampled PD, damping {damping:g}", n, label, t,
+                             tb / t, r.nfev, tip_error(arm, r.x, ref)))
         for method, t in times.items():
             notes.append(f"1 ms sampled PD, damping {damping:g}, {method}: wall time "
                          f"{elements[0]} -> {elements[-1]} elements grows x{t[-1] / t[0]:.2f}")
