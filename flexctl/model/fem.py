@@ -1,10 +1,12 @@
-"""Finite elements of one link: cubic Euler-Bernoulli beams with lumped masses.
+"""Finite elements of one link: cubic Euler-Bernoulli beams, lumped or consistent mass.
 
 Each link is a cantilever clamped at its root and discretised by ``n`` cubic
-(Hermite) elements. The nodal rotations carry no inertia (the masses are
-lumped at the nodes), so they are removed by static condensation. Link 1 keeps
-its tip slope ``s`` because the joint-2 reaction moment acts on it (the
-paper's eqs. 27-30).
+(Hermite) elements. The nodal rotations are removed by static condensation: with
+the paper's lumped masses they carry no inertia; with consistent mass
+(:func:`consistent_link_mass`) the field between the nodes is the one the
+condensation recovers, so the mass still reads the condensed coordinates only.
+Link 1 keeps its tip slope ``s`` because the joint-2 reaction moment acts on it
+(the paper's eqs. 27-30).
 """
 
 from __future__ import annotations
