@@ -4,8 +4,10 @@ A filter on the nonlinear arm moves states over one sample with the torque held:
 the unscented filter its ``2 n_x + 1`` sigma points, the extended filter its
 estimate, together with the Jacobian of the dynamics about it. :class:`ArmFlow`
 does both in compiled code on the model kernels of :mod:`flexctl.sim.fast`
-(``accel_full``), with the arithmetic of the NumPy reference path of
-:mod:`flexctl.design.estimation`, so the two agree to rounding:
+(``accel_full``; with consistent mass the dense kernel of
+:class:`~flexctl.model.reduction.ReducedArm` with every coordinate kept), with the
+arithmetic of the NumPy reference path of :mod:`flexctl.design.estimation`, so the two
+agree to rounding:
 
 - classical RK4 with ``substeps`` equal steps of ``h = T / substeps``,
 
@@ -28,7 +30,8 @@ from .. import kernels as _kernels
 from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import check_positive
-from .loop import accel_full, pack_arm
+from ..model.reduction import ReducedArm
+from .loop import _accel, pack_arm
 
 __all__ = ["ArmFlow"]
 
@@ -39,7 +42,7 @@ def _rhs(P, dims, x, tau, W, out):
     nq = x.size // 2
     for i in range(nq):
         out[i] = x[nq + i]
-    accel_full(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
+    _accel(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
 
 
 @njit(cache=True, nogil=True)
@@ -55,28 +58,28 @@ def rk4_batch(P, dims, X, tau, h, steps, Y):
     S = np.empty((11, nq))
     yq, yv, sq, sv = S[0], S[1], S[2], S[3]
     k1v, k2v, k3v, k4v, k2q, k3q, k4q = S[4], S[5], S[6], S[7], S[8], S[9], S[10]
-    W = np.empty(n)
+    W = np.empty(n + nq * nq)  # the dense (consistent-mass) kernel's mass matrix too
     for r in range(X.shape[0]):
         for i in range(nq):
             yq[i] = X[r, i]
             yv[i] = X[r, nq + i]
         for _ in range(steps):
-            accel_full(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
+            _accel(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
             for i in range(nq):
                 sq[i] = yq[i] + 0.5 * h * yv[i]
                 sv[i] = yv[i] + 0.5 * h * k1v[i]
                 k2q[i] = sv[i]
-            accel_full(P, dims, sq, sv, tau, W, k2v)
+            _accel(P, dims, sq, sv, tau, W, k2v)
             for i in range(nq):
                 sq[i] = yq[i] + 0.5 * h * k2q[i]
                 sv[i] = yv[i] + 0.5 * h * k2v[i]
                 k3q[i] = sv[i]
-            accel_full(P, dims, sq, sv, tau, W, k3v)
+            _accel(P, dims, sq, sv, tau, W, k3v)
             for i in range(nq):
                 sq[i] = yq[i] + h * k3q[i]
                 sv[i] = yv[i] + h * k3v[i]
                 k4q[i] = sv[i]
-            accel_full(P, dims, sq, sv, tau, W, k4v)
+            _accel(P, dims, sq, sv, tau, W, k4v)
             for i in range(nq):  # x + h/6 (k1 + 2 k2 + 2 k3 + k4)
                 yq[i] = yq[i] + (h / 6.0) * (yv[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i])
                 yv[i] = yv[i] + (h / 6.0) * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i])
@@ -89,7 +92,7 @@ def rk4_batch(P, dims, X, tau, h, steps, Y):
 def _jacobian(P, dims, x, tau, eps, A):
     """Central-difference ``A = df/dx`` (n_x, n_x) about ``(x, tau)``, as linearize_numeric."""
     n = x.size
-    z, fp, fm, W = x.copy(), np.empty(n), np.empty(n), np.empty(n)
+    z, fp, fm, W = x.copy(), np.empty(n), np.empty(n), np.empty(n + n * n)
     for k in range(n):
         hk = eps * max(1.0, abs(x[k]))
         z[k] = x[k] + hk
@@ -147,11 +150,18 @@ class ArmFlow:
         if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1:
             raise ParameterError(f"substeps must be an integer >= 1; got {s!r}")
         object.__setattr__(self, "substeps", int(s))
-        if self.arm.M1 is None:
-            raise ParameterError("the nonlinear estimators propagate lumped-mass arms only; "
-                                 "design the estimator on the arm with mass='lumped' (it "
-                                 "still runs on a consistent-mass plant)")
-        object.__setattr__(self, "_packed", pack_arm(self.arm))
+        if self.arm.M1 is None:  # consistent mass: the dense kernel, every coordinate kept
+            red = ReducedArm(self.arm, "nodes")
+            if not np.array_equal(red.T, np.eye(self.arm.n_q)):
+                raise ParameterError(
+                    "the nonlinear estimators propagate a consistent-mass arm only without "
+                    "tip slopes as coordinates (joint2_inertia = payload_inertia = 0); design "
+                    "the estimator on the arm with mass='lumped'")
+            P, dims = red.pack()
+            packed = (P, dims.astype(np.int32))  # int32: the dense kernel (loop._accel)
+        else:
+            packed = pack_arm(self.arm)
+        object.__setattr__(self, "_packed", packed)
 
     def propagate(self, X: np.ndarray, tau: np.ndarray, dt: float | None = None,
                   out: np.ndarray | None = None) -> np.ndarray:

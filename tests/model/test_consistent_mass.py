@@ -263,8 +263,34 @@ def test_consistent_mass_is_refused_where_it_is_not_built():
     arm = FlexibleArm(ArmParameters(mass="consistent"))
     with pytest.raises(ParameterError, match="lumped"):
         pack_arm(arm)
-    with pytest.raises(ParameterError, match="mass='lumped'"):
-        ArmFlow(arm, 1e-3, 2)
+    with pytest.raises(ParameterError, match="without tip slopes"):
+        ArmFlow(FlexibleArm(ArmParameters(mass="consistent", joint2_inertia=1e-5)), 1e-3, 2)
+
+
+def test_estimators_propagate_a_consistent_arm_in_compiled_code():
+    """ArmFlow (the EKF's and UKF's one-sample motion) runs the dense kernel: RK4 and the
+    central-difference Jacobian agree with the NumPy model to rounding."""
+    from flexctl.model.linearization import linearize_numeric
+    from flexctl.sim.propagation import ArmFlow
+
+    arm = FlexibleArm(ArmParameters(n_elements=(3, 3), mass="consistent", gravity=9.81,
+                                    structural_damping=1e-4))
+    flow = ArmFlow(arm, 1e-3, 4)
+    rng = np.random.default_rng(9)
+    q, dq = _state(arm, rng)
+    x, tau, h = np.concatenate((q, dq)), np.array([0.2, -0.05]), 1e-3 / 4
+    ref = x.copy()
+    for _ in range(4):  # classical RK4 on the NumPy model
+        k1 = arm.dynamics(0, ref, tau)
+        k2 = arm.dynamics(0, ref + 0.5 * h * k1, tau)
+        k3 = arm.dynamics(0, ref + 0.5 * h * k2, tau)
+        k4 = arm.dynamics(0, ref + h * k3, tau)
+        ref = ref + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(flow.propagate(x, tau), ref, rtol=0,
+                               atol=1e-12 * np.abs(ref).max())
+    A = flow.jacobian(x, tau)
+    np.testing.assert_allclose(A, linearize_numeric(arm, x, tau).A, rtol=0,
+                               atol=1e-6 * np.abs(A).max())
 
 
 def test_mass_round_trips_through_an_arm_file(tmp_path):
