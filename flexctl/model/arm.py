@@ -631,7 +631,7 @@ class FlexibleArm(ArmBase):
         g, (c1, c2), L2 = self.g, self.link_coordinates, self.link_mass[1]
         phi, beta = q[..., self.i_phi], q[..., self.i_beta]
         cp, sp, cb, sb = np.cos(phi), np.sin(phi), np.cos(beta), np.sin(beta)
-        S1, x1 = self._link1_gravity()
+        S1, x1 = self.link1_gravity()
         # y1(x) = sin(phi) x + cos(phi) w1(x); y2(x) = sin(beta) x + cos(beta) w2(x) + y1(l1)
         G[..., c1] = g * cp[..., None] * S1
         G[..., c2] = g * cb[..., None] * L2.load
@@ -639,11 +639,15 @@ class FlexibleArm(ArmBase):
         G[..., self.i_phi] = g * (cp * x1 - sp * (q[..., c1] @ S1))
         return G
 
-    def _link1_gravity(self) -> tuple[np.ndarray, float]:
-        """Link 1's gravity load vector (on its coordinates) and first moment, link 2 at its tip.
+    def link1_gravity(self) -> tuple[np.ndarray, float]:
+        """Link 1's gravity load vector and first moment, with link 2 carried at its tip.
 
-        ``integral rho1 w1 + Gamma U1_n = S . u1`` (kg) and ``integral rho1 x + Gamma l1``
-        (kg m).
+        Returns
+        -------
+        S : ndarray, shape (len(link_coordinates[0]),)
+            In kg (kg m on a slope): ``integral rho1 w1 + Gamma U1_n = S . u1``.
+        first : float
+            In kg m: ``integral rho1 x + Gamma l1``.
         """
         L1 = self.link_mass[0]
         S = L1.load.copy()
@@ -663,7 +667,7 @@ class FlexibleArm(ArmBase):
             return Kg
         ip, ib = self.i_phi, self.i_beta
         cp, sp, cb, sb = np.cos(q[ip]), np.sin(q[ip]), np.cos(q[ib]), np.sin(q[ib])
-        S1, x1 = self._link1_gravity()
+        S1, x1 = self.link1_gravity()
         Kg[c1, ip] = Kg[ip, c1] = -g * sp * S1
         Kg[c2, ib] = Kg[ib, c2] = -g * sb * L2.load
         Kg[ip, ip] = -g * (sp * x1 + cp * (S1 @ q[c1]))
@@ -737,7 +741,7 @@ class FlexibleArm(ArmBase):
         V = 0.5 * np.einsum("...i,ij,...j->...", q, self.stiffness_matrix, q)
         if self.g != 0.0:  # the integral of rho g y over both links (:meth:`gravity_forces`)
             (c1, c2), L2 = self.link_coordinates, self.link_mass[1]
-            S1, x1 = self._link1_gravity()
+            S1, x1 = self.link1_gravity()
             phi, beta = q[..., self.i_phi], q[..., self.i_beta]
             V = V + self.g * (np.sin(phi) * x1 + np.cos(phi) * (q[..., c1] @ S1)
                               + np.sin(beta) * L2.first + np.cos(beta) * (q[..., c2] @ L2.load))

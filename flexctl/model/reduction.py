@@ -316,7 +316,7 @@ class ReducedArm:
         P1 = F1[: a.n]
         t1 = F1[a.n] if a.i_s1 is not None else np.zeros(self.k1)
         t2 = F2[a.m] if a.i_s2 is not None else np.zeros(self.k2)
-        S1, sxt1 = a._link1_gravity()  # link 2 at link 1's tip
+        S1, sxt1 = a.link1_gravity()  # link 2 at link 1's tip
         e_n = np.zeros(F1.shape[0])
         e_n[a.n - 1] = 1.0
         head = [a.l1, a.Gamma, a.J1 + a.Jh2, a.J2 + a.Jp, L2.first, L2.second, L1.second]

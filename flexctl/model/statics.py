@@ -136,7 +136,7 @@ def gravity_basis(arm: ArmBase):
     if cached is not None:
         return cached
     nf, (c1, c2), L2 = arm.n_flex, arm.link_coordinates, arm.link_mass[1]
-    S1, x1 = arm._link1_gravity()
+    S1, x1 = arm.link1_gravity()
     rhs = np.zeros((nf, 3))
     rhs[c1, 0] = S1  # unit-gravity loads of link 1 (with link 2 at its tip)
     rhs[c2, 1] = L2.load

@@ -644,7 +644,7 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
     else:  # modes, or consistent mass: the dense kernel (every coordinate kept: "nodes")
         red = ReducedArm(arm, "nodes" if modes is None else modes)
         P, dims = red.pack()
-        dims = dims.astype(np.int32)  # int32: the modal kernel (see _accel)
+        dims = dims.astype(np.int32)  # int32: the modal kernel (see model_accel)
         y0 = red.reduce(x0)
         law = law.reduced(np.kron(np.eye(2), red.T))  # x = blockdiag(T, T) y
     LW, LS = law_arrays(law, arm, float(t_out[-1]))

@@ -33,6 +33,7 @@ from .linear import gravity_constants, gravity_state, rigid_arm_constants
 __all__ = [
     "FAIL_STEP", "FAIL_NONFINITE", "FAIL_STOPPED", "FAIL_BUDGET",
     "pack_arm", "velocity_terms", "solve_mass", "accelerations", "accel_full", "solve_full_kernel",
+    "model_accel",
     "measure", "law_torque", "law_state", "continuous_law", "rhs", "rms", "rhs_scratch",
     "ff_constants", "sag_constants", "rigid_feedforward", "LawArrays", "LawConstants",
     "ARM_PARTS",
@@ -836,10 +837,10 @@ def rhs(P, dims, t, z, nx, LW, LS, man, lim, hold, tau, S, W, dz):
                         dz[nx:])
     for i in range(nq):
         dz[i] = z[nq + i]
-    _accel(P, dims, z[:nq], z[nq:nx], tau, W, dz[nq:nx])
+    model_accel(P, dims, z[:nq], z[nq:nx], tau, W, dz[nq:nx])
 
 
-def _accel(P, dims, q, dq, tau, W, out):
+def model_accel(P, dims, q, dq, tau, W, out):
     """ddq of the full model (``dims`` int64, :func:`pack_arm`) or the modal one (int32).
 
     The kernel is chosen by the type of ``dims`` when the caller is compiled, so a
@@ -848,8 +849,8 @@ def _accel(P, dims, q, dq, tau, W, out):
     """
 
 
-@overload(_accel)
-def _accel_by_type(P, dims, q, dq, tau, W, out):
+@overload(model_accel)
+def model_accel_by_type(P, dims, q, dq, tau, W, out):
     if dims.dtype == types.int32:
         return lambda P, dims, q, dq, tau, W, out: accel_reduced(P, dims, q, dq, tau, W, out)
     return lambda P, dims, q, dq, tau, W, out: accel_full(P, dims, q, dq, tau, W, out)

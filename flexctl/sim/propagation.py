@@ -31,7 +31,7 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 from ..model.parameters import check_positive
 from ..model.reduction import ReducedArm
-from .loop import _accel, pack_arm
+from .loop import model_accel, pack_arm
 
 __all__ = ["ArmFlow"]
 
@@ -42,7 +42,7 @@ def _rhs(P, dims, x, tau, W, out):
     nq = x.size // 2
     for i in range(nq):
         out[i] = x[nq + i]
-    _accel(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
+    model_accel(P, dims, x[:nq], x[nq:], tau, W, out[nq:])
 
 
 @njit(cache=True, nogil=True)
@@ -64,22 +64,22 @@ def rk4_batch(P, dims, X, tau, h, steps, Y):
             yq[i] = X[r, i]
             yv[i] = X[r, nq + i]
         for _ in range(steps):
-            _accel(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
+            model_accel(P, dims, yq, yv, tau, W, k1v)  # k1 = (yv, k1v)
             for i in range(nq):
                 sq[i] = yq[i] + 0.5 * h * yv[i]
                 sv[i] = yv[i] + 0.5 * h * k1v[i]
                 k2q[i] = sv[i]
-            _accel(P, dims, sq, sv, tau, W, k2v)
+            model_accel(P, dims, sq, sv, tau, W, k2v)
             for i in range(nq):
                 sq[i] = yq[i] + 0.5 * h * k2q[i]
                 sv[i] = yv[i] + 0.5 * h * k2v[i]
                 k3q[i] = sv[i]
-            _accel(P, dims, sq, sv, tau, W, k3v)
+            model_accel(P, dims, sq, sv, tau, W, k3v)
             for i in range(nq):
                 sq[i] = yq[i] + h * k3q[i]
                 sv[i] = yv[i] + h * k3v[i]
                 k4q[i] = sv[i]
-            _accel(P, dims, sq, sv, tau, W, k4v)
+            model_accel(P, dims, sq, sv, tau, W, k4v)
             for i in range(nq):  # x + h/6 (k1 + 2 k2 + 2 k3 + k4)
                 yq[i] = yq[i] + (h / 6.0) * (yv[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i])
                 yv[i] = yv[i] + (h / 6.0) * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i])
@@ -158,7 +158,7 @@ class ArmFlow:
                     "tip slopes as coordinates (joint2_inertia = payload_inertia = 0); design "
                     "the estimator on the arm with mass='lumped'")
             P, dims = red.pack()
-            packed = (P, dims.astype(np.int32))  # int32: the dense kernel (loop._accel)
+            packed = (P, dims.astype(np.int32))  # int32: the dense kernel (loop.model_accel)
         else:
             packed = pack_arm(self.arm)
         object.__setattr__(self, "_packed", packed)
