@@ -297,20 +297,20 @@ class FlexibleArm(ArmBase):
 
         Parameters
         ----------
-        q : ndarray, shape (n_q,)
+        q : ndarray, shape (..., n_q)
 
         Returns
         -------
-        delta1 : ndarray, shape (n,)
-        delta2 : ndarray, shape (m,)
+        delta1 : ndarray, shape (..., n)
+        delta2 : ndarray, shape (..., m)
         """
-        if self.shortening is None:
-            return np.zeros(self.n), np.zeros(self.m)
         q = np.asarray(q, dtype=float)
+        if self.shortening is None:
+            return np.zeros(q.shape[:-1] + (self.n,)), np.zeros(q.shape[:-1] + (self.m,))
         (c1, c2) = self.link_coordinates
-        u1, u2 = q[c1], q[c2]
-        return (0.5 * np.einsum("pij,i,j->p", self._g1, u1, u1),
-                0.5 * np.einsum("pij,i,j->p", self._g2, u2, u2))
+        u1, u2 = q[..., c1], q[..., c2]
+        return (0.5 * np.einsum("pij,...i,...j->...p", self._g1, u1, u1),
+                0.5 * np.einsum("pij,...i,...j->...p", self._g2, u2, u2))
 
     def _lengths(self, q: np.ndarray):
         """Abscissae of the mass points (the nodes when lumped) along each link and link 1's
@@ -784,11 +784,8 @@ class FlexibleArm(ArmBase):
         n, m = self.n, self.m
         phi, beta = q[..., self.i_phi, None], q[..., self.i_beta, None]
         u1, u2 = q[..., :n], q[..., n : n + m]
-        X1, X2 = self.X1, self.X2
-        if self.shortening is not None:
-            (c1, c2) = self.link_coordinates
-            X1 = X1 - 0.5 * np.einsum("pij,...i,...j->...p", self._g1, q[..., c1], q[..., c1])
-            X2 = X2 - 0.5 * np.einsum("pij,...i,...j->...p", self._g2, q[..., c2], q[..., c2])
+        d1, d2 = self.foreshortening(q)  # zero without stiffening
+        X1, X2 = self.X1 - d1, self.X2 - d2
         x1 = np.cos(phi) * X1 - np.sin(phi) * u1
         y1 = np.sin(phi) * X1 + np.cos(phi) * u1
         x2 = np.cos(beta) * X2 - np.sin(beta) * u2 + x1[..., -1:]

@@ -129,7 +129,6 @@ def test_consistent_arm_conserves_energy_and_balances_power():
     E = arm.energy(sol.y.T)
     assert np.ptp(E) < 1e-8 * np.abs(E).max()
     # with torques: dE/dt = tau1 dphi + tau2 dgamma at every state
-    rng = np.random.default_rng(5)
     tau = np.array([0.2, -0.05])
     for x in sol.y.T[::40]:
         dx = arm.dynamics(0.0, x, tau)
@@ -137,7 +136,6 @@ def test_consistent_arm_conserves_energy_and_balances_power():
         dE = (arm.energy(x + eps * dx) - arm.energy(x - eps * dx)) / (2 * eps)
         power = tau @ (arm.input_matrix.T @ x[arm.n_q :])
         assert dE == pytest.approx(power, rel=1e-6, abs=1e-9)
-    assert rng is not None
 
 
 @pytest.mark.parametrize("tip", [(0.15, 2e-3), (0.0, 0.0), (0.15, 0.0)])
