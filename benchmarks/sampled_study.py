@@ -1,0 +1,214 @@
+"""Two ways to cut the cost of a sampled law on a fine mesh, measured against a converged run.
+
+A 1 ms sampled joint PD on the 1 s quintic (1.5 s) costs Radau 24 steps per sample at 32
+elements per link: after every torque jump the error control follows the elastic transient
+(overdamped modes that decay in about the damping constant, 0.1 ms; undamped modes that ring).
+This script measures two remedies outside the library, so that their numbers can be reproduced:
+
+``exponential``
+    Krogstad's fourth-order exponential Runge-Kutta method (ETDRK4) on ``x' = L x + g(x)``,
+    one step per sample, with ``L`` the Jacobian of the held-torque plant at the state of every
+    ``N``-th sample and ``g = f - L x``. The stiff linear part is then integrated exactly,
+    whatever the transient. The phi functions are computed exactly, from the exponential of the
+    block matrix ``[[hL, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0]`` (scipy's ``expm``). From an
+    eigendecomposition of ``L`` (``--phi eig``) they are not accurate enough once ``L`` is
+    a few samples old, likely because the overdamped pairs near critical damping make the
+    eigenvectors ill-conditioned.
+``velocity-atol``
+    Radau (``solve_ivp``, one solve per sample, the Jacobian of the first sample) with the
+    absolute tolerance of the velocities scaled by a factor, the positions' left at 1e-9.
+
+The error is the largest tip-position difference from the compiled RK45 run at rtol 1e-11,
+atol 1e-14, over the peak tip deflection (as in ``benchmarks/run.py``). The cost column of
+``exponential`` is what one refresh of ``L`` costs (forward-difference Jacobian and the four
+phi functions at the two step sizes), here in NumPy and SciPy.
+
+Usage::
+
+    python benchmarks/sampled_study.py                       # both, 4 / 8 / 16 elements
+    python benchmarks/sampled_study.py --study exponential --elements 4 16 --every 5 20
+    python benchmarks/sampled_study.py --cost --elements 16 32   # one refresh of L, timed
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import flexctl  # noqa: E402
+from flexctl.sim import fast, loop  # noqa: E402
+
+TS, T_FINAL = 1e-3, 1.5
+TIGHT = dict(rtol=1e-11, atol=1e-14)
+
+
+class Plant:
+    """The held-torque plant x' = f(x, tau) of ``arm`` (compiled accelerations) and its Jacobian."""
+
+    def __init__(self, arm: flexctl.FlexibleArm):
+        self.arm, (self.P, self.dims) = arm, loop.pack_arm(arm)
+        self.nq = arm.n_q
+        self.W, self.acc = np.empty(self.nq), np.empty(self.nq)
+
+    def f(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        nq = self.nq
+        loop.accel_full(self.P, self.dims, x[:nq], x[nq:], tau, self.W, self.acc)
+        return np.concatenate((x[nq:], self.acc))
+
+    def jacobian(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        f0, J = self.f(x, tau), np.empty((x.size, x.size))
+        for j in range(x.size):
+            d = np.sqrt(np.finfo(float).eps) * max(abs(x[j]), 1.0)
+            xp = x.copy()
+            xp[j] += d
+            J[:, j] = (self.f(xp, tau) - f0) / d
+        return J
+
+
+def phi_functions(L: np.ndarray, h: float) -> list[np.ndarray]:
+    """phi_0 .. phi_3 of h L, exactly (the exponential of a block matrix)."""
+    n = L.shape[0]
+    B = np.zeros((4 * n, 4 * n))
+    B[:n, :n] = h * L
+    for k in range(3):
+        B[k * n:(k + 1) * n, (k + 1) * n:(k + 2) * n] = np.eye(n)
+    E = scipy.linalg.expm(B)
+    return [E[:n, k * n:(k + 1) * n] for k in range(4)]
+
+
+def phi_functions_eig(L: np.ndarray, h: float) -> list[np.ndarray]:
+    """phi_0 .. phi_3 of h L from the eigendecomposition of L (inaccurate here: see above)."""
+    lam, V = np.linalg.eig(L)
+    Vi, z = np.linalg.inv(V), h * lam
+    small = np.abs(z) < 1e-2
+    out = []
+    for k in range(4):
+        p = np.empty_like(z)
+        p[small] = sum(z[small] ** j / math.factorial(j + k) for j in range(12))
+        zb = z[~small]
+        p[~small] = (np.exp(zb) - sum(zb**j / math.factorial(j) for j in range(k))) / zb**k
+        out.append(np.real(V @ (p[:, None] * Vi)))
+    return out
+
+
+PHI = {"expm": phi_functions, "eig": phi_functions_eig}
+
+
+def reference(arm, pd, man):
+    return fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="RK45", **TIGHT)
+
+
+def tip_error(arm, X, ref) -> float:
+    tip = arm.tip_position(X[:, : arm.n_q])
+    return float(np.linalg.norm(tip - ref.tip, axis=1).max() / np.abs(ref.tip_deflection).max())
+
+
+def exponential(arm, pd, man, ref, every: int, phi: str = "expm") -> tuple[float, float]:
+    """ETDRK4, one step per sample, L refreshed every ``every`` samples: (tip error, s/refresh)."""
+    plant, h, x = Plant(arm), TS, ref.x[0].copy()
+    X, cost, n_ref = [x.copy()], 0.0, 0
+    for k in range(round(T_FINAL / TS)):
+        t = k * TS
+        tau = pd.output(arm, t, None, x, man(t))
+        if k % every == 0:
+            c0 = time.perf_counter()
+            L = plant.jacobian(x, tau)
+            E, P1, P2, P3 = PHI[phi](L, h)
+            Eh, P1h, P2h, _ = PHI[phi](L, h / 2)
+            cost, n_ref = cost + time.perf_counter() - c0, n_ref + 1
+
+        def g(y, tau=tau, L=L):
+            return plant.f(y, tau) - L @ y
+
+        Nu = g(x)
+        a = Eh @ x + h / 2 * P1h @ Nu
+        Na = g(a)
+        b = a + h * P2h @ (Na - Nu)
+        Nb = g(b)
+        c = E @ x + h * P1 @ Nu + 2 * h * P2 @ (Nb - Nu)
+        Nc = g(c)
+        x = E @ x + h * ((P1 - 3 * P2 + 4 * P3) @ Nu + (2 * P2 - 4 * P3) @ (Na + Nb)
+                         + (4 * P3 - P2) @ Nc)
+        X.append(x.copy())
+    return tip_error(arm, np.array(X), ref), cost / n_ref
+
+
+def velocity_atol(arm, pd, man, ref, scale: float) -> tuple[float, float]:
+    """Radau per sample with the velocities' atol scaled: (tip error, steps per sample)."""
+    plant, x, nq = Plant(arm), ref.x[0].copy(), arm.n_q
+    atol = np.full(x.size, 1e-9)
+    atol[nq:] *= scale
+    J = plant.jacobian(x, np.zeros(2))
+    X, steps, n = [x.copy()], 0, round(T_FINAL / TS)
+    for k in range(n):
+        t = k * TS
+        tau = pd.output(arm, t, None, x, man(t))
+        sol = scipy.integrate.solve_ivp(lambda t, y, tau=tau: plant.f(y, tau), (t, t + TS), x,
+                                        method="Radau", rtol=1e-6, atol=atol,
+                                        jac=lambda t, y: J)
+        x = sol.y[:, -1]
+        X.append(x.copy())
+        steps += sol.t.size - 1
+    return tip_error(arm, np.array(X), ref), steps / n
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--study", choices=("exponential", "velocity-atol", "both"), default="both")
+    ap.add_argument("--elements", type=int, nargs="+", default=[4, 8, 16])
+    ap.add_argument("--every", type=int, nargs="+", default=[5, 20, 100],
+                    help="exponential: refresh L every N samples")
+    ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 100.0, 1000.0],
+                    help="velocity-atol: factors on the velocities' atol")
+    ap.add_argument("--damping", type=float, nargs="+", default=[1e-4, 0.0])
+    ap.add_argument("--phi", choices=tuple(PHI), default="expm",
+                    help="exponential: phi functions by the block exponential or by eig(L)")
+    ap.add_argument("--cost", action="store_true",
+                    help="only time one refresh of L (Jacobian, phi functions) per mesh")
+    a = ap.parse_args(argv)
+    if a.cost:
+        for n in a.elements:
+            arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=n))
+            plant, x = Plant(arm), np.zeros(2 * arm.n_q)
+            plant.jacobian(x, np.zeros(2))  # compiles the kernel
+            t0 = time.perf_counter()
+            L = plant.jacobian(x, np.zeros(2))
+            t1 = time.perf_counter()
+            phi_functions(L, TS)
+            phi_functions(L, TS / 2)
+            t2 = time.perf_counter()
+            print(f"refresh of L at {n}+{n} ({x.size} states): Jacobian {(t1 - t0) * 1e3:.1f} ms, "
+                  f"phi functions at two step sizes {(t2 - t1) * 1e3:.0f} ms", flush=True)
+        return 0
+    pd, man = flexctl.PD(sample_time=TS), flexctl.Maneuver(profile="quintic", duration=1.0)
+    for n in a.elements:
+        for damping in a.damping:
+            arm = flexctl.FlexibleArm(flexctl.ArmParameters(
+                n_elements=n, structural_damping=(damping, damping)))
+            ref = reference(arm, pd, man)
+            if a.study in ("exponential", "both"):
+                for every in a.every:
+                    err, cost = exponential(arm, pd, man, ref, every, a.phi)
+                    print(f"exponential ({a.phi}) {n:2d}+{n:<2d} damping {damping:g}: L every "
+                          f"{every:3d} samples, tip error {err:.2e}, "
+                          f"{cost * 1e3:.1f} ms per refresh", flush=True)
+            if a.study in ("velocity-atol", "both") and damping > 0.0:
+                for scale in a.scales:
+                    err, steps = velocity_atol(arm, pd, man, ref, scale)
+                    print(f"velocity-atol {n:2d}+{n:<2d} damping {damping:g}: velocity atol "
+                          f"x{scale:g}, tip error {err:.2e}, {steps:.1f} steps per sample",
+                          flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
