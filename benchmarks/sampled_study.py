@@ -20,7 +20,7 @@ This script measures two remedies outside the library, so that their numbers can
 
 The error is the largest tip-position difference from the compiled RK45 run at rtol 1e-11,
 atol 1e-14, over the peak tip deflection (as in ``benchmarks/run.py``). The cost column of
-``exponential`` is what one refresh of ``L`` costs (forward-difference Jacobian and the four
+``exponential`` is what one refresh of ``L`` costs (the compiled Jacobian and the four
 phi functions at the two step sizes), here in NumPy and SciPy.
 
 Usage::
@@ -46,32 +46,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import flexctl  # noqa: E402
 from flexctl.sim import fast, loop  # noqa: E402
+from flexctl.sim.propagation import ArmFlow  # noqa: E402
 
 TS, T_FINAL = 1e-3, 1.5
 TIGHT = dict(rtol=1e-11, atol=1e-14)
 
 
 class Plant:
-    """The held-torque plant x' = f(x, tau) of ``arm`` (compiled accelerations) and its Jacobian."""
+    """The held-torque plant x' = f(x, tau) of ``arm`` (compiled accelerations) and its Jacobian
+    (central differences in compiled code, :meth:`flexctl.sim.propagation.ArmFlow.jacobian`)."""
 
     def __init__(self, arm: flexctl.FlexibleArm):
         self.arm, (self.P, self.dims) = arm, loop.pack_arm(arm)
         self.nq = arm.n_q
         self.W, self.acc = np.empty(self.nq), np.empty(self.nq)
+        self.jacobian = ArmFlow(arm, TS, 1).jacobian
 
     def f(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         nq = self.nq
         loop.accel_full(self.P, self.dims, x[:nq], x[nq:], tau, self.W, self.acc)
         return np.concatenate((x[nq:], self.acc))
-
-    def jacobian(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        f0, J = self.f(x, tau), np.empty((x.size, x.size))
-        for j in range(x.size):
-            d = np.sqrt(np.finfo(float).eps) * max(abs(x[j]), 1.0)
-            xp = x.copy()
-            xp[j] += d
-            J[:, j] = (self.f(xp, tau) - f0) / d
-        return J
 
 
 def phi_functions(L: np.ndarray, h: float) -> list[np.ndarray]:

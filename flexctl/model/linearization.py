@@ -324,7 +324,9 @@ def output_matrices(
         (c1, c2) = arm.link_coordinates
         d1, d2 = arm.foreshortening(x0[:nq])
         l1, l2 = l1 - d1[-1], l2 - d2[-1]
-        grad1[c1], grad2[c2] = arm._g1[-1] @ x0[c1], arm._g2[-1] @ x0[c2]
+        # d(delta_tip)/du = G_tip u; the tip is each link's last mass point
+        (P1, P2) = arm.mass_points
+        grad1[c1], grad2[c2] = P1.shortening[-1] @ x0[c1], P2.shortening[-1] @ x0[c2]
     index = {name: k for k, name in enumerate(arm.state_names)}
     C = np.zeros((len(outputs), nx))
     D = np.zeros((len(outputs), 2))

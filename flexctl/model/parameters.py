@@ -206,9 +206,10 @@ class ArmParameters:
         the paper's): point masses at the nodes, frequencies converging as
         ``1/n^2``. ``"consistent"``: the mass of the cubic deflection field
         between the nodes (``docs/modelling.md``), frequencies converging as
-        ``1/n^4`` (8 elements come within 1e-4 of the continuum's lowest
-        frequencies). It costs a dense mass solve per step (O((n + m)^3)
-        instead of O(n + m)); not combined with ``geometric_stiffening``.
+        ``1/n^4`` (at 8 elements a link's first clamped frequency is within 1e-5
+        of the continuum's, its first two within 1e-4 with a tip mass). It costs a
+        dense mass solve per step (O((n + m)^3) instead of O(n + m)); it combines
+        with ``geometric_stiffening``.
 
     Examples
     --------

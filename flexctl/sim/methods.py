@@ -54,12 +54,8 @@ def highest_frequency(arm: FlexibleArm) -> float:
     """
     top = 0.0
     for K, L, n in zip(arm.link_stiffness, arm.link_mass, (arm.n, arm.m)):
-        if arm.M1 is not None:  # lumped: diagonal, so the scaled K's top eigenvalue
-            d = 1.0 / np.sqrt(np.diag(L.quadratic)[:n])
-            top = max(top, float(np.linalg.eigvalsh(d[:, None] * K[:n, :n] * d[None, :])[-1]))
-        else:
-            top = max(top, float(scipy.linalg.eigh(K[:n, :n], L.quadratic[:n, :n],
-                                                   eigvals_only=True)[-1]))
+        top = max(top, float(scipy.linalg.eigh(K[:n, :n], L.quadratic[:n, :n], eigvals_only=True,
+                                               subset_by_index=(n - 1, n - 1))[0]))
     return float(np.sqrt(top))
 
 
