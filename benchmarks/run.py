@@ -131,30 +131,38 @@ def scaling(rows, repeat, elements):
 def sampled(rows, repeat, elements):
     """A 1 ms sampled joint PD (zero-order hold) on the quintic at growing element counts,
     structural damping 1e-4 and none: RK45 against Radau (its step sizes on a ladder of the
-    sample time, factorisations kept across samples)."""
+    sample time, factorisations kept across samples, the torque steps' transients split off
+    in closed form) and Radau without the split (``implicit.SPLIT_SAMPLED = False``)."""
+    from flexctl.sim import implicit
+
     pd, man = flexctl.PD(sample_time=1e-3), flexctl.Maneuver(profile="quintic", duration=1.0)
     arm4 = arm_of(4)
     tb, _ = timed(lambda: simulate_baseline(arm4, pd.kp, pd.kd, man, 1.5, **TOL), 1)
     notes = []
-    loose = dict(rtol=1e-4, atol=1e-7)  # what a looser error control buys (the tip near 1e-6)
     for damping in (1e-4, 0.0):
-        times = {"RK45": [], "Radau": [], "Radau, rtol 1e-4": []}
+        times = {"RK45": [], "Radau": [], "Radau, transients not split": []}
         for n in elements:
             arm = arm_of(n, structural_damping=(damping, damping))
             ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
             reps = 1 if n >= 32 else repeat
             for method in times:
-                tol, solver = (loose if "1e-4" in method else TOL), method.split(",")[0]
-                t, r = timed(lambda arm=arm, m=solver, tol=tol: fast.simulate_fast(
-                    arm, pd, man, 1.5, method=m, **tol), reps)
+                implicit.SPLIT_SAMPLED = "not split" not in method
+                solver = method.split(",")[0]
+                try:
+                    t, r = timed(lambda arm=arm, m=solver: fast.simulate_fast(
+                        arm, pd, man, 1.5, method=m, **TOL), reps)
+                finally:
+                    implicit.SPLIT_SAMPLED = True
                 times[method].append(t)
-                label = (f"compiled {method}" if "1e-4" not in method
-                         else "compiled Radau at rtol 1e-4, atol 1e-7")
-                rows.append((f"quintic, 1 ms sampled PD, damping {damping:g}", n, label, t,
-                             tb / t, r.nfev, tip_error(arm, r.x, ref)))
+                rows.append((f"quintic, 1 ms sampled PD, damping {damping:g}", n,
+                             f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
         for method, t in times.items():
             notes.append(f"1 ms sampled PD, damping {damping:g}, {method}: wall time "
                          f"{elements[0]} -> {elements[-1]} elements grows x{t[-1] / t[0]:.2f}")
+        auto = [min(a, b) for a, b in zip(times["RK45"], times["Radau"])]
+        notes.append(f"1 ms sampled PD, damping {damping:g}, the faster of the two at each "
+                     f"size: {elements[0]} -> {elements[-1]} elements grows "
+                     f"x{auto[-1] / auto[0]:.2f}")
     return notes
 
 

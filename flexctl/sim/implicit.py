@@ -10,8 +10,16 @@ same simplified Newton iteration on the transformed stage equations, the same
 error estimate, step-size control, Jacobian and factorisation reuse, and cubic
 dense output onto the output grid.
 
-A sampled law (torque held between samples, ``hold``) departs from that in the
-step sizes alone: they are taken from the ladder ``span / m`` of the sample
+A sampled law (torque held between samples, ``hold``) departs from that in two ways.
+The first is the state it integrates: each torque step sets the elastic modes ringing
+(or, damped, creeping towards their new deflection in about the damping constant), and
+an error control that follows those transients takes tens of steps a sample on a fine
+mesh. Their linear part is therefore split off in closed form, from an eigen-
+decomposition of the held-torque plant's Jacobian, and the integrator carries only
+what is left (:func:`radau_interval`); the decomposition is rebuilt as the arm moves
+away from it. The split is exact whatever the model (the model decides only how smooth
+the rest is), so the solution is the same to the tolerance. The second is the step
+sizes: they are taken from the ladder ``span / m`` of the sample
 interval (m = 1, 2, 3, 4, 6, 8, 12, ...: powers of two and three times them),
 each step aligned to a multiple of its own size, and up to
 :data:`LU_SLOTS` pairs of factorisations are kept, one per size, for as long as
@@ -53,7 +61,8 @@ from .. import kernels as _kernels
 from . import loop
 
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
-           "LU_SLOTS"]
+           "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
+           "SPLIT_SLOWEST", "SPLIT_CONDITION", "counters"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
 _S6 = 6.0**0.5
@@ -83,10 +92,31 @@ _EPS = np.finfo(float).eps
 # _H_FIRST: the size the first accepted step of the last sampled interval proposed)
 (_H, _H_OLD, _ERR_OLD, _CURRENT_JAC, _HAVE_J, _NFAIL, _NLU, _NJEV, _NSTEP, _NREJ,
  _H_FIRST) = range(11)
+# the transient split of a sampled law (:func:`_transient_model`): off (0), rebuilt when
+# due (-1) or every N samples (N), the number of modes kept (-1: none built yet), builds so
+# far, the steps per sample just after the last build, the excess steps since
+(_SPLIT, _NMODE, _NMODEL, _SBASE, _SEXCESS) = range(11, 16)
 #: factor pairs kept per Jacobian (a sampled law's steps take a few sizes of a ladder)
 LU_SLOTS = 16
 _KEYS = 16  # st[_KEYS + s]: the step size slot s was factorised at (-1: empty)
 _USED = _KEYS + LU_SLOTS  # st[_USED + s]: when slot s was last used (in factorisations)
+_SINCE = _USED + LU_SLOTS  # samples since the last build of the transient model
+_SWANT = _SINCE + 1  # 1: the transient model is to be rebuilt at the next sample
+_BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
+#: what a build of the split's modal model is taken to cost, in steps per state (an
+#: eigendecomposition of the plant's Jacobian against a step's solves: 8 ms against 60 us
+#: at 32 + 32 elements, 132 states)
+SPLIT_REBUILD_COST = 1.0
+#: whether a sampled law's Radau run splits off the torque steps' transients (see
+#: :func:`radau_interval`); ``False`` integrates them with the rest
+SPLIT_SAMPLED = True
+#: rebuild the split's modal model every this many samples (0: when due)
+SPLIT_REBUILD_EVERY = 0
+#: modes slower than this many per sample interval stay in the integrated part
+SPLIT_SLOWEST = 0.2
+#: a mode is left out of the split when its share of the torque's input vector exceeds
+#: this many times the vector itself (an ill-conditioned, nearly defective pair)
+SPLIT_CONDITION = 1e6
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -214,15 +244,171 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 
 
 @njit(cache=True)
-def workspace(ny, nq):
-    """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates."""
+def workspace(ny, nq, split, rebuild_every):
+    """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates.
+
+    ``split`` turns on the transient split of a sampled law (see :func:`radau_interval`),
+    its modal model rebuilt every ``rebuild_every`` samples (0: when due, see
+    :func:`_rebuild_when_due`);
+    the last five arrays hold its modal model: the kept modes' weighted eigenvectors
+    (real and imaginary parts, one row each), their eigenvalues, their shares of the two
+    torques' input vectors, their amplitudes at the current sample and the torque of the
+    last sample.
+    """
     nr = ny - nq
-    st = np.zeros(_KEYS + 2 * LU_SLOTS)
+    st = np.zeros(_SWANT + 1)
     st[_H] = -1.0
     st[_KEYS:_USED] = -1.0
+    st[_SPLIT] = (float(rebuild_every) if rebuild_every > 0 else -1.0) if split else 0.0
+    st[_NMODE] = -1.0
+    nm = ny if split else 0
     return (np.zeros((nr, ny)), np.zeros((LU_SLOTS, nr, nr)),
             np.zeros((LU_SLOTS, nr, nr), np.complex128),
-            np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st)
+            np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st,
+            np.zeros((nm, ny)), np.zeros((nm, ny)), np.zeros(nm, np.complex128),
+            np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(2),
+            np.zeros((nr if split else 0, ny)))
+
+
+def counters(ws) -> dict[str, int]:
+    """What a Radau run did, from its workspace: steps, rejections, Jacobians,
+    factorisations, Newton failures and builds of the transient model."""
+    st = ws[5]
+    return {"steps": int(st[_NSTEP]), "rejected": int(st[_NREJ]), "jacobians": int(st[_NJEV]),
+            "factorisations": int(st[_NLU]), "newton_failures": int(st[_NFAIL]),
+            "transient_models": int(st[_NMODEL]),
+            "modes": int(st[_NMODE])}
+
+
+@njit(cache=True)
+def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, Mi, lam_k,
+                     Bt, eta, D, ftmp, lam_min):
+    """The modal model of the held-torque plant's fast transients at (t, y); (modes, nfev).
+
+    The plant's Jacobian ``L`` (its acceleration rows from ``Jb``) is diagonalised,
+    ``L V = V diag(lam)``, and the torques' input vectors ``b_j = d f / d tau_j`` (forward
+    differences) are resolved on its eigenvectors, ``V^-1 b_j``. Kept are the modes
+    faster than ``lam_min`` (1/s), stable, with a bounded share of the input (see
+    :data:`SPLIT_CONDITION`); of a complex pair one, with weight 2 (their sum is twice
+    the real part of either). Row k of ``Mr``, ``Mi`` holds the weighted real and
+    imaginary parts of kept mode k's eigenvector; ``eta[k]`` its amplitude in the
+    transient ``D`` (ny,) that the last model split off, resolved on the new eigenvectors.
+    """
+    ny, nq = y.size, nx // 2
+    L = np.zeros((ny, ny), np.complex128)
+    for i in range(nq):
+        L[i, nq + i] = 1.0
+    for k in range(ny - nq):
+        for j in range(ny):
+            L[nq + k, j] = Jb[k, j]
+    Bm = np.zeros((ny, 2), np.complex128)
+    bmax = 0.0
+    for j in range(2):
+        tj = tau[j]
+        tau[j] = tj + math.sqrt(_EPS) * max(abs(tj), 1.0)
+        d = tau[j] - tj
+        loop.rhs(P, dims, t, y, nx, LW, LS, man, lim, True, tau, S, W, ftmp)
+        tau[j] = tj
+        for i in range(ny):
+            Bm[i, j] = (ftmp[i] - f[i]) / d
+            bmax = max(bmax, abs(Bm[i, j]))
+    for i in range(ny):
+        for j in range(ny):
+            if not math.isfinite(L[i, j].real):
+                return 0, 2
+    lam, V = np.linalg.eig(L)
+    LU, piv = V.copy(), np.zeros(ny, np.int64)
+    if not _lu_factor(LU, piv) or bmax == 0.0:
+        return 0, 2
+    X0, X1, Xd = Bm[:, 0].copy(), Bm[:, 1].copy(), D.astype(np.complex128)
+    _lu_solve(LU, piv, X0)
+    _lu_solve(LU, piv, X1)
+    _lu_solve(LU, piv, Xd)
+    nk = 0
+    for i in range(ny):
+        li = lam[i]
+        a = abs(li)
+        if not (a > lam_min and li.real <= 1e-6 * a and math.isfinite(a)):
+            continue
+        if li.imag < -1e-9 * a:  # the conjugate of a kept mode
+            continue
+        wgt = 2.0 if li.imag > 1e-9 * a else 1.0
+        vmax = 0.0
+        for k in range(ny):
+            vmax = max(vmax, abs(V[k, i]))
+        share = vmax * max(abs(X0[i]), abs(X1[i]))
+        if not share <= SPLIT_CONDITION * bmax:
+            continue
+        lam_k[nk] = li
+        Bt[nk, 0], Bt[nk, 1], eta[nk] = X0[i], X1[i], Xd[i]
+        for k in range(ny):
+            Mr[nk, k] = wgt * V[k, i].real
+            Mi[nk, k] = wgt * V[k, i].imag
+        nk += 1
+    return nk, 2
+
+
+@njit(cache=True)
+def _amplitude(lk, s, span, eta0, beta, il, il2):
+    """Mode amplitude and its rate at time s of the interval (see :func:`radau_interval`);
+    ``il`` = 1 / lk, ``il2`` = 1 / (lk**2 span)."""
+    z = lk * s
+    e = np.exp(z)
+    if abs(z) < 1e-2:  # s phi_1(z) - s**2 phi_2(z) / span by the series (the closed form cancels)
+        p1 = 1.0 + z * (1.0 / 2 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120 + z / 720))))
+        p2 = 1.0 / 2 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120 + z * (1.0 / 720
+                                                                          + z / 5040))))
+        g = s * p1 - s * s * p2 / span
+    else:
+        g = (e - 1.0) * il - (e - 1.0 - z) * il2
+    eta = e * eta0 + beta * g
+    return eta, lk * eta + beta * (1.0 - s / span)
+
+
+@njit(cache=True)
+def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp):
+    """:func:`_delta` at the three collocation nodes ``t + C h`` at once (one pass over
+    the eigenvectors) into the rows of ``D``, ``Dp`` (3, ny)."""
+    ny = D.shape[1]
+    for s in range(3):
+        for i in range(ny):
+            D[s, i] = 0.0
+            Dp[s, i] = 0.0
+    d0, d1, d2, p0, p1, p2 = D[0], D[1], D[2], Dp[0], Dp[1], Dp[2]
+    for k in range(nk):
+        e0, r0 = _amplitude(lam[k], t + h * RADAU_C[0], span, eta0[k], beta[k], il[k], il2[k])
+        e1, r1 = _amplitude(lam[k], t + h * RADAU_C[1], span, eta0[k], beta[k], il[k], il2[k])
+        e2, r2 = _amplitude(lam[k], t + h * RADAU_C[2], span, eta0[k], beta[k], il[k], il2[k])
+        a0, b0, a1, b1, a2, b2 = e0.real, e0.imag, e1.real, e1.imag, e2.real, e2.imag
+        c0, g0, c1, g1, c2, g2 = r0.real, r0.imag, r1.real, r1.imag, r2.real, r2.imag
+        mr, mi = Mr[k], Mi[k]
+        for i in range(ny):
+            u, w = mr[i], mi[i]
+            d0[i] += a0 * u - b0 * w
+            d1[i] += a1 * u - b1 * w
+            d2[i] += a2 * u - b2 * w
+            p0[i] += c0 * u - g0 * w
+            p1[i] += c1 * u - g1 * w
+            p2[i] += c2 * u - g2 * w
+
+
+@njit(cache=True)
+def _delta(s, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp, rate):
+    """The split-off transient at time s of the interval into ``D`` (and its rate into
+    ``Dp`` if ``rate``)."""
+    ny = D.size
+    for i in range(ny):
+        D[i] = 0.0
+        Dp[i] = 0.0
+    for k in range(nk):
+        eta, deta = _amplitude(lam[k], s, span, eta0[k], beta[k], il[k], il2[k])
+        a, b = eta.real, eta.imag
+        for i in range(ny):
+            D[i] += a * Mr[k, i] - b * Mi[k, i]
+        if rate:
+            a, b = deta.real, deta.imag
+            for i in range(ny):
+                Dp[i] += a * Mr[k, i] - b * Mi[k, i]
 
 
 @njit(cache=True)
@@ -250,6 +436,7 @@ def restart(ws):
     st = ws[5]
     st[_H], st[_H_OLD], st[_ERR_OLD], st[_H_FIRST] = -1.0, 0.0, 0.0, -1.0
     st[_CURRENT_JAC], st[_HAVE_J] = 0.0, 0.0
+    st[_NMODE] = -1.0
     _forget_factors(st)
 
 
@@ -264,10 +451,35 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     left, smallest step). ``ws`` (:func:`workspace`) carries the Jacobian, the
     factorisations and the step size from one interval to the next, so a
     sampled law does not pay for them at every sample.
+
+    Under a sampled law with the split on (:func:`workspace`) the interval integrates
+    ``y_s = y - delta(t)`` instead of ``y``, where ``delta`` is the transient the torque
+    steps excite, in closed form: per kept mode k of the held-torque plant's Jacobian
+    ``L`` (:func:`_transient_model`), ``eta_k' = lam_k eta_k + beta_k (1 - s / T)`` over
+    the sample (s from its start, T its length), ``beta_k`` the mode's share of the jump
+    ``tau - tau_prev``, so that ``delta`` is the response of ``L`` to the torque's
+    staircase less its continuous ramp through the last two samples. Then
+    ``y_s' = f(y_s + delta, tau) - delta'`` exactly, whatever the model, and the error
+    control acts on y_s, which the jumps no longer set ringing or creeping as long as the
+    model matches the plant: a few steps a sample, flat in the element count, in place
+    of the steps that would follow each transient down. The model drifts from the plant
+    as the arm moves (its eigenvectors most: the centripetal terms change with the
+    speed), and is rebuilt once the steps it no longer saves cost about as much as a build
+    (:func:`_rebuild_when_due`).
     """
-    Jb, LUr, LUc, pr, pc, st = ws
+    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
+    sp = hold and st[_SPLIT] != 0.0
+    # the split: the state integrated below is y - delta(t), delta the transient (zero
+    # without the split); Dc, Dpc are delta and its rate at the current step's start, Ds,
+    # Dps at the stages, yf, ff the full state and its rate for a Jacobian
+    Dc, Dpc, Ds, Dps = np.zeros(ny), np.zeros(ny), np.zeros((3, ny)), np.zeros((3, ny))
+    yf, ff = np.empty(ny), np.empty(ny)
+    nmodes = 0
+    nm = ny if sp else 0
+    eta0, beta = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
+    il, il2 = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     C, E, T, TI, PP = RADAU_C, RADAU_E, RADAU_T, RADAU_TI, RADAU_P
     S, W = loop.rhs_scratch(nx, ny, LW)
     f, fnew = np.empty(ny), np.empty(ny)
@@ -314,6 +526,32 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         st[_NJEV] += 1
         st[_HAVE_J], st[_CURRENT_JAC] = 1.0, 1.0
         _forget_factors(st)
+    if sp:
+        if st[_NMODE] < 0.0 or st[_SWANT] != 0.0:  # (re)build the modal model here
+            # its own Jacobian: Newton's (and its factors) stay as long as Newton converges
+            nfev += _jacobian(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jt,
+                              ytmp, ftmp)
+            if st[_NMODE] < 0.0:  # the first: no transient split off yet, no torque jump
+                tp[0], tp[1] = tau[0], tau[1]
+            else:  # the transient the last model carries over, handed on to the new one
+                _delta(0.0, span, int(st[_NMODE]), Mr, Mi, lam_k, eta, beta, il, il2, Dc, Dpc,
+                       False)
+            nk, nf = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, tau, S, W, Jt,
+                                      Mr, Mi, lam_k, Bt, eta, Dc, ftmp, SPLIT_SLOWEST / span)
+            nfev += nf
+            st[_NMODE], st[_NMODEL], st[_SWANT] = float(nk), st[_NMODEL] + 1.0, 0.0
+            st[_SINCE], st[_SBASE], st[_SEXCESS] = 0.0, 0.0, 0.0
+        nmodes = int(st[_NMODE])
+        for k in range(nmodes):
+            eta0[k] = eta[k]
+            beta[k] = Bt[k, 0] * (tau[0] - tp[0]) + Bt[k, 1] * (tau[1] - tp[1])
+            il[k] = 1.0 / lam_k[k]
+            il2[k] = il[k] * il[k] / span
+        _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True)
+        for i in range(ny):
+            y[i] -= Dc[i]
+            f[i] -= Dpc[i]
+    n_steps = st[_NSTEP] + st[_NREJ]
     have_sol, t_old, h_prev = False, t0, 1.0
     # cur: the slot of the factors the current step uses (-1: none chosen yet); slot s holds
     # those of step size st[_KEYS + s] for the current Jacobian. A step of one of those sizes
@@ -375,6 +613,9 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             # the size the factors are keyed by: on the ladder the nominal one (t_new - t is
             # that to rounding, which is more than 1e-9 of a short step late in a run)
             h_key = span / m if units > 0 else h_abs
+            if sp:
+                _delta_stages(t - t0, h, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Ds,
+                              Dps)
             for s in range(3):  # predictor: the last step's collocation polynomial
                 for i in range(ny):
                     if have_sol:
@@ -421,9 +662,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     n_iter = k + 1
                     for s in range(3):
                         for i in range(ny):
-                            ytmp[i] = y[i] + Z[s, i]
+                            ytmp[i] = y[i] + Z[s, i] + Ds[s, i]
                         loop.rhs(P, dims, t + h * C[s], ytmp, nx, LW, LS, man, lim, hold,
                                   tau, S, W, F[s])
+                        for i in range(ny):
+                            F[s, i] -= Dps[s, i]
                     nfev += 3
                     for s in range(3):
                         for i in range(ny):
@@ -465,7 +708,9 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 if not converged:
                     if st[_CURRENT_JAC] != 0.0:
                         break
-                    nfev += _jacobian(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau,
+                    for i in range(ny):
+                        yf[i], ff[i] = y[i] + Dc[i], f[i] + Dpc[i]
+                    nfev += _jacobian(P, dims, t, yf, ff, nx, LW, LS, man, lim, hold, tau,
                                       S, W, Jb, ytmp, ftmp)
                     st[_NJEV] += 1
                     st[_CURRENT_JAC] = 1.0
@@ -493,11 +738,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             # would otherwise inflate the estimate and shrink that step many times over
             if (rejected or (hold and t == t0)) and err_norm > 1.0:
                 for i in range(ny):
-                    ytmp[i] = y[i] + err[i]
+                    ytmp[i] = y[i] + err[i] + Dc[i]
                 loop.rhs(P, dims, t, ytmp, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
                 nfev += 1
                 for i in range(ny):
-                    ytmp[i] = fnew[i] + ftmp[i]
+                    ytmp[i] = fnew[i] - Dpc[i] + ftmp[i]
                 _solve(Jb, LUrc, prc, MU_REAL / h_lu, nq, ytmp, err, ur)
                 err_norm = loop.rms(err, scale)
             if not math.isfinite(err_norm):
@@ -523,10 +768,14 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         if hold and t == t0:  # the size it proposes for a step like it (it may grow)
             st[_H_FIRST] = h_abs * factor
         pos += units
-        loop.rhs(P, dims, t_new, ynew, nx, LW, LS, man, lim, hold, tau, S, W, fnew)
+        for i in range(ny):
+            yf[i] = ynew[i] + Ds[2, i]
+        loop.rhs(P, dims, t_new, yf, nx, LW, LS, man, lim, hold, tau, S, W, ff)
         nfev += 1
+        for i in range(ny):
+            fnew[i] = ff[i] - Dps[2, i]
         if recompute_jac:
-            nfev += _jacobian(P, dims, t_new, ynew, fnew, nx, LW, LS, man, lim, hold, tau,
+            nfev += _jacobian(P, dims, t_new, yf, ff, nx, LW, LS, man, lim, hold, tau,
                               S, W, Jb, ytmp, ftmp)
             st[_NJEV] += 1
             st[_CURRENT_JAC] = 1.0
@@ -542,14 +791,46 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         t_old, h_prev, have_sol = t, h, True
         while k_out < n_out and tev[k_out] <= t_new:
             x = (tev[k_out] - t) / h
+            if sp:
+                _delta(tev[k_out] - t0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, yf,
+                       ff, False)
             for i in range(ny):
-                Yev[k_out, i] = y[i] + Q[i, 0] * x + Q[i, 1] * x * x + Q[i, 2] * x * x * x
+                Yev[k_out, i] = (y[i] + Q[i, 0] * x + Q[i, 1] * x * x + Q[i, 2] * x * x * x
+                                 + (yf[i] if sp else 0.0))
             k_out += 1
         t = t_new
         for i in range(ny):
             y[i] = ynew[i]
             f[i] = fnew[i]
+            Dc[i], Dpc[i] = Ds[2, i], Dps[2, i]
+    if sp:
+        for i in range(ny):
+            y[i] += Dc[i]
+        for k in range(nmodes):
+            eta[k] = _amplitude(lam_k[k], span, span, eta0[k], beta[k], il[k], il2[k])[0]
+        tp[0], tp[1] = tau[0], tau[1]
+        _rebuild_when_due(st, st[_NSTEP] + st[_NREJ] - n_steps, ny)
     return nfev, 0, t
+
+
+@njit(cache=True)
+def _rebuild_when_due(st, steps, ny):
+    """Ask for a new transient model once the steps it no longer saves cost about as much
+    as building it: the modal model drifts from the plant as the arm moves, and more of
+    the transient is left to the integrated part. The steps of the first
+    :data:`_BASE_SAMPLES` samples after a build set the base; a build is taken to cost
+    ``ny**2 / 25`` steps (an eigendecomposition against a step's solves)."""
+    st[_SINCE] += 1.0
+    if st[_SPLIT] > 0.0:
+        if st[_SINCE] >= st[_SPLIT]:
+            st[_SWANT] = 1.0
+        return
+    if st[_SINCE] <= _BASE_SAMPLES:
+        st[_SBASE] += steps / _BASE_SAMPLES
+        return
+    st[_SEXCESS] += max(steps - st[_SBASE], 0.0)
+    if st[_SEXCESS] > SPLIT_REBUILD_COST * ny:
+        st[_SWANT] = 1.0
 
 
 _kernels.install(globals())  # the kernels compiled at install are read after numba's cache

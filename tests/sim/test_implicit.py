@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.integrate
 import scipy.integrate._ivp.radau as scipy_radau
 
 import flexctl
@@ -113,25 +114,119 @@ def test_the_ladder_of_a_sampled_laws_step_sizes():
     assert all(mj * units == implicit._ONE for mj, units in rungs)  # each divides the span
 
 
-def test_a_sampled_law_factorises_per_jacobian_not_per_sample(monkeypatch):
-    held = []
-    real = implicit.workspace
+def _held_workspaces(monkeypatch):
+    """The Radau workspaces the runs after this call create, in order."""
+    held, real = [], implicit.workspace
 
     def workspace(*args):
         held.append(real(*args))
         return held[-1]
 
     monkeypatch.setattr(implicit, "workspace", workspace)
+    return held
+
+
+def test_a_sampled_law_factorises_per_jacobian_not_per_sample(monkeypatch):
+    held = _held_workspaces(monkeypatch)
+    monkeypatch.setattr(implicit, "SPLIT_SAMPLED", False)  # every transient integrated
     arm = _arm((6, 6), structural_damping=(1e-4, 1e-4))
     man = flexctl.Maneuver(end=(0.4, 0.2), duration=0.15, profile="quintic")
     pd = flexctl.PD(sample_time=2e-3)
     b = fast.simulate_fast(arm, pd, man, 0.3, method="Radau")
     a = fast.simulate_fast(arm, pd, man, 0.3, method="RK45", rtol=1e-11, atol=1e-14)
     assert _tip_err(b, a) < 1e-6
-    st = held[-1][5]
-    n_samples, nlu, njev, steps = 150, st[implicit._NLU], st[implicit._NJEV], st[implicit._NSTEP]
-    assert steps > 2 * n_samples  # several steps a sample, of a few sizes ...
-    assert nlu < n_samples and nlu <= 6 * njev  # ... each factorised once a Jacobian
+    c = implicit.counters(held[-1])
+    n_samples = 150
+    assert c["transient_models"] == 0
+    assert c["steps"] > 2 * n_samples  # several steps a sample, of a few sizes ...
+    assert c["factorisations"] < n_samples
+    assert c["factorisations"] <= 6 * c["jacobians"]  # ... each factorised once a Jacobian
+
+
+@pytest.fixture(scope="module")
+def damped10():
+    """A 10 + 10 arm with structural damping under a 1 ms sampled PD, and its converged run."""
+    arm = _arm(10, structural_damping=(1e-4, 1e-4))
+    man = flexctl.Maneuver(end=(0.6, -0.3), duration=0.25, profile="quintic")
+    pd = flexctl.PD(sample_time=1e-3)
+    ref = fast.simulate_fast(arm, pd, man, 0.35, method="RK45", rtol=1e-11, atol=1e-14)
+    return arm, pd, man, ref
+
+
+def test_the_split_off_transient_leaves_the_solution_and_cuts_the_steps(monkeypatch, damped10):
+    """The split is exact whatever its model: with it, without it and with the model
+    rebuilt at every sample the runs agree with the converged one to the tolerance; with it
+    the error control no longer follows each torque step's transient down."""
+    arm, pd, man, ref = damped10
+    held = _held_workspaces(monkeypatch)
+    runs, steps = {}, {}
+    for name, split, every in (("split", True, 0), ("plain", False, 0), ("fresh", True, 1)):
+        monkeypatch.setattr(implicit, "SPLIT_SAMPLED", split)
+        monkeypatch.setattr(implicit, "SPLIT_REBUILD_EVERY", every)
+        for rtol in (1e-6, 1e-8):
+            runs[name, rtol] = fast.simulate_fast(arm, pd, man, 0.35, method="Radau",
+                                                  rtol=rtol, atol=rtol * 1e-3)
+        c = implicit.counters(held[-1])
+        steps[name] = c["steps"] + c["rejected"]
+        assert (c["transient_models"] == 0) == (not split)
+        assert not every or c["transient_models"] == 350  # one a sample
+    for name in ("split", "plain", "fresh"):
+        assert _tip_err(runs[name, 1e-6], ref) < 1e-6
+        assert _tip_err(runs[name, 1e-8], ref) < 2e-8  # it falls with the tolerance
+    assert steps["split"] < 0.6 * steps["plain"]
+    assert steps["fresh"] < steps["split"]  # a fresh model leaves the least transient
+    assert np.array_equal(runs["split", 1e-6].tau[:1], runs["plain", 1e-6].tau[:1])
+
+
+def test_the_split_holds_for_output_between_samples_limits_gravity_and_a_dynamic_law():
+    """Dense output inside a sample adds the transient at the output time; clipped torques,
+    gravity and a law with states of its own (an LQG designed on 4 + 4 elements, run on
+    8 + 8) are all the same to it."""
+    from flexctl.design.lqr import DESIGN_OUTPUTS
+
+    Ts, damping = 2e-3, (5e-5, 5e-5)
+    vertical = _arm(8, structural_damping=damping, gravity=9.81)
+    flat = _arm(8, structural_damping=damping)
+    sys = flexctl.linearize(_arm(4), 0.5, 0.2, outputs=DESIGN_OUTPUTS + ("gamma",))
+    lqg = flexctl.design_lqg(sys, flexctl.design_lqr(sys, sample_time=Ts).K,
+                             sensors=flexctl.Sensors(noise_std=0.0, quantization=0.0),
+                             sample_time=Ts, Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
+    cases = ((vertical, flexctl.PD(sample_time=Ts / 2), (1.4, 0.1), (1.7, -0.2), (0.3, 0.05)),
+             (flat, lqg.on_arm(flat), (0.2, 0.0), (0.5, 0.2), None))
+    for arm, law, start, end, limit in cases:
+        man = flexctl.Maneuver(start=start, end=end, duration=0.2, profile="quintic")
+        kw = dict(dt_out=law.sample_time / 4, torque_limit=limit)
+        ref = fast.simulate_fast(arm, law, man, 0.3, method="RK45", rtol=1e-11, atol=1e-14, **kw)
+        run = fast.simulate_fast(arm, law, man, 0.3, method="Radau", **kw)
+        if limit is not None:
+            assert np.abs(ref.tau).max(axis=0)[1] == pytest.approx(limit[1])  # it bites
+        assert _tip_err(run, ref) < 1e-6
+        assert np.abs(run.tau - ref.tau).max() < 1e-5 * np.abs(ref.tau).max()
+        if ref.xc.shape[1]:
+            assert np.abs(run.xc - ref.xc).max() < 1e-5 * np.abs(ref.xc).max()
+
+
+def test_the_transient_modes_solve_their_equation():
+    """eta' = lam eta + beta (1 - s / T), eta(0) = eta0, in closed form on both sides of the
+    series' switch, against scipy's solution; and the rate it returns is that derivative."""
+    T = 1e-3
+    for lam in (-3e4 + 2e3j, -20.0 + 9e3j, -2.5e6 + 0j, 300j, -1.0 + 5.0j):
+        eta0, beta = 0.3 - 0.7j, 1.1 + 0.4j
+        il, il2 = 1.0 / lam, 1.0 / (lam * lam * T)
+
+        def rhs(s, y, lam=lam, beta=beta):
+            e = y[0] + 1j * y[1]
+            d = lam * e + beta * (1.0 - s / T)
+            return [d.real, d.imag]
+
+        switch = 1e-2 / abs(lam)  # where the series gives way to the closed form
+        grid = np.unique(np.clip([0.0, 1e-9, 0.999 * switch, 1.001 * switch, 3e-4, T], 0.0, T))
+        sol = scipy.integrate.solve_ivp(rhs, (0.0, T), [eta0.real, eta0.imag], t_eval=grid,
+                                        method="DOP853", rtol=1e-12, atol=1e-14)
+        for s, re, im in zip(grid, *sol.y):
+            eta, rate = implicit._amplitude(lam, s, T, eta0, beta, il, il2)
+            assert abs(eta - (re + 1j * im)) < 1e-9 * (1 + abs(beta) / abs(lam) + abs(eta0))
+            assert abs(rate - (lam * eta + beta * (1 - s / T))) <= 1e-12 * abs(lam * eta)
 
 
 def test_energy_is_conserved_on_the_free_undamped_arm():
@@ -203,7 +298,7 @@ def test_the_stop_flag_ends_the_interval(arm3):
         nfev, status, t_end = implicit.radau_interval(
             P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
             1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
-            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q), guard)
+            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0), guard)
         assert status == code and t_end == (0.0 if stop else 0.4)
 
 
