@@ -121,12 +121,16 @@ def run_case(case: Case, backend: Literal["auto", "compiled", "scipy"] = "auto")
     _check_backend(backend)
     arm = case.arm if isinstance(case.arm, FlexibleArm) else FlexibleArm(case.arm)
     opts = dict(case.options)
-    opts["method"] = resolve_method(opts.get("method", "auto"), arm, case.controller,
-                                    case.maneuver, opts.get("x0"), opts.get("modes"))
+    chosen = opts.get("method", "auto")
+    opts["method"] = resolve_method(chosen, arm, case.controller, case.maneuver,
+                                    opts.get("x0"), opts.get("modes"))
     compiled = backend == "compiled" or (
         backend == "auto" and opts["method"] in COMPILED_METHODS and arm.g == 0.0
         and fast.checked_law(case.controller, arm, case.t_final)[0] is not None
     )
+    if not compiled:
+        opts["method"] = resolve_method(chosen, arm, case.controller, case.maneuver,
+                                        opts.get("x0"), opts.get("modes"), compiled=False)
     if compiled:
         if opts["method"] not in COMPILED_METHODS:
             raise ParameterError(f"the compiled path integrates with "

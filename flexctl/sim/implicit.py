@@ -102,6 +102,7 @@ _KEYS = 16  # st[_KEYS + s]: the step size slot s was factorised at (-1: empty)
 _USED = _KEYS + LU_SLOTS  # st[_USED + s]: when slot s was last used (in factorisations)
 _SINCE = _USED + LU_SLOTS  # samples since the last build of the transient model
 _SWANT = _SINCE + 1  # 1: the transient model is to be rebuilt at the next sample
+_PXOK = _SWANT + 1  # 1: the fast modes' coordinates of the last sample start are at hand
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the plant's Jacobian against a step's solves: 8 ms against 60 us
@@ -112,6 +113,9 @@ SPLIT_REBUILD_COST = 1.0
 SPLIT_SAMPLED = True
 #: rebuild the split's modal model every this many samples (0: when due)
 SPLIT_REBUILD_EVERY = 0
+#: fast modes (|lam| T above this) have what rings of them in the integrated part moved into
+#: the split at each sample
+SPLIT_RECAPTURE = 2.0
 #: modes slower than this many per sample interval stay in the integrated part
 SPLIT_SLOWEST = 0.2
 #: a mode is left out of the split when its share of the torque's input vector exceeds
@@ -256,7 +260,7 @@ def workspace(ny, nq, split, rebuild_every):
     last sample.
     """
     nr = ny - nq
-    st = np.zeros(_SWANT + 1)
+    st = np.zeros(_PXOK + 1)
     st[_H] = -1.0
     st[_KEYS:_USED] = -1.0
     st[_SPLIT] = (float(rebuild_every) if rebuild_every > 0 else -1.0) if split else 0.0
@@ -267,7 +271,8 @@ def workspace(ny, nq, split, rebuild_every):
             np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st,
             np.zeros((nm, ny)), np.zeros((nm, ny)), np.zeros(nm, np.complex128),
             np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(2),
-            np.zeros((nr if split else 0, ny)))
+            np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
+            np.zeros(nm, np.complex128))
 
 
 def counters(ws) -> dict[str, int]:
@@ -282,7 +287,7 @@ def counters(ws) -> dict[str, int]:
 
 @njit(cache=True)
 def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, Mi, lam_k,
-                     Bt, eta, D, ftmp, lam_min):
+                     Bt, eta, D, ftmp, lam_min, Wl):
     """The modal model of the held-torque plant's fast transients at (t, y); (modes, nfev).
 
     The plant's Jacobian ``L`` (its acceleration rows from ``Jb``) is diagonalised,
@@ -320,6 +325,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
     LU, piv = V.copy(), np.zeros(ny, np.int64)
     if not _lu_factor(LU, piv) or bmax == 0.0:
         return 0, 2
+    Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
     X0, X1, Xd = Bm[:, 0].copy(), Bm[:, 1].copy(), D.astype(np.complex128)
     _lu_solve(LU, piv, X0)
     _lu_solve(LU, piv, X1)
@@ -340,6 +346,8 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
         if not share <= SPLIT_CONDITION * bmax:
             continue
         lam_k[nk] = li
+        for k in range(ny):
+            Wl[nk, k] = Vinv[i, k]
         Bt[nk, 0], Bt[nk, 1], eta[nk] = X0[i], X1[i], Xd[i]
         for k in range(ny):
             Mr[nk, k] = wgt * V[k, i].real
@@ -467,7 +475,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     speed), and is rebuilt once the steps it no longer saves cost about as much as a build
     (:func:`_rebuild_when_due`).
     """
-    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt = ws
+    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = hold and st[_SPLIT] != 0.0
@@ -537,7 +545,9 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 _delta(0.0, span, int(st[_NMODE]), Mr, Mi, lam_k, eta, beta, il, il2, Dc, Dpc,
                        False)
             nk, nf = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, tau, S, W, Jt,
-                                      Mr, Mi, lam_k, Bt, eta, Dc, ftmp, SPLIT_SLOWEST / span)
+                                      Mr, Mi, lam_k, Bt, eta, Dc, ftmp, SPLIT_SLOWEST / span,
+                                      Wl)
+            st[_PXOK] = 0.0
             nfev += nf
             st[_NMODE], st[_NMODEL], st[_SWANT] = float(nk), st[_NMODEL] + 1.0, 0.0
             st[_SINCE], st[_SBASE], st[_SEXCESS] = 0.0, 0.0, 0.0
@@ -548,6 +558,25 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             il[k] = 1.0 / lam_k[k]
             il2[k] = il[k] * il[k] / span
         _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True)
+        # what rings in the integrated part along a fast mode (the model's drift leaves some
+        # there) is moved into the split: w_k y_s' = dp_k/dt + lam_k rho_k, with the slow
+        # part's rate dp_k/dt from the change of w_k y_s over the last sample
+        recapture = False
+        for k in range(nmodes):
+            a, b = 0.0j, 0.0j
+            wl = Wl[k]
+            for i in range(ny):
+                a += wl[i] * (y[i] - Dc[i])
+                b += wl[i] * (f[i] - Dpc[i])
+            if st[_PXOK] != 0.0 and abs(lam_k[k]) * span > SPLIT_RECAPTURE:
+                rho = (b - (a - px[k]) / span) * il[k]
+                eta0[k] += rho
+                a -= rho
+                recapture = True
+            px[k] = a
+        st[_PXOK] = 1.0
+        if recapture:
+            _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True)
         for i in range(ny):
             y[i] -= Dc[i]
             f[i] -= Dpc[i]

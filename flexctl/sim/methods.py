@@ -11,14 +11,19 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   motion, while Radau's step follows the motion. The paper's 4 + 4 arm stays on
   RK45, so its results are unchanged.
 - *smooth*: a continuous control law and a maneuver that is not a step. A step
-  reference, the torque steps of a sampled law or an initial state off the
-  equilibrium set every mode of the undamped model ringing, and the error control
-  must then follow the highest mode with either method, which costs an implicit
-  step more. With structural damping that makes the highest mode overdamped
-  (``damping * omega_max > 2``), the ringing dies out at once, and Radau is taken
-  whatever the excitation. The times behind that rule for a sampled law (a 1 ms
-  sampled PD on 4 to 32 elements per link, damped and undamped, both methods) are in
-  the table of docs/performance.md (``python benchmarks/run.py --only sampled``).
+  reference or an initial state off the equilibrium sets every mode of the undamped
+  model ringing, and the error control must then follow the highest mode with either
+  method, which costs an implicit step more. With structural damping that makes the
+  highest mode overdamped (``damping * omega_max > 2``), the ringing dies out at once,
+  and Radau is taken whatever the excitation.
+- *sampled*: on the compiled path a sampled law's torque steps are no obstacle: the
+  compiled Radau splits the transients they excite off in closed form
+  (:func:`flexctl.sim.implicit.radau_interval`), and takes Radau on a stiff model
+  damped or not. The scipy path (a law without a compiled form, ``backend="scipy"``)
+  restarts Radau at every sample, and keeps RK45 there. The times behind that rule (a
+  1 ms sampled PD on 4 to 32 elements per link, damped and undamped, both methods)
+  are in the table of docs/performance.md (``python benchmarks/run.py --only
+  sampled``).
 
 Both compiled methods follow their scipy counterparts (:class:`scipy.integrate.RK45`,
 :class:`scipy.integrate.Radau`) step for step, so the scipy path with the same
@@ -68,11 +73,12 @@ def _smooth(controller, maneuver, x0) -> bool:
 
 
 def resolve_method(method: str, arm: FlexibleArm, controller, maneuver, x0=None,
-                   modes=None) -> str:
+                   modes=None, *, compiled: bool = True) -> str:
     """The solve_ivp method name ``method`` stands for (``"auto"`` resolved as the module says).
 
     With ``modes`` (a modally reduced model, whose highest frequency is that of
-    its last kept mode) ``"auto"`` is RK45.
+    its last kept mode) ``"auto"`` is RK45. ``compiled``: whether the run takes the
+    compiled path (whose Radau splits a sampled law's transients off).
 
     Raises
     ------
@@ -90,5 +96,7 @@ def resolve_method(method: str, arm: FlexibleArm, controller, maneuver, x0=None,
         return "RK45"
     damping = max(arm.params.structural_damping)
     if damping * w > 2.0 or _smooth(controller, maneuver, x0):
+        return "Radau"
+    if compiled and getattr(controller, "sample_time", None) is not None:
         return "Radau"
     return "RK45"

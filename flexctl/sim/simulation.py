@@ -197,6 +197,7 @@ def simulate(
     if law is not None:
         return _run_compiled(arm, controller, law, maneuver, run, modes=modes,
                              max_nfev=max_nfev, method=method, chosen=chosen)
+    method = resolve_method(chosen, arm, controller, maneuver, x0, modes, compiled=False)
     return _run_scipy(arm, controller, maneuver, run, method=method, max_nfev=max_nfev)
 
 

@@ -265,7 +265,13 @@ def test_the_default_method():
     assert resolve_method("auto", fine, pd, QUINTIC) == "Radau"
     assert resolve_method("auto", fine, pd, QUINTIC, modes=3) == "RK45"
     assert resolve_method("auto", fine, pd, step) == "RK45"  # every mode rings
-    assert resolve_method("auto", fine, flexctl.PD(sample_time=1e-3), QUINTIC) == "RK45"
+    sampled = flexctl.PD(sample_time=1e-3)  # its transients split off on the compiled path
+    assert resolve_method("auto", fine, sampled, step) == "Radau"
+    assert resolve_method("auto", fine, sampled, QUINTIC, compiled=False) == "RK45"
+    assert resolve_method("auto", paper, sampled, QUINTIC) == "RK45"  # not stiff
+    assert flexctl.simulate(fine, sampled, QUINTIC, 0.01).info["method"] == "Radau"
+    assert flexctl.simulate(fine, sampled, QUINTIC, 0.01,
+                            backend="scipy").info["method"] == "RK45"
     damped = _arm(8, structural_damping=1e-3)
     assert resolve_method("auto", damped, flexctl.PD(sample_time=1e-3), step) == "Radau"
     assert resolve_method("BDF", fine, pd, QUINTIC) == "BDF"
