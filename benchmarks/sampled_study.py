@@ -1,9 +1,18 @@
-"""Two ways to cut the cost of a sampled law on a fine mesh, measured against a converged run.
+"""Ways to cut the cost of a sampled law on a fine mesh, measured against a converged run.
 
 A 1 ms sampled joint PD on the 1 s quintic (1.5 s) costs Radau 24 steps per sample at 32
 elements per link: after every torque jump the error control follows the elastic transient
 (overdamped modes that decay in about the damping constant, 0.1 ms; undamped modes that ring).
-This script measures two remedies outside the library, so that their numbers can be reproduced:
+This script measures the remedy in the library and two outside it, so that their numbers can
+be reproduced:
+
+``split``
+    The compiled Radau as the library runs it: the transients of the torque steps split off in
+    closed form from a modal model of the held-torque plant
+    (:func:`flexctl.sim.implicit.radau_interval`), the model rebuilt when due; against the model
+    rebuilt at every sample (the fewest steps the split can give: what the model's drift costs)
+    and against no split (``implicit.SPLIT_SAMPLED = False``). Steps per sample, builds of the
+    model, wall time (one run after a warm-up; machine-dependent) and tip error.
 
 ``exponential``
     Krogstad's fourth-order exponential Runge-Kutta method (ETDRK4) on ``x' = L x + g(x)``,
@@ -25,6 +34,7 @@ phi functions at the two step sizes), here in NumPy and SciPy.
 
 Usage::
 
+    python benchmarks/sampled_study.py --study split --elements 4 8 16 32
     python benchmarks/sampled_study.py                       # both, 4 / 8 / 16 elements
     python benchmarks/sampled_study.py --study exponential --elements 4 16 --every 5 20
     python benchmarks/sampled_study.py --cost --elements 16 32   # one refresh of L, timed
@@ -155,9 +165,40 @@ def velocity_atol(arm, pd, man, ref, scale: float) -> tuple[float, float]:
     return tip_error(arm, np.array(X), ref), steps / n
 
 
+def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
+    """The compiled Radau with the split when due, rebuilt every sample, and off:
+    {label: (steps per sample, wall time in s, builds of the modal model, tip error)}."""
+    from flexctl.sim import implicit
+
+    held, real = [], implicit.workspace
+
+    def workspace(*args):
+        held.append(real(*args))
+        return held[-1]
+
+    out = {}
+    saved = implicit.workspace, implicit.SPLIT_SAMPLED, implicit.SPLIT_REBUILD_EVERY
+    implicit.workspace = workspace
+    try:
+        for label, on, every in (("when due", True, 0), ("every sample", True, 1),
+                                 ("off", False, 0)):
+            implicit.SPLIT_SAMPLED, implicit.SPLIT_REBUILD_EVERY = on, every
+            fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")  # warm-up
+            t0 = time.perf_counter()
+            res = fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")
+            wall = time.perf_counter() - t0
+            c = implicit.counters(held[-1])
+            out[label] = ((c["steps"] + c["rejected"]) / round(T_FINAL / TS), wall,
+                          c["transient_models"], tip_error(arm, res.x, ref))
+    finally:
+        implicit.workspace, implicit.SPLIT_SAMPLED, implicit.SPLIT_REBUILD_EVERY = saved
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--study", choices=("exponential", "velocity-atol", "both"), default="both")
+    ap.add_argument("--study", choices=("split", "exponential", "velocity-atol", "both"),
+                    default="both", help="both: exponential and velocity-atol")
     ap.add_argument("--elements", type=int, nargs="+", default=[4, 8, 16])
     ap.add_argument("--every", type=int, nargs="+", default=[5, 20, 100],
                     help="exponential: refresh L every N samples")
@@ -189,6 +230,11 @@ def main(argv=None) -> int:
             arm = flexctl.FlexibleArm(flexctl.ArmParameters(
                 n_elements=n, structural_damping=(damping, damping)))
             ref = reference(arm, pd, man)
+            if a.study == "split":
+                for label, (steps, wall, builds, err) in split(arm, pd, man, ref).items():
+                    print(f"split {n:2d}+{n:<2d} damping {damping:g}: model {label:12s} "
+                          f"{steps:5.1f} steps per sample, {builds:4d} builds, "
+                          f"{wall * 1e3:7.1f} ms, tip error {err:.2e}", flush=True)
             if a.study in ("exponential", "both"):
                 for every in a.every:
                     err, cost = exponential(arm, pd, man, ref, every, a.phi)
