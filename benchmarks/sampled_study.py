@@ -10,8 +10,10 @@ be reproduced:
     The compiled Radau as the library runs it: the transients of the torque steps split off in
     closed form from a modal model of the held-torque plant
     (:func:`flexctl.sim.implicit.radau_interval`), the model rebuilt when due; against the model
-    rebuilt at every sample (the fewest steps the split can give: what the model's drift costs)
-    and against no split (``implicit.SPLIT_SAMPLED = False``). Steps per sample, builds of the
+    rebuilt at every sample (the fewest steps the split can give: what the model's drift costs),
+    without moving what rings in the integrated part into the split at each sample
+    (``implicit.SPLIT_RECAPTURE = math.inf``) and against no split
+    (``implicit.SPLIT_SAMPLED = False``). Steps per sample, builds of the
     model, wall time (one run after a warm-up; machine-dependent) and tip error.
 
 ``exponential``
@@ -166,8 +168,9 @@ def velocity_atol(arm, pd, man, ref, scale: float) -> tuple[float, float]:
 
 
 def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
-    """The compiled Radau with the split when due, rebuilt every sample, and off:
-    {label: (steps per sample, wall time in s, builds of the modal model, tip error)}."""
+    """The compiled Radau with the split when due, rebuilt every sample, without the
+    recapture of what rings in the integrated part, and off: {label: (steps per sample,
+    wall time in s, builds of the modal model, tip error)}."""
     from flexctl.sim import implicit
 
     held, real = [], implicit.workspace
@@ -177,12 +180,15 @@ def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
         return held[-1]
 
     out = {}
-    saved = implicit.workspace, implicit.SPLIT_SAMPLED, implicit.SPLIT_REBUILD_EVERY
+    names = ("workspace", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_RECAPTURE")
+    saved = [getattr(implicit, name) for name in names]
     implicit.workspace = workspace
     try:
-        for label, on, every in (("when due", True, 0), ("every sample", True, 1),
-                                 ("off", False, 0)):
+        for label, on, every, recapture in (
+                ("when due", True, 0, saved[3]), ("every sample", True, 1, saved[3]),
+                ("no recapture", True, 0, math.inf), ("off", False, 0, saved[3])):
             implicit.SPLIT_SAMPLED, implicit.SPLIT_REBUILD_EVERY = on, every
+            implicit.SPLIT_RECAPTURE = recapture
             fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")  # warm-up
             t0 = time.perf_counter()
             res = fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")
@@ -191,7 +197,8 @@ def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
             out[label] = ((c["steps"] + c["rejected"]) / round(T_FINAL / TS), wall,
                           c["transient_models"], tip_error(arm, res.x, ref))
     finally:
-        implicit.workspace, implicit.SPLIT_SAMPLED, implicit.SPLIT_REBUILD_EVERY = saved
+        for name, value in zip(names, saved):
+            setattr(implicit, name, value)
     return out
 
 

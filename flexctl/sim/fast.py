@@ -655,7 +655,8 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
     # continuous law, over x for a sampled one) for Radau
     nz = y0.size + (xc0.size if Ts <= 0.0 else 0)
     ws = (implicit.workspace(nz, y0.size // 2, Ts > 0.0 and implicit.SPLIT_SAMPLED,
-                                    implicit.SPLIT_REBUILD_EVERY)
+                                    implicit.SPLIT_REBUILD_EVERY,
+                                    implicit.SPLIT_RECAPTURE)
           if method == "Radau" else 0)
     nfev, status, t_fail = _interruptible(
         _run, P, dims, _f64(y0), _f64(xc0), t_out,

@@ -62,7 +62,7 @@ from . import loop
 
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
            "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
-           "SPLIT_SLOWEST", "SPLIT_CONDITION", "counters"]
+           "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "counters"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
 _S6 = 6.0**0.5
@@ -103,6 +103,7 @@ _USED = _KEYS + LU_SLOTS  # st[_USED + s]: when slot s was last used (in factori
 _SINCE = _USED + LU_SLOTS  # samples since the last build of the transient model
 _SWANT = _SINCE + 1  # 1: the transient model is to be rebuilt at the next sample
 _PXOK = _SWANT + 1  # 1: the fast modes' coordinates of the last sample start are at hand
+_RECAP = _PXOK + 1  # |lam| T above which what rings in y_s is moved into the split
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the plant's Jacobian against a step's solves: 8 ms against 60 us
@@ -114,7 +115,7 @@ SPLIT_SAMPLED = True
 #: rebuild the split's modal model every this many samples (0: when due)
 SPLIT_REBUILD_EVERY = 0
 #: fast modes (|lam| T above this) have what rings of them in the integrated part moved into
-#: the split at each sample
+#: the split at each sample (``math.inf``: never)
 SPLIT_RECAPTURE = 2.0
 #: modes slower than this many per sample interval stay in the integrated part
 SPLIT_SLOWEST = 0.2
@@ -248,19 +249,23 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 
 
 @njit(cache=True)
-def workspace(ny, nq, split, rebuild_every):
+def workspace(ny, nq, split, rebuild_every, recapture):
     """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates.
 
     ``split`` turns on the transient split of a sampled law (see :func:`radau_interval`),
     its modal model rebuilt every ``rebuild_every`` samples (0: when due, see
-    :func:`_rebuild_when_due`);
-    the last five arrays hold its modal model: the kept modes' weighted eigenvectors
-    (real and imaginary parts, one row each), their eigenvalues, their shares of the two
-    torques' input vectors, their amplitudes at the current sample and the torque of the
-    last sample.
+    :func:`_rebuild_when_due`), what rings along its modes faster than ``recapture``
+    (|lam| T) moved into it at each sample (``np.inf``: never). The arrays after the six
+    of the integrator hold that model (:func:`_transient_model`): the kept modes'
+    weighted eigenvectors (real and imaginary parts, one row each), their eigenvalues,
+    their shares of the two torques' input vectors, their amplitudes at the current
+    sample, the torque of the last sample,
+    the model's Jacobian rows, the modes' left eigenvectors and their coordinates at the
+    last sample's start.
     """
     nr = ny - nq
-    st = np.zeros(_PXOK + 1)
+    st = np.zeros(_RECAP + 1)
+    st[_RECAP] = recapture
     st[_H] = -1.0
     st[_KEYS:_USED] = -1.0
     st[_SPLIT] = (float(rebuild_every) if rebuild_every > 0 else -1.0) if split else 0.0
@@ -276,8 +281,9 @@ def workspace(ny, nq, split, rebuild_every):
 
 
 def counters(ws) -> dict[str, int]:
-    """What a Radau run did, from its workspace: steps, rejections, Jacobians,
-    factorisations, Newton failures and builds of the transient model."""
+    """What a Radau run did, from its workspace: steps, rejections, Newton's Jacobians,
+    factorisations, Newton failures, builds of the split's modal model and the modes the
+    last one kept (-1: the split off, or not built)."""
     st = ws[5]
     return {"steps": int(st[_NSTEP]), "rejected": int(st[_NREJ]), "jacobians": int(st[_NJEV]),
             "factorisations": int(st[_NLU]), "newton_failures": int(st[_NFAIL]),
@@ -296,8 +302,9 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
     faster than ``lam_min`` (1/s), stable, with a bounded share of the input (see
     :data:`SPLIT_CONDITION`); of a complex pair one, with weight 2 (their sum is twice
     the real part of either). Row k of ``Mr``, ``Mi`` holds the weighted real and
-    imaginary parts of kept mode k's eigenvector; ``eta[k]`` its amplitude in the
-    transient ``D`` (ny,) that the last model split off, resolved on the new eigenvectors.
+    imaginary parts of kept mode k's eigenvector, row k of ``Wl`` its left eigenvector (the
+    row of ``V^-1``), ``eta[k]`` its amplitude in the transient ``D`` (ny,) that the last
+    model split off, resolved on the new eigenvectors.
     """
     ny, nq = y.size, nx // 2
     L = np.zeros((ny, ny), np.complex128)
@@ -323,7 +330,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
                 return 0, 2
     lam, V = np.linalg.eig(L)
     LU, piv = V.copy(), np.zeros(ny, np.int64)
-    if not _lu_factor(LU, piv) or bmax == 0.0:
+    if not _lu_factor(LU, piv) or bmax == 0.0:  # a singular V: no model (the split is off)
         return 0, 2
     Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
     X0, X1, Xd = Bm[:, 0].copy(), Bm[:, 1].copy(), D.astype(np.complex128)
@@ -568,7 +575,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             for i in range(ny):
                 a += wl[i] * (y[i] - Dc[i])
                 b += wl[i] * (f[i] - Dpc[i])
-            if st[_PXOK] != 0.0 and abs(lam_k[k]) * span > SPLIT_RECAPTURE:
+            if st[_PXOK] != 0.0 and abs(lam_k[k]) * span > st[_RECAP]:
                 rho = (b - (a - px[k]) / span) * il[k]
                 eta0[k] += rho
                 a -= rho

@@ -304,7 +304,7 @@ def test_the_stop_flag_ends_the_interval(arm3):
         nfev, status, t_end = implicit.radau_interval(
             P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
             1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
-            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0), guard)
+            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0, np.inf), guard)
         assert status == code and t_end == (0.0 if stop else 0.4)
 
 
