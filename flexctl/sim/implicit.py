@@ -478,9 +478,12 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     control acts on y_s, which the jumps no longer set ringing or creeping as long as the
     model matches the plant: a few steps a sample, flat in the element count, in place
     of the steps that would follow each transient down. The model drifts from the plant
-    as the arm moves (its eigenvectors most: the centripetal terms change with the
-    speed), and is rebuilt once the steps it no longer saves cost about as much as a build
-    (:func:`_rebuild_when_due`).
+    as the arm moves (the centripetal terms change with the speed), and is rebuilt once
+    the steps it no longer saves cost about as much as a build (:func:`_rebuild_when_due`);
+    what the drift leaves ringing along a fast mode in y_s, estimated at each sample start
+    from its rate along the mode less the slow part's (the change of the mode's coordinate
+    over the last sample), is moved into ``delta`` there, so that undamped it does not
+    pile up.
     """
     Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px = ws
     ny, nq = y.size, nx // 2
@@ -855,7 +858,9 @@ def _rebuild_when_due(st, steps, ny):
     as building it: the modal model drifts from the plant as the arm moves, and more of
     the transient is left to the integrated part. The steps of the first
     :data:`_BASE_SAMPLES` samples after a build set the base; a build is taken to cost
-    ``ny**2 / 25`` steps (an eigendecomposition against a step's solves)."""
+    :data:`SPLIT_REBUILD_COST` ``* ny`` steps (an eigendecomposition against a step's
+    solves). With ``rebuild_every`` set (:func:`workspace`) the model is rebuilt on that
+    count instead."""
     st[_SINCE] += 1.0
     if st[_SPLIT] > 0.0:
         if st[_SINCE] >= st[_SPLIT]:
