@@ -178,6 +178,26 @@ def test_the_split_off_transient_leaves_the_solution_and_cuts_the_steps(monkeypa
     assert np.array_equal(runs["split", 1e-6].tau[:1], runs["plain", 1e-6].tau[:1])
 
 
+def test_what_rings_in_the_integrated_part_is_moved_into_the_split(monkeypatch):
+    """Undamped, what the model's drift leaves ringing in the integrated part never decays;
+    moving it into the closed form at each sample saves steps and leaves the solution."""
+    import math
+
+    arm = _arm(10)
+    man = flexctl.Maneuver(end=(0.6, -0.3), duration=0.25, profile="quintic")
+    pd = flexctl.PD(sample_time=1e-3)
+    ref = fast.simulate_fast(arm, pd, man, 0.35, method="RK45", rtol=1e-11, atol=1e-14)
+    held = _held_workspaces(monkeypatch)
+    steps, default = {}, implicit.SPLIT_RECAPTURE
+    for recapture in (default, math.inf):
+        monkeypatch.setattr(implicit, "SPLIT_RECAPTURE", recapture)
+        run = fast.simulate_fast(arm, pd, man, 0.35, method="Radau")
+        assert _tip_err(run, ref) < 1e-6
+        c = implicit.counters(held[-1])
+        steps[recapture] = c["steps"] + c["rejected"]
+    assert steps[default] < 0.75 * steps[math.inf]
+
+
 def test_the_split_holds_for_output_between_samples_limits_gravity_and_a_dynamic_law():
     """Dense output inside a sample adds the transient at the output time; clipped torques,
     gravity and a law with states of its own (an LQG designed on 4 + 4 elements, run on
