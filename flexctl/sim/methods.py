@@ -26,8 +26,9 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   sampled``).
 
 Both compiled methods follow their scipy counterparts (:class:`scipy.integrate.RK45`,
-:class:`scipy.integrate.Radau`) step for step, so the scipy path with the same
-method gives the same solution to the solver tolerance.
+:class:`scipy.integrate.Radau`) step for step (Radau under a sampled law integrates
+what is left once the transients are split off, with steps of its own), so the scipy
+path with the same method gives the same solution to the solver tolerance.
 """
 
 from __future__ import annotations
