@@ -654,10 +654,10 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
     # the integrator, by type: 0 for RK45, Radau's workspace (over z = (x, x_c) for a
     # continuous law, over x for a sampled one) for Radau
     nz = y0.size + (xc0.size if Ts <= 0.0 else 0)
-    ws = (implicit.workspace(nz, y0.size // 2, Ts > 0.0 and implicit.SPLIT_SAMPLED,
-                                    implicit.SPLIT_REBUILD_EVERY,
-                                    implicit.SPLIT_RECAPTURE)
-          if method == "Radau" else 0)
+    # (a sampled law's Radau splits the torque steps' transients off: implicit.SPLIT_*)
+    split = Ts > 0.0 and implicit.SPLIT_SAMPLED
+    ws = (implicit.workspace(nz, y0.size // 2, split, implicit.SPLIT_REBUILD_EVERY,
+                             implicit.SPLIT_RECAPTURE) if method == "Radau" else 0)
     nfev, status, t_fail = _interruptible(
         _run, P, dims, _f64(y0), _f64(xc0), t_out,
         segments(maneuver, float(t_out[-1])), Ts, rtol, atol,
