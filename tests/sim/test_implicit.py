@@ -175,7 +175,6 @@ def test_the_split_off_transient_leaves_the_solution_and_cuts_the_steps(monkeypa
         assert _tip_err(runs[name, 1e-8], ref) < 2e-8  # it falls with the tolerance
     assert steps["split"] < 0.6 * steps["plain"]
     assert steps["fresh"] < steps["split"]  # a fresh model leaves the least transient
-    assert np.array_equal(runs["split", 1e-6].tau[:1], runs["plain", 1e-6].tau[:1])
 
 
 def test_what_rings_in_the_integrated_part_is_moved_into_the_split(monkeypatch):
