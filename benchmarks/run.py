@@ -87,6 +87,35 @@ def paper_step(rows, repeat, base_repeat):
     return tb, f"compiled vs baseline, largest state difference / state peak: {agree.max():.1e}"
 
 
+def step_scaling(rows, repeat, elements, tb):
+    """The paper's step (continuous joint PD, undamped) at growing element counts: RK45
+    against Radau, which splits off what the step sets ringing (``implicit.SPLIT_CONTINUOUS``),
+    and Radau without that split (up to 16 elements: at 32 it takes minutes)."""
+    from flexctl.sim import implicit
+
+    pd, man = flexctl.PD(), flexctl.Maneuver(profile="step")
+    times: dict[str, list[float]] = {"RK45": [], "Radau": []}
+    for n in elements:
+        arm = arm_of(n)
+        ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
+        reps = 1 if n >= 16 else repeat
+        for label in ("RK45", "Radau", "Radau, ringing not split"):
+            if "not split" in label and n > 16:
+                continue
+            implicit.SPLIT_CONTINUOUS = "not split" not in label
+            solver = label.split(",")[0]
+            try:
+                t, r = timed(lambda arm=arm, m=solver: fast.simulate_fast(
+                    arm, pd, man, 1.5, method=m, **TOL), reps)
+            finally:
+                implicit.SPLIT_CONTINUOUS = True
+            times.setdefault(label, []).append(t)
+            rows.append(("paper step", n, f"compiled {label}", t, tb / t, r.nfev,
+                         tip_error(arm, r.x, ref)))
+    return [f"paper step, {label}: wall time {elements[0]} -> {elements[-1]} elements grows "
+            f"x{t[-1] / t[0]:.2f}" for label, t in times.items() if len(t) == len(elements)]
+
+
 def scaling(rows, repeat, elements):
     """Target 2: quintic rest-to-rest (1.0 s, simulated 1.5 s) at growing element counts."""
     pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
@@ -941,6 +970,7 @@ def main(argv=None) -> int:
     if "step" in only:
         tb, agree = paper_step(rows, repeat, base_repeat)
         notes.append(agree)
+        notes += step_scaling(rows, repeat, [4, 8, 16, 32], tb)
     if "scaling" in only:
         notes += scaling(rows, repeat, [4, 8, 16, 32])
     if "sampled" in only:

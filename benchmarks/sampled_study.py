@@ -16,6 +16,14 @@ be reproduced:
     (``implicit.SPLIT_SAMPLED = False``). Steps per sample, builds of the
     model, wall time (one run after a warm-up; machine-dependent) and tip error.
 
+``step``
+    The paper's step under the continuous joint PD (undamped), where the compiled Radau
+    splits off what the step sets ringing (``implicit.SPLIT_CONTINUOUS``). From the
+    converged run's state at ``t0`` (0.1 and 0.3 s): the share of each fast mode's ringing
+    (its spectral peak over the next 50 ms) that a closed form fitted there leaves (the
+    closed loop's Jacobian at that state, the ringing estimated from the rate,
+    ``w_k y' / lam_k``), and the compiled Radau's steps over the next 20 ms from that state,
+    with the split and without.
 ``exponential``
     Krogstad's fourth-order exponential Runge-Kutta method (ETDRK4) on ``x' = L x + g(x)``,
     one step per sample, with ``L`` the Jacobian of the held-torque plant at the state of every
@@ -37,6 +45,7 @@ phi functions at the two step sizes), here in NumPy and SciPy.
 Usage::
 
     python benchmarks/sampled_study.py --study split --elements 4 8 16 32
+    python benchmarks/sampled_study.py --study step --elements 4 8
     python benchmarks/sampled_study.py                       # both, 4 / 8 / 16 elements
     python benchmarks/sampled_study.py --study exponential --elements 4 16 --every 5 20
     python benchmarks/sampled_study.py --cost --elements 16 32   # one refresh of L, timed
@@ -202,9 +211,57 @@ def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
     return out
 
 
+def step_remainder(arm, t0: float, window: float = 0.05) -> tuple[dict[int, float], dict]:
+    """The paper's step from the converged state at ``t0``: ({mode |lam| in rad/s: share of
+    its ringing a closed form fitted at t0 leaves}, {split: Radau steps over 20 ms})."""
+    from flexctl.sim import implicit
+
+    pd, man, dt = flexctl.PD(), flexctl.Maneuver(profile="step"), 2e-5
+    ref = fast.simulate_fast(arm, pd, man, t0 + window, dt_out=dt, method="RK45", **TIGHT)
+    plant, k0 = Plant(arm), round(t0 / dt)
+    x0 = ref.x[k0]
+
+    def f(x):
+        return plant.f(x, np.asarray(pd.output(arm, t0, None, x, man(t0)), dtype=float))
+
+    f0, ny = f(x0), x0.size
+    L = np.empty((ny, ny))
+    for j in range(ny):  # the closed loop's Jacobian, forward differences
+        e = np.zeros(ny)
+        e[j] = 1e-7 * max(1.0, abs(x0[j]))
+        L[:, j] = (f(x0 + e) - f0) / e[j]
+    lam, V = scipy.linalg.eig(L)
+    Wl = np.linalg.inv(V)
+    fast_modes = np.abs(lam) * implicit.SPLIT_SPAN > implicit.SPLIT_RECAPTURE
+    rho = np.where(fast_modes, (Wl @ f0) / lam, 0.0)
+    seg = slice(k0, k0 + round(window / dt))
+    s = ref.t[seg] - t0
+    ys = ref.x[seg] - np.real(V @ (rho[:, None] * np.exp(lam[:, None] * s[None, :]))).T
+    win, freq = np.hanning(s.size), np.fft.fftfreq(s.size, dt) * 2 * np.pi
+    left = {}
+    for k in np.flatnonzero(fast_modes & (lam.imag > 0)):
+        band = np.abs(freq - lam[k].imag) < max(0.15 * lam[k].imag, 130.0)
+        peak = [np.abs(np.fft.fft((c - c.mean()) * win))[band].max()
+                for c in (Wl[k] @ ref.x[seg].T, Wl[k] @ ys.T)]
+        left[round(abs(lam[k]))] = peak[1] / peak[0]
+    held, real = [], implicit.workspace
+    steps = {}
+    implicit.workspace = lambda *a: held.append(real(*a)) or held[-1]
+    try:
+        for on in (False, True):
+            implicit.SPLIT_CONTINUOUS = on
+            fast.simulate_fast(arm, pd, man, 0.02, dt_out=1e-3, method="Radau", x0=x0)
+            c = implicit.counters(held[-1])
+            steps[on] = c["steps"] + c["rejected"]
+    finally:
+        implicit.workspace, implicit.SPLIT_CONTINUOUS = real, True
+    return left, steps
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--study", choices=("split", "exponential", "velocity-atol", "both"),
+    ap.add_argument("--study", choices=("split", "step", "exponential", "velocity-atol",
+                                        "both"),
                     default="both", help="both: exponential and velocity-atol")
     ap.add_argument("--elements", type=int, nargs="+", default=[4, 8, 16])
     ap.add_argument("--every", type=int, nargs="+", default=[5, 20, 100],
@@ -230,6 +287,16 @@ def main(argv=None) -> int:
             t2 = time.perf_counter()
             print(f"refresh of L at {n}+{n} ({x.size} states): Jacobian {(t1 - t0) * 1e3:.1f} ms, "
                   f"phi functions at two step sizes {(t2 - t1) * 1e3:.0f} ms", flush=True)
+        return 0
+    if a.study == "step":
+        for n in a.elements:
+            arm = flexctl.FlexibleArm(flexctl.ArmParameters(n_elements=n))
+            for t0 in (0.1, 0.3):
+                left, steps = step_remainder(arm, t0)
+                shares = ", ".join(f"{w}: {v:.1%}" for w, v in sorted(left.items()))
+                print(f"step {n:2d}+{n:<2d} from t = {t0} s: ringing left by the closed form "
+                      f"(mode rad/s: share) {shares}; Radau over 20 ms: {steps[False]} steps "
+                      f"plain, {steps[True]} split", flush=True)
         return 0
     pd, man = flexctl.PD(sample_time=TS), flexctl.Maneuver(profile="quintic", duration=1.0)
     for n in a.elements:

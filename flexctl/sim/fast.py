@@ -75,7 +75,7 @@ from .loop import (
     velocity_terms,
 )
 from .maneuver import PROFILES, Maneuver, segments
-from .methods import COMPILED_METHODS, resolve_method
+from .methods import COMPILED_METHODS, resolve_method, rings
 from .results import MAX_NFEV, MIN_STEP, RunArguments, SimulationResult, check_run
 from .workers import watch_kernel
 
@@ -337,6 +337,19 @@ def _restart_by_type(ws):
     return rk45
 
 
+def _split_span(ws):
+    """The interval (s) a continuous law's run is integrated in: Radau's split
+    (:func:`flexctl.sim.implicit.split_span`), or 0 for one solve per piece."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_split_span)
+def _split_span_by_type(ws):
+    if isinstance(ws, types.BaseTuple):
+        return lambda ws: implicit.split_span(ws)
+    return lambda ws: 0.0
+
+
 @njit(cache=True, nogil=True)  # threads of a batch run in parallel
 def _run(P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, lim,
          Y, XC, TAU, ws, guard):
@@ -344,8 +357,9 @@ def _run(P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, 
 
     Continuous laws integrate z = (x, x_c) together, as solve_ivp does in
     flexctl.simulate, one solve per smooth piece of the reference (between ``edges``,
-    :func:`flexctl.sim.maneuver.segments`); sampled laws integrate the plant between
-    samples with the torque held and update x_c once per sample. ``ws`` chooses the
+    :func:`flexctl.sim.maneuver.segments`), taken in intervals of about
+    :func:`_split_span` when Radau splits what rings off; sampled laws integrate the
+    plant between samples with the torque held and update x_c once per sample. ``ws`` chooses the
     integrator: 0 for RK45 (:func:`_interval`), Radau's workspace for Radau IIA
     (:func:`flexctl.sim.implicit.radau_interval`), which keeps its Jacobian, factors and
     step size there from one sample to the next.
@@ -363,8 +377,9 @@ def _run(P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, 
         _copy(xc0, z[nx:])
         Z = np.empty((N, nx + nc))
         nfev, i0 = 0, 0
+        span = _split_span(ws)
         for k in range(edges.size - 1):
-            t0, t1 = edges[k], edges[k + 1]
+            ta, t1 = edges[k], edges[k + 1]
             i1 = i0
             while i1 < N and t_out[i1] < t1 - 1e-12:
                 i1 += 1
@@ -372,18 +387,27 @@ def _run(P, dims, x0, xc0, t_out, edges, Ts, rtol, atol, max_step, LW, LS, man, 
             # the reference past it (a step there is the next piece's)
             if k < edges.size - 2:
                 t1 = np.nextafter(t1, -np.inf)
-            tev = np.empty(i1 - i0)
-            for i in range(i0, i1):
-                tev[i - i0] = min(max(t_out[i], t0), t1)
             if k > 0:  # past a kink of the reference: a new solve, as on the scipy path
                 _restart(ws)
-            nf, status, t = _integrate(P, dims, z, t0, t1, tev, Z[i0:i1], rtol, atol,
-                                       max_step, nx, LW, LS, man, lim, hold, tau, ws, guard)
-            nfev += nf
-            guard[1] -= nf
-            if status < 0:
-                return nfev, status, t
-            i0 = i1
+            # Radau's split takes the piece in equal intervals of about span (one otherwise)
+            n_sub = max(1, int(math.ceil((t1 - ta) / span - 1e-9))) if span > 0.0 else 1
+            for j in range(n_sub):
+                t0 = ta + (t1 - ta) * j / n_sub
+                tb = t1 if j == n_sub - 1 else ta + (t1 - ta) * (j + 1) / n_sub
+                ib = i0
+                while ib < i1 and (j == n_sub - 1 or t_out[ib] < tb - 1e-12):
+                    ib += 1
+                tev = np.empty(ib - i0)
+                for i in range(i0, ib):
+                    tev[i - i0] = min(max(t_out[i], t0), tb)
+                nf, status, t = _integrate(P, dims, z, t0, tb, tev, Z[i0:ib], rtol, atol,
+                                           max_step, nx, LW, LS, man, lim, hold, tau, ws,
+                                           guard)
+                nfev += nf
+                guard[1] -= nf
+                if status < 0:
+                    return nfev, status, t
+                i0 = ib
         _copy(z, Z[N - 1])
         dxc = np.empty(0)
         for k in range(N):
@@ -654,10 +678,14 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
     # the integrator, by type: 0 for RK45, Radau's workspace (over z = (x, x_c) for a
     # continuous law, over x for a sampled one) for Radau
     nz = y0.size + (xc0.size if Ts <= 0.0 else 0)
-    # (a sampled law's Radau splits the torque steps' transients off: implicit.SPLIT_*)
-    split = Ts > 0.0 and implicit.SPLIT_SAMPLED
+    # (Radau splits off the torque steps' transients of a sampled law, and what a step of
+    # the reference or a start off equilibrium sets ringing under a continuous one, in
+    # intervals of SPLIT_SPAN; a smooth run has nothing to split: implicit.SPLIT_*)
+    split = implicit.SPLIT_SAMPLED if Ts > 0.0 else (
+        implicit.SPLIT_CONTINUOUS and method == "Radau" and rings(arm, maneuver, run.x0_default))
+    span = 0.0 if Ts > 0.0 else float(implicit.SPLIT_SPAN)
     ws = (implicit.workspace(nz, y0.size // 2, split, implicit.SPLIT_REBUILD_EVERY,
-                             implicit.SPLIT_RECAPTURE) if method == "Radau" else 0)
+                             implicit.SPLIT_RECAPTURE, span) if method == "Radau" else 0)
     nfev, status, t_fail = _interruptible(
         _run, P, dims, _f64(y0), _f64(xc0), t_out,
         segments(maneuver, float(t_out[-1])), Ts, rtol, atol,

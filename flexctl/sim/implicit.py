@@ -29,6 +29,12 @@ of a sample starts at the size the last sample's first step proposed (the
 torque jump excites a transient that the smooth end of the last sample does not
 show). The error control and its tolerance are scipy's.
 
+Under a continuous law, a step of the reference or a start off the equilibrium sets
+the modes of undamped links ringing for good. There too what rings is split off, from
+the closed loop's Jacobian, with the run taken in short intervals at whose starts the
+split is updated; the steps then differ from scipy's as well. A smooth run, or a damped
+one, is integrated as scipy's Radau does.
+
 What this module adds for the arm is the linear algebra. The state is
 :math:`z = (q, \dot q, x_c)` and the first block of the dynamics is exactly
 :math:`\dot q = v`, so each of the two Newton matrices
@@ -62,7 +68,8 @@ from . import loop
 
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
            "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
-           "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "counters"]
+           "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "SPLIT_CONTINUOUS",
+           "SPLIT_SPAN", "counters", "split_span"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
 _S6 = 6.0**0.5
@@ -104,6 +111,8 @@ _SINCE = _USED + LU_SLOTS  # samples since the last build of the transient model
 _SWANT = _SINCE + 1  # 1: the transient model is to be rebuilt at the next sample
 _PXOK = _SWANT + 1  # 1: the fast modes' coordinates of the last sample start are at hand
 _RECAP = _PXOK + 1  # |lam| T above which what rings in y_s is moved into the split
+_VSPAN = _RECAP + 1  # a continuous law's split interval (s; 0: a sampled law's samples)
+_LAST = _VSPAN + 1  # the length of the last interval (s; 0: none yet)
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the plant's Jacobian against a step's solves: 8 ms against 60 us
@@ -114,6 +123,11 @@ SPLIT_REBUILD_COST = 1.0
 SPLIT_SAMPLED = True
 #: rebuild the split's modal model every this many samples (0: when due)
 SPLIT_REBUILD_EVERY = 0
+#: whether a continuous law's Radau run splits off what rings along the fast modes (see
+#: :func:`radau_interval`), in intervals of :data:`SPLIT_SPAN`
+SPLIT_CONTINUOUS = True
+#: a continuous law's run is integrated in intervals of about this length (s) when split
+SPLIT_SPAN = 2e-3
 #: fast modes (|lam| T above this) have what rings of them in the integrated part moved into
 #: the split at each sample (``math.inf``: never)
 SPLIT_RECAPTURE = 2.0
@@ -122,6 +136,10 @@ SPLIT_SLOWEST = 0.2
 #: a mode is left out of the split when its share of the torque's input vector exceeds
 #: this many times the vector itself (an ill-conditioned, nearly defective pair)
 SPLIT_CONDITION = 1e6
+#: a mode whose real part is positive but below this many times its modulus is taken as
+#: undamped (the forward-difference Jacobian leaves an undamped mode a real part of either
+#: sign, 1e-5 of its modulus at 4 + 4 elements); one above is unstable, and left out
+SPLIT_UNDAMPED = 1e-3
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -249,10 +267,12 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 
 
 @njit(cache=True)
-def workspace(ny, nq, split, rebuild_every, recapture):
+def workspace(ny, nq, split, rebuild_every, recapture, span):
     """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates.
 
-    ``split`` turns on the transient split of a sampled law (see :func:`radau_interval`),
+    ``split`` turns on the transient split (see :func:`radau_interval`): of a sampled law
+    (``span`` 0), or of a continuous one, whose run is then integrated in intervals of
+    about ``span`` (s, :func:`split_span`),
     its modal model rebuilt every ``rebuild_every`` samples (0: when due, see
     :func:`_rebuild_when_due`), what rings along its modes faster than ``recapture``
     (|lam| T) moved into it at each sample (``np.inf``: never). The arrays after the six
@@ -261,11 +281,12 @@ def workspace(ny, nq, split, rebuild_every, recapture):
     their shares of the two torques' input vectors, their amplitudes at the current
     sample, the torque of the last sample,
     the model's Jacobian rows, the modes' left eigenvectors and their coordinates at the
-    last sample's start.
+    last sample's start, and y_s there (to resolve it on the modes of a new model).
     """
     nr = ny - nq
-    st = np.zeros(_RECAP + 1)
+    st = np.zeros(_LAST + 1)
     st[_RECAP] = recapture
+    st[_VSPAN] = span if split else 0.0
     st[_H] = -1.0
     st[_KEYS:_USED] = -1.0
     st[_SPLIT] = (float(rebuild_every) if rebuild_every > 0 else -1.0) if split else 0.0
@@ -277,7 +298,13 @@ def workspace(ny, nq, split, rebuild_every, recapture):
             np.zeros((nm, ny)), np.zeros((nm, ny)), np.zeros(nm, np.complex128),
             np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(2),
             np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
-            np.zeros(nm, np.complex128))
+            np.zeros(nm, np.complex128), np.zeros(nm))
+
+
+@njit(cache=True)
+def split_span(ws):
+    """The interval (s) a continuous law's split run is integrated in (0: not split)."""
+    return ws[5][_VSPAN]
 
 
 def counters(ws) -> dict[str, int]:
@@ -292,13 +319,15 @@ def counters(ws) -> dict[str, int]:
 
 
 @njit(cache=True)
-def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, Mi, lam_k,
-                     Bt, eta, D, ftmp, lam_min, Wl):
-    """The modal model of the held-torque plant's fast transients at (t, y); (modes, nfev).
+def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, Mr, Mi,
+                     lam_k, Bt, eta, D, ftmp, lam_min, Wl):
+    """The modal model of the fast transients at (t, y); (modes, nfev).
 
-    The plant's Jacobian ``L`` (its acceleration rows from ``Jb``) is diagonalised,
-    ``L V = V diag(lam)``, and the torques' input vectors ``b_j = d f / d tau_j`` (forward
-    differences) are resolved on its eigenvectors, ``V^-1 b_j``. Kept are the modes
+    The Jacobian ``L`` (its acceleration and controller rows from ``Jb``) of the
+    held-torque plant (``hold``: ``f`` its rate) or of the closed loop under a continuous
+    law is diagonalised, ``L V = V diag(lam)``, and the torques' input vectors
+    ``b_j = d f / d tau_j`` (forward differences of the plant with the torque ``tau``
+    held) are resolved on its eigenvectors, ``V^-1 b_j``. Kept are the modes
     faster than ``lam_min`` (1/s), stable, with a bounded share of the input (see
     :data:`SPLIT_CONDITION`); of a complex pair one, with weight 2 (their sum is twice
     the real part of either). Row k of ``Mr``, ``Mi`` holds the weighted real and
@@ -314,24 +343,29 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
         for j in range(ny):
             L[nq + k, j] = Jb[k, j]
     Bm = np.zeros((ny, 2), np.complex128)
-    bmax = 0.0
+    bmax, nf = 0.0, 2
+    fh = f
+    if not hold:  # the law's torque at (t, y) into tau, and the plant's rate under it
+        fh = np.empty(ny)
+        loop.rhs(P, dims, t, y, nx, LW, LS, man, lim, False, tau, S, W, fh)
+        nf += 1
     for j in range(2):
         tj = tau[j]
         tau[j] = tj + math.sqrt(_EPS) * max(abs(tj), 1.0)
         d = tau[j] - tj
         loop.rhs(P, dims, t, y, nx, LW, LS, man, lim, True, tau, S, W, ftmp)
         tau[j] = tj
-        for i in range(ny):
-            Bm[i, j] = (ftmp[i] - f[i]) / d
+        for i in range(nx):  # the controller's rows (a continuous law's) take no torque
+            Bm[i, j] = (ftmp[i] - fh[i]) / d
             bmax = max(bmax, abs(Bm[i, j]))
     for i in range(ny):
         for j in range(ny):
             if not math.isfinite(L[i, j].real):
-                return 0, 2
+                return 0, nf
     lam, V = np.linalg.eig(L)
     LU, piv = V.copy(), np.zeros(ny, np.int64)
     if not _lu_factor(LU, piv) or bmax == 0.0:  # a singular V: no model (the split is off)
-        return 0, 2
+        return 0, nf
     Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
     X0, X1, Xd = Bm[:, 0].copy(), Bm[:, 1].copy(), D.astype(np.complex128)
     _lu_solve(LU, piv, X0)
@@ -341,7 +375,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
     for i in range(ny):
         li = lam[i]
         a = abs(li)
-        if not (a > lam_min and li.real <= 1e-6 * a and math.isfinite(a)):
+        if not (a > lam_min and li.real <= SPLIT_UNDAMPED * a and math.isfinite(a)):
             continue
         if li.imag < -1e-9 * a:  # the conjugate of a kept mode
             continue
@@ -352,7 +386,9 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
         share = vmax * max(abs(X0[i]), abs(X1[i]))
         if not share <= SPLIT_CONDITION * bmax:
             continue
-        lam_k[nk] = li
+        # an undamped mode's real part is round-off of either sign: a positive one is taken
+        # as zero, so that what the split carries of it does not grow over a run
+        lam_k[nk] = complex(min(li.real, 0.0), li.imag)
         for k in range(ny):
             Wl[nk, k] = Vinv[i, k]
         Bt[nk, 0], Bt[nk, 1], eta[nk] = X0[i], X1[i], Xd[i]
@@ -360,7 +396,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, tau, S, W, Jb, Mr, 
             Mr[nk, k] = wgt * V[k, i].real
             Mi[nk, k] = wgt * V[k, i].imag
         nk += 1
-    return nk, 2
+    return nk, nf
 
 
 @njit(cache=True)
@@ -446,12 +482,13 @@ def _forget_factors(st):
 
 @njit(cache=True)
 def restart(ws):
-    """Forget the step size, Jacobian and factors carried in ``ws``: the next interval
-    starts as a new ``solve_ivp(Radau)`` does (the counters are kept)."""
+    """Forget the step size, Jacobian, factors and split carried in ``ws``: the next
+    interval starts as a new ``solve_ivp(Radau)`` does (the counters are kept), with a new
+    split if it has one."""
     st = ws[5]
     st[_H], st[_H_OLD], st[_ERR_OLD], st[_H_FIRST] = -1.0, 0.0, 0.0, -1.0
     st[_CURRENT_JAC], st[_HAVE_J] = 0.0, 0.0
-    st[_NMODE] = -1.0
+    st[_NMODE], st[_PXOK], st[_LAST] = -1.0, 0.0, 0.0
     _forget_factors(st)
 
 
@@ -484,17 +521,27 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     from its rate along the mode less the slow part's (the change of the mode's coordinate
     over the last sample), is moved into ``delta`` there, so that undamped it does not
     pile up.
+
+    Under a continuous law with the split on (:func:`workspace` with a ``span``: a step
+    of the reference or a start off the equilibrium on undamped links,
+    :func:`flexctl.sim.methods.rings`), the run is integrated in intervals of that span
+    (:func:`flexctl.sim.fast._run`) and the model is the closed loop's. The torque does not
+    jump (``beta`` is zero); what rings is in the state itself. At the first interval it is
+    estimated from the rate alone (``w_k y' / lam_k``, exact for a linear plant under a
+    constant input), and at every later one as under a sampled law. The intervals end in
+    two equal steps rather than a sliver, and a step whose size is far from its factors'
+    is factorised anew.
     """
-    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px = ws
+    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
-    sp = hold and st[_SPLIT] != 0.0
+    sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
     # the split: the state integrated below is y - delta(t), delta the transient (zero
     # without the split); Dc, Dpc are delta and its rate at the current step's start, Ds,
     # Dps at the stages, yf, ff the full state and its rate for a Jacobian
     Dc, Dpc, Ds, Dps = np.zeros(ny), np.zeros(ny), np.zeros((3, ny)), np.zeros((3, ny))
     yf, ff = np.empty(ny), np.empty(ny)
-    nmodes = 0
+    nmodes, onepoint = 0, False
     nm = ny if sp else 0
     eta0, beta = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     il, il2 = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
@@ -551,35 +598,47 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                               ytmp, ftmp)
             if st[_NMODE] < 0.0:  # the first: no transient split off yet, no torque jump
                 tp[0], tp[1] = tau[0], tau[1]
+                onepoint = not hold
             else:  # the transient the last model carries over, handed on to the new one
                 _delta(0.0, span, int(st[_NMODE]), Mr, Mi, lam_k, eta, beta, il, il2, Dc, Dpc,
                        False)
-            nk, nf = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, tau, S, W, Jt,
-                                      Mr, Mi, lam_k, Bt, eta, Dc, ftmp, SPLIT_SLOWEST / span,
-                                      Wl)
-            st[_PXOK] = 0.0
+            nk, nf = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S,
+                                      W, Jt, Mr, Mi, lam_k, Bt, eta, Dc, ftmp,
+                                      SPLIT_SLOWEST / span, Wl)
+            if st[_PXOK] != 0.0:  # the last start's y_s on the new modes
+                for k in range(nk):
+                    a = 0.0j
+                    for i in range(ny):
+                        a += Wl[k, i] * ysp[i]
+                    px[k] = a
             nfev += nf
             st[_NMODE], st[_NMODEL], st[_SWANT] = float(nk), st[_NMODEL] + 1.0, 0.0
             st[_SINCE], st[_SBASE], st[_SEXCESS] = 0.0, 0.0, 0.0
         nmodes = int(st[_NMODE])
         for k in range(nmodes):
             eta0[k] = eta[k]
-            beta[k] = Bt[k, 0] * (tau[0] - tp[0]) + Bt[k, 1] * (tau[1] - tp[1])
+            # a continuous law's torque does not jump: its transients are all in eta
+            beta[k] = (Bt[k, 0] * (tau[0] - tp[0]) + Bt[k, 1] * (tau[1] - tp[1])) if hold \
+                else 0.0
             il[k] = 1.0 / lam_k[k]
             il2[k] = il[k] * il[k] / span
         _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True)
         # what rings in the integrated part along a fast mode (the model's drift leaves some
-        # there) is moved into the split: w_k y_s' = dp_k/dt + lam_k rho_k, with the slow
-        # part's rate dp_k/dt from the change of w_k y_s over the last sample
+        # there; under a continuous law, whatever the start or a step of the reference set
+        # ringing) is moved into the split: w_k y_s' = dp_k/dt + lam_k rho_k, with the slow
+        # part's rate dp_k/dt from the change of w_k y_s over the last interval; without
+        # one (a continuous law's first interval, at its start) taken as zero
         recapture = False
+        first = st[_PXOK] == 0.0
+        last = st[_LAST] if st[_LAST] > 0.0 else span
         for k in range(nmodes):
             a, b = 0.0j, 0.0j
             wl = Wl[k]
             for i in range(ny):
                 a += wl[i] * (y[i] - Dc[i])
                 b += wl[i] * (f[i] - Dpc[i])
-            if st[_PXOK] != 0.0 and abs(lam_k[k]) * span > st[_RECAP]:
-                rho = (b - (a - px[k]) / span) * il[k]
+            if abs(lam_k[k]) * span > st[_RECAP] and (not first or onepoint):
+                rho = (b if first else b - (a - px[k]) / last) * il[k]
                 eta0[k] += rho
                 a -= rho
                 recapture = True
@@ -590,8 +649,10 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         for i in range(ny):
             y[i] -= Dc[i]
             f[i] -= Dpc[i]
+            ysp[i] = y[i]
     n_steps = st[_NSTEP] + st[_NREJ]
     have_sol, t_old, h_prev = False, t0, 1.0
+    balance = sp and not hold
     # cur: the slot of the factors the current step uses (-1: none chosen yet); slot s holds
     # those of step size st[_KEYS + s] for the current Jacobian. A step of one of those sizes
     # reuses them, also across sample instants. A sampled law's steps are taken from the
@@ -647,11 +708,17 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 t_new = t + h_abs
                 if t_new - t1 > 0 or (hold and t1 - t_new < 1e-9 * h_abs):
                     t_new = t1
+                elif balance and t_new < t1 and t1 - t < 2.0 * h_abs:
+                    # a continuous law's split interval ends in two equal steps, not in
+                    # one cut short to a sliver (Newton's factors would not fit it)
+                    t_new = t1 if t1 - t <= h_abs * (1.0 + 1e-9) else t + 0.5 * (t1 - t)
             h = t_new - t
             h_abs = abs(h)
             # the size the factors are keyed by: on the ladder the nominal one (t_new - t is
             # that to rounding, which is more than 1e-9 of a short step late in a run)
             h_key = span / m if units > 0 else h_abs
+            if balance and cur >= 0 and abs(h_key - st[_KEYS + cur]) > 0.2 * h_key:
+                cur = -1  # factors of a size far from this step's: factorise anew
             if sp:
                 _delta_stages(t - t0, h, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Ds,
                               Dps)
@@ -848,6 +915,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         for k in range(nmodes):
             eta[k] = _amplitude(lam_k[k], span, span, eta0[k], beta[k], il[k], il2[k])[0]
         tp[0], tp[1] = tau[0], tau[1]
+        st[_LAST] = span
         _rebuild_when_due(st, st[_NSTEP] + st[_NREJ] - n_steps, ny)
     return nfev, 0, t
 

@@ -12,10 +12,13 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   RK45, so its results are unchanged.
 - *smooth*: a continuous control law and a maneuver that is not a step. A step
   reference or an initial state off the equilibrium sets every mode of the undamped
-  model ringing, and the error control must then follow the highest mode with either
-  method, which costs an implicit step more. With structural damping that makes the
-  highest mode overdamped (``damping * omega_max > 2``), the ringing dies out at once,
-  and Radau is taken whatever the excitation.
+  model ringing. The compiled Radau splits what rings off in closed form (:func:`rings`),
+  which cuts its right-hand-side calls three- to sevenfold, but the remainder (what the arm's motion
+  makes of the ringing, some 0.1 to 5 % of it) must still be followed, and the cost
+  stays that of RK45 (the paper's step at 16 and 32 elements per link: 2.2 and 12 s
+  either way, ``python benchmarks/run.py --only step``): RK45 is kept. With structural
+  damping that makes the highest mode overdamped (``damping * omega_max > 2``), the
+  ringing dies out at once, and Radau is taken whatever the excitation.
 - *sampled*: on the compiled path a sampled law's torque steps are no obstacle: the
   compiled Radau splits the transients they excite off in closed form
   (:func:`flexctl.sim.implicit.radau_interval`), and takes Radau on a stiff model
@@ -26,9 +29,10 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   sampled``).
 
 Both compiled methods follow their scipy counterparts (:class:`scipy.integrate.RK45`,
-:class:`scipy.integrate.Radau`) step for step (Radau under a sampled law integrates
-what is left once the transients are split off, with steps of its own), so the scipy
-path with the same method gives the same solution to the solver tolerance.
+:class:`scipy.integrate.Radau`) step for step (Radau under a sampled law, or under a
+continuous one whose run rings, integrates what is left once the transients are split
+off, with steps of its own), so the scipy path with the same method gives the same
+solution to the solver tolerance.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 
 __all__ = ["METHODS", "COMPILED_METHODS", "STIFF_FREQUENCY", "highest_frequency",
-           "resolve_method"]
+           "resolve_method", "rings"]
 
 #: Methods :func:`flexctl.simulate` accepts: "auto" and the solve_ivp methods.
 METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
@@ -63,6 +67,22 @@ def highest_frequency(arm: FlexibleArm) -> float:
         top = max(top, float(scipy.linalg.eigh(K[:n, :n], L.quadratic[:n, :n], eigvals_only=True,
                                                subset_by_index=(n - 1, n - 1))[0]))
     return float(np.sqrt(top))
+
+
+def rings(arm: FlexibleArm, maneuver, x0_default: bool = True) -> bool:
+    """Whether a run under a continuous law sets the elastic modes ringing for good.
+
+    A step reference or a start off the equilibrium (``x0_default`` false) excites every
+    mode, and on links without structural damping the ringing never dies out. The
+    compiled Radau then splits what rings off in closed form
+    (:func:`flexctl.sim.implicit.radau_interval`). In a smooth run there is nothing to
+    split; with structural damping the fast modes' ringing dies out within a few of their
+    periods, and the split's intervals cost more steps than they save (the paper's step
+    on 8 + 8 elements, damping 1e-4 s: 2068 steps split, 1161 not).
+    """
+    if getattr(maneuver, "profile", None) != "step" and x0_default:
+        return False
+    return min(arm.params.structural_damping) == 0.0
 
 
 def _smooth(controller, maneuver, x0) -> bool:

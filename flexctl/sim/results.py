@@ -334,6 +334,8 @@ class RunArguments:
     rtol: float
     atol: float
     max_step: float  #: s
+    #: whether x0 is the default, the equilibrium at the maneuver's start (not given)
+    x0_default: bool = True
 
 
 def check_run(
@@ -381,6 +383,7 @@ def check_run(
     if limit is not None and np.any(limit <= 0):
         raise ParameterError(f"torque_limit must be > 0; got {torque_limit!r}")
     # by default at rest in the static equilibrium of the start pose (undeformed without gravity)
+    x0_default = x0 is None
     x0 = arm.equilibrium(maneuver.start).x0.copy() if x0 is None else np.asarray(x0, dtype=float)
     if x0.shape != (arm.n_x,) or not np.all(np.isfinite(x0)):
         raise ParameterError(f"x0 must be a finite array of shape ({arm.n_x},); got {x0.shape}")
@@ -405,4 +408,4 @@ def check_run(
     if t_final - t_out[-1] > 1e-9 * t_final:  # the grid always ends at t_final itself
         t_out = np.append(t_out, t_final)
     return RunArguments(t_out=t_out, x0=x0, limit=limit, rtol=rtol, atol=atol,
-                        max_step=float(max_step))
+                        max_step=float(max_step), x0_default=x0_default)

@@ -248,6 +248,81 @@ def test_the_transient_modes_solve_their_equation():
             assert abs(rate - (lam * eta + beta * (1 - s / T))) <= 1e-12 * abs(lam * eta)
 
 
+@pytest.fixture(scope="module")
+def step8():
+    """The paper's step (continuous PD) on 8 + 8 undamped elements, and its converged run."""
+    arm, man = _arm(8), flexctl.Maneuver(profile="step")
+    ref = fast.simulate_fast(arm, flexctl.PD(), man, 0.15, method="RK45", rtol=1e-11,
+                             atol=1e-14)
+    return arm, man, ref
+
+
+def test_what_a_step_sets_ringing_is_split_off_under_a_continuous_law(monkeypatch, step8):
+    """Undamped, a step of the reference rings in every mode for good. Split off in closed
+    form (and what the model's drift leaves moved into the split at every interval), the
+    run agrees with the converged one, its error falls with the tolerance, and it takes a
+    fraction of the steps."""
+    arm, man, ref = step8
+    held = _held_workspaces(monkeypatch)
+    steps, errs = {}, {}
+    for split in (True, False):
+        monkeypatch.setattr(implicit, "SPLIT_CONTINUOUS", split)
+        for rtol, tol in ((1e-6, 1e-6), (1e-8, 2e-8)):
+            run = fast.simulate_fast(arm, flexctl.PD(), man, 0.15, method="Radau", rtol=rtol,
+                                     atol=rtol * 1e-3)
+            errs[split, rtol] = _tip_err(run, ref)
+            assert errs[split, rtol] < tol
+            c = implicit.counters(held[-1])
+            steps[split, rtol] = c["steps"] + c["rejected"]
+            assert (c["transient_models"] > 0) == split
+            assert not split or c["modes"] >= 2 * 8 - 2  # the elastic modes, split
+    for rtol in (1e-6, 1e-8):
+        assert steps[True, rtol] < 0.4 * steps[False, rtol]
+    assert errs[True, 1e-8] < 0.1 * errs[True, 1e-6]  # it falls with the tolerance
+
+
+def test_a_start_off_equilibrium_is_split_with_a_dynamic_continuous_law(monkeypatch):
+    """A start off the equilibrium sets the modes ringing as a step does; a continuous law
+    with states of its own (an LQG's estimator) is integrated with the plant, its rows of
+    the Jacobian in the modal model, and the split leaves the solution."""
+    arm = _arm(6)
+    sys = flexctl.linearize(arm, 0.2, 0.1)
+    lqg = flexctl.design_lqg(sys, flexctl.design_lqr(sys).K,
+                             sensors=flexctl.Sensors(noise_std=0.0, quantization=0.0),
+                             Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
+    man = flexctl.Maneuver(end=(0.4, 0.2), duration=0.15, profile="quintic")
+    x0 = arm.pose_state(0.05, -0.02)
+    ref = fast.simulate_fast(arm, lqg, man, 0.2, method="RK45", rtol=1e-11, atol=1e-14, x0=x0)
+    held = _held_workspaces(monkeypatch)
+    steps = {}
+    for split in (True, False):
+        monkeypatch.setattr(implicit, "SPLIT_CONTINUOUS", split)
+        run = fast.simulate_fast(arm, lqg, man, 0.2, method="Radau", x0=x0)
+        assert _tip_err(run, ref) < 1e-6
+        assert np.abs(run.xc - ref.xc).max() < 1e-5 * np.abs(ref.xc).max()
+        c = implicit.counters(held[-1])
+        assert (c["transient_models"] > 0) == split
+        steps[split] = c["steps"] + c["rejected"]
+    assert steps[True] < 0.5 * steps[False]
+
+
+def test_only_runs_that_ring_for_good_are_split(monkeypatch):
+    """A smooth run from the equilibrium has nothing to split; a damped step's ringing dies
+    out within a few periods of its fast modes, and is integrated as it is."""
+    from flexctl.sim.methods import rings
+
+    undamped, damped = _arm(6), _arm(6, structural_damping=1e-4)
+    step = flexctl.Maneuver(profile="step")
+    assert rings(undamped, step) and rings(undamped, QUINTIC, x0_default=False)
+    assert not rings(undamped, QUINTIC) and not rings(damped, step)
+    assert rings(_arm(6, structural_damping=(1e-4, 0.0)), step)  # link 2 rings on
+    held = _held_workspaces(monkeypatch)
+    for arm, man, split in ((undamped, QUINTIC, False), (damped, step, False),
+                            (undamped, step, True)):
+        fast.simulate_fast(arm, flexctl.PD(), man, 0.05, method="Radau")
+        assert (implicit.counters(held[-1])["transient_models"] > 0) == split
+
+
 def test_energy_is_conserved_on_the_free_undamped_arm():
     arm = _arm((2, 2))
     x0 = arm.pose_state(0.1, -0.2)
@@ -323,7 +398,7 @@ def test_the_stop_flag_ends_the_interval(arm3):
         nfev, status, t_end = implicit.radau_interval(
             P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
             1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
-            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0, np.inf), guard)
+            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0, np.inf, 0.0), guard)
         assert status == code and t_end == (0.0 if stop else 0.4)
 
 
