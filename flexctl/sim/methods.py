@@ -15,10 +15,11 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   model ringing. The compiled Radau splits what rings off in closed form
   (:func:`rings`), which cuts its right-hand-side calls three- to sevenfold, but the
   remainder (what the arm's motion makes of the ringing, some 0.1 to 5 % of it) must
-  still be followed, and the cost stays that of RK45 (the paper's step at 16 and 32 elements per link: 2.2 and 12 s
-  either way, ``python benchmarks/run.py --only step``): RK45 is kept. With structural
-  damping that makes the highest mode overdamped (``damping * omega_max > 2``), the
-  ringing dies out at once, and Radau is taken whatever the excitation.
+  still be followed, and the cost stays that of RK45 (the paper's step at 16 and 32
+  elements per link: 2.2 and 12 s either way, ``python benchmarks/run.py --only
+  step``): RK45 is kept. With structural damping that makes the highest mode
+  overdamped (``damping * omega_max > 2``), the ringing dies out at once, and Radau is
+  taken whatever the excitation.
 - *sampled*: on the compiled path a sampled law's torque steps are no obstacle: the
   compiled Radau splits the transients they excite off in closed form
   (:func:`flexctl.sim.implicit.radau_interval`), and takes Radau on a stiff model
