@@ -138,8 +138,9 @@ SPLIT_SLOWEST = 0.2
 SPLIT_CONDITION = 1e6
 #: a mode whose real part is positive but below this many times its modulus is taken as
 #: undamped (the forward-difference Jacobian leaves an undamped mode a real part of either
-#: sign, 1e-5 of its modulus at 4 + 4 elements); one above is unstable, and left out
-SPLIT_UNDAMPED = 1e-3
+#: sign: up to 7e-4 of its modulus under the paper's PD at 4 to 16 elements); one above is
+#: unstable, and left out
+SPLIT_UNDAMPED = 1e-2
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
