@@ -865,7 +865,9 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 rejected = True
             else:
                 accepted = True
-        recompute_jac = n_iter > 2 and rate > 1e-3
+        # (under the split, not for a first step taken without a predictor, whose Newton
+        # iteration is slow for want of one, not of a fresh Jacobian)
+        recompute_jac = n_iter > 2 and rate > 1e-3 and (have_sol or not sp)
         factor = min(_MAX_FACTOR, safety * _predict_factor(h_abs, h_abs_old, err_norm, err_old))
         if not recompute_jac and factor < 1.2:
             factor = 1.0
