@@ -87,12 +87,23 @@ def paper_step(rows, repeat, base_repeat):
     return tb, f"compiled vs baseline, largest state difference / state peak: {agree.max():.1e}"
 
 
+def _timed_split(flag, on, arm, controller, man, solver, reps):
+    """``timed`` of a compiled 1.5 s run with ``solver`` and ``implicit.<flag>`` set to
+    ``on`` (restored to True after)."""
+    from flexctl.sim import implicit
+
+    setattr(implicit, flag, on)
+    try:
+        return timed(lambda: fast.simulate_fast(arm, controller, man, 1.5, method=solver,
+                                                **TOL), reps)
+    finally:
+        setattr(implicit, flag, True)
+
+
 def step_scaling(rows, repeat, elements, tb):
     """The paper's step (continuous joint PD, undamped) at growing element counts: RK45
     against Radau, which splits off what the step sets ringing (``implicit.SPLIT_CONTINUOUS``),
     and Radau without that split (up to 16 elements: at 32 it takes minutes)."""
-    from flexctl.sim import implicit
-
     pd, man = flexctl.PD(), flexctl.Maneuver(profile="step")
     times: dict[str, list[float]] = {"RK45": [], "Radau": []}
     for n in elements:
@@ -102,13 +113,8 @@ def step_scaling(rows, repeat, elements, tb):
         for label in ("RK45", "Radau", "Radau, ringing not split"):
             if "not split" in label and n > 16:
                 continue
-            implicit.SPLIT_CONTINUOUS = "not split" not in label
-            solver = label.split(",")[0]
-            try:
-                t, r = timed(lambda arm=arm, m=solver: fast.simulate_fast(
-                    arm, pd, man, 1.5, method=m, **TOL), reps)
-            finally:
-                implicit.SPLIT_CONTINUOUS = True
+            t, r = _timed_split("SPLIT_CONTINUOUS", "not split" not in label, arm, pd, man,
+                                label.split(",")[0], reps)
             times.setdefault(label, []).append(t)
             rows.append(("paper step", n, f"compiled {label}", t, tb / t, r.nfev,
                          tip_error(arm, r.x, ref)))
@@ -162,8 +168,6 @@ def sampled(rows, repeat, elements):
     structural damping 1e-4 and none: RK45 against Radau (its step sizes on a ladder of the
     sample time, factorisations kept across samples, the torque steps' transients split off
     in closed form) and Radau without the split (``implicit.SPLIT_SAMPLED = False``)."""
-    from flexctl.sim import implicit
-
     pd, man = flexctl.PD(sample_time=1e-3), flexctl.Maneuver(profile="quintic", duration=1.0)
     arm4 = arm_of(4)
     tb, _ = timed(lambda: simulate_baseline(arm4, pd.kp, pd.kd, man, 1.5, **TOL), 1)
@@ -175,13 +179,8 @@ def sampled(rows, repeat, elements):
             ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
             reps = 1 if n >= 32 else repeat
             for method in times:
-                implicit.SPLIT_SAMPLED = "not split" not in method
-                solver = method.split(",")[0]
-                try:
-                    t, r = timed(lambda arm=arm, m=solver: fast.simulate_fast(
-                        arm, pd, man, 1.5, method=m, **TOL), reps)
-                finally:
-                    implicit.SPLIT_SAMPLED = True
+                t, r = _timed_split("SPLIT_SAMPLED", "not split" not in method, arm, pd, man,
+                                    method.split(",")[0], reps)
                 times[method].append(t)
                 rows.append((f"quintic, 1 ms sampled PD, damping {damping:g}", n,
                              f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
