@@ -113,11 +113,12 @@ _PXOK = _SWANT + 1  # 1: the fast modes' coordinates of the last sample start ar
 _RECAP = _PXOK + 1  # |lam| T above which what rings in y_s is moved into the split
 _VSPAN = _RECAP + 1  # a continuous law's split interval (s; 0: a sampled law's samples)
 _LAST = _VSPAN + 1  # the length of the last interval (s; 0: none yet)
+_SO = _LAST + 1  # 1: the modal model is second-order, its position shapes real (see _delta)
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
-#: eigendecomposition of the plant's Jacobian against a step's solves: 8 ms against 60 us
-#: at 32 + 32 elements, 132 states)
-SPLIT_REBUILD_COST = 1.0
+#: eigendecomposition of the position block of the plant's Jacobian against a step's solves
+#: and stages: about 2 ms against 70 us at 32 + 32 elements, 132 states)
+SPLIT_REBUILD_COST = 0.25
 #: whether a sampled law's Radau run splits off the torque steps' transients (see
 #: :func:`radau_interval`); ``False`` integrates them with the rest
 SPLIT_SAMPLED = True
@@ -141,6 +142,11 @@ SPLIT_CONDITION = 1e6
 #: sign: up to 7e-4 of its modulus under the paper's PD at 4 to 16 elements); one above is
 #: unstable, and left out
 SPLIT_UNDAMPED = 1e-2
+#: whether the split's modal model of a plant without controller states (a sampled law's,
+#: or a continuous law's without an estimator) is built from the position block alone (see
+#: :func:`_second_order_modes`: an eigendecomposition of half the order, about a tenth of
+#: the cost at 32 + 32 elements); ``False``: from the whole Jacobian
+SPLIT_SECOND_ORDER = True
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -285,7 +291,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     last sample's start, and y_s there (to resolve it on the modes of a new model).
     """
     nr = ny - nq
-    st = np.zeros(_LAST + 1)
+    st = np.zeros(_SO + 1)
     st[_RECAP] = recapture
     st[_VSPAN] = span if split else 0.0
     st[_H] = -1.0
@@ -322,7 +328,7 @@ def counters(ws) -> dict[str, int]:
 @njit(cache=True)
 def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, Mr, Mi,
                      lam_k, Bt, eta, D, ftmp, lam_min, Wl):
-    """The modal model of the fast transients at (t, y); (modes, nfev).
+    """The modal model of the fast transients at (t, y); (modes, nfev, second-order).
 
     The Jacobian ``L`` (its acceleration and controller rows from ``Jb``) of the
     held-torque plant (``hold``: ``f`` its rate) or of the closed loop under a continuous
@@ -334,7 +340,9 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     the real part of either). Row k of ``Mr``, ``Mi`` holds the weighted real and
     imaginary parts of kept mode k's eigenvector, row k of ``Wl`` its left eigenvector (the
     row of ``V^-1``), ``eta[k]`` its amplitude in the transient ``D`` (ny,) that the last
-    model split off, resolved on the new eigenvectors.
+    model split off, resolved on the new eigenvectors. Without controller states the
+    decomposition is :func:`_second_order_modes`'s (:data:`SPLIT_SECOND_ORDER`); the third
+    value is then True when its position shapes are real.
     """
     ny, nq = y.size, nx // 2
     L = np.zeros((ny, ny), np.complex128)
@@ -362,16 +370,30 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     for i in range(ny):
         for j in range(ny):
             if not math.isfinite(L[i, j].real):
-                return 0, nf
-    lam, V = np.linalg.eig(L)
-    LU, piv = V.copy(), np.zeros(ny, np.int64)
-    if not _lu_factor(LU, piv) or bmax == 0.0:  # a singular V: no model (the split is off)
-        return 0, nf
-    Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
-    X0, X1, Xd = Bm[:, 0].copy(), Bm[:, 1].copy(), D.astype(np.complex128)
-    _lu_solve(LU, piv, X0)
-    _lu_solve(LU, piv, X1)
-    _lu_solve(LU, piv, Xd)
+                return 0, nf, False
+    if bmax == 0.0:
+        return 0, nf, False
+    realpos = False
+    if SPLIT_SECOND_ORDER and ny == nx:
+        lam, V, Vinv, realpos = _second_order_modes(Jb, nq)
+    else:
+        lam, V = np.linalg.eig(L)
+        LU, piv = V.copy(), np.zeros(ny, np.int64)
+        if not _lu_factor(LU, piv):  # a singular V: no model (the split is off)
+            return 0, nf, False
+        Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
+    if lam.size == 0:
+        return 0, nf, False
+    X0, X1, Xd = (np.zeros(ny, np.complex128), np.zeros(ny, np.complex128),
+                  np.zeros(ny, np.complex128))
+    for i in range(ny):  # the input vectors and the last transient on the modes: V^-1 (.)
+        a0, a1, ad = 0.0j, 0.0j, 0.0j
+        for k in range(ny):
+            w = Vinv[i, k]
+            a0 += w * Bm[k, 0]
+            a1 += w * Bm[k, 1]
+            ad += w * D[k]
+        X0[i], X1[i], Xd[i] = a0, a1, ad
     nk = 0
     for i in range(ny):
         li = lam[i]
@@ -397,7 +419,69 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
             Mr[nk, k] = wgt * V[k, i].real
             Mi[nk, k] = wgt * V[k, i].imag
         nk += 1
-    return nk, nf
+    return nk, nf, realpos
+
+
+@njit(cache=True)
+def _second_order_modes(Jb, nq):
+    r"""Eigenvalues, right and left eigenvectors (rows of the inverse) of
+    ``L = [[0, I], [A_q, A_v]]`` (``Jb`` = ``[A_q, A_v]``, nq x 2 nq) with ``A_v`` taken
+    diagonal on the modes of ``A_q``, and whether those modes are real.
+
+    With ``A_q phi_k = mu_k phi_k`` and ``c_k = psi_k A_v phi_k`` (``psi_k`` the row of
+    the inverse of the modes' matrix), each mode of ``A_q`` gives the two roots of
+    :math:`\lambda^2 - c_k \lambda - \mu_k = 0`, with right eigenvectors
+    ``(phi_k, lam phi_k)`` and left ``(lam_2 psi_k, -psi_k) / (lam_2 - lam_1)`` and
+    ``(-lam_1 psi_k, psi_k) / (lam_2 - lam_1)``. That is exact when ``A_v`` is a
+    polynomial in ``A_q`` (structural damping proportional to stiffness, on both links
+    the same); the arm's velocity terms and a link damped unlike the other leave
+    ``A_v`` off-diagonal parts (at 16 + 16 elements, damped, mid-maneuver: 4e-5 of its
+    norm, and residuals ``|L v - lam v| / |lam v|`` of 2e-6 at the median, 6e-4 at most,
+    against 5e-3 for the whole Jacobian's modes 0.125 s old). The split is exact whatever
+    the model, which decides only how many steps are taken. An eigendecomposition of
+    order nq costs about a tenth of one of order 2 nq. A singular ``phi`` gives no modes;
+    a critically damped pair, infinite left eigenvectors (the pair is then not kept).
+    """
+    ny = 2 * nq
+    Aq = np.empty((nq, nq))
+    for i in range(nq):
+        for j in range(nq):
+            Aq[i, j] = Jb[i, j]
+    realpos = True
+    try:  # real LAPACK when the eigenvalues are real (the usual case; twice as fast)
+        mr, Pr = np.linalg.eig(Aq)
+        mu, Phi = mr.astype(np.complex128), Pr.astype(np.complex128)
+    except Exception:  # complex eigenvalues: numba's real eig does not change domain
+        mu, Phi = np.linalg.eig(Aq.astype(np.complex128))
+        realpos = False
+    LU, piv = Phi.copy(), np.zeros(nq, np.int64)
+    if not _lu_factor(LU, piv):
+        return (np.zeros(0, np.complex128), np.zeros((ny, 0), np.complex128),
+                np.zeros((0, ny), np.complex128), False)
+    Psi = np.linalg.inv(Phi)  # not singular: its LU above has no zero pivot
+    lam = np.empty(ny, np.complex128)
+    V, Vinv = np.empty((ny, ny), np.complex128), np.empty((ny, ny), np.complex128)
+    AvPhi = np.zeros(nq, np.complex128)
+    for k in range(nq):
+        for i in range(nq):
+            a = 0.0j
+            for j in range(nq):
+                a += Jb[i, nq + j] * Phi[j, k]
+            AvPhi[i] = a
+        c = 0.0j
+        for i in range(nq):
+            c += Psi[k, i] * AvPhi[i]
+        disc = np.sqrt(c * c + 4.0 * mu[k])
+        l1, l2 = 0.5 * (c + disc), 0.5 * (c - disc)
+        lam[k], lam[nq + k] = l1, l2
+        g = 1.0 / (l2 - l1) if l2 != l1 else complex(math.inf, 0.0)
+        for i in range(nq):
+            p, w = Phi[i, k], Psi[k, i]
+            V[i, k], V[nq + i, k] = p, l1 * p
+            V[i, nq + k], V[nq + i, nq + k] = p, l2 * p
+            Vinv[k, i], Vinv[k, nq + i] = l2 * w * g, -w * g
+            Vinv[nq + k, i], Vinv[nq + k, nq + i] = -l1 * w * g, w * g
+    return lam, V, Vinv, realpos
 
 
 @njit(cache=True)
@@ -418,7 +502,7 @@ def _amplitude(lk, s, span, eta0, beta, il, il2):
 
 
 @njit(cache=True)
-def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp):
+def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp, nso):
     """:func:`_delta` at the three collocation nodes ``t + C h`` at once (one pass over
     the eigenvectors) into the rows of ``D``, ``Dp`` (3, ny)."""
     ny = D.shape[1]
@@ -427,6 +511,33 @@ def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp):
             D[s, i] = 0.0
             Dp[s, i] = 0.0
     d0, d1, d2, p0, p1, p2 = D[0], D[1], D[2], Dp[0], Dp[1], Dp[2]
+    if nso > 0:  # real position shapes, velocities lam times them: a quarter of the work
+        for k in range(nk):
+            lk = lam[k]
+            e0, r0 = _amplitude(lk, t + h * RADAU_C[0], span, eta0[k], beta[k], il[k], il2[k])
+            e1, r1 = _amplitude(lk, t + h * RADAU_C[1], span, eta0[k], beta[k], il[k], il2[k])
+            e2, r2 = _amplitude(lk, t + h * RADAU_C[2], span, eta0[k], beta[k], il[k], il2[k])
+            a0, a1, a2 = e0.real, e1.real, e2.real
+            v0, v1, v2 = (lk * e0).real, (lk * e1).real, (lk * e2).real
+            c0, c1, c2 = r0.real, r1.real, r2.real
+            g0, g1, g2 = (lk * r0).real, (lk * r1).real, (lk * r2).real
+            mr = Mr[k]
+            for i in range(nso):
+                u = mr[i]
+                j = nso + i
+                d0[i] += a0 * u
+                d1[i] += a1 * u
+                d2[i] += a2 * u
+                d0[j] += v0 * u
+                d1[j] += v1 * u
+                d2[j] += v2 * u
+                p0[i] += c0 * u
+                p1[i] += c1 * u
+                p2[i] += c2 * u
+                p0[j] += g0 * u
+                p1[j] += g1 * u
+                p2[j] += g2 * u
+        return
     for k in range(nk):
         e0, r0 = _amplitude(lam[k], t + h * RADAU_C[0], span, eta0[k], beta[k], il[k], il2[k])
         e1, r1 = _amplitude(lam[k], t + h * RADAU_C[1], span, eta0[k], beta[k], il[k], il2[k])
@@ -445,13 +556,34 @@ def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp):
 
 
 @njit(cache=True)
-def _delta(s, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp, rate):
+def _delta(s, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp, rate, nso):
     """The split-off transient at time s of the interval into ``D`` (and its rate into
-    ``Dp`` if ``rate``)."""
+    ``Dp`` if ``rate``).
+
+    ``nso`` > 0: the model is second-order (:func:`_second_order_modes`) with real
+    position shapes, the first ``nso`` entries of the rows of ``Mr`` (weighted), and the
+    velocity part of mode k's eigenvector is ``lam[k]`` times its position part; the
+    transient is then summed over the positions alone (with ``lam`` as kept, its real
+    part clipped, so that ``Dp`` is the exact rate of ``D``)."""
     ny = D.size
     for i in range(ny):
         D[i] = 0.0
         Dp[i] = 0.0
+    if nso > 0:
+        for k in range(nk):
+            lk = lam[k]
+            eta, deta = _amplitude(lk, s, span, eta0[k], beta[k], il[k], il2[k])
+            a, v = eta.real, (lk * eta).real
+            c, g = deta.real, (lk * deta).real
+            mr = Mr[k]
+            for i in range(nso):
+                u = mr[i]
+                D[i] += a * u
+                D[nso + i] += v * u
+                if rate:
+                    Dp[i] += c * u
+                    Dp[nso + i] += g * u
+        return
     for k in range(nk):
         eta, deta = _amplitude(lam[k], s, span, eta0[k], beta[k], il[k], il2[k])
         a, b = eta.real, eta.imag
@@ -489,7 +621,7 @@ def restart(ws):
     st = ws[5]
     st[_H], st[_H_OLD], st[_ERR_OLD], st[_H_FIRST] = -1.0, 0.0, 0.0, -1.0
     st[_CURRENT_JAC], st[_HAVE_J] = 0.0, 0.0
-    st[_NMODE], st[_PXOK], st[_LAST] = -1.0, 0.0, 0.0
+    st[_NMODE], st[_PXOK], st[_LAST], st[_SO] = -1.0, 0.0, 0.0, 0.0
     _forget_factors(st)
 
 
@@ -537,6 +669,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
+    nso = nq if st[_SO] != 0.0 else 0  # the model is second-order (see _delta)
     # the split: the state integrated below is y - delta(t), delta the transient (zero
     # without the split); Dc, Dpc are delta and its rate at the current step's start, Ds,
     # Dps at the stages, yf, ff the full state and its rate for a Jacobian
@@ -602,10 +735,12 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 onepoint = not hold
             else:  # the transient the last model carries over, handed on to the new one
                 _delta(0.0, span, int(st[_NMODE]), Mr, Mi, lam_k, eta, beta, il, il2, Dc, Dpc,
-                       False)
-            nk, nf = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S,
-                                      W, Jt, Mr, Mi, lam_k, Bt, eta, Dc, ftmp,
-                                      SPLIT_SLOWEST / span, Wl)
+                       False, nso)
+            nk, nf, realpos = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold,
+                                               tau, S, W, Jt, Mr, Mi, lam_k, Bt, eta, Dc,
+                                               ftmp, SPLIT_SLOWEST / span, Wl)
+            st[_SO] = 1.0 if realpos else 0.0
+            nso = nq if realpos else 0
             if st[_PXOK] != 0.0:  # the last start's y_s on the new modes
                 for k in range(nk):
                     a = 0.0j
@@ -623,7 +758,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 else 0.0
             il[k] = 1.0 / lam_k[k]
             il2[k] = il[k] * il[k] / span
-        _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True)
+        _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True, nso)
         # what rings in the integrated part along a fast mode (the model's drift leaves some
         # there; under a continuous law, whatever the start or a step of the reference set
         # ringing) is moved into the split: w_k y_s' = dp_k/dt + lam_k rho_k, with the slow
@@ -646,7 +781,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             px[k] = a
         st[_PXOK] = 1.0
         if recapture:
-            _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True)
+            _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True, nso)
         for i in range(ny):
             y[i] -= Dc[i]
             f[i] -= Dpc[i]
@@ -722,7 +857,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 cur = -1  # factors of a size far from this step's: factorise anew
             if sp:
                 _delta_stages(t - t0, h, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Ds,
-                              Dps)
+                              Dps, nso)
             for s in range(3):  # predictor: the last step's collocation polynomial
                 for i in range(ny):
                     if have_sol:
@@ -902,7 +1037,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             x = (tev[k_out] - t) / h
             if sp:
                 _delta(tev[k_out] - t0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, yf,
-                       ff, False)
+                       ff, False, nso)
             for i in range(ny):
                 Yev[k_out, i] = (y[i] + Q[i, 0] * x + Q[i, 1] * x * x + Q[i, 2] * x * x * x
                                  + (yf[i] if sp else 0.0))
