@@ -114,6 +114,7 @@ _RECAP = _PXOK + 1  # |lam| T above which what rings in y_s is moved into the sp
 _VSPAN = _RECAP + 1  # a continuous law's split interval (s; 0: a sampled law's samples)
 _LAST = _VSPAN + 1  # the length of the last interval (s; 0: none yet)
 _SO = _LAST + 1  # 1: the modal model is second-order, its position shapes real (see _delta)
+_XNEXT = _SO + 1  # the slot of the modes' step exponentials to be filled next
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the position block of the plant's Jacobian against a step's solves
@@ -288,10 +289,12 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     their shares of the two torques' input vectors, their amplitudes at the current
     sample, the torque of the last sample,
     the model's Jacobian rows, the modes' left eigenvectors and their coordinates at the
-    last sample's start, and y_s there (to resolve it on the modes of a new model).
+    last sample's start, y_s there (to resolve it on the modes of a new model), and the
+    modes' exponentials ``exp(lam_k C_s h)`` over the stages of the ladder's step sizes
+    ``h`` (and of one step off it, the last slot) with those sizes (-1: empty).
     """
     nr = ny - nq
-    st = np.zeros(_SO + 1)
+    st = np.zeros(_XNEXT + 1)
     st[_RECAP] = recapture
     st[_VSPAN] = span if split else 0.0
     st[_H] = -1.0
@@ -305,7 +308,8 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
             np.zeros((nm, ny)), np.zeros((nm, ny)), np.zeros(nm, np.complex128),
             np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(2),
             np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
-            np.zeros(nm, np.complex128), np.zeros(nm))
+            np.zeros(nm, np.complex128), np.zeros(nm),
+            np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0))
 
 
 @njit(cache=True)
@@ -490,7 +494,8 @@ def _amplitude(lk, s, span, eta0, beta, il, il2):
     ``il`` = 1 / lk, ``il2`` = 1 / (lk**2 span)."""
     z = lk * s
     e = np.exp(z)
-    if abs(z) < 1e-2:  # s phi_1(z) - s**2 phi_2(z) / span by the series (the closed form cancels)
+    if z.real * z.real + z.imag * z.imag < 1e-4:
+        # |z| < 1e-2: s phi_1(z) - s**2 phi_2(z) / span by the series (the closed form cancels)
         p1 = 1.0 + z * (1.0 / 2 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120 + z / 720))))
         p2 = 1.0 / 2 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120 + z * (1.0 / 720
                                                                           + z / 5040))))
@@ -502,21 +507,27 @@ def _amplitude(lk, s, span, eta0, beta, il, il2):
 
 
 @njit(cache=True)
-def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp, nso):
+def _delta_stages(t, h, nk, Mr, Mi, lam, A, LA, B0, B1, D, Dp, nso, E, X):
     """:func:`_delta` at the three collocation nodes ``t + C h`` at once (one pass over
-    the eigenvectors) into the rows of ``D``, ``Dp`` (3, ny)."""
+    the eigenvectors) into the rows of ``D``, ``Dp`` (3, ny).
+
+    Mode k's amplitude is ``A e + B0 + B1 s`` and its rate ``LA e + B1`` at time s with
+    e = exp(lam_k s) (:func:`_stage_constants`); ``E[k]`` = exp(lam_k t) and ``X[c, k]`` =
+    exp(lam_k C_c h), so that at node c e is their product."""
     ny = D.shape[1]
-    for s in range(3):
+    for c in range(3):
         for i in range(ny):
-            D[s, i] = 0.0
-            Dp[s, i] = 0.0
+            D[c, i] = 0.0
+            Dp[c, i] = 0.0
     d0, d1, d2, p0, p1, p2 = D[0], D[1], D[2], Dp[0], Dp[1], Dp[2]
-    if nso > 0:  # real position shapes, velocities lam times them: a quarter of the work
-        for k in range(nk):
+    s0, s1, s2 = t + h * RADAU_C[0], t + h * RADAU_C[1], t + h * RADAU_C[2]
+    for k in range(nk):
+        ek, a, la, b0, b1 = E[k], A[k], LA[k], B0[k], B1[k]
+        x0, x1, x2 = ek * X[0, k], ek * X[1, k], ek * X[2, k]
+        e0, e1, e2 = a * x0 + b0 + b1 * s0, a * x1 + b0 + b1 * s1, a * x2 + b0 + b1 * s2
+        r0, r1, r2 = la * x0 + b1, la * x1 + b1, la * x2 + b1
+        if nso > 0:  # real position shapes, velocities lam times them: a quarter of the work
             lk = lam[k]
-            e0, r0 = _amplitude(lk, t + h * RADAU_C[0], span, eta0[k], beta[k], il[k], il2[k])
-            e1, r1 = _amplitude(lk, t + h * RADAU_C[1], span, eta0[k], beta[k], il[k], il2[k])
-            e2, r2 = _amplitude(lk, t + h * RADAU_C[2], span, eta0[k], beta[k], il[k], il2[k])
             a0, a1, a2 = e0.real, e1.real, e2.real
             v0, v1, v2 = (lk * e0).real, (lk * e1).real, (lk * e2).real
             c0, c1, c2 = r0.real, r1.real, r2.real
@@ -537,22 +548,33 @@ def _delta_stages(t, h, span, nk, Mr, Mi, lam, eta0, beta, il, il2, D, Dp, nso):
                 p0[j] += g0 * u
                 p1[j] += g1 * u
                 p2[j] += g2 * u
-        return
-    for k in range(nk):
-        e0, r0 = _amplitude(lam[k], t + h * RADAU_C[0], span, eta0[k], beta[k], il[k], il2[k])
-        e1, r1 = _amplitude(lam[k], t + h * RADAU_C[1], span, eta0[k], beta[k], il[k], il2[k])
-        e2, r2 = _amplitude(lam[k], t + h * RADAU_C[2], span, eta0[k], beta[k], il[k], il2[k])
-        a0, b0, a1, b1, a2, b2 = e0.real, e0.imag, e1.real, e1.imag, e2.real, e2.imag
+            continue
+        a0, q0, a1, q1, a2, q2 = e0.real, e0.imag, e1.real, e1.imag, e2.real, e2.imag
         c0, g0, c1, g1, c2, g2 = r0.real, r0.imag, r1.real, r1.imag, r2.real, r2.imag
         mr, mi = Mr[k], Mi[k]
         for i in range(ny):
             u, w = mr[i], mi[i]
-            d0[i] += a0 * u - b0 * w
-            d1[i] += a1 * u - b1 * w
-            d2[i] += a2 * u - b2 * w
+            d0[i] += a0 * u - q0 * w
+            d1[i] += a1 * u - q1 * w
+            d2[i] += a2 * u - q2 * w
             p0[i] += c0 * u - g0 * w
             p1[i] += c1 * u - g1 * w
             p2[i] += c2 * u - g2 * w
+
+
+@njit(cache=True)
+def _stage_constants(nk, lam, eta0, beta, il, il2, span, A, LA, B0, B1):
+    """The constants of :func:`_delta_stages` for the current interval: the amplitude of
+    :func:`_amplitude`, ``eta0 e + beta g`` with ``g = (e - 1) il - (e - 1 - lam s) il2``,
+    is ``A e + B0 + B1 s`` (its rate ``lam A e + B1``). For small ``|lam s|`` the sum
+    cancels to about ``1e-16 |beta| / (|lam| min(1, |lam| span))`` (``|lam| span`` >=
+    :data:`SPLIT_SLOWEST` for a kept mode), as the closed form of :func:`_amplitude` does
+    beyond its series: the round-off of a state of the transient's size."""
+    for k in range(nk):
+        a = eta0[k] + beta[k] * (il[k] - il2[k])
+        A[k], LA[k] = a, lam[k] * a
+        B0[k] = beta[k] * (il2[k] - il[k])
+        B1[k] = beta[k] * il[k] / span
 
 
 @njit(cache=True)
@@ -665,7 +687,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     two equal steps rather than a sliver, and a step whose size is far from its factors'
     is factorised anew.
     """
-    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp = ws
+    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp, Xc, xkey = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
@@ -679,6 +701,10 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     nm = ny if sp else 0
     eta0, beta = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     il, il2 = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
+    Ek = np.ones(nm, np.complex128)  # exp(lam_k (t - t0)) at the current step's start
+    A, LA = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
+    B0, B1 = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
+    xs = LU_SLOTS  # the slot of Xc the current step's exponentials are in
     C, E, T, TI, PP = RADAU_C, RADAU_E, RADAU_T, RADAU_TI, RADAU_P
     S, W = loop.rhs_scratch(nx, ny, LW)
     f, fnew = np.empty(ny), np.empty(ny)
@@ -741,6 +767,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                                                ftmp, SPLIT_SLOWEST / span, Wl)
             st[_SO] = 1.0 if realpos else 0.0
             nso = nq if realpos else 0
+            for slot in range(LU_SLOTS):  # the exponentials of the last model's modes
+                xkey[slot] = -1.0
             if st[_PXOK] != 0.0:  # the last start's y_s on the new modes
                 for k in range(nk):
                     a = 0.0j
@@ -782,6 +810,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         st[_PXOK] = 1.0
         if recapture:
             _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True, nso)
+        _stage_constants(nmodes, lam_k, eta0, beta, il, il2, span, A, LA, B0, B1)
         for i in range(ny):
             y[i] -= Dc[i]
             f[i] -= Dpc[i]
@@ -856,8 +885,25 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             if balance and cur >= 0 and abs(h_key - st[_KEYS + cur]) > 0.2 * h_key:
                 cur = -1  # factors of a size far from this step's: factorise anew
             if sp:
-                _delta_stages(t - t0, h, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Ds,
-                              Dps, nso)
+                # the modes' exponentials over this step's stages: kept for each step size
+                # of the ladder (they recur in every sample), computed afresh off it
+                xs, hx = LU_SLOTS, h
+                if units > 0:
+                    hx = h_key
+                    for slot in range(LU_SLOTS):
+                        if xkey[slot] == h_key:
+                            xs = slot
+                    if xs == LU_SLOTS:
+                        xs = int(st[_XNEXT])
+                        st[_XNEXT] = float((xs + 1) % LU_SLOTS)
+                if xs == LU_SLOTS or xkey[xs] != h_key:
+                    for k in range(nmodes):
+                        for c in range(3):
+                            Xc[xs, c, k] = np.exp(lam_k[k] * (C[c] * hx))
+                    if xs < LU_SLOTS:
+                        xkey[xs] = h_key
+                _delta_stages(t - t0, h, nmodes, Mr, Mi, lam_k, A, LA, B0, B1, Ds, Dps, nso,
+                              Ek, Xc[xs])
             for s in range(3):  # predictor: the last step's collocation polynomial
                 for i in range(ny):
                     if have_sol:
@@ -1047,6 +1093,10 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             y[i] = ynew[i]
             f[i] = fnew[i]
             Dc[i], Dpc[i] = Ds[2, i], Dps[2, i]
+        for k in range(nmodes):  # exp(lam_k (t - t0)) on to the new step's start
+            e = Ek[k] * Xc[xs, 2, k]
+            # (a mode decayed below 1e-200 is taken as gone: no subnormal arithmetic)
+            Ek[k] = e if abs(e.real) + abs(e.imag) > 1e-200 else 0.0j
     if sp:
         for i in range(ny):
             y[i] += Dc[i]
