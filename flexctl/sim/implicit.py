@@ -115,6 +115,8 @@ _VSPAN = _RECAP + 1  # a continuous law's split interval (s; 0: a sampled law's 
 _LAST = _VSPAN + 1  # the length of the last interval (s; 0: none yet)
 _SO = _LAST + 1  # 1: the modal model is second-order, its position shapes real (see _delta)
 _XNEXT = _SO + 1  # the slot of the modes' step exponentials to be filled next
+_FACCON = _XNEXT + 1  # Newton's last contraction factor theta / (1 - theta) (RADAU5's FACCON)
+_SAVG = _FACCON + 1  # the steps per sample of the last samples (a moving average)
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the position block of the plant's Jacobian against a step's solves
@@ -294,7 +296,8 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     ``h`` (and of one step off it, the last slot) with those sizes (-1: empty).
     """
     nr = ny - nq
-    st = np.zeros(_XNEXT + 1)
+    st = np.zeros(_SAVG + 1)
+    st[_FACCON] = 1.0
     st[_RECAP] = recapture
     st[_VSPAN] = span if split else 0.0
     st[_H] = -1.0
@@ -643,7 +646,7 @@ def restart(ws):
     st = ws[5]
     st[_H], st[_H_OLD], st[_ERR_OLD], st[_H_FIRST] = -1.0, 0.0, 0.0, -1.0
     st[_CURRENT_JAC], st[_HAVE_J] = 0.0, 0.0
-    st[_NMODE], st[_PXOK], st[_LAST], st[_SO] = -1.0, 0.0, 0.0, 0.0
+    st[_NMODE], st[_PXOK], st[_LAST], st[_SO], st[_FACCON] = -1.0, 0.0, 0.0, 0.0, 1.0
     _forget_factors(st)
 
 
@@ -946,6 +949,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                         Z[s, i] = Z0[s, i]
                 dw_old, rate, converged, finite = -1.0, -1.0, False, True
                 mr, mc = MU_REAL / h_lu, MU_COMPLEX / h_lu  # the factors' own shifts
+                # under the split, as in Hairer and Wanner's RADAU5 (not scipy), a first
+                # iterate is accepted when the last contraction factor says the rest is
+                # below the tolerance (the factor grows as ^0.8 each step it is not renewed)
+                fc = max(st[_FACCON], _EPS) ** 0.8 if sp else math.inf
+                st[_FACCON] = fc
                 for k in range(_NEWTON_MAXITER):
                     n_iter = k + 1
                     for s in range(3):
@@ -979,6 +987,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     dw = math.sqrt(acc / (3 * ny))
                     if dw_old >= 0.0:
                         rate = dw / dw_old
+                        if sp and rate < 1.0:
+                            st[_FACCON] = rate / (1.0 - rate)
                     if rate >= 0.0 and (rate >= 1.0 or rate ** (_NEWTON_MAXITER - k)
                                         / (1.0 - rate) * dw > newton_tol):
                         break
@@ -988,7 +998,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     for s in range(3):
                         for i in range(ny):
                             Z[s, i] = T[s, 0] * Wt[0, i] + T[s, 1] * Wt[1, i] + T[s, 2] * Wt[2, i]
-                    if dw == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dw < newton_tol):
+                    if dw == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dw < newton_tol) or (
+                            k == 0 and fc * dw < newton_tol):
                         converged = True
                         break
                     dw_old = dw
@@ -1124,7 +1135,12 @@ def _rebuild_when_due(st, steps, ny):
         return
     if st[_SINCE] <= _BASE_SAMPLES:
         st[_SBASE] += steps / _BASE_SAMPLES
+        st[_SAVG] = st[_SBASE] * _BASE_SAMPLES / st[_SINCE]
         return
+    # the base falls to a lower average that follows (a build in a busy stretch of the
+    # run, its first samples' steps set by the motion, would otherwise never be renewed)
+    st[_SAVG] += (steps - st[_SAVG]) / _BASE_SAMPLES
+    st[_SBASE] = min(st[_SBASE], st[_SAVG])
     st[_SEXCESS] += max(steps - st[_SBASE], 0.0)
     if st[_SEXCESS] > SPLIT_REBUILD_COST * ny:
         st[_SWANT] = 1.0
