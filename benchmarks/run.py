@@ -177,8 +177,9 @@ def sampled(rows, repeat, elements):
         for n in elements:
             arm = arm_of(n, structural_damping=(damping, damping))
             ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
-            reps = 1 if n >= 32 else repeat
             for method in times:
+                # the split Radau's runs are short at every size: timed as often as the rest
+                reps = repeat if n < 32 or method == "Radau" else 1
                 t, r = _timed_split("SPLIT_SAMPLED", "not split" not in method, arm, pd, man,
                                     method.split(",")[0], reps)
                 times[method].append(t)
@@ -197,11 +198,12 @@ def sampled(rows, repeat, elements):
 def sampled_output_feedback(rows, repeat, elements):
     """2 ms sampled output feedback from the encoders phi and gamma on the 1 s quintic at
     growing element counts (structural damping 1e-4 s), RK45 against Radau: the demo's
-    certified H-infinity law (:func:`flexctl.demo.robust_design`, 18 states, designed on the
-    4 + 4 arm and run on each mesh, as a robust law is judged), and the LQG (discrete LQR
-    with a Kalman filter, exact readings) designed on each mesh where its full-order filter
-    can be designed (up to 8 + 8: finer, the hub encoders leave clusters of overdamped poles
-    the observability check and the Riccati solver cannot resolve)."""
+    certified H-infinity law (:func:`flexctl.demo.robust_design`, 18 states) and an LQG
+    (discrete LQR with a Kalman filter, exact readings, 16 states), both designed on the
+    4 + 4 arm and run on each mesh (as a robust law is judged; the LQG in its state-space
+    form on the encoders, :meth:`flexctl.LQGController.on_arm`: its full-order filter does
+    not design from 12 + 12 on, where the hub encoders leave clusters of overdamped poles the
+    observability check and the Riccati solver cannot resolve)."""
     from flexctl.demo import DEMO_SAMPLE_TIME, robust_design
     from flexctl.design.lqr import DESIGN_OUTPUTS
     from flexctl.paper import PAPER_END
@@ -213,24 +215,23 @@ def sampled_output_feedback(rows, repeat, elements):
 
     slycot = importlib.util.find_spec("slycot") is not None  # the H-inf law needs it
     labels = ("H-inf", "LQG") if slycot else ("LQG",)
-    hinf = robust_design(arm_of(4, structural_damping=(1e-4, 1e-4))) if slycot else None
+    arm4 = arm_of(4, structural_damping=(1e-4, 1e-4))
+    hinf = robust_design(arm4) if slycot else None
     sensors = flexctl.Sensors(noise_std=0.0, quantization=0.0)
+    sys4 = flexctl.linearize(arm4, *PAPER_END, outputs=DESIGN_OUTPUTS + ("gamma",))
+    lqg = flexctl.design_lqg(sys4, flexctl.design_lqr(sys4, sample_time=DEMO_SAMPLE_TIME).K,
+                             sensors=sensors, sample_time=DEMO_SAMPLE_TIME, Qn=1e-3,
+                             Rn=np.diag([1e-8, 1e-8]))
     notes = [] if hinf else ["2 ms H-inf: not run (needs slycot: pip install '.[robust]')"]
     for label in labels:
         times: dict[str, list[float]] = {"RK45": [], "Radau": []}
-        sizes = [n for n in elements if label == "H-inf" or n <= 8]
+        sizes = list(elements)
         for n in sizes:
             arm = arm_of(n, structural_damping=(1e-4, 1e-4))
-            if label == "H-inf":
-                law = hinf.on_arm(arm)
-            else:
-                sys = flexctl.linearize(arm, *PAPER_END, outputs=DESIGN_OUTPUTS + ("gamma",))
-                K = flexctl.design_lqr(sys, sample_time=DEMO_SAMPLE_TIME).K
-                law = flexctl.design_lqg(sys, K, sensors=sensors, sample_time=DEMO_SAMPLE_TIME,
-                                         Qn=1e-3, Rn=np.diag([1e-8, 1e-8]))
+            law = (hinf if label == "H-inf" else lqg).on_arm(arm)
             ref = fast.simulate_fast(arm, law, man, 1.5, method="RK45", **TIGHT)
-            reps = 1 if n >= 32 else repeat
             for method in times:
+                reps = repeat if n < 32 or method == "Radau" else 1
                 t, r = timed(lambda arm=arm, c=law, m=method: fast.simulate_fast(
                     arm, c, man, 1.5, method=m, **TOL), reps)
                 times[method].append(t)

@@ -145,10 +145,12 @@ SPLIT_CONDITION = 1e6
 #: sign: up to 7e-4 of its modulus under the paper's PD at 4 to 16 elements); one above is
 #: unstable, and left out
 SPLIT_UNDAMPED = 1e-2
-#: whether the split's modal model of a plant without controller states (a sampled law's,
-#: or a continuous law's without an estimator) is built from the position block alone (see
-#: :func:`_second_order_modes`: an eigendecomposition of half the order, about a tenth of
-#: the cost at 32 + 32 elements); ``False``: from the whole Jacobian
+#: whether the split's modal model of a sampled law's held-torque plant is built from the
+#: position block of its Jacobian alone (see :func:`_second_order_modes`: an
+#: eigendecomposition of half the order, about a tenth of the cost at 32 + 32 elements);
+#: ``False``, and always under a continuous law (whose joint damping, the law's, is far from
+#: diagonal on the modes: on the paper's step at 8 + 8 it took 36 k steps against 23 k),
+#: from the whole Jacobian
 SPLIT_SECOND_ORDER = True
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
@@ -347,9 +349,10 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     the real part of either). Row k of ``Mr``, ``Mi`` holds the weighted real and
     imaginary parts of kept mode k's eigenvector, row k of ``Wl`` its left eigenvector (the
     row of ``V^-1``), ``eta[k]`` its amplitude in the transient ``D`` (ny,) that the last
-    model split off, resolved on the new eigenvectors. Without controller states the
-    decomposition is :func:`_second_order_modes`'s (:data:`SPLIT_SECOND_ORDER`); the third
-    value is then True when its position shapes are real.
+    model split off, resolved on the new eigenvectors. For a held-torque plant without
+    controller states the decomposition is :func:`_second_order_modes`'s
+    (:data:`SPLIT_SECOND_ORDER`); the third value is then True when its position shapes
+    are real.
     """
     ny, nq = y.size, nx // 2
     L = np.zeros((ny, ny), np.complex128)
@@ -381,7 +384,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     if bmax == 0.0:
         return 0, nf, False
     realpos = False
-    if SPLIT_SECOND_ORDER and ny == nx:
+    if SPLIT_SECOND_ORDER and hold and ny == nx:
         lam, V, Vinv, realpos = _second_order_modes(Jb, nq)
     else:
         lam, V = np.linalg.eig(L)

@@ -248,6 +248,96 @@ def test_the_transient_modes_solve_their_equation():
             assert abs(rate - (lam * eta + beta * (1 - s / T))) <= 1e-12 * abs(lam * eta)
 
 
+def test_the_stage_values_are_the_closed_form():
+    """The stages' transient, from each step size's exponentials and per-interval constants
+    (and, for a second-order model, summed over the positions alone), equals the closed
+    form at the three nodes, and its rate is the closed form's."""
+    rng = np.random.default_rng(3)
+    nq, T, t, h = 5, 1e-3, 2.5e-4, 1.25e-4
+    lam = np.array([-3e4 + 2e3j, -20.0 + 9e3j, -2.5e6 + 0j, 300j, -4e2 + 0j])
+    eta0 = rng.normal(size=5) + 1j * rng.normal(size=5)
+    beta = rng.normal(size=5) + 1j * rng.normal(size=5)
+    il, il2 = 1.0 / lam, 1.0 / (lam * lam * T)
+    phi = rng.normal(size=(5, nq))  # real position shapes, weighted
+    Mr = np.hstack([phi, lam.real[:, None] * phi])
+    Mi = np.hstack([np.zeros_like(phi), lam.imag[:, None] * phi])
+    A, LA, B0, B1 = (np.zeros(5, complex) for _ in range(4))
+    implicit._stage_constants(5, lam, eta0, beta, il, il2, T, A, LA, B0, B1)
+    E, X = np.exp(lam * t), np.exp(np.outer(implicit.RADAU_C * h, lam))
+    d, dp = np.zeros(2 * nq), np.zeros(2 * nq)
+    for nso in (0, nq):
+        D, Dp = np.zeros((3, 2 * nq)), np.zeros((3, 2 * nq))
+        implicit._delta_stages(t, h, 5, Mr, Mi, lam, A, LA, B0, B1, D, Dp, nso, E, X)
+        for c in range(3):
+            implicit._delta(t + implicit.RADAU_C[c] * h, T, 5, Mr, Mi, lam, eta0, beta, il,
+                            il2, d, dp, True, nso)
+            np.testing.assert_allclose(D[c], d, rtol=1e-10, atol=1e-12 * np.abs(d).max())
+            np.testing.assert_allclose(Dp[c], dp, rtol=1e-10, atol=1e-12 * np.abs(dp).max())
+
+
+def test_second_order_modes_are_the_jacobians():
+    """With the velocity block a polynomial in the position block (damping proportional to
+    stiffness) the modes built from the position block alone are the whole Jacobian's,
+    with real or complex position modes; their left eigenvectors invert the right ones."""
+    rng = np.random.default_rng(8)
+    nq = 6
+    S = rng.normal(size=(nq, nq))
+    for mu in (-np.linspace(1e2, 4e6, nq),  # real modes (a few overdamped below)
+               np.array([-1e4 + 3e3j, -1e4 - 3e3j, -5e5, -2e3, -8e5 + 1e4j, -8e5 - 1e4j])):
+        Aq = np.real(S @ np.diag(mu) @ np.linalg.inv(S)) if np.isrealobj(mu) else None
+        if Aq is None:  # a real matrix with these complex-conjugate eigenvalues
+            blocks = np.zeros((nq, nq))
+            for i in (0, 4):
+                blocks[i:i + 2, i:i + 2] = [[mu[i].real, mu[i].imag], [-mu[i].imag, mu[i].real]]
+            blocks[2, 2], blocks[3, 3] = mu[2].real, mu[3].real
+            Aq = S @ blocks @ np.linalg.inv(S)
+        Av = 1e-4 * Aq - 3.0 * np.eye(nq)
+        Jb = np.hstack([Aq, Av])
+        L = np.block([[np.zeros((nq, nq)), np.eye(nq)], [Aq, Av]])
+        lam, V, Vinv, realpos = implicit._second_order_modes(Jb, nq)
+        assert realpos == np.isrealobj(mu)
+        np.testing.assert_allclose(L @ V, V * lam, atol=1e-9 * np.abs(L @ V).max())
+        np.testing.assert_allclose(Vinv @ V, np.eye(2 * nq), atol=1e-8)
+        np.testing.assert_allclose(np.sort_complex(lam), np.sort_complex(np.linalg.eigvals(L)),
+                                   rtol=1e-9)
+
+
+def test_the_split_holds_with_links_damped_unlike(monkeypatch):
+    """Links damped unlike leave the velocity block off-diagonal on the position modes:
+    the second-order model is then not the Jacobian's, yet the split stays exact and still
+    saves most steps."""
+    arm = _arm(8, structural_damping=(1e-4, 1e-5))
+    man = flexctl.Maneuver(end=(0.6, -0.3), duration=0.25, profile="quintic")
+    pd = flexctl.PD(sample_time=1e-3)
+    ref = fast.simulate_fast(arm, pd, man, 0.35, method="RK45", rtol=1e-11, atol=1e-14)
+    held = _held_workspaces(monkeypatch)
+    steps = {}
+    for split in (True, False):
+        monkeypatch.setattr(implicit, "SPLIT_SAMPLED", split)
+        run = fast.simulate_fast(arm, pd, man, 0.35, method="Radau")
+        assert _tip_err(run, ref) < 1e-6
+        c = implicit.counters(held[-1])
+        steps[split] = c["steps"] + c["rejected"]
+        assert held[-1][5][implicit._SO] == float(split)  # built from the position block
+    assert steps[True] < 0.6 * steps[False]
+
+
+def test_a_model_built_in_a_busy_stretch_is_still_renewed():
+    """The rebuild rule's base falls to a lower average that follows its first samples
+    (built in a busy stretch, their steps would otherwise never count as drift)."""
+    ny = 40
+    st = implicit.workspace(ny, ny // 2, True, 0, 2.0, 0.0)[5]
+    st[implicit._SINCE] = 0.0
+    for steps in [20.0] * implicit._BASE_SAMPLES + [3.0] * 40:  # busy, then quiet
+        implicit._rebuild_when_due(st, steps, ny)
+    assert st[implicit._SWANT] == 0.0
+    n = 0
+    while st[implicit._SWANT] == 0.0 and n < 1000:  # the model drifts: 6 steps a sample
+        implicit._rebuild_when_due(st, 6.0, ny)
+        n += 1
+    assert 0 < n <= implicit.SPLIT_REBUILD_COST * ny / 2  # about 3 excess steps a sample
+
+
 @pytest.fixture(scope="module")
 def step8():
     """The paper's step (continuous PD) on 8 + 8 undamped elements, and its converged run."""
