@@ -113,7 +113,7 @@ _PXOK = _SWANT + 1  # 1: the fast modes' coordinates of the last sample start ar
 _RECAP = _PXOK + 1  # |lam| T above which what rings in y_s is moved into the split
 _VSPAN = _RECAP + 1  # a continuous law's split interval (s; 0: a sampled law's samples)
 _LAST = _VSPAN + 1  # the length of the last interval (s; 0: none yet)
-_SO = _LAST + 1  # 1: the modal model is second-order, its position shapes real (see _delta)
+_SO = _LAST + 1  # the modal model's form (see _transient_model; 2: summed as in _delta)
 _XNEXT = _SO + 1  # the slot of the modes' step exponentials to be filled next
 _FACCON = _XNEXT + 1  # Newton's last contraction factor theta / (1 - theta) (RADAU5's FACCON)
 _SAVG = _FACCON + 1  # the steps per sample of the last samples (a moving average)
@@ -152,6 +152,16 @@ SPLIT_UNDAMPED = 1e-2
 #: diagonal on the modes: on the paper's step at 8 + 8 it took 36 k steps against 23 k),
 #: from the whole Jacobian
 SPLIT_SECOND_ORDER = True
+#: the second-order model is used only if its modes faster than the split's slowest solve
+#: the whole Jacobian's eigenproblem to this residual over a sample interval T:
+#: ``T |L v - lam v| / |v_q|`` = ``T |A_v phi - c phi| / |phi|`` (the part of the velocity
+#: block the model leaves out, acting over one sample). At 8 + 8 elements, 1 ms: equal damping
+#: on both links (or none) 4e-3 at most, in a quick maneuver; links damped 1e-4 and 5e-5 s,
+#: 0.5, and 1e-4 and 1e-5 s, 0.9, where the model left the split no better than none
+SPLIT_SECOND_ORDER_RESIDUAL = 0.05
+#: :data:`SPLIT_REBUILD_COST` for a model of the whole Jacobian (an eigendecomposition of
+#: twice the order: 8 to 15 ms at 32 + 32 elements)
+SPLIT_REBUILD_COST_FULL = 1.0
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -336,25 +346,29 @@ def counters(ws) -> dict[str, int]:
 
 @njit(cache=True)
 def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, Mr, Mi,
-                     lam_k, Bt, eta, D, ftmp, lam_min, Wl):
-    """The modal model of the fast transients at (t, y); (modes, nfev, second-order).
+                     lam_k, Bt, eta, D, ftmp, span, Wl):
+    """The modal model of the fast transients at (t, y); (modes, nfev, its form).
 
     The Jacobian ``L`` (its acceleration and controller rows from ``Jb``) of the
     held-torque plant (``hold``: ``f`` its rate) or of the closed loop under a continuous
     law is diagonalised, ``L V = V diag(lam)``, and the torques' input vectors
     ``b_j = d f / d tau_j`` (forward differences of the plant with the torque ``tau``
-    held) are resolved on its eigenvectors, ``V^-1 b_j``. Kept are the modes
-    faster than ``lam_min`` (1/s), stable, with a bounded share of the input (see
+    held) are resolved on its eigenvectors, ``V^-1 b_j``. Kept are the modes faster than
+    ``lam_min`` = :data:`SPLIT_SLOWEST` / ``span`` (1/s; ``span`` the interval), stable,
+    with a bounded share of the input (see
     :data:`SPLIT_CONDITION`); of a complex pair one, with weight 2 (their sum is twice
     the real part of either). Row k of ``Mr``, ``Mi`` holds the weighted real and
     imaginary parts of kept mode k's eigenvector, row k of ``Wl`` its left eigenvector (the
     row of ``V^-1``), ``eta[k]`` its amplitude in the transient ``D`` (ny,) that the last
     model split off, resolved on the new eigenvectors. For a held-torque plant without
     controller states the decomposition is :func:`_second_order_modes`'s
-    (:data:`SPLIT_SECOND_ORDER`); the third value is then True when its position shapes
-    are real.
+    (:data:`SPLIT_SECOND_ORDER`) if it solves the whole Jacobian's eigenproblem closely
+    enough (:data:`SPLIT_SECOND_ORDER_RESIDUAL`). The form returned is 0.0 for the whole
+    Jacobian's model, 1.0 for a second-order one, 2.0 for one whose position shapes are
+    also real.
     """
     ny, nq = y.size, nx // 2
+    lam_min = SPLIT_SLOWEST / span
     L = np.zeros((ny, ny), np.complex128)
     for i in range(nq):
         L[i, nq + i] = 1.0
@@ -380,20 +394,22 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     for i in range(ny):
         for j in range(ny):
             if not math.isfinite(L[i, j].real):
-                return 0, nf, False
+                return 0, nf, 0.0
     if bmax == 0.0:
-        return 0, nf, False
-    realpos = False
+        return 0, nf, 0.0
+    realpos, second = False, False
     if SPLIT_SECOND_ORDER and hold and ny == nx:
-        lam, V, Vinv, realpos = _second_order_modes(Jb, nq)
-    else:
+        lam, V, Vinv, realpos, resid = _second_order_modes(Jb, nq, lam_min)
+        second = resid * span <= SPLIT_SECOND_ORDER_RESIDUAL
+        realpos = realpos and second
+    if not second:
         lam, V = np.linalg.eig(L)
         LU, piv = V.copy(), np.zeros(ny, np.int64)
         if not _lu_factor(LU, piv):  # a singular V: no model (the split is off)
-            return 0, nf, False
+            return 0, nf, 0.0
         Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
     if lam.size == 0:
-        return 0, nf, False
+        return 0, nf, 0.0
     X0, X1, Xd = (np.zeros(ny, np.complex128), np.zeros(ny, np.complex128),
                   np.zeros(ny, np.complex128))
     for i in range(ny):  # the input vectors and the last transient on the modes: V^-1 (.)
@@ -429,11 +445,11 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
             Mr[nk, k] = wgt * V[k, i].real
             Mi[nk, k] = wgt * V[k, i].imag
         nk += 1
-    return nk, nf, realpos
+    return nk, nf, (2.0 if realpos else 1.0) if second else 0.0
 
 
 @njit(cache=True)
-def _second_order_modes(Jb, nq):
+def _second_order_modes(Jb, nq, lam_min):
     r"""Eigenvalues, right and left eigenvectors (rows of the inverse) of
     ``L = [[0, I], [A_q, A_v]]`` (``Jb`` = ``[A_q, A_v]``, nq x 2 nq) with ``A_v`` taken
     diagonal on the modes of ``A_q``, and whether those modes are real.
@@ -442,7 +458,9 @@ def _second_order_modes(Jb, nq):
     the inverse of the modes' matrix), each mode of ``A_q`` gives the two roots of
     :math:`\lambda^2 - c_k \lambda - \mu_k = 0`, with right eigenvectors
     ``(phi_k, lam phi_k)`` and left ``(lam_2 psi_k, -psi_k) / (lam_2 - lam_1)`` and
-    ``(-lam_1 psi_k, psi_k) / (lam_2 - lam_1)``. That is exact when ``A_v`` is a
+    ``(-lam_1 psi_k, psi_k) / (lam_2 - lam_1)``; the last value returned is the largest
+    residual ``|L v - lam v| / |v_q| = |A_v phi_k - c_k phi_k| / |phi_k|`` (1/s) of a mode
+    faster than ``lam_min``. That is exact when ``A_v`` is a
     polynomial in ``A_q`` (structural damping proportional to stiffness, on both links
     the same); the arm's velocity terms and a link damped unlike the other leave
     ``A_v`` off-diagonal parts (at 16 + 16 elements, damped, mid-maneuver: 4e-5 of its
@@ -467,11 +485,12 @@ def _second_order_modes(Jb, nq):
     LU, piv = Phi.copy(), np.zeros(nq, np.int64)
     if not _lu_factor(LU, piv):
         return (np.zeros(0, np.complex128), np.zeros((ny, 0), np.complex128),
-                np.zeros((0, ny), np.complex128), False)
+                np.zeros((0, ny), np.complex128), False, math.inf)
     Psi = np.linalg.inv(Phi)  # not singular: its LU above has no zero pivot
     lam = np.empty(ny, np.complex128)
     V, Vinv = np.empty((ny, ny), np.complex128), np.empty((ny, ny), np.complex128)
     AvPhi = np.zeros(nq, np.complex128)
+    resid = 0.0
     for k in range(nq):
         for i in range(nq):
             a = 0.0j
@@ -484,6 +503,12 @@ def _second_order_modes(Jb, nq):
         disc = np.sqrt(c * c + 4.0 * mu[k])
         l1, l2 = 0.5 * (c + disc), 0.5 * (c - disc)
         lam[k], lam[nq + k] = l1, l2
+        if abs(l1) > lam_min or abs(l2) > lam_min:
+            rn, pn = 0.0, 0.0
+            for i in range(nq):
+                rn += abs(AvPhi[i] - c * Phi[i, k]) ** 2
+                pn += abs(Phi[i, k]) ** 2
+            resid = max(resid, math.sqrt(rn / pn))
         g = 1.0 / (l2 - l1) if l2 != l1 else complex(math.inf, 0.0)
         for i in range(nq):
             p, w = Phi[i, k], Psi[k, i]
@@ -491,7 +516,7 @@ def _second_order_modes(Jb, nq):
             V[i, nq + k], V[nq + i, nq + k] = p, l2 * p
             Vinv[k, i], Vinv[k, nq + i] = l2 * w * g, -w * g
             Vinv[nq + k, i], Vinv[nq + k, nq + i] = -l1 * w * g, w * g
-    return lam, V, Vinv, realpos
+    return lam, V, Vinv, realpos, resid
 
 
 @njit(cache=True)
@@ -697,7 +722,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
-    nso = nq if st[_SO] != 0.0 else 0  # the model is second-order (see _delta)
+    nso = nq if st[_SO] == 2.0 else 0  # second-order, real shapes (see _delta)
     # the split: the state integrated below is y - delta(t), delta the transient (zero
     # without the split); Dc, Dpc are delta and its rate at the current step's start, Ds,
     # Dps at the stages, yf, ff the full state and its rate for a Jacobian
@@ -768,11 +793,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             else:  # the transient the last model carries over, handed on to the new one
                 _delta(0.0, span, int(st[_NMODE]), Mr, Mi, lam_k, eta, beta, il, il2, Dc, Dpc,
                        False, nso)
-            nk, nf, realpos = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold,
+            nk, nf, form = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold,
                                                tau, S, W, Jt, Mr, Mi, lam_k, Bt, eta, Dc,
-                                               ftmp, SPLIT_SLOWEST / span, Wl)
-            st[_SO] = 1.0 if realpos else 0.0
-            nso = nq if realpos else 0
+                                               ftmp, span, Wl)
+            st[_SO] = form
+            nso = nq if form == 2.0 else 0
             for slot in range(LU_SLOTS):  # the exponentials of the last model's modes
                 xkey[slot] = -1.0
             if st[_PXOK] != 0.0:  # the last start's y_s on the new modes
@@ -1145,7 +1170,8 @@ def _rebuild_when_due(st, steps, ny):
     st[_SAVG] += (steps - st[_SAVG]) / _BASE_SAMPLES
     st[_SBASE] = min(st[_SBASE], st[_SAVG])
     st[_SEXCESS] += max(steps - st[_SBASE], 0.0)
-    if st[_SEXCESS] > SPLIT_REBUILD_COST * ny:
+    cost = SPLIT_REBUILD_COST if st[_SO] != 0.0 else SPLIT_REBUILD_COST_FULL
+    if st[_SEXCESS] > cost * ny:
         st[_SWANT] = 1.0
 
 

@@ -294,32 +294,36 @@ def test_second_order_modes_are_the_jacobians():
         Av = 1e-4 * Aq - 3.0 * np.eye(nq)
         Jb = np.hstack([Aq, Av])
         L = np.block([[np.zeros((nq, nq)), np.eye(nq)], [Aq, Av]])
-        lam, V, Vinv, realpos = implicit._second_order_modes(Jb, nq)
+        lam, V, Vinv, realpos, resid = implicit._second_order_modes(Jb, nq, 0.0)
+        assert resid <= 1e-9 * np.abs(Av).max()  # exact here (to round-off)
         assert realpos == np.isrealobj(mu)
         np.testing.assert_allclose(L @ V, V * lam, atol=1e-9 * np.abs(L @ V).max())
         np.testing.assert_allclose(Vinv @ V, np.eye(2 * nq), atol=1e-8)
-        np.testing.assert_allclose(np.sort_complex(lam), np.sort_complex(np.linalg.eigvals(L)),
-                                   rtol=1e-9)
+        ref = np.linalg.eigvals(L)  # each of ours is one of numpy's (pairs: either order)
+        gap = np.abs(lam[:, None] - ref[None, :]).min(axis=1)
+        assert np.all(gap <= 1e-9 * np.abs(lam))
+        assert np.allclose(np.sort(np.abs(lam)), np.sort(np.abs(ref)), rtol=1e-9)
 
 
 def test_the_split_holds_with_links_damped_unlike(monkeypatch):
     """Links damped unlike leave the velocity block off-diagonal on the position modes:
-    the second-order model is then not the Jacobian's, yet the split stays exact and still
-    saves most steps."""
-    arm = _arm(8, structural_damping=(1e-4, 1e-5))
+    the second-order model is then far from the Jacobian's, and the whole Jacobian's is
+    built instead; the split stays exact and saves most steps, as with equal damping."""
     man = flexctl.Maneuver(end=(0.6, -0.3), duration=0.25, profile="quintic")
     pd = flexctl.PD(sample_time=1e-3)
-    ref = fast.simulate_fast(arm, pd, man, 0.35, method="RK45", rtol=1e-11, atol=1e-14)
     held = _held_workspaces(monkeypatch)
     steps = {}
-    for split in (True, False):
+    for damping, split in (((1e-4, 1e-5), True), ((1e-4, 1e-5), False), ((1e-4, 1e-4), True)):
+        arm = _arm(8, structural_damping=damping)
+        ref = fast.simulate_fast(arm, pd, man, 0.35, method="RK45", rtol=1e-11, atol=1e-14)
         monkeypatch.setattr(implicit, "SPLIT_SAMPLED", split)
         run = fast.simulate_fast(arm, pd, man, 0.35, method="Radau")
         assert _tip_err(run, ref) < 1e-6
         c = implicit.counters(held[-1])
-        steps[split] = c["steps"] + c["rejected"]
-        assert held[-1][5][implicit._SO] == float(split)  # built from the position block
-    assert steps[True] < 0.6 * steps[False]
+        steps[damping, split] = c["steps"] + c["rejected"]
+        form = held[-1][5][implicit._SO]  # the last model: the whole Jacobian's (0) or not
+        assert form == (2.0 if damping[1] == 1e-4 else 0.0)
+    assert steps[(1e-4, 1e-5), True] < 0.4 * steps[(1e-4, 1e-5), False]
 
 
 def test_a_model_built_in_a_busy_stretch_is_still_renewed():
@@ -327,7 +331,7 @@ def test_a_model_built_in_a_busy_stretch_is_still_renewed():
     (built in a busy stretch, their steps would otherwise never count as drift)."""
     ny = 40
     st = implicit.workspace(ny, ny // 2, True, 0, 2.0, 0.0)[5]
-    st[implicit._SINCE] = 0.0
+    st[implicit._SO] = 2.0  # a second-order model (the cheaper build)
     for steps in [20.0] * implicit._BASE_SAMPLES + [3.0] * 40:  # busy, then quiet
         implicit._rebuild_when_due(st, steps, ny)
     assert st[implicit._SWANT] == 0.0
