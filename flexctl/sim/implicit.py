@@ -15,10 +15,14 @@ The first is the state it integrates: each torque step sets the elastic modes ri
 (or, damped, creeping towards their new deflection in about the damping constant), and
 an error control that follows those transients takes tens of steps a sample on a fine
 mesh. Their linear part is therefore split off in closed form, from an eigen-
-decomposition of the held-torque plant's Jacobian, and the integrator carries only
-what is left (:func:`radau_interval`); the decomposition is rebuilt as the arm moves
-away from it. The split is exact whatever the model (the model decides only how smooth
-the rest is), so the solution is the same to the tolerance. The second is the step
+decomposition of the held-torque plant's Jacobian (of its position block alone where the
+velocity block is nearly diagonal on its modes, :func:`_second_order_modes`), and the
+integrator carries only what is left (:func:`radau_interval`); the decomposition is
+rebuilt as the arm moves away from it. The split is exact whatever the model (the
+model decides only how smooth the rest is), so the solution is the same to the
+tolerance. Under the split a first Newton iterate is also accepted when the last step's
+contraction factor says it has converged, as in Hairer and Wanner's RADAU5 (scipy
+always iterates twice). The second is the step
 sizes: they are taken from the ladder ``span / m`` of the sample
 interval (m = 1, 2, 3, 4, 6, 8, 12, ...: powers of two and three times them),
 each step aligned to a multiple of its own size, and up to
@@ -69,7 +73,8 @@ from . import loop
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
            "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
            "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "SPLIT_CONTINUOUS",
-           "SPLIT_SPAN", "counters", "split_span"]
+           "SPLIT_SPAN", "SPLIT_SECOND_ORDER", "SPLIT_SECOND_ORDER_RESIDUAL",
+           "SPLIT_REBUILD_COST_FULL", "counters", "split_span"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
 _S6 = 6.0**0.5
@@ -1152,10 +1157,13 @@ def _rebuild_when_due(st, steps, ny):
     """Ask for a new transient model once the steps it no longer saves cost about as much
     as building it: the modal model drifts from the plant as the arm moves, and more of
     the transient is left to the integrated part. The steps of the first
-    :data:`_BASE_SAMPLES` samples after a build set the base; a build is taken to cost
-    :data:`SPLIT_REBUILD_COST` ``* ny`` steps (an eigendecomposition against a step's
-    solves). With ``rebuild_every`` set (:func:`workspace`) the model is rebuilt on that
-    count instead."""
+    :data:`_BASE_SAMPLES` samples after a build set the base, which then falls to any lower
+    moving average of the steps that follows (a model built in a busy stretch of the run
+    would otherwise count the quieter samples after it as no drift at all); a build is
+    taken to cost :data:`SPLIT_REBUILD_COST` ``* ny`` steps (an eigendecomposition against
+    a step's solves; :data:`SPLIT_REBUILD_COST_FULL` for a model of the whole Jacobian).
+    With ``rebuild_every`` set (:func:`workspace`) the model is rebuilt on that count
+    instead."""
     st[_SINCE] += 1.0
     if st[_SPLIT] > 0.0:
         if st[_SINCE] >= st[_SPLIT]:
