@@ -924,15 +924,18 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 # the modes' exponentials over this step's stages: kept for each step size
                 # of the ladder (they recur in every sample), computed afresh off it
                 xs, hx = LU_SLOTS, h
+                # (matched as the factors are: a sample's span, and so h_key, differs from
+                # the last one's in its last bits)
+                fresh = True
                 if units > 0:
                     hx = h_key
                     for slot in range(LU_SLOTS):
-                        if xkey[slot] == h_key:
-                            xs = slot
+                        if xkey[slot] > 0.0 and abs(h_key - xkey[slot]) <= 1e-9 * h_key:
+                            xs, fresh = slot, False
                     if xs == LU_SLOTS:
                         xs = int(st[_XNEXT])
                         st[_XNEXT] = float((xs + 1) % LU_SLOTS)
-                if xs == LU_SLOTS or xkey[xs] != h_key:
+                if fresh:
                     for k in range(nmodes):
                         for c in range(3):
                             Xc[xs, c, k] = np.exp(lam_k[k] * (C[c] * hx))

@@ -13,7 +13,7 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
 - *smooth*: a continuous control law and a maneuver that is not a step. A step
   reference or an initial state off the equilibrium sets every mode of the undamped
   model ringing. The compiled Radau splits what rings off in closed form
-  (:func:`rings`), which cuts its right-hand-side calls three- to sevenfold, but the
+  (:func:`rings`), which cuts its right-hand-side calls three- to eightfold, but the
   remainder (what the arm's motion makes of the ringing, some 0.1 to 5 % of it) must
   still be followed, and the cost stays that of RK45 (the paper's step at 16 and 32
   elements per link: 2.2 and 12 s either way, ``python benchmarks/run.py --only
