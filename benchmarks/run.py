@@ -199,7 +199,7 @@ def sampled_output_feedback(rows, repeat, elements):
     """2 ms sampled output feedback from the encoders phi and gamma on the 1 s quintic at
     growing element counts (structural damping 1e-4 s), RK45 against Radau: the demo's
     certified H-infinity law (:func:`flexctl.demo.robust_design`, 18 states) and an LQG
-    (discrete LQR with a Kalman filter, exact readings, 16 states), both designed on the
+    (discrete LQR with a Kalman filter, exact readings, 20 states), both designed on the
     4 + 4 arm and run on each mesh (as a robust law is judged; the LQG in its state-space
     form on the encoders, :meth:`flexctl.LQGController.on_arm`: its full-order filter does
     not design from 12 + 12 on, where the hub encoders leave clusters of overdamped poles the
