@@ -124,8 +124,8 @@ _FACCON = _XNEXT + 1  # Newton's last contraction factor theta / (1 - theta) (RA
 _SAVG = _FACCON + 1  # the steps per sample of the last samples (a moving average)
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
-#: eigendecomposition of the position block of the plant's Jacobian against a step's solves
-#: and stages: about 2 ms against 70 us at 32 + 32 elements, 132 states)
+#: eigendecomposition of the position block of the plant's Jacobian, of order nq, against a
+#: step's solves and stages, of order nq**2)
 SPLIT_REBUILD_COST = 0.25
 #: whether a sampled law's Radau run splits off the torque steps' transients (see
 #: :func:`radau_interval`); ``False`` integrates them with the rest
@@ -152,20 +152,19 @@ SPLIT_CONDITION = 1e6
 SPLIT_UNDAMPED = 1e-2
 #: whether the split's modal model of a sampled law's held-torque plant is built from the
 #: position block of its Jacobian alone (see :func:`_second_order_modes`: an
-#: eigendecomposition of half the order, about a tenth of the cost at 32 + 32 elements);
-#: ``False``, and always under a continuous law (whose joint damping, the law's, is far from
-#: diagonal on the modes: on the paper's step at 8 + 8 it took 36 k steps against 23 k),
-#: from the whole Jacobian
+#: eigendecomposition of half the order); ``False``, and always under a continuous law
+#: (whose joint damping, the law's, is far from diagonal on the modes, so that the model
+#: left more of the paper's step's ringing to the integrated part), from the whole Jacobian
 SPLIT_SECOND_ORDER = True
 #: the second-order model is used only if its modes faster than the split's slowest solve
 #: the whole Jacobian's eigenproblem to this residual over a sample interval T:
 #: ``T |L v - lam v| / |v_q|`` = ``T |A_v phi - c phi| / |phi|`` (the part of the velocity
-#: block the model leaves out, acting over one sample). At 8 + 8 elements, 1 ms: equal damping
-#: on both links (or none) 4e-3 at most, in a quick maneuver; links damped 1e-4 and 5e-5 s,
-#: 0.5, and 1e-4 and 1e-5 s, 0.9, where the model left the split no better than none
+#: block the model leaves out, acting over one sample): equal damping on both links, or
+#: none, stays far below it; links damped 1e-4 and 1e-5 s exceed it, and there the model
+#: left the split no better than none (``test_the_split_holds_with_links_damped_unlike``)
 SPLIT_SECOND_ORDER_RESIDUAL = 0.05
 #: :data:`SPLIT_REBUILD_COST` for a model of the whole Jacobian (an eigendecomposition of
-#: twice the order: 8 to 15 ms at 32 + 32 elements)
+#: twice the order, about eight times the position block's)
 SPLIT_REBUILD_COST_FULL = 1.0
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
@@ -468,12 +467,11 @@ def _second_order_modes(Jb, nq, lam_min):
     faster than ``lam_min``. That is exact when ``A_v`` is a
     polynomial in ``A_q`` (structural damping proportional to stiffness, on both links
     the same); the arm's velocity terms and a link damped unlike the other leave
-    ``A_v`` off-diagonal parts (at 16 + 16 elements, damped, mid-maneuver: 4e-5 of its
-    norm, and residuals ``|L v - lam v| / |lam v|`` of 2e-6 at the median, 6e-4 at most,
-    against 5e-3 for the whole Jacobian's modes 0.125 s old). The split is exact whatever
-    the model, which decides only how many steps are taken. An eigendecomposition of
-    order nq costs about a tenth of one of order 2 nq. A singular ``phi`` gives no modes;
-    a critically damped pair, infinite left eigenvectors (the pair is then not kept).
+    ``A_v`` off-diagonal parts, which :data:`SPLIT_SECOND_ORDER_RESIDUAL` bounds. The
+    split is exact whatever the model, which decides only how many steps are taken. An
+    eigendecomposition of order nq costs about an eighth of one of order 2 nq. A singular
+    ``phi`` gives no modes; a critically damped pair, infinite left eigenvectors (the pair
+    is then not kept).
     """
     ny = 2 * nq
     Aq = np.empty((nq, nq))
@@ -481,7 +479,7 @@ def _second_order_modes(Jb, nq, lam_min):
         for j in range(nq):
             Aq[i, j] = Jb[i, j]
     realpos = True
-    try:  # real LAPACK when the eigenvalues are real (the usual case; twice as fast)
+    try:  # real LAPACK when the eigenvalues are real (the usual case; cheaper)
         mr, Pr = np.linalg.eig(Aq)
         mu, Phi = mr.astype(np.complex128), Pr.astype(np.complex128)
     except Exception:  # complex eigenvalues: numba's real eig does not change domain
