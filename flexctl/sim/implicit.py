@@ -18,11 +18,14 @@ mesh. Their linear part is therefore split off in closed form, from an eigen-
 decomposition of the held-torque plant's Jacobian (of its position block alone where the
 velocity block is nearly diagonal on its modes, :func:`_second_order_modes`), and the
 integrator carries only what is left (:func:`radau_interval`); the decomposition is
-rebuilt as the arm moves away from it. The split is exact whatever the model (the
+rebuilt as the arm moves away from it, by correcting the last one's modes to the new
+Jacobian where it is close (:func:`_corrected_modes`: matrix products, not an
+eigendecomposition). The split is exact whatever the model (the
 model decides only how smooth the rest is), so the solution is the same to the
 tolerance. Under the split a first Newton iterate is also accepted when the last step's
-contraction factor says it has converged, as in Hairer and Wanner's RADAU5 (scipy
-always iterates twice). The second is the step
+contraction factor says it has converged, and Newton stops at RADAU5's tolerance, as in
+Hairer and Wanner's RADAU5 (scipy always iterates twice, to a tolerance some 30 times
+stricter at rtol 1e-6). The second is the step
 sizes: they are taken from the ladder ``span / m`` of the sample
 interval (m = 1, 2, 3, 4, 6, 8, 12, ...: powers of two and three times them),
 each step aligned to a multiple of its own size, and up to
@@ -74,7 +77,9 @@ __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "M
            "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
            "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "SPLIT_CONTINUOUS",
            "SPLIT_SPAN", "SPLIT_SECOND_ORDER", "SPLIT_SECOND_ORDER_RESIDUAL",
-           "SPLIT_REBUILD_COST_FULL", "counters", "split_span"]
+           "SPLIT_REBUILD_COST_FULL", "SPLIT_UPDATE_LIMIT", "SPLIT_UPDATE_COST",
+           "SPLIT_UPDATE_SWEEPS", "SPLIT_UPDATE_CLOSE", "counters",
+           "split_span"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
 _S6 = 6.0**0.5
@@ -122,6 +127,8 @@ _SO = _LAST + 1  # the modal model's form (see _transient_model; 2: summed as in
 _XNEXT = _SO + 1  # the slot of the modes' step exponentials to be filled next
 _FACCON = _XNEXT + 1  # Newton's last contraction factor theta / (1 - theta) (RADAU5's FACCON)
 _SAVG = _FACCON + 1  # the steps per sample of the last samples (a moving average)
+_PQOK = _SAVG + 1  # 1: the workspace holds the last model's real position modes
+_NUPD = _PQOK + 1  # builds of the transient model whose position modes were corrected
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the position block of the plant's Jacobian, of order nq, against a
@@ -166,6 +173,18 @@ SPLIT_SECOND_ORDER_RESIDUAL = 0.05
 #: :data:`SPLIT_REBUILD_COST` for a model of the whole Jacobian (an eigendecomposition of
 #: twice the order, about eight times the position block's)
 SPLIT_REBUILD_COST_FULL = 1.0
+#: the second-order model's position modes are the last ones corrected to first order
+#: (:func:`_corrected_modes`) while no correction exceeds this share of a mode (beyond it,
+#: an eigendecomposition)
+SPLIT_UPDATE_LIMIT = 0.5
+#: corrected again, up to this many sweeps in all, until no correction exceeds
+#: :data:`SPLIT_UPDATE_CLOSE`
+SPLIT_UPDATE_SWEEPS = 3
+#: see :data:`SPLIT_UPDATE_SWEEPS`
+SPLIT_UPDATE_CLOSE = 0.02
+#: :data:`SPLIT_REBUILD_COST` for a build that corrects the last model's modes (the
+#: Jacobian's right-hand-side calls and three matrix products, no eigendecomposition)
+SPLIT_UPDATE_COST = 0.08
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -312,7 +331,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     ``h`` (and of one step off it, the last slot) with those sizes (-1: empty).
     """
     nr = ny - nq
-    st = np.zeros(_SAVG + 1)
+    st = np.zeros(_NUPD + 1)
     st[_FACCON] = 1.0
     st[_RECAP] = recapture
     st[_VSPAN] = span if split else 0.0
@@ -321,6 +340,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     st[_SPLIT] = (float(rebuild_every) if rebuild_every > 0 else -1.0) if split else 0.0
     st[_NMODE] = -1.0
     nm = ny if split else 0
+    nqm = nq if split else 0
     return (np.zeros((nr, ny)), np.zeros((LU_SLOTS, nr, nr)),
             np.zeros((LU_SLOTS, nr, nr), np.complex128),
             np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st,
@@ -328,7 +348,8 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
             np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(2),
             np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
             np.zeros(nm, np.complex128), np.zeros(nm),
-            np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0))
+            np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0),
+            np.zeros((nqm, nqm)), np.zeros((nqm, nqm)), np.zeros(nqm))
 
 
 @njit(cache=True)
@@ -339,18 +360,19 @@ def split_span(ws):
 
 def counters(ws) -> dict[str, int]:
     """What a Radau run did, from its workspace: steps, rejections, Newton's Jacobians,
-    factorisations, Newton failures, builds of the split's modal model and the modes the
+    factorisations, Newton failures, builds of the split's modal model (and of those, the
+    ones that corrected the last model's modes, :func:`_corrected_modes`) and the modes the
     last one kept (-1: the split off, or not built)."""
     st = ws[5]
     return {"steps": int(st[_NSTEP]), "rejected": int(st[_NREJ]), "jacobians": int(st[_NJEV]),
             "factorisations": int(st[_NLU]), "newton_failures": int(st[_NFAIL]),
-            "transient_models": int(st[_NMODEL]),
+            "transient_models": int(st[_NMODEL]), "corrected_models": int(st[_NUPD]),
             "modes": int(st[_NMODE])}
 
 
 @njit(cache=True)
 def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, Mr, Mi,
-                     lam_k, Bt, eta, D, ftmp, span, Wl):
+                     lam_k, Bt, eta, D, ftmp, span, Wl, Pq, Ps, mq, st):
     """The modal model of the fast transients at (t, y); (modes, nfev, its form).
 
     The Jacobian ``L`` (its acceleration and controller rows from ``Jb``) of the
@@ -373,13 +395,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     """
     ny, nq = y.size, nx // 2
     lam_min = SPLIT_SLOWEST / span
-    L = np.zeros((ny, ny), np.complex128)
-    for i in range(nq):
-        L[i, nq + i] = 1.0
-    for k in range(ny - nq):
-        for j in range(ny):
-            L[nq + k, j] = Jb[k, j]
-    Bm = np.zeros((ny, 2), np.complex128)
+    Bm = np.zeros((ny, 3), np.complex128)  # the two input vectors and the last transient
     bmax, nf = 0.0, 2
     fh = f
     if not hold:  # the law's torque at (t, y) into tau, and the plant's rate under it
@@ -395,18 +411,28 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
         for i in range(nx):  # the controller's rows (a continuous law's) take no torque
             Bm[i, j] = (ftmp[i] - fh[i]) / d
             bmax = max(bmax, abs(Bm[i, j]))
-    for i in range(ny):
+    for k in range(ny - nq):
         for j in range(ny):
-            if not math.isfinite(L[i, j].real):
+            if not math.isfinite(Jb[k, j]):
                 return 0, nf, 0.0
     if bmax == 0.0:
         return 0, nf, 0.0
     realpos, second = False, False
     if SPLIT_SECOND_ORDER and hold and ny == nx:
-        lam, V, Vinv, realpos, resid = _second_order_modes(Jb, nq, lam_min)
+        lam, V, Vinv, realpos, resid, updated = _second_order_modes(
+            Jb, nq, lam_min, Pq, Ps, mq, st[_PQOK] != 0.0)
         second = resid * span <= SPLIT_SECOND_ORDER_RESIDUAL
         realpos = realpos and second
+        # the position modes kept for the next build to correct (real ones only)
+        st[_PQOK] = 1.0 if realpos else 0.0
+        st[_NUPD] += 1.0 if updated else 0.0
     if not second:
+        L = np.zeros((ny, ny), np.complex128)
+        for i in range(nq):
+            L[i, nq + i] = 1.0
+        for k in range(ny - nq):
+            for j in range(ny):
+                L[nq + k, j] = Jb[k, j]
         lam, V = np.linalg.eig(L)
         LU, piv = V.copy(), np.zeros(ny, np.int64)
         if not _lu_factor(LU, piv):  # a singular V: no model (the split is off)
@@ -414,16 +440,9 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
         Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
     if lam.size == 0:
         return 0, nf, 0.0
-    X0, X1, Xd = (np.zeros(ny, np.complex128), np.zeros(ny, np.complex128),
-                  np.zeros(ny, np.complex128))
-    for i in range(ny):  # the input vectors and the last transient on the modes: V^-1 (.)
-        a0, a1, ad = 0.0j, 0.0j, 0.0j
-        for k in range(ny):
-            w = Vinv[i, k]
-            a0 += w * Bm[k, 0]
-            a1 += w * Bm[k, 1]
-            ad += w * D[k]
-        X0[i], X1[i], Xd[i] = a0, a1, ad
+    for i in range(ny):
+        Bm[i, 2] = D[i]
+    X = np.dot(np.ascontiguousarray(Vinv), Bm)  # the input vectors and D on the modes
     nk = 0
     for i in range(ny):
         li = lam[i]
@@ -436,7 +455,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
         vmax = 0.0
         for k in range(ny):
             vmax = max(vmax, abs(V[k, i]))
-        share = vmax * max(abs(X0[i]), abs(X1[i]))
+        share = vmax * max(abs(X[i, 0]), abs(X[i, 1]))
         if not share <= SPLIT_CONDITION * bmax:
             continue
         # an undamped mode's real part is round-off of either sign: a positive one is taken
@@ -444,7 +463,7 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
         lam_k[nk] = complex(min(li.real, 0.0), li.imag)
         for k in range(ny):
             Wl[nk, k] = Vinv[i, k]
-        Bt[nk, 0], Bt[nk, 1], eta[nk] = X0[i], X1[i], Xd[i]
+        Bt[nk, 0], Bt[nk, 1], eta[nk] = X[i, 0], X[i, 1], X[i, 2]
         for k in range(ny):
             Mr[nk, k] = wgt * V[k, i].real
             Mi[nk, k] = wgt * V[k, i].imag
@@ -453,16 +472,107 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
 
 
 @njit(cache=True)
-def _second_order_modes(Jb, nq, lam_min):
+def _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update):
+    """Eigenvalues ``mu``, eigenvectors ``Phi`` and the inverse ``Psi`` of ``Phi`` of the
+    position block ``Aq`` (nq, nq), and whether they are real; ``Pq``, ``Ps``, ``mq`` hold
+    the last real ones (``update``: valid), and get these if real.
+
+    With ``update`` they are the last ones corrected to first order (:func:`_corrected_modes`)
+    where that is close enough; otherwise, and when the eigenvalues are not real, LAPACK's.
+    The last value returned says which (1: corrected).
+    """
+    if update:
+        ok, mu, Phi, Psi = _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq)
+        if ok:
+            Pq[:, :], Ps[:, :], mq[:] = Phi, Psi, mu
+            return mu.astype(np.complex128), Phi.astype(np.complex128), \
+                Psi.astype(np.complex128), True, True
+    try:  # real LAPACK when the eigenvalues are real (the usual case; cheaper)
+        mr, Pr = np.linalg.eig(Aq)
+    except Exception:  # complex eigenvalues: numba's real eig does not change domain
+        mu, Phi = np.linalg.eig(Aq.astype(np.complex128))
+        return mu, Phi, np.zeros((0, nq), np.complex128), False, False
+    LU, piv = Pr.copy(), np.zeros(nq, np.int64)
+    if not _lu_factor(LU, piv):
+        return (mr.astype(np.complex128), Pr.astype(np.complex128),
+                np.zeros((0, nq), np.complex128), True, False)
+    Pi = np.linalg.inv(Pr)  # not singular: its LU above has no zero pivot
+    Pq[:, :], Ps[:, :], mq[:] = Pr, Pi, mr
+    return (mr.astype(np.complex128), Pr.astype(np.complex128), Pi.astype(np.complex128),
+            True, False)
+
+
+@njit(cache=True)
+def _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq):
+    r"""The real modes ``Pq`` (columns; ``Ps`` their inverse, ``mq`` their eigenvalues) of
+    an earlier position block, corrected to first order to those of ``Aq``: (ok, mu, Phi,
+    Psi).
+
+    In the old modes the new block is ``C = Psi A_q Phi``, diagonal up to the drift; mode
+    k becomes :math:`\phi_k + \sum_{j \ne k} \phi_j C_{jk} / (C_{kk} - C_{jj})` and its
+    eigenvalue :math:`C_{kk} + \sum_{j \ne k} C_{kj} C_{jk} / (C_{kk} - C_{jj})` (Rayleigh-
+    Schroedinger perturbation theory; three products of order nq and an inverse against an
+    eigendecomposition). The corrected modes are corrected again, up to
+    :data:`SPLIT_UPDATE_SWEEPS` times in all, until no correction exceeds
+    :data:`SPLIT_UPDATE_CLOSE` (each sweep squares the error, as a Jacobi sweep does: the
+    first mode of a link, whose shape and frequency change most with the pose, can take a
+    large share of a faster one over a fast maneuver;
+    ``test_corrected_modes_are_second_order_accurate`` shows the order). Not ok when
+    a correction exceeds :data:`SPLIT_UPDATE_LIMIT` (a pair of modes that came close, or a
+    drift too large). Pairs of modes
+    both slower than ``lam_min`` (``sqrt|mu|``; the rigid modes of the held-torque plant are
+    degenerate) are not mixed: those modes are left out of the split, and any basis of
+    their span serves.
+    """
+    Phi, Psi = Pq, Ps
+    mu = np.empty(nq)
+    slow = np.empty(nq, np.bool_)
+    for _ in range(SPLIT_UPDATE_SWEEPS):
+        C = np.dot(Psi, np.dot(Aq, Phi))
+        E = np.zeros((nq, nq))
+        for k in range(nq):
+            slow[k] = math.sqrt(abs(C[k, k])) <= lam_min
+        big = 0.0
+        for k in range(nq):
+            ck = C[k, k]
+            m = ck
+            for j in range(nq):
+                if j == k or (slow[j] and slow[k]):
+                    continue
+                gap = ck - C[j, j]
+                if gap == 0.0:
+                    return False, mq, Pq, Ps
+                e = C[j, k] / gap
+                E[j, k] = e
+                big = max(big, abs(e))
+                m += C[k, j] * e
+            mu[k] = m
+            E[k, k] = 1.0
+        if not big <= SPLIT_UPDATE_LIMIT:
+            return False, mq, Pq, Ps
+        Phi = np.dot(Phi, E)
+        LU, piv = Phi.copy(), np.zeros(nq, np.int64)
+        if not _lu_factor(LU, piv):
+            return False, mq, Pq, Ps
+        Psi = np.linalg.inv(Phi)
+        if big <= SPLIT_UPDATE_CLOSE:
+            break
+    return True, mu, Phi, Psi
+
+
+@njit(cache=True)
+def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
     r"""Eigenvalues, right and left eigenvectors (rows of the inverse) of
     ``L = [[0, I], [A_q, A_v]]`` (``Jb`` = ``[A_q, A_v]``, nq x 2 nq) with ``A_v`` taken
-    diagonal on the modes of ``A_q``, and whether those modes are real.
+    diagonal on the modes of ``A_q``, whether those modes are real, the residual below
+    and whether the modes of ``A_q`` are the last ones corrected (see
+    :func:`_position_modes`; ``Pq``, ``Ps``, ``mq``, ``update`` are its).
 
     With ``A_q phi_k = mu_k phi_k`` and ``c_k = psi_k A_v phi_k`` (``psi_k`` the row of
     the inverse of the modes' matrix), each mode of ``A_q`` gives the two roots of
     :math:`\lambda^2 - c_k \lambda - \mu_k = 0`, with right eigenvectors
     ``(phi_k, lam phi_k)`` and left ``(lam_2 psi_k, -psi_k) / (lam_2 - lam_1)`` and
-    ``(-lam_1 psi_k, psi_k) / (lam_2 - lam_1)``; the last value returned is the largest
+    ``(-lam_1 psi_k, psi_k) / (lam_2 - lam_1)``; the fifth value returned is the largest
     residual ``|L v - lam v| / |v_q| = |A_v phi_k - c_k phi_k| / |phi_k|`` (1/s) of a mode
     faster than ``lam_min``. That is exact when ``A_v`` is a
     polynomial in ``A_q`` (structural damping proportional to stiffness, on both links
@@ -475,41 +585,37 @@ def _second_order_modes(Jb, nq, lam_min):
     """
     ny = 2 * nq
     Aq = np.empty((nq, nq))
+    Av = np.empty((nq, nq))
     for i in range(nq):
         for j in range(nq):
             Aq[i, j] = Jb[i, j]
-    realpos = True
-    try:  # real LAPACK when the eigenvalues are real (the usual case; cheaper)
-        mr, Pr = np.linalg.eig(Aq)
-        mu, Phi = mr.astype(np.complex128), Pr.astype(np.complex128)
-    except Exception:  # complex eigenvalues: numba's real eig does not change domain
-        mu, Phi = np.linalg.eig(Aq.astype(np.complex128))
-        realpos = False
-    LU, piv = Phi.copy(), np.zeros(nq, np.int64)
-    if not _lu_factor(LU, piv):
+            Av[i, j] = Jb[i, nq + j]
+    mu, Phi, Psi, realpos, updated = _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update)
+    if not realpos:
+        LU, piv = Phi.copy(), np.zeros(nq, np.int64)
+        if _lu_factor(LU, piv):
+            Psi = np.linalg.inv(Phi)  # not singular: its LU above has no zero pivot
+    if Psi.shape[0] == 0:
         return (np.zeros(0, np.complex128), np.zeros((ny, 0), np.complex128),
-                np.zeros((0, ny), np.complex128), False, math.inf)
-    Psi = np.linalg.inv(Phi)  # not singular: its LU above has no zero pivot
+                np.zeros((0, ny), np.complex128), False, math.inf, False)
+    if realpos:  # A_v on the modes in real arithmetic (BLAS)
+        AvPhi = np.dot(Av, Pq).astype(np.complex128)
+    else:
+        AvPhi = np.dot(Av.astype(np.complex128), np.ascontiguousarray(Phi))
     lam = np.empty(ny, np.complex128)
     V, Vinv = np.empty((ny, ny), np.complex128), np.empty((ny, ny), np.complex128)
-    AvPhi = np.zeros(nq, np.complex128)
     resid = 0.0
     for k in range(nq):
-        for i in range(nq):
-            a = 0.0j
-            for j in range(nq):
-                a += Jb[i, nq + j] * Phi[j, k]
-            AvPhi[i] = a
         c = 0.0j
         for i in range(nq):
-            c += Psi[k, i] * AvPhi[i]
+            c += Psi[k, i] * AvPhi[i, k]
         disc = np.sqrt(c * c + 4.0 * mu[k])
         l1, l2 = 0.5 * (c + disc), 0.5 * (c - disc)
         lam[k], lam[nq + k] = l1, l2
         if abs(l1) > lam_min or abs(l2) > lam_min:
             rn, pn = 0.0, 0.0
             for i in range(nq):
-                rn += abs(AvPhi[i] - c * Phi[i, k]) ** 2
+                rn += abs(AvPhi[i, k] - c * Phi[i, k]) ** 2
                 pn += abs(Phi[i, k]) ** 2
             resid = max(resid, math.sqrt(rn / pn))
         g = 1.0 / (l2 - l1) if l2 != l1 else complex(math.inf, 0.0)
@@ -519,7 +625,7 @@ def _second_order_modes(Jb, nq, lam_min):
             V[i, nq + k], V[nq + i, nq + k] = p, l2 * p
             Vinv[k, i], Vinv[k, nq + i] = l2 * w * g, -w * g
             Vinv[nq + k, i], Vinv[nq + k, nq + i] = -l1 * w * g, w * g
-    return lam, V, Vinv, realpos, resid
+    return lam, V, Vinv, realpos, resid, updated
 
 
 @njit(cache=True)
@@ -721,7 +827,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     two equal steps rather than a sliver, and a step whose size is far from its factors'
     is factorised anew.
     """
-    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp, Xc, xkey = ws
+    Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp, Xc, xkey, Pq, Ps, \
+        mq = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
@@ -755,6 +862,14 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             return nfev, loop.FAIL_NONFINITE, t0
     span = abs(t1 - t0)
     newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol**0.5))
+    if sp:
+        # Newton's stopping rule of Hairer and Wanner's RADAU5 in its own scale: the
+        # tolerance it works to is 0.1 rtol^(2/3) (so a norm tolst / rtol times smaller than
+        # scipy's), its stopping tolerance max(10 eps / tolst, min(0.03, tolst^0.5)) there;
+        # scipy's (above) is some 30 times stricter at rtol 1e-6. The split's runs do not
+        # follow scipy step for step in any case (the transient is not integrated)
+        tolst = 0.1 * rtol ** (2.0 / 3.0)
+        newton_tol = max(10.0 * _EPS / tolst, min(0.03, tolst**0.5)) * tolst / rtol
     if st[_H] <= 0.0:  # first interval: scipy's select_initial_step for order 3
         for i in range(ny):
             scale[i] = atol + abs(y[i]) * rtol
@@ -798,7 +913,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                        False, nso)
             nk, nf, form = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold,
                                                tau, S, W, Jt, Mr, Mi, lam_k, Bt, eta, Dc,
-                                               ftmp, span, Wl)
+                                               ftmp, span, Wl, Pq, Ps, mq, st)
             st[_SO] = form
             nso = nq if form == 2.0 else 0
             for slot in range(LU_SLOTS):  # the exponentials of the last model's modes
@@ -1162,7 +1277,8 @@ def _rebuild_when_due(st, steps, ny):
     moving average of the steps that follows (a model built in a busy stretch of the run
     would otherwise count the quieter samples after it as no drift at all); a build is
     taken to cost :data:`SPLIT_REBUILD_COST` ``* ny`` steps (an eigendecomposition against
-    a step's solves; :data:`SPLIT_REBUILD_COST_FULL` for a model of the whole Jacobian).
+    a step's solves; :data:`SPLIT_REBUILD_COST_FULL` for a model of the whole Jacobian,
+    :data:`SPLIT_UPDATE_COST` for one that corrects the last model's real modes).
     With ``rebuild_every`` set (:func:`workspace`) the model is rebuilt on that count
     instead."""
     st[_SINCE] += 1.0
@@ -1179,7 +1295,8 @@ def _rebuild_when_due(st, steps, ny):
     st[_SAVG] += (steps - st[_SAVG]) / _BASE_SAMPLES
     st[_SBASE] = min(st[_SBASE], st[_SAVG])
     st[_SEXCESS] += max(steps - st[_SBASE], 0.0)
-    cost = SPLIT_REBUILD_COST if st[_SO] != 0.0 else SPLIT_REBUILD_COST_FULL
+    cost = SPLIT_REBUILD_COST_FULL if st[_SO] == 0.0 else (
+        SPLIT_UPDATE_COST if st[_PQOK] != 0.0 else SPLIT_REBUILD_COST)
     if st[_SEXCESS] > cost * ny:
         st[_SWANT] = 1.0
 

@@ -294,7 +294,14 @@ def test_second_order_modes_are_the_jacobians():
         Av = 1e-4 * Aq - 3.0 * np.eye(nq)
         Jb = np.hstack([Aq, Av])
         L = np.block([[np.zeros((nq, nq)), np.eye(nq)], [Aq, Av]])
-        lam, V, Vinv, realpos, resid = implicit._second_order_modes(Jb, nq, 0.0)
+        keep = np.zeros((nq, nq)), np.zeros((nq, nq)), np.zeros(nq)
+        lam, V, Vinv, realpos, resid, updated = implicit._second_order_modes(
+            Jb, nq, 0.0, *keep, False)
+        assert not updated
+        if realpos:  # the real modes are kept for the next build to correct
+            np.testing.assert_allclose(Aq @ keep[0], keep[0] * keep[2],
+                                       atol=1e-9 * np.abs(Aq).max())
+            np.testing.assert_allclose(keep[1] @ keep[0], np.eye(nq), atol=1e-9)
         assert resid <= 1e-9 * np.abs(Av).max()  # exact here (to round-off)
         assert realpos == np.isrealobj(mu)
         np.testing.assert_allclose(L @ V, V * lam, atol=1e-9 * np.abs(L @ V).max())
@@ -303,6 +310,52 @@ def test_second_order_modes_are_the_jacobians():
         gap = np.abs(lam[:, None] - ref[None, :]).min(axis=1)
         assert np.all(gap <= 1e-9 * np.abs(lam))
         assert np.allclose(np.sort(np.abs(lam)), np.sort(np.abs(ref)), rtol=1e-9)
+
+
+def _modes(rng, nq, mu):
+    """A real matrix with eigenvalues mu and well-conditioned, not orthogonal modes."""
+    S = np.linalg.qr(rng.normal(size=(nq, nq)))[0] @ np.diag(rng.uniform(0.5, 2.0, nq))
+    S = S + 0.1 * rng.normal(size=(nq, nq))
+    return S @ np.diag(mu) @ np.linalg.inv(S)
+
+
+def test_corrected_modes_are_second_order_accurate():
+    """The last modes corrected to first order for a drifted position block: the
+    eigenvector residual falls from first order in the drift to second, the eigenvalues
+    match numpy's to second order, a pair of modes that came close is refused, and a
+    degenerate pair of slow (rigid) modes is left unmixed."""
+    rng = np.random.default_rng(3)
+    nq = 8
+    mu0 = -np.array([0.0, 1e-9, 4e4, 2.5e5, 9e5, 4e6, 1.1e7, 3e7])  # two rigid modes
+    A0 = _modes(rng, nq, mu0)
+    m0, P0 = np.linalg.eig(A0)
+    P0, m0 = np.ascontiguousarray(np.real(P0)), np.real(m0)  # C order, as the workspace's
+    dA = rng.normal(size=(nq, nq)) * np.abs(A0).max()
+    resid = {}
+    for eps in (1e-7, 1e-8):
+        A = A0 + eps * dA
+        ok, mu, Phi, Psi = implicit._corrected_modes(A, nq, 100.0, P0, np.linalg.inv(P0), m0)
+        assert ok
+        np.testing.assert_allclose(Psi @ Phi, np.eye(nq), atol=1e-9)
+        fast_ = np.abs(mu) > 1e4 * 1.01
+        res = np.linalg.norm(A @ Phi - Phi * mu, axis=0) / np.abs(mu) / np.linalg.norm(Phi,
+                                                                                       axis=0)
+        res_old = np.linalg.norm(A @ P0 - P0 * m0, axis=0) / np.abs(m0 + 1e-300) / \
+            np.linalg.norm(P0, axis=0)
+        assert np.all(res[fast_] < 1e-2 * res_old[fast_])  # far below first order
+        exact = np.sort(np.linalg.eigvals(A).real)[:-2]  # the fast ones (the two rigid last)
+        assert np.allclose(np.sort(mu)[:-2], exact, rtol=1e3 * eps**2, atol=0)
+        resid[eps] = res[fast_].max()
+    assert resid[1e-8] < 0.03 * resid[1e-7]  # second order: 100 times less, give or take
+    # two fast modes that came close: the first-order correction would be large, refused
+    mu1 = mu0.copy()
+    mu1[4] = mu1[5] * (1 + 1e-6)
+    A1 = _modes(rng, nq, mu1)
+    m1, P1 = np.linalg.eig(A1)
+    P1, m1 = np.ascontiguousarray(np.real(P1)), np.real(m1)
+    ok = implicit._corrected_modes(A1 + 1e-4 * np.abs(A1).max() * rng.normal(size=(nq, nq)),
+                                   nq, 100.0, P1, np.linalg.inv(P1), m1)[0]
+    assert not ok
 
 
 def test_the_split_holds_with_links_damped_unlike(monkeypatch):
@@ -323,6 +376,11 @@ def test_the_split_holds_with_links_damped_unlike(monkeypatch):
         steps[damping, split] = c["steps"] + c["rejected"]
         form = held[-1][5][implicit._SO]  # the last model: the whole Jacobian's (0) or not
         assert form == (2.0 if damping[1] == 1e-4 else 0.0)
+        if damping[1] == 1e-4:  # renewed by correcting the last model's modes
+            assert c["transient_models"] > 2
+            assert c["corrected_models"] == c["transient_models"] - 1
+        elif split:
+            assert c["corrected_models"] == 0
     assert steps[(1e-4, 1e-5), True] < 0.4 * steps[(1e-4, 1e-5), False]
 
 
