@@ -554,7 +554,7 @@ def _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq):
         LU, piv = Phi.copy(), np.zeros(nq, np.int64)
         if not _lu_factor(LU, piv):
             return False, mq, Pq, Ps
-        Psi = np.linalg.inv(Phi)
+        Psi = np.ascontiguousarray(np.linalg.inv(Phi))  # (C order, as Ps)
         if big <= SPLIT_UPDATE_CLOSE:
             break
     return True, mu, Phi, Psi
