@@ -23,10 +23,9 @@ Jacobian where it is close (:func:`_corrected_modes`: matrix products, not an
 eigendecomposition). The split is exact whatever the model (the
 model decides only how smooth the rest is), so the solution is the same to the
 tolerance. Under the split a first Newton iterate is also accepted when the last step's
-contraction factor says it has converged, and Newton stops at RADAU5's tolerance, as in
-Hairer and Wanner's RADAU5 (scipy always iterates twice, to a tolerance some 30 times
-stricter at rtol 1e-6). The second is the step
-sizes: they are taken from the ladder ``span / m`` of the sample
+contraction factor says it has converged, as in Hairer and Wanner's RADAU5 (scipy always
+iterates twice), and Newton stops at :data:`SPLIT_NEWTON_TOL` times scipy's tolerance.
+The second is the step sizes: they are taken from the ladder ``span / m`` of the sample
 interval (m = 1, 2, 3, 4, 6, 8, 12, ...: powers of two and three times them),
 each step aligned to a multiple of its own size, and up to
 :data:`LU_SLOTS` pairs of factorisations are kept, one per size, for as long as
@@ -78,7 +77,7 @@ __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "M
            "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "SPLIT_CONTINUOUS",
            "SPLIT_SPAN", "SPLIT_SECOND_ORDER", "SPLIT_SECOND_ORDER_RESIDUAL",
            "SPLIT_REBUILD_COST_FULL", "SPLIT_UPDATE_LIMIT", "SPLIT_UPDATE_COST",
-           "SPLIT_UPDATE_SWEEPS", "SPLIT_UPDATE_CLOSE", "counters",
+           "SPLIT_UPDATE_SWEEPS", "SPLIT_UPDATE_CLOSE", "SPLIT_NEWTON_TOL", "counters",
            "split_span"]
 
 # Radau IIA (order 5) constants, as in scipy.integrate._ivp.radau
@@ -185,6 +184,12 @@ SPLIT_UPDATE_CLOSE = 0.02
 #: :data:`SPLIT_REBUILD_COST` for a build that corrects the last model's modes (the
 #: Jacobian's right-hand-side calls and three matrix products, no eigendecomposition)
 SPLIT_UPDATE_COST = 0.08
+#: under the split Newton stops at this many times scipy's tolerance: its error estimate
+#: below 1 % of the error tolerance at rtol 1e-6, where scipy's is 0.1 %; Hairer and
+#: Wanner's RADAU5 stops at some 3 % in scipy's scale (its own working tolerance is
+#: ``0.1 rtol**(2/3)``), which took the demo's H-infinity law on fine meshes past 1e-6 of
+#: the peak tip deflection from the converged run
+SPLIT_NEWTON_TOL = 10.0
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -479,7 +484,7 @@ def _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update):
 
     With ``update`` they are the last ones corrected to first order (:func:`_corrected_modes`)
     where that is close enough; otherwise, and when the eigenvalues are not real, LAPACK's.
-    The last value returned says which (1: corrected).
+    The last value returned says which (True: corrected).
     """
     if update:
         ok, mu, Phi, Psi = _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq)
@@ -862,14 +867,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             return nfev, loop.FAIL_NONFINITE, t0
     span = abs(t1 - t0)
     newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol**0.5))
-    if sp:
-        # Newton's stopping rule of Hairer and Wanner's RADAU5 in its own scale: the
-        # tolerance it works to is 0.1 rtol^(2/3) (so a norm tolst / rtol times smaller than
-        # scipy's), its stopping tolerance max(10 eps / tolst, min(0.03, tolst^0.5)) there;
-        # scipy's (above) is some 30 times stricter at rtol 1e-6. The split's runs do not
-        # follow scipy step for step in any case (the transient is not integrated)
-        tolst = 0.1 * rtol ** (2.0 / 3.0)
-        newton_tol = max(10.0 * _EPS / tolst, min(0.03, tolst**0.5)) * tolst / rtol
+    if sp:  # (the split's runs do not follow scipy step for step in any case)
+        newton_tol *= SPLIT_NEWTON_TOL
     if st[_H] <= 0.0:  # first interval: scipy's select_initial_step for order 3
         for i in range(ny):
             scale[i] = atol + abs(y[i]) * rtol
