@@ -163,11 +163,26 @@ def scaling(rows, repeat, elements):
     return notes
 
 
+#: the smooth Radau run (continuous PD) at the largest mesh of ``sampled``, by damping (s)
+_SMOOTH: dict[float, float] = {}
+
+
+def _smooth_note(label, damping, n, t):
+    """The split run's wall time ``t`` at ``n`` elements against the smooth run's there."""
+    if damping not in _SMOOTH:
+        return []
+    return [f"{label}, damping {damping:g}: at {n} elements {t / _SMOOTH[damping]:.1f} times "
+            f"the smooth Radau run of the same arm (continuous PD, {_SMOOTH[damping] * 1e3:.1f}"
+            " ms, this run)"]
+
+
 def sampled(rows, repeat, elements):
     """A 1 ms sampled joint PD (zero-order hold) on the quintic at growing element counts,
     structural damping 1e-4 and none: RK45 against Radau (its step sizes on a ladder of the
     sample time, factorisations kept across samples, the torque steps' transients split off
-    in closed form) and Radau without the split (``implicit.SPLIT_SAMPLED = False``)."""
+    in closed form) and Radau without the split (``implicit.SPLIT_SAMPLED = False``); at the
+    largest mesh also the smooth Radau run of the same arm under the continuous PD, the
+    yardstick of a sampled run's cost there."""
     pd, man = flexctl.PD(sample_time=1e-3), flexctl.Maneuver(profile="quintic", duration=1.0)
     arm4 = arm_of(4)
     tb, _ = timed(lambda: simulate_baseline(arm4, pd.kp, pd.kd, man, 1.5, **TOL), 1)
@@ -188,6 +203,14 @@ def sampled(rows, repeat, elements):
         for method, t in times.items():
             notes.append(f"1 ms sampled PD, damping {damping:g}, {method}: wall time "
                          f"{elements[0]} -> {elements[-1]} elements grows x{t[-1] / t[0]:.2f}")
+        arm = arm_of(elements[-1], structural_damping=(damping, damping))
+        t, r = timed(lambda arm=arm: fast.simulate_fast(arm, flexctl.PD(), man, 1.5,
+                                                         method="Radau", **TOL), repeat)
+        rows.append((f"quintic, continuous PD, damping {damping:g}", elements[-1],
+                     "compiled Radau (smooth)", t, tb / t, r.nfev, float("nan")))
+        _SMOOTH[damping] = t
+        notes += _smooth_note("1 ms sampled PD, Radau", damping, elements[-1],
+                              times["Radau"][-1])
         auto = [min(a, b) for a, b in zip(times["RK45"], times["Radau"])]
         notes.append(f"1 ms sampled PD, damping {damping:g}, the faster of the two at each "
                      f"size: {elements[0]} -> {elements[-1]} elements grows "
@@ -239,6 +262,7 @@ def sampled_output_feedback(rows, repeat, elements):
                              f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
         notes += [f"2 ms {label}, damping 1e-4, {method}: wall time {sizes[0]} -> {sizes[-1]} "
                   f"elements grows x{t[-1] / t[0]:.2f}" for method, t in times.items()]
+        notes += _smooth_note(f"2 ms {label}, Radau", 1e-4, sizes[-1], times["Radau"][-1])
     return notes
 
 
