@@ -249,6 +249,16 @@ def _lu_solve(LU, piv, b):
 
 
 @njit(cache=True)
+def _inverse(A):
+    """(ok, the inverse of square ``A`` in C order); not ok (and ``A`` returned in its
+    place) if LU with partial pivoting meets a zero pivot: a singular matrix of modes."""
+    LU, piv = A.copy(), np.zeros(A.shape[0], np.int64)
+    if not _lu_factor(LU, piv):
+        return False, A.copy()
+    return True, np.ascontiguousarray(np.linalg.inv(A))
+
+
+@njit(cache=True)
 def _form(Jb, mu, nq, G):
     """G(mu) of the module docstring from the rows ``Jb`` of the Jacobian below dq/dt = v.
 
@@ -439,10 +449,9 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
             for j in range(ny):
                 L[nq + k, j] = Jb[k, j]
         lam, V = np.linalg.eig(L)
-        LU, piv = V.copy(), np.zeros(ny, np.int64)
-        if not _lu_factor(LU, piv):  # a singular V: no model (the split is off)
+        ok, Vinv = _inverse(V)
+        if not ok:  # a singular V: no model (the split is off)
             return 0, nf, 0.0
-        Vinv = np.linalg.inv(V)  # not singular: its LU above has no zero pivot
     if lam.size == 0:
         return 0, nf, 0.0
     for i in range(ny):
@@ -484,7 +493,8 @@ def _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update):
 
     With ``update`` they are the last ones corrected to first order (:func:`_corrected_modes`)
     where that is close enough; otherwise, and when the eigenvalues are not real, LAPACK's.
-    The last value returned says which (True: corrected).
+    The last value returned says which (True: corrected); ``Psi`` is empty, (0, nq), when
+    ``Phi`` is singular.
     """
     if update:
         ok, mu, Phi, Psi = _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq)
@@ -496,12 +506,12 @@ def _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update):
         mr, Pr = np.linalg.eig(Aq)
     except Exception:  # complex eigenvalues: numba's real eig does not change domain
         mu, Phi = np.linalg.eig(Aq.astype(np.complex128))
-        return mu, Phi, np.zeros((0, nq), np.complex128), False, False
-    LU, piv = Pr.copy(), np.zeros(nq, np.int64)
-    if not _lu_factor(LU, piv):
+        ok, Psi = _inverse(Phi)
+        return mu, Phi, Psi if ok else np.zeros((0, nq), np.complex128), False, False
+    ok, Pi = _inverse(Pr)
+    if not ok:
         return (mr.astype(np.complex128), Pr.astype(np.complex128),
                 np.zeros((0, nq), np.complex128), True, False)
-    Pi = np.linalg.inv(Pr)  # not singular: its LU above has no zero pivot
     Pq[:, :], Ps[:, :], mq[:] = Pr, Pi, mr
     return (mr.astype(np.complex128), Pr.astype(np.complex128), Pi.astype(np.complex128),
             True, False)
@@ -556,10 +566,9 @@ def _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq):
         if not big <= SPLIT_UPDATE_LIMIT:
             return False, mq, Pq, Ps
         Phi = np.dot(Phi, E)
-        LU, piv = Phi.copy(), np.zeros(nq, np.int64)
-        if not _lu_factor(LU, piv):
+        ok, Psi = _inverse(Phi)
+        if not ok:
             return False, mq, Pq, Ps
-        Psi = np.ascontiguousarray(np.linalg.inv(Phi))  # (C order, as Ps)
         if big <= SPLIT_UPDATE_CLOSE:
             break
     return True, mu, Phi, Psi
@@ -596,11 +605,7 @@ def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
             Aq[i, j] = Jb[i, j]
             Av[i, j] = Jb[i, nq + j]
     mu, Phi, Psi, realpos, updated = _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update)
-    if not realpos:
-        LU, piv = Phi.copy(), np.zeros(nq, np.int64)
-        if _lu_factor(LU, piv):
-            Psi = np.linalg.inv(Phi)  # not singular: its LU above has no zero pivot
-    if Psi.shape[0] == 0:
+    if Psi.shape[0] == 0:  # singular modes
         return (np.zeros(0, np.complex128), np.zeros((ny, 0), np.complex128),
                 np.zeros((0, ny), np.complex128), False, math.inf, False)
     if realpos:  # A_v on the modes in real arithmetic (BLAS)
