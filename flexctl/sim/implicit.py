@@ -128,6 +128,10 @@ _FACCON = _XNEXT + 1  # Newton's last contraction factor theta / (1 - theta) (RA
 _SAVG = _FACCON + 1  # the steps per sample of the last samples (a moving average)
 _PQOK = _SAVG + 1  # 1: the workspace holds the last model's real position modes
 _NUPD = _PQOK + 1  # builds of the transient model whose position modes were corrected
+_NDRIFT = _NUPD + 1  # builds since the last one on a forward-difference Jacobian
+_NMASS = _NDRIFT + 1  # builds on the last Jacobian moved by the mass matrix (loop.mass_drift)
+_MAXDRIFT = _NMASS + 1  # SPLIT_MASS_UPDATES of the run (a test may change it)
+_DRIFTOK = _MAXDRIFT + 1  # 1: the model has loop.mass_drift (the full one, a sampled law)
 _BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the position block of the plant's Jacobian, of order nq, against a
@@ -190,6 +194,14 @@ SPLIT_UPDATE_COST = 0.08
 #: ``0.1 rtol**(2/3)``), which took the demo's H-infinity law on fine meshes past 1e-6 of
 #: the peak tip deflection from the converged run
 SPLIT_NEWTON_TOL = 10.0
+#: builds of a sampled law's modal model on the last one's Jacobian moved to the new pose by
+#: the mass matrix (:func:`flexctl.sim.loop.mass_drift`) between two on forward differences
+#: (the drift of the fast modes as the arm moves is the mass matrix's: at 32 + 32 elements
+#: such builds took the same steps as forward differences, 3955 against 3963 rebuilt every
+#: 4 samples of the 1 ms PD, with 2n right-hand sides fewer each)
+SPLIT_MASS_UPDATES = 8
+#: :data:`SPLIT_UPDATE_COST` for a build on such a Jacobian
+SPLIT_DRIFT_COST = 0.02
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
 _ONE = 3 * 2**_LEVELS  # the span in units of its finest rung span / (3 2**_LEVELS)
@@ -251,11 +263,16 @@ def _lu_solve(LU, piv, b):
 @njit(cache=True)
 def _inverse(A):
     """(ok, the inverse of square ``A`` in C order); not ok (and ``A`` returned in its
-    place) if LU with partial pivoting meets a zero pivot: a singular matrix of modes."""
-    LU, piv = A.copy(), np.zeros(A.shape[0], np.int64)
-    if not _lu_factor(LU, piv):
+    place) if LAPACK's LU meets a zero pivot or the inverse is not finite: a singular
+    matrix of modes."""
+    try:
+        Ai = np.ascontiguousarray(np.linalg.inv(A))
+    except Exception:  # numba's inv raises on a zero pivot
         return False, A.copy()
-    return True, np.ascontiguousarray(np.linalg.inv(A))
+    for v in Ai.ravel():
+        if not (math.isfinite(v.real) and math.isfinite(v.imag)):
+            return False, A.copy()
+    return True, Ai
 
 
 @njit(cache=True)
@@ -346,7 +363,8 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     ``h`` (and of one step off it, the last slot) with those sizes (-1: empty).
     """
     nr = ny - nq
-    st = np.zeros(_NUPD + 1)
+    st = np.zeros(_DRIFTOK + 1)
+    st[_MAXDRIFT] = SPLIT_MASS_UPDATES
     st[_FACCON] = 1.0
     st[_RECAP] = recapture
     st[_VSPAN] = span if split else 0.0
@@ -364,7 +382,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
             np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
             np.zeros(nm, np.complex128), np.zeros(nm),
             np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0),
-            np.zeros((nqm, nqm)), np.zeros((nqm, nqm)), np.zeros(nqm))
+            np.zeros((nqm, nqm)), np.zeros((nqm, nqm)), np.zeros(nqm), np.zeros(nqm))
 
 
 @njit(cache=True)
@@ -382,6 +400,7 @@ def counters(ws) -> dict[str, int]:
     return {"steps": int(st[_NSTEP]), "rejected": int(st[_NREJ]), "jacobians": int(st[_NJEV]),
             "factorisations": int(st[_NLU]), "newton_failures": int(st[_NFAIL]),
             "transient_models": int(st[_NMODEL]), "corrected_models": int(st[_NUPD]),
+            "mass_drift_models": int(st[_NMASS]),
             "modes": int(st[_NMODE])}
 
 
@@ -838,10 +857,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     is factorised anew.
     """
     Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp, Xc, xkey, Pq, Ps, \
-        mq = ws
+        mq, qj = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
+    st[_DRIFTOK] = 1.0 if hold and ny == nx and loop.has_mass_drift(dims) else 0.0
     nso = nq if st[_SO] == 2.0 else 0  # second-order, real shapes (see _delta)
     # the split: the state integrated below is y - delta(t), delta the transient (zero
     # without the split); Dc, Dpc are delta and its rate at the current step's start, Ds,
@@ -907,8 +927,18 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     if sp:
         if st[_NMODE] < 0.0 or st[_SWANT] != 0.0:  # (re)build the modal model here
             # its own Jacobian: Newton's (and its factors) stay as long as Newton converges
-            nfev += _jacobian(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jt,
-                              ytmp, ftmp)
+            drift = (st[_DRIFTOK] != 0.0 and st[_NMODE] >= 0.0 and st[_PQOK] != 0.0
+                     and st[_NDRIFT] < st[_MAXDRIFT]
+                     and loop.mass_drift(P, dims, y[:nq], qj, Jt))
+            if drift:
+                st[_NDRIFT] += 1.0
+                st[_NMASS] += 1.0
+            else:
+                nfev += _jacobian(P, dims, t0, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jt,
+                                  ytmp, ftmp)
+                st[_NDRIFT] = 0.0
+            for i in range(nq):
+                qj[i] = y[i]
             if st[_NMODE] < 0.0:  # the first: no transient split off yet, no torque jump
                 tp[0], tp[1] = tau[0], tau[1]
                 onepoint = not hold
@@ -1301,6 +1331,9 @@ def _rebuild_when_due(st, steps, ny):
     st[_SEXCESS] += max(steps - st[_SBASE], 0.0)
     cost = SPLIT_REBUILD_COST_FULL if st[_SO] == 0.0 else (
         SPLIT_UPDATE_COST if st[_PQOK] != 0.0 else SPLIT_REBUILD_COST)
+    if st[_SO] != 0.0 and st[_PQOK] != 0.0 and st[_DRIFTOK] != 0.0 \
+            and st[_NDRIFT] < st[_MAXDRIFT]:
+        cost = SPLIT_DRIFT_COST
     if st[_SEXCESS] > cost * ny:
         st[_SWANT] = 1.0
 

@@ -505,6 +505,77 @@ def _forces(P, dims, q, dq, tau, rhs):
         rhs[ip] -= grav * (cp * sx1 - sp * su1)
 
 
+@njit(cache=True)
+def _mass_drift_full(P, dims, q, q_old, Jt):
+    """The acceleration rows ``Jt`` (n_q, 2 n_q) of the held plant's Jacobian at positions
+    ``q_old`` moved to ``q`` in what the mass matrix makes of the elastic forces: in the
+    column of elastic coordinate j, ``+ (M(q_old)^-1 - M(q)^-1) k_j`` (``k_j`` column j of
+    the stiffness, :func:`_forces`), and ``a`` (the link's structural damping, s) times that
+    in the column of its rate. The velocity terms', gravity's and friction's parts stay
+    those of ``q_old``. Two O(n_q) mass solves a column (:func:`_solve_full`), against a
+    right-hand side of O(n_q**2) a column for a forward difference."""
+    n, m, has1, has2 = dims[1], dims[2], dims[3], dims[4]
+    is1, is2 = n + m, n + m + has1
+    nq = n + m + has1 + has2 + 2
+    a1, a2 = P[4], P[5]
+    K1 = P[dims[O_K1] : dims[O_K1] + n * n].reshape((n, n))
+    K2 = P[dims[O_K2] : dims[O_K2] + m * m].reshape((m, m))
+    o = dims[O_TAIL]
+    ks1, ks2 = P[o + 6], P[o + 7]
+    kv1, kv2 = P[dims[O_KS1] : dims[O_KS1] + n], P[dims[O_KS2] : dims[O_KS2] + m]
+    col, new, old = np.zeros(nq), np.empty(nq), np.empty(nq)
+    for j in range(n + m + has1 + has2):
+        col[:] = 0.0
+        if j < n:
+            col[:n] = K1[:, j]
+            if has1:
+                col[is1] = kv1[j]
+            a = a1
+        elif j < n + m:
+            col[n : n + m] = K2[:, j - n]
+            if has2:
+                col[is2] = kv2[j - n]
+            a = a2
+        elif has1 and j == is1:
+            col[:n] = kv1
+            col[is1] = ks1
+            a = a1
+        else:
+            col[n : n + m] = kv2
+            col[is2] = ks2
+            a = a2
+        _solve_full(P, dims, q, col, new)
+        _solve_full(P, dims, q_old, col, old)
+        for i in range(nq):
+            d = old[i] - new[i]
+            Jt[i, j] += d
+            Jt[i, nq + j] += a * d
+    return True
+
+
+def mass_drift(P, dims, q, q_old, Jt):
+    """:func:`_mass_drift_full` for the full model; the modal one (``dims`` int32) has no such
+    update, and leaves ``Jt`` as it is (False)."""
+
+
+@overload(mass_drift)
+def mass_drift_by_type(P, dims, q, q_old, Jt):
+    if dims.dtype == types.int32:
+        return lambda P, dims, q, q_old, Jt: False
+    return lambda P, dims, q, q_old, Jt: _mass_drift_full(P, dims, q, q_old, Jt)
+
+
+def has_mass_drift(dims):
+    """Whether the model of ``dims`` has :func:`mass_drift` (the full one)."""
+
+
+@overload(has_mass_drift)
+def has_mass_drift_by_type(dims):
+    if dims.dtype == types.int32:
+        return lambda dims: False
+    return lambda dims: True
+
+
 #: the compiled mass solve ``(P, dims, q, rhs, out)`` for callers that keep ``pack_arm``'s arrays
 solve_full_kernel = _solve_full
 

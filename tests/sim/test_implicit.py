@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.integrate._ivp.radau as scipy_radau
+from numba import njit
 
 import flexctl
+from flexctl.model.reduction import ReducedArm
 from flexctl.sim import fast, implicit, loop
 from flexctl.sim.methods import STIFF_FREQUENCY, highest_frequency, resolve_method
 
@@ -382,6 +384,77 @@ def test_the_split_holds_with_links_damped_unlike(monkeypatch):
         elif split:
             assert c["corrected_models"] == 0
     assert steps[(1e-4, 1e-5), True] < 0.4 * steps[(1e-4, 1e-5), False]
+
+
+def _fd_jacobian(arm, q, h=1e-6):
+    """[d ddq / dq, d ddq / d dq] at rest (velocities and torques zero), central differences."""
+    nq = arm.n_q
+    J = np.empty((nq, 2 * nq))
+    for j in range(2 * nq):
+        x = np.concatenate((q, np.zeros(nq)))
+        x[j] += h
+        a = loop.accelerations(arm, x[:nq], x[nq:], np.zeros(2))
+        x[j] -= 2 * h
+        b = loop.accelerations(arm, x[:nq], x[nq:], np.zeros(2))
+        J[:, j] = (a - b) / (2 * h)
+    return J
+
+
+@njit
+def _mass_drift(P, dims, q, q_old, Jt):
+    return loop.mass_drift(P, dims, q, q_old, Jt)  # (an overload: callable compiled only)
+
+
+def test_the_mass_drift_moves_the_jacobian_to_the_new_pose():
+    """At rest and undeflected the held plant's Jacobian is -M(q)^-1 [K, A K] (the velocity
+    terms are quadratic in the rates, the elastic forces zero), so moving it from one pose to
+    another by the mass matrix alone is exact there: every stiffness and damping column,
+    both tip slopes and links damped unlike."""
+    arm = _arm((5, 4), structural_damping=(1e-4, 3e-5), joint2_inertia=1e-5,
+               payload_inertia=2e-6)
+    P, dims = loop.pack_arm(arm)
+    assert dims[3] and dims[4]  # both tip slopes are coordinates
+    q1, q2 = (arm.pose_state(p, b)[: arm.n_q] for p, b in ((0.3, 0.9), (-0.4, 2.1)))
+    J1, J2 = _fd_jacobian(arm, q1), _fd_jacobian(arm, q2)
+    Jt = J1.copy()
+    assert _mass_drift(P, dims, q2, q1, Jt)
+    drift = np.abs(J2 - J1).max()
+    assert drift > 1e-3 * np.abs(J2).max()  # the pose moves the Jacobian
+    assert np.abs(Jt - J2).max() < 1e-5 * drift
+    # the modal model has none: the Jacobian is left as it is
+    Pr, dr = ReducedArm(arm, 3).pack()
+    Jr = J1.copy()
+    assert not _mass_drift(Pr, dr.astype(np.int32), q2, q1, Jr)
+    assert np.array_equal(Jr, J1)
+
+
+def test_builds_on_the_mass_drift_take_the_steps_of_forward_differences(monkeypatch):
+    """A sampled law's modal model rebuilt on the last Jacobian moved by the mass matrix
+    (:data:`implicit.SPLIT_MASS_UPDATES`) takes as many steps as on forward differences,
+    for 2 n_x right-hand sides fewer a build."""
+    man = flexctl.Maneuver(end=(0.8, -0.5), duration=0.25, profile="quintic")
+    pd = flexctl.PD(sample_time=1e-3)
+    arm = _arm(8, structural_damping=(1e-4, 1e-4))
+    ref = fast.simulate_fast(arm, pd, man, 0.35, method="RK45", rtol=1e-11, atol=1e-14)
+    held, real, runs = [], implicit.workspace, {}
+    for updates in (implicit.SPLIT_MASS_UPDATES, 0):
+        def workspace(*args, updates=updates):
+            held.append(real(*args))
+            held[-1][5][implicit._MAXDRIFT] = updates
+            return held[-1]
+
+        monkeypatch.setattr(implicit, "workspace", workspace)
+        monkeypatch.setattr(implicit, "SPLIT_REBUILD_EVERY", 3)
+        run = fast.simulate_fast(arm, pd, man, 0.35, method="Radau")
+        assert _tip_err(run, ref) < 1e-6
+        runs[updates] = run.nfev, implicit.counters(held[-1])
+    (nf_drift, c), (nf_fd, c0) = runs[implicit.SPLIT_MASS_UPDATES], runs[0]
+    assert c0["mass_drift_models"] == 0 and c0["transient_models"] > 50
+    # all but the first and every (SPLIT_MASS_UPDATES + 1)-th after it
+    assert c["mass_drift_models"] == (c["transient_models"] - 1) - (
+        (c["transient_models"] - 2) // (implicit.SPLIT_MASS_UPDATES + 1))
+    assert abs(c["steps"] - c0["steps"]) <= 0.02 * c0["steps"]
+    assert nf_fd - nf_drift > 0.9 * c["mass_drift_models"] * arm.n_x
 
 
 def test_a_model_built_in_a_busy_stretch_is_still_renewed():
