@@ -132,7 +132,10 @@ _NDRIFT = _NUPD + 1  # builds since the last one on a forward-difference Jacobia
 _NMASS = _NDRIFT + 1  # builds on the last Jacobian moved by the mass matrix (loop.mass_drift)
 _MAXDRIFT = _NMASS + 1  # SPLIT_MASS_UPDATES of the run (a test may change it)
 _DRIFTOK = _MAXDRIFT + 1  # 1: the model has loop.mass_drift (the full one, a sampled law)
-_BASE_SAMPLES = 10  # samples after a build that set the base of its steps per sample
+# samples after a build that set the base of its steps per sample (few: a build on the mass
+# drift costs some 9 steps at 32 + 32, and the undamped 1 ms PD there took 18.1 k steps with
+# 3, 22.6 k with 10, the base's length capping the builds at one in 11 samples)
+_BASE_SAMPLES = 3
 #: what a build of the split's modal model is taken to cost, in steps per state (an
 #: eigendecomposition of the position block of the plant's Jacobian, of order nq, against a
 #: step's solves and stages, of order nq**2)
@@ -200,7 +203,8 @@ SPLIT_NEWTON_TOL = 10.0
 #: such builds took the same steps as forward differences, 3955 against 3963 rebuilt every
 #: 4 samples of the 1 ms PD, with 2n right-hand sides fewer each)
 SPLIT_MASS_UPDATES = 8
-#: :data:`SPLIT_UPDATE_COST` for a build on such a Jacobian
+#: :data:`SPLIT_UPDATE_COST` for a build on such a Jacobian (its two mass solves a column,
+#: the corrected modes and the model's projections: some 0.6 ms, 9 steps, at 32 + 32)
 SPLIT_DRIFT_COST = 0.02
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
