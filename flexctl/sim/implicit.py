@@ -364,7 +364,9 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     the model's Jacobian rows, the modes' left eigenvectors and their coordinates at the
     last sample's start, y_s there (to resolve it on the modes of a new model), and the
     modes' exponentials ``exp(lam_k C_s h)`` over the stages of the ladder's step sizes
-    ``h`` (and of one step off it, the last slot) with those sizes (-1: empty).
+    ``h`` (and of one step off it, the last slot) with those sizes (-1: empty), the last
+    model's real position modes, their inverse and eigenvalues (:func:`_corrected_modes`),
+    and the positions its Jacobian was taken or moved at (:func:`flexctl.sim.loop.mass_drift`).
     """
     nr = ny - nq
     st = np.zeros(_DRIFTOK + 1)
@@ -843,8 +845,12 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     control acts on y_s, which the jumps no longer set ringing or creeping as long as the
     model matches the plant: a few steps a sample, flat in the element count, in place
     of the steps that would follow each transient down. The model drifts from the plant
-    as the arm moves (the centripetal terms change with the speed), and is rebuilt once
-    the steps it no longer saves cost about as much as a build (:func:`_rebuild_when_due`);
+    as the arm moves (the mass matrix changes with the pose), and is rebuilt once
+    the steps it no longer saves cost about as much as a build (:func:`_rebuild_when_due`),
+    on the last build's Jacobian moved to the new pose by the mass matrix
+    (:func:`flexctl.sim.loop.mass_drift`; on forward differences at every
+    :data:`SPLIT_MASS_UPDATES` + 1-th build, where the model has none, or the last modes
+    were not real);
     what the drift leaves ringing along a fast mode in y_s, estimated at each sample start
     from its rate along the mode less the slow part's (the change of the mode's coordinate
     over the last sample), is moved into ``delta`` there, so that undamped it does not
@@ -1316,7 +1322,8 @@ def _rebuild_when_due(st, steps, ny):
     would otherwise count the quieter samples after it as no drift at all); a build is
     taken to cost :data:`SPLIT_REBUILD_COST` ``* ny`` steps (an eigendecomposition against
     a step's solves; :data:`SPLIT_REBUILD_COST_FULL` for a model of the whole Jacobian,
-    :data:`SPLIT_UPDATE_COST` for one that corrects the last model's real modes).
+    :data:`SPLIT_UPDATE_COST` for one that corrects the last model's real modes,
+    :data:`SPLIT_DRIFT_COST` for one that does so on the Jacobian moved by the mass matrix).
     With ``rebuild_every`` set (:func:`workspace`) the model is rebuilt on that count
     instead."""
     st[_SINCE] += 1.0
