@@ -203,8 +203,8 @@ SPLIT_NEWTON_TOL = 10.0
 #: such builds took the same steps as forward differences, 3955 against 3963 rebuilt every
 #: 4 samples of the 1 ms PD, with 2n right-hand sides fewer each)
 SPLIT_MASS_UPDATES = 8
-#: :data:`SPLIT_UPDATE_COST` for a build on such a Jacobian (its two mass solves a column,
-#: the corrected modes and the model's projections: some 0.6 ms, 9 steps, at 32 + 32)
+#: :data:`SPLIT_UPDATE_COST` for a build on such a Jacobian (about 0.4 ms at 32 + 32; of
+#: 0.01 to 0.08, the 1 ms PD's steps and builds there cost least from 0.02 down)
 SPLIT_DRIFT_COST = 0.02
 #: a sampled law's step sizes span / m, m = 1, 2, 3, 4, 6, ..., 2**_LEVELS (rungs j <= 2 _LEVELS)
 _LEVELS = 48
