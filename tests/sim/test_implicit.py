@@ -431,7 +431,7 @@ def test_the_mass_drift_moves_the_jacobian_to_the_new_pose():
 def test_builds_on_the_mass_drift_take_the_steps_of_forward_differences(monkeypatch):
     """A sampled law's modal model rebuilt on the last Jacobian moved by the mass matrix
     (:data:`implicit.SPLIT_MASS_UPDATES`) takes as many steps as on forward differences,
-    for 2 n_x right-hand sides fewer a build."""
+    for n_x right-hand sides fewer a build (one a state)."""
     man = flexctl.Maneuver(end=(0.8, -0.5), duration=0.25, profile="quintic")
     pd = flexctl.PD(sample_time=1e-3)
     arm = _arm(8, structural_damping=(1e-4, 1e-4))
