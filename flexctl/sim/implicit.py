@@ -937,10 +937,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     if sp:
         if st[_NMODE] < 0.0 or st[_SWANT] != 0.0:  # (re)build the modal model here
             # its own Jacobian: Newton's (and its factors) stay as long as Newton converges
-            drift = (st[_DRIFTOK] != 0.0 and st[_NMODE] >= 0.0 and st[_PQOK] != 0.0
-                     and st[_NDRIFT] < st[_MAXDRIFT]
-                     and loop.mass_drift(P, dims, y[:nq], qj, Jt))
-            if drift:
+            if _drift_build(st) and loop.mass_drift(P, dims, y[:nq], qj, Jt):
                 st[_NDRIFT] += 1.0
                 st[_NMASS] += 1.0
             else:
@@ -1313,6 +1310,16 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
 
 
 @njit(cache=True)
+def _drift_build(st):
+    """Whether the next build of the modal model takes the last Jacobian moved by the mass
+    matrix (:data:`SPLIT_MASS_UPDATES`): the model has the move, a model was built since the
+    last :func:`restart`, its modes are real (second-order) and the forward differences are
+    not due."""
+    return (st[_DRIFTOK] != 0.0 and st[_NMODE] >= 0.0 and st[_PQOK] != 0.0
+            and st[_NDRIFT] < st[_MAXDRIFT])
+
+
+@njit(cache=True)
 def _rebuild_when_due(st, steps, ny):
     """Ask for a new transient model once the steps it no longer saves cost about as much
     as building it: the modal model drifts from the plant as the arm moves, and more of
@@ -1342,8 +1349,7 @@ def _rebuild_when_due(st, steps, ny):
     st[_SEXCESS] += max(steps - st[_SBASE], 0.0)
     cost = SPLIT_REBUILD_COST_FULL if st[_SO] == 0.0 else (
         SPLIT_UPDATE_COST if st[_PQOK] != 0.0 else SPLIT_REBUILD_COST)
-    if st[_SO] != 0.0 and st[_PQOK] != 0.0 and st[_DRIFTOK] != 0.0 \
-            and st[_NDRIFT] < st[_MAXDRIFT]:
+    if _drift_build(st):
         cost = SPLIT_DRIFT_COST
     if st[_SEXCESS] > cost * ny:
         st[_SWANT] = 1.0
