@@ -20,6 +20,16 @@ and the run is smooth, and Radau IIA (order 5, L-stable) then:
   step``): RK45 is kept. With structural damping that makes the highest mode
   overdamped (``damping * omega_max > 2``), the ringing dies out at once, and Radau is
   taken whatever the excitation.
+- *joint damping and friction*: the smoothed Coulomb friction is a damper of slope
+  ``coulomb_friction / friction_velocity`` near rest, and with the joint dampers it
+  acts on the motor rates through an inertia that shrinks with the mesh (a joint-2 rate
+  can be taken up by the last element of link 1). Its rate (:func:`joint_rate`, the
+  largest of ``M^-1 D`` at rest, 1/s) also bounds RK45's step, and counts as the
+  highest frequency does in the *stiff* test of a smooth run: a 4 + 4 arm with
+  friction 0.01 N m runs Radau there. Runs that ring and sampled runs keep the rule
+  above: a run that rings on a stiff friction could take far longer on Radau than on
+  RK45 (measured on an 8 + 8 arm with friction 0.01 N m from a deflected start). Without
+  friction or joint damping (the paper's arm) nothing changes.
 - *sampled*: on the compiled path a sampled law's torque steps are no obstacle: the
   compiled Radau splits the transients they excite off in closed form
   (:func:`flexctl.sim.implicit.radau_interval`), and takes Radau on a stiff model
@@ -45,7 +55,7 @@ from ..errors import ParameterError
 from ..model.arm import FlexibleArm
 
 __all__ = ["METHODS", "COMPILED_METHODS", "STIFF_FREQUENCY", "highest_frequency",
-           "resolve_method", "rings"]
+           "joint_rate", "resolve_method", "rings"]
 
 #: Methods :func:`flexctl.simulate` accepts: "auto" and the solve_ivp methods.
 METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
@@ -68,6 +78,30 @@ def highest_frequency(arm: FlexibleArm) -> float:
         top = max(top, float(scipy.linalg.eigh(K[:n, :n], L.quadratic[:n, :n], eigvals_only=True,
                                                subset_by_index=(n - 1, n - 1))[0]))
     return float(np.sqrt(top))
+
+
+def joint_rate(arm: FlexibleArm) -> float:
+    """Largest rate in 1/s of the joints' dampers at rest: the largest eigenvalue of
+    ``M(0)^-1 D``, ``D`` the joint damping plus the friction's slope at rest
+    (:meth:`~flexctl.model.arm.FlexibleArm.friction_damping`) on the motor rates; 0.0
+    without either.
+
+    An explicit method's step is bounded by about 3.3 / rate near rest, as by
+    3.3 / omega_max (:func:`highest_frequency`). The dampers act on two motor rates,
+    so ``D`` has rank two at most: the pencil is solved on the motor rates alone,
+    ``B^T M^-1 B`` (2 x 2) against the dampers' slopes. Cost: one solve with ``M``.
+    """
+    B = np.asarray(arm.input_matrix, dtype=float)
+    slope = (np.asarray(arm.params.joint_damping, dtype=float)
+             + np.asarray(arm.friction, dtype=float) / arm.friction_velocity)
+    if not np.any(slope > 0.0):
+        return 0.0
+    Minv_B = np.linalg.solve(arm.mass_matrix(np.zeros(arm.n_q)), B)
+    # D = B diag(slope) B^T: the nonzero eigenvalues of M^-1 D are those of
+    # diag(sqrt(slope)) B^T M^-1 B diag(sqrt(slope)) (symmetric, 2 x 2)
+    r = np.sqrt(slope)
+    G = r[:, None] * (B.T @ Minv_B) * r[None, :]
+    return float(np.linalg.eigvalsh(0.5 * (G + G.T))[-1])
 
 
 def rings(arm: FlexibleArm, maneuver, x0_default: bool = True) -> bool:
@@ -114,10 +148,13 @@ def resolve_method(method: str, arm: FlexibleArm, controller, maneuver, x0=None,
     if modes is not None:
         return "RK45"
     w = highest_frequency(arm)
+    smooth = _smooth(controller, maneuver, x0)
+    if smooth and max(w, joint_rate(arm)) > STIFF_FREQUENCY:
+        return "Radau"
     if w <= STIFF_FREQUENCY:
         return "RK45"
     damping = max(arm.params.structural_damping)
-    if damping * w > 2.0 or _smooth(controller, maneuver, x0):
+    if damping * w > 2.0 or smooth:
         return "Radau"
     if compiled and getattr(controller, "sample_time", None) is not None:
         return "Radau"

@@ -112,7 +112,9 @@ def simulate(
         A :func:`scipy.integrate.solve_ivp` method, or ``"auto"`` (default):
         RK45, except for a stiff model (the highest lumped-FEM frequency above
         :data:`flexctl.sim.methods.STIFF_FREQUENCY`, 3e3 rad/s: from 6 elements
-        per link on the paper's arm) in a smooth run (a continuous law and a
+        per link on the paper's arm; or the rate of the joint friction and dampers
+        near rest, :func:`flexctl.sim.methods.joint_rate`, above it in a smooth run) in
+        a smooth run (a continuous law and a
         maneuver that is not a step, or structural damping that makes the
         highest mode overdamped), where the L-stable Radau IIA takes steps set
         by the motion instead of the highest frequency (:mod:`flexctl.sim.methods`).

@@ -9,7 +9,7 @@ from numba import njit
 import flexctl
 from flexctl.model.reduction import ReducedArm
 from flexctl.sim import fast, implicit, loop
-from flexctl.sim.methods import STIFF_FREQUENCY, highest_frequency, resolve_method
+from flexctl.sim.methods import STIFF_FREQUENCY, highest_frequency, joint_rate, resolve_method
 
 QUINTIC = flexctl.Maneuver(end=(0.5, 0.2), duration=0.3, profile="quintic")
 
@@ -571,6 +571,45 @@ def test_sixteen_elements_against_the_reference():
     assert res.info["method"] == "Radau"
     assert _tip_err(res, ref) < 1e-3
     assert rk45.nfev > 5 * res.nfev
+
+
+def test_the_joint_dampers_rate_is_that_of_the_linear_model():
+    """joint_rate (a 2 x 2 pencil on the motor rates) against the eigenvalues of the
+    velocity block -M^-1 D of flexctl.linearize at rest, an independent path: equal to
+    1e-9, growing with the mesh as the inertia of the last element of link 1 shrinks."""
+    rates = []
+    for n in (4, 8):
+        arm = _arm(n, coulomb_friction=(0.01, 0.004), joint_damping=(0.01, 0.0),
+                   payload_mass=0.05)
+        sys = flexctl.linearize(arm, 0.0, 0.0)
+        nq = arm.n_q
+        lin = np.abs(np.linalg.eigvals(sys.A[nq:2 * nq, nq:2 * nq])).max()
+        assert joint_rate(arm) == pytest.approx(lin, rel=1e-9)
+        rates.append(joint_rate(arm))
+    assert rates[1] > 4 * rates[0] > 4 * STIFF_FREQUENCY
+    assert joint_rate(_arm(8)) == 0.0  # the paper's arm: no dampers
+
+
+def test_a_stiff_friction_takes_radau_in_a_smooth_run():
+    """Friction 0.01 N m (its slope 1 N m s/rad at rest) on the 4 + 4 arm: the highest
+    frequency is below STIFF_FREQUENCY, the dampers' rate far above it, and "auto" runs
+    Radau in a smooth run, at a third of RK45's right-hand sides or fewer (which follows
+    the friction's rate near rest), to the same answer; a step and a sampled law keep
+    RK45 there."""
+    arm = _arm(4, coulomb_friction=(0.01, 0.01), joint_damping=(0.01, 0.01))
+    pd = flexctl.PD()
+    assert highest_frequency(arm) < STIFF_FREQUENCY < joint_rate(arm)
+    assert resolve_method("auto", arm, pd, QUINTIC) == "Radau"
+    assert resolve_method("auto", arm, pd, flexctl.Maneuver(profile="step")) == "RK45"
+    assert resolve_method("auto", arm, flexctl.PD(sample_time=1e-3), QUINTIC) == "RK45"
+    assert resolve_method("auto", _arm(4), pd, QUINTIC) == "RK45"
+    man = flexctl.Maneuver(profile="quintic", duration=1.0)  # and 0.5 s at rest after it
+    res = flexctl.simulate(arm, pd, man, 1.5)
+    assert res.info["method"] == "Radau" and not res.warnings
+    rk45 = flexctl.simulate(arm, pd, man, 1.5, method="RK45")
+    ref = flexctl.simulate(arm, pd, man, 1.5, method="RK45", rtol=1e-10, atol=1e-13)
+    assert _tip_err(res, ref) < 1e-6 and _tip_err(rk45, ref) < 1e-6
+    assert rk45.nfev > 3 * res.nfev
 
 
 def test_the_default_method():
