@@ -722,6 +722,34 @@ def mass(rows, repeat, elements=(4, 8, 16, 32)):
     return notes
 
 
+def friction(rows, repeat, elements=(4, 8)):
+    """Joint friction 0.01 N m and dampers 0.01 N m s/rad on both joints, the 1 s quintic and
+    0.5 s at rest under the continuous PD: compiled RK45 against Radau, with the method
+    ``"auto"`` takes (the dampers' rate near rest, :func:`flexctl.sim.methods.joint_rate`,
+    counts as the highest frequency in a smooth run's stiff test). The ratio column is RK45's
+    time over the row's, in this run."""
+    from flexctl.sim import methods
+
+    pd, man = flexctl.PD(), flexctl.Maneuver(profile="quintic", duration=1.0)
+    notes = []
+    for n in elements:
+        arm = arm_of(n, coulomb_friction=(0.01, 0.01), joint_damping=(0.01, 0.01))
+        ref = fast.simulate_fast(arm, pd, man, 1.5, method="RK45", **TIGHT)
+        t = {}
+        for method in ("RK45", "Radau"):
+            t[method], r = timed(lambda arm=arm, m=method: fast.simulate_fast(
+                arm, pd, man, 1.5, method=m, **TOL), repeat)
+            rows.append(("quintic, friction 0.01 N m, joint dampers 0.01 N m s/rad", n,
+                         f"compiled {method}", t[method], t["RK45"] / t[method], r.nfev,
+                         tip_error(arm, r.x, ref)))
+        notes.append(f"friction, {n} elements per link: \"auto\" takes "
+                     f"{methods.resolve_method('auto', arm, pd, man)} (highest frequency "
+                     f"{methods.highest_frequency(arm):.3g} rad/s, the dampers' rate "
+                     f"{methods.joint_rate(arm):.3g} 1/s); Radau {t['RK45'] / t['Radau']:.1f} "
+                     "x faster than RK45")
+    return notes
+
+
 def _old_update(panel, axes):
     """What one slider move cost before the panel kept its runs: every design redesigned and
     re-simulated, ``analyze`` of each, the figure (``axes``, not the panel's) replotted."""
@@ -819,7 +847,8 @@ def print_table(rows):
         print(f"| {case} | {n} | {method} | {w} | {r} | {nfev or ''} | {e} |")
 
 
-SECTIONS = ("startup", "controllers", "step", "scaling", "sampled", "exudyn", "mass", "batch",
+SECTIONS = ("startup", "controllers", "step", "scaling", "sampled", "exudyn", "mass", "friction",
+            "batch",
             "design", "analysis", "filters", "robust", "mpc", "panel")
 
 
@@ -1004,6 +1033,8 @@ def main(argv=None) -> int:
         notes += exudyn(rows, repeat)
     if "mass" in only:
         notes += mass(rows, repeat)
+    if "friction" in only:
+        notes += friction(rows, repeat)
     if "batch" in only:
         if tb is None:
             tb = timed(lambda: simulate_baseline(arm_of(4), flexctl.PD().kp, flexctl.PD().kd,
