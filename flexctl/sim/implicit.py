@@ -24,7 +24,9 @@ eigendecomposition). The split is exact whatever the model (the
 model decides only how smooth the rest is), so the solution is the same to the
 tolerance. Under the split a first Newton iterate is also accepted when the last step's
 contraction factor says it has converged, as in Hairer and Wanner's RADAU5 (scipy always
-iterates twice), and Newton stops at :data:`SPLIT_NEWTON_TOL` times scipy's tolerance.
+iterates twice), Newton stops at :data:`SPLIT_NEWTON_TOL` times scipy's tolerance, and
+an interval's first step starts it from the tangent ``y_s + c h y_s'`` rather than from
+``y_s`` (the jump is in ``delta``, and the rate at the start is known).
 The second is the step sizes: they are taken from the ladder ``span / m`` of the sample
 interval (m = 1, 2, 3, 4, 6, 8, 12, ...: powers of two and three times them),
 each step aligned to a multiple of its own size, and up to
@@ -1097,12 +1099,18 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                         xkey[xs] = h_key
                 _delta_stages(t - t0, h, nmodes, Mr, Mi, lam_k, A, LA, B0, B1, Ds, Dps, nso,
                               Ek, Xc[xs])
-            for s in range(3):  # predictor: the last step's collocation polynomial
+            # predictor: the last step's collocation polynomial; without one (an interval's
+            # first step), under the split the tangent y + c h f (the torque's jump is in
+            # delta, and y_s's rate at the start is known; fewer Newton iterations than
+            # from y, where scipy starts: docs/performance.md), else y
+            for s in range(3):
                 for i in range(ny):
                     if have_sol:
                         x = (t + h * C[s] - t_old) / h_prev
                         Z0[s, i] = (y_old[i] + Q[i, 0] * x + Q[i, 1] * x * x
                                     + Q[i, 2] * x * x * x - y[i])
+                    elif sp:
+                        Z0[s, i] = C[s] * h * f[i]
                     else:
                         Z0[s, i] = 0.0
             for i in range(ny):
