@@ -581,9 +581,9 @@ def test_the_joint_dampers_rate_is_that_of_the_linear_model():
     for n in (4, 8):
         arm = _arm(n, coulomb_friction=(0.01, 0.004), joint_damping=(0.01, 0.0),
                    payload_mass=0.05)
-        sys = flexctl.linearize(arm, 0.0, 0.0)
+        model = flexctl.linearize(arm, 0.0, 0.0)
         nq = arm.n_q
-        lin = np.abs(np.linalg.eigvals(sys.A[nq:2 * nq, nq:2 * nq])).max()
+        lin = np.abs(np.linalg.eigvals(model.A[nq:2 * nq, nq:2 * nq])).max()
         assert joint_rate(arm) == pytest.approx(lin, rel=1e-9)
         rates.append(joint_rate(arm))
     assert rates[1] > 4 * rates[0] > 4 * STIFF_FREQUENCY
