@@ -684,8 +684,10 @@ def run_compiled(arm: FlexibleArm, controller: Controller, law: CompiledLaw,
     split = implicit.SPLIT_SAMPLED if Ts > 0.0 else (
         implicit.SPLIT_CONTINUOUS and method == "Radau" and rings(arm, maneuver, run.x0_default))
     span = 0.0 if Ts > 0.0 else float(implicit.SPLIT_SPAN)
+    # (the ramp's kinks moved into the split only on damped links: implicit.SPLIT_KINK)
+    kink = implicit.SPLIT_KINK and min(arm.params.structural_damping) > 0.0
     ws = (implicit.workspace(nz, y0.size // 2, split, implicit.SPLIT_REBUILD_EVERY,
-                             implicit.SPLIT_RECAPTURE, span) if method == "Radau" else 0)
+                             implicit.SPLIT_RECAPTURE, span, kink) if method == "Radau" else 0)
     nfev, status, t_fail = _interruptible(
         _run, P, dims, _f64(y0), _f64(xc0), t_out,
         segments(maneuver, float(t_out[-1])), Ts, rtol, atol,

@@ -75,7 +75,7 @@ from .. import kernels as _kernels
 from . import loop
 
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
-           "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
+           "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_KINK", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
            "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "SPLIT_CONTINUOUS",
            "SPLIT_SPAN", "SPLIT_SECOND_ORDER", "SPLIT_SECOND_ORDER_RESIDUAL",
            "SPLIT_REBUILD_COST_FULL", "SPLIT_UPDATE_LIMIT", "SPLIT_UPDATE_COST",
@@ -134,6 +134,7 @@ _NDRIFT = _NUPD + 1  # builds since the last one on a forward-difference Jacobia
 _NMASS = _NDRIFT + 1  # builds on the last Jacobian moved by the mass matrix (loop.mass_drift)
 _MAXDRIFT = _NMASS + 1  # SPLIT_MASS_UPDATES of the run (a test may change it)
 _DRIFTOK = _MAXDRIFT + 1  # 1: the model has loop.mass_drift (the full one, a sampled law)
+_KINK = _DRIFTOK + 1  # 1: the ramp's change of slope is moved into the split (SPLIT_KINK)
 # samples after a build that set the base of its steps per sample (few: a build on the mass
 # drift costs some 9 steps at 32 + 32, and the undamped 1 ms PD there took 18.1 k steps with
 # 3, 22.6 k with 10, the base's length capping the builds at one in 11 samples)
@@ -145,6 +146,12 @@ SPLIT_REBUILD_COST = 0.25
 #: whether a sampled law's Radau run splits off the torque steps' transients (see
 #: :func:`radau_interval`); ``False`` integrates them with the rest
 SPLIT_SAMPLED = True
+#: whether, under a sampled law on links that all have structural damping, the free response
+#: that the change of the held torque's ramp sets off at a sample instant is moved into the
+#: split there (see :func:`radau_interval`; 20 to 27 % fewer right-hand sides at 32 + 32
+#: elements). Undamped it is not: there the longer steps it allows took the tip error of
+#: the 1 ms PD on 16 + 16 elements from 1.1e-6 to 2.4e-6 of the peak deflection
+SPLIT_KINK = True
 #: rebuild the split's modal model every this many samples (0: when due)
 SPLIT_REBUILD_EVERY = 0
 #: whether a continuous law's Radau run splits off what rings along the fast modes (see
@@ -350,7 +357,7 @@ def _predict_factor(h_abs, h_abs_old, err, err_old):
 
 
 @njit(cache=True)
-def workspace(ny, nq, split, rebuild_every, recapture, span):
+def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
     """Persistent arrays of :func:`radau_interval` for ``ny`` states, ``nq`` coordinates.
 
     ``split`` turns on the transient split (see :func:`radau_interval`): of a sampled law
@@ -358,11 +365,12 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     about ``span`` (s, :func:`split_span`),
     its modal model rebuilt every ``rebuild_every`` samples (0: when due, see
     :func:`_rebuild_when_due`), what rings along its modes faster than ``recapture``
-    (|lam| T) moved into it at each sample (``np.inf``: never). The arrays after the six
-    of the integrator hold that model (:func:`_transient_model`): the kept modes'
+    (|lam| T) moved into it at each sample (``np.inf``: never), with the free response of
+    a change of the held torque's ramp too if ``kink`` (:data:`SPLIT_KINK`). The arrays
+    after the six of the integrator hold that model (:func:`_transient_model`): the kept modes'
     weighted eigenvectors (real and imaginary parts, one row each), their eigenvalues,
     their shares of the two torques' input vectors, their amplitudes at the current
-    sample, the torque of the last sample,
+    sample, the torques of the last two samples,
     the model's Jacobian rows, the modes' left eigenvectors and their coordinates at the
     last sample's start, y_s there (to resolve it on the modes of a new model), and the
     modes' exponentials ``exp(lam_k C_s h)`` over the stages of the ladder's step sizes
@@ -371,10 +379,11 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
     and the positions its Jacobian was taken or moved at (:func:`flexctl.sim.loop.mass_drift`).
     """
     nr = ny - nq
-    st = np.zeros(_DRIFTOK + 1)
+    st = np.zeros(_KINK + 1)
     st[_MAXDRIFT] = SPLIT_MASS_UPDATES
     st[_FACCON] = 1.0
     st[_RECAP] = recapture
+    st[_KINK] = 1.0 if kink else 0.0
     st[_VSPAN] = span if split else 0.0
     st[_H] = -1.0
     st[_KEYS:_USED] = -1.0
@@ -386,7 +395,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span):
             np.zeros((LU_SLOTS, nr, nr), np.complex128),
             np.zeros((LU_SLOTS, nr), np.int64), np.zeros((LU_SLOTS, nr), np.int64), st,
             np.zeros((nm, ny)), np.zeros((nm, ny)), np.zeros(nm, np.complex128),
-            np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(2),
+            np.zeros((nm, 2), np.complex128), np.zeros(nm, np.complex128), np.zeros(4),
             np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
             np.zeros(nm, np.complex128), np.zeros(nm),
             np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0),
@@ -856,7 +865,10 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     what the drift leaves ringing along a fast mode in y_s, estimated at each sample start
     from its rate along the mode less the slow part's (the change of the mode's coordinate
     over the last sample), is moved into ``delta`` there, so that undamped it does not
-    pile up.
+    pile up. On links that all have structural damping (:data:`SPLIT_KINK`) so is, along
+    every kept mode, the free response of the ramp's change of slope at the sample instant
+    (``y_s`` is driven by the torque's ramp through the last two samples, and its slope
+    steps there): exact in the model, it leaves y_s no transient of those kinks.
 
     Under a continuous law with the split on (:func:`workspace` with a ``span``: a step
     of the reference or a start off the equilibrium on undamped links,
@@ -950,6 +962,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 qj[i] = y[i]
             if st[_NMODE] < 0.0:  # the first: no transient split off yet, no torque jump
                 tp[0], tp[1] = tau[0], tau[1]
+                tp[2], tp[3] = tau[0], tau[1]
                 onepoint = not hold
             else:  # the transient the last model carries over, handed on to the new one
                 _delta(0.0, span, int(st[_NMODE]), Mr, Mi, lam_k, eta, beta, il, il2, Dc, Dpc,
@@ -983,8 +996,15 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         # there; under a continuous law, whatever the start or a step of the reference set
         # ringing) is moved into the split: w_k y_s' = dp_k/dt + lam_k rho_k, with the slow
         # part's rate dp_k/dt from the change of w_k y_s over the last interval; without
-        # one (a continuous law's first interval, at its start) taken as zero
+        # one (a continuous law's first interval, at its start) taken as zero. Under a
+        # sampled law y_s is driven by the torque's ramp from the last sample's torque to
+        # this one's (the rest is in delta): at the instant its slope steps from the last
+        # ramp's, beta_prev / T, to beta / T, y_s along mode k lies off the new ramp's
+        # quasi-static response by (beta - beta_prev) / (T lam_k^2), a free response that
+        # is moved into delta too (exact, as the rest of the split: with it, y_s carries
+        # no transient of the ramp's kinks)
         recapture = False
+        kinks = hold and st[_KINK] != 0.0
         first = st[_PXOK] == 0.0
         last = st[_LAST] if st[_LAST] > 0.0 else span
         for k in range(nmodes):
@@ -993,8 +1013,13 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             for i in range(ny):
                 a += wl[i] * (y[i] - Dc[i])
                 b += wl[i] * (f[i] - Dpc[i])
+            rho = 0.0j
+            if kinks:
+                rho = (beta[k] - Bt[k, 0] * (tp[0] - tp[2]) - Bt[k, 1] * (tp[1] - tp[3])) \
+                    * il2[k]
             if abs(lam_k[k]) * span > st[_RECAP] and (not first or onepoint):
-                rho = (b if first else b - (a - px[k]) / last) * il[k]
+                rho += (b if first else b - (a - px[k]) / last) * il[k]
+            if rho != 0.0:
                 eta0[k] += rho
                 a -= rho
                 recapture = True
@@ -1311,6 +1336,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
             y[i] += Dc[i]
         for k in range(nmodes):
             eta[k] = _amplitude(lam_k[k], span, span, eta0[k], beta[k], il[k], il2[k])[0]
+        tp[2], tp[3] = tp[0], tp[1]
         tp[0], tp[1] = tau[0], tau[1]
         st[_LAST] = span
         _rebuild_when_due(st, st[_NSTEP] + st[_NREJ] - n_steps, ny)

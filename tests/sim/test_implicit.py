@@ -179,6 +179,28 @@ def test_the_split_off_transient_leaves_the_solution_and_cuts_the_steps(monkeypa
     assert steps["fresh"] < steps["split"]  # a fresh model leaves the least transient
 
 
+def test_the_ramps_kinks_are_moved_into_the_split_on_damped_links(monkeypatch, damped10):
+    """At each sample the integrated part's torque ramp changes slope; moving the free
+    response that sets off into the closed form leaves the solution as it was (the split
+    is exact) and saves steps. It is done on damped links only (implicit.SPLIT_KINK)."""
+    arm, pd, man, ref = damped10
+    held = _held_workspaces(monkeypatch)
+    steps = {}
+    for kink in (True, False):
+        monkeypatch.setattr(implicit, "SPLIT_KINK", kink)
+        for rtol in (1e-6, 1e-8):
+            run = fast.simulate_fast(arm, pd, man, 0.35, method="Radau", rtol=rtol,
+                                     atol=rtol * 1e-3)
+            assert _tip_err(run, ref) < (1e-6 if rtol == 1e-6 else 2e-8)
+            assert held[-1][5][implicit._KINK] == float(kink)
+        c = implicit.counters(held[-1])
+        steps[kink] = c["steps"] + c["rejected"]
+    assert steps[True] < 0.85 * steps[False]  # 3687 against 5122 steps
+    monkeypatch.setattr(implicit, "SPLIT_KINK", True)
+    fast.simulate_fast(_arm(4), pd, man, 0.05, method="Radau")  # undamped: not moved
+    assert held[-1][5][implicit._KINK] == 0.0
+
+
 def test_what_rings_in_the_integrated_part_is_moved_into_the_split(monkeypatch):
     """Undamped, what the model's drift leaves ringing in the integrated part never decays;
     moving it into the closed form at each sample saves steps and leaves the solution."""
@@ -430,7 +452,7 @@ def test_the_mass_drift_moves_the_jacobian_to_the_new_pose():
 
 def test_builds_on_the_mass_drift_take_the_steps_of_forward_differences(monkeypatch):
     """A sampled law's modal model rebuilt on the last Jacobian moved by the mass matrix
-    (:data:`implicit.SPLIT_MASS_UPDATES`) takes as many steps as on forward differences,
+    (:data:`implicit.SPLIT_MASS_UPDATES`) takes no more steps than on forward differences,
     for n_x right-hand sides fewer a build (one a state)."""
     man = flexctl.Maneuver(end=(0.8, -0.5), duration=0.25, profile="quintic")
     pd = flexctl.PD(sample_time=1e-3)
@@ -453,7 +475,9 @@ def test_builds_on_the_mass_drift_take_the_steps_of_forward_differences(monkeypa
     # all but the first and every (SPLIT_MASS_UPDATES + 1)-th after it
     assert c["mass_drift_models"] == (c["transient_models"] - 1) - (
         (c["transient_models"] - 2) // (implicit.SPLIT_MASS_UPDATES + 1))
-    assert abs(c["steps"] - c0["steps"]) <= 0.02 * c0["steps"]
+    # no more steps (1132 against 1159 with the ramp's kinks split off, 1397 and 1397
+    # without)
+    assert c["steps"] <= 1.02 * c0["steps"]
     assert nf_fd - nf_drift > 0.9 * c["mass_drift_models"] * arm.n_x
 
 
@@ -461,7 +485,7 @@ def test_a_model_built_in_a_busy_stretch_is_still_renewed():
     """The rebuild rule's base falls to a lower average that follows its first samples
     (built in a busy stretch, their steps would otherwise never count as drift)."""
     ny = 40
-    st = implicit.workspace(ny, ny // 2, True, 0, 2.0, 0.0)[5]
+    st = implicit.workspace(ny, ny // 2, True, 0, 2.0, 0.0, True)[5]
     st[implicit._SO] = 2.0  # a second-order model (the cheaper build)
     for steps in [20.0] * implicit._BASE_SAMPLES + [3.0] * 40:  # busy, then quiet
         implicit._rebuild_when_due(st, steps, ny)
@@ -662,7 +686,8 @@ def test_the_stop_flag_ends_the_interval(arm3):
         nfev, status, t_end = implicit.radau_interval(
             P, dims, arm3.pose_state(0.0, 0.0), 0.0, 0.4, t, np.zeros((5, arm3.n_x)), 1e-6,
             1e-9, np.inf, arm3.n_x, LW, LS, fast._maneuver_array(QUINTIC), lim, False,
-            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0, np.inf, 0.0), guard)
+            np.zeros(2), implicit.workspace(arm3.n_x, arm3.n_q, False, 0, np.inf, 0.0, False),
+            guard)
         assert status == code and t_end == (0.0 if stop else 0.4)
 
 
