@@ -77,7 +77,7 @@ from . import loop
 __all__ = ["RADAU_C", "RADAU_E", "RADAU_T", "RADAU_TI", "RADAU_P", "MU_REAL", "MU_COMPLEX",
            "LU_SLOTS", "SPLIT_SAMPLED", "SPLIT_KINK", "SPLIT_REBUILD_EVERY", "SPLIT_REBUILD_COST",
            "SPLIT_RECAPTURE", "SPLIT_SLOWEST", "SPLIT_CONDITION", "SPLIT_CONTINUOUS",
-           "SPLIT_SPAN", "SPLIT_SECOND_ORDER", "SPLIT_SECOND_ORDER_RESIDUAL",
+           "SPLIT_SPAN", "SPLIT_RTOL", "SPLIT_SECOND_ORDER", "SPLIT_SECOND_ORDER_RESIDUAL",
            "SPLIT_REBUILD_COST_FULL", "SPLIT_UPDATE_LIMIT", "SPLIT_UPDATE_COST",
            "SPLIT_UPDATE_SWEEPS", "SPLIT_UPDATE_CLOSE", "SPLIT_NEWTON_TOL", "counters",
            "split_span"]
@@ -162,8 +162,10 @@ SPLIT_SPAN = 2e-3
 #: fast modes (|lam| T above this) have what rings of them in the integrated part moved into
 #: the split at each sample (``math.inf``: never)
 SPLIT_RECAPTURE = 2.0
-#: modes slower than this many per sample interval stay in the integrated part
-SPLIT_SLOWEST = 0.2
+#: modes slower than this many per sample interval stay in the integrated part (0.1: a
+#: 1 ms PD on 4 + 4 elements took 1.1 steps a sample, against 2.0 at 0.2; 0.05 and 0.02
+#: kept no more modes there)
+SPLIT_SLOWEST = 0.1
 #: a mode is left out of the split when its share of the torque's input vector exceeds
 #: this many times the vector itself (an ill-conditioned, nearly defective pair)
 SPLIT_CONDITION = 1e6
@@ -206,6 +208,12 @@ SPLIT_UPDATE_COST = 0.08
 #: ``0.1 rtol**(2/3)``), which took the demo's H-infinity law on fine meshes past 1e-6 of
 #: the peak tip deflection from the converged run
 SPLIT_NEWTON_TOL = 10.0
+#: under the split a sampled law's steps are taken at this share of ``rtol``: with the
+#: transients split off their sizes are the tolerance's alone (one to three a sample),
+#: and at ``rtol`` itself the tip of the demo's H-infinity law on 8 + 8 elements ended
+#: 1.1e-6 of the peak deflection from the converged run (5.5e-7 at half, for 9 % more
+#: right-hand sides), the undamped 1 ms PD on 16 + 16 1.1e-6
+SPLIT_RTOL = 0.5
 #: builds of a sampled law's modal model on the last one's Jacobian moved to the new pose by
 #: the mass matrix (:func:`flexctl.sim.loop.mass_drift`) between two on forward differences
 #: (the drift of the fast modes as the arm moves is the mass matrix's: at 32 + 32 elements
@@ -915,6 +923,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         if not math.isfinite(f[i]):
             return nfev, loop.FAIL_NONFINITE, t0
     span = abs(t1 - t0)
+    if sp and hold:
+        rtol = rtol * SPLIT_RTOL
     newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol**0.5))
     if sp:  # (the split's runs do not follow scipy step for step in any case)
         newton_tol *= SPLIT_NEWTON_TOL
