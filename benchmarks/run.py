@@ -163,17 +163,36 @@ def scaling(rows, repeat, elements):
     return notes
 
 
-#: the smooth Radau run (continuous PD) at the largest mesh of ``sampled``, by damping (s)
-_SMOOTH: dict[float, float] = {}
+#: the smooth Radau run (continuous PD) at the largest mesh of ``sampled``, by damping: its
+#: median wall time (s) and the run itself
+_SMOOTH: dict[float, tuple[float, object]] = {}
+#: pairs of runs behind the ratio to the smooth run
+_PAIRS = 7
 
 
-def _smooth_note(label, damping, n, t):
-    """The split run's wall time ``t`` at ``n`` elements against the smooth run's there."""
+def _paired_ratio(run, yardstick, pairs):
+    """Median over ``pairs`` of the wall time of ``run()`` over that of ``yardstick()`` run
+    right after it: the speed of this machine moves by 30 % and more over minutes, and a
+    ratio of runs taken in turn does not (2 to 5 % between pairs)."""
+    ratios = []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        run()
+        t1 = time.perf_counter()
+        yardstick()
+        ratios.append((t1 - t0) / (time.perf_counter() - t1))
+    return statistics.median(ratios)
+
+
+def _smooth_note(label, damping, n, run):
+    """The split run ``run`` at ``n`` elements against the smooth run of the same arm."""
     if damping not in _SMOOTH:
         return []
-    return [f"{label}, damping {damping:g}: at {n} elements {t / _SMOOTH[damping]:.1f} times "
-            f"the smooth Radau run of the same arm (continuous PD, {_SMOOTH[damping] * 1e3:.1f}"
-            " ms, this run)"]
+    t, smooth = _SMOOTH[damping]
+    ratio = _paired_ratio(run, smooth, _PAIRS)
+    return [f"{label}, damping {damping:g}: at {n} elements {ratio:.1f} times the smooth Radau "
+            f"run of the same arm (continuous PD; the median ratio of {_PAIRS} runs of each in "
+            f"turn, this run; the smooth run's median alone {t * 1e3:.1f} ms)"]
 
 
 def sampled(rows, repeat, elements):
@@ -204,13 +223,17 @@ def sampled(rows, repeat, elements):
             notes.append(f"1 ms sampled PD, damping {damping:g}, {method}: wall time "
                          f"{elements[0]} -> {elements[-1]} elements grows x{t[-1] / t[0]:.2f}")
         arm = arm_of(elements[-1], structural_damping=(damping, damping))
-        t, r = timed(lambda arm=arm: fast.simulate_fast(arm, flexctl.PD(), man, 1.5,
-                                                         method="Radau", **TOL), repeat)
+
+        def smooth(arm=arm):
+            return fast.simulate_fast(arm, flexctl.PD(), man, 1.5, method="Radau", **TOL)
+
+        t, r = timed(smooth, repeat)
         rows.append((f"quintic, continuous PD, damping {damping:g}", elements[-1],
                      "compiled Radau (smooth)", t, tb / t, r.nfev, float("nan")))
-        _SMOOTH[damping] = t
+        _SMOOTH[damping] = t, smooth
         notes += _smooth_note("1 ms sampled PD, Radau", damping, elements[-1],
-                              times["Radau"][-1])
+                              lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5,
+                                                                 method="Radau", **TOL))
         auto = [min(a, b) for a, b in zip(times["RK45"], times["Radau"])]
         notes.append(f"1 ms sampled PD, damping {damping:g}, the faster of the two at each "
                      f"size: {elements[0]} -> {elements[-1]} elements grows "
@@ -262,7 +285,9 @@ def sampled_output_feedback(rows, repeat, elements):
                              f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
         notes += [f"2 ms {label}, damping 1e-4, {method}: wall time {sizes[0]} -> {sizes[-1]} "
                   f"elements grows x{t[-1] / t[0]:.2f}" for method, t in times.items()]
-        notes += _smooth_note(f"2 ms {label}, Radau", 1e-4, sizes[-1], times["Radau"][-1])
+        notes += _smooth_note(f"2 ms {label}, Radau", 1e-4, sizes[-1],
+                              lambda arm=arm, c=law: fast.simulate_fast(arm, c, man, 1.5,
+                                                                        method="Radau", **TOL))
     return notes
 
 
