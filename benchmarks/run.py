@@ -23,6 +23,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -184,6 +185,19 @@ def _paired_ratio(run, yardstick, pairs):
     return statistics.median(ratios)
 
 
+def _growth_notes(label, sizes, runs):
+    """The growth from ``sizes[0]`` to ``sizes[-1]`` elements of the split Radau run and of the
+    default path (``runs``: {(method, n): run}; "auto" at the first size), as median ratios
+    of runs taken in turn."""
+    n0, n1 = sizes[0], sizes[-1]
+    big = runs["Radau", n1]
+    return [f"{label}, {name}: wall time {n0} -> {n1} elements grows "
+            f"x{_paired_ratio(big, runs[method, n0], _PAIRS):.2f} (the median ratio of {_PAIRS} "
+            "runs of each in turn)"
+            for name, method in (("Radau", "Radau"), ("the default path (Radau at "
+                                                         f"{n1}, auto at {n0})", "auto"))]
+
+
 def _smooth_note(label, damping, n, run):
     """The split run ``run`` at ``n`` elements against the smooth run of the same arm."""
     if damping not in _SMOOTH:
@@ -222,6 +236,11 @@ def sampled(rows, repeat, elements):
         for method, t in times.items():
             notes.append(f"1 ms sampled PD, damping {damping:g}, {method}: wall time "
                          f"{elements[0]} -> {elements[-1]} elements grows x{t[-1] / t[0]:.2f}")
+        arms = {n: arm_of(n, structural_damping=(damping, damping))
+                for n in (elements[0], elements[-1])}
+        runs = {(m, n): functools.partial(flexctl.simulate, arms[n], pd, man, 1.5, method=m,
+                                          **TOL) for m in ("Radau", "auto") for n in arms}
+        notes += _growth_notes(f"1 ms sampled PD, damping {damping:g}", elements, runs)
         arm = arm_of(elements[-1], structural_damping=(damping, damping))
 
         def smooth(arm=arm):
@@ -285,6 +304,11 @@ def sampled_output_feedback(rows, repeat, elements):
                              f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
         notes += [f"2 ms {label}, damping 1e-4, {method}: wall time {sizes[0]} -> {sizes[-1]} "
                   f"elements grows x{t[-1] / t[0]:.2f}" for method, t in times.items()]
+        arms = {n: arm_of(n, structural_damping=(1e-4, 1e-4)) for n in (sizes[0], sizes[-1])}
+        laws = {n: (hinf if label == "H-inf" else lqg).on_arm(arms[n]) for n in arms}
+        runs = {(m, n): functools.partial(flexctl.simulate, arms[n], laws[n], man, 1.5,
+                                          method=m, **TOL) for m in ("Radau", "auto") for n in arms}
+        notes += _growth_notes(f"2 ms {label}, damping 1e-4", sizes, runs)
         notes += _smooth_note(f"2 ms {label}, Radau", 1e-4, sizes[-1],
                               lambda arm=arm, c=law: fast.simulate_fast(arm, c, man, 1.5,
                                                                         method="Radau", **TOL))
