@@ -251,8 +251,7 @@ def sampled(rows, repeat, elements):
                      "compiled Radau (smooth)", t, tb / t, r.nfev, float("nan")))
         _SMOOTH[damping] = t, smooth
         notes += _smooth_note("1 ms sampled PD, Radau", damping, elements[-1],
-                              lambda arm=arm: fast.simulate_fast(arm, pd, man, 1.5,
-                                                                 method="Radau", **TOL))
+                              runs["Radau", elements[-1]])
         auto = [min(a, b) for a, b in zip(times["RK45"], times["Radau"])]
         notes.append(f"1 ms sampled PD, damping {damping:g}, the faster of the two at each "
                      f"size: {elements[0]} -> {elements[-1]} elements grows "
@@ -291,9 +290,10 @@ def sampled_output_feedback(rows, repeat, elements):
     for label in labels:
         times: dict[str, list[float]] = {"RK45": [], "Radau": []}
         sizes = list(elements)
+        arms, laws = {}, {}
         for n in sizes:
-            arm = arm_of(n, structural_damping=(1e-4, 1e-4))
-            law = (hinf if label == "H-inf" else lqg).on_arm(arm)
+            arm = arms[n] = arm_of(n, structural_damping=(1e-4, 1e-4))
+            law = laws[n] = (hinf if label == "H-inf" else lqg).on_arm(arm)
             ref = fast.simulate_fast(arm, law, man, 1.5, method="RK45", **TIGHT)
             for method in times:
                 reps = repeat if n < 32 or method == "Radau" else 1
@@ -304,14 +304,11 @@ def sampled_output_feedback(rows, repeat, elements):
                              f"compiled {method}", t, tb / t, r.nfev, tip_error(arm, r.x, ref)))
         notes += [f"2 ms {label}, damping 1e-4, {method}: wall time {sizes[0]} -> {sizes[-1]} "
                   f"elements grows x{t[-1] / t[0]:.2f}" for method, t in times.items()]
-        arms = {n: arm_of(n, structural_damping=(1e-4, 1e-4)) for n in (sizes[0], sizes[-1])}
-        laws = {n: (hinf if label == "H-inf" else lqg).on_arm(arms[n]) for n in arms}
         runs = {(m, n): functools.partial(flexctl.simulate, arms[n], laws[n], man, 1.5,
-                                          method=m, **TOL) for m in ("Radau", "auto") for n in arms}
+                                          method=m, **TOL)
+                for m in ("Radau", "auto") for n in (sizes[0], sizes[-1])}
         notes += _growth_notes(f"2 ms {label}, damping 1e-4", sizes, runs)
-        notes += _smooth_note(f"2 ms {label}, Radau", 1e-4, sizes[-1],
-                              lambda arm=arm, c=law: fast.simulate_fast(arm, c, man, 1.5,
-                                                                        method="Radau", **TOL))
+        notes += _smooth_note(f"2 ms {label}, Radau", 1e-4, sizes[-1], runs["Radau", sizes[-1]])
     return notes
 
 

@@ -154,7 +154,7 @@ def resolve_method(method: str, arm: FlexibleArm, controller, maneuver, x0=None,
     if w <= STIFF_FREQUENCY:
         return "RK45"
     damping = max(arm.params.structural_damping)
-    if damping * w > 2.0 or smooth:
+    if damping * w > 2.0:  # (a smooth run on a stiff model has taken Radau above)
         return "Radau"
     if compiled and getattr(controller, "sample_time", None) is not None:
         return "Radau"
