@@ -261,7 +261,12 @@ def _lu_factor(A, piv):
     return True
 
 
-@njit(cache=True)
+#: the solves' inner products may be summed in any order (vectorised: they are half of a
+#: sampled run's step at 32 + 32 elements; their round-off is the factors' in any order)
+_REASSOC = {"reassoc", "contract"}
+
+
+@njit(cache=True, fastmath=_REASSOC)
 def _lu_solve(LU, piv, b):
     """Solve with the factors of :func:`_lu_factor`; ``b`` is overwritten by the solution."""
     n = LU.shape[0]
@@ -314,7 +319,7 @@ def _form(Jb, mu, nq, G):
         G[k, k] += mu * mu if k < nq else mu
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_REASSOC)
 def _solve(Jb, LU, piv, mu, nq, r, out, u):
     """Solve (mu I - J) out = r (n_z,) with the factors ``LU`` of G(mu); ``u`` scratch (n_r,)."""
     nr = Jb.shape[0]
@@ -384,7 +389,9 @@ def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
     modes' exponentials ``exp(lam_k C_s h)`` over the stages of the ladder's step sizes
     ``h`` (and of one step off it, the last slot) with those sizes (-1: empty), the last
     model's real position modes, their inverse and eigenvalues (:func:`_corrected_modes`),
-    and the positions its Jacobian was taken or moved at (:func:`flexctl.sim.loop.mass_drift`).
+    the positions its Jacobian was taken or moved at (:func:`flexctl.sim.loop.mass_drift`),
+    and, for a model with real position shapes, each kept mode's position mode and the
+    coefficients of its left eigenvector (:func:`_real_second_order_model`).
     """
     nr = ny - nq
     st = np.zeros(_KINK + 1)
@@ -407,7 +414,8 @@ def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
             np.zeros((nr if split else 0, ny)), np.zeros((nm, ny), np.complex128),
             np.zeros(nm, np.complex128), np.zeros(nm),
             np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0),
-            np.zeros((nqm, nqm)), np.zeros((nqm, nqm)), np.zeros(nqm), np.zeros(nqm))
+            np.zeros((nqm, nqm)), np.zeros((nqm, nqm)), np.zeros(nqm), np.zeros(nqm),
+            np.zeros(nm, np.int64), np.zeros((nm, 2), np.complex128))
 
 
 @njit(cache=True)
@@ -431,7 +439,7 @@ def counters(ws) -> dict[str, int]:
 
 @njit(cache=True)
 def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, Mr, Mi,
-                     lam_k, Bt, eta, D, ftmp, span, Wl, Pq, Ps, mq, st):
+                     lam_k, Bt, eta, D, ftmp, span, Wl, Pq, Ps, mq, Kp, Cw, st):
     """The modal model of the fast transients at (t, y); (modes, nfev, its form).
 
     The Jacobian ``L`` (its acceleration and controller rows from ``Jb``) of the
@@ -450,7 +458,8 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     (:data:`SPLIT_SECOND_ORDER`) if it solves the whole Jacobian's eigenproblem closely
     enough (:data:`SPLIT_SECOND_ORDER_RESIDUAL`). The form returned is 0.0 for the whole
     Jacobian's model, 1.0 for a second-order one, 2.0 for one whose position shapes are
-    also real.
+    also real (:func:`_real_second_order_model`: then only the position part of ``Mr``'s
+    rows is written, and ``Kp``, ``Cw`` take the place of ``Wl``).
     """
     ny, nq = y.size, nx // 2
     lam_min = SPLIT_SLOWEST / span
@@ -478,13 +487,22 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
         return 0, nf, 0.0
     realpos, second = False, False
     if SPLIT_SECOND_ORDER and hold and ny == nx:
-        lam, V, Vinv, realpos, resid, updated = _second_order_modes(
+        lam, Phi, Psi, realpos, resid, updated = _second_order_modes(
             Jb, nq, lam_min, Pq, Ps, mq, st[_PQOK] != 0.0)
         second = resid * span <= SPLIT_SECOND_ORDER_RESIDUAL
         realpos = realpos and second
         # the position modes kept for the next build to correct (real ones only)
         st[_PQOK] = 1.0 if realpos else 0.0
         st[_NUPD] += 1.0 if updated else 0.0
+        if realpos:  # real shapes: the model in real products of order nq alone
+            for i in range(ny):
+                Bm[i, 2] = D[i]
+            return _real_second_order_model(lam, Pq, Ps, Bm, nq, lam_min, bmax, lam_k, Bt,
+                                            eta, Mr, Kp, Cw), nf, 2.0
+        if second:
+            if lam.size == 0:
+                return 0, nf, 0.0
+            V, Vinv = _second_order_vectors(lam, Phi, Psi)
     if not second:
         L = np.zeros((ny, ny), np.complex128)
         for i in range(nq):
@@ -527,6 +545,64 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
             Mi[nk, k] = wgt * V[k, i].imag
         nk += 1
     return nk, nf, (2.0 if realpos else 1.0) if second else 0.0
+
+
+@njit(cache=True)
+def _real_second_order_model(lam, Pq, Ps, Bm, nq, lam_min, bmax, lam_k, Bt, eta, Mr, Kp, Cw):
+    """The kept modes of :func:`_transient_model` for a second-order model with real
+    position modes ``Pq`` (columns; ``Ps`` their inverse): the number kept.
+
+    The same modes as from the eigenvectors of :func:`_second_order_vectors`, without
+    forming them (two matrices of order 2 nq, complex): the inputs ``Bm`` (ny, 3; real
+    values) are resolved on the modes by ``Ps`` alone (:func:`_second_order_left`), row k
+    of ``Mr`` gets the weighted real shape in its first nq entries (the velocity part is
+    ``lam_k`` times it, see :func:`_delta`), ``Kp[k]`` its position mode and ``Cw[k]``
+    the coefficients of its left eigenvector (:func:`_on_modes`)."""
+    Bq, Bv = np.empty((nq, 3)), np.empty((nq, 3))
+    for i in range(nq):
+        for j in range(3):
+            Bq[i, j] = Bm[i, j].real
+            Bv[i, j] = Bm[nq + i, j].real
+    U, Uv = np.dot(Ps, Bq), np.dot(Ps, Bv)
+    pmax = np.zeros(nq)
+    for i in range(nq):
+        for p in range(nq):
+            pmax[p] = max(pmax[p], abs(Pq[i, p]))
+    nk = 0
+    for i in range(2 * nq):
+        li = lam[i]
+        a = abs(li)
+        if not (a > lam_min and li.real <= SPLIT_UNDAMPED * a and math.isfinite(a)):
+            continue
+        if li.imag < -1e-9 * a:  # the conjugate of a kept mode
+            continue
+        wgt = 2.0 if li.imag > 1e-9 * a else 1.0
+        p, cq, cv = _second_order_left(lam, nq, i)
+        x0 = cq * U[p, 0] + cv * Uv[p, 0]
+        x1 = cq * U[p, 1] + cv * Uv[p, 1]
+        share = pmax[p] * max(1.0, a) * max(abs(x0), abs(x1))
+        if not share <= SPLIT_CONDITION * bmax:
+            continue
+        lam_k[nk] = complex(min(li.real, 0.0), li.imag)
+        Bt[nk, 0], Bt[nk, 1], eta[nk] = x0, x1, cq * U[p, 2] + cv * Uv[p, 2]
+        for k in range(nq):
+            Mr[nk, k] = wgt * Pq[k, p]
+        Kp[nk], Cw[nk, 0], Cw[nk, 1] = p, cq, cv
+        nk += 1
+    return nk
+
+
+@njit(cache=True)
+def _on_modes(nk, nq, Ps, Kp, Cw, X, out):
+    """The coordinates ``out`` (m, nk) of the columns of ``X`` (ny, m) on the kept modes of
+    a model of :func:`_real_second_order_model` (``w_k x`` with ``w_k`` the left
+    eigenvector), by two real products with ``Ps`` rather than nk products of length ny
+    in complex arithmetic."""
+    U, Uv = np.dot(Ps, X[:nq]), np.dot(Ps, X[nq:])
+    for k in range(nk):
+        p, cq, cv = Kp[k], Cw[k, 0], Cw[k, 1]
+        for j in range(X.shape[1]):
+            out[j, k] = cq * U[p, j] + cv * Uv[p, j]
 
 
 @njit(cache=True)
@@ -620,28 +696,25 @@ def _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq):
 
 @njit(cache=True)
 def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
-    r"""Eigenvalues, right and left eigenvectors (rows of the inverse) of
-    ``L = [[0, I], [A_q, A_v]]`` (``Jb`` = ``[A_q, A_v]``, nq x 2 nq) with ``A_v`` taken
-    diagonal on the modes of ``A_q``, whether those modes are real, the residual below
-    and whether the modes of ``A_q`` are the last ones corrected (see
-    :func:`_position_modes`; ``Pq``, ``Ps``, ``mq``, ``update`` are its).
+    r"""Eigenvalues of ``L = [[0, I], [A_q, A_v]]`` (``Jb`` = ``[A_q, A_v]``, nq x 2 nq)
+    with ``A_v`` taken diagonal on the modes of ``A_q``, those modes ``Phi`` (columns) and
+    the inverse ``Psi`` of their matrix, whether they are real, the residual below and
+    whether they are the last ones corrected (see :func:`_position_modes`; ``Pq``, ``Ps``,
+    ``mq``, ``update`` are its). :func:`_second_order_vectors` makes ``L``'s eigenvectors
+    of them.
 
-    With ``A_q phi_k = mu_k phi_k`` and ``c_k = psi_k A_v phi_k`` (``psi_k`` the row of
-    the inverse of the modes' matrix), each mode of ``A_q`` gives the two roots of
-    :math:`\lambda^2 - c_k \lambda - \mu_k = 0`, with right eigenvectors
-    ``(phi_k, lam phi_k)`` and left ``(lam_2 psi_k, -psi_k) / (lam_2 - lam_1)`` and
-    ``(-lam_1 psi_k, psi_k) / (lam_2 - lam_1)``; the fifth value returned is the largest
-    residual ``|L v - lam v| / |v_q| = |A_v phi_k - c_k phi_k| / |phi_k|`` (1/s) of a mode
-    faster than ``lam_min``. That is exact when ``A_v`` is a
-    polynomial in ``A_q`` (structural damping proportional to stiffness, on both links
-    the same); the arm's velocity terms and a link damped unlike the other leave
-    ``A_v`` off-diagonal parts, which :data:`SPLIT_SECOND_ORDER_RESIDUAL` bounds. The
+    With ``A_q phi_k = mu_k phi_k`` and ``c_k = psi_k A_v phi_k`` (``psi_k`` row k of
+    ``Psi``), each mode of ``A_q`` gives the two roots of
+    :math:`\lambda^2 - c_k \lambda - \mu_k = 0`, ``lam[k]`` and ``lam[nq + k]``; the
+    fifth value returned is the largest residual ``|L v - lam v| / |v_q| = |A_v phi_k -
+    c_k phi_k| / |phi_k|`` (1/s) of a mode faster than ``lam_min``. That is exact when
+    ``A_v`` is a polynomial in ``A_q`` (structural damping proportional to stiffness, on
+    both links the same); the arm's velocity terms and a link damped unlike the other
+    leave ``A_v`` off-diagonal parts, which :data:`SPLIT_SECOND_ORDER_RESIDUAL` bounds. The
     split is exact whatever the model, which decides only how many steps are taken. An
     eigendecomposition of order nq costs about an eighth of one of order 2 nq. A singular
-    ``phi`` gives no modes; a critically damped pair, infinite left eigenvectors (the pair
-    is then not kept).
+    ``phi`` gives no modes (``lam`` empty).
     """
-    ny = 2 * nq
     Aq = np.empty((nq, nq))
     Av = np.empty((nq, nq))
     for i in range(nq):
@@ -650,14 +723,12 @@ def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
             Av[i, j] = Jb[i, nq + j]
     mu, Phi, Psi, realpos, updated = _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update)
     if Psi.shape[0] == 0:  # singular modes
-        return (np.zeros(0, np.complex128), np.zeros((ny, 0), np.complex128),
-                np.zeros((0, ny), np.complex128), False, math.inf, False)
+        return (np.zeros(0, np.complex128), Phi, Psi, False, math.inf, False)
     if realpos:  # A_v on the modes in real arithmetic (BLAS)
         AvPhi = np.dot(Av, Pq).astype(np.complex128)
     else:
         AvPhi = np.dot(Av.astype(np.complex128), np.ascontiguousarray(Phi))
-    lam = np.empty(ny, np.complex128)
-    V, Vinv = np.empty((ny, ny), np.complex128), np.empty((ny, ny), np.complex128)
+    lam = np.empty(2 * nq, np.complex128)
     resid = 0.0
     for k in range(nq):
         c = 0.0j
@@ -672,14 +743,39 @@ def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
                 rn += abs(AvPhi[i, k] - c * Phi[i, k]) ** 2
                 pn += abs(Phi[i, k]) ** 2
             resid = max(resid, math.sqrt(rn / pn))
-        g = 1.0 / (l2 - l1) if l2 != l1 else complex(math.inf, 0.0)
+    return lam, Phi, Psi, realpos, resid, updated
+
+
+@njit(cache=True)
+def _second_order_left(lam, nq, i):
+    """The left eigenvector of root ``i`` of :func:`_second_order_modes` (position mode
+    ``p = i % nq``) is ``(cq psi_p, cv psi_p)``: (p, cq, cv). With ``g = 1 / (l2 - l1)``
+    (infinite for a critically damped pair, which is then not kept), root 1 has
+    ``(l2 g, -g)``, root 2 ``(-l1 g, g)``."""
+    p = i % nq
+    l1, l2 = lam[p], lam[nq + p]
+    g = 1.0 / (l2 - l1) if l2 != l1 else complex(math.inf, 0.0)
+    if i < nq:
+        return p, l2 * g, -g
+    return p, -l1 * g, g
+
+
+@njit(cache=True)
+def _second_order_vectors(lam, Phi, Psi):
+    """Right eigenvectors ``V`` (columns) and left ones (rows of ``Vinv``) of the model of
+    :func:`_second_order_modes`: ``(phi_k, lam phi_k)`` for both roots of mode k, and the
+    left ones of :func:`_second_order_left`."""
+    nq = Phi.shape[0]
+    ny = 2 * nq
+    V, Vinv = np.empty((ny, ny), np.complex128), np.empty((ny, ny), np.complex128)
+    for j in range(ny):
+        p, cq, cv = _second_order_left(lam, nq, j)
+        lj = lam[j]
         for i in range(nq):
-            p, w = Phi[i, k], Psi[k, i]
-            V[i, k], V[nq + i, k] = p, l1 * p
-            V[i, nq + k], V[nq + i, nq + k] = p, l2 * p
-            Vinv[k, i], Vinv[k, nq + i] = l2 * w * g, -w * g
-            Vinv[nq + k, i], Vinv[nq + k, nq + i] = -l1 * w * g, w * g
-    return lam, V, Vinv, realpos, resid, updated
+            v, w = Phi[i, p], Psi[p, i]
+            V[i, j], V[nq + i, j] = v, lj * v
+            Vinv[j, i], Vinv[j, nq + i] = cq * w, cv * w
+    return V, Vinv
 
 
 @njit(cache=True)
@@ -889,7 +985,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     is factorised anew.
     """
     Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp, Xc, xkey, Pq, Ps, \
-        mq, qj = ws
+        mq, qj, Kp, Cw = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
@@ -905,6 +1001,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     eta0, beta = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     il, il2 = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     Ek = np.ones(nm, np.complex128)  # exp(lam_k (t - t0)) at the current step's start
+    # vectors to resolve on a real second-order model's modes, and their coordinates
+    Y2, C2 = np.empty((ny if sp else 0, 2)), np.empty((2, nm), np.complex128)
     A, LA = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     B0, B1 = np.zeros(nm, np.complex128), np.zeros(nm, np.complex128)
     xs = LU_SLOTS  # the slot of Xc the current step's exponentials are in
@@ -979,17 +1077,24 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                        False, nso)
             nk, nf, form = _transient_model(P, dims, t0, y, f, nx, LW, LS, man, lim, hold,
                                                tau, S, W, Jt, Mr, Mi, lam_k, Bt, eta, Dc,
-                                               ftmp, span, Wl, Pq, Ps, mq, st)
+                                               ftmp, span, Wl, Pq, Ps, mq, Kp, Cw, st)
             st[_SO] = form
             nso = nq if form == 2.0 else 0
             for slot in range(LU_SLOTS):  # the exponentials of the last model's modes
                 xkey[slot] = -1.0
             if st[_PXOK] != 0.0:  # the last start's y_s on the new modes
-                for k in range(nk):
-                    a = 0.0j
+                if nso > 0:
                     for i in range(ny):
-                        a += Wl[k, i] * ysp[i]
-                    px[k] = a
+                        Y2[i, 0], Y2[i, 1] = ysp[i], 0.0
+                    _on_modes(nk, nq, Ps, Kp, Cw, Y2, C2)
+                    for k in range(nk):
+                        px[k] = C2[0, k]
+                else:
+                    for k in range(nk):
+                        a = 0.0j
+                        for i in range(ny):
+                            a += Wl[k, i] * ysp[i]
+                        px[k] = a
             nfev += nf
             st[_NMODE], st[_NMODEL], st[_SWANT] = float(nk), st[_NMODEL] + 1.0, 0.0
             st[_SINCE], st[_SBASE], st[_SEXCESS] = 0.0, 0.0, 0.0
@@ -1017,12 +1122,19 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         kinks = hold and st[_KINK] != 0.0
         first = st[_PXOK] == 0.0
         last = st[_LAST] if st[_LAST] > 0.0 else span
+        if nso > 0:  # y_s and its rate on the modes, by real products (_on_modes)
+            for i in range(ny):
+                Y2[i, 0], Y2[i, 1] = y[i] - Dc[i], f[i] - Dpc[i]
+            _on_modes(nmodes, nq, Ps, Kp, Cw, Y2, C2)
         for k in range(nmodes):
             a, b = 0.0j, 0.0j
-            wl = Wl[k]
-            for i in range(ny):
-                a += wl[i] * (y[i] - Dc[i])
-                b += wl[i] * (f[i] - Dpc[i])
+            if nso > 0:
+                a, b = C2[0, k], C2[1, k]
+            else:
+                wl = Wl[k]
+                for i in range(ny):
+                    a += wl[i] * (y[i] - Dc[i])
+                    b += wl[i] * (f[i] - Dpc[i])
             rho = 0.0j
             if kinks:
                 rho = (beta[k] - Bt[k, 0] * (tp[0] - tp[2]) - Bt[k, 1] * (tp[1] - tp[3])) \

@@ -319,8 +319,9 @@ def test_second_order_modes_are_the_jacobians():
         Jb = np.hstack([Aq, Av])
         L = np.block([[np.zeros((nq, nq)), np.eye(nq)], [Aq, Av]])
         keep = np.zeros((nq, nq)), np.zeros((nq, nq)), np.zeros(nq)
-        lam, V, Vinv, realpos, resid, updated = implicit._second_order_modes(
+        lam, Phi, Psi, realpos, resid, updated = implicit._second_order_modes(
             Jb, nq, 0.0, *keep, False)
+        V, Vinv = implicit._second_order_vectors(lam, Phi, Psi)
         assert not updated
         if realpos:  # the real modes are kept for the next build to correct
             np.testing.assert_allclose(Aq @ keep[0], keep[0] * keep[2],
@@ -334,6 +335,44 @@ def test_second_order_modes_are_the_jacobians():
         gap = np.abs(lam[:, None] - ref[None, :]).min(axis=1)
         assert np.all(gap <= 1e-9 * np.abs(lam))
         assert np.allclose(np.sort(np.abs(lam)), np.sort(np.abs(ref)), rtol=1e-9)
+
+
+def test_the_real_second_order_model_is_the_eigenvectors_one():
+    """With real position modes the kept modes, their shares of the inputs, their shapes
+    and their coordinates of a state come from products with the modes' inverse alone:
+    the same as from the eigenvectors of order 2 nq, which they never form."""
+    rng = np.random.default_rng(5)
+    nq = 7
+    mu = -np.array([0.0, 1e-9, 3e3, 4e5, 2.5e7, 9e8, 4e9])  # two rigid, up to overdamped
+    Aq = _modes(rng, nq, mu)
+    Jb = np.hstack([Aq, 1e-4 * Aq - 2.0 * np.eye(nq)])
+    keep = np.zeros((nq, nq)), np.zeros((nq, nq)), np.zeros(nq)
+    lam, Phi, Psi, realpos, _, _ = implicit._second_order_modes(Jb, nq, 50.0, *keep, False)
+    assert realpos
+    V, Vinv = implicit._second_order_vectors(lam, Phi, Psi)
+    ny = 2 * nq
+    Bm = np.zeros((ny, 3), complex)
+    Bm[nq:, :2] = rng.normal(size=(nq, 2))  # the torques enter the accelerations
+    Bm[:, 2] = rng.normal(size=ny)  # a transient carried over
+    X = Vinv @ Bm
+    out = [np.zeros(ny, complex), np.zeros((ny, 2), complex), np.zeros(ny, complex),
+           np.zeros((ny, ny)), np.zeros(ny, np.int64), np.zeros((ny, 2), complex)]
+    nk = implicit._real_second_order_model(lam, keep[0], keep[1], Bm, nq, 50.0,
+                                           np.abs(Bm[:, :2]).max(), *out)
+    lam_k, Bt, eta, Mr, Kp, Cw = out
+    kept = [i for i in range(ny) if abs(lam[i]) > 50.0 and lam[i].imag >= -1e-9 * abs(lam[i])]
+    # three underdamped pairs (one root each) and two overdamped modes (both roots)
+    assert nk == len(kept) == 7
+    np.testing.assert_allclose(lam_k[:nk], lam[kept], rtol=1e-12)
+    np.testing.assert_allclose(Bt[:nk], X[kept, :2], rtol=1e-9, atol=1e-12 * np.abs(X).max())
+    np.testing.assert_allclose(eta[:nk], X[kept, 2], rtol=1e-9, atol=1e-12 * np.abs(X).max())
+    wgt = np.where(np.abs(lam[kept].imag) > 1e-9 * np.abs(lam[kept]), 2.0, 1.0)
+    np.testing.assert_allclose(Mr[:nk, :nq], wgt[:, None] * V[:nq, kept].real.T, rtol=1e-12)
+    Y = rng.normal(size=(ny, 2))
+    C2 = np.zeros((2, ny), complex)
+    implicit._on_modes(nk, nq, keep[1], Kp, Cw, Y, C2)
+    np.testing.assert_allclose(C2[:, :nk], (Vinv[kept] @ Y).T, rtol=1e-9,
+                               atol=1e-12 * np.abs(Vinv[kept] @ Y).max())
 
 
 def _modes(rng, nq, mu):
