@@ -339,6 +339,55 @@ def _solve(Jb, LU, piv, mu, nq, r, out, u):
         out[nq + k] = u[k]
 
 
+@njit(cache=True, fastmath=_REASSOC)
+def _solve_split(Jb, LR, LI, piv, mu, nq, rr, ri, outr, outi, ur, ui):
+    """:func:`_solve` for the complex shift ``mu``, in real arithmetic: ``LR``, ``LI`` are
+    the real and imaginary parts of the factors of G(mu) (:func:`_lu_factor`), ``rr``,
+    ``ri`` those of the right-hand side, ``outr``, ``outi`` of the solution; ``ur``,
+    ``ui`` scratch (n_r,). (numba's complex products do not vectorise: 7.8 against 5.7
+    us at 32 + 32 elements.)"""
+    nr = Jb.shape[0]
+    mr, mi = mu.real, mu.imag
+    for k in range(nr):
+        s = nq + k
+        ar, ai = rr[s], ri[s]
+        if k < nq:
+            ar += mr * rr[k] - mi * ri[k]
+            ai += mr * ri[k] + mi * rr[k]
+        jb = Jb[k]
+        for j in range(nq):
+            ar -= jb[nq + j] * rr[j]
+            ai -= jb[nq + j] * ri[j]
+        ur[k], ui[k] = ar, ai
+    for k in range(nr):
+        p = piv[k]
+        if p != k:
+            ur[k], ur[p] = ur[p], ur[k]
+            ui[k], ui[p] = ui[p], ui[k]
+    for i in range(nr):
+        ar, ai = ur[i], ui[i]
+        lr, li = LR[i], LI[i]
+        for j in range(i):
+            ar -= lr[j] * ur[j] - li[j] * ui[j]
+            ai -= lr[j] * ui[j] + li[j] * ur[j]
+        ur[i], ui[i] = ar, ai
+    for i in range(nr - 1, -1, -1):
+        ar, ai = ur[i], ui[i]
+        lr, li = LR[i], LI[i]
+        for j in range(i + 1, nr):
+            ar -= lr[j] * ur[j] - li[j] * ui[j]
+            ai -= lr[j] * ui[j] + li[j] * ur[j]
+        dr, di = lr[i], li[i]
+        den = dr * dr + di * di
+        ur[i], ui[i] = (ar * dr + ai * di) / den, (ai * dr - ar * di) / den
+    for j in range(nq):
+        outr[j], outi[j] = ur[j], ui[j]
+        outr[nq + j] = mr * ur[j] - mi * ui[j] - rr[j]
+        outi[nq + j] = mr * ui[j] + mi * ur[j] - ri[j]
+    for k in range(nq, nr):
+        outr[nq + k], outi[nq + k] = ur[k], ui[k]
+
+
 # ------------------------------------------------------------------ kernels
 @njit(cache=True)
 def _jacobian(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb, ytmp, ftmp):
@@ -390,8 +439,9 @@ def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
     ``h`` (and of one step off it, the last slot) with those sizes (-1: empty), the last
     model's real position modes, their inverse and eigenvalues (:func:`_corrected_modes`),
     the positions its Jacobian was taken or moved at (:func:`flexctl.sim.loop.mass_drift`),
-    and, for a model with real position shapes, each kept mode's position mode and the
-    coefficients of its left eigenvector (:func:`_real_second_order_model`).
+    for a model with real position shapes each kept mode's position mode and the
+    coefficients of its left eigenvector (:func:`_real_second_order_model`), and the real
+    and imaginary parts of the complex factors, apart (:func:`_solve_split`).
     """
     nr = ny - nq
     st = np.zeros(_KINK + 1)
@@ -415,7 +465,8 @@ def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
             np.zeros(nm, np.complex128), np.zeros(nm),
             np.zeros((LU_SLOTS + 1, 3, nm), np.complex128), np.full(LU_SLOTS, -1.0),
             np.zeros((nqm, nqm)), np.zeros((nqm, nqm)), np.zeros(nqm), np.zeros(nqm),
-            np.zeros(nm, np.int64), np.zeros((nm, 2), np.complex128))
+            np.zeros(nm, np.int64), np.zeros((nm, 2), np.complex128),
+            np.zeros((LU_SLOTS, nr, nr)), np.zeros((LU_SLOTS, nr, nr)))
 
 
 @njit(cache=True)
@@ -985,7 +1036,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     is factorised anew.
     """
     Jb, LUr, LUc, pr, pc, st, Mr, Mi, lam_k, Bt, eta, tp, Jt, Wl, px, ysp, Xc, xkey, Pq, Ps, \
-        mq, qj, Kp, Cw = ws
+        mq, qj, Kp, Cw, LCr, LCi = ws
     ny, nq = y.size, nx // 2
     nr = ny - nq
     sp = st[_SPLIT] != 0.0 and (hold or st[_VSPAN] > 0.0)
@@ -1010,8 +1061,8 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
     S, W = loop.rhs_scratch(nx, ny, LW)
     f, fnew = np.empty(ny), np.empty(ny)
     ytmp, ftmp, scale, err = np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny)
-    ur, uc = np.empty(nr), np.empty(nr, np.complex128)
-    rc, oc = np.empty(ny, np.complex128), np.empty(ny, np.complex128)
+    ur, ui = np.empty(nr), np.empty(nr)
+    rr, ri = np.empty(ny), np.empty(ny)
     Z, Z0, Wt, F, dW = (np.zeros((3, ny)), np.zeros((3, ny)), np.zeros((3, ny)),
                         np.zeros((3, ny)), np.zeros((3, ny)))
     Q, ynew, y_old = np.zeros((ny, 3)), np.empty(ny), np.empty(ny)
@@ -1279,15 +1330,20 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     ok = _lu_factor(LUr[cur], pr[cur])
                     _form(Jb, MU_COMPLEX / h_key, nq, LUc[cur])
                     ok = _lu_factor(LUc[cur], pc[cur]) and ok
+                    for i in range(nr):  # apart, for _solve_split
+                        for j in range(nr):
+                            LCr[cur, i, j] = LUc[cur, i, j].real
+                            LCi[cur, i, j] = LUc[cur, i, j].imag
                     st[_NLU] += 1
                     st[_KEYS + cur] = h_key if ok else -1.0
                     if not ok:
                         return nfev, loop.FAIL_NONFINITE, t
                 h_lu = st[_KEYS + cur]
                 st[_USED + cur] = st[_NLU] + st[_NSTEP] + st[_NREJ] + st[_NFAIL]
-                LUrc, LUcc, prc, pcc = LUr[cur], LUc[cur], pr[cur], pc[cur]
+                LUrc, prc, pcc = LUr[cur], pr[cur], pc[cur]
                 # solve_collocation_system (residuals use this step's h)
                 hr, hc = MU_REAL / h, MU_COMPLEX / h
+                hcr, hci = hc.real, hc.imag
                 for s in range(3):
                     for i in range(ny):
                         Wt[s, i] = TI[s, 0] * Z0[0, i] + TI[s, 1] * Z0[1, i] + TI[s, 2] * Z0[2, i]
@@ -1318,15 +1374,16 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     for i in range(ny):
                         fr = F[0, i] * TI[0, 0] + F[1, i] * TI[0, 1] + F[2, i] * TI[0, 2]
                         ytmp[i] = fr - hr * Wt[0, i]
-                        rc[i] = (F[0, i] * (TI[1, 0] + 1j * TI[2, 0])
-                                 + F[1, i] * (TI[1, 1] + 1j * TI[2, 1])
-                                 + F[2, i] * (TI[1, 2] + 1j * TI[2, 2])
-                                 - hc * (Wt[1, i] + 1j * Wt[2, i]))
+                        # F (TI[1] + i TI[2]) - hc (Wt[1] + i Wt[2]), apart
+                        rr[i] = (F[0, i] * TI[1, 0] + F[1, i] * TI[1, 1] + F[2, i] * TI[1, 2]
+                                 - (hcr * Wt[1, i] - hci * Wt[2, i]))
+                        ri[i] = (F[0, i] * TI[2, 0] + F[1, i] * TI[2, 1] + F[2, i] * TI[2, 2]
+                                 - (hcr * Wt[2, i] + hci * Wt[1, i]))
                     _solve(Jb, LUrc, prc, mr, nq, ytmp, dW[0], ur)
-                    _solve(Jb, LUcc, pcc, mc, nq, rc, oc, uc)
+                    _solve_split(Jb, LCr[cur], LCi[cur], pcc, mc, nq, rr, ri, dW[1], dW[2],
+                                 ur, ui)
                     acc = 0.0
                     for i in range(ny):
-                        dW[1, i], dW[2, i] = oc[i].real, oc[i].imag
                         for s in range(3):
                             acc += (dW[s, i] / scale[i]) ** 2
                     dw = math.sqrt(acc / (3 * ny))
@@ -1438,8 +1495,12 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         while k_out < n_out and tev[k_out] <= t_new:
             x = (tev[k_out] - t) / h
             if sp:
-                _delta(tev[k_out] - t0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, yf,
-                       ff, False, nso)
+                if abs(tev[k_out] - t_new) <= 1e-12 * span:  # at the step's end: Ds[2]
+                    for i in range(ny):
+                        yf[i] = Ds[2, i]
+                else:
+                    _delta(tev[k_out] - t0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2,
+                           yf, ff, False, nso)
             for i in range(ny):
                 Yev[k_out, i] = (y[i] + Q[i, 0] * x + Q[i, 1] * x * x + Q[i, 2] * x * x * x
                                  + (yf[i] if sp else 0.0))
