@@ -135,6 +135,7 @@ _NMASS = _NDRIFT + 1  # builds on the last Jacobian moved by the mass matrix (lo
 _MAXDRIFT = _NMASS + 1  # SPLIT_MASS_UPDATES of the run (a test may change it)
 _DRIFTOK = _MAXDRIFT + 1  # 1: the model has loop.mass_drift (the full one, a sampled law)
 _KINK = _DRIFTOK + 1  # 1: the ramp's change of slope is moved into the split (SPLIT_KINK)
+_CLIP = _KINK + 1  # 0: the model is real second-order and none of its rates was clipped
 # samples after a build that set the base of its steps per sample (few: a build on the mass
 # drift costs some 9 steps at 32 + 32, and the undamped 1 ms PD there took 18.1 k steps with
 # 3, 22.6 k with 10, the base's length capping the builds at one in 11 samples)
@@ -444,7 +445,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
     and imaginary parts of the complex factors, apart (:func:`_solve_split`).
     """
     nr = ny - nq
-    st = np.zeros(_KINK + 1)
+    st = np.zeros(_CLIP + 1)
     st[_MAXDRIFT] = SPLIT_MASS_UPDATES
     st[_FACCON] = 1.0
     st[_RECAP] = recapture
@@ -548,12 +549,18 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
         if realpos:  # real shapes: the model in real products of order nq alone
             for i in range(ny):
                 Bm[i, 2] = D[i]
-            return _real_second_order_model(lam, Pq, Ps, Bm, nq, lam_min, bmax, lam_k, Bt,
-                                            eta, Mr, Kp, Cw), nf, 2.0
+            nk = _real_second_order_model(lam, Pq, Ps, Bm, nq, lam_min, bmax, lam_k, Bt, eta,
+                                          Mr, Kp, Cw)
+            st[_CLIP] = 0.0
+            for k in range(nk):
+                if lam_k[k].real == 0.0:  # (clipped, or undamped exactly: either way)
+                    st[_CLIP] = 1.0
+            return nk, nf, 2.0
         if second:
             if lam.size == 0:
                 return 0, nf, 0.0
             V, Vinv = _second_order_vectors(lam, Phi, Psi)
+    st[_CLIP] = 1.0
     if not second:
         L = np.zeros((ny, ny), np.complex128)
         for i in range(nq):
@@ -775,12 +782,25 @@ def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
     mu, Phi, Psi, realpos, updated = _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update)
     if Psi.shape[0] == 0:  # singular modes
         return (np.zeros(0, np.complex128), Phi, Psi, False, math.inf, False)
-    if realpos:  # A_v on the modes in real arithmetic (BLAS)
-        AvPhi = np.dot(Av, Pq).astype(np.complex128)
-    else:
-        AvPhi = np.dot(Av.astype(np.complex128), np.ascontiguousarray(Phi))
     lam = np.empty(2 * nq, np.complex128)
     resid = 0.0
+    if realpos:  # A_v on the modes in real arithmetic (BLAS), and the rest of it too
+        AvP = np.dot(Av, Pq)
+        for k in range(nq):
+            c = 0.0
+            for i in range(nq):
+                c += Ps[k, i] * AvP[i, k]
+            disc = np.sqrt(complex(c * c + 4.0 * mu[k].real, 0.0))
+            l1, l2 = 0.5 * (c + disc), 0.5 * (c - disc)
+            lam[k], lam[nq + k] = l1, l2
+            if abs(l1) > lam_min or abs(l2) > lam_min:
+                rn, pn = 0.0, 0.0
+                for i in range(nq):
+                    rn += (AvP[i, k] - c * Pq[i, k]) ** 2
+                    pn += Pq[i, k] ** 2
+                resid = max(resid, math.sqrt(rn / pn))
+        return lam, Phi, Psi, realpos, resid, updated
+    AvPhi = np.dot(Av.astype(np.complex128), np.ascontiguousarray(Phi))
     for k in range(nq):
         c = 0.0j
         for i in range(nq):
@@ -1157,7 +1177,11 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 else 0.0
             il[k] = 1.0 / lam_k[k]
             il2[k] = il[k] * il[k] / span
-        _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True, nso)
+        # (a real second-order model none of whose rates was clipped resolves delta on its
+        # modes as eta0 and its rate as lam eta0 + beta, exactly: delta is summed once)
+        own = nso > 0 and st[_CLIP] == 0.0
+        if not own:
+            _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True, nso)
         # what rings in the integrated part along a fast mode (the model's drift leaves some
         # there; under a continuous law, whatever the start or a step of the reference set
         # ringing) is moved into the split: w_k y_s' = dp_k/dt + lam_k rho_k, with the slow
@@ -1175,12 +1199,18 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         last = st[_LAST] if st[_LAST] > 0.0 else span
         if nso > 0:  # y_s and its rate on the modes, by real products (_on_modes)
             for i in range(ny):
-                Y2[i, 0], Y2[i, 1] = y[i] - Dc[i], f[i] - Dpc[i]
+                if own:
+                    Y2[i, 0], Y2[i, 1] = y[i], f[i]
+                else:
+                    Y2[i, 0], Y2[i, 1] = y[i] - Dc[i], f[i] - Dpc[i]
             _on_modes(nmodes, nq, Ps, Kp, Cw, Y2, C2)
         for k in range(nmodes):
             a, b = 0.0j, 0.0j
             if nso > 0:
                 a, b = C2[0, k], C2[1, k]
+                if own:
+                    a -= eta0[k]
+                    b -= lam_k[k] * eta0[k] + beta[k]
             else:
                 wl = Wl[k]
                 for i in range(ny):
@@ -1198,7 +1228,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 recapture = True
             px[k] = a
         st[_PXOK] = 1.0
-        if recapture:
+        if recapture or own:
             _delta(0.0, span, nmodes, Mr, Mi, lam_k, eta0, beta, il, il2, Dc, Dpc, True, nso)
         _stage_constants(nmodes, lam_k, eta0, beta, il, il2, span, A, LA, B0, B1)
         for i in range(ny):
