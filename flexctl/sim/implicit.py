@@ -666,33 +666,34 @@ def _on_modes(nk, nq, Ps, Kp, Cw, X, out):
 @njit(cache=True)
 def _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update):
     """Eigenvalues ``mu``, eigenvectors ``Phi`` and the inverse ``Psi`` of ``Phi`` of the
-    position block ``Aq`` (nq, nq), and whether they are real; ``Pq``, ``Ps``, ``mq`` hold
-    the last real ones (``update``: valid), and get these if real.
+    position block ``Aq`` (nq, nq), whether they are real and whether they are the last
+    ones corrected; ``Pq``, ``Ps``, ``mq`` hold the last real ones (``update``: valid), and
+    get these if real, which are then not returned (``Phi`` and ``Psi`` empty, (0, 0): a
+    complex copy of each cost as much as the rest of the update).
 
     With ``update`` they are the last ones corrected to first order (:func:`_corrected_modes`)
     where that is close enough; otherwise, and when the eigenvalues are not real, LAPACK's.
-    The last value returned says which (True: corrected); ``Psi`` is empty, (0, nq), when
-    ``Phi`` is singular.
+    ``mu`` is empty when the modes are singular.
     """
+    none = np.zeros((0, 0), np.complex128)
     if update:
         ok, mu, Phi, Psi = _corrected_modes(Aq, nq, lam_min, Pq, Ps, mq)
         if ok:
             Pq[:, :], Ps[:, :], mq[:] = Phi, Psi, mu
-            return mu.astype(np.complex128), Phi.astype(np.complex128), \
-                Psi.astype(np.complex128), True, True
+            return mu.astype(np.complex128), none, none, True, True
     try:  # real LAPACK when the eigenvalues are real (the usual case; cheaper)
         mr, Pr = np.linalg.eig(Aq)
     except Exception:  # complex eigenvalues: numba's real eig does not change domain
         mu, Phi = np.linalg.eig(Aq.astype(np.complex128))
         ok, Psi = _inverse(Phi)
-        return mu, Phi, Psi if ok else np.zeros((0, nq), np.complex128), False, False
+        if not ok:
+            return np.zeros(0, np.complex128), none, none, False, False
+        return mu, Phi, Psi, False, False
     ok, Pi = _inverse(Pr)
     if not ok:
-        return (mr.astype(np.complex128), Pr.astype(np.complex128),
-                np.zeros((0, nq), np.complex128), True, False)
+        return np.zeros(0, np.complex128), none, none, False, False
     Pq[:, :], Ps[:, :], mq[:] = Pr, Pi, mr
-    return (mr.astype(np.complex128), Pr.astype(np.complex128), Pi.astype(np.complex128),
-            True, False)
+    return mr.astype(np.complex128), none, none, True, False
 
 
 @njit(cache=True)
@@ -758,8 +759,8 @@ def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
     with ``A_v`` taken diagonal on the modes of ``A_q``, those modes ``Phi`` (columns) and
     the inverse ``Psi`` of their matrix, whether they are real, the residual below and
     whether they are the last ones corrected (see :func:`_position_modes`; ``Pq``, ``Ps``,
-    ``mq``, ``update`` are its). :func:`_second_order_vectors` makes ``L``'s eigenvectors
-    of them.
+    ``mq``, ``update`` are its; real modes are in ``Pq``, ``Ps`` alone, and ``Phi``, ``Psi``
+    are then empty). :func:`_second_order_vectors` makes ``L``'s eigenvectors of them.
 
     With ``A_q phi_k = mu_k phi_k`` and ``c_k = psi_k A_v phi_k`` (``psi_k`` row k of
     ``Psi``), each mode of ``A_q`` gives the two roots of
@@ -780,7 +781,7 @@ def _second_order_modes(Jb, nq, lam_min, Pq, Ps, mq, update):
             Aq[i, j] = Jb[i, j]
             Av[i, j] = Jb[i, nq + j]
     mu, Phi, Psi, realpos, updated = _position_modes(Aq, nq, lam_min, Pq, Ps, mq, update)
-    if Psi.shape[0] == 0:  # singular modes
+    if mu.size == 0:  # singular modes
         return (np.zeros(0, np.complex128), Phi, Psi, False, math.inf, False)
     lam = np.empty(2 * nq, np.complex128)
     resid = 0.0
@@ -853,6 +854,8 @@ def _second_order_vectors(lam, Phi, Psi):
 def _amplitude(lk, s, span, eta0, beta, il, il2):
     """Mode amplitude and its rate at time s of the interval (see :func:`radau_interval`);
     ``il`` = 1 / lk, ``il2`` = 1 / (lk**2 span)."""
+    if s == 0.0:  # (an interval's start, at every sample: no exponential to take)
+        return eta0, lk * eta0 + beta
     z = lk * s
     e = np.exp(z)
     if z.real * z.real + z.imag * z.imag < 1e-4:
@@ -1255,6 +1258,10 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         # error control rejected at nearly every sample of a damped fine mesh)
         st[_H] = min(st[_H], st[_H_FIRST])
     t, k_out, n_out = t0, 0, tev.size
+    while k_out < n_out and tev[k_out] <= t0:  # an output at the start: the state itself
+        for i in range(ny):
+            Yev[k_out, i] = y[i] + (Dc[i] if sp else 0.0)
+        k_out += 1
     while t != t1:
         if guard[0] != 0.0:
             return nfev, loop.FAIL_STOPPED, t

@@ -321,6 +321,9 @@ def test_second_order_modes_are_the_jacobians():
         keep = np.zeros((nq, nq)), np.zeros((nq, nq)), np.zeros(nq)
         lam, Phi, Psi, realpos, resid, updated = implicit._second_order_modes(
             Jb, nq, 0.0, *keep, False)
+        if realpos:  # real modes are returned in the workspace's arrays alone
+            assert Phi.size == Psi.size == 0
+            Phi, Psi = keep[0], keep[1]
         V, Vinv = implicit._second_order_vectors(lam, Phi, Psi)
         assert not updated
         if realpos:  # the real modes are kept for the next build to correct
@@ -347,9 +350,9 @@ def test_the_real_second_order_model_is_the_eigenvectors_one():
     Aq = _modes(rng, nq, mu)
     Jb = np.hstack([Aq, 1e-4 * Aq - 2.0 * np.eye(nq)])
     keep = np.zeros((nq, nq)), np.zeros((nq, nq)), np.zeros(nq)
-    lam, Phi, Psi, realpos, _, _ = implicit._second_order_modes(Jb, nq, 50.0, *keep, False)
+    lam, _, _, realpos, _, _ = implicit._second_order_modes(Jb, nq, 50.0, *keep, False)
     assert realpos
-    V, Vinv = implicit._second_order_vectors(lam, Phi, Psi)
+    V, Vinv = implicit._second_order_vectors(lam, keep[0], keep[1])
     ny = 2 * nq
     Bm = np.zeros((ny, 3), complex)
     Bm[nq:, :2] = rng.normal(size=(nq, 2))  # the torques enter the accelerations
