@@ -168,34 +168,44 @@ def scaling(rows, repeat, elements):
 #: median wall time (s) and the run itself
 _SMOOTH: dict[float, tuple[float, object]] = {}
 #: pairs of runs behind the ratio to the smooth run
-_PAIRS = 7
+_PAIRS = 11
 
 
 def _paired_ratio(run, yardstick, pairs):
-    """Median over ``pairs`` of the wall time of ``run()`` over that of ``yardstick()`` run
-    right after it: the speed of this machine moves by 30 % and more over minutes, and a
-    ratio of runs taken in turn does not (2 to 5 % between pairs)."""
-    ratios = []
+    """The shortest wall time of ``run()`` over the shortest of ``yardstick()``, each run
+    ``pairs`` times in turn, and the median of the pairs' ratios: (min ratio, median ratio).
+
+    This machine's speed moves by 30 % and more over minutes, and single pairs of the
+    1 ms PD at 32 + 32 elements and its smooth run moved from 3.9 to 6.7 over seven pairs
+    in a row (medians of seven from 5.2 to 5.8); other work only ever adds time, and the
+    ratio of the shortest of interleaved runs moved by 1 % between such series (5.84,
+    5.82; against the default path at 4 elements 11.94, 12.10)."""
+    a, b = [], []
     for _ in range(pairs):
         t0 = time.perf_counter()
         run()
         t1 = time.perf_counter()
         yardstick()
-        ratios.append((t1 - t0) / (time.perf_counter() - t1))
-    return statistics.median(ratios)
+        t2 = time.perf_counter()
+        a.append(t1 - t0)
+        b.append(t2 - t1)
+    return min(a) / min(b), statistics.median([x / y for x, y in zip(a, b)])
 
 
 def _growth_notes(label, sizes, runs):
     """The growth from ``sizes[0]`` to ``sizes[-1]`` elements of the split Radau run and of the
-    default path (``runs``: {(method, n): run}; "auto" at the first size), as median ratios
-    of runs taken in turn."""
+    default path (``runs``: {(method, n): run}; "auto" at the first size), as ratios of the
+    shortest of interleaved runs (:func:`_paired_ratio`)."""
     n0, n1 = sizes[0], sizes[-1]
     big = runs["Radau", n1]
-    return [f"{label}, {name}: wall time {n0} -> {n1} elements grows "
-            f"x{_paired_ratio(big, runs[method, n0], _PAIRS):.2f} (the median ratio of {_PAIRS} "
-            "runs of each in turn)"
-            for name, method in (("Radau", "Radau"), ("the default path (Radau at "
-                                                         f"{n1}, auto at {n0})", "auto"))]
+    notes = []
+    for name, method in (("Radau", "Radau"),
+                         (f"the default path (Radau at {n1}, auto at {n0})", "auto")):
+        low, mid = _paired_ratio(big, runs[method, n0], _PAIRS)
+        notes.append(f"{label}, {name}: wall time {n0} -> {n1} elements grows x{low:.2f} (the "
+                     f"shortest of {_PAIRS} runs of each in turn; the median of their ratios "
+                     f"x{mid:.2f})")
+    return notes
 
 
 def _smooth_note(label, damping, n, run):
@@ -203,10 +213,11 @@ def _smooth_note(label, damping, n, run):
     if damping not in _SMOOTH:
         return []
     t, smooth = _SMOOTH[damping]
-    ratio = _paired_ratio(run, smooth, _PAIRS)
-    return [f"{label}, damping {damping:g}: at {n} elements {ratio:.1f} times the smooth Radau "
-            f"run of the same arm (continuous PD; the median ratio of {_PAIRS} runs of each in "
-            f"turn, this run; the smooth run's median alone {t * 1e3:.1f} ms)"]
+    low, mid = _paired_ratio(run, smooth, _PAIRS)
+    return [f"{label}, damping {damping:g}: at {n} elements {low:.2f} times the smooth Radau "
+            f"run of the same arm (continuous PD; the shortest of {_PAIRS} runs of each in "
+            f"turn; the median of their ratios {mid:.2f}; the smooth run's median alone "
+            f"{t * 1e3:.1f} ms)"]
 
 
 def sampled(rows, repeat, elements):
