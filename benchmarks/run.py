@@ -178,8 +178,8 @@ def _paired_ratio(run, yardstick, pairs):
     This machine's speed moves by 30 % and more over minutes, and single pairs of the
     1 ms PD at 32 + 32 elements and its smooth run moved from 3.9 to 6.7 over seven pairs
     in a row (medians of seven from 5.2 to 5.8); other work only ever adds time, and the
-    ratio of the shortest of interleaved runs moved by 1 % between such series (5.84,
-    5.82; against the default path at 4 elements 11.94, 12.10)."""
+    ratio of the shortest of interleaved runs moved by 1 to 3 % between such series (5.84,
+    5.82, 5.55, 5.37; against the default path at 4 elements 11.94, 12.10, 10.98, 11.33)."""
     a, b = [], []
     for _ in range(pairs):
         t0 = time.perf_counter()
