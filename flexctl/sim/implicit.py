@@ -580,21 +580,16 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
     nk = 0
     for i in range(ny):
         li = lam[i]
-        a = abs(li)
-        if not (a > lam_min and li.real <= SPLIT_UNDAMPED * a and math.isfinite(a)):
+        wgt = _kept_weight(li, lam_min)
+        if wgt == 0.0:
             continue
-        if li.imag < -1e-9 * a:  # the conjugate of a kept mode
-            continue
-        wgt = 2.0 if li.imag > 1e-9 * a else 1.0
         vmax = 0.0
         for k in range(ny):
             vmax = max(vmax, abs(V[k, i]))
         share = vmax * max(abs(X[i, 0]), abs(X[i, 1]))
         if not share <= SPLIT_CONDITION * bmax:
             continue
-        # an undamped mode's real part is round-off of either sign: a positive one is taken
-        # as zero, so that what the split carries of it does not grow over a run
-        lam_k[nk] = complex(min(li.real, 0.0), li.imag)
+        lam_k[nk] = _clipped(li)
         for k in range(ny):
             Wl[nk, k] = Vinv[i, k]
         Bt[nk, 0], Bt[nk, 1], eta[nk] = X[i, 0], X[i, 1], X[i, 2]
@@ -603,6 +598,27 @@ def _transient_model(P, dims, t, y, f, nx, LW, LS, man, lim, hold, tau, S, W, Jb
             Mi[nk, k] = wgt * V[k, i].imag
         nk += 1
     return nk, nf, (2.0 if realpos else 1.0) if second else 0.0
+
+
+@njit(cache=True)
+def _kept_weight(li, lam_min):
+    """The weight of eigenvalue ``li`` in the split (0: not kept): faster than ``lam_min``,
+    stable (:data:`SPLIT_UNDAMPED`) and finite; of a complex pair the one of positive
+    imaginary part, with weight 2 (their sum is twice the real part of either)."""
+    a = abs(li)
+    if not (a > lam_min and li.real <= SPLIT_UNDAMPED * a and math.isfinite(a)):
+        return 0.0
+    if li.imag < -1e-9 * a:  # the conjugate of a kept mode
+        return 0.0
+    return 2.0 if li.imag > 1e-9 * a else 1.0
+
+
+@njit(cache=True)
+def _clipped(li):
+    """A kept eigenvalue as the split carries it: an undamped mode's real part is round-off
+    of either sign, and a positive one is taken as zero, so that what the split carries of
+    it does not grow over a run."""
+    return complex(min(li.real, 0.0), li.imag)
 
 
 @njit(cache=True)
@@ -630,18 +646,16 @@ def _real_second_order_model(lam, Pq, Ps, Bm, nq, lam_min, bmax, lam_k, Bt, eta,
     for i in range(2 * nq):
         li = lam[i]
         a = abs(li)
-        if not (a > lam_min and li.real <= SPLIT_UNDAMPED * a and math.isfinite(a)):
+        wgt = _kept_weight(li, lam_min)
+        if wgt == 0.0:
             continue
-        if li.imag < -1e-9 * a:  # the conjugate of a kept mode
-            continue
-        wgt = 2.0 if li.imag > 1e-9 * a else 1.0
         p, cq, cv = _second_order_left(lam, nq, i)
         x0 = cq * U[p, 0] + cv * Uv[p, 0]
         x1 = cq * U[p, 1] + cv * Uv[p, 1]
         share = pmax[p] * max(1.0, a) * max(abs(x0), abs(x1))
         if not share <= SPLIT_CONDITION * bmax:
             continue
-        lam_k[nk] = complex(min(li.real, 0.0), li.imag)
+        lam_k[nk] = _clipped(li)
         Bt[nk, 0], Bt[nk, 1], eta[nk] = x0, x1, cq * U[p, 2] + cv * Uv[p, 2]
         for k in range(nq):
             Mr[nk, k] = wgt * Pq[k, p]
