@@ -14,7 +14,9 @@ be reproduced:
     without moving what rings in the integrated part into the split at each sample
     (``implicit.SPLIT_RECAPTURE = math.inf``) and against no split
     (``implicit.SPLIT_SAMPLED = False``). Steps per sample, builds of the
-    model, wall time (one run after a warm-up; machine-dependent) and tip error.
+    model, wall time (one run after a warm-up; machine-dependent), tip error, the Newton
+    iterations of a sample's first step (the one after the torque's jump) and of the other
+    steps on average, and the rejected steps (of which first steps).
 
 ``step``
     The paper's step under the continuous joint PD (undamped), where the compiled Radau
@@ -203,8 +205,13 @@ def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
             res = fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")
             wall = time.perf_counter() - t0
             c = implicit.counters(held[-1])
-            out[label] = ((c["steps"] + c["rejected"]) / round(T_FINAL / TS), wall,
-                          c["transient_models"], tip_error(arm, res.x, ref))
+            n = round(T_FINAL / TS)
+            # Newton iterations a sample's first step took, and an other step, on average
+            newton = (c["first_step_iterations"] / n,
+                      c["other_step_iterations"] / max(c["steps"] - n, 1))
+            out[label] = ((c["steps"] + c["rejected"]) / n, wall, c["transient_models"],
+                          tip_error(arm, res.x, ref), newton, c["first_steps_rejected"],
+                          c["rejected"])
     finally:
         for name, value in zip(names, saved):
             setattr(implicit, name, value)
@@ -305,10 +312,13 @@ def main(argv=None) -> int:
                 n_elements=n, structural_damping=(damping, damping)))
             ref = reference(arm, pd, man)
             if a.study == "split":
-                for label, (steps, wall, builds, err) in split(arm, pd, man, ref).items():
+                for label, (steps, wall, builds, err, newton, rej1, rej) in split(
+                        arm, pd, man, ref).items():
                     print(f"split {n:2d}+{n:<2d} damping {damping:g}: model {label:12s} "
                           f"{steps:5.1f} steps per sample, {builds:4d} builds, "
-                          f"{wall * 1e3:7.1f} ms, tip error {err:.2e}", flush=True)
+                          f"{wall * 1e3:7.1f} ms, tip error {err:.2e}; Newton iterations "
+                          f"{newton[0]:.2f} a first step, {newton[1]:.2f} an other; "
+                          f"rejected {rej} ({rej1} first steps)", flush=True)
             if a.study in ("exponential", "both"):
                 for every in a.every:
                     err, cost = exponential(arm, pd, man, ref, every, a.phi)

@@ -136,6 +136,9 @@ _MAXDRIFT = _NMASS + 1  # SPLIT_MASS_UPDATES of the run (a test may change it)
 _DRIFTOK = _MAXDRIFT + 1  # 1: the model has loop.mass_drift (the full one, a sampled law)
 _KINK = _DRIFTOK + 1  # 1: the ramp's change of slope is moved into the split (SPLIT_KINK)
 _CLIP = _KINK + 1  # 0: the model is real second-order and none of its rates was clipped
+_NIT1 = _CLIP + 1  # Newton iterations of the accepted first steps of intervals
+_NIT = _NIT1 + 1  # Newton iterations of the other accepted steps
+_NREJ1 = _NIT + 1  # rejected attempts at an interval's first step
 # samples after a build that set the base of its steps per sample (few: a build on the mass
 # drift costs some 9 steps at 32 + 32, and the undamped 1 ms PD there took 18.1 k steps with
 # 3, 22.6 k with 10, the base's length capping the builds at one in 11 samples)
@@ -445,7 +448,7 @@ def workspace(ny, nq, split, rebuild_every, recapture, span, kink):
     and imaginary parts of the complex factors, apart (:func:`_solve_split`).
     """
     nr = ny - nq
-    st = np.zeros(_CLIP + 1)
+    st = np.zeros(_NREJ1 + 1)
     st[_MAXDRIFT] = SPLIT_MASS_UPDATES
     st[_FACCON] = 1.0
     st[_RECAP] = recapture
@@ -479,14 +482,17 @@ def split_span(ws):
 def counters(ws) -> dict[str, int]:
     """What a Radau run did, from its workspace: steps, rejections, Newton's Jacobians,
     factorisations, Newton failures, builds of the split's modal model (and of those, the
-    ones that corrected the last model's modes, :func:`_corrected_modes`) and the modes the
-    last one kept (-1: the split off, or not built)."""
+    ones that corrected the last model's modes, :func:`_corrected_modes`), the modes the
+    last one kept (-1: the split off, or not built), and the Newton iterations of the
+    accepted steps, of intervals' first steps (a sampled law's: the step after each torque
+    jump) and of the others apart, with the rejections of first steps."""
     st = ws[5]
     return {"steps": int(st[_NSTEP]), "rejected": int(st[_NREJ]), "jacobians": int(st[_NJEV]),
             "factorisations": int(st[_NLU]), "newton_failures": int(st[_NFAIL]),
             "transient_models": int(st[_NMODEL]), "corrected_models": int(st[_NUPD]),
             "mass_drift_models": int(st[_NMASS]),
-            "modes": int(st[_NMODE])}
+            "modes": int(st[_NMODE]), "first_step_iterations": int(st[_NIT1]),
+            "other_step_iterations": int(st[_NIT]), "first_steps_rejected": int(st[_NREJ1])}
 
 
 @njit(cache=True)
@@ -1507,6 +1513,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 h_abs *= max(_MIN_FACTOR, safety * factor)
                 cur = -1
                 st[_NREJ] += 1
+                st[_NREJ1] += 1.0 if t == t0 else 0.0
                 rejected = True
             else:
                 accepted = True
@@ -1519,6 +1526,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
         else:
             cur = -1
         st[_NSTEP] += 1
+        st[_NIT1 if t == t0 else _NIT] += n_iter
         if hold and t == t0:  # the size it proposes for a step like it (it may grow)
             st[_H_FIRST] = h_abs * factor
         pos += units

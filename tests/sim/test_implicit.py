@@ -179,6 +179,22 @@ def test_the_split_off_transient_leaves_the_solution_and_cuts_the_steps(monkeypa
     assert steps["fresh"] < steps["split"]  # a fresh model leaves the least transient
 
 
+def test_the_newton_counters_account_for_every_accepted_step(monkeypatch, damped10):
+    """Each sample is an interval with one accepted first step; every accepted step took
+    from one to _NEWTON_MAXITER Newton iterations, counted for first steps and the others
+    apart, and the first steps' rejections are among the rejections."""
+    arm, pd, man, _ = damped10
+    held = _held_workspaces(monkeypatch)
+    fast.simulate_fast(arm, pd, man, 0.35, method="Radau")
+    c = implicit.counters(held[-1])
+    n_samples, most = 350, implicit._NEWTON_MAXITER
+    assert n_samples <= c["first_step_iterations"] <= most * n_samples
+    others = c["steps"] - n_samples
+    assert others > 0
+    assert others <= c["other_step_iterations"] <= most * others
+    assert 0 <= c["first_steps_rejected"] <= c["rejected"]
+
+
 def test_the_ramps_kinks_are_moved_into_the_split_on_damped_links(monkeypatch, damped10):
     """At each sample the integrated part's torque ramp changes slope; moving the free
     response that sets off into the closed form leaves the solution as it was (the split
