@@ -178,10 +178,12 @@ def velocity_atol(arm, pd, man, ref, scale: float) -> tuple[float, float]:
     return tip_error(arm, np.array(X), ref), steps / n
 
 
-def split(arm, pd, man, ref) -> dict[str, tuple[float, float, int, float]]:
+def split(arm, pd, man, ref) -> dict[str, tuple]:
     """The compiled Radau with the split when due, rebuilt every sample, without the
     recapture of what rings in the integrated part, and off: {label: (steps per sample,
-    wall time in s, builds of the modal model, tip error)}."""
+    wall time in s, builds of the modal model, tip error, (Newton iterations of a
+    sample's first step, of an other step; means), first steps rejected, steps
+    rejected)}."""
     from flexctl.sim import implicit
 
     held, real = [], implicit.workspace

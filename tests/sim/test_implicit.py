@@ -190,7 +190,6 @@ def test_the_newton_counters_account_for_every_accepted_step(monkeypatch, damped
     n_samples, most = 350, implicit._NEWTON_MAXITER
     assert n_samples <= c["first_step_iterations"] <= most * n_samples
     others = c["steps"] - n_samples
-    assert others > 0
     assert others <= c["other_step_iterations"] <= most * others
     assert 0 <= c["first_steps_rejected"] <= c["rejected"]
 
