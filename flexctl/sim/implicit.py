@@ -485,7 +485,8 @@ def counters(ws) -> dict[str, int]:
     ones that corrected the last model's modes, :func:`_corrected_modes`), the modes the
     last one kept (-1: the split off, or not built), and the Newton iterations of the
     accepted steps, of intervals' first steps (a sampled law's: the step after each torque
-    jump) and of the others apart, with the rejections of first steps."""
+    jump) and of the others apart, with the rejections of first steps (by the error
+    estimate, or for a non-finite error; Newton's failures are counted apart)."""
     st = ws[5]
     return {"steps": int(st[_NSTEP]), "rejected": int(st[_NREJ]), "jacobians": int(st[_NJEV]),
             "factorisations": int(st[_NLU]), "newton_failures": int(st[_NFAIL]),
@@ -1507,6 +1508,7 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                 h_abs *= _MIN_FACTOR
                 cur = -1
                 st[_NREJ] += 1
+                st[_NREJ1] += 1.0 if t == t0 else 0.0
                 rejected, nonfinite = True, True
             elif err_norm > 1.0:
                 factor = _predict_factor(h_abs, h_abs_old, err_norm, err_old)
