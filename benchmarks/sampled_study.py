@@ -38,6 +38,15 @@ be reproduced:
 ``velocity-atol``
     Radau (``solve_ivp``, one solve per sample, the Jacobian of the first sample) with the
     absolute tolerance of the velocities scaled by a factor, the positions' left at 1e-9.
+``drift``
+    What a build of the split's modal model on the mass drift is made of: the singular
+    values of the drift of the position block of the held plant's Jacobian
+    (:func:`flexctl.sim.loop.mass_drift`) between the library's states at 0.5 s and 2, 10 and
+    30 samples later (its rank bounds what a low-rank update of the modes could save), the
+    size of the first-order correction of the modes over that drift, and the compiled
+    parts of such a build timed alone (median of 200 calls): the drift itself, the
+    correction (:func:`flexctl.sim.implicit._corrected_modes`: three products and an
+    inverse of order n_q), and a product and an inverse of order n_q for scale.
 
 The error is the largest tip-position difference from the compiled RK45 run at rtol 1e-11,
 atol 1e-14, over the peak tip deflection (as in ``benchmarks/run.py``). The cost column of
@@ -51,6 +60,7 @@ Usage::
     python benchmarks/sampled_study.py                       # both, 4 / 8 / 16 elements
     python benchmarks/sampled_study.py --study exponential --elements 4 16 --every 5 20
     python benchmarks/sampled_study.py --cost --elements 16 32   # one refresh of L, timed
+    python benchmarks/sampled_study.py --study drift --elements 32 --damping 1e-4
 """
 
 from __future__ import annotations
@@ -220,6 +230,60 @@ def split(arm, pd, man, ref) -> dict[str, tuple]:
     return out
 
 
+def _median_us(fn, *args, n: int = 200) -> float:
+    """The median wall time of ``fn(*args)`` over ``n`` calls, in microseconds."""
+    fn(*args)
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn(*args)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e6
+
+
+def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
+    """The mass drift of the held plant's Jacobian along the library's run from sample ``k0``:
+    ({gap in samples: (singular values over the largest, the largest correction of a mode
+    it makes)}, {part of a build: median microseconds})."""
+    from flexctl.sim import implicit
+
+    res = fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")
+    P, dims = loop.pack_arm(arm)
+    nq, plant = arm.n_q, Plant(arm)
+    lam_min = implicit.SPLIT_SLOWEST / TS
+    xa = np.ascontiguousarray(res.x[k0])
+    qa = xa[:nq].copy()
+    Aq = np.ascontiguousarray(plant.jacobian(xa, np.asarray(res.tau[k0], float))[nq:, :nq])
+    mu, Pq = np.linalg.eig(Aq)
+    if np.iscomplexobj(mu):  # (the held plant's position modes are real)
+        raise RuntimeError(f"complex position modes at {arm.n_elements} elements")
+    Pq = np.ascontiguousarray(Pq)
+    Ps = np.ascontiguousarray(np.linalg.inv(Pq))
+    out = {}
+    for gap in gaps:
+        qb = np.ascontiguousarray(res.x[k0 + gap, :nq])
+        Jt = np.zeros((nq, 2 * nq))
+        loop._mass_drift_full(P, dims, qb, qa, Jt)
+        sv = np.linalg.svd(Jt[:, :nq], compute_uv=False)
+        C = Ps @ (Aq + Jt[:, :nq]) @ Pq  # the moved block on the old modes
+        d = np.diag(C)
+        slow = np.sqrt(np.abs(d)) <= lam_min
+        gaps_kj = d[None, :] - d[:, None]  # C_kk - C_jj at [j, k]
+        mix = np.abs(C) / np.where(gaps_kj == 0.0, np.inf, np.abs(gaps_kj))
+        mix[np.eye(nq, dtype=bool) | (slow[:, None] & slow[None, :])] = 0.0
+        out[gap] = (sv / sv[0], float(mix.max()))
+    qb = np.ascontiguousarray(res.x[k0 + gaps[0], :nq])
+    Jt = np.zeros((nq, 2 * nq))
+    loop._mass_drift_full(P, dims, qb, qa, Jt)
+    Ab = np.ascontiguousarray(Aq + Jt[:, :nq])
+    parts = {"mass drift": _median_us(loop._mass_drift_full, P, dims, qb, qa, Jt),
+             "correction of the modes": _median_us(implicit._corrected_modes, Ab, nq, lam_min,
+                                                   Pq, Ps, mu.copy()),
+             f"product of order {nq}": _median_us(np.dot, Pq, Ps),
+             f"inverse of order {nq}": _median_us(np.linalg.inv, Pq)}
+    return out, parts
+
+
 def step_remainder(arm, t0: float, window: float = 0.05) -> tuple[dict[int, float], dict]:
     """The paper's step from the converged state at ``t0``: ({mode |lam| in rad/s: share of
     its ringing a closed form fitted at t0 leaves}, {split: Radau steps over 20 ms})."""
@@ -270,7 +334,7 @@ def step_remainder(arm, t0: float, window: float = 0.05) -> tuple[dict[int, floa
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--study", choices=("split", "step", "exponential", "velocity-atol",
-                                        "both"),
+                                        "drift", "both"),
                     default="both", help="both: exponential and velocity-atol")
     ap.add_argument("--elements", type=int, nargs="+", default=[4, 8, 16])
     ap.add_argument("--every", type=int, nargs="+", default=[5, 20, 100],
@@ -312,7 +376,7 @@ def main(argv=None) -> int:
         for damping in a.damping:
             arm = flexctl.FlexibleArm(flexctl.ArmParameters(
                 n_elements=n, structural_damping=(damping, damping)))
-            ref = reference(arm, pd, man)
+            ref = reference(arm, pd, man) if a.study != "drift" else None
             if a.study == "split":
                 for label, (steps, wall, builds, err, newton, rej1, rej) in split(
                         arm, pd, man, ref).items():
@@ -321,6 +385,16 @@ def main(argv=None) -> int:
                           f"{wall * 1e3:7.1f} ms, tip error {err:.2e}; Newton iterations "
                           f"{newton[0]:.2f} a first step, {newton[1]:.2f} an other; "
                           f"rejected {rej} ({rej1} first steps)", flush=True)
+            if a.study == "drift":
+                ranks, parts = drift(arm, pd, man)
+                for gap, (sv, mix) in ranks.items():
+                    big = ", ".join(f"{v:.1e}" for v in sv[:6])
+                    print(f"drift {n:2d}+{n:<2d} damping {damping:g}: over {gap:2d} samples "
+                          f"from 0.5 s, singular values / largest {big}; above 1e-10: "
+                          f"{int(np.sum(sv > 1e-10))} of {sv.size}; largest correction of a "
+                          f"mode {mix:.1e}", flush=True)
+                print(f"drift {n:2d}+{n:<2d} damping {damping:g}: parts of a build, alone: "
+                      + ", ".join(f"{k} {v:.0f} us" for k, v in parts.items()), flush=True)
             if a.study in ("exponential", "both"):
                 for every in a.every:
                     err, cost = exponential(arm, pd, man, ref, every, a.phi)
