@@ -43,11 +43,7 @@ be reproduced:
     values of the drift of the position block of the held plant's Jacobian
     (:func:`flexctl.sim.loop.mass_drift`) between the library's states at 0.5 s and 2, 10 and
     30 samples later (its rank bounds what a low-rank update of the modes could save), the
-    size of the first-order correction of the modes over that drift, the share of the four
-    slowest modes of the split in what a step of the first torque leaves unsplit when the
-    model is that old (the quasi-static share ``psi b / mu`` of each mode at the later state
-    against the model's, weighted by the mode's frequency: the velocity it rings with; the
-    Jacobians by central differences), and the compiled
+    size of the first-order correction of the modes over that drift, and the compiled
     parts of such a build timed alone (median of 200 calls): the drift itself, the
     correction (:func:`flexctl.sim.implicit._corrected_modes`: three products and an
     inverse of order n_q), and a product and an inverse of order n_q for scale.
@@ -245,23 +241,10 @@ def _median_us(fn, *args, n: int = 200) -> float:
     return float(np.median(times)) * 1e6
 
 
-def _torque_inputs(plant: Plant, x: np.ndarray, tau) -> np.ndarray:
-    """The accelerations' rates in the two torques at ``x`` (n_q, 2), forward differences."""
-    tau = np.asarray(tau, dtype=float)
-    f0, nq, B = plant.f(x, tau), plant.nq, np.empty((plant.nq, 2))
-    for j in range(2):
-        tj = tau.copy()
-        tj[j] += 1e-3
-        B[:, j] = (plant.f(x, tj) - f0)[nq:] / 1e-3
-    return B
-
-
 def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
     """The mass drift of the held plant's Jacobian along the library's run from sample ``k0``:
     ({gap in samples: (singular values over the largest, the largest correction of a mode
-    it makes, the share of the four slowest split modes in what a torque step's transient
-    from the model of ``k0`` leaves there, those modes' |lam| T)}, {part of a build: median
-    microseconds})."""
+    it makes)}, {part of a build: median microseconds})."""
     from flexctl.sim import implicit
 
     res = fast.simulate_fast(arm, pd, man, T_FINAL, dt_out=TS, method="Radau")
@@ -276,7 +259,6 @@ def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
         raise RuntimeError(f"complex position modes at {arm.n_elements} elements")
     Pq = np.ascontiguousarray(Pq)
     Ps = np.ascontiguousarray(np.linalg.inv(Pq))
-    Ba = _torque_inputs(plant, xa, res.tau[k0])
     out = {}
     for gap in gaps:
         qb = np.ascontiguousarray(res.x[k0 + gap, :nq])
@@ -289,21 +271,7 @@ def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
         gaps_kj = d[None, :] - d[:, None]  # C_kk - C_jj at [j, k]
         mix = np.abs(C) / np.where(gaps_kj == 0.0, np.inf, np.abs(gaps_kj))
         mix[np.eye(nq, dtype=bool) | (slow[:, None] & slow[None, :])] = 0.0
-        # the transient of a unit step of the first torque that the model built at k0 leaves
-        # at k0 + gap: the quasi-static share psi b / mu of each mode, there against the
-        # model's, on the modes there, weighted by the frequency (the velocity it rings with)
-        xb = np.ascontiguousarray(res.x[k0 + gap])
-        Ab = plant.jacobian(xb, np.asarray(res.tau[k0 + gap], float))[nq:, :nq]
-        mub, Pb = np.linalg.eig(Ab)
-        Sb = np.linalg.inv(Pb)
-        Bb = _torque_inputs(plant, xb, res.tau[k0 + gap])
-        left = (Sb @ Bb[:, 0]) / mub - Sb @ (Pq @ ((Ps @ Ba[:, 0]) / mu))
-        w = np.sqrt(np.abs(mub.real))
-        kept = w > lam_min
-        ring = (np.abs(left) * w)[kept] ** 2
-        slowest = np.argsort(w[kept])[:4]
-        out[gap] = (sv / sv[0], float(mix.max()), float(ring[slowest].sum() / ring.sum()),
-                    w[kept][slowest] * TS)
+        out[gap] = (sv / sv[0], float(mix.max()))
     qb = np.ascontiguousarray(res.x[k0 + gaps[0], :nq])
     Jt = np.zeros((nq, 2 * nq))
     loop._mass_drift_full(P, dims, qb, qa, Jt)
@@ -419,15 +387,12 @@ def main(argv=None) -> int:
                           f"rejected {rej} ({rej1} first steps)", flush=True)
             if a.study == "drift":
                 ranks, parts = drift(arm, pd, man)
-                for gap, (sv, mix, share, wt) in ranks.items():
+                for gap, (sv, mix) in ranks.items():
                     big = ", ".join(f"{v:.1e}" for v in sv[:6])
-                    slowest = ", ".join(f"{v:.2f}" for v in wt)
                     print(f"drift {n:2d}+{n:<2d} damping {damping:g}: over {gap:2d} samples "
                           f"from 0.5 s, singular values / largest {big}; above 1e-10: "
                           f"{int(np.sum(sv > 1e-10))} of {sv.size}; largest correction of a "
-                          f"mode {mix:.1e}; of what a torque step's transient leaves, "
-                          f"{share:.1%} on the four slowest split modes (|lam| T {slowest})",
-                          flush=True)
+                          f"mode {mix:.1e}", flush=True)
                 print(f"drift {n:2d}+{n:<2d} damping {damping:g}: parts of a build, alone: "
                       + ", ".join(f"{k} {v:.0f} us" for k, v in parts.items()), flush=True)
             if a.study in ("exponential", "both"):
