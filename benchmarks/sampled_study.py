@@ -255,8 +255,9 @@ def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
     qa = xa[:nq].copy()
     Aq = np.ascontiguousarray(plant.jacobian(xa, np.asarray(res.tau[k0], float))[nq:, :nq])
     mu, Pq = np.linalg.eig(Aq)
-    if np.iscomplexobj(mu):  # (the held plant's position modes are real)
-        raise RuntimeError(f"complex position modes at {arm.n_elements} elements")
+    if np.iscomplexobj(mu):  # (the held plant's position modes are real on these arms)
+        raise SystemExit(f"sampled_study: the held plant's position modes at 0.5 s are "
+                         f"complex at {arm.n_elements} elements; --study drift needs real ones")
     Pq = np.ascontiguousarray(Pq)
     Ps = np.ascontiguousarray(np.linalg.inv(Pq))
     out = {}
