@@ -260,11 +260,12 @@ def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
                          f"complex at {arm.n_elements} elements; --study drift needs real ones")
     Pq = np.ascontiguousarray(Pq)
     Ps = np.ascontiguousarray(np.linalg.inv(Pq))
-    out = {}
+    out, moved = {}, {}
     for gap in gaps:
         qb = np.ascontiguousarray(res.x[k0 + gap, :nq])
         Jt = np.zeros((nq, 2 * nq))
         loop._mass_drift_full(P, dims, qb, qa, Jt)
+        moved[gap] = (qb, Aq + Jt[:, :nq])
         sv = np.linalg.svd(Jt[:, :nq], compute_uv=False)
         C = Ps @ (Aq + Jt[:, :nq]) @ Pq  # the moved block on the old modes
         d = np.diag(C)
@@ -273,11 +274,10 @@ def drift(arm, pd, man, gaps=(2, 10, 30), k0: int = 500) -> tuple[dict, dict]:
         mix = np.abs(C) / np.where(gaps_kj == 0.0, np.inf, np.abs(gaps_kj))
         mix[np.eye(nq, dtype=bool) | (slow[:, None] & slow[None, :])] = 0.0
         out[gap] = (sv / sv[0], float(mix.max()))
-    qb = np.ascontiguousarray(res.x[k0 + gaps[0], :nq])
-    Jt = np.zeros((nq, 2 * nq))
-    loop._mass_drift_full(P, dims, qb, qa, Jt)
-    Ab = np.ascontiguousarray(Aq + Jt[:, :nq])
-    parts = {"mass drift": _median_us(loop._mass_drift_full, P, dims, qb, qa, Jt),
+    qb, Ab = moved[gaps[0]]  # the parts timed on the shortest drift
+    Ab = np.ascontiguousarray(Ab)
+    parts = {"mass drift": _median_us(loop._mass_drift_full, P, dims, qb, qa,
+                                      np.zeros((nq, 2 * nq))),
              "correction of the modes": _median_us(implicit._corrected_modes, Ab, nq, lam_min,
                                                    Pq, Ps, mu.copy()),
              f"product of order {nq}": _median_us(np.dot, Pq, Ps),

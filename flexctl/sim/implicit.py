@@ -1504,15 +1504,13 @@ def radau_interval(P, dims, y, t0, t1, tev, Yev, rtol, atol, max_step,
                     ytmp[i] = fnew[i] - Dpc[i] + ftmp[i]
                 _solve(Jb, LUrc, prc, MU_REAL / h_lu, nq, ytmp, err, ur)
                 err_norm = loop.rms(err, scale)
-            if not math.isfinite(err_norm):
-                h_abs *= _MIN_FACTOR
-                cur = -1
-                st[_NREJ] += 1
-                st[_NREJ1] += 1.0 if t == t0 else 0.0
-                rejected, nonfinite = True, True
-            elif err_norm > 1.0:
-                factor = _predict_factor(h_abs, h_abs_old, err_norm, err_old)
-                h_abs *= max(_MIN_FACTOR, safety * factor)
+            if not err_norm <= 1.0:  # rejected: too large an error, or not a finite one
+                if math.isfinite(err_norm):
+                    factor = _predict_factor(h_abs, h_abs_old, err_norm, err_old)
+                    h_abs *= max(_MIN_FACTOR, safety * factor)
+                else:
+                    h_abs *= _MIN_FACTOR
+                    nonfinite = True
                 cur = -1
                 st[_NREJ] += 1
                 st[_NREJ1] += 1.0 if t == t0 else 0.0
